@@ -1,0 +1,43 @@
+# The README's commands. Each target sets itself up from nothing: a virtual
+# environment in .venv, the Python dependencies from PyPI, the Rust extension built
+# by maturin in release mode and installed into .venv.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.deps-installed
+
+.PHONY: all setup build demo test test-rust test-python bench clean
+
+all: test
+
+$(STAMP): pyproject.toml Makefile
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+build: $(STAMP)
+	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --quiet
+
+demo: build
+	$(PY) -m sandlash.demo
+
+test-rust:
+	cargo test -p sandlash-core --quiet
+	# the core must also build as no_std (no default features)
+	cargo build -p sandlash-core --no-default-features --quiet
+
+test-python: build
+	$(PY) -m pytest -q
+
+test: test-rust test-python
+
+bench: build
+	$(PY) -m pip install --quiet "filterpy>=1.4"
+	$(PY) benchmarks/bench_filters.py
+
+clean:
+	rm -rf $(VENV) target out

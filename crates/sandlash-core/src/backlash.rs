@@ -1,0 +1,161 @@
+//! The backlash operator, eqs. (3)-(7) and (16), notes §2.
+
+use crate::error::Error;
+
+/// The zone the backlash is in at a time step (notes §2, table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Zone {
+    /// Zone 1: the input pushes the rising line, v = m1 (o - d1).
+    Rising = 1,
+    /// Zone 2: inside the dead band, the output holds, v = v(k-1).
+    Memory = 2,
+    /// Zone 3: the input pushes the falling line, v = m2 (o + d2).
+    Falling = 3,
+}
+
+/// Backlash parameters: slopes `m1`, `m2` > 0, half-widths `d1`, `d2` >= 0 (the paper's
+/// D1, D2) and the initial memory `v0` = v(-1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backlash {
+    /// Slope of the rising line.
+    pub m1: f64,
+    /// Slope of the falling line.
+    pub m2: f64,
+    /// Half-width of the dead band on the rising side.
+    pub d1: f64,
+    /// Half-width of the dead band on the falling side.
+    pub d2: f64,
+    /// Output before the first sample, v(-1).
+    pub v0: f64,
+}
+
+impl Backlash {
+    /// Checked constructor.
+    pub fn new(m1: f64, m2: f64, d1: f64, d2: f64, v0: f64) -> Result<Self, Error> {
+        let checks: [(&'static str, f64, bool); 5] = [
+            ("m1", m1, m1 > 0.0),
+            ("m2", m2, m2 > 0.0),
+            ("d1", d1, d1 >= 0.0),
+            ("d2", d2, d2 >= 0.0),
+            ("v0", v0, true),
+        ];
+        for (field, value, ok) in checks {
+            if !value.is_finite() {
+                return Err(Error::NonFinite { field, index: 0 });
+            }
+            if !ok {
+                let reason = if field.starts_with('m') { "must be > 0" } else { "must be >= 0" };
+                return Err(Error::Invalid { field, reason });
+            }
+        }
+        Ok(Backlash { m1, m2, d1, d2, v0 })
+    }
+
+    /// One step of the backlash: from the input `o` = o(k), the previous input
+    /// `o_prev` = o(k-1) and the previous output `v_prev` = v(k-1), the output v(k) and
+    /// the zone. Ties follow the table literally: delta = 0 counts as rising, the
+    /// thresholds are strict (notes §2).
+    #[inline]
+    pub fn step(&self, o: f64, o_prev: f64, v_prev: f64) -> (f64, Zone) {
+        // delta(k) = o(k) - o(k-1), eq. (4)
+        let delta = o - o_prev;
+        if delta >= 0.0 && o > v_prev / self.m1 + self.d1 {
+            // f1k = 1: v = m1 (o - D1), eq. (5)
+            (self.m1 * (o - self.d1), Zone::Rising)
+        } else if delta < 0.0 && o < v_prev / self.m2 - self.d2 {
+            // f2k = 1: v = m2 (o + D2), eq. (5)
+            (self.m2 * (o + self.d2), Zone::Falling)
+        } else {
+            // f3k = 0: v = v(k-1), eq. (6)
+            (v_prev, Zone::Memory)
+        }
+    }
+
+    /// The backlash on a whole sequence, with v(-1) = v0 and o(-1) = o(0).
+    /// Writes v(k) into `v` and the zone code (1, 2, 3) into `zone`.
+    pub fn apply_into(&self, o: &[f64], v: &mut [f64], zone: &mut [u8]) -> Result<(), Error> {
+        let n = o.len();
+        if v.len() != n {
+            return Err(Error::Dimension { field: "v", expected: n, got: v.len() });
+        }
+        if zone.len() != n {
+            return Err(Error::Dimension { field: "zone", expected: n, got: zone.len() });
+        }
+        if let Some(index) = o.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NonFinite { field: "o", index });
+        }
+        let (mut o_prev, mut v_prev) = (o.first().copied().unwrap_or(0.0), self.v0);
+        for k in 0..n {
+            let (vk, zk) = self.step(o[k], o_prev, v_prev);
+            v[k] = vk;
+            zone[k] = zk as u8;
+            o_prev = o[k];
+            v_prev = vk;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(b: &Backlash, o: &[f64]) -> ([f64; 16], [u8; 16]) {
+        let mut v = [0.0; 16];
+        let mut z = [0u8; 16];
+        b.apply_into(o, &mut v[..o.len()], &mut z[..o.len()]).unwrap();
+        (v, z)
+    }
+
+    #[test]
+    fn each_zone_and_memory() {
+        let b = Backlash::new(1.0, 1.0, 0.5, 0.5, 0.0).unwrap();
+        // up into the rising line, back into the band, down onto the falling line
+        let o = [0.0, 1.0, 2.0, 1.5, 1.2, -1.0];
+        let (v, z) = run(&b, &o);
+        assert_eq!(&z[..6], &[2, 1, 1, 2, 2, 3]);
+        assert_eq!(&v[..6], &[0.0, 0.5, 1.5, 1.5, 1.5, -0.5]);
+    }
+
+    #[test]
+    fn ties_are_literal() {
+        let b = Backlash::new(1.0, 1.0, 0.5, 0.5, 0.0).unwrap();
+        // o exactly at the threshold is not rising (strict >); delta = 0 above it is.
+        let o = [0.5, 0.7, 0.7];
+        let (v, z) = run(&b, &o);
+        assert_eq!(&z[..3], &[2, 1, 2]);
+        // second 0.7: threshold is now v/m1 + d1 = 0.2 + 0.5 = 0.7, strict: memory
+        assert_eq!(v[1], 0.7 - 0.5);
+        assert_eq!(v[2], v[1]);
+        // first sample with o(0) far above: delta(0) = 0 counts as rising
+        let (v, z) = run(&b, &[3.0]);
+        assert_eq!((v[0], z[0]), (2.5, 1));
+        // first sample far below: delta(0) = 0 is never falling
+        let (v, z) = run(&b, &[-3.0]);
+        assert_eq!((v[0], z[0]), (0.0, 2));
+    }
+
+    #[test]
+    fn v0_and_unequal_slopes() {
+        let b = Backlash::new(0.8, 1.25, 0.01, 0.03, 1.0).unwrap();
+        // band around v0 = 1: rising above 1/0.8 + 0.01 = 1.26; after v = 0.8 (1.3 - 0.01)
+        // = 1.032 falling below 1.032/1.25 - 0.03 = 0.7956
+        let (v, z) = run(&b, &[1.0, 1.2, 1.3, 0.80, 0.7]);
+        assert_eq!(&z[..5], &[2, 2, 1, 2, 3]);
+        assert_eq!(v[0], 1.0);
+        assert!((v[2] - 0.8 * (1.3 - 0.01)).abs() < 1e-15);
+        assert!((v[4] - 1.25 * (0.7 + 0.03)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        assert!(matches!(Backlash::new(0.0, 1.0, 0.0, 0.0, 0.0), Err(Error::Invalid { field: "m1", .. })));
+        assert!(matches!(Backlash::new(1.0, 1.0, -0.1, 0.0, 0.0), Err(Error::Invalid { field: "d1", .. })));
+        assert!(matches!(Backlash::new(1.0, f64::NAN, 0.0, 0.0, 0.0), Err(Error::NonFinite { field: "m2", .. })));
+        let b = Backlash::new(1.0, 1.0, 0.0, 0.0, 0.0).unwrap();
+        let mut v = [0.0; 2];
+        let mut z = [0u8; 2];
+        assert!(matches!(b.apply_into(&[0.0, f64::NAN], &mut v, &mut z), Err(Error::NonFinite { field: "o", index: 1 })));
+    }
+}

@@ -1,0 +1,34 @@
+//! Numerical core of sandlash: sandwich systems with backlash (L1 -> backlash -> L2),
+//! their simulation and the switched Kalman filters of Li, Tan, Dong and Li,
+//! *Modified Kalman filter-based state estimation for sandwich systems with backlash*.
+//!
+//! Every convention follows `shared/design/paper-notes.md` (cited below as "notes §n");
+//! equation numbers `(n)` are the paper's.
+//!
+//! Design rules of this crate:
+//! * no I/O, no Python, no global random number generator: noise comes in as data;
+//! * matrices are small, dense, row-major and stored compactly (stride = number of
+//!   columns) inside fixed-capacity arrays, so nothing here allocates: with the
+//!   default `std` feature off the crate is `no_std`;
+//! * the caller owns every output buffer; failure is an [`Error`] value, never a panic
+//!   on user data.
+#![cfg_attr(not(feature = "std"), no_std)]
+#![deny(missing_docs)]
+
+pub mod backlash;
+pub mod error;
+pub mod filter;
+pub mod linalg;
+pub mod model;
+pub mod simulate;
+
+pub use backlash::{Backlash, Zone};
+pub use error::Error;
+pub use filter::{estimate_into, EstimateOut, Filter, Method};
+pub use model::{Model, ModelSpec};
+pub use simulate::{simulate_into, SimulateOut};
+
+/// Largest number of states (n1 + n2) a model may have.
+pub const MAX_STATES: usize = 16;
+/// Largest number of measured outputs p.
+pub const MAX_OUTPUTS: usize = 4;

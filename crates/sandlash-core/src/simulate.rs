@@ -1,0 +1,122 @@
+//! Simulation of the noisy and the clean sandwich system, notes §4.
+
+use crate::error::Error;
+use crate::linalg::mat_vec;
+use crate::model::Model;
+use crate::{MAX_OUTPUTS, MAX_STATES};
+
+/// Caller-owned output buffers of [`simulate_into`], N rows each.
+pub struct SimulateOut<'a> {
+    /// x(k), N x n.
+    pub x: &'a mut [f64],
+    /// y(k), N x p.
+    pub y: &'a mut [f64],
+    /// The clean state (w = r = 0), N x n.
+    pub x_clean: &'a mut [f64],
+    /// The clean output, N x p.
+    pub y_clean: &'a mut [f64],
+    /// o(k) = C1 x1(k) of the noisy system, N.
+    pub o: &'a mut [f64],
+    /// v(k) of the noisy system, N.
+    pub v: &'a mut [f64],
+    /// The zone of the noisy system (1, 2, 3), N.
+    pub zone: &'a mut [u8],
+}
+
+fn check(field: &'static str, got: usize, expected: usize) -> Result<(), Error> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(Error::Dimension { field, expected, got })
+    }
+}
+
+fn check_finite(field: &'static str, a: &[f64]) -> Result<(), Error> {
+    match a.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(Error::NonFinite { field, index }),
+        None => Ok(()),
+    }
+}
+
+/// One step of the system: from x(k) and memory (o(k-1), v(k-1)), the output y(k)
+/// (without measurement noise), o(k), v(k), zone(k), and x(k+1) without process noise.
+#[inline]
+fn system_step(m: &Model, x: &[f64], u: f64, o_prev: f64, v_prev: f64, y: &mut [f64], x_next: &mut [f64]) -> (f64, f64, u8) {
+    let (n1, n2, p) = (m.n1, m.n2, m.p);
+    let (x1, x2) = x.split_at(n1);
+    // o(k) = C1 x1(k), eq. (1)
+    let mut o = 0.0;
+    for j in 0..n1 {
+        o += m.c1[j] * x1[j];
+    }
+    let o_prev = if o_prev.is_nan() { o } else { o_prev };
+    let (v, zone) = m.backlash.step(o, o_prev, v_prev);
+    // y(k) = C2 x2(k), eq. (2)
+    mat_vec(&m.c2[..p * n2], p, n2, x2, y);
+    // x1(k+1) = A11 x1(k) + B11 u(k);  x2(k+1) = A22 x2(k) + B22 v(k)
+    let (x1n, x2n) = x_next.split_at_mut(n1);
+    mat_vec(&m.a11[..n1 * n1], n1, n1, x1, x1n);
+    for i in 0..n1 {
+        x1n[i] += m.b11[i] * u;
+    }
+    mat_vec(&m.a22[..n2 * n2], n2, n2, x2, x2n);
+    for i in 0..n2 {
+        x2n[i] += m.b22[i] * v;
+    }
+    (o, v, zone as u8)
+}
+
+/// Simulates N = `u.len()` steps from x(0) = `x0` with process noise `w` (N x n, row k
+/// is w(k), the last row is never used) and measurement noise `r` (N x p), in the order
+/// of notes §4; the clean trajectory runs the same recursion with w = r = 0.
+pub fn simulate_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<'_>) -> Result<(), Error> {
+    let (n, p, big_n) = (m.n(), m.p, u.len());
+    check("x0", x0.len(), n)?;
+    check("w", w.len(), big_n * n)?;
+    check("r", r.len(), big_n * p)?;
+    check("x", out.x.len(), big_n * n)?;
+    check("y", out.y.len(), big_n * p)?;
+    check("x_clean", out.x_clean.len(), big_n * n)?;
+    check("y_clean", out.y_clean.len(), big_n * p)?;
+    check("o", out.o.len(), big_n)?;
+    check("v", out.v.len(), big_n)?;
+    check("zone", out.zone.len(), big_n)?;
+    check_finite("u", u)?;
+    check_finite("x0", x0)?;
+    check_finite("w", w)?;
+    check_finite("r", r)?;
+
+    let mut x = [0.0; MAX_STATES];
+    let mut xc = [0.0; MAX_STATES];
+    let mut next = [0.0; MAX_STATES];
+    let mut yk = [0.0; MAX_OUTPUTS];
+    x[..n].copy_from_slice(x0);
+    xc[..n].copy_from_slice(x0);
+    // o(-1) = o(0) (NaN marks "not yet known"), v(-1) = v0, notes §2
+    let (mut o_prev, mut v_prev) = (f64::NAN, m.backlash.v0);
+    let (mut oc_prev, mut vc_prev) = (f64::NAN, m.backlash.v0);
+    for k in 0..big_n {
+        // the noisy system
+        out.x[k * n..(k + 1) * n].copy_from_slice(&x[..n]);
+        let (o, v, zone) = system_step(m, &x[..n], u[k], o_prev, v_prev, &mut yk[..p], &mut next[..n]);
+        for i in 0..p {
+            out.y[k * p + i] = yk[i] + r[k * p + i];
+        }
+        for i in 0..n {
+            x[i] = next[i] + w[k * n + i];
+        }
+        out.o[k] = o;
+        out.v[k] = v;
+        out.zone[k] = zone;
+        o_prev = o;
+        v_prev = v;
+        // the clean system
+        out.x_clean[k * n..(k + 1) * n].copy_from_slice(&xc[..n]);
+        let (oc, vc, _) = system_step(m, &xc[..n], u[k], oc_prev, vc_prev, &mut yk[..p], &mut next[..n]);
+        out.y_clean[k * p..(k + 1) * p].copy_from_slice(&yk[..p]);
+        xc[..n].copy_from_slice(&next[..n]);
+        oc_prev = oc;
+        vc_prev = vc;
+    }
+    Ok(())
+}

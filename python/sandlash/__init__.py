@@ -1,0 +1,39 @@
+"""sandlash: state estimation for sandwich systems with backlash.
+
+``u -> L1 -> o -> backlash -> v -> L2 -> y``, where only u and y are measured.
+
+>>> import sandlash
+>>> sc = sandlash.scenarios.paper_sim()
+>>> traj = sandlash.simulate(sc.system, sc.u, seed=0, x0=sc.x0)
+>>> est = sandlash.estimate(sc.system, traj.u, traj.y, "mkf", sc.prior_x0, sc.prior_P0)
+>>> est.x.shape
+(1000, 4)
+"""
+
+from . import evaluate, scenarios
+from ._core import DimensionError, InvalidParameterError, NonFiniteError, NumericalError
+from .estimators import METHODS, Estimate, FilterStep, StreamingFilter, estimate
+from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
+from .simulate import Trajectory, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Backlash",
+    "DimensionError",
+    "Estimate",
+    "FilterStep",
+    "InvalidParameterError",
+    "LinearSubsystem",
+    "METHODS",
+    "NonFiniteError",
+    "NumericalError",
+    "SandwichSystem",
+    "StreamingFilter",
+    "SwitchedModel",
+    "Trajectory",
+    "estimate",
+    "evaluate",
+    "scenarios",
+    "simulate",
+]

@@ -1,0 +1,354 @@
+"""The sandwich system with backlash: ``u -> L1 -> o -> backlash -> v -> L2 -> y``.
+
+Three frozen, validated records (paper-notes sections 1-4):
+
+* :class:`Backlash` -- the gear play, with slopes ``m1``, ``m2`` and half-widths ``d1``,
+  ``d2`` of the dead band, and the initial memory ``v0``.
+* :class:`LinearSubsystem` -- ``x(k+1) = A x(k) + B s(k)``, ``z(k) = C x(k)`` with a scalar
+  input ``s``.
+* :class:`SandwichSystem` -- L1, the backlash, L2, the noise covariances ``Q`` (on the
+  whole state) and ``R`` (on the outputs), and the sample time ``dt``.
+
+Validation happens at construction and raises :class:`ValueError` naming the field and
+what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any, Union
+
+import numpy as np
+
+from . import _core
+
+ArrayLike = Any
+
+__all__ = ["Backlash", "LinearSubsystem", "SandwichSystem", "SwitchedModel"]
+
+# Relative tolerance for symmetry and semidefiniteness checks of covariance matrices.
+SYMMETRY_RTOL = 1e-12
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def _as_float_array(value: ArrayLike, field: str) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field} must be numeric, got {value!r}") from exc
+    if not np.all(np.isfinite(a)):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0]) if a.ndim else ()
+        raise ValueError(f"{field} must be finite, but entry {bad} is {a[bad]}")
+    return a
+
+
+def _as_scalar(value: Any, field: str) -> float:
+    a = _as_float_array(value, field)
+    if a.ndim != 0:
+        raise ValueError(f"{field} must be a scalar, got an array of shape {a.shape}")
+    return float(a)
+
+
+def _shape(a: np.ndarray) -> str:
+    return "x".join(str(s) for s in a.shape) if a.ndim else "a scalar"
+
+
+def covariance(value: ArrayLike, size: int, field: str, *, definite: bool) -> np.ndarray:
+    """A covariance matrix from a scalar (times identity), a vector (the diagonal) or a
+    matrix, checked to be symmetric and positive semidefinite (``definite=False``) or
+    positive definite (``definite=True``)."""
+    a = _as_float_array(value, field)
+    if a.ndim == 0:
+        a = float(a) * np.eye(size)
+    elif a.ndim == 1:
+        if a.shape[0] != size:
+            raise ValueError(f"{field} has {a.shape[0]} diagonal entries but the system needs {size}")
+        a = np.diag(a)
+    elif a.ndim == 2:
+        if a.shape != (size, size):
+            raise ValueError(f"{field} is {_shape(a)} but the system needs {size}x{size}")
+    else:
+        raise ValueError(f"{field} must be a scalar, a vector or a matrix, got shape {a.shape}")
+    scale = max(float(np.max(np.abs(a))), np.finfo(float).tiny)
+    if np.max(np.abs(a - a.T)) > SYMMETRY_RTOL * scale:
+        raise ValueError(f"{field} must be symmetric")
+    a = 0.5 * (a + a.T)
+    if definite:
+        try:
+            np.linalg.cholesky(a)
+        except np.linalg.LinAlgError:
+            lam = float(np.min(np.linalg.eigvalsh(a)))
+            raise ValueError(f"{field} must be positive definite; its smallest eigenvalue is {lam:.6g}") from None
+    else:
+        lam = float(np.min(np.linalg.eigvalsh(a)))
+        if lam < -SYMMETRY_RTOL * scale * size:
+            raise ValueError(f"{field} must be positive semidefinite; its smallest eigenvalue is {lam:.6g}")
+    return _frozen(a)
+
+
+@dataclasses.dataclass(frozen=True)
+class Backlash:
+    """Backlash (gear play) between L1 and L2, eqs. (3)-(7) and (16) of the paper.
+
+    Parameters
+    ----------
+    m1, m2 : float
+        Slopes (> 0) of the rising and the falling line.
+    d1, d2 : float
+        Half-widths (>= 0) of the dead band on the rising and the falling side
+        (the paper's D1, D2).
+    v0 : float, default 0.0
+        The output before the first sample, v(-1).
+
+    Notes
+    -----
+    With ``delta(k) = o(k) - o(k-1)`` and ``o(-1) = o(0)``: zone 1 (rising) when
+    ``o(k) > v(k-1)/m1 + d1`` and ``delta >= 0``, output ``m1 (o - d1)``; zone 3
+    (falling) when ``o(k) < v(k-1)/m2 - d2`` and ``delta < 0``, output ``m2 (o + d2)``;
+    otherwise zone 2 (memory), output ``v(k-1)``.
+    """
+
+    m1: float
+    m2: float
+    d1: float
+    d2: float
+    v0: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("m1", "m2", "d1", "d2", "v0"):
+            object.__setattr__(self, name, _as_scalar(getattr(self, name), name))
+        for name in ("m1", "m2"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("d1", "d2"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    @property
+    def params(self) -> tuple[float, float, float, float, float]:
+        """``(m1, m2, d1, d2, v0)``."""
+        return (self.m1, self.m2, self.d1, self.d2, self.v0)
+
+    def apply(self, o: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Runs the backlash over a whole input sequence.
+
+        Parameters
+        ----------
+        o : array_like, shape (N,)
+            The backlash input o(0) .. o(N-1); must be finite.
+
+        Returns
+        -------
+        v : ndarray, shape (N,)
+            The output v(k).
+        zone : ndarray of int8, shape (N,)
+            1 (rising), 2 (memory) or 3 (falling).
+        """
+        a = _as_float_array(o, "o")
+        if a.ndim != 1:
+            raise ValueError(f"o must be one-dimensional, got shape {a.shape}")
+        v, zone = _core.backlash_apply(self.params, np.ascontiguousarray(a))
+        return v, zone.astype(np.int8)
+
+
+@dataclasses.dataclass(frozen=True)
+class LinearSubsystem:
+    """A discrete linear block ``x(k+1) = A x(k) + B s(k)``, ``z(k) = C x(k)`` with a
+    scalar input s.
+
+    Parameters
+    ----------
+    A : array_like, (n, n)
+    B : array_like, (n,) or (n, 1)
+        Stored as a vector of length n.
+    C : array_like, (p, n) or (n,)
+        Stored as a p x n matrix (a vector means p = 1).
+    name : str, optional
+        Prefix for error messages (``SandwichSystem`` uses ``"l1"`` and ``"l2"`` when
+        given plain ``(A, B, C)`` tuples).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    name: str = dataclasses.field(default="", compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        pre = f"{self.name}." if self.name else ""
+        A = _as_float_array(self.A, pre + "A")
+        B = _as_float_array(self.B, pre + "B")
+        C = _as_float_array(self.C, pre + "C")
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
+            raise ValueError(f"{pre}A must be a non-empty square matrix, got shape {_shape(A)}")
+        n = A.shape[0]
+        if B.ndim == 2 and B.shape[1] == 1:
+            B = B[:, 0]
+        if B.ndim != 1:
+            raise ValueError(f"{pre}B must be a column (the input is scalar), got shape {_shape(B)}")
+        if B.shape[0] != n:
+            raise ValueError(f"{pre}B has {B.shape[0]} rows but {pre}A is {n}x{n}")
+        if C.ndim == 1:
+            C = C[None, :]
+        if C.ndim != 2 or C.shape[0] == 0:
+            raise ValueError(f"{pre}C must be a row or a matrix, got shape {_shape(C)}")
+        if C.shape[1] != n:
+            raise ValueError(f"{pre}C has {C.shape[1]} columns but {pre}A is {n}x{n}")
+        object.__setattr__(self, "A", _frozen(A))
+        object.__setattr__(self, "B", _frozen(B))
+        object.__setattr__(self, "C", _frozen(C))
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    @property
+    def p(self) -> int:
+        """Number of outputs (rows of C)."""
+        return self.C.shape[0]
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, LinearSubsystem):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, f), getattr(other, f)) for f in "ABC")
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+@dataclasses.dataclass(frozen=True)
+class SwitchedModel:
+    """The switched pseudo-linear model of paper-notes section 3, eqs. (8)-(11):
+    ``x(k+1) = A_i x(k) + B u(k) + eta_i``, ``y(k) = C x(k)``, i = zone.
+
+    ``eta2`` is the vector that multiplies v(k-1) (so eta_2 = eta2 * v(k-1)); ``A_kf``
+    is the conventional KF's cascade with the backlash replaced by the identity
+    (paper-notes section 6).
+    """
+
+    A1: np.ndarray
+    A2: np.ndarray
+    A3: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    eta1: np.ndarray
+    eta2: np.ndarray
+    eta3: np.ndarray
+    A_kf: np.ndarray
+
+    @property
+    def A(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A1, A2, A3)``."""
+        return (self.A1, self.A2, self.A3)
+
+
+Subsystem = Union[LinearSubsystem, tuple]
+
+
+@dataclasses.dataclass(frozen=True)
+class SandwichSystem:
+    """A sandwich system with backlash: L1, the backlash, L2, and the noise (eq. 12).
+
+    Parameters
+    ----------
+    l1 : LinearSubsystem or (A11, B11, C1)
+        The input block; its output o = C1 x1 must be scalar.
+    backlash : Backlash
+    l2 : LinearSubsystem or (A22, B22, C2)
+        The output block; C2 may have p >= 1 rows (the paper has p = 1).
+    Q : float, (n,) or (n, n)
+        Process noise covariance on the whole state x = [x1; x2], n = n1 + n2: a
+        scalar means Q I, a vector the diagonal. Symmetric positive semidefinite.
+    R : float, (p,) or (p, p)
+        Measurement noise covariance, symmetric positive definite.
+    dt : float, default 1.0
+        Sample time (> 0), used for the time axis only.
+    """
+
+    l1: LinearSubsystem
+    backlash: Backlash
+    l2: LinearSubsystem
+    Q: np.ndarray
+    R: np.ndarray
+    dt: float = 1.0
+
+    def __post_init__(self) -> None:
+        l1 = self._subsystem(self.l1, "l1")
+        l2 = self._subsystem(self.l2, "l2")
+        if not isinstance(self.backlash, Backlash):
+            raise ValueError(f"backlash must be a sandlash.Backlash, got {type(self.backlash).__name__}")
+        if l1.p != 1:
+            raise ValueError(f"l1.C must have one row (the backlash input o is scalar), got {l1.p}")
+        n, p = l1.n + l2.n, l2.p
+        if n > _core.MAX_STATES:
+            raise ValueError(f"n1 + n2 = {n} states, at most {_core.MAX_STATES} are supported")
+        if p > _core.MAX_OUTPUTS:
+            raise ValueError(f"l2.C has {p} rows (outputs), at most {_core.MAX_OUTPUTS} are supported")
+        object.__setattr__(self, "l1", l1)
+        object.__setattr__(self, "l2", l2)
+        object.__setattr__(self, "Q", covariance(self.Q, n, "Q", definite=False))
+        object.__setattr__(self, "R", covariance(self.R, p, "R", definite=True))
+        dt = _as_scalar(self.dt, "dt")
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        object.__setattr__(self, "dt", dt)
+
+    @staticmethod
+    def _subsystem(value: Subsystem, name: str) -> LinearSubsystem:
+        if isinstance(value, LinearSubsystem):
+            return value
+        if isinstance(value, (tuple, list)) and len(value) == 3:
+            return LinearSubsystem(*value, name=name)
+        raise ValueError(f"{name} must be a sandlash.LinearSubsystem or an (A, B, C) tuple")
+
+    @property
+    def n1(self) -> int:
+        """Order of L1."""
+        return self.l1.n
+
+    @property
+    def n2(self) -> int:
+        """Order of L2."""
+        return self.l2.n
+
+    @property
+    def n(self) -> int:
+        """Number of states n1 + n2."""
+        return self.l1.n + self.l2.n
+
+    @property
+    def p(self) -> int:
+        """Number of measured outputs."""
+        return self.l2.p
+
+    @functools.cached_property
+    def _core_model(self) -> "_core.CoreModel":
+        return _core.CoreModel(
+            self.l1.A, self.l1.B, np.ascontiguousarray(self.l1.C[0]), self.backlash.params,
+            self.l2.A, self.l2.B, self.l2.C, self.Q, self.R,
+        )
+
+    def switched_model(self) -> SwitchedModel:
+        """The A_i, B, C, eta_i of the switched model (paper-notes section 3).
+
+        Returns
+        -------
+        SwitchedModel
+        """
+        A1, A2, A3, A_kf, B, C, eta1, eta2, eta3 = self._core_model.switched()
+        return SwitchedModel(*(_frozen(a) for a in (A1, A2, A3, B, C, eta1, eta2, eta3, A_kf)))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SandwichSystem):
+            return NotImplemented
+        return (
+            self.l1 == other.l1 and self.l2 == other.l2 and self.backlash == other.backlash
+            and np.array_equal(self.Q, other.Q) and np.array_equal(self.R, other.R) and self.dt == other.dt
+        )
+
+    __hash__ = None  # type: ignore[assignment]

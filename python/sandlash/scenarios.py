@@ -1,0 +1,166 @@
+"""The paper's two systems with their inputs, priors and lengths (paper-notes §8).
+
+``paper_sim()``
+    The simulation example of section 4 (eqs. 15-21), as printed.
+``paper_xaxis()``
+    The identified model of the X axis of the X-Y positioning stage (section 5,
+    eqs. 22-24), with the choices the paper leaves open fixed here (see its docstring).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import numpy as np
+
+from .model import Backlash, LinearSubsystem, SandwichSystem
+
+__all__ = ["Scenario", "paper_sim", "paper_xaxis", "get", "NAMES", "square_plus_sine"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A system with the input, initial state, filter prior and length it is run with.
+
+    Attributes
+    ----------
+    name : str
+    system : SandwichSystem
+    u : (steps,) the input
+    x0 : (n,) the true initial state of the simulated system
+    prior_x0 : (n,) the filters' prior mean x̂(0)
+    prior_P0 : (n, n) the filters' prior covariance P(0)
+    steps : int
+    description : str
+    """
+
+    name: str
+    system: SandwichSystem
+    u: np.ndarray
+    x0: np.ndarray
+    prior_x0: np.ndarray
+    prior_P0: np.ndarray
+    steps: int
+    description: str
+
+    def __post_init__(self) -> None:
+        for a in (self.u, self.x0, self.prior_x0, self.prior_P0):
+            a.setflags(write=False)
+
+
+def paper_sim() -> Scenario:
+    """Section 4 of the paper (eqs. 15-21), exactly as printed.
+
+    A11 = [[0.25, 0], [0.1, 0.75]], B11 = [0.05, 0]', C1 = [0.4, 0.5]; backlash m1 = 0.8,
+    m2 = 1, D1 = 0.01, D2 = 0.03; A22 = [[0.5, 0], [0.3, 0.4]], B22 = [0.9, 0]',
+    C2 = [0.3, 0.2]; Q = 0.005 I4, R = 0.0002; T = 0.1 s; u(k) = 5 sin(0.05 k);
+    x(0) = 0, x̂(0) = [0.5, 0.5, 0.5, 0.5]', P0 = 1e6 I4. The paper does not print N;
+    its plots span 100 s, so N = 1000.
+    """
+    system = SandwichSystem(
+        l1=LinearSubsystem([[0.25, 0.0], [0.1, 0.75]], [0.05, 0.0], [[0.4, 0.5]]),
+        backlash=Backlash(m1=0.8, m2=1.0, d1=0.01, d2=0.03),
+        l2=LinearSubsystem([[0.5, 0.0], [0.3, 0.4]], [0.9, 0.0], [[0.3, 0.2]]),
+        Q=0.005,
+        R=0.0002,
+        dt=0.1,
+    )
+    steps = 1000
+    return Scenario(
+        name="paper-sim",
+        system=system,
+        u=5.0 * np.sin(0.05 * np.arange(steps)),
+        x0=np.zeros(4),
+        prior_x0=np.full(4, 0.5),
+        prior_P0=1e6 * np.eye(4),
+        steps=steps,
+        description="Li, Tan, Dong, Li, section 4: simulation example, u = 5 sin(0.05 k), T = 0.1 s",
+    )
+
+
+# The X-axis input: a square wave plus a sine, offset so that it spans exactly the
+# range the paper reports, -1.0931 V .. 1.053 V.
+XAXIS_U_MIN, XAXIS_U_MAX = -1.0931, 1.053
+XAXIS_SQUARE_AMPLITUDE = 0.5  # V
+XAXIS_SQUARE_PERIOD = 400  # samples (8 s at 20 ms)
+XAXIS_SINE_PERIOD = 40  # samples (0.8 s, 1.25 Hz)
+
+
+def square_plus_sine(steps: int, *, u_min: float = XAXIS_U_MIN, u_max: float = XAXIS_U_MAX,
+                     square_amplitude: float = XAXIS_SQUARE_AMPLITUDE,
+                     square_period: int = XAXIS_SQUARE_PERIOD, sine_period: int = XAXIS_SINE_PERIOD) -> np.ndarray:
+    """A square wave (high for the first half of each period) plus a sine, offset and
+    scaled so that it spans exactly ``[u_min, u_max]``.
+
+    The extremes are reached on samples when ``sine_period`` is a multiple of 4 and fits
+    an odd number of quarter periods into each half of the square period (true for the
+    defaults: the sine peaks at k = 10 while the square is high and dips at k = 230
+    while it is low).
+    """
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    k = np.arange(steps)
+    offset = 0.5 * (u_max + u_min)
+    half_span = 0.5 * (u_max - u_min)
+    sine_amplitude = half_span - square_amplitude
+    if sine_amplitude <= 0:
+        raise ValueError("square_amplitude must be smaller than half the range of u")
+    square = np.where((k % square_period) < square_period // 2, 1.0, -1.0)
+    return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
+
+
+def paper_xaxis() -> Scenario:
+    """The X axis of the paper's X-Y positioning stage (section 5, eqs. 22-24).
+
+    From the paper: T = 20 ms; A11 = [[0, 1], [0.4084, 0.0943]], B11 = [0.1589,
+    0.2581]', C1 = [1, 0]; m1 = 1, D1 = 0.1119, m2 = 0.9895, D2 = 0.1486;
+    A22 = [[0, 1], [0.4981, 0.4771]], B22 = [1, 0.63]', C2 = [1, 0]. u is the motor
+    voltage (V) and y the table speed (mm/s); the input is "a square wave superimposed
+    on a sine" spanning -1.0931 V .. 1.053 V.
+
+    Chosen here, because the paper does not print them, and kept fixed:
+
+    * Input: a 0.5 V square wave of period 8 s (400 samples) plus a sine of period
+      0.8 s (40 samples), offset by -0.02005 V, so that u spans exactly -1.0931 V ..
+      1.053 V. The slow square moves the gear through its dead band every 4 s, the
+      sine makes the motor reverse inside each half period, so all three backlash zones
+      occur often.
+    * N = 2000 (40 s, five square periods).
+    * Noise: Q = 1e-4 I4 and R = 1e-3 (mm/s)^2, i.e. a speed measurement noise of about
+      0.03 mm/s against speeds of tens of mm/s; the same order as the larger of the two
+      noise levels that the identification work of this project examines.
+    * Prior: the stage starts at rest, x(0) = 0; the filters start at x̂(0) = 0 with
+      the paper's uninformative P0 = 1e6 I4 (as in its simulation example).
+    """
+    system = SandwichSystem(
+        l1=LinearSubsystem([[0.0, 1.0], [0.4084, 0.0943]], [0.1589, 0.2581], [[1.0, 0.0]]),
+        backlash=Backlash(m1=1.0, m2=0.9895, d1=0.1119, d2=0.1486),
+        l2=LinearSubsystem([[0.0, 1.0], [0.4981, 0.4771]], [1.0, 0.63], [[1.0, 0.0]]),
+        Q=1e-4,
+        R=1e-3,
+        dt=0.02,
+    )
+    steps = 2000
+    return Scenario(
+        name="paper-xaxis",
+        system=system,
+        u=square_plus_sine(steps),
+        x0=np.zeros(4),
+        prior_x0=np.zeros(4),
+        prior_P0=1e6 * np.eye(4),
+        steps=steps,
+        description="Li, Tan, Dong, Li, section 5: X axis of the X-Y stage, square plus sine input, T = 20 ms",
+    )
+
+
+_REGISTRY: dict[str, Callable[[], Scenario]] = {"paper-sim": paper_sim, "paper-xaxis": paper_xaxis}
+NAMES = tuple(_REGISTRY)
+
+
+def get(name: str) -> Scenario:
+    """The scenario called ``name`` (one of :data:`NAMES`)."""
+    try:
+        return _REGISTRY[name]()
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(NAMES)}") from None

@@ -1,0 +1,129 @@
+"""Simulation of a sandwich system with noise, and of its clean twin (paper-notes §4)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from . import _checks, _core
+from .model import SandwichSystem
+
+__all__ = ["Trajectory", "simulate", "noise_factor"]
+
+Seed = Union[int, np.random.Generator]
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """A simulated record. Arrays are read-only; row k is time step k.
+
+    Attributes
+    ----------
+    t : (N,) time, k * dt
+    u : (N,) input
+    y : (N, p) measured output y(k) = C2 x2(k) + r(k)
+    x : (N, n) state [x1; x2] of the noisy system (the "actual" state)
+    x_clean : (N, n) state of the same system without noise (w = r = 0)
+    y_clean : (N, p) its output
+    o, v : (N,) backlash input and output of the noisy system
+    zone : (N,) int8, backlash zone of the noisy system (1 rising, 2 memory, 3 falling)
+    w : (N, n) the process noise used (row N-1 is never applied)
+    r : (N, p) the measurement noise used
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    x: np.ndarray
+    x_clean: np.ndarray
+    y_clean: np.ndarray
+    o: np.ndarray
+    v: np.ndarray
+    zone: np.ndarray
+    w: np.ndarray
+    r: np.ndarray
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            getattr(self, f.name).setflags(write=False)
+
+    @property
+    def n_steps(self) -> int:
+        """N."""
+        return self.u.shape[0]
+
+
+def noise_factor(cov: np.ndarray) -> np.ndarray:
+    """A factor L with L L' = cov for a symmetric positive semidefinite ``cov``
+    (Cholesky when it is definite, otherwise from the eigen-decomposition)."""
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        lam, vec = np.linalg.eigh(cov)
+        return vec * np.sqrt(np.clip(lam, 0.0, None))
+
+
+def simulate(
+    system: SandwichSystem,
+    u: Any,
+    seed: Seed = 0,
+    x0: Optional[Any] = None,
+    *,
+    w: Optional[Any] = None,
+    r: Optional[Any] = None,
+) -> Trajectory:
+    """Simulates the noisy system and its clean twin for N = len(u) steps.
+
+    Order at each k (paper-notes §4): o(k) = C1 x1(k); zone(k), v(k) from the backlash;
+    y(k) = C2 x2(k) + r(k); x1(k+1) = A11 x1(k) + B11 u(k) + w1(k);
+    x2(k+1) = A22 x2(k) + B22 v(k) + w2(k). The noise is drawn from ``seed``:
+    ``w = Z_w L_Q'`` and then ``r = Z_r L_R'`` with Z standard normal of shapes (N, n)
+    and (N, p) from ``numpy.random.default_rng(seed)``, L from :func:`noise_factor`.
+
+    Parameters
+    ----------
+    system : SandwichSystem
+    u : array_like, (N,)
+        The input, finite.
+    seed : int or numpy.random.Generator, default 0
+        Source of the noise. A Generator is used as it is (and advanced).
+    x0 : array_like, (n,), optional
+        Initial state x(0) of both the noisy and the clean system; default zeros.
+    w, r : array_like, optional
+        Explicit noise sequences, (N, n) and (N, p), instead of drawn ones (both or
+        neither).
+
+    Returns
+    -------
+    Trajectory
+    """
+    if not isinstance(system, SandwichSystem):
+        raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+    u = _checks.signal(u, "u")
+    N, n, p = u.shape[0], system.n, system.p
+    x0 = _checks.state(x0, n, "x0")
+    if (w is None) != (r is None):
+        raise ValueError("give both w and r, or neither")
+    if w is None:
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        w = rng.standard_normal((N, n)) @ noise_factor(system.Q).T
+        r = rng.standard_normal((N, p)) @ noise_factor(system.R).T
+    w = _noise(w, N, n, "w")
+    r = _noise(r, N, p, "r")
+    x, y, xc, yc, o, v, zone = _core.simulate(system._core_model, u, x0, w, r)
+    t = np.arange(N) * system.dt
+    return Trajectory(t=t, u=u.copy(), y=y, x=x, x_clean=xc, y_clean=yc, o=o, v=v,
+                      zone=zone.astype(np.int8), w=w, r=r)
+
+
+def _noise(value: Any, N: int, size: int, field: str) -> np.ndarray:
+    a = np.array(value, dtype=np.float64)
+    if a.ndim == 1 and size == 1:
+        a = a[:, None]
+    if a.shape != (N, size):
+        raise ValueError(f"{field} must have shape ({N}, {size}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{field} must be finite")
+    return np.ascontiguousarray(a)
