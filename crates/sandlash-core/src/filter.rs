@@ -120,7 +120,7 @@ impl Filter {
     }
 
     /// ô = C1 x̂1 of the current estimate.
-    #[inline]
+    #[inline(always)]
     fn output_o(&self, m: &Model) -> f64 {
         let mut o = 0.0;
         for j in 0..m.n1() {
@@ -130,7 +130,7 @@ impl Filter {
     }
 
     /// The backlash of notes §2 on the filter's own ô (for the KF: v = o, no zone).
-    #[inline]
+    #[inline(always)]
     fn set_backlash(&mut self, m: &Model, o: f64, o_prev: f64, v_prev: f64) {
         self.o = o;
         if self.method == Method::Kf {
@@ -147,7 +147,23 @@ impl Filter {
     /// measurement, and a step with none observed only predicts). Returns whether the
     /// measurement update was applied. On error the filter is left unchanged.
     pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
-        let (n, p) = (self.n, self.p);
+        // One copy of the step per state dimension: with n a constant the small loops
+        // unroll and their bounds checks vanish (several times faster for n = 4).
+        macro_rules! dispatch {
+            ($($k:literal)*) => {
+                match self.n {
+                    $($k => self.step_n(m, u, y, $k),)*
+                    _ => unreachable!("n is checked at construction"),
+                }
+            };
+        }
+        const _: () = assert!(MAX_STATES == 16, "extend the dispatch list");
+        dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+    }
+
+    #[inline(always)]
+    fn step_n(&mut self, m: &Model, u: f64, y: &[f64], n: usize) -> Result<bool, Error> {
+        let p = self.p;
         if m.n() != n || m.p() != p {
             return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
         }
@@ -194,7 +210,7 @@ impl Filter {
         let phi = mo > 0 && (self.method != Method::Mkf || self.zone == Zone::Memory as u8);
 
         if phi {
-            self.update(m, y, &obs[..mo])?;
+            self.update(m, y, &obs[..mo], n)?;
             self.cov[..n * n].copy_from_slice(&self.tmp[..n * n]);
         } else {
             self.x[..n].copy_from_slice(&self.xp[..n]);
@@ -214,9 +230,9 @@ impl Filter {
 
     /// Measurement update with the observed components `obs` of y. Writes x̂(k+1)
     /// into `x`, the innovation and S, and P(k+1) into `tmp` (the caller copies it).
-    #[inline]
-    fn update(&mut self, m: &Model, y: &[f64], obs: &[usize]) -> Result<(), Error> {
-        let (n, p, mo) = (self.n, self.p, obs.len());
+    #[inline(always)]
+    fn update(&mut self, m: &Model, y: &[f64], obs: &[usize], n: usize) -> Result<(), Error> {
+        let (p, mo) = (self.p, obs.len());
         let c = m.c();
         let r = m.r();
         // CP = C_o P(k+1|k), mo x n
@@ -275,11 +291,17 @@ impl Filter {
         // Joseph form: P = (I - K C_o) P(k+1|k) (I - K C_o)' + K R_oo K'
         for i in 0..n {
             for j in 0..n {
-                let mut s = if i == j { 1.0 } else { 0.0 };
-                for (a, &ia) in obs.iter().enumerate() {
-                    s -= self.gain[i * mo + a] * c[ia * n + j];
+                self.imkc[i * n + j] = if i == j { 1.0 } else { 0.0 };
+            }
+        }
+        for (a, &ia) in obs.iter().enumerate() {
+            let crow = &c[ia * n..ia * n + n];
+            for i in 0..n {
+                let g = self.gain[i * mo + a];
+                let row = &mut self.imkc[i * n..i * n + n];
+                for j in 0..n {
+                    row[j] -= g * crow[j];
                 }
-                self.imkc[i * n + j] = s;
             }
         }
         // cp is free now: reuse `chol`-sized rows of K R_oo in `cp` (n x mo)
@@ -415,21 +437,36 @@ pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64]
         return Ok(());
     }
     let mut f = Filter::new(m, method, x0, p0)?;
-    for k in 0..big_n {
+    macro_rules! dispatch {
+        ($($k:literal)*) => {
+            match n {
+                $($k => run_n(m, &mut f, u, y, out, $k),)*
+                _ => unreachable!("n is checked at construction"),
+            }
+        };
+    }
+    dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+}
+
+/// The loop of [`estimate_into`] for a given n (inlined once per n, see `Filter::step`).
+#[inline(always)]
+fn run_n(m: &Model, f: &mut Filter, u: &[f64], y: &[f64], out: EstimateOut<'_>, n: usize) -> Result<(), Error> {
+    let p = m.p();
+    for k in 0..u.len() {
         if k > 0 {
-            f.step(m, u[k - 1], &y[k * p..(k + 1) * p]).map_err(|e| match e {
+            f.step_n(m, u[k - 1], &y[k * p..(k + 1) * p], n).map_err(|e| match e {
                 Error::NonFinite { field: "u", .. } => Error::NonFinite { field: "u", index: k - 1 },
                 Error::NonFinite { field: "y", index } => Error::NonFinite { field: "y", index: k * p + index },
                 other => other,
             })?;
         }
-        out.x[k * n..(k + 1) * n].copy_from_slice(f.x());
-        out.p[k * n * n..(k + 1) * n * n].copy_from_slice(f.cov());
-        out.zone[k] = f.zone();
-        out.v[k] = f.v();
-        out.updated[k] = f.updated() as u8;
-        out.innovation[k * p..(k + 1) * p].copy_from_slice(f.innovation());
-        out.innovation_cov[k * p * p..(k + 1) * p * p].copy_from_slice(f.innovation_cov());
+        out.x[k * n..(k + 1) * n].copy_from_slice(&f.x[..n]);
+        out.p[k * n * n..(k + 1) * n * n].copy_from_slice(&f.cov[..n * n]);
+        out.zone[k] = f.zone;
+        out.v[k] = f.v;
+        out.updated[k] = f.updated as u8;
+        out.innovation[k * p..(k + 1) * p].copy_from_slice(&f.innovation[..p]);
+        out.innovation_cov[k * p * p..(k + 1) * p * p].copy_from_slice(&f.s[..p * p]);
     }
     Ok(())
 }

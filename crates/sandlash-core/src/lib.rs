@@ -14,6 +14,8 @@
 //!   on user data.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
+// Index loops mirror the equations (x[i] = sum_j A[i][j] x[j]) and stay readable.
+#![allow(clippy::needless_range_loop)]
 
 pub mod backlash;
 pub mod error;

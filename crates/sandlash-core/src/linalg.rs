@@ -4,7 +4,7 @@
 //! so plain loops are the fastest thing to do.
 
 /// Square root that works with and without `std`.
-#[inline]
+#[inline(always)]
 pub fn sqrt(x: f64) -> f64 {
     #[cfg(feature = "std")]
     {
@@ -17,7 +17,7 @@ pub fn sqrt(x: f64) -> f64 {
 }
 
 /// `out = A x` with A `rows x cols`.
-#[inline]
+#[inline(always)]
 pub fn mat_vec(a: &[f64], rows: usize, cols: usize, x: &[f64], out: &mut [f64]) {
     for i in 0..rows {
         let row = &a[i * cols..(i + 1) * cols];
@@ -29,38 +29,54 @@ pub fn mat_vec(a: &[f64], rows: usize, cols: usize, x: &[f64], out: &mut [f64]) 
     }
 }
 
-/// `out = A P A' + Q` for `n x n` matrices, P and Q symmetric. Only the upper
-/// triangle is computed and then mirrored, so `out` is exactly symmetric.
-/// `tmp` (n x n) receives A P.
-#[inline]
+/// `out = A P A' + Q` for `n x n` matrices, P and Q symmetric. Written as row updates
+/// (`row += a * other_row`) so that the inner loops run over contiguous memory and
+/// vectorise; the upper triangle is then mirrored, so `out` is exactly symmetric.
+/// `tmp` (n x n) receives P A' (= (A P)' as P is symmetric).
+#[inline(always)]
 pub fn congruence_plus(a: &[f64], p: &[f64], q: &[f64], n: usize, tmp: &mut [f64], out: &mut [f64]) {
-    // tmp = A P
-    for i in 0..n {
+    // tmp = P A', row l: tmp[l][j] = sum_m P[l][m] A[j][m] -- an inner product per
+    // entry; with P symmetric this is column l of A P, so tmp' = A P.
+    for l in 0..n {
+        let prow = &p[l * n..l * n + n];
         for j in 0..n {
+            let arow = &a[j * n..j * n + n];
             let mut s = 0.0;
-            for l in 0..n {
-                s += a[i * n + l] * p[l * n + j];
+            for m in 0..n {
+                s += prow[m] * arow[m];
             }
-            tmp[i * n + j] = s;
+            tmp[l * n + j] = s;
         }
     }
-    // out = tmp A' + Q, upper triangle, mirrored
+    // out = A tmp + Q as row updates: out[i][:] = Q[i][:] + sum_l A[i][l] tmp[l][:]
     for i in 0..n {
-        for j in i..n {
-            let mut s = 0.0;
-            for l in 0..n {
-                s += tmp[i * n + l] * a[j * n + l];
+        let orow = &mut out[i * n..i * n + n];
+        orow.copy_from_slice(&q[i * n..i * n + n]);
+        for l in 0..n {
+            let ail = a[i * n + l];
+            let trow = &tmp[l * n..l * n + n];
+            for j in 0..n {
+                orow[j] += ail * trow[j];
             }
-            let v = s + q[i * n + j];
-            out[i * n + j] = v;
-            out[j * n + i] = v;
+        }
+    }
+    mirror_upper(out, n);
+}
+
+/// Copies the upper triangle of the `n x n` matrix onto the lower one.
+#[inline(always)]
+pub fn mirror_upper(s: &mut [f64], n: usize) {
+    for i in 1..n {
+        for j in 0..i {
+            s[i * n + j] = s[j * n + i];
         }
     }
 }
 
 /// Cholesky factor of the symmetric `m x m` matrix `s`: lower-triangular `l` with
 /// L L' = S. Returns false when S is not (numerically) positive definite.
-#[inline]
+#[inline(always)]
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(sum > 0.0)` also rejects NaN
 pub fn cholesky(s: &[f64], m: usize, l: &mut [f64]) -> bool {
     for i in 0..m {
         for j in 0..=i {
@@ -85,7 +101,7 @@ pub fn cholesky(s: &[f64], m: usize, l: &mut [f64]) -> bool {
 }
 
 /// Solves L L' z = b in place (`b` becomes z) for one right-hand side of length m.
-#[inline]
+#[inline(always)]
 pub fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
     // forward: L y = b
     for i in 0..m {
