@@ -49,8 +49,8 @@ def test_get_by_name():
 
 
 def test_square_plus_sine_rejects_bad_arguments():
-    with pytest.raises(ValueError, match="square_amplitude must be smaller"):
-        scenarios.square_plus_sine(10, square_amplitude=2.0)
+    with pytest.raises(ValueError, match="smaller than half the range of u"):
+        sandlash.inputs.square_plus_sine(10, square_amplitude=2.0)
 
 
 def test_demo_prints_both_rmse_tables():

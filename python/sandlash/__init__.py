@@ -10,7 +10,7 @@
 (1000, 4)
 """
 
-from . import evaluate, scenarios
+from . import evaluate, inputs, scenarios
 from ._core import DimensionError, InvalidParameterError, NonFiniteError, NumericalError
 from .estimators import METHODS, Estimate, FilterStep, StreamingFilter, estimate
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
@@ -34,6 +34,7 @@ __all__ = [
     "Trajectory",
     "estimate",
     "evaluate",
+    "inputs",
     "scenarios",
     "simulate",
 ]

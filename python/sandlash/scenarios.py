@@ -10,13 +10,14 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 
+from .inputs import InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem
 
-__all__ = ["Scenario", "paper_sim", "paper_xaxis", "get", "NAMES", "square_plus_sine"]
+__all__ = ["Scenario", "paper_sim", "paper_xaxis", "get", "NAMES"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +34,9 @@ class Scenario:
     prior_P0 : (n, n) the filters' prior covariance P(0)
     steps : int
     description : str
+    input : InputSpec or None
+        The generator of ``u``, when it has one (so the scenario can be written to a
+        system file).
     """
 
     name: str
@@ -43,6 +47,7 @@ class Scenario:
     prior_P0: np.ndarray
     steps: int
     description: str
+    input: Optional[InputSpec] = None
 
     def __post_init__(self) -> None:
         for a in (self.u, self.x0, self.prior_x0, self.prior_P0):
@@ -70,44 +75,20 @@ def paper_sim() -> Scenario:
     return Scenario(
         name="paper-sim",
         system=system,
-        u=5.0 * np.sin(0.05 * np.arange(steps)),
+        u=PAPER_SIM_INPUT.generate(steps),
         x0=np.zeros(4),
         prior_x0=np.full(4, 0.5),
         prior_P0=1e6 * np.eye(4),
         steps=steps,
         description="Li, Tan, Dong, Li, section 4: simulation example, u = 5 sin(0.05 k), T = 0.1 s",
+        input=PAPER_SIM_INPUT,
     )
 
 
-# The X-axis input: a square wave plus a sine, offset so that it spans exactly the
-# range the paper reports, -1.0931 V .. 1.053 V.
-XAXIS_U_MIN, XAXIS_U_MAX = -1.0931, 1.053
-XAXIS_SQUARE_AMPLITUDE = 0.5  # V
-XAXIS_SQUARE_PERIOD = 400  # samples (8 s at 20 ms)
-XAXIS_SINE_PERIOD = 40  # samples (0.8 s, 1.25 Hz)
-
-
-def square_plus_sine(steps: int, *, u_min: float = XAXIS_U_MIN, u_max: float = XAXIS_U_MAX,
-                     square_amplitude: float = XAXIS_SQUARE_AMPLITUDE,
-                     square_period: int = XAXIS_SQUARE_PERIOD, sine_period: int = XAXIS_SINE_PERIOD) -> np.ndarray:
-    """A square wave (high for the first half of each period) plus a sine, offset and
-    scaled so that it spans exactly ``[u_min, u_max]``.
-
-    The extremes are reached on samples when ``sine_period`` is a multiple of 4 and fits
-    an odd number of quarter periods into each half of the square period (true for the
-    defaults: the sine peaks at k = 10 while the square is high and dips at k = 230
-    while it is low).
-    """
-    if steps < 0:
-        raise ValueError(f"steps must be >= 0, got {steps}")
-    k = np.arange(steps)
-    offset = 0.5 * (u_max + u_min)
-    half_span = 0.5 * (u_max - u_min)
-    sine_amplitude = half_span - square_amplitude
-    if sine_amplitude <= 0:
-        raise ValueError("square_amplitude must be smaller than half the range of u")
-    square = np.where((k % square_period) < square_period // 2, 1.0, -1.0)
-    return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
+# The X-axis input (chosen here, see paper_xaxis): spans exactly -1.0931 V .. 1.053 V.
+XAXIS_INPUT = InputSpec("square-plus-sine", {"u_min": -1.0931, "u_max": 1.053, "square_amplitude": 0.5,
+                                              "square_period": 400, "sine_period": 40})
+PAPER_SIM_INPUT = InputSpec("sine", {"amplitude": 5.0, "omega": 0.05})
 
 
 def paper_xaxis() -> Scenario:
@@ -145,12 +126,13 @@ def paper_xaxis() -> Scenario:
     return Scenario(
         name="paper-xaxis",
         system=system,
-        u=square_plus_sine(steps),
+        u=XAXIS_INPUT.generate(steps),
         x0=np.zeros(4),
         prior_x0=np.zeros(4),
         prior_P0=1e6 * np.eye(4),
         steps=steps,
         description="Li, Tan, Dong, Li, section 5: X axis of the X-Y stage, square plus sine input, T = 20 ms",
+        input=XAXIS_INPUT,
     )
 
 

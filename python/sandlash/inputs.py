@@ -1,0 +1,83 @@
+"""Input signals by name and parameters, so that a scenario's input can be written to
+and read from a system file.
+
+Each generator is a pure function of the number of steps and its parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+__all__ = ["InputSpec", "GENERATORS", "sine", "square_plus_sine"]
+
+
+def sine(steps: int, *, amplitude: float = 1.0, omega: float = 0.05, phase: float = 0.0,
+         offset: float = 0.0) -> np.ndarray:
+    """``offset + amplitude * sin(omega * k + phase)``, k = 0 .. steps-1 (omega in
+    rad/sample)."""
+    k = np.arange(_steps(steps))
+    return offset + amplitude * np.sin(omega * k + phase)
+
+
+def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053,
+                     square_amplitude: float = 0.5, square_period: int = 400,
+                     sine_period: int = 40) -> np.ndarray:
+    """A square wave (high for the first half of each period) plus a sine, offset and
+    scaled so that it spans exactly ``[u_min, u_max]``.
+
+    Periods are in samples. The range is reached exactly only if a sine peak falls on
+    a sample while the square is high and a trough while it is low; that holds for the
+    defaults (peak at k = 10, trough at k = 230).
+    """
+    steps = _steps(steps)
+    if not u_max > u_min:
+        raise ValueError(f"u_max must be > u_min, got {u_min} .. {u_max}")
+    if int(square_period) != square_period or square_period < 2:
+        raise ValueError(f"square_period must be an integer >= 2, got {square_period}")
+    if not sine_period > 0:
+        raise ValueError(f"sine_period must be > 0, got {sine_period}")
+    k = np.arange(steps)
+    offset = 0.5 * (u_max + u_min)
+    half_span = 0.5 * (u_max - u_min)
+    sine_amplitude = half_span - square_amplitude
+    if sine_amplitude <= 0 or square_amplitude < 0:
+        raise ValueError("square_amplitude must be >= 0 and smaller than half the range of u")
+    square_period = int(square_period)
+    square = np.where((k % square_period) < square_period // 2, 1.0, -1.0)
+    return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
+
+
+def _steps(steps: Any) -> int:
+    if int(steps) != steps or steps < 0:
+        raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    return int(steps)
+
+
+GENERATORS: dict[str, Callable[..., np.ndarray]] = {"sine": sine, "square-plus-sine": square_plus_sine}
+
+
+@dataclasses.dataclass(frozen=True)
+class InputSpec:
+    """A named input generator with its parameters, e.g.
+    ``InputSpec("sine", {"amplitude": 5.0, "omega": 0.05})``."""
+
+    kind: str
+    params: Mapping[str, float] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in GENERATORS:
+            raise ValueError(f"unknown input kind {self.kind!r}; known: {', '.join(GENERATORS)}")
+        import inspect
+
+        allowed = [p for p in inspect.signature(GENERATORS[self.kind]).parameters if p != "steps"]
+        for key in self.params:
+            if key not in allowed:
+                raise ValueError(f"input kind {self.kind!r} has no parameter {key!r}; it takes {', '.join(allowed)}")
+        object.__setattr__(self, "params", dict(self.params))
+
+    def generate(self, steps: int) -> np.ndarray:
+        """The input for ``steps`` samples."""
+        return GENERATORS[self.kind](steps, **self.params)
