@@ -1,0 +1,988 @@
+"""Reading and writing files: CSV records and system TOML files.
+
+This module is the only place where sandlash touches the file system. Everything else
+takes and returns numpy arrays.
+
+Records (CSV)
+    Plain comma-separated text, UTF-8, one header line naming the columns (line 1),
+    then one row per time step k. Floats are written with the shortest text that reads
+    back to the same double (``repr``), integers as integers, booleans as 0/1 and NaN
+    as an empty cell.
+
+    * :func:`write_trajectory` writes a simulation: ``k, t, u, y`` (``y_1 .. y_p`` when
+      p > 1), ``x1_1 .. x1_n1, x2_1 .. x2_n2``, ``clean_x1_1 .. clean_x2_n2``,
+      ``o, v, zone``.
+    * :func:`write_estimate` writes a filter run: ``k, t, xhat1_1 .. xhat2_n2``,
+      ``std1_1 .. std2_n2`` (square roots of the diagonal of P), ``zone, v, updated``.
+    * :func:`read_data` reads a record for a given system: ``u`` and ``y`` (or
+      ``y_1 .. y_p``) are needed, ``t``, the true states ``x1_* x2_*`` and the clean
+      states ``clean_x1_* clean_x2_*`` are read when present; other columns are ignored.
+      An empty or NaN ``y`` cell is a missing measurement.
+
+System files (TOML)
+    A :class:`~sandlash.scenarios.Scenario` -- the system, its prior, initial state,
+    length and input generator -- as described in ``docs/system-toml.md``:
+    :func:`load_scenario`, :func:`scenario_to_toml`, :func:`write_scenario`.
+
+Every problem with the content of a file raises :class:`InputError`, whose message names
+the file, the line (1-based, the header is line 1) and column, or the TOML key, and
+what was expected. Every file is written through :func:`atomic_write`: either the whole
+new file is in place, or the old one (or none) is left untouched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import inspect
+import math
+import numbers
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import IO, Any, Iterator, Optional, Sequence
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+from .estimators import Estimate
+from .inputs import GENERATORS, InputSpec
+from .model import Backlash, LinearSubsystem, SandwichSystem, covariance
+from .scenarios import Scenario
+from .simulate import Trajectory
+
+__all__ = [
+    "InputError",
+    "atomic_write",
+    "write_csv",
+    "read_csv",
+    "Data",
+    "read_data",
+    "read_u",
+    "trajectory_columns",
+    "write_trajectory",
+    "estimate_columns",
+    "write_estimate",
+    "load_scenario",
+    "scenario_to_toml",
+    "write_scenario",
+]
+
+PathLike = Any  # str or os.PathLike
+
+
+class InputError(ValueError):
+    """Bad input file content.
+
+    ``str(e)`` always names the file and the row (1-based line number in the file, the
+    header is line 1) and column, or the TOML key, and what was expected, e.g.
+    ``data.csv, line 7, column 'u': 'abc' is not a number; expected a finite number``.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong and what was expected.
+    path : str or os.PathLike, optional
+        The file; the message is prefixed with it (and with ``line`` and ``column``).
+    line : int, optional
+        1-based line number in the file.
+    column : str, optional
+        Name of the CSV column.
+    key : str, optional
+        The dotted TOML key (``"backlash.d2"``); it is part of ``message`` already.
+
+    Attributes
+    ----------
+    path, line, column, key : as given (``path`` as a str)
+    """
+
+    def __init__(self, message: str, path: Optional[PathLike] = None, line: Optional[int] = None,
+                 column: Optional[str] = None, key: Optional[str] = None) -> None:
+        self.path = None if path is None else os.fspath(path)
+        self.line = line
+        self.column = column
+        self.key = key
+        where = [] if self.path is None else [str(self.path)]
+        if line is not None:
+            where.append(f"line {line}")
+        if column is not None:
+            where.append(f"column {column!r}")
+        super().__init__(f"{', '.join(where)}: {message}" if where else message)
+
+
+# ---------------------------------------------------------------------------------------
+# Atomic writes
+
+def _current_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+# Read once, at import: os.umask can only be read by setting it, which is not thread-safe.
+_UMASK = _current_umask()
+
+
+def _new_file_mode(path: str) -> int:
+    """The permissions the written file gets: those of the file it replaces, else what
+    ``open(path, "w")`` would give (0666 less the umask), not mkstemp's 0600."""
+    try:
+        return os.stat(path).st_mode & 0o7777
+    except OSError:
+        return 0o666 & ~_UMASK
+
+
+@contextlib.contextmanager
+def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
+    """Writes a file all at once or not at all.
+
+    Yields a file handle on a temporary file in the same folder as ``path`` (text files:
+    UTF-8, ``newline=""`` so that what is written is what lands on disk). When the
+    ``with`` block ends normally the file is flushed, fsynced and moved onto ``path``
+    with :func:`os.replace` (atomic on POSIX and Windows); the new file keeps the
+    permissions of the file it replaces. When the block raises, the temporary file is
+    deleted and the exception propagates: an existing file at ``path`` is left
+    untouched and no file is created.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write. Its folder must exist.
+    mode : {"w", "wt", "wb"}
+        Text or binary.
+
+    Yields
+    ------
+    file object
+
+    Examples
+    --------
+    >>> with atomic_write("out.txt") as f:     # doctest: +SKIP
+    ...     f.write("all or nothing\\n")
+    """
+    if mode not in ("w", "wt", "wb"):
+        raise ValueError(f"mode must be 'w', 'wt' or 'wb', got {mode!r}")
+    target = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(target))
+    text = {} if mode == "wb" else {"encoding": "utf-8", "newline": ""}
+    tmp = tempfile.NamedTemporaryFile(mode="wb" if mode == "wb" else "w", dir=folder,
+                                      prefix="." + os.path.basename(target) + ".", suffix=".tmp",
+                                      delete=False, **text)
+    try:
+        with tmp:
+            yield tmp
+            tmp.flush()
+            os.fsync(tmp.fileno())
+        os.chmod(tmp.name, _new_file_mode(target))
+        os.replace(tmp.name, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp.name)
+        raise
+    _fsync_folder(folder)
+
+
+def _fsync_folder(folder: str) -> None:
+    """Makes the rename itself durable (POSIX; a no-op where folders cannot be opened)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# ---------------------------------------------------------------------------------------
+# CSV
+
+def _format_column(column: Any, name: str) -> list[str]:
+    a = np.asarray(column)
+    if a.ndim != 1:
+        raise ValueError(f"column {name!r} must be one-dimensional, got shape {a.shape}")
+    kind = a.dtype.kind
+    if kind == "b":
+        return ["1" if v else "0" for v in a.tolist()]
+    if kind in "iu":
+        return [str(v) for v in a.tolist()]
+    if kind == "f":
+        return ["" if v != v else repr(v) for v in a.tolist()]
+    if kind in "USO":
+        return [_format_cell(v, name) for v in a.tolist()]
+    raise ValueError(f"column {name!r} has dtype {a.dtype}; expected numbers, booleans or strings")
+
+
+def _format_cell(v: Any, name: str) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, (bool, np.bool_)):
+        return "1" if v else "0"
+    if isinstance(v, numbers.Integral):
+        return str(int(v))
+    if isinstance(v, numbers.Real):
+        v = float(v)
+        return "" if v != v else repr(v)
+    if isinstance(v, str):
+        return v
+    raise ValueError(f"column {name!r} holds {type(v).__name__} {v!r}; expected numbers, booleans or strings")
+
+
+def write_csv(path: PathLike, header: Sequence[str], columns: Sequence[Any]) -> None:
+    """Writes columns of equal length as a CSV file, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    header : list of str
+        Column names, distinct and non-empty; written as line 1.
+    columns : list of array_like, each (N,)
+        One per name. Floats are written exactly (shortest round-trip text, ``repr``),
+        integers as integers, booleans as 0/1, NaN (and None) as an empty cell, strings
+        as they are (quoted where CSV needs it).
+
+    Raises
+    ------
+    ValueError
+        If the names and columns do not match (nothing is written then).
+    """
+    header = [str(h) for h in header]
+    if len(header) != len(columns):
+        raise ValueError(f"{len(header)} column names but {len(columns)} columns")
+    seen: set[str] = set()
+    for h in header:
+        if not h.strip():
+            raise ValueError("column names must not be empty")
+        if h in seen:
+            raise ValueError(f"column name {h!r} appears twice")
+        seen.add(h)
+    cells = [_format_column(c, h) for h, c in zip(header, columns)]
+    lengths = {len(c) for c in cells}
+    if len(lengths) > 1:
+        detail = ", ".join(f"{h}: {len(c)}" for h, c in zip(header, cells))
+        raise ValueError(f"columns have different lengths ({detail})")
+    with atomic_write(path) as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header)
+        w.writerows(zip(*cells))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Table:
+    header: list[str]
+    columns: dict[str, list[str]]
+    lines: list[int]  # the 1-based line of each data row
+
+
+def _read_table(path: PathLike) -> _Table:
+    name = os.fspath(path)
+    rows: list[tuple[int, list[str]]] = []
+    reader = None
+    try:
+        with open(name, encoding="utf-8-sig", newline="") as f:
+            reader = csv.reader(f, strict=True)
+            for cells in reader:
+                rows.append((reader.line_num, cells))
+    except FileNotFoundError:
+        raise InputError("no such file", name) from None
+    except IsADirectoryError:
+        raise InputError("is a folder, expected a CSV file", name) from None
+    except UnicodeDecodeError:
+        raise InputError("is not a text file (expected UTF-8 CSV)", name) from None
+    except csv.Error as exc:
+        line = reader.line_num if reader is not None else None
+        raise InputError(f"not readable as CSV: {exc}", name, line=line) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read: {exc.strerror or exc}", name) from None
+
+    while rows and not rows[-1][1]:  # blank lines at the end of the file
+        rows.pop()
+    if not rows:
+        raise InputError("the file is empty; expected a header line naming the columns, e.g. 't,u,y'", name)
+    line, header = rows[0]
+    if line != 1 or not header:
+        raise InputError("expected the header naming the columns (e.g. 't,u,y') on line 1, got an empty line",
+                         name, line=1)
+    header = [h.strip() for h in header]
+    if all(_is_number(h) for h in header):
+        raise InputError(f"no header: line 1 holds numbers ({', '.join(header)}); the first line must name "
+                         f"the columns, e.g. 't,u,y'", name, line=1)
+    first: dict[str, int] = {}
+    for j, h in enumerate(header):
+        if not h:
+            raise InputError(f"column {j + 1} of the header has no name", name, line=1)
+        if h in first:
+            raise InputError(f"column name {h!r} appears twice (columns {first[h] + 1} and {j + 1})", name, line=1)
+        first[h] = j
+    width = len(header)
+    for line, cells in rows[1:]:
+        if len(cells) != width:
+            got = "is empty" if not cells else f"has {_count(len(cells), 'cell', 'cells')}"
+            raise InputError(f"the row {got} but the header (line 1) has {_count(width, 'column', 'columns')} "
+                             f"({', '.join(header)})", name, line=line)
+    columns = {h: [cells[j] for _, cells in rows[1:]] for j, h in enumerate(header)}
+    return _Table(header=header, columns=columns, lines=[line for line, _ in rows[1:]])
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def read_csv(path: PathLike) -> tuple[list[str], dict[str, list[str]]]:
+    """Reads a CSV file as raw text.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A UTF-8 CSV file (a byte-order mark is allowed) with a header on line 1.
+
+    Returns
+    -------
+    header : list of str
+        The column names in file order, stripped of surrounding spaces.
+    columns : dict of str to list of str
+        The raw cell text of each column, one entry per data row.
+
+    Raises
+    ------
+    InputError
+        The file is missing or unreadable, is empty, has no header (line 1 is empty or
+        holds only numbers), has an unnamed or a duplicate column name, or has a row with
+        more or fewer cells than the header. Blank lines at the end are ignored; a blank
+        line between rows is a row with no cells (an error).
+    """
+    table = _read_table(path)
+    return list(table.header), table.columns
+
+
+def _parse_column(path: PathLike, table: _Table, name: str, *, missing_ok: bool, what: str) -> np.ndarray:
+    """The column as floats: every cell a finite number, or (``missing_ok``) empty/NaN
+    for a missing value."""
+    cells = table.columns[name]
+    out = np.empty(len(cells))
+    expected = "a finite number or an empty cell (missing)" if missing_ok else "a finite number"
+    for i, cell in enumerate(cells):
+        text = cell.strip()
+        if not text:
+            if missing_ok:
+                out[i] = np.nan
+                continue
+            raise InputError(f"empty cell; {what} must be {expected}", path, line=table.lines[i], column=name)
+        try:
+            v = float(text)
+        except ValueError:
+            raise InputError(f"{cell!r} is not a number; {what} must be {expected}", path,
+                             line=table.lines[i], column=name) from None
+        if math.isnan(v) and missing_ok:
+            out[i] = np.nan
+            continue
+        if not math.isfinite(v):
+            raise InputError(f"{cell!r} is not finite; {what} must be {expected}", path,
+                             line=table.lines[i], column=name)
+        out[i] = v
+    return out
+
+
+def _found(table: _Table) -> str:
+    return ", ".join(table.header)
+
+
+def _require(path: PathLike, table: _Table, names: Sequence[str], what: str) -> None:
+    missing = [n for n in names if n not in table.columns]
+    if missing:
+        cols = "column" if len(missing) == 1 else "columns"
+        raise InputError(f"missing {cols} {', '.join(repr(m) for m in missing)} ({what}); columns found: "
+                         f"{_found(table)}", path, line=1)
+
+
+def _require_rows(path: PathLike, table: _Table) -> None:
+    if not table.lines:
+        raise InputError("no data rows after the header (line 1); expected one row per time step", path)
+
+
+def _state_columns(prefix: str, system: SandwichSystem) -> list[str]:
+    return [f"{prefix}1_{i + 1}" for i in range(system.n1)] + [f"{prefix}2_{i + 1}" for i in range(system.n2)]
+
+
+def _output_columns(system: SandwichSystem) -> list[str]:
+    return ["y"] if system.p == 1 else [f"y_{i + 1}" for i in range(system.p)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Data:
+    """A record read by :func:`read_data`. Arrays are read-only; row k is time step k.
+
+    Attributes
+    ----------
+    u : (N,) the input
+    y : (N, p) the measurements, NaN where a cell was empty or NaN (missing)
+    t : (N,) or None, the column ``t`` when the file has one
+    x : (N, n) or None, the true states from ``x1_1 .. x1_n1, x2_1 .. x2_n2`` when all
+        of them are present
+    x_clean : (N, n) or None, the clean states from ``clean_x1_1 .. clean_x2_n2`` when all
+        of them are present
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    t: Optional[np.ndarray]
+    x: Optional[np.ndarray]
+    x_clean: Optional[np.ndarray]
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+
+
+def read_data(path: PathLike, system: SandwichSystem) -> Data:
+    """Reads a record of inputs and measurements (and, when present, time and states).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A CSV file as :func:`read_csv` reads it.
+    system : SandwichSystem
+        Says how many outputs and states to look for.
+
+    Returns
+    -------
+    Data
+
+    Raises
+    ------
+    InputError
+        As :func:`read_csv`; and when the column ``u`` is missing or a ``u`` cell is not
+        a finite number; when the output columns are missing (``y``, or ``y_1``, when
+        p = 1; ``y_1 .. y_p`` when p > 1) or a ``y`` cell is neither a finite number nor
+        empty/NaN (missing); when ``t`` is present and a cell is not a finite number;
+        when there are no data rows. The message names the file, the line, the column
+        and the text found. The state columns accept empty/NaN cells, like ``y``.
+    """
+    table = _read_table(path)
+    _require(path, table, ["u"], "the input")
+    if system.p == 1:
+        if "y" in table.columns and "y_1" in table.columns:
+            raise InputError("both 'y' and 'y_1' are present; the system has one output, keep one of them",
+                             path, line=1)
+        y_names = ["y_1"] if "y_1" in table.columns else ["y"]
+        _require(path, table, y_names, "the measured output; 'y_1' is accepted too")
+    else:
+        y_names = [f"y_{i + 1}" for i in range(system.p)]
+        _require(path, table, y_names, f"the system has p = {system.p} outputs, y_1 .. y_{system.p}")
+    _require_rows(path, table)
+    u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
+    y = np.column_stack([_parse_column(path, table, n, missing_ok=True, what="a measurement") for n in y_names])
+    t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
+    states = []
+    for prefix in ("x", "clean_x"):
+        names = _state_columns(prefix, system)
+        if all(n in table.columns for n in names):
+            states.append(np.column_stack([_parse_column(path, table, n, missing_ok=True, what="a state")
+                                           for n in names]))
+        else:
+            states.append(None)
+    return Data(u=u, y=np.ascontiguousarray(y), t=t, x=states[0], x_clean=states[1])
+
+
+def read_u(path: PathLike) -> np.ndarray:
+    """Reads only the input column ``u`` of a CSV file (other columns are ignored).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    ndarray, (N,)
+
+    Raises
+    ------
+    InputError
+        As :func:`read_csv`; when ``u`` is missing, a cell is not a finite number, or
+        there are no data rows.
+    """
+    table = _read_table(path)
+    _require(path, table, ["u"], "the input")
+    _require_rows(path, table)
+    return _parse_column(path, table, "u", missing_ok=False, what="the input u")
+
+
+def _rows(a: Any, N: int, width: int, field: str) -> np.ndarray:
+    a = np.asarray(a)
+    if a.ndim == 1 and width == 1:
+        a = a[:, None]
+    if a.shape != (N, width):
+        raise ValueError(f"{field} has shape {a.shape}, expected ({N}, {width}) for this system")
+    return a
+
+
+def trajectory_columns(traj: Trajectory, system: SandwichSystem) -> tuple[list[str], list[np.ndarray]]:
+    """The columns :func:`write_trajectory` writes.
+
+    ``k, t, u``; ``y`` (p = 1) or ``y_1 .. y_p``; the states ``x1_1 .. x1_n1,
+    x2_1 .. x2_n2``; the clean states ``clean_x1_1 .. clean_x2_n2``; ``o, v, zone``.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    system : SandwichSystem
+        The system it was simulated with.
+
+    Returns
+    -------
+    header : list of str
+    columns : list of ndarray, each (N,)
+    """
+    N = traj.u.shape[0]
+    y = _rows(traj.y, N, system.p, "traj.y")
+    x = _rows(traj.x, N, system.n, "traj.x")
+    xc = _rows(traj.x_clean, N, system.n, "traj.x_clean")
+    header = ["k", "t", "u"] + _output_columns(system) + _state_columns("x", system) \
+        + _state_columns("clean_x", system) + ["o", "v", "zone"]
+    columns = [np.arange(N), traj.t, traj.u] + list(y.T) + list(x.T) + list(xc.T) \
+        + [traj.o, traj.v, np.asarray(traj.zone).astype(np.int64)]
+    return header, columns
+
+
+def write_trajectory(path: PathLike, traj: Trajectory, system: SandwichSystem) -> None:
+    """Writes a simulated record (:func:`trajectory_columns`) as CSV, atomically.
+    :func:`read_data` reads it back exactly."""
+    write_csv(path, *trajectory_columns(traj, system))
+
+
+def estimate_columns(est: Estimate, system: SandwichSystem,
+                     t: Optional[Any]) -> tuple[list[str], list[np.ndarray]]:
+    """The columns :func:`write_estimate` writes.
+
+    ``k, t``; the estimates ``xhat1_1 .. xhat1_n1, xhat2_1 .. xhat2_n2``; their standard
+    deviations ``std1_1 .. std2_n2`` (square roots of the diagonal of P, ``est.std``);
+    ``zone, v`` (v̂, or ô for "kf"); ``updated`` (1 where the measurement update was
+    applied, else 0).
+
+    Parameters
+    ----------
+    est : Estimate
+    system : SandwichSystem
+        The model the filter used.
+    t : array_like, (N,), or None
+        The time of each row; None means ``k * system.dt``.
+
+    Returns
+    -------
+    header : list of str
+    columns : list of ndarray, each (N,)
+    """
+    N = est.x.shape[0]
+    x = _rows(est.x, N, system.n, "est.x")
+    std = _rows(est.std, N, system.n, "est.std")
+    t = np.arange(N) * system.dt if t is None else np.asarray(t, dtype=np.float64)
+    if t.shape != (N,):
+        raise ValueError(f"t has shape {t.shape}, expected ({N},) like the estimate")
+    header = ["k", "t"] + _state_columns("xhat", system) + _state_columns("std", system) + ["zone", "v", "updated"]
+    columns = [np.arange(N), t] + list(x.T) + list(std.T) \
+        + [np.asarray(est.zone).astype(np.int64), est.v, np.asarray(est.updated, dtype=bool)]
+    return header, columns
+
+
+def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Optional[Any]) -> None:
+    """Writes a filter run (:func:`estimate_columns`) as CSV, atomically."""
+    write_csv(path, *estimate_columns(est, system, t))
+
+
+# ---------------------------------------------------------------------------------------
+# System files (TOML)
+
+_TOP_KEYS = ("name", "description", "dt", "steps", "l1", "backlash", "l2", "noise", "prior", "initial", "input")
+_TABLE_KEYS = {
+    "l1": (("A", "B", "C"), ("A", "B", "C")),
+    "backlash": (("m1", "m2", "d1", "d2", "v0"), ("m1", "m2", "d1", "d2")),
+    "l2": (("A", "B", "C"), ("A", "B", "C")),
+    "noise": (("Q", "R"), ("Q", "R")),
+    "prior": (("x0", "P0"), ()),
+    "initial": (("x0",), ()),
+}
+_SCALARS = ("name", "description", "dt", "steps")
+
+
+def _input_params(kind: str) -> list[str]:
+    return [p for p in inspect.signature(GENERATORS[kind]).parameters if p != "steps"]
+
+
+def _count(k: int, one: str, many: str) -> str:
+    return f"{k} {one if k == 1 else many}"
+
+
+def _describe(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"the boolean {str(v).lower()}"
+    if isinstance(v, str):
+        return f"the string {v!r}"
+    if isinstance(v, int):
+        return f"the integer {v}"
+    if isinstance(v, float):
+        return f"the number {v!r}"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, dict):
+        return "a table"
+    return f"the {type(v).__name__} {v}"
+
+
+class _Reader:
+    """Turns a parsed TOML document into a Scenario, raising InputError with the key."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def error(self, message: str, key: Optional[str] = None) -> InputError:
+        return InputError(message, self.path, key=key)
+
+    def keys(self, table: dict, prefix: str, allowed: Sequence[str], required: Sequence[str]) -> None:
+        for key in table:
+            if key not in allowed:
+                full = prefix + key
+                hint = ""
+                if prefix and key in _SCALARS:
+                    hint = f"; {key} is a top-level key and must come before the first [table]"
+                elif prefix and key in _TOP_KEYS:
+                    hint = f"; [{key}] is a table of its own"
+                raise self.error(f"unknown key {full!r} (expected one of {', '.join(allowed)}){hint}", full)
+        for key in required:
+            if key not in table:
+                raise self.error(f"missing key {prefix + key!r}", prefix + key)
+
+    def table(self, doc: dict, name: str, required: bool) -> dict:
+        if name not in doc:
+            if required:
+                raise self.error(f"missing table [{name}] (with keys {', '.join(_TABLE_KEYS[name][1])})", name)
+            return {}
+        value = doc[name]
+        if not isinstance(value, dict):
+            raise self.error(f"{name} must be a table ([{name}] on a line of its own, then its keys), "
+                             f"got {_describe(value)}", name)
+        return value
+
+    def number(self, value: Any, key: str, where: str = "") -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(f"{key}{where} must be a number, got {_describe(value)}", key)
+        try:
+            f = float(value)
+        except OverflowError:
+            raise self.error(f"{key}{where} is too large: {value}", key) from None
+        if not math.isfinite(f):
+            raise self.error(f"{key}{where} must be finite, got {value}", key)
+        return f
+
+    def integer(self, value: Any, key: str, minimum: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise self.error(f"{key} must be an integer >= {minimum}, got {_describe(value)}", key)
+        return value
+
+    def string(self, value: Any, key: str) -> str:
+        if not isinstance(value, str):
+            raise self.error(f"{key} must be a string (in double quotes), got {_describe(value)}", key)
+        return value
+
+    def array(self, value: Any, key: str) -> np.ndarray:
+        """A number, a vector [a, b] or a matrix [[a, b], [c, d]]."""
+        if not isinstance(value, list):
+            return np.array(self.number(value, key))
+        if value and all(isinstance(row, list) for row in value):
+            rows = []
+            for r, row in enumerate(value):
+                if row and any(isinstance(v, list) for v in row):
+                    raise self.error(f"{key}, row {r + 1}: expected numbers, got an array (a matrix is an array "
+                                     f"of rows of numbers)", key)
+                rows.append([self.number(v, key, f", row {r + 1}, entry {c + 1}") for c, v in enumerate(row)])
+                if len(rows[-1]) != len(rows[0]):
+                    raise self.error(f"{key}: row {r + 1} has {_count(len(rows[-1]), 'entry', 'entries')} but "
+                                     f"row 1 has {len(rows[0])}; every row of a matrix has the same length", key)
+            return np.array(rows, dtype=np.float64)
+        if any(isinstance(v, list) for v in value):
+            raise self.error(f"{key} mixes numbers and arrays; expected a number, a vector [a, b] or a "
+                             f"matrix [[a, b], [c, d]]", key)
+        return np.array([self.number(v, key, f", entry {i + 1}") for i, v in enumerate(value)], dtype=np.float64)
+
+    def state(self, value: Any, n: int, key: str) -> np.ndarray:
+        if value is None:
+            return np.zeros(n)
+        a = self.array(value, key)
+        if a.ndim == 0:
+            return np.full(n, float(a))
+        if a.shape != (n,):
+            got = f"has {_count(a.shape[0], 'entry', 'entries')}" if a.ndim == 1 \
+                else f"is a {a.shape[0]}x{a.shape[1]} matrix"
+            raise self.error(f"{key} {got} but the system has n1 + n2 = {n} states; expected a number "
+                             f"or a vector of {n}", key)
+        return a
+
+    def model(self, make, *args, prefix: str = "", **kwargs):
+        """Calls a model constructor, turning its ValueError (which names the field)
+        into an InputError."""
+        try:
+            return make(*args, **kwargs)
+        except ValueError as exc:
+            raise self.error(prefix + str(exc)) from None
+
+    def scenario(self, doc: dict) -> Scenario:
+        self.keys(doc, "", _TOP_KEYS, ("dt",))
+        tables = {}
+        for name in _TABLE_KEYS:
+            allowed, required = _TABLE_KEYS[name]
+            tables[name] = self.table(doc, name, required=bool(required))
+            self.keys(tables[name], name + ".", allowed, required)
+
+        subsystems = {}
+        for name in ("l1", "l2"):
+            t = tables[name]
+            A, B, C = (self.array(t[k], f"{name}.{k}") for k in ("A", "B", "C"))
+            subsystems[name] = self.model(LinearSubsystem, A, B, C, name=name)
+        l1, l2 = subsystems["l1"], subsystems["l2"]
+        b = tables["backlash"]
+        params = {k: self.number(b[k], f"backlash.{k}") for k in _TABLE_KEYS["backlash"][0] if k in b}
+        backlash = self.model(Backlash, prefix="backlash.", **params)
+        n = l1.n + l2.n
+        noise = tables["noise"]
+        Q = self.model(covariance, self.array(noise["Q"], "noise.Q"), n, "noise.Q", definite=False)
+        R = self.model(covariance, self.array(noise["R"], "noise.R"), l2.p, "noise.R", definite=True)
+        dt = self.number(doc["dt"], "dt")
+        system = self.model(SandwichSystem, l1=l1, backlash=backlash, l2=l2, Q=Q, R=R, dt=dt)
+
+        prior = tables["prior"]
+        prior_x0 = self.state(prior.get("x0"), n, "prior.x0")
+        P0 = self.array(prior["P0"], "prior.P0") if "P0" in prior else 1.0
+        prior_P0 = np.array(self.model(covariance, P0, n, "prior.P0", definite=False))
+        x0 = self.state(tables["initial"].get("x0"), n, "initial.x0")
+
+        steps = self.integer(doc["steps"], "steps", 0) if "steps" in doc else None
+        spec, u = self.input(doc, steps)
+        name = self.string(doc["name"], "name") if "name" in doc else Path(self.path).stem
+        description = self.string(doc["description"], "description") if "description" in doc else ""
+        return Scenario(name=name, system=system, u=u, x0=x0, prior_x0=prior_x0, prior_P0=prior_P0,
+                        steps=0 if steps is None else steps, description=description, input=spec)
+
+    def input(self, doc: dict, steps: Optional[int]) -> tuple[Optional[InputSpec], np.ndarray]:
+        if "input" not in doc:
+            return None, np.zeros(0)
+        t = doc["input"]
+        if not isinstance(t, dict):
+            raise self.error(f"input must be a table ([input] with kind = \"...\" and its parameters), "
+                             f"got {_describe(t)}", "input")
+        if "kind" not in t:
+            raise self.error(f"missing key 'input.kind' (one of {', '.join(repr(k) for k in GENERATORS)})",
+                             "input.kind")
+        kind = self.string(t["kind"], "input.kind")
+        if kind not in GENERATORS:
+            raise self.error(f"input.kind: unknown input kind {kind!r}; known: {', '.join(GENERATORS)}",
+                             "input.kind")
+        allowed = _input_params(kind)
+        self.keys(t, "input.", ["kind", *allowed], ())
+        params: dict[str, Any] = {}
+        for key in allowed:
+            if key in t:
+                value = self.number(t[key], f"input.{key}")
+                params[key] = t[key] if isinstance(t[key], int) else value
+        if steps is None:
+            raise self.error("missing key 'steps' (the number of samples the [input] generates); it is a "
+                             "top-level key, before the first [table]", "steps")
+        spec = self.model(InputSpec, kind, params, prefix="input: ")
+        try:
+            u = spec.generate(steps)
+        except ValueError as exc:
+            message = str(exc)
+            first = message.split(" ", 1)[0]
+            raise self.error(("input." if first in allowed else "input: ") + message) from None
+        if not np.all(np.isfinite(u)):
+            raise self.error(f"input: {kind} with these parameters gives non-finite values of u", "input")
+        return spec, u
+
+
+def load_scenario(path: PathLike) -> Scenario:
+    """Reads a system file (docs/system-toml.md).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A TOML file.
+
+    Returns
+    -------
+    Scenario
+        ``u`` is ``input.generate(steps)`` when the file has an ``[input]`` table, else
+        empty (``steps`` as given, default 0); ``name`` defaults to the file's stem.
+
+    Raises
+    ------
+    InputError
+        The file is missing or not valid TOML (with the parser's message and position),
+        has an unknown or a missing key, a value of the wrong type, or a value the model
+        refuses (its message, naming the key, e.g. ``l2.C has 3 columns but l2.A is
+        2x2``).
+    """
+    name = os.fspath(path)
+    try:
+        with open(name, "rb") as f:
+            doc = tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError("no such file", name) from None
+    except IsADirectoryError:
+        raise InputError("is a folder, expected a system TOML file", name) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"TOML syntax error: {exc}", name) from None
+    except UnicodeDecodeError:
+        raise InputError("is not a text file (expected UTF-8 TOML)", name) from None
+    except OSError as exc:
+        raise InputError(f"cannot be read: {exc.strerror or exc}", name) from None
+    return _Reader(name).scenario(doc)
+
+
+# A small TOML writer: strings, integers, floats, and arrays of them, in flat tables.
+
+_BARE_KEY = set("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
+def _toml_string(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_key(key: str) -> str:
+    return key if key and set(key) <= _BARE_KEY else _toml_string(key)
+
+
+def _toml_float(x: Any, key: str) -> str:
+    x = float(x)
+    if not math.isfinite(x):
+        raise ValueError(f"{key} is {x}; a system file holds finite numbers only")
+    return repr(x)  # the shortest text that reads back to the same double; valid TOML
+
+
+def _toml_value(v: Any, key: str) -> str:
+    if isinstance(v, str):
+        return _toml_string(v)
+    if isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{key} is a boolean; expected a number")
+    if isinstance(v, numbers.Integral):
+        return str(int(v))
+    if isinstance(v, numbers.Real):
+        return _toml_float(v, key)
+    a = np.asarray(v, dtype=np.float64)
+    if a.ndim == 0:
+        return _toml_float(a, key)
+    if a.ndim == 1:
+        return "[" + ", ".join(_toml_float(x, key) for x in a.tolist()) + "]"
+    if a.ndim == 2:
+        rows = [_toml_value(row, key) for row in a]
+        if len(rows) == 1:
+            return "[" + rows[0] + "]"
+        return "[\n" + "".join(f"    {r},\n" for r in rows) + "]"
+    raise ValueError(f"{key} has shape {a.shape}; a system file holds numbers, vectors and matrices")
+
+
+def _compact_cov(M: np.ndarray) -> Any:
+    """A covariance as a human would write it: a scalar when it is a multiple of the
+    identity, its diagonal when it is diagonal, else the matrix. Loading gives back the
+    same array exactly."""
+    M = np.asarray(M, dtype=np.float64)
+    d = np.diag(M)
+    if np.array_equal(M, np.diag(d)):
+        return float(d[0]) if np.all(d == d[0]) else d
+    return M
+
+
+def _check_shape(a: np.ndarray, shape: tuple, field: str) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"scenario.{field} has shape {a.shape}, expected {shape}")
+    return a
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The text of a system file for a scenario.
+
+    ``load_scenario`` on the text gives back a system equal (``==``) to
+    ``scenario.system`` and the same ``u``, ``x0``, ``prior_x0``, ``prior_P0``, ``steps``,
+    name, description and input: floats are written exactly. Matrices are written as
+    arrays of rows; Q, R and P0 as a number when they are a multiple of the identity, as
+    their diagonal when they are diagonal, else as matrices.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        If the file could not give back the scenario: ``u`` has samples but there is no
+        ``input`` generator (a system file holds the generator, not the samples: write
+        ``u`` to a CSV file with :func:`write_csv`), ``u`` is not what the generator gives
+        for ``steps`` samples, or a value is not finite.
+    """
+    s = scenario.system
+    n = s.n
+    x0 = _check_shape(scenario.x0, (n,), "x0")
+    prior_x0 = _check_shape(scenario.prior_x0, (n,), "prior_x0")
+    prior_P0 = _check_shape(scenario.prior_P0, (n, n), "prior_P0")
+    steps = int(scenario.steps)
+    u = np.asarray(scenario.u)
+    if scenario.input is None:
+        if u.size:
+            raise ValueError(f"scenario {scenario.name!r} has {u.size} input samples but no input generator "
+                             f"(scenario.input is None); a system file holds only a generator: write u to a CSV "
+                             f"file with sandlash.io.write_csv, and give the scenario u = np.zeros(0)")
+    elif not np.array_equal(scenario.input.generate(steps), u):
+        raise ValueError(f"scenario {scenario.name!r}: u is not what its input {scenario.input.kind!r} generates "
+                         f"for steps = {steps}; a system file holds only the generator")
+
+    top = [("name", scenario.name), ("description", scenario.description), ("dt", s.dt), ("steps", steps)]
+    b = s.backlash
+    tables = [
+        ("l1", [("A", s.l1.A), ("B", s.l1.B), ("C", s.l1.C)]),
+        ("backlash", [("m1", b.m1), ("m2", b.m2), ("d1", b.d1), ("d2", b.d2), ("v0", b.v0)]),
+        ("l2", [("A", s.l2.A), ("B", s.l2.B), ("C", s.l2.C)]),
+        ("noise", [("Q", _compact_cov(s.Q)), ("R", _compact_cov(s.R))]),
+        ("prior", [("x0", prior_x0), ("P0", _compact_cov(prior_P0))]),
+        ("initial", [("x0", x0)]),
+    ]
+    if scenario.input is not None:
+        tables.append(("input", [("kind", scenario.input.kind), *scenario.input.params.items()]))
+
+    lines = ["# sandlash system file (docs/system-toml.md)"]
+    lines += [f"{_toml_key(k)} = {_toml_value(v, k)}" for k, v in top]
+    for name, items in tables:
+        lines += ["", f"[{_toml_key(name)}]"]
+        lines += [f"{_toml_key(k)} = {_toml_value(v, f'{name}.{k}')}" for k, v in items]
+    return "\n".join(lines) + "\n"
+
+
+def write_scenario(path: PathLike, scenario: Scenario) -> None:
+    """Writes :func:`scenario_to_toml` to ``path``, atomically."""
+    text = scenario_to_toml(scenario)
+    with atomic_write(path) as f:
+        f.write(text)
