@@ -14,7 +14,7 @@ all: test
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "pytest>=7"
+	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.6" "pytest>=7"
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -23,7 +23,7 @@ build: $(STAMP)
 	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --quiet
 
 demo: build
-	$(PY) -m sandlash.demo
+	$(VENV)/bin/sandlash reproduce paper-sim --out out/paper-sim
 
 test-rust:
 	cargo test -p sandlash-core --quiet

@@ -67,6 +67,18 @@ def test_missing_measurements_in_the_file(tmp_path, capsys, paper_sim):
     assert updated[[3, 4, 10]].tolist() == [0, 0, 0] and updated[1:3].tolist() == [1, 1]
 
 
+def test_estimate_plot_writes_a_png(tmp_path, capsys):
+    sim, est_csv, png = tmp_path / "sim.csv", tmp_path / "est.csv", tmp_path / "est.png"
+    assert run(["simulate", "paper-xaxis", "--steps", "300", "--out", str(sim)], capsys)[0] == 0
+    code, out, _ = run(["estimate", "paper-xaxis", "--data", str(sim), "--method", "skf", "--out", str(est_csv),
+                        "--plot", str(png)], capsys)
+    assert code == 0 and f"wrote {png}" in out
+    import matplotlib.image
+
+    img = matplotlib.image.imread(png)
+    assert png.read_bytes()[:4] == b"\x89PNG" and img.shape[0] >= 300 and img.shape[1] >= 500
+
+
 def test_simulate_with_an_input_file(tmp_path, capsys, paper_xaxis):
     u_csv, sim = tmp_path / "u.csv", tmp_path / "sim.csv"
     u = np.linspace(-1, 1, 120)

@@ -53,11 +53,13 @@ def test_square_plus_sine_rejects_bad_arguments():
         sandlash.inputs.square_plus_sine(10, square_amplitude=2.0)
 
 
-def test_demo_prints_both_rmse_tables():
-    out = subprocess.run([sys.executable, "-m", "sandlash.demo"], capture_output=True, text=True, check=True).stdout
-    assert "RMSE against the actual (noisy) states" in out
-    assert "RMSE against the clean (noise-free) states" in out
-    rows = [line.split() for line in out.splitlines() if line.split()[:1] in (["mkf"], ["skf"], ["kf"])]
-    assert len(rows) == 6 and all(len(r) == 5 for r in rows)
-    values = np.array([[float(v) for v in r[1:]] for r in rows])
-    assert np.all(values > 0) and np.all(values < 1)
+def test_reproduce_command_prints_both_rmse_tables(tmp_path):
+    # what `make demo` runs, on a short Monte Carlo
+    res = subprocess.run([sys.executable, "-m", "sandlash.cli", "reproduce", "paper-sim", "--out", str(tmp_path),
+                          "--runs", "2", "--seed", "3"], capture_output=True, text=True, check=True)
+    out = res.stdout
+    assert "against the actual" in out and "against the clean" in out
+    rows = [line for line in out.splitlines() if line.startswith(("| mkf", "| skf", "| kf"))]
+    assert len(rows) >= 6  # three methods, against the actual and the clean states (and more tables)
+    table = (tmp_path / "table.md").read_text()
+    assert all(row in table for row in rows)

@@ -1,0 +1,451 @@
+"""Reproduction of the paper's figures and of a Monte Carlo accuracy table.
+
+``reproduce("paper-sim", "docs/figures/paper-sim", runs=50, seed=0)`` writes the
+analogues of the paper's Figs. 3-9 (for "paper-xaxis": Figs. 10-15, on simulated data)
+for one noise realisation, then a Monte Carlo table of the RMSE per state, against the
+actual (noisy) states and against the clean (noise-free) states, as ``table.md`` and
+``table.csv``.
+
+Noise seeds
+-----------
+The figures use ``simulate(system, u, seed=seed, x0=...)`` with the plain int ``seed``.
+Monte Carlo run r uses ``numpy.random.default_rng(SeedSequence(seed).spawn(runs)[r])``.
+So the single run of the figures is *not* one of the Monte Carlo runs.
+
+Error measures
+--------------
+RMSE per state over k = 1 .. N-1 (k = 0 is the filters' prior, not an estimate from
+data), :func:`sandlash.evaluate.rmse` with ``skip=1``. The MSE over time is the mean
+over runs of (x̂(k) - x(k))^2 per k and state, for k = 0 .. N-1.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import dataclasses
+import math
+import os
+from pathlib import Path
+from typing import Callable, Optional, Sequence, Union
+
+import numpy as np
+
+from . import scenarios as _scenarios
+from .estimators import METHODS, estimate
+from .evaluate import rmse
+from .scenarios import Scenario
+from .simulate import simulate
+
+__all__ = ["MonteCarloResult", "ReproduceResult", "monte_carlo", "reproduce", "state_names",
+           "REFERENCES", "FIGURES"]
+
+Progress = Optional[Callable[[int, int], None]]
+PathLike = Union[str, "os.PathLike[str]"]
+
+# The two references every error is measured against.
+REFERENCES = ("actual", "clean")
+_REFERENCE_TITLES = {
+    "actual": "RMSE against the actual (noisy) states",
+    "clean": "RMSE against the clean (noise-free) states",
+}
+
+# The figures reproduce() writes, per scenario, in the order written.
+FIGURES = {
+    "paper-sim": (
+        "fig03_clean_states.png", "fig04_actual_states.png",
+        "fig05_mkf_estimates.png", "fig06_mkf_errors.png",
+        "fig07_kf_estimates.png", "fig08_kf_errors.png",
+        "figs_skf_estimates.png", "figs_skf_errors.png",
+        "fig09_mse.png", "figs_mse_clean.png",
+    ),
+    "paper-xaxis": (
+        "fig10_input_output.png",
+        "fig11_mkf_estimates.png", "fig12_mkf_errors.png",
+        "fig13_kf_estimates.png", "fig14_kf_errors.png",
+        "fig15_backlash_characteristic.png",
+        "figs_skf_estimates.png", "figs_skf_errors.png",
+        "figs_mse.png", "figs_mse_clean.png",
+    ),
+}
+
+
+def state_names(system) -> tuple[str, ...]:
+    """``x1_1 .. x1_n1, x2_1 .. x2_n2`` (the paper's x11, x12, x21, x22)."""
+    return tuple(f"x1_{i + 1}" for i in range(system.n1)) + tuple(f"x2_{i + 1}" for i in range(system.n2))
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def _sig4(x: float) -> str:
+    """4 significant digits, no exponent for 1e-4 <= |x| < 1e6."""
+    if not math.isfinite(x):
+        return "n/a" if math.isnan(x) else str(x)
+    if x == 0:
+        return "0"
+    if 1e-4 <= abs(x) < 1e6:
+        digits = max(0, 3 - int(math.floor(math.log10(abs(x)))))
+        s = f"{x:.{digits}f}"
+        # rounding may carry into one more digit (0.099996 -> 0.1000): keep 4 significant
+        if len(s.replace("-", "").replace(".", "").lstrip("0")) > 4 and digits > 0:
+            s = f"{x:.{digits - 1}f}"
+        return s
+    return f"{x:.3e}"
+
+
+def _atomic_write_text(path: Path, text: str) -> Path:
+    from .io import atomic_write
+
+    with atomic_write(path) as f:
+        f.write(text)
+    return Path(path)
+
+
+@dataclasses.dataclass(frozen=True)
+class MonteCarloResult:
+    """What :func:`monte_carlo` returns. Arrays are read-only.
+
+    Attributes
+    ----------
+    rmse_actual : (runs, methods, n) RMSE per run, method and state against the actual
+        (noisy) states, over k = 1 .. N-1
+    rmse_clean : (runs, methods, n) the same against the clean (noise-free) states
+    mse_time_actual : (methods, N, n) mean over runs of (x̂(k) - x(k))^2
+    mse_time_clean : (methods, N, n) the same against the clean states
+    methods : the methods, in the order of the method axis
+    state_names : ``x1_1 .. x2_n2``
+    runs, seed : the number of runs and the root seed of the SeedSequence
+    update_fraction : (runs, methods) fraction of steps k = 1 .. N-1 at which the
+        measurement update was applied (mkf: the steps gated open by eq. 14)
+    scenario_name : the scenario's name ("" if unknown)
+    dt : the sample time, for the time axis
+    """
+
+    rmse_actual: np.ndarray
+    rmse_clean: np.ndarray
+    mse_time_actual: np.ndarray
+    mse_time_clean: np.ndarray
+    methods: tuple[str, ...]
+    state_names: tuple[str, ...]
+    runs: int
+    seed: int
+    update_fraction: Optional[np.ndarray] = None
+    scenario_name: str = ""
+    dt: float = 1.0
+
+    @property
+    def steps(self) -> int:
+        """N, the length of each run."""
+        return int(self.mse_time_actual.shape[1])
+
+    def _rmse(self, reference: str) -> np.ndarray:
+        if reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {', '.join(REFERENCES)}; got {reference!r}")
+        return self.rmse_actual if reference == "actual" else self.rmse_clean
+
+    def mean(self, reference: str = "actual") -> np.ndarray:
+        """(methods, n) mean RMSE over runs."""
+        return self._rmse(reference).mean(axis=0)
+
+    def std(self, reference: str = "actual") -> np.ndarray:
+        """(methods, n) sample standard deviation (ddof=1) of the RMSE over runs; NaN
+        when runs == 1."""
+        r = self._rmse(reference)
+        if r.shape[0] < 2:
+            return np.full(r.shape[1:], np.nan)
+        return r.std(axis=0, ddof=1)
+
+    def table_rows(self) -> list[dict]:
+        """One dict per (reference, method, state): ``reference`` ("actual" or
+        "clean"), ``method``, ``state``, ``mean`` and ``std`` of the RMSE over runs."""
+        rows = []
+        for ref in REFERENCES:
+            mean, std = self.mean(ref), self.std(ref)
+            for i, method in enumerate(self.methods):
+                for j, state in enumerate(self.state_names):
+                    rows.append({"reference": ref, "method": method, "state": state,
+                                 "mean": float(mean[i, j]), "std": float(std[i, j])})
+        return rows
+
+    def to_markdown(self) -> str:
+        """Two Markdown tables (against the actual and the clean states), one row per
+        method, one column per state, cells ``mean ± std`` of the RMSE over runs with 4
+        significant digits; and the fraction of steps with a measurement update."""
+        N = self.steps
+        name = f"{self.scenario_name}: " if self.scenario_name else ""
+        lines = [
+            f"{name}Monte Carlo over {self.runs} runs, noise seeds "
+            f"`numpy.random.SeedSequence({self.seed}).spawn({self.runs})`, N = {N} steps "
+            f"(dt = {self.dt:g} s). Cells: mean ± sample std (ddof = 1) over runs of the "
+            f"RMSE per state over k = 1 .. {N - 1}.",
+            "",
+        ]
+        for ref in REFERENCES:
+            mean, std = self.mean(ref), self.std(ref)
+            lines.append(f"**{_REFERENCE_TITLES[ref]}**")
+            lines.append("")
+            lines.append("| method | " + " | ".join(self.state_names) + " |")
+            lines.append("|---|" + "---|" * len(self.state_names))
+            for i, method in enumerate(self.methods):
+                cells = [f"{_sig4(mean[i, j])} ± {_sig4(std[i, j])}" for j in range(len(self.state_names))]
+                lines.append(f"| {method} | " + " | ".join(cells) + " |")
+            lines.append("")
+        if self.update_fraction is not None:
+            f = self.update_fraction
+            parts = [f"{m} {_sig4(f[:, i].mean())} (min {_sig4(f[:, i].min())}, max {_sig4(f[:, i].max())})"
+                     for i, m in enumerate(self.methods)]
+            lines.append(f"Fraction of steps k = 1 .. {N - 1} with a measurement update, mean over runs: "
+                         + "; ".join(parts) + ".")
+            lines.append("")
+        return "\n".join(lines)
+
+    def mse_summary(self, windows: Sequence[float] = (1.0, 10.0)) -> list[dict]:
+        """The MSE over time (mean over runs) averaged over time windows, per
+        reference, method and state: ``(0, w1]``, ``(w1, w2]``, ..., ``(w_last, end]``
+        in seconds (k >= 1 only). Returns dicts with reference, method, state, window
+        (a label such as "0-1 s") and mse."""
+        t = np.arange(self.steps) * self.dt
+        edges = [0.0, *windows, math.inf]
+        rows = []
+        for ref, mse in (("actual", self.mse_time_actual), ("clean", self.mse_time_clean)):
+            for i, method in enumerate(self.methods):
+                for j, state in enumerate(self.state_names):
+                    for a, b in zip(edges[:-1], edges[1:]):
+                        sel = (t > a + 1e-12) & (t <= b + 1e-12)
+                        sel[0] = False
+                        if not sel.any():
+                            continue
+                        label = f"{a:g}-{b:g} s" if math.isfinite(b) else f"{a:g}-{t[-1]:g} s"
+                        rows.append({"reference": ref, "method": method, "state": state,
+                                     "window": label, "mse": float(mse[i, sel, j].mean())})
+        return rows
+
+    def mse_summary_markdown(self, windows: Sequence[float] = (1.0, 10.0)) -> str:
+        """:meth:`mse_summary` as Markdown tables, one per reference."""
+        rows = self.mse_summary(windows)
+        labels = list(dict.fromkeys(r["window"] for r in rows))
+        lines = [f"MSE over time (mean over the {self.runs} runs of (x̂ - x)^2 at each k), averaged over "
+                 "time windows (k >= 1), 4 significant digits.", ""]
+        for ref in REFERENCES:
+            lines.append(f"**MSE against the {'actual (noisy)' if ref == 'actual' else 'clean (noise-free)'} "
+                         "states, by time window**")
+            lines.append("")
+            lines.append("| method | state | " + " | ".join(labels) + " |")
+            lines.append("|---|---|" + "---|" * len(labels))
+            for method in self.methods:
+                for state in self.state_names:
+                    vals = {r["window"]: r["mse"] for r in rows
+                            if r["reference"] == ref and r["method"] == method and r["state"] == state}
+                    lines.append(f"| {method} | {state} | " + " | ".join(_sig4(vals[w]) for w in labels) + " |")
+            lines.append("")
+        return "\n".join(lines)
+
+    def to_csv(self, path: PathLike) -> Path:
+        """Writes :meth:`table_rows` as CSV (columns reference, method, state, mean, std,
+        runs, seed; full precision), atomically. Returns the path."""
+        path = Path(path)
+        import io
+
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["reference", "method", "state", "mean", "std", "runs", "seed"])
+        for r in self.table_rows():
+            w.writerow([r["reference"], r["method"], r["state"], repr(r["mean"]), repr(r["std"]),
+                        self.runs, self.seed])
+        _atomic_write_text(path, buf.getvalue())
+        return path
+
+
+def _one_run(scenario: Scenario, methods: Sequence[str], child: np.random.SeedSequence):
+    system = scenario.system
+    traj = simulate(system, scenario.u, seed=np.random.default_rng(child), x0=scenario.x0)
+    m, N, n = len(methods), traj.n_steps, system.n
+    r_act, r_cln = np.empty((m, n)), np.empty((m, n))
+    se_act, se_cln = np.empty((m, N, n)), np.empty((m, N, n))
+    upd = np.empty(m)
+    for i, method in enumerate(methods):
+        est = estimate(system, traj.u, traj.y, method, scenario.prior_x0, scenario.prior_P0)
+        r_act[i] = rmse(est.x, traj.x, skip=1)
+        r_cln[i] = rmse(est.x, traj.x_clean, skip=1)
+        se_act[i] = (est.x - traj.x) ** 2
+        se_cln[i] = (est.x - traj.x_clean) ** 2
+        upd[i] = float(np.mean(est.updated[1:])) if N > 1 else math.nan
+    return r_act, r_cln, se_act, se_cln, upd
+
+
+def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"), runs: int = 50,
+                seed: int = 0, progress: Progress = None, workers: int = 2) -> MonteCarloResult:
+    """Monte Carlo over noise realisations of one scenario.
+
+    Run r simulates with ``numpy.random.default_rng(SeedSequence(seed).spawn(runs)[r])``
+    and runs every method on its u and y with the scenario's prior.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    methods : sequence of {"mkf", "skf", "kf"}
+    runs : int >= 1
+    seed : int >= 0, the root of the SeedSequence
+    progress : callable(done, total), optional
+        Called in the calling thread after each run finishes.
+    workers : int >= 1
+        Threads (the filters release the GIL). The result does not depend on it.
+
+    Returns
+    -------
+    MonteCarloResult
+    """
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a sandlash.scenarios.Scenario, got {type(scenario).__name__}")
+    methods = tuple(methods)
+    if not methods:
+        raise ValueError("methods must not be empty")
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}; got {m!r}")
+    if len(set(methods)) != len(methods):
+        raise ValueError(f"methods must be distinct, got {methods}")
+    if isinstance(runs, bool) or int(runs) != runs or runs < 1:
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    runs, workers, seed = int(runs), int(workers), int(seed)
+
+    children = np.random.SeedSequence(seed).spawn(runs)
+    scenario.system.switched_model()  # build the cached core model before threads share it
+    results: list = [None] * runs
+    if workers == 1:
+        for r, child in enumerate(children):
+            results[r] = _one_run(scenario, methods, child)
+            if progress is not None:
+                progress(r + 1, runs)
+    else:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_one_run, scenario, methods, child): r for r, child in enumerate(children)}
+            done = 0
+            for fut in concurrent.futures.as_completed(futures):
+                results[futures[fut]] = fut.result()
+                done += 1
+                if progress is not None:
+                    progress(done, runs)
+
+    # stack in run order, so that the result does not depend on the completion order
+    r_act = np.stack([res[0] for res in results])
+    r_cln = np.stack([res[1] for res in results])
+    mse_act = np.stack([res[2] for res in results]).mean(axis=0)
+    mse_cln = np.stack([res[3] for res in results]).mean(axis=0)
+    upd = np.stack([res[4] for res in results])
+    return MonteCarloResult(
+        rmse_actual=_readonly(r_act), rmse_clean=_readonly(r_cln),
+        mse_time_actual=_readonly(mse_act), mse_time_clean=_readonly(mse_cln),
+        methods=methods, state_names=state_names(scenario.system), runs=runs, seed=seed,
+        update_fraction=_readonly(upd), scenario_name=scenario.name, dt=float(scenario.system.dt),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ReproduceResult:
+    """What :func:`reproduce` returns."""
+
+    scenario_name: str
+    out_dir: Path
+    figures: list
+    table_markdown: str
+    table_csv: Path
+    table_md: Path
+    result: MonteCarloResult
+
+
+def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progress: Progress = None,
+              *, workers: int = 2) -> ReproduceResult:
+    """Writes the paper's figures for one scenario and a Monte Carlo RMSE table.
+
+    Parameters
+    ----------
+    name : {"paper-sim", "paper-xaxis"}
+    out_dir : path
+        Created if missing. Receives the PNGs listed in :data:`FIGURES` [name],
+        ``table.md`` and ``table.csv``.
+    runs : int
+        Monte Carlo runs for the table and the MSE-over-time figures.
+    seed : int
+        Noise seed of the single run drawn in the figures (``simulate(..., seed=seed)``)
+        and root of the Monte Carlo SeedSequence.
+    progress : callable(done, total), optional
+        Passed to :func:`monte_carlo`.
+    workers : int
+        Threads for the Monte Carlo.
+
+    Returns
+    -------
+    ReproduceResult
+    """
+    if name not in FIGURES:
+        raise ValueError(f"reproduce knows the scenarios {', '.join(FIGURES)}; got {name!r}")
+    from . import plots
+
+    sc = _scenarios.get(name)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    mc = monte_carlo(sc, METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
+
+    traj = simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
+    ests = {m: estimate(sc.system, traj.u, traj.y, m, sc.prior_x0, sc.prior_P0) for m in METHODS}
+    if name == "paper-sim":
+        figures = plots.paper_sim_figures(sc, traj, ests, mc, out, seed=seed)
+    else:
+        figures = plots.paper_xaxis_figures(sc, traj, ests, mc, out, seed=seed)
+    figures = [Path(p) for p in figures]
+    expected = [out / f for f in FIGURES[name]]
+    assert figures == expected, (figures, expected)
+
+    single = _single_run_markdown(sc, traj, ests, seed)
+    text = (f"# Monte Carlo table: {name}\n\n"
+            f"Reproduce with `sandlash reproduce {name} --out {out_dir} --runs {runs} --seed {seed}`.\n\n"
+            + mc.to_markdown() + "\n" + mc.mse_summary_markdown() + "\n" + single)
+    table_md = out / "table.md"
+    _atomic_write_text(table_md, text)
+    table_csv = mc.to_csv(out / "table.csv")
+    return ReproduceResult(scenario_name=name, out_dir=out, figures=figures, table_markdown=text,
+                           table_csv=table_csv, table_md=table_md, result=mc)
+
+
+def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
+    """The RMSE of the single run drawn in the figures, and its zone statistics."""
+    names = state_names(sc.system)
+    lines = [f"**The single run drawn in the figures** (`simulate(..., seed={seed})`): RMSE over "
+             f"k = 1 .. {traj.n_steps - 1}", "",
+             "| reference | method | " + " | ".join(names) + " | update fraction |",
+             "|---|---|" + "---|" * (len(names) + 1)]
+    for ref, x in (("actual", traj.x), ("clean", traj.x_clean)):
+        for m, est in ests.items():
+            r = rmse(est.x, x, skip=1)
+            lines.append(f"| {ref} | {m} | " + " | ".join(_sig4(v) for v in r)
+                         + f" | {_sig4(float(np.mean(est.updated[1:])))} |")
+    zone = traj.zone
+    mz = ests["mkf"].zone if "mkf" in ests else None
+    lines.append("")
+    frac = ", ".join(f"zone {z}: {_sig4(float(np.mean(zone == z)))}" for z in (1, 2, 3))
+    lines.append(f"Backlash zones of the simulated (noisy) system over k = 0 .. {traj.n_steps - 1}: {frac}.")
+    if mz is not None:
+        frac = ", ".join(f"zone {z}: {_sig4(float(np.mean(mz == z)))}" for z in (1, 2, 3))
+        agree = float(np.mean(mz == zone))
+        lines.append(f"Zones of the MKF's own backlash (on ô = C1 x̂1): {frac}; equal to the true zone at "
+                     f"{_sig4(agree)} of the steps.")
+    clean_zone = sc.system.backlash.apply(traj.x_clean[:, : sc.system.n1] @ sc.system.l1.C[0])[1]
+    lines.append(f"Zones of the clean (noise-free) system: "
+                 + ", ".join(f"zone {z}: {_sig4(float(np.mean(clean_zone == z)))}" for z in (1, 2, 3))
+                 + (f"; the MKF's zone equals the clean system's zone at {_sig4(float(np.mean(mz == clean_zone)))}"
+                    " of the steps." if mz is not None else "."))
+    close = ", ".join(f"{m} {_sig4(float(np.mean(np.max(np.abs(est.x - traj.x_clean), axis=1)[1:] < 1e-9)))}"
+                      for m, est in ests.items())
+    lines.append(f"Fraction of the steps k = 1 .. {traj.n_steps - 1} at which the estimate equals the clean state "
+                 f"to 1e-9 in every component: {close}.")
+    lines.append("")
+    return "\n".join(lines)
