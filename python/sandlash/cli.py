@@ -114,9 +114,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise CliError(f"--runs must be >= 1, got {args.runs}")
     res = reproduce(args.scenario, args.out, runs=args.runs, seed=args.seed,
                     progress=_progress(f"{args.scenario} Monte Carlo runs"))
-    print(res.table_markdown)
+    print(res.result.to_markdown())
     print()
-    print(f"wrote {len(res.figures)} figures and {res.table_md.name}, {res.table_csv.name} to {res.out_dir}")
+    print(f"wrote {len(res.figures)} figures and {res.table_md.name} (these tables, the MSE over time "
+          f"windows and the drawn run), {res.table_csv.name} to {res.out_dir}")
     return 0
 
 
