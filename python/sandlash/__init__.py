@@ -13,6 +13,7 @@
 from . import evaluate, inputs, scenarios
 from ._core import DimensionError, InvalidParameterError, NonFiniteError, NumericalError
 from .estimators import METHODS, Estimate, FilterStep, StreamingFilter, estimate
+from .estimators.smooth import rts
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
 from .simulate import Trajectory, simulate
 
@@ -35,6 +36,7 @@ __all__ = [
     "estimate",
     "evaluate",
     "inputs",
+    "rts",
     "scenarios",
     "simulate",
 ]
