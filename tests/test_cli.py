@@ -31,7 +31,7 @@ def test_simulate_then_estimate_gives_the_api_numbers(tmp_path, capsys, paper_si
     np.testing.assert_array_equal(data.x, traj.x)
     np.testing.assert_array_equal(data.x_clean, traj.x_clean)
 
-    for method in sandlash.METHODS:
+    for method in sandlash.PAPER_METHODS:
         code, out, _ = run(["estimate", "paper-sim", "--data", str(sim), "--method", method, "--out", str(est_csv)], capsys)
         assert code == 0
         api = sandlash.estimate(sc.system, traj.u, traj.y, method, sc.prior_x0, sc.prior_P0)

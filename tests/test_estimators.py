@@ -22,7 +22,7 @@ def compare(system, u, y, method, x0, P0, tol=TOL):
     return est
 
 
-@pytest.mark.parametrize("method", sandlash.METHODS)
+@pytest.mark.parametrize("method", sandlash.PAPER_METHODS)
 def test_paper_scenarios_match_the_reference(paper_sim, paper_xaxis, method):
     for sc in (paper_sim, paper_xaxis):
         tr = sandlash.simulate(sc.system, sc.u, seed=21, x0=sc.x0)
@@ -37,7 +37,7 @@ def test_paper_scenarios_match_the_reference(paper_sim, paper_xaxis, method):
             assert est.updated[1:].all() and not est.updated[0]
 
 
-@pytest.mark.parametrize("method", sandlash.METHODS)
+@pytest.mark.parametrize("method", sandlash.PAPER_METHODS)
 def test_random_systems_match_the_reference(method):
     rng = np.random.default_rng(1234)
     for n1 in range(1, 5):
@@ -71,7 +71,7 @@ def test_identity_backlash_reduces_skf_to_kf():
         np.testing.assert_allclose(a.v, b.v, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("method", sandlash.METHODS)
+@pytest.mark.parametrize("method", sandlash.PAPER_METHODS)
 def test_streaming_equals_batch(paper_xaxis, method):
     sc = paper_xaxis
     tr = sandlash.simulate(sc.system, sc.u, seed=8, x0=sc.x0)
@@ -92,7 +92,7 @@ def test_streaming_equals_batch(paper_xaxis, method):
         np.testing.assert_array_equal(st.innovation_cov, est.innovation_cov[k + 1])
 
 
-@pytest.mark.parametrize("method", sandlash.METHODS)
+@pytest.mark.parametrize("method", sandlash.PAPER_METHODS)
 def test_missing_measurements_only_predict(paper_sim, method):
     sc = paper_sim
     tr = sandlash.simulate(sc.system, sc.u, seed=2, x0=sc.x0)
@@ -126,7 +126,7 @@ def test_partly_missing_outputs_use_the_observed_ones():
     y = tr.y.copy()
     y[::3, 0] = np.nan
     y[::5, 1] = np.nan
-    for method in sandlash.METHODS:
+    for method in sandlash.PAPER_METHODS:
         est = compare(s, tr.u, y, method, np.zeros(5), np.eye(5))
         part = np.isnan(y[:, 0]) ^ np.isnan(y[:, 1])
         # where one output is missing the update still happens (for skf and kf)
@@ -165,7 +165,7 @@ def test_defaults_and_std(paper_sim):
 def test_estimate_errors(paper_sim):
     s, u = paper_sim.system, np.zeros(10)
     y = np.zeros((10, 1))
-    with pytest.raises(ValueError, match="method must be one of mkf, skf, kf; got 'ekf'"):
+    with pytest.raises(ValueError, match="method must be one of mkf, skf, kf, ukf, pf, rbpf; got 'ekf'"):
         sandlash.estimate(s, u, y, "ekf")
     with pytest.raises(ValueError, match=r"y has 9 rows but u has 10 samples"):
         sandlash.estimate(s, u, y[:9])

@@ -1,4 +1,4 @@
-"""A 10^6-step run of each filter on paper-sim, from the paper's P0 = 1e6 I, keeps P
+"""A 10^6-step run of each deterministic filter on paper-sim, from the paper's P0 = 1e6 I, keeps P
 finite, symmetric and positive definite."""
 
 import numpy as np
@@ -17,7 +17,7 @@ def long_record():
     return sc, tr
 
 
-@pytest.mark.parametrize("method", sandlash.METHODS)
+@pytest.mark.parametrize("method", sandlash.KALMAN_METHODS)
 def test_covariance_stays_healthy(long_record, method):
     sc, tr = long_record
     est = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0)

@@ -12,7 +12,7 @@
 
 from . import evaluate, inputs, scenarios
 from ._core import DimensionError, InvalidParameterError, NonFiniteError, NumericalError
-from .estimators import METHODS, Estimate, FilterStep, StreamingFilter, estimate
+from .estimators import KALMAN_METHODS, METHODS, PAPER_METHODS, PARTICLE_METHODS, Estimate, FilterStep, StreamingFilter, estimate
 from .estimators.smooth import rts
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
 from .simulate import Trajectory, simulate
@@ -26,7 +26,10 @@ __all__ = [
     "FilterStep",
     "InvalidParameterError",
     "LinearSubsystem",
+    "KALMAN_METHODS",
     "METHODS",
+    "PAPER_METHODS",
+    "PARTICLE_METHODS",
     "NonFiniteError",
     "NumericalError",
     "SandwichSystem",

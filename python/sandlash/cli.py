@@ -4,6 +4,7 @@
     sandlash estimate SYSTEM --data data.csv --method mkf|skf|kf --out est.csv [--plot est.png]
     sandlash reproduce paper-sim|paper-xaxis --out DIR [--runs M] [--seed S]
     sandlash info SYSTEM [--toml]
+    sandlash compare SYSTEM --methods mkf,skf,ukf,pf,rbpf:200 --runs M --seed S --out DIR
 
 SYSTEM is a scenario name (paper-sim, paper-xaxis) or the path of a system TOML file
 (docs/system-toml.md). Errors print one line on stderr and exit with status 2.
@@ -121,6 +122,20 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare, write_report
+
+    sc = _load_system(args.system)
+    if sc.u.shape[0] < 2:
+        raise CliError(f"{args.system} defines no input to simulate (an [input] and steps)")
+    res = compare(sc, args.methods, runs=args.runs, seed=args.seed, reference=args.reference,
+                  progress=_progress(f"{sc.name} Monte Carlo runs"), workers=args.workers)
+    paths = write_report(res, args.out)
+    print(res.to_markdown())
+    print(f"wrote {', '.join(p.name for p in paths)} to {args.out}")
+    return 0
+
+
 def _fmt(a: np.ndarray) -> str:
     return np.array2string(np.asarray(a), precision=6, suppress_small=False, max_line_width=100)
 
@@ -198,6 +213,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("compare", help="Monte Carlo comparison of estimators",
+                       description="Simulate SYSTEM --runs times and run every method on each record: RMSE per "
+                                   "state (actual and clean), efficiency against a reference particle filter, "
+                                   "mean NEES and NIS, time per step. Writes compare.md, compare.csv and figures.")
+    p.add_argument("system", metavar="SYSTEM")
+    p.add_argument("--methods", default="mkf,skf,kf,ukf,rbpf:200",
+                   help="comma-separated, a particle count after a colon (default mkf,skf,kf,ukf,rbpf:200)")
+    p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--reference", default="pf:20000", help="the method of efficiency 1.0 (default pf:20000)")
+    p.add_argument("--workers", type=int, default=2, help="threads (default 2, the cores of this machine)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("info", help="print a system and its switched model",
                        description="Print SYSTEM and its switched model; with --toml write it as a system file "

@@ -16,7 +16,8 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 __all__ = ["DPI", "save_figure", "states_figure", "errors_figure", "mse_figure", "input_output_figure",
-           "backlash_figure", "paper_sim_figures", "paper_xaxis_figures", "plot_estimate"]
+           "backlash_figure", "paper_sim_figures", "paper_xaxis_figures", "plot_estimate",
+           "efficiency_figure", "cost_accuracy_figure"]
 
 DPI = 120
 # Colours of the PNG palette: ample for line plots with a handful of colours plus antialiasing.
@@ -355,4 +356,49 @@ def plot_estimate(path, t: np.ndarray, est, system, truth: Optional[np.ndarray] 
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9)
     _layout(fig, _title(fig, title or f"{est.method} estimates"))
+    return save_figure(fig, path)
+
+
+def efficiency_figure(path, result, title: str = "") -> Path:
+    """Grouped bars: the efficiency (reference RMSE / method RMSE) of every method on
+    every state, with the line at 1.0 (as good as the reference)."""
+    eff = result.efficiency()
+    labels, names = result.labels, result.state_names
+    fig, axes = _new_figure(1, 1, (11, 5))
+    ax = axes[0][0]
+    width = 0.8 / len(labels)
+    xs = np.arange(len(names))
+    for m, label in enumerate(labels):
+        ax.bar(xs + (m - (len(labels) - 1) / 2) * width, eff[m], width, label=label,
+               color=COLORS.get(label, None))
+    ax.axhline(1.0, color="black", lw=0.8)
+    ax.set_xticks(xs, names)
+    ax.set_ylabel("efficiency = RMSE(reference) / RMSE(method)")
+    ax.set_ylim(0, max(1.1, float(np.nanmax(eff)) * 1.05))
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=9, ncol=min(len(labels), 6), loc="lower center", bbox_to_anchor=(0.5, 1.0))
+    _layout(fig, _title(fig, title or f"{result.scenario_name}: efficiency against {result.reference}, "
+                                      f"{result.runs} runs"), bottom=0.1)
+    fig.subplots_adjust(top=0.8)
+    return save_figure(fig, path)
+
+
+def cost_accuracy_figure(path, result, title: str = "") -> Path:
+    """Each method as a point: time per step (log scale) against its worst efficiency
+    over the states."""
+    eff = result.efficiency()
+    ns = result.ns_per_step
+    fig, axes = _new_figure(1, 1, (8, 5.5))
+    ax = axes[0][0]
+    for m, label in enumerate(result.labels):
+        worst = float(np.min(eff[m]))
+        ax.scatter([ns[m]], [worst], s=40, color=COLORS.get(label.split(":")[0], None))
+        ax.annotate(label, (ns[m], worst), textcoords="offset points", xytext=(5, 4), fontsize=9)
+    ax.set_xscale("log")
+    ax.set_xlabel("time per step (ns, whole estimate() call / N)")
+    ax.set_ylabel("worst efficiency over the states")
+    ax.axhline(1.0, color="black", lw=0.8)
+    ax.grid(True, which="both", alpha=0.3)
+    _layout(fig, _title(fig, title or f"{result.scenario_name}: accuracy against cost, {result.runs} runs"),
+            bottom=0.12, left=0.12)
     return save_figure(fig, path)

@@ -21,7 +21,6 @@ over runs of (x̂(k) - x(k))^2 per k and state, for k = 0 .. N-1.
 
 from __future__ import annotations
 
-import concurrent.futures
 import csv
 import dataclasses
 import math
@@ -32,8 +31,9 @@ from typing import Callable, Optional, Sequence, Union
 import numpy as np
 
 from . import scenarios as _scenarios
-from .estimators import METHODS, estimate
+from .estimators import PAPER_METHODS, estimate
 from .evaluate import rmse
+from ._parallel import run_ordered
 from .scenarios import Scenario
 from .simulate import simulate
 
@@ -305,8 +305,8 @@ def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"
     if not methods:
         raise ValueError("methods must not be empty")
     for m in methods:
-        if m not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}; got {m!r}")
+        if m not in PAPER_METHODS:
+            raise ValueError(f"method must be one of {', '.join(PAPER_METHODS)}; got {m!r}")
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods must be distinct, got {methods}")
     if isinstance(runs, bool) or int(runs) != runs or runs < 1:
@@ -319,21 +319,7 @@ def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"
 
     children = np.random.SeedSequence(seed).spawn(runs)
     scenario.system.switched_model()  # build the cached core model before threads share it
-    results: list = [None] * runs
-    if workers == 1:
-        for r, child in enumerate(children):
-            results[r] = _one_run(scenario, methods, child)
-            if progress is not None:
-                progress(r + 1, runs)
-    else:
-        with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_one_run, scenario, methods, child): r for r, child in enumerate(children)}
-            done = 0
-            for fut in concurrent.futures.as_completed(futures):
-                results[futures[fut]] = fut.result()
-                done += 1
-                if progress is not None:
-                    progress(done, runs)
+    results = run_ordered(lambda child: _one_run(scenario, methods, child), children, workers, progress)
 
     # stack in run order, so that the result does not depend on the completion order
     r_act = np.stack([res[0] for res in results])
@@ -393,10 +379,10 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     sc = _scenarios.get(name)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    mc = monte_carlo(sc, METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
+    mc = monte_carlo(sc, PAPER_METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
 
     traj = simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
-    ests = {m: estimate(sc.system, traj.u, traj.y, m, sc.prior_x0, sc.prior_P0) for m in METHODS}
+    ests = {m: estimate(sc.system, traj.u, traj.y, m, sc.prior_x0, sc.prior_P0) for m in PAPER_METHODS}
     if name == "paper-sim":
         figures = plots.paper_sim_figures(sc, traj, ests, mc, out, seed=seed)
     else:

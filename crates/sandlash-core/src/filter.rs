@@ -21,6 +21,9 @@ pub enum Method {
     Skf,
     /// Conventional KF on the linear cascade with v = o.
     Kf,
+    /// Unscented KF on the state augmented with the backlash memory
+    /// ([`crate::unscented::UnscentedFilter`]).
+    Ukf,
 }
 
 impl Method {
@@ -30,6 +33,7 @@ impl Method {
             "mkf" => Some(Method::Mkf),
             "skf" => Some(Method::Skf),
             "kf" => Some(Method::Kf),
+            "ukf" => Some(Method::Ukf),
             _ => None,
         }
     }
@@ -71,6 +75,9 @@ impl Filter {
     /// y(0) is not used (notes §5); zone(0) and v̂(0) come from the backlash on
     /// ô(0) = C1 x̂1(0) with ô(-1) = ô(0), v̂(-1) = v0.
     pub fn new(m: &Model, method: Method, x0: &[f64], p0: &[f64]) -> Result<Filter, Error> {
+        if method == Method::Ukf {
+            return Err(Error::Invalid { field: "method", reason: "ukf is not a switched Kalman filter: use UnscentedFilter" });
+        }
         let (n, p) = (m.n(), m.p());
         if x0.len() != n {
             return Err(Error::Dimension { field: "x0", expected: n, got: x0.len() });
@@ -394,6 +401,97 @@ impl Filter {
     }
 }
 
+/// Any of the deterministic filters behind one type, for streaming use: the switched
+/// Kalman filters ([`Filter`]) or the augmented unscented filter.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // both are fixed-size buffers; no_std has no Box
+pub enum Estimator {
+    /// mkf, skf or kf.
+    Switched(Filter),
+    /// ukf.
+    Unscented(crate::unscented::UnscentedFilter),
+}
+
+impl Estimator {
+    /// Starts the filter of `method` from the prior.
+    pub fn new(m: &Model, method: Method, x0: &[f64], p0: &[f64]) -> Result<Estimator, Error> {
+        Ok(match method {
+            Method::Ukf => Estimator::Unscented(crate::unscented::UnscentedFilter::new(m, x0, p0)?),
+            _ => Estimator::Switched(Filter::new(m, method, x0, p0)?),
+        })
+    }
+    /// One step with u(k) and y(k+1); see [`Filter::step`].
+    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+        match self {
+            Estimator::Switched(f) => f.step(m, u, y),
+            Estimator::Unscented(f) => f.step(m, u, y),
+        }
+    }
+    /// The time index k.
+    pub fn k(&self) -> usize {
+        match self {
+            Estimator::Switched(f) => f.k(),
+            Estimator::Unscented(f) => f.k(),
+        }
+    }
+    /// x̂(k).
+    pub fn x(&self) -> &[f64] {
+        match self {
+            Estimator::Switched(f) => f.x(),
+            Estimator::Unscented(f) => f.x(),
+        }
+    }
+    /// P(k) (n x n) into `out`.
+    pub fn cov_into(&self, out: &mut [f64]) {
+        match self {
+            Estimator::Switched(f) => out.copy_from_slice(f.cov()),
+            Estimator::Unscented(f) => f.cov_into(out),
+        }
+    }
+    /// ô(k).
+    pub fn o(&self) -> f64 {
+        match self {
+            Estimator::Switched(f) => f.o(),
+            Estimator::Unscented(f) => f.o(),
+        }
+    }
+    /// v̂(k).
+    pub fn v(&self) -> f64 {
+        match self {
+            Estimator::Switched(f) => f.v(),
+            Estimator::Unscented(f) => f.v(),
+        }
+    }
+    /// zone(k).
+    pub fn zone(&self) -> u8 {
+        match self {
+            Estimator::Switched(f) => f.zone(),
+            Estimator::Unscented(f) => f.zone(),
+        }
+    }
+    /// Whether the last step updated.
+    pub fn updated(&self) -> bool {
+        match self {
+            Estimator::Switched(f) => f.updated(),
+            Estimator::Unscented(f) => f.updated(),
+        }
+    }
+    /// The last innovation.
+    pub fn innovation(&self) -> &[f64] {
+        match self {
+            Estimator::Switched(f) => f.innovation(),
+            Estimator::Unscented(f) => f.innovation(),
+        }
+    }
+    /// Its covariance.
+    pub fn innovation_cov(&self) -> &[f64] {
+        match self {
+            Estimator::Switched(f) => f.innovation_cov(),
+            Estimator::Unscented(f) => f.innovation_cov(),
+        }
+    }
+}
+
 /// Caller-owned output buffers of [`estimate_into`], N rows each.
 pub struct EstimateOut<'a> {
     /// x̂(k), N x n.
@@ -436,6 +534,9 @@ pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64]
     if big_n == 0 {
         return Ok(());
     }
+    if method == Method::Ukf {
+        return run_unscented(m, u, y, x0, p0, out);
+    }
     let mut f = Filter::new(m, method, x0, p0)?;
     macro_rules! dispatch {
         ($($k:literal)*) => {
@@ -446,6 +547,29 @@ pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64]
         };
     }
     dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+}
+
+/// [`estimate_into`] for the unscented filter.
+fn run_unscented(m: &Model, u: &[f64], y: &[f64], x0: &[f64], p0: &[f64], out: EstimateOut<'_>) -> Result<(), Error> {
+    let (n, p) = (m.n(), m.p());
+    let mut f = crate::unscented::UnscentedFilter::new(m, x0, p0)?;
+    for k in 0..u.len() {
+        if k > 0 {
+            f.step(m, u[k - 1], &y[k * p..(k + 1) * p]).map_err(|e| match e {
+                Error::NonFinite { field: "u", .. } => Error::NonFinite { field: "u", index: k - 1 },
+                Error::NonFinite { field: "y", index } => Error::NonFinite { field: "y", index: k * p + index },
+                other => other,
+            })?;
+        }
+        out.x[k * n..(k + 1) * n].copy_from_slice(f.x());
+        f.cov_into(&mut out.p[k * n * n..(k + 1) * n * n]);
+        out.zone[k] = f.zone();
+        out.v[k] = f.v();
+        out.updated[k] = f.updated() as u8;
+        out.innovation[k * p..(k + 1) * p].copy_from_slice(f.innovation());
+        out.innovation_cov[k * p * p..(k + 1) * p * p].copy_from_slice(f.innovation_cov());
+    }
+    Ok(())
 }
 
 /// The loop of [`estimate_into`] for a given n (inlined once per n, see `Filter::step`).

@@ -22,12 +22,20 @@ pub mod error;
 pub mod filter;
 pub mod linalg;
 pub mod model;
+#[cfg(feature = "std")]
+pub mod particle;
+pub mod rng;
 pub mod simulate;
+pub mod unscented;
 
 pub use backlash::{Backlash, Zone};
 pub use error::Error;
-pub use filter::{estimate_into, EstimateOut, Filter, Method};
+pub use filter::{estimate_into, EstimateOut, Estimator, Filter, Method};
+pub use unscented::UnscentedFilter;
 pub use model::{Model, ModelSpec};
+#[cfg(feature = "std")]
+pub use particle::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod, MAX_PARTICLES};
+pub use rng::{Rng, Ziggurat};
 pub use simulate::{simulate_into, SimulateOut};
 
 /// Largest number of states (n1 + n2) a model may have.

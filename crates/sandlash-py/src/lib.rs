@@ -7,7 +7,7 @@ use numpy::{IntoPyArray, PyUntypedArrayMethods, PyArray1, PyArray2, PyArray3, Py
 use pyo3::create_exception;
 use pyo3::exceptions::{PyArithmeticError, PyValueError};
 use pyo3::prelude::*;
-use sandlash_core::{self as core, Backlash, Error, Filter, Method, Model, ModelSpec, Zone};
+use sandlash_core::{self as core, Backlash, Error, Estimator, Method, Model, ModelSpec, Zone};
 
 create_exception!(_core, DimensionError, PyValueError, "An array has the wrong shape or exceeds the core's capacity.");
 create_exception!(_core, NonFiniteError, PyValueError, "A value that must be finite is NaN or infinite.");
@@ -33,7 +33,7 @@ fn slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
 }
 
 fn method_from(name: &str) -> PyResult<Method> {
-    Method::from_name(name).ok_or_else(|| PyValueError::new_err(format!("method must be one of 'mkf', 'skf', 'kf', got {name:?}")))
+    Method::from_name(name).ok_or_else(|| PyValueError::new_err(format!("method must be one of 'mkf', 'skf', 'kf', 'ukf', got {name:?}")))
 }
 
 fn mat<'py>(py: Python<'py>, data: &[f64], rows: usize, cols: usize) -> Bound<'py, PyArray2<f64>> {
@@ -228,7 +228,7 @@ fn estimate<'py>(
 #[pyclass(module = "sandlash._core")]
 struct CoreFilter {
     model: Model,
-    filter: Filter,
+    filter: Estimator,
 }
 
 #[pymethods]
@@ -236,7 +236,7 @@ impl CoreFilter {
     #[new]
     fn new(model: &CoreModel, method: &str, x0: PyReadonlyArray1<'_, f64>, p0: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
         let method = method_from(method)?;
-        let filter = Filter::new(&model.inner, method, slice(&x0, "x0")?, slice(&p0, "P0")?).map_err(to_py)?;
+        let filter = Estimator::new(&model.inner, method, slice(&x0, "x0")?, slice(&p0, "P0")?).map_err(to_py)?;
         Ok(CoreFilter { model: model.inner.clone(), filter })
     }
 
@@ -257,7 +257,9 @@ impl CoreFilter {
     #[allow(non_snake_case)]
     fn P<'py>(&self, py: Python<'py>) -> F2<'py> {
         let n = self.model.n();
-        mat(py, self.filter.cov(), n, n)
+        let mut cov = vec![0.0; n * n];
+        self.filter.cov_into(&mut cov);
+        mat(py, &cov, n, n)
     }
     #[getter]
     fn zone(&self) -> u8 {
@@ -286,6 +288,181 @@ impl CoreFilter {
     }
 }
 
+// ---- particle filters (pf, rbpf) ----
+
+fn particle_method_from(name: &str) -> PyResult<core::ParticleMethod> {
+    core::ParticleMethod::from_name(name).ok_or_else(|| PyValueError::new_err(format!("method must be one of 'pf', 'rbpf', got {name:?}")))
+}
+
+/// A particle filter over a whole record: returns (x, P, zone, v, updated, innovation,
+/// S, ess). `x0` is the prior mean, `l0` a lower-triangular factor of the prior
+/// covariance the cloud is drawn from, `lq` a lower-triangular factor of Q.
+#[pyfunction]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+fn particle_estimate<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    method: &str,
+    u: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    l0: PyReadonlyArray2<'py, f64>,
+    lq: PyReadonlyArray2<'py, f64>,
+    particles: usize,
+    seed: u64,
+    ess_threshold: f64,
+) -> PyResult<(
+    F2<'py>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray1<u8>>,
+    F1<'py>,
+    Bound<'py, PyArray1<bool>>,
+    F2<'py>,
+    Bound<'py, PyArray3<f64>>,
+    F1<'py>,
+)> {
+    let m = &model.inner;
+    let method = particle_method_from(method)?;
+    let (u, y, x0, l0, lq) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&l0, "L0")?, slice(&lq, "LQ")?);
+    let cfg = core::ParticleConfig { method, particles, seed, ess_threshold, x0, l0, lq };
+    let (n, p, big_n) = (m.n(), m.p(), u.len());
+    let res = py.detach(|| {
+        let mut x = vec![0.0; big_n * n];
+        let mut cov = vec![0.0; big_n * n * n];
+        let mut zone = vec![0u8; big_n];
+        let mut v = vec![0.0; big_n];
+        let mut updated = vec![0u8; big_n];
+        let mut innov = vec![0.0; big_n * p];
+        let mut s = vec![0.0; big_n * p * p];
+        let mut ess = vec![0.0; big_n];
+        let out = core::EstimateOut {
+            x: &mut x,
+            p: &mut cov,
+            zone: &mut zone,
+            v: &mut v,
+            updated: &mut updated,
+            innovation: &mut innov,
+            innovation_cov: &mut s,
+        };
+        core::particle_estimate_into(m, &cfg, u, y, out, &mut ess).map(|_| (x, cov, zone, v, updated, innov, s, ess))
+    });
+    let (x, cov, zone, v, updated, innov, s, ess) = res.map_err(to_py)?;
+    let updated: Vec<bool> = updated.into_iter().map(|b| b != 0).collect();
+    Ok((
+        Array2::from_shape_vec((big_n, n), x).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, n, n), cov).expect("shape").into_pyarray(py),
+        zone.into_pyarray(py),
+        v.into_pyarray(py),
+        Array1::from_vec(updated).into_pyarray(py),
+        Array2::from_shape_vec((big_n, p), innov).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
+        ess.into_pyarray(py),
+    ))
+}
+
+/// A running particle filter for one-sample-at-a-time use: the model and the cloud.
+/// Its getters have the names of `CoreFilter`'s, plus `ess`.
+#[pyclass(module = "sandlash._core")]
+struct CoreParticleFilter {
+    model: Model,
+    filter: core::ParticleFilter,
+}
+
+#[pymethods]
+impl CoreParticleFilter {
+    #[new]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: &CoreModel,
+        method: &str,
+        x0: PyReadonlyArray1<'_, f64>,
+        l0: PyReadonlyArray2<'_, f64>,
+        lq: PyReadonlyArray2<'_, f64>,
+        particles: usize,
+        seed: u64,
+        ess_threshold: f64,
+    ) -> PyResult<Self> {
+        let method = particle_method_from(method)?;
+        let cfg = core::ParticleConfig {
+            method,
+            particles,
+            seed,
+            ess_threshold,
+            x0: slice(&x0, "x0")?,
+            l0: slice(&l0, "L0")?,
+            lq: slice(&lq, "LQ")?,
+        };
+        let filter = core::ParticleFilter::new(&model.inner, &cfg).map_err(to_py)?;
+        Ok(CoreParticleFilter { model: model.inner.clone(), filter })
+    }
+
+    /// One step with u(k) and y(k+1); returns whether y(k+1) was used. Runs with the
+    /// GIL released (a step over many particles takes a while).
+    fn step(&mut self, py: Python<'_>, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<bool> {
+        let y = slice(&y, "y")?;
+        let (model, filter) = (&self.model, &mut self.filter);
+        py.detach(|| filter.step(model, u, y)).map_err(to_py)
+    }
+
+    #[getter]
+    fn k(&self) -> usize {
+        self.filter.k()
+    }
+    #[getter]
+    fn particles(&self) -> usize {
+        self.filter.particles()
+    }
+    #[getter]
+    fn x<'py>(&self, py: Python<'py>) -> F1<'py> {
+        vec1(py, self.filter.x())
+    }
+    #[getter]
+    #[allow(non_snake_case)]
+    fn P<'py>(&self, py: Python<'py>) -> F2<'py> {
+        let n = self.model.n();
+        mat(py, self.filter.cov(), n, n)
+    }
+    #[getter]
+    fn zone(&self) -> u8 {
+        self.filter.zone()
+    }
+    #[getter]
+    fn v(&self) -> f64 {
+        self.filter.v()
+    }
+    #[getter]
+    fn updated(&self) -> bool {
+        self.filter.updated()
+    }
+    #[getter]
+    fn innovation<'py>(&self, py: Python<'py>) -> F1<'py> {
+        vec1(py, self.filter.innovation())
+    }
+    #[getter]
+    fn innovation_cov<'py>(&self, py: Python<'py>) -> F2<'py> {
+        let p = self.model.p();
+        mat(py, self.filter.innovation_cov(), p, p)
+    }
+    #[getter]
+    fn ess(&self) -> f64 {
+        self.filter.ess()
+    }
+    #[getter]
+    fn resampled(&self) -> bool {
+        self.filter.resampled()
+    }
+    /// The particles' states, (particles, n): [x1; x2] for pf, [x1; m2] for rbpf.
+    #[getter]
+    fn particle_states<'py>(&self, py: Python<'py>) -> F2<'py> {
+        mat(py, self.filter.particle_states(), self.filter.particles(), self.model.n())
+    }
+    /// The particles' normalised weights, (particles,).
+    #[getter]
+    fn weights<'py>(&self, py: Python<'py>) -> F1<'py> {
+        vec1(py, self.filter.weights())
+    }
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -300,5 +477,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("NumericalError", py.get_type::<NumericalError>())?;
     m.add("MAX_STATES", core::MAX_STATES)?;
     m.add("MAX_OUTPUTS", core::MAX_OUTPUTS)?;
+    m.add_class::<CoreParticleFilter>()?;
+    m.add_function(wrap_pyfunction!(particle_estimate, m)?)?;
+    m.add("MAX_PARTICLES", core::MAX_PARTICLES)?;
     Ok(())
 }

@@ -16,6 +16,58 @@ Methods
     The conventional KF on the linear cascade with the backlash replaced by the
     identity (paper-notes §6). Its ``zone`` is 0 (its model has no backlash) and its
     ``v`` is its ô = C1 x̂1.
+``"ukf"``
+    An unscented Kalman filter over the state augmented with the backlash memory,
+    z = [x; v(k-1); o(k-1)]: the backlash is applied to every sigma point, so the
+    uncertainty of the memory and of the zone are part of P, and sigma points on both
+    sides of a switching threshold blend the zones' models. Deterministic and cheap
+    (2 (n + 2) sigma points per step); like the particle filters it starts from the
+    prior with P0's eigenvalues clipped to ``prior_var_cap`` (see below), because sigma
+    points spread over +-2500 by P0 = 1e6 I cross every threshold at once and bias the
+    first steps beyond recovery.
+``"pf"``
+    A bootstrap particle filter over the exact model of paper-notes §2 and §4: every
+    particle carries x = [x1; x2] and its backlash memory (o(k-1), v(k-1)) and is run
+    through the noisy system in the order of the simulation there; weights are the
+    likelihoods N(y; C2 x2, R).
+``"rbpf"``
+    A Rao-Blackwellised particle filter: particles over x1 and the backlash memory,
+    and for x2, which is linear and Gaussian given a particle's v sequence, an exact
+    Kalman filter per particle. Its covariance P2 does not depend on the particle, so
+    the core keeps one P2 for all of them and a mean m2 on each. Far more accurate per
+    particle than ``pf``: on paper-xaxis 200 particles come within about 1 % of the
+    RMSE of a 20000-particle ``pf`` over the whole run, which 1000 ``pf`` particles
+    miss by 5-10 % (in the first steps, where their prior cloud collapses).
+
+The particle filters
+--------------------
+They take the keyword arguments ``particles`` (default 1000 for pf, 200 for rbpf),
+``seed`` (default 0; every run with the same seed repeats bit for bit, in batch and
+streaming alike), ``ess_threshold`` (default 0.5: resample, systematically, after a
+step whose effective sample size 1 / sum w_i^2 is below that fraction of the
+particles) and ``prior_var_cap``. The Kalman methods refuse these arguments.
+
+*The prior.* The particles at k = 0 are drawn from N(x0, P0_eff), where P0_eff is P0
+with its eigenvalues clipped to at most ``prior_var_cap`` (default 1.0). A Kalman
+filter can start from the paper's uninformative P0 = 1e6 I, because it carries the
+covariance and the first measurements shrink it; a particle method has to *sample*
+its prior, and a cloud spread over a range of +-3000 leaves almost no particle near
+the truth, so it collapses onto a few bad ones at the first measurement (on the
+paper's scenarios with P0 = 1e6 I unclipped, pf's effective sample size is 1 after the
+first step and its RMSE 100 to 5000 times larger). The clipped prior still covers the
+paper's offset of 0.5 between x̂(0) and x(0) (one standard deviation per state at the
+default cap); a P0 within the cap is used as it is. Where the prior mean is known to
+be good (paper-xaxis starts the filters at x̂(0) = x(0)), a smaller cap shortens the
+first steps' transient. The estimate reported at k = 0 is the mean and covariance of
+the drawn cloud, not x0 and P0.
+
+*What is reported.* At every k: ``x`` the weighted mean of the cloud (rbpf: x1's
+weighted mean and the mixture mean of x2), ``P`` its weighted covariance (rbpf: with
+the mixture terms, the common P2 and the x1-x2 cross covariance), ``zone`` the zone
+holding the largest total weight (ties to the lower code), ``v`` the weighted mean of
+the particles' v(k), ``updated`` whether y(k) was used, ``innovation`` y(k) - C E[x(k)
+| k-1] and ``innovation_cov`` C Cov(x(k) | k-1) C' + R from the predicted cloud, and
+``ess`` the effective sample size after the weight update and before resampling.
 """
 
 from __future__ import annotations
@@ -27,10 +79,17 @@ import numpy as np
 
 from .. import _checks, _core
 from ..model import SandwichSystem, covariance
+from . import particle as _particle
+from .particle import PARTICLE_METHODS
 
-__all__ = ["METHODS", "Estimate", "FilterStep", "StreamingFilter", "estimate"]
+__all__ = ["METHODS", "PAPER_METHODS", "KALMAN_METHODS", "PARTICLE_METHODS", "Estimate", "FilterStep", "StreamingFilter", "estimate"]
 
-METHODS = ("mkf", "skf", "kf")
+# The paper's filters and their baseline (the switched Kalman filters of eqs. 13-14).
+PAPER_METHODS = ("mkf", "skf", "kf")
+# The deterministic filters: the paper's and the augmented unscented filter.
+KALMAN_METHODS = PAPER_METHODS + ("ukf",)
+# Every method estimate() takes.
+METHODS = KALMAN_METHODS + PARTICLE_METHODS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +106,9 @@ class Estimate:
     updated : (N,) bool, whether the measurement update was applied at k
     innovation : (N, p) y(k) - C x̂(k|k-1) where updated, NaN elsewhere
     innovation_cov : (N, p, p) its covariance S(k) where updated, NaN elsewhere
+    ess : (N,) effective sample size of the particle filters at k (after the weight
+        update, before resampling; row 0: the number of particles); NaN for the Kalman
+        methods. Left out (None) it is filled with NaN.
     """
 
     method: str
@@ -57,8 +119,11 @@ class Estimate:
     updated: np.ndarray
     innovation: np.ndarray
     innovation_cov: np.ndarray
+    ess: Optional[np.ndarray] = None
 
     def __post_init__(self) -> None:
+        if self.ess is None:
+            object.__setattr__(self, "ess", np.full(np.shape(self.x)[0], np.nan))
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, np.ndarray):
@@ -74,6 +139,22 @@ def _method(method: str) -> str:
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
     return method
+
+
+def _particle_options(method: str, options: dict[str, Any]) -> tuple[int, int, float, float]:
+    """The particle filters' checked options; for the Kalman methods, a ValueError when
+    any of them was given."""
+    if method not in PARTICLE_METHODS:
+        allowed = ("prior_var_cap",) if method == "ukf" else ()
+        given = [name for name in _particle.PARTICLE_ARGUMENTS if options[name] is not None and name not in allowed]
+        if given:
+            raise ValueError(f"{', '.join(given)}: only the particle filters pf and rbpf take "
+                             f"{'this argument' if len(given) == 1 else 'these arguments'}, not method {method!r}")
+        cap = options["prior_var_cap"]
+        if method == "ukf":
+            cap = _particle.check_cap(cap)
+        return (0, 0, 0.0, cap if cap is not None else 0.0)
+    return _particle.check_arguments(method, **options)
 
 
 def _prior(system: SandwichSystem, x0: Optional[Any], P0: Optional[Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -95,6 +176,11 @@ def estimate(
     method: str = "mkf",
     x0: Optional[Any] = None,
     P0: Optional[Any] = None,
+    *,
+    particles: Optional[int] = None,
+    seed: Optional[int] = None,
+    ess_threshold: Optional[float] = None,
+    prior_var_cap: Optional[float] = None,
 ) -> Estimate:
     """Runs a filter over a record of inputs and outputs.
 
@@ -107,27 +193,59 @@ def estimate(
     y : array_like, (N, p) or (N,) when p = 1
         Measurements. NaN marks a missing measurement (a step with no component
         observed only predicts); y(0) is not used.
-    method : {"mkf", "skf", "kf"}
+    method : {"mkf", "skf", "kf", "ukf", "pf", "rbpf"}
     x0 : array_like, (n,), optional
         Prior mean x̂(0); default zeros.
     P0 : float, (n,) or (n, n), optional
-        Prior covariance P(0) (scalar times I, diagonal, or matrix); default I.
+        Prior covariance P(0) (scalar times I, diagonal, or matrix); default I. The
+        particle filters draw their cloud from it with its eigenvalues clipped to at
+        most ``prior_var_cap`` (see the module docstring).
+    particles : int, optional
+        pf and rbpf only: number of particles, 1 .. ``MAX_PARTICLES`` (default 1000
+        for pf, 200 for rbpf).
+    seed : int, optional
+        pf and rbpf only: seed (>= 0, below 2**64) of the filter's random numbers;
+        default 0. The same seed repeats the run bit for bit.
+    ess_threshold : float, optional
+        pf and rbpf only: resample when the effective sample size falls below this
+        fraction of the particles, in (0, 1]; default 0.5.
+    prior_var_cap : float, optional
+        pf and rbpf only: largest prior variance the cloud is drawn with (> 0);
+        default 1.0.
 
     Returns
     -------
     Estimate
 
+    Raises
+    ------
+    ValueError
+        For a bad argument (naming it), and when ``particles``, ``seed``,
+        ``ess_threshold`` or ``prior_var_cap`` is given to a Kalman method.
+
     Notes
     -----
-    Step k -> k+1 uses u(k) and y(k+1): predict with A_i of zone(k), gate (mkf only),
-    update in Joseph form, then the backlash on ô(k+1) = C1 x̂1(k+1) gives zone(k+1).
-    The loop runs in the Rust core with the GIL released.
+    Kalman methods: step k -> k+1 uses u(k) and y(k+1): predict with A_i of zone(k),
+    gate (mkf only), update in Joseph form, then the backlash on ô(k+1) = C1 x̂1(k+1)
+    gives zone(k+1). Particle methods: every particle runs the noisy system from k to
+    k+1 and is weighted by y(k+1). The loop runs in the Rust core with the GIL released.
     """
     system = _check_system(system)
     method = _method(method)
+    options = _particle_options(method, dict(particles=particles, seed=seed, ess_threshold=ess_threshold,
+                                             prior_var_cap=prior_var_cap))
     u = _checks.signal(u, "u")
     y = _checks.outputs(y, u.shape[0], system.p)
     x0, P0 = _prior(system, x0, P0)
+    if method in PARTICLE_METHODS:
+        count, seed, thr, cap = options
+        mean, L0, LQ = _particle.core_arguments(system, x0, P0, cap)
+        x, P, zone, v, updated, innov, S, ess = _core.particle_estimate(
+            system._core_model, method, u, y, mean, L0, LQ, count, seed, thr)
+        return Estimate(method=method, x=x, P=P, zone=zone.astype(np.int8), v=v, updated=updated,
+                        innovation=innov, innovation_cov=S, ess=ess)
+    if method == "ukf":
+        P0 = _particle.sampling_prior(P0, options[3])
     x, P, zone, v, updated, innov, S = _core.estimate(system._core_model, method, u, y, x0, P0)
     return Estimate(method=method, x=x, P=P, zone=zone.astype(np.int8), v=v, updated=updated,
                     innovation=innov, innovation_cov=S)
@@ -135,7 +253,9 @@ def estimate(
 
 @dataclasses.dataclass(frozen=True)
 class FilterStep:
-    """What :meth:`StreamingFilter.step` returns: the estimate at the new time k."""
+    """What :meth:`StreamingFilter.step` returns: the estimate at the new time k
+    (``ess`` is the particle filters' effective sample size, NaN for the Kalman
+    methods)."""
 
     k: int
     x: np.ndarray
@@ -145,6 +265,7 @@ class FilterStep:
     updated: bool
     innovation: np.ndarray
     innovation_cov: np.ndarray
+    ess: float = float("nan")
 
 
 class StreamingFilter:
@@ -157,6 +278,9 @@ class StreamingFilter:
     ----------
     system, method, x0, P0
         As for :func:`estimate`.
+    particles, seed, ess_threshold, prior_var_cap
+        As for :func:`estimate` (pf and rbpf only). The same seed gives, step for
+        step, the same numbers as :func:`estimate`.
 
     Examples
     --------
@@ -168,11 +292,21 @@ class StreamingFilter:
     __slots__ = ("_system", "_method", "_f")
 
     def __init__(self, system: SandwichSystem, method: str = "mkf", x0: Optional[Any] = None,
-                 P0: Optional[Any] = None) -> None:
+                 P0: Optional[Any] = None, *, particles: Optional[int] = None, seed: Optional[int] = None,
+                 ess_threshold: Optional[float] = None, prior_var_cap: Optional[float] = None) -> None:
         self._system = _check_system(system)
         self._method = _method(method)
+        options = _particle_options(method, dict(particles=particles, seed=seed, ess_threshold=ess_threshold,
+                                                 prior_var_cap=prior_var_cap))
         x0, P0 = _prior(system, x0, P0)
-        self._f = _core.CoreFilter(system._core_model, method, x0, P0)
+        if method in PARTICLE_METHODS:
+            count, seed, thr, cap = options
+            mean, L0, LQ = _particle.core_arguments(system, x0, P0, cap)
+            self._f = _core.CoreParticleFilter(system._core_model, method, mean, L0, LQ, count, seed, thr)
+        else:
+            if method == "ukf":
+                P0 = _particle.sampling_prior(P0, options[3])
+            self._f = _core.CoreFilter(system._core_model, method, x0, P0)
 
     @property
     def system(self) -> SandwichSystem:
@@ -187,8 +321,9 @@ class StreamingFilter:
     def state(self) -> FilterStep:
         """The current estimate."""
         f = self._f
+        ess = f.ess if self._method in PARTICLE_METHODS else float("nan")
         return FilterStep(k=f.k, x=f.x, P=f.P, zone=int(f.zone), v=f.v, updated=f.updated,
-                          innovation=f.innovation, innovation_cov=f.innovation_cov)
+                          innovation=f.innovation, innovation_cov=f.innovation_cov, ess=ess)
 
     def step(self, u_k: float, y_next: Any) -> FilterStep:
         """Advances from k to k+1 with the input u(k) and the measurement y(k+1)

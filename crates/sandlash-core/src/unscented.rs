@@ -1,0 +1,443 @@
+//! An unscented Kalman filter over the state augmented with the backlash memory.
+//!
+//! The switched filters of the paper (mkf, skf) decide one zone from the point estimate
+//! and then treat the backlash memory v̂(k-1) as known exactly. This filter instead
+//! carries z(k) = [x(k); v(k-1); o(k-1)] as one Gaussian, so the uncertainty of the
+//! memory and of the zone is part of P: the backlash is applied to each sigma point,
+//! and sigma points on different sides of a switching threshold blend the zones'
+//! models in proportion to how likely each is. The measurement y = C2 x2 is linear in z,
+//! so the update is the exact Kalman update (Joseph form) of the predicted moments.
+//!
+//! Sigma points: the 2L points z̄ ± sqrt(L) S e_j (L = n + 2, S S' = P, weights 1/(2L)),
+//! i.e. the unscented transform with alpha = 1, kappa = 0; all weights are positive.
+
+use crate::error::Error;
+use crate::linalg::sqrt;
+use crate::model::Model;
+use crate::{MAX_OUTPUTS, MAX_STATES};
+
+const ML: usize = MAX_STATES + 2;
+const MO: usize = MAX_OUTPUTS;
+const MP: usize = 2 * ML;
+
+/// Relative size below which a pivot of the square root of P counts as zero: P is only
+/// positive semidefinite (the memory starts known exactly, and o(-1) = o(0) exactly).
+const PIVOT_RTOL: f64 = 1e-13;
+
+/// A lower-triangular `s` with s s' = p for a symmetric positive semidefinite `p`
+/// (m x m): Cholesky, with a column set to zero where its pivot is (numerically) zero
+/// or negative.
+#[inline(always)]
+fn psd_sqrt(p: &[f64], m: usize, s: &mut [f64]) {
+    let mut scale: f64 = 0.0;
+    for i in 0..m {
+        scale = scale.max(p[i * m + i].abs());
+    }
+    let tol = PIVOT_RTOL * scale;
+    for j in 0..m {
+        let mut d = p[j * m + j];
+        for k in 0..j {
+            d -= s[j * m + k] * s[j * m + k];
+        }
+        if d > tol {
+            let l = sqrt(d);
+            s[j * m + j] = l;
+            for i in j + 1..m {
+                let mut v = p[i * m + j];
+                for k in 0..j {
+                    v -= s[i * m + k] * s[j * m + k];
+                }
+                s[i * m + j] = v / l;
+            }
+        } else {
+            for i in j..m {
+                s[i * m + j] = 0.0;
+            }
+        }
+        for k in j + 1..m {
+            s[j * m + k] = 0.0;
+        }
+    }
+}
+
+/// The augmented unscented filter: state, memory and scratch, allocation-free.
+#[derive(Debug, Clone)]
+pub struct UnscentedFilter {
+    n: usize,
+    p: usize,
+    k: usize,
+    first: bool,
+    mean: [f64; ML],
+    cov: [f64; ML * ML],
+    // reported at k
+    o: f64,
+    v: f64,
+    zone: u8,
+    updated: bool,
+    innovation: [f64; MO],
+    s: [f64; MO * MO],
+    // sigma points of the posterior at k, their backlash input and output
+    sig: [f64; MP * ML],
+    sig_o: [f64; MP],
+    sig_v: [f64; MP],
+    // scratch
+    root: [f64; ML * ML],
+    pred: [f64; MP * ML],
+    pm: [f64; ML],
+    pp: [f64; ML * ML],
+}
+
+impl UnscentedFilter {
+    /// Starts at k = 0 from x̂(0) = `x0`, P(0) = `p0` (n x n), with the memory
+    /// v(-1) = v0 known exactly and o(-1) = o(0) (notes §2).
+    pub fn new(m: &Model, x0: &[f64], p0: &[f64]) -> Result<UnscentedFilter, Error> {
+        // the same checks as the Kalman filters'
+        crate::filter::Filter::new(m, crate::filter::Method::Skf, x0, p0)?;
+        let (n, p, n1) = (m.n(), m.p(), m.n1());
+        let l = n + 2;
+        let mut f = UnscentedFilter {
+            n,
+            p,
+            k: 0,
+            first: true,
+            mean: [0.0; ML],
+            cov: [0.0; ML * ML],
+            o: 0.0,
+            v: 0.0,
+            zone: 0,
+            updated: false,
+            innovation: [f64::NAN; MO],
+            s: [f64::NAN; MO * MO],
+            sig: [0.0; MP * ML],
+            sig_o: [0.0; MP],
+            sig_v: [0.0; MP],
+            root: [0.0; ML * ML],
+            pred: [0.0; MP * ML],
+            pm: [0.0; ML],
+            pp: [0.0; ML * ML],
+        };
+        f.mean[..n].copy_from_slice(x0);
+        for i in 0..n {
+            for j in 0..n {
+                f.cov[i * l + j] = p0[i * n + j];
+            }
+        }
+        // v(-1) = v0 with no uncertainty
+        f.mean[n] = m.backlash().v0;
+        // o(-1) = o(0) = C1 x1(0): mean, variance and covariance with x follow from P0
+        let c1 = &m.c1[..n1];
+        f.mean[n + 1] = (0..n1).map(|j| c1[j] * x0[j]).sum();
+        for i in 0..n {
+            let cross: f64 = (0..n1).map(|j| c1[j] * p0[j * n + i]).sum();
+            f.cov[(n + 1) * l + i] = cross;
+            f.cov[i * l + n + 1] = cross;
+        }
+        f.cov[(n + 1) * l + n + 1] = (0..n1).map(|i| c1[i] * (0..n1).map(|j| p0[i * n + j] * c1[j]).sum::<f64>()).sum();
+        f.prepare(m, n);
+        Ok(f)
+    }
+
+    /// Sigma points of the current posterior and the backlash on each; fills the
+    /// reported ô(k), v̂(k), zone(k).
+    #[inline(always)]
+    fn prepare(&mut self, m: &Model, n: usize) {
+        let n1 = m.n1();
+        let l = n + 2;
+        psd_sqrt(&self.cov[..l * l], l, &mut self.root[..l * l]);
+        let gamma = sqrt(l as f64);
+        let bl = m.backlash();
+        let mut v_sum = 0.0;
+        for j in 0..l {
+            for (sign, idx) in [(1.0, j), (-1.0, j + l)] {
+                let pt = &mut self.sig[idx * ML..idx * ML + l];
+                for i in 0..l {
+                    // z_j = z̄ ± sqrt(L) S e_j
+                    pt[i] = self.mean[i] + sign * gamma * self.root[i * l + j];
+                }
+                // o = C1 x1 of this sigma point; its memory (v(k-1), o(k-1))
+                let o: f64 = (0..n1).map(|q| m.c1[q] * pt[q]).sum();
+                let o_prev = if self.first { o } else { pt[n + 1] };
+                let (v, _) = bl.step(o, o_prev, pt[n]);
+                self.sig_o[idx] = o;
+                self.sig_v[idx] = v;
+                v_sum += v;
+            }
+        }
+        // v̂(k): the sigma-point mean of v(k); zone(k): the backlash at the mean
+        self.v = v_sum / (2 * l) as f64;
+        let o_mean: f64 = (0..n1).map(|q| m.c1[q] * self.mean[q]).sum();
+        let o_prev = if self.first { o_mean } else { self.mean[n + 1] };
+        let (_, zone) = bl.step(o_mean, o_prev, self.mean[n]);
+        self.o = o_mean;
+        self.zone = zone as u8;
+    }
+
+    /// One step k -> k+1 with u(k) and y(k+1) (NaN entries missing). Returns whether
+    /// the measurement update was applied. On error the filter is left unchanged.
+    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+        // one copy per n, as in `Filter::step`, so that the small loops unroll
+        macro_rules! dispatch {
+            ($($k:literal)*) => {
+                match self.n {
+                    $($k => self.step_n(m, u, y, $k),)*
+                    _ => unreachable!("n is checked at construction"),
+                }
+            };
+        }
+        const _: () = assert!(MAX_STATES == 16, "extend the dispatch list");
+        dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+    }
+
+    #[inline(always)]
+    fn step_n(&mut self, m: &Model, u: f64, y: &[f64], n: usize) -> Result<bool, Error> {
+        let (p, n1, n2) = (self.p, m.n1(), m.n2());
+        let l = n + 2;
+        if m.n() != n || m.p() != p {
+            return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
+        }
+        if y.len() != p {
+            return Err(Error::Dimension { field: "y", expected: p, got: y.len() });
+        }
+        if !u.is_finite() {
+            return Err(Error::NonFinite { field: "u", index: self.k });
+        }
+        if let Some(index) = y.iter().position(|v| v.is_infinite()) {
+            return Err(Error::NonFinite { field: "y", index });
+        }
+        let np = 2 * l;
+        let w = 1.0 / np as f64;
+        // ---- predict each sigma point through the exact model (notes §4) ----
+        self.pm = [0.0; ML];
+        for s in 0..np {
+            let pt = &self.sig[s * ML..s * ML + l];
+            let out = &mut self.pred[s * ML..s * ML + l];
+            // x1(k+1) = A11 x1 + B11 u
+            for i in 0..n1 {
+                let mut acc = m.b11[i] * u;
+                for j in 0..n1 {
+                    acc += m.a11[i * n1 + j] * pt[j];
+                }
+                out[i] = acc;
+            }
+            // x2(k+1) = A22 x2 + B22 v(k)
+            for i in 0..n2 {
+                let mut acc = m.b22[i] * self.sig_v[s];
+                for j in 0..n2 {
+                    acc += m.a22[i * n2 + j] * pt[n1 + j];
+                }
+                out[n1 + i] = acc;
+            }
+            // the memory moves on: (v(k), o(k))
+            out[n] = self.sig_v[s];
+            out[n + 1] = self.sig_o[s];
+            for i in 0..l {
+                self.pm[i] += w * out[i];
+            }
+        }
+        // deviations z_s - z̄, in place
+        for s in 0..np {
+            for i in 0..l {
+                self.pred[s * ML + i] -= self.pm[i];
+            }
+        }
+        // P(k+1|k) = sum w (z - z̄)(z - z̄)' + Q on the x block
+        for i in 0..l {
+            for j in i..l {
+                let mut acc = 0.0;
+                for s in 0..np {
+                    acc += self.pred[s * ML + i] * self.pred[s * ML + j];
+                }
+                let mut v = w * acc;
+                if i < n && j < n {
+                    v += m.q()[i * n + j];
+                }
+                self.pp[i * l + j] = v;
+                self.pp[j * l + i] = v;
+            }
+        }
+
+        // ---- update with the observed components of y = C2 x2 ----
+        let mut obs = [0usize; MO];
+        let mut mo = 0;
+        for i in 0..p {
+            if !y[i].is_nan() {
+                obs[mo] = i;
+                mo += 1;
+            }
+        }
+        let mut mean = self.pm;
+        let mut cov = [0.0; ML * ML];
+        cov[..l * l].copy_from_slice(&self.pp[..l * l]);
+        let mut innovation = [f64::NAN; MO];
+        let mut s_full = [f64::NAN; MO * MO];
+        if mo > 0 {
+            let c = m.c();
+            let r = m.r();
+            // CP = C_o P(k+1|k) (C acts on the x block only), mo x L
+            let mut cp = [0.0; MO * ML];
+            for (a, &ia) in obs[..mo].iter().enumerate() {
+                for j in 0..l {
+                    let mut acc = 0.0;
+                    for q in 0..n {
+                        acc += c[ia * n + q] * self.pp[q * l + j];
+                    }
+                    cp[a * ML + j] = acc;
+                }
+            }
+            // S = C_o P C_o' + R_oo
+            let mut so = [0.0; MO * MO];
+            for a in 0..mo {
+                for b in 0..mo {
+                    let mut acc = r[obs[a] * p + obs[b]];
+                    for q in 0..n {
+                        acc += cp[a * ML + q] * c[obs[b] * n + q];
+                    }
+                    so[a * mo + b] = acc;
+                }
+            }
+            let mut chol = [0.0; MO * MO];
+            if !crate::linalg::cholesky(&so[..mo * mo], mo, &mut chol[..mo * mo]) {
+                return Err(Error::NotPositiveDefinite { what: "innovation covariance S", step: self.k + 1 });
+            }
+            // K = P C_o' S^-1 (L x mo)
+            let mut gain = [0.0; ML * MO];
+            let mut col = [0.0; MO];
+            for j in 0..l {
+                for a in 0..mo {
+                    col[a] = cp[a * ML + j];
+                }
+                crate::linalg::cholesky_solve(&chol[..mo * mo], mo, &mut col[..mo]);
+                for a in 0..mo {
+                    gain[j * MO + a] = col[a];
+                }
+            }
+            // e = y_o - C_o z̄(k+1|k)
+            let mut e = [0.0; MO];
+            for (a, &ia) in obs[..mo].iter().enumerate() {
+                let mut acc = 0.0;
+                for q in 0..n {
+                    acc += c[ia * n + q] * self.pm[q];
+                }
+                e[a] = y[ia] - acc;
+            }
+            for i in 0..l {
+                for a in 0..mo {
+                    mean[i] += gain[i * MO + a] * e[a];
+                }
+            }
+            // Joseph form: P = (I - K C) P(k+1|k) (I - K C)' + K R K'
+            let mut imkc = [0.0; ML * ML];
+            for i in 0..l {
+                for j in 0..l {
+                    let mut v = if i == j { 1.0 } else { 0.0 };
+                    if j < n {
+                        for a in 0..mo {
+                            v -= gain[i * MO + a] * c[obs[a] * n + j];
+                        }
+                    }
+                    imkc[i * l + j] = v;
+                }
+            }
+            let mut t = [0.0; ML * ML];
+            for i in 0..l {
+                for j in 0..l {
+                    let mut acc = 0.0;
+                    for q in 0..l {
+                        acc += imkc[i * l + q] * self.pp[q * l + j];
+                    }
+                    t[i * l + j] = acc;
+                }
+            }
+            for i in 0..l {
+                for j in i..l {
+                    let mut acc = 0.0;
+                    for q in 0..l {
+                        acc += t[i * l + q] * imkc[j * l + q];
+                    }
+                    for a in 0..mo {
+                        for b in 0..mo {
+                            acc += gain[i * MO + a] * r[obs[a] * p + obs[b]] * gain[j * MO + b];
+                        }
+                    }
+                    cov[i * l + j] = acc;
+                    cov[j * l + i] = acc;
+                }
+            }
+            for (a, &ia) in obs[..mo].iter().enumerate() {
+                innovation[ia] = e[a];
+                for (b, &ib) in obs[..mo].iter().enumerate() {
+                    s_full[ia * p + ib] = so[a * mo + b];
+                }
+            }
+        }
+        self.mean = mean;
+        self.cov = cov;
+        self.innovation = innovation;
+        self.s = s_full;
+        self.updated = mo > 0;
+        self.first = false;
+        self.k += 1;
+        self.prepare(m, n);
+        Ok(self.updated)
+    }
+
+    /// The time index k.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+    /// x̂(k), n entries.
+    pub fn x(&self) -> &[f64] {
+        &self.mean[..self.n]
+    }
+    /// P(k) of x (the n x n block of the augmented covariance), copied into `out`.
+    pub fn cov_into(&self, out: &mut [f64]) {
+        let (n, l) = (self.n, self.n + 2);
+        for i in 0..n {
+            out[i * n..i * n + n].copy_from_slice(&self.cov[i * l..i * l + n]);
+        }
+    }
+    /// ô(k) = C1 x̂1(k).
+    pub fn o(&self) -> f64 {
+        self.o
+    }
+    /// v̂(k): the sigma-point mean of the backlash output at k.
+    pub fn v(&self) -> f64 {
+        self.v
+    }
+    /// zone(k): the backlash's zone at the posterior mean.
+    pub fn zone(&self) -> u8 {
+        self.zone
+    }
+    /// Whether the last step applied the measurement update.
+    pub fn updated(&self) -> bool {
+        self.updated
+    }
+    /// The last innovation (NaN where not applied).
+    pub fn innovation(&self) -> &[f64] {
+        &self.innovation[..self.p]
+    }
+    /// Its covariance S (NaN where not applied).
+    pub fn innovation_cov(&self) -> &[f64] {
+        &self.s[..self.p * self.p]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn psd_sqrt_handles_a_known_zero_direction() {
+        // P = [[4, 2, 0], [2, 2, 0], [0, 0, 0]]: rank 2
+        let p = [4.0, 2.0, 0.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0];
+        let mut s = [0.0; 9];
+        psd_sqrt(&p, 3, &mut s);
+        for i in 0..3 {
+            for j in 0..3 {
+                let v: f64 = (0..3).map(|k| s[i * 3 + k] * s[j * 3 + k]).sum();
+                assert!((v - p[i * 3 + j]).abs() < 1e-14);
+            }
+        }
+        assert_eq!(s[8], 0.0);
+    }
+}

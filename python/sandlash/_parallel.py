@@ -1,0 +1,31 @@
+"""Runs independent jobs on a thread pool (the core releases the GIL) with progress,
+returning results in job order so that nothing depends on the number of workers."""
+
+from __future__ import annotations
+
+import concurrent.futures
+from typing import Callable, Optional, Sequence, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def run_ordered(fn: Callable[[T], R], jobs: Sequence[T], workers: int = 2,
+                progress: Optional[Callable[[int, int], None]] = None) -> list[R]:
+    """``[fn(job) for job in jobs]``, computed by ``workers`` threads; ``progress(done,
+    total)`` is called in the calling thread after each job."""
+    total = len(jobs)
+    results: list = [None] * total
+    if workers <= 1 or total <= 1:
+        for i, job in enumerate(jobs):
+            results[i] = fn(job)
+            if progress is not None:
+                progress(i + 1, total)
+        return results
+    with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+        for done, fut in enumerate(concurrent.futures.as_completed(futures), start=1):
+            results[futures[fut]] = fut.result()
+            if progress is not None:
+                progress(done, total)
+    return results

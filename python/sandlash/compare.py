@@ -1,0 +1,242 @@
+"""Monte Carlo comparison of estimators: accuracy, efficiency, consistency and cost.
+
+``compare(scenario, ["mkf", "skf", "ukf", "rbpf:200"], runs=50)`` simulates ``runs``
+noise realisations and runs every method on each. Per method and state it reports
+
+* RMSE over k = 1 .. N-1 against the actual and the clean states (mean and std over runs);
+* efficiency: RMSE of a reference particle filter with many particles (default 20 000)
+  divided by the method's RMSE, against the actual states. The reference approximates
+  the Bayes-optimal estimate for the exact model, so 1.0 means as good as the data allow;
+* mean NEES (x̂ - x)' P^-1 (x̂ - x) against the actual states (n for an honest P) and
+  mean NIS (p for honest innovations);
+* time per step, wall clock of the whole ``estimate`` call divided by N (median over runs).
+
+A method is written ``name`` or ``name:particles`` (``pf:1000``, ``rbpf:200``). Particle
+methods get a seed derived from the run's SeedSequence, so everything repeats.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Callable, Optional, Sequence, Union
+
+import numpy as np
+
+from ._parallel import run_ordered
+from .estimators import PARTICLE_METHODS, estimate
+from .evaluate import nees, nis, rmse
+from .scenarios import Scenario
+from .simulate import simulate
+
+__all__ = ["MethodSpec", "parse_methods", "compare", "CompareResult", "REFERENCE", "write_report"]
+
+REFERENCE = "pf:20000"
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodSpec:
+    """A method with its options: ``label`` as written, ``method`` for
+    :func:`sandlash.estimate`, ``particles`` for the particle methods."""
+
+    label: str
+    method: str
+    particles: Optional[int] = None
+
+    def run(self, scenario: Scenario, traj, seed: int):
+        kw = {}
+        if self.method in PARTICLE_METHODS:
+            kw = {"particles": self.particles, "seed": seed} if self.particles else {"seed": seed}
+        return estimate(scenario.system, traj.u, traj.y, self.method, scenario.prior_x0, scenario.prior_P0, **kw)
+
+
+def parse_methods(text: Union[str, Sequence[str]]) -> list[MethodSpec]:
+    """``"mkf,skf,rbpf:200"`` (or a list of such items) -> method specs."""
+    from .estimators import METHODS
+
+    items = [t.strip() for t in text.split(",")] if isinstance(text, str) else [str(t).strip() for t in text]
+    specs = []
+    for item in items:
+        if not item:
+            raise ValueError(f"empty method name in {text!r}")
+        name, _, count = item.partition(":")
+        if name not in METHODS:
+            raise ValueError(f"unknown method {name!r} in {item!r}; known: {', '.join(METHODS)}")
+        particles = None
+        if count:
+            if name not in PARTICLE_METHODS:
+                raise ValueError(f"{item!r}: only {', '.join(PARTICLE_METHODS)} take a particle count")
+            if not count.isdigit() or int(count) < 1:
+                raise ValueError(f"{item!r}: the particle count must be a positive integer")
+            particles = int(count)
+        specs.append(MethodSpec(label=item, method=name, particles=particles))
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"methods must be distinct, got {', '.join(labels)}")
+    return specs
+
+
+@dataclasses.dataclass(frozen=True)
+class CompareResult:
+    """Per-run figures of :func:`compare`, arrays indexed (run, method[, state]); the
+    reference is the last method."""
+
+    scenario_name: str
+    labels: tuple
+    reference: str
+    state_names: tuple
+    runs: int
+    seed: int
+    steps: int
+    rmse_actual: np.ndarray
+    rmse_clean: np.ndarray
+    nees: np.ndarray
+    nis: np.ndarray
+    seconds: np.ndarray
+
+    @property
+    def ns_per_step(self) -> np.ndarray:
+        """Median over runs of the wall-clock time per step, per method (ns)."""
+        return np.median(self.seconds, axis=0) / self.steps * 1e9
+
+    def efficiency(self) -> np.ndarray:
+        """(method, state): mean RMSE of the reference / mean RMSE of the method,
+        against the actual states."""
+        mean = self.rmse_actual.mean(axis=0)
+        return mean[-1][None, :] / mean
+
+    def rows(self) -> list[dict]:
+        """One dict per method and state with every figure (the CSV's rows)."""
+        eff = self.efficiency()
+        ddof = 1 if self.runs > 1 else 0
+        out = []
+        for m, label in enumerate(self.labels):
+            for j, state in enumerate(self.state_names):
+                out.append({
+                    "method": label, "state": state,
+                    "rmse_actual_mean": float(self.rmse_actual[:, m, j].mean()),
+                    "rmse_actual_std": float(self.rmse_actual[:, m, j].std(ddof=ddof)) if self.runs > 1 else float("nan"),
+                    "rmse_clean_mean": float(self.rmse_clean[:, m, j].mean()),
+                    "rmse_clean_std": float(self.rmse_clean[:, m, j].std(ddof=ddof)) if self.runs > 1 else float("nan"),
+                    "efficiency": float(eff[m, j]),
+                    "nees_mean": float(np.nanmean(self.nees[:, m])),
+                    "nis_mean": float(np.nanmean(self.nis[:, m])),
+                    "ns_per_step": float(self.ns_per_step[m]),
+                    "runs": self.runs, "seed": self.seed,
+                })
+        return out
+
+    def to_markdown(self) -> str:
+        """The comparison as Markdown tables."""
+        from .reproduce import _sig4
+
+        n = len(self.state_names)
+        eff = self.efficiency()
+        head = "| method | " + " | ".join(self.state_names) + " |"
+        rule = "|---" * (n + 1) + "|"
+        lines = [f"{self.scenario_name}: {self.runs} Monte Carlo runs (noise seeds "
+                 f"`numpy.random.SeedSequence({self.seed}).spawn({self.runs})`), N = {self.steps}; "
+                 f"reference for the efficiency: `{self.reference}`.", ""]
+        for title, arr in (("RMSE against the actual states (mean ± std over runs)", self.rmse_actual),
+                           ("RMSE against the clean states (mean ± std over runs)", self.rmse_clean)):
+            lines += [f"**{title}**", "", head, rule]
+            for m, label in enumerate(self.labels):
+                cells = []
+                for j in range(n):
+                    sd = arr[:, m, j].std(ddof=1) if self.runs > 1 else float("nan")
+                    cells.append(f"{_sig4(arr[:, m, j].mean())} ± {_sig4(sd)}" if self.runs > 1 else _sig4(arr[:, m, j].mean()))
+                lines.append(f"| {label} | " + " | ".join(cells) + " |")
+            lines.append("")
+        lines += ["**Efficiency** (reference RMSE / method RMSE, actual states; 1.0 = as good as the data allow), "
+                  "**consistency** and **cost**", "",
+                  "| method | " + " | ".join(f"eff. {s}" for s in self.state_names)
+                  + f" | mean NEES (n = {n}) | mean NIS | time per step |",
+                  "|---" * (n + 4) + "|"]
+        for m, label in enumerate(self.labels):
+            ns = self.ns_per_step[m]
+            t = f"{ns / 1000:.3g} µs" if ns >= 1000 else f"{ns:.3g} ns"
+            lines.append(f"| {label} | " + " | ".join(f"{eff[m, j]:.3f}" for j in range(n))
+                         + f" | {np.nanmean(self.nees[:, m]):.3g} | {np.nanmean(self.nis[:, m]):.3g} | {t} |")
+        return "\n".join(lines) + "\n"
+
+    def to_csv(self, path) -> Path:
+        """Writes :meth:`rows` as CSV (atomically)."""
+        from .io import write_csv
+
+        rows = self.rows()
+        keys = list(rows[0])
+        columns = [np.array([r[k] for r in rows], dtype=object) for k in keys]
+        write_csv(path, keys, columns)
+        return Path(path)
+
+
+def _particle_seed(child: np.random.SeedSequence, m: int) -> int:
+    # one independent 63-bit seed per (run, method), derived from the run's sequence
+    return int(np.random.SeedSequence(entropy=child.entropy, spawn_key=child.spawn_key + (1000 + m,))
+               .generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 50, seed: int = 0,
+            reference: str = REFERENCE, progress: Optional[Callable[[int, int], None]] = None,
+            workers: int = 2) -> CompareResult:
+    """Runs every method (and the reference) on ``runs`` simulated records.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    methods : str or sequence of str
+        E.g. ``"mkf,skf,ukf,rbpf:200"``.
+    runs : int >= 1
+    seed : int >= 0
+        Root of the SeedSequence: run r's noise is drawn from its r-th child.
+    reference : str
+        The method whose RMSE defines efficiency 1.0 (default ``"pf:20000"``).
+    progress : callable(done, total), optional
+    workers : int
+        Threads (both cores by default); the results do not depend on it, the
+        timings a little.
+    """
+    specs = parse_methods(methods)
+    ref = parse_methods(reference)[0]
+    if isinstance(runs, bool) or int(runs) != runs or runs < 1:
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    all_specs = [s for s in specs if s.label != ref.label] + [ref]
+    system = scenario.system
+    system.switched_model()  # build the cached core model before threads share it
+
+    def one(child):
+        traj = simulate(system, scenario.u, seed=np.random.default_rng(child), x0=scenario.x0)
+        out = []
+        for m, spec in enumerate(all_specs):
+            t0 = time.perf_counter()
+            est = spec.run(scenario, traj, _particle_seed(child, m))
+            dt = time.perf_counter() - t0
+            out.append((rmse(est.x, traj.x, skip=1), rmse(est.x, traj.x_clean, skip=1),
+                        float(np.nanmean(nees(est, traj.x)[1:])), float(np.nanmean(nis(est)[1:]))
+                        if np.asarray(est.updated)[1:].any() else float("nan"), dt))
+        return out
+
+    children = np.random.SeedSequence(int(seed)).spawn(int(runs))
+    results = run_ordered(one, children, workers, progress)
+    stack = lambda i: np.array([[res[m][i] for m in range(len(all_specs))] for res in results])  # noqa: E731
+    names = tuple([f"x1_{i + 1}" for i in range(system.n1)] + [f"x2_{i + 1}" for i in range(system.n2)])
+    return CompareResult(scenario_name=scenario.name, labels=tuple(s.label for s in all_specs), reference=ref.label,
+                         state_names=names, runs=int(runs), seed=int(seed), steps=int(scenario.u.shape[0]),
+                         rmse_actual=stack(0), rmse_clean=stack(1), nees=stack(2), nis=stack(3), seconds=stack(4))
+
+
+def write_report(result: CompareResult, out_dir) -> list[Path]:
+    """Writes ``compare.md``, ``compare.csv``, ``efficiency.png`` and
+    ``cost_accuracy.png`` into ``out_dir`` (created if missing); returns the paths."""
+    from . import plots
+    from .reproduce import _atomic_write_text
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [_atomic_write_text(out / "compare.md", result.to_markdown()), result.to_csv(out / "compare.csv"),
+             plots.efficiency_figure(out / "efficiency.png", result),
+             plots.cost_accuracy_figure(out / "cost_accuracy.png", result)]
+    return paths
