@@ -38,6 +38,7 @@ test: test-rust test-python
 bench: build
 	$(PY) -m pip install --quiet "filterpy>=1.4"
 	$(PY) benchmarks/bench_filters.py
+	$(PY) benchmarks/bench_estimators.py
 
 clean:
 	rm -rf $(VENV) target out

@@ -39,6 +39,25 @@ impl Method {
     }
 }
 
+/// The checks every filter's step makes on its arguments before touching its state:
+/// the model has the filter's dimensions (n1, n2, p), `y` has p entries that are finite
+/// or NaN (missing), and `u` is finite (`k` is reported as its index).
+pub(crate) fn check_step(m: &Model, n1: usize, n2: usize, p: usize, k: usize, u: f64, y: &[f64]) -> Result<(), Error> {
+    if m.n1() != n1 || m.n2() != n2 || m.p() != p {
+        return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
+    }
+    if y.len() != p {
+        return Err(Error::Dimension { field: "y", expected: p, got: y.len() });
+    }
+    if !u.is_finite() {
+        return Err(Error::NonFinite { field: "u", index: k });
+    }
+    if let Some(index) = y.iter().position(|v| v.is_infinite()) {
+        return Err(Error::NonFinite { field: "y", index });
+    }
+    Ok(())
+}
+
 /// The zone code reported by the conventional KF, whose model has no backlash.
 pub const NO_ZONE: u8 = 0;
 
@@ -171,18 +190,10 @@ impl Filter {
     #[inline(always)]
     fn step_n(&mut self, m: &Model, u: f64, y: &[f64], n: usize) -> Result<bool, Error> {
         let p = self.p;
-        if m.n() != n || m.p() != p {
+        if m.n() != n {
             return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
         }
-        if y.len() != p {
-            return Err(Error::Dimension { field: "y", expected: p, got: y.len() });
-        }
-        if !u.is_finite() {
-            return Err(Error::NonFinite { field: "u", index: self.k });
-        }
-        if let Some(index) = y.iter().position(|v| v.is_infinite()) {
-            return Err(Error::NonFinite { field: "y", index });
-        }
+        check_step(m, m.n1(), n - m.n1(), p, self.k, u, y)?;
 
         // ---- predict, eq. (13), with i = zone(k) ----
         let (a, eta, eta_scale): (&[f64], &[f64], f64) = match self.method {
@@ -295,56 +306,42 @@ impl Filter {
             }
             self.x[i] = self.xp[i] + s;
         }
-        // Joseph form: P = (I - K C_o) P(k+1|k) (I - K C_o)' + K R_oo K'
+        // Joseph form P = (I - K C_o) P(k+1|k) (I - K C_o)' + K R_oo K', multiplied out
+        // in its factored order without forming I - K C_o (O(n^2 mo) instead of O(n^3)):
+        // T = (I - K C_o) P(k+1|k) = P(k+1|k) - K (C_o P(k+1|k))
         for i in 0..n {
             for j in 0..n {
-                self.imkc[i * n + j] = if i == j { 1.0 } else { 0.0 };
-            }
-        }
-        for (a, &ia) in obs.iter().enumerate() {
-            let crow = &c[ia * n..ia * n + n];
-            for i in 0..n {
-                let g = self.gain[i * mo + a];
-                let row = &mut self.imkc[i * n..i * n + n];
-                for j in 0..n {
-                    row[j] -= g * crow[j];
-                }
-            }
-        }
-        // cp is free now: reuse `chol`-sized rows of K R_oo in `cp` (n x mo)
-        for i in 0..n {
-            for (b, &ib) in obs.iter().enumerate() {
-                let mut s = 0.0;
-                for (a, &ia) in obs.iter().enumerate() {
-                    s += self.gain[i * mo + a] * r[ia * p + ib];
-                }
-                self.cp[i * mo + b] = s;
-            }
-        }
-        // tmp2 = (I - KC) P(k+1|k), stored in `tmp` row by row is unsafe while reading
-        // it, so use `cov` (free: it is overwritten by the caller) as the product buffer
-        for i in 0..n {
-            for j in 0..n {
-                let mut s = 0.0;
-                for l in 0..n {
-                    s += self.imkc[i * n + l] * self.pp[l * n + j];
+                let mut s = self.pp[i * n + j];
+                for a in 0..mo {
+                    s -= self.gain[i * mo + a] * self.cp[a * n + j];
                 }
                 self.cov[i * n + j] = s;
             }
         }
+        // TC = T C_o' (n x mo), and KR = K R_oo (n x mo)
         for i in 0..n {
-            for j in i..n {
+            for (a, &ia) in obs.iter().enumerate() {
                 let mut s = 0.0;
                 for l in 0..n {
-                    s += self.cov[i * n + l] * self.imkc[j * n + l];
+                    s += self.cov[i * n + l] * c[ia * n + l];
                 }
-                let mut krk = 0.0;
-                for b in 0..mo {
-                    krk += self.cp[i * mo + b] * self.gain[j * mo + b];
+                self.imkc[i * MO + a] = s;
+                let mut kr = 0.0;
+                for (b, &ib) in obs.iter().enumerate() {
+                    kr += self.gain[i * mo + b] * r[ib * p + ia];
                 }
-                let v = s + krk;
-                self.tmp[i * n + j] = v;
-                self.tmp[j * n + i] = v;
+                self.imkc[MS * MO + i * MO + a] = kr;
+            }
+        }
+        // P = T (I - K C_o)' + K R K' = T - TC K' + KR K', upper triangle mirrored
+        for i in 0..n {
+            for j in i..n {
+                let mut s = self.cov[i * n + j];
+                for a in 0..mo {
+                    s += (self.imkc[MS * MO + i * MO + a] - self.imkc[i * MO + a]) * self.gain[j * mo + a];
+                }
+                self.tmp[i * n + j] = s;
+                self.tmp[j * n + i] = s;
             }
         }
         // innovation and S on the full output vector, NaN where not observed

@@ -326,18 +326,7 @@ impl ParticleFilter {
     /// likelihood zero or not a number, which takes states that overflow) is reported
     /// as [`Error::NotPositiveDefinite`] and leaves the cloud unusable.
     pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
-        if m.n1() != self.n1 || m.n2() != self.n2 || m.p() != self.p {
-            return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
-        }
-        if y.len() != self.p {
-            return Err(Error::Dimension { field: "y", expected: self.p, got: y.len() });
-        }
-        if !u.is_finite() {
-            return Err(Error::NonFinite { field: "u", index: self.k });
-        }
-        if let Some(index) = y.iter().position(|v| v.is_infinite()) {
-            return Err(Error::NonFinite { field: "y", index });
-        }
+        crate::filter::check_step(m, self.n1, self.n2, self.p, self.k, u, y)?;
         // One copy of the step per (method, n1, n2) for the small orders: with the
         // dimensions constant the per-particle loops unroll (as in `Filter::step`).
         let rb = self.method == ParticleMethod::Rbpf;

@@ -192,18 +192,10 @@ impl UnscentedFilter {
     fn step_n(&mut self, m: &Model, u: f64, y: &[f64], n: usize) -> Result<bool, Error> {
         let (p, n1, n2) = (self.p, m.n1(), m.n2());
         let l = n + 2;
-        if m.n() != n || m.p() != p {
+        if m.n() != n {
             return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
         }
-        if y.len() != p {
-            return Err(Error::Dimension { field: "y", expected: p, got: y.len() });
-        }
-        if !u.is_finite() {
-            return Err(Error::NonFinite { field: "u", index: self.k });
-        }
-        if let Some(index) = y.iter().position(|v| v.is_infinite()) {
-            return Err(Error::NonFinite { field: "y", index });
-        }
+        crate::filter::check_step(m, n1, n2, p, self.k, u, y)?;
         let np = 2 * l;
         let w = 1.0 / np as f64;
         // ---- predict each sigma point through the exact model (notes §4) ----
@@ -325,39 +317,38 @@ impl UnscentedFilter {
                     mean[i] += gain[i * MO + a] * e[a];
                 }
             }
-            // Joseph form: P = (I - K C) P(k+1|k) (I - K C)' + K R K'
-            let mut imkc = [0.0; ML * ML];
-            for i in 0..l {
-                for j in 0..l {
-                    let mut v = if i == j { 1.0 } else { 0.0 };
-                    if j < n {
-                        for a in 0..mo {
-                            v -= gain[i * MO + a] * c[obs[a] * n + j];
-                        }
-                    }
-                    imkc[i * l + j] = v;
-                }
-            }
+            // Joseph form P = (I - K C) P(k+1|k) (I - K C)' + K R K', multiplied out in
+            // its factored order without forming I - K C:
+            // T = P(k+1|k) - K (C P(k+1|k)), then P = T - (T C') K' + (K R) K'
             let mut t = [0.0; ML * ML];
             for i in 0..l {
                 for j in 0..l {
-                    let mut acc = 0.0;
-                    for q in 0..l {
-                        acc += imkc[i * l + q] * self.pp[q * l + j];
+                    let mut acc = self.pp[i * l + j];
+                    for a in 0..mo {
+                        acc -= gain[i * MO + a] * cp[a * ML + j];
                     }
                     t[i * l + j] = acc;
                 }
             }
+            let mut tc_kr = [0.0; ML * MO];
+            for i in 0..l {
+                for a in 0..mo {
+                    let mut tc = 0.0;
+                    for q in 0..n {
+                        tc += t[i * l + q] * c[obs[a] * n + q];
+                    }
+                    let mut kr = 0.0;
+                    for b in 0..mo {
+                        kr += gain[i * MO + b] * r[obs[b] * p + obs[a]];
+                    }
+                    tc_kr[i * MO + a] = kr - tc;
+                }
+            }
             for i in 0..l {
                 for j in i..l {
-                    let mut acc = 0.0;
-                    for q in 0..l {
-                        acc += t[i * l + q] * imkc[j * l + q];
-                    }
+                    let mut acc = t[i * l + j];
                     for a in 0..mo {
-                        for b in 0..mo {
-                            acc += gain[i * MO + a] * r[obs[a] * p + obs[b]] * gain[j * MO + b];
-                        }
+                        acc += tc_kr[i * MO + a] * gain[j * MO + a];
                     }
                     cov[i * l + j] = acc;
                     cov[j * l + i] = acc;

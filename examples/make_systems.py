@@ -1,0 +1,53 @@
+"""Writes the two example systems of docs/estimators.md as system files:
+
+* ``systems/wide-deadband.toml``: the paper's X axis with a dead band as wide as the
+  motor angle's swing (d1 = d2 = 0.45 against o within about -0.85 .. 0.85), where the
+  zone is uncertain most of the time;
+* ``systems/two-output.toml``: the X axis with a table position x2_3 added to L2
+  (x2_3(k+1) = x2_3(k) + T x2_1(k)) and both the table speed and the position
+  measured. (The model of the paper, y = C2 x2, measures only L2's states, so the
+  motor angle itself, a state of L1, cannot be an output here.)
+
+    python examples/make_systems.py
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+import sandlash
+from sandlash import io
+from sandlash.scenarios import Scenario
+
+HERE = Path(__file__).parent / "systems"
+
+
+def wide_deadband() -> Scenario:
+    sc = sandlash.scenarios.paper_xaxis()
+    s = sc.system
+    system = sandlash.SandwichSystem(s.l1, sandlash.Backlash(m1=1.0, m2=0.9895, d1=0.45, d2=0.45), s.l2,
+                                     Q=s.Q, R=s.R, dt=s.dt)
+    return Scenario(name="wide-deadband", system=system, u=sc.u.copy(), x0=sc.x0.copy(),
+                    prior_x0=sc.prior_x0.copy(), prior_P0=sc.prior_P0.copy(), steps=sc.steps,
+                    description="paper-xaxis with d1 = d2 = 0.45: a dead band as wide as the swing of o",
+                    input=sc.input)
+
+
+def two_output() -> Scenario:
+    sc = sandlash.scenarios.paper_xaxis()
+    s = sc.system
+    T = s.dt
+    A22 = np.array([[0.0, 1.0, 0.0], [0.4981, 0.4771, 0.0], [T, 0.0, 1.0]])
+    l2 = sandlash.LinearSubsystem(A22, [1.0, 0.63, 0.0], [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    system = sandlash.SandwichSystem(s.l1, s.backlash, l2, Q=1e-4, R=[1e-3, 1e-4], dt=T)
+    return Scenario(name="two-output", system=system, u=sc.u.copy(), x0=np.zeros(5), prior_x0=np.zeros(5),
+                    prior_P0=1e6 * np.eye(5), steps=sc.steps,
+                    description="paper-xaxis with the table position added to L2; speed and position measured",
+                    input=sc.input)
+
+
+if __name__ == "__main__":
+    HERE.mkdir(exist_ok=True)
+    for sc in (wide_deadband(), two_output()):
+        io.write_scenario(HERE / f"{sc.name}.toml", sc)
+        print(f"wrote {HERE / (sc.name + '.toml')}")
