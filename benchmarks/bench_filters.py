@@ -67,7 +67,7 @@ def main() -> None:
           f"Python {platform.python_version()}, numpy {np.__version__}")
 
     results = {}
-    for method in sandlash.METHODS:
+    for method in sandlash.PAPER_METHODS:
         dt = best_of(args.repeat, lambda: sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0))
         results[method] = dt / N * 1e9
         print(f"sandlash {method:<4} {results[method]:10.1f} ns/step   (best of {args.repeat}, whole estimate() call)")
