@@ -27,8 +27,8 @@ demo: build
 
 test-rust:
 	cargo test -p sandlash-core --quiet
-	# the core must also build as no_std (no default features)
-	cargo build -p sandlash-core --no-default-features --quiet
+	# the core must also build, and pass its tests, as no_std (no default features)
+	cargo test -p sandlash-core --no-default-features --quiet
 
 test-python: build
 	$(PY) -m pytest -q

@@ -185,3 +185,22 @@ def test_installed_entry_point():
     exe = shutil.which("sandlash", path=os.path.dirname(sys.executable))
     res = subprocess.run([exe, "info", "paper-sim"], capture_output=True, text=True)
     assert res.returncode == 0 and "paper-sim" in res.stdout
+
+
+def test_an_output_folder_that_does_not_exist_leaves_nothing(tmp_path, capsys):
+    sim, est_csv = tmp_path / "sim.csv", tmp_path / "est.csv"
+    assert run(["simulate", "paper-sim", "--steps", "30", "--out", str(sim)], capsys)[0] == 0
+    missing = tmp_path / "nodir" / "est.png"
+    code, _, err = run(["estimate", "paper-sim", "--data", str(sim), "--out", str(est_csv), "--plot", str(missing)],
+                       capsys)
+    assert code == 2 and f"cannot write {missing}" in err and "does not exist" in err
+    assert not est_csv.exists()
+    code, _, err = run(["simulate", "paper-sim", "--out", str(tmp_path / "nodir" / "s.csv")], capsys)
+    assert code == 2 and "nodir" in err and ".tmp" not in err
+
+
+def test_atomic_write_names_the_target_when_it_cannot_start(tmp_path):
+    target = tmp_path / "nodir" / "x.csv"
+    with pytest.raises(OSError, match=f"cannot write {target}"):
+        with io.atomic_write(target) as f:
+            f.write("never")

@@ -31,9 +31,15 @@ def test_compare_computes_what_it_says(paper_sim):
     np.testing.assert_allclose(res.rmse_actual[0, 1], rmse(est.x, tr.x, skip=1), rtol=1e-12)
     np.testing.assert_allclose(res.rmse_clean[0, 1], rmse(est.x, tr.x_clean, skip=1), rtol=1e-12)
     assert res.nees[0, 1] == pytest.approx(np.mean(nees(est, tr.x)[1:]), rel=1e-12)
-    eff = res.efficiency()
-    np.testing.assert_array_equal(eff[-1], 1.0)
-    np.testing.assert_allclose(eff[0], res.rmse_actual[:, 3].mean(0) / res.rmse_actual[:, 0].mean(0))
+    # efficiency of mkf from RMSEs recomputed by hand for both runs
+    by_hand = {}
+    for r, ch in enumerate(np.random.SeedSequence(5).spawn(2)):
+        t = sandlash.simulate(sc.system, sc.u, seed=np.random.default_rng(ch), x0=sc.x0)
+        for m in ("mkf", "skf"):
+            e = sandlash.estimate(sc.system, t.u, t.y, m, sc.prior_x0, sc.prior_P0)
+            by_hand.setdefault(m, []).append(rmse(e.x, t.x, skip=1))
+    want = np.mean(by_hand["skf"], axis=0) / np.mean(by_hand["mkf"], axis=0)
+    np.testing.assert_allclose(res.efficiency()[0], want, rtol=1e-12)
     # workers do not change the numbers (only the timings)
     again = compare(sc, "mkf,ukf,rbpf:30", runs=2, seed=5, reference="skf", workers=1)
     np.testing.assert_array_equal(again.rmse_actual, res.rmse_actual)

@@ -22,10 +22,16 @@ def run_ordered(fn: Callable[[T], R], jobs: Sequence[T], workers: int = 2,
             if progress is not None:
                 progress(i + 1, total)
         return results
-    with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=workers)
+    try:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         for done, fut in enumerate(concurrent.futures.as_completed(futures), start=1):
             results[futures[fut]] = fut.result()
             if progress is not None:
                 progress(done, total)
+    except BaseException:
+        # a failed (or interrupted) job: drop the queued ones instead of running them all
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     return results

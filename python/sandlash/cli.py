@@ -1,7 +1,7 @@
 """``sandlash``: the command line, a thin layer over the Python API.
 
     sandlash simulate SYSTEM --steps N --seed S --out sim.csv [--input u.csv]
-    sandlash estimate SYSTEM --data data.csv --method mkf|skf|kf --out est.csv [--plot est.png]
+    sandlash estimate SYSTEM --data data.csv --method mkf|skf|kf|ukf|pf|rbpf --out est.csv [--plot est.png]
     sandlash reproduce paper-sim|paper-xaxis --out DIR [--runs M] [--seed S]
     sandlash info SYSTEM [--toml]
     sandlash compare SYSTEM --methods mkf,skf,ukf,pf,rbpf:200 --runs M --seed S --out DIR
@@ -62,6 +62,7 @@ def _progress(label: str):
 def cmd_simulate(args: argparse.Namespace) -> int:
     from . import io
 
+    _check_output_folders(args.out)
     sc = _load_system(args.system)
     if args.steps is not None and args.steps < 0:
         raise CliError(f"--steps must be >= 0, got {args.steps}")
@@ -81,13 +82,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_output_folders(*paths: Optional[str]) -> None:
+    """Refuses before any work is done when an output file's folder does not exist."""
+    for path in paths:
+        if path:
+            folder = os.path.dirname(os.path.abspath(path))
+            if not os.path.isdir(folder):
+                raise CliError(f"cannot write {path}: the folder {folder} does not exist")
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
     from . import io
 
+    _check_output_folders(args.out, args.plot)
     sc = _load_system(args.system)
     data = io.read_data(args.data, sc.system)
     est = estimate(sc.system, data.u, data.y, args.method, sc.prior_x0, sc.prior_P0)
     t = data.t if data.t is not None else np.arange(data.u.shape[0]) * sc.system.dt
+    if args.plot:
+        # the figure first: a failure leaves no output at all
+        from . import plots
+
+        plots.plot_estimate(args.plot, t, est, sc.system, truth=data.x, clean=data.x_clean,
+                            title=f"{sc.name}: {args.method}")
     io.write_estimate(args.out, est, sc.system, t)
     updated = int(est.updated.sum())
     print(f"wrote {args.out}: {args.method} on {data.u.shape[0]} steps, measurement update at {updated} of them")
@@ -99,9 +116,6 @@ def cmd_estimate(args: argparse.Namespace) -> int:
                 print()
                 print(rmse_table({args.method: err}, names, f"RMSE against the {label} states (k = 1 .. N-1)"))
     if args.plot:
-        from . import plots
-
-        plots.plot_estimate(args.plot, t, est, sc.system, truth=data.x, clean=data.x_clean, title=f"{sc.name}: {args.method}")
         print(f"wrote {args.plot}")
     return 0
 
@@ -224,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--reference", default="pf:20000", help="the method of efficiency 1.0 (default pf:20000)")
-    p.add_argument("--workers", type=int, default=2, help="threads (default 2, the cores of this machine)")
+    p.add_argument("--workers", type=int, default=2, help="worker threads (default 2)")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_compare)
 

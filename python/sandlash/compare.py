@@ -12,13 +12,15 @@ noise realisations and runs every method on each. Per method and state it report
 * time per step, wall clock of the whole ``estimate`` call divided by N (median over runs).
 
 A method is written ``name`` or ``name:particles`` (``pf:1000``, ``rbpf:200``). Particle
-methods get a seed derived from the run's SeedSequence, so everything repeats.
+methods get a seed derived from the run's SeedSequence and the method's label, so
+everything repeats, whatever else is compared alongside.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+import zlib
 from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
@@ -171,9 +173,12 @@ class CompareResult:
         return Path(path)
 
 
-def _particle_seed(child: np.random.SeedSequence, m: int) -> int:
-    # one independent 63-bit seed per (run, method), derived from the run's sequence
-    return int(np.random.SeedSequence(entropy=child.entropy, spawn_key=child.spawn_key + (1000 + m,))
+def _particle_seed(child: np.random.SeedSequence, label: str) -> int:
+    # one independent 63-bit seed per (run, method), derived from the run's sequence and
+    # the method's label, so that a method's result does not depend on the other methods
+    # listed or their order
+    key = zlib.crc32(label.encode("utf-8"))
+    return int(np.random.SeedSequence(entropy=child.entropy, spawn_key=child.spawn_key + (key,))
                .generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
@@ -203,6 +208,8 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
         raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     all_specs = [s for s in specs if s.label != ref.label] + [ref]
     system = scenario.system
     system.switched_model()  # build the cached core model before threads share it
@@ -210,9 +217,9 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
     def one(child):
         traj = simulate(system, scenario.u, seed=np.random.default_rng(child), x0=scenario.x0)
         out = []
-        for m, spec in enumerate(all_specs):
+        for spec in all_specs:
             t0 = time.perf_counter()
-            est = spec.run(scenario, traj, _particle_seed(child, m))
+            est = spec.run(scenario, traj, _particle_seed(child, spec.label))
             dt = time.perf_counter() - t0
             out.append((rmse(est.x, traj.x, skip=1), rmse(est.x, traj.x_clean, skip=1),
                         float(np.nanmean(nees(est, traj.x)[1:])), float(np.nanmean(nis(est)[1:]))

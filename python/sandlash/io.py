@@ -171,9 +171,13 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
     target = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(target))
     text = {} if mode == "wb" else {"encoding": "utf-8", "newline": ""}
-    tmp = tempfile.NamedTemporaryFile(mode="wb" if mode == "wb" else "w", dir=folder,
-                                      prefix="." + os.path.basename(target) + ".", suffix=".tmp",
-                                      delete=False, **text)
+    try:
+        tmp = tempfile.NamedTemporaryFile(mode="wb" if mode == "wb" else "w", dir=folder,
+                                          prefix="." + os.path.basename(target) + ".", suffix=".tmp",
+                                          delete=False, **text)
+    except OSError as exc:
+        # name the file the user asked for, not the temporary one
+        raise type(exc)(exc.errno, f"cannot write {target}: {exc.strerror}", target) from None
     try:
         with tmp:
             yield tmp

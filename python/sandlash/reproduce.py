@@ -389,7 +389,8 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
         figures = plots.paper_xaxis_figures(sc, traj, ests, mc, out, seed=seed)
     figures = [Path(p) for p in figures]
     expected = [out / f for f in FIGURES[name]]
-    assert figures == expected, (figures, expected)
+    if figures != expected:
+        raise RuntimeError(f"the figures written ({figures}) are not the ones listed for {name} ({expected})")
 
     single = _single_run_markdown(sc, traj, ests, seed)
     text = (f"# Monte Carlo table: {name}\n\n"

@@ -288,6 +288,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(feature = "std")] // collects into a Vec
     fn both_normal_generators_follow_the_normal_distribution() {
         let zig = Ziggurat::new();
         // the table closes: the top layer has the area of the others
