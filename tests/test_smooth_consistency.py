@@ -134,3 +134,45 @@ def test_nees_and_nis_by_hand(paper_xaxis):
     assert np.isnan(b[~est.updated]).all() and np.isnan(b[7])
     with pytest.raises(ValueError, match="truth has shape"):
         nees(est, tr.x[:, :3])
+
+
+# The fixed-lag particle smoother: each method and scenario over seeded runs, from k = 20
+# on. The bootstrap pf resamples almost every step on paper-sim (R is small against Q),
+# so its ancestry collapses within a few steps: there only the total squared error is
+# smaller (x2_2 is about as good as the filter's), everywhere else every state is.
+@pytest.mark.parametrize("method, particles, name, per_state", [
+    ("rbpf", 100, "paper-xaxis", True),
+    ("rbpf", 100, "paper-sim", True),
+    ("pf", 500, "paper-xaxis", True),
+    ("pf", 500, "paper-sim", False),
+])
+def test_fixed_lag_smoother_beats_its_filter(method, particles, name, per_state):
+    sc = sandlash.scenarios.get(name)
+    f_err, s_err = [], []
+    for seed in range(6):
+        tr = sandlash.simulate(sc.system, sc.u, seed=200 + seed, x0=sc.x0)
+        est = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0, particles=particles, seed=seed)
+        sm = sandlash.fixed_lag(sc.system, tr.u, tr.y, method, 10, sc.prior_x0, sc.prior_P0,
+                                particles=particles, seed=seed)
+        assert sm.method == f"{method}+lag10"
+        # the smoother runs the same filter: its zone and update sequence are the filter's
+        np.testing.assert_array_equal(sm.zone, est.zone)
+        np.testing.assert_array_equal(sm.updated, est.updated)
+        f_err.append(rmse(est.x, tr.x, skip=SKIP))
+        s_err.append(rmse(sm.x, tr.x, skip=SKIP))
+    f_mse, s_mse = np.mean(np.square(f_err), axis=0), np.mean(np.square(s_err), axis=0)
+    if per_state:
+        assert np.all(s_mse < f_mse), (s_mse, f_mse)
+    else:
+        assert s_mse.sum() < f_mse.sum(), (s_mse, f_mse)
+
+
+def test_fixed_lag_checks_its_arguments(paper_sim):
+    tr = sandlash.simulate(paper_sim.system, paper_sim.u[:50], seed=0)
+    with pytest.raises(ValueError, match="fixed_lag smooths the particle filters pf, rbpf, not 'skf'"):
+        sandlash.fixed_lag(paper_sim.system, tr.u, tr.y, "skf")
+    with pytest.raises(ValueError, match="lag must be an integer >= 1"):
+        sandlash.fixed_lag(paper_sim.system, tr.u, tr.y, "pf", 0)
+    # a lag longer than the record: every estimate uses all the data
+    sm = sandlash.fixed_lag(paper_sim.system, tr.u, tr.y, "rbpf", 80, particles=50)
+    assert np.isfinite(sm.x).all() and sm.x.shape == (50, 4)

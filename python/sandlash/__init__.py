@@ -13,7 +13,7 @@
 from . import evaluate, inputs, scenarios
 from ._core import DimensionError, InvalidParameterError, NonFiniteError, NumericalError
 from .estimators import KALMAN_METHODS, METHODS, PAPER_METHODS, PARTICLE_METHODS, Estimate, FilterStep, StreamingFilter, estimate
-from .estimators.smooth import rts
+from .estimators.smooth import fixed_lag, rts
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
 from .simulate import Trajectory, simulate
 
@@ -38,6 +38,7 @@ __all__ = [
     "Trajectory",
     "estimate",
     "evaluate",
+    "fixed_lag",
     "inputs",
     "rts",
     "scenarios",

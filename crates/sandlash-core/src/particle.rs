@@ -139,6 +139,8 @@ pub struct ParticleFilter {
     s: [f64; MO * MO],
     ess: f64,
     resampled: bool,
+    // the last resampling's ancestors: particle i was copied from particle anc[i]
+    anc: Vec<u32>,
     // whether all weights are 1/P (at the start and after resampling)
     uniform: bool,
     // scratch for the shared matrices of one step
@@ -245,6 +247,7 @@ impl ParticleFilter {
             s: [f64::NAN; MO * MO],
             ess: count as f64,
             resampled: false,
+            anc: vec![0; count],
             uniform: true,
             p2_pred: [0.0; MS * MS],
             tmp: [0.0; MS * MS],
@@ -771,6 +774,7 @@ impl ParticleFilter {
                 j += 1;
                 cum += w[j];
             }
+            self.anc[i] = j as u32;
             self.xs_next[i * d..(i + 1) * d].copy_from_slice(&self.xs[j * d..(j + 1) * d]);
             self.os_next[i] = self.os[j];
             self.vs_next[i] = self.vs[j];
@@ -837,6 +841,11 @@ impl ParticleFilter {
     /// Whether the last step resampled.
     pub fn resampled(&self) -> bool {
         self.resampled
+    }
+    /// The ancestors of the last resampling: particle i is a copy of the particle
+    /// that had index `ancestors()[i]` before it (meaningful when [`Self::resampled`]).
+    pub fn ancestors(&self) -> &[u32] {
+        &self.anc
     }
     /// The particles' states, particle after particle, n1 + n2 numbers each
     /// ([x1; x2] for pf, [x1; m2] for rbpf); after resampling when that happened.

@@ -461,6 +461,17 @@ impl CoreParticleFilter {
     fn weights<'py>(&self, py: Python<'py>) -> F1<'py> {
         vec1(py, self.filter.weights())
     }
+    /// Indices of the particles the current ones were copied from at the last
+    /// resampling (valid when `resampled`).
+    #[getter]
+    fn ancestors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u32>> {
+        PyArray1::from_slice(py, self.filter.ancestors())
+    }
+    /// For rbpf the shared covariance P2 of x2 given a particle (n2 x n2); empty for pf.
+    #[getter]
+    fn conditional_cov<'py>(&self, py: Python<'py>) -> F1<'py> {
+        vec1(py, self.filter.conditional_cov())
+    }
 }
 
 #[pymodule]

@@ -1,4 +1,6 @@
-"""Rauch-Tung-Striebel smoothing of the Kalman-type filters along their zone sequence.
+"""Smoothers: Rauch-Tung-Striebel for the Kalman-type filters along their zone
+sequence (:func:`rts`), and a fixed-lag smoother for the particle filters by ancestry
+(:func:`fixed_lag`).
 
 The switched filters choose one linear model per step (A_i of zone(k), or the KF's
 cascade); given that sequence the model is linear, and the RTS recursion smooths the
@@ -19,7 +21,7 @@ import numpy as np
 from .. import _checks
 from ..model import SandwichSystem
 
-__all__ = ["rts"]
+__all__ = ["rts", "fixed_lag"]
 
 
 def rts(system: SandwichSystem, u: Any, est) -> "Estimate":  # noqa: F821 (Estimate from the package)
@@ -73,3 +75,84 @@ def rts(system: SandwichSystem, u: Any, est) -> "Estimate":  # noqa: F821 (Estim
     nan_S = np.full_like(np.asarray(est.innovation_cov), np.nan)
     return Estimate(method=f"{est.method}+rts", x=xs, P=Ps, zone=np.array(est.zone), v=np.array(est.v),
                     updated=np.array(est.updated), innovation=nan_innov, innovation_cov=nan_S)
+
+
+def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag: int = 10,
+              x0: Any = None, P0: Any = None, **options: Any) -> "Estimate":  # noqa: F821
+    """Fixed-lag particle smoother for ``pf`` and ``rbpf``, by tracing the particles'
+    ancestry.
+
+    The particle filter runs as :class:`sandlash.StreamingFilter`; the last ``lag`` + 1
+    generations of particle states are kept and re-indexed by the ancestors at every
+    resampling, so that the weighted particles at k + lag carry, for each of them, the
+    state its ancestor had at k. The smoothed estimate x(k | k + lag) is their weighted
+    mean (the last ``lag`` steps use the data up to N - 1). For ``rbpf`` a particle's
+    state is [x1; m2]: x1 is smoothed by the ancestry, x2 is the ancestors' Kalman
+    means m2(k) reweighted by the later data (not smoothed along each lineage), and its
+    covariance adds the shared P2(k).
+
+    Parameters
+    ----------
+    system, u, y, x0, P0
+        As for :func:`sandlash.estimate`.
+    method : {"pf", "rbpf"}
+    lag : int >= 1
+        Steps of future data used for each estimate.
+    **options
+        ``particles``, ``seed``, ``ess_threshold``, ``prior_var_cap``, as for
+        :func:`sandlash.estimate`.
+
+    Returns
+    -------
+    Estimate
+        ``method`` is e.g. ``"rbpf+lag20"``; ``zone``, ``v``, ``updated``, the
+        innovations and ``ess`` are the filter's.
+    """
+    from collections import deque
+
+    from . import PARTICLE_METHODS, Estimate, StreamingFilter
+
+    if method not in PARTICLE_METHODS:
+        raise ValueError(f"fixed_lag smooths the particle filters {', '.join(PARTICLE_METHODS)}, not {method!r}")
+    if isinstance(lag, bool) or int(lag) != lag or lag < 1:
+        raise ValueError(f"lag must be an integer >= 1, got {lag!r}")
+    lag = int(lag)
+    u = _checks.signal(u, "u")
+    y = _checks.outputs(y, u.shape[0], system.p)
+    N, n, n1 = u.shape[0], system.n, system.n1
+    f = StreamingFilter(system, method, x0, P0, **options)
+    core = f._f
+    xs, Ps = np.zeros((N, n)), np.zeros((N, n, n))
+    zone, v, upd = np.zeros(N, np.int8), np.zeros(N), np.zeros(N, bool)
+    innov, S, ess = np.full((N, system.p), np.nan), np.full((N, system.p, system.p), np.nan), np.zeros(N)
+    hist: deque = deque()  # (time, states (P, n), P2 or None)
+
+    def emit(j: int, states: np.ndarray, p2, w: np.ndarray) -> None:
+        # x(j | later) = sum_i w_i x_i(j) over the ancestors of the current particles
+        mean = w @ states
+        d = states - mean
+        cov = (d * w[:, None]).T @ d
+        if p2 is not None:
+            cov[n1:, n1:] += p2
+        xs[j], Ps[j] = mean, 0.5 * (cov + cov.T)
+
+    for k in range(N):
+        if k > 0:
+            st = f.step(u[k - 1], y[k])
+            if core.resampled:
+                anc = np.asarray(core.ancestors, dtype=np.intp)
+                hist = deque((t, h[anc], p2) for t, h, p2 in hist)
+        else:
+            st = f.state()
+        zone[k], v[k], upd[k], ess[k] = st.zone, st.v, st.updated, st.ess
+        innov[k], S[k] = st.innovation, st.innovation_cov
+        p2 = np.asarray(core.conditional_cov).reshape(system.n2, system.n2) if method == "rbpf" else None
+        hist.append((k, np.asarray(core.particle_states).copy(), p2))
+        if len(hist) > lag:
+            t, states, p2_t = hist.popleft()
+            emit(t, states, p2_t, np.asarray(core.weights))
+    w = np.asarray(core.weights)
+    for t, states, p2_t in hist:
+        emit(t, states, p2_t, w)
+    return Estimate(method=f"{method}+lag{lag}", x=xs, P=Ps, zone=zone, v=v, updated=upd,
+                    innovation=innov, innovation_cov=S, ess=ess)
