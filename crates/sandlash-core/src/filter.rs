@@ -173,18 +173,7 @@ impl Filter {
     /// measurement, and a step with none observed only predicts). Returns whether the
     /// measurement update was applied. On error the filter is left unchanged.
     pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
-        // One copy of the step per state dimension: with n a constant the small loops
-        // unroll and their bounds checks vanish (several times faster for n = 4).
-        macro_rules! dispatch {
-            ($($k:literal)*) => {
-                match self.n {
-                    $($k => self.step_n(m, u, y, $k),)*
-                    _ => unreachable!("n is checked at construction"),
-                }
-            };
-        }
-        const _: () = assert!(MAX_STATES == 16, "extend the dispatch list");
-        dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+        with_state_dim!(self.n, |n| self.step_n(m, u, y, n))
     }
 
     #[inline(always)]
@@ -535,15 +524,7 @@ pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64]
         return run_unscented(m, u, y, x0, p0, out);
     }
     let mut f = Filter::new(m, method, x0, p0)?;
-    macro_rules! dispatch {
-        ($($k:literal)*) => {
-            match n {
-                $($k => run_n(m, &mut f, u, y, out, $k),)*
-                _ => unreachable!("n is checked at construction"),
-            }
-        };
-    }
-    dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+    with_state_dim!(n, |k| run_n(m, &mut f, u, y, out, k))
 }
 
 /// [`estimate_into`] for the unscented filter.

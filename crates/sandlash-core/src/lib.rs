@@ -17,6 +17,25 @@
 // Index loops mirror the equations (x[i] = sum_j A[i][j] x[j]) and stay readable.
 #![allow(clippy::needless_range_loop)]
 
+/// Evaluates `$body` with `$k` bound to the state dimension `$n` as a constant, one
+/// copy per possible n: inside, the small loops over n unroll and lose their bounds
+/// checks (several times faster for n = 4 than one copy with n at run time).
+macro_rules! with_state_dim {
+    ($n:expr, |$k:ident| $body:expr) => {{
+        const _: () = assert!(crate::MAX_STATES == 16, "extend the list in with_state_dim");
+        with_state_dim!(@arms $n, $k, $body, 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+    }};
+    (@arms $n:expr, $k:ident, $body:expr, $($lit:literal)*) => {
+        match $n {
+            $($lit => {
+                let $k: usize = $lit;
+                $body
+            })*
+            _ => unreachable!("the state dimension is checked at construction"),
+        }
+    };
+}
+
 pub mod backlash;
 pub mod error;
 pub mod filter;

@@ -175,17 +175,7 @@ impl UnscentedFilter {
     /// One step k -> k+1 with u(k) and y(k+1) (NaN entries missing). Returns whether
     /// the measurement update was applied. On error the filter is left unchanged.
     pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
-        // one copy per n, as in `Filter::step`, so that the small loops unroll
-        macro_rules! dispatch {
-            ($($k:literal)*) => {
-                match self.n {
-                    $($k => self.step_n(m, u, y, $k),)*
-                    _ => unreachable!("n is checked at construction"),
-                }
-            };
-        }
-        const _: () = assert!(MAX_STATES == 16, "extend the dispatch list");
-        dispatch!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+        with_state_dim!(self.n, |n| self.step_n(m, u, y, n))
     }
 
     #[inline(always)]
