@@ -496,27 +496,65 @@ pub struct EstimateOut<'a> {
     pub innovation_cov: &'a mut [f64],
 }
 
+impl EstimateOut<'_> {
+    /// Checks every buffer (and `y`, `y_len` entries) against N steps, n states, p outputs.
+    pub(crate) fn check(&self, y_len: usize, big_n: usize, n: usize, p: usize) -> Result<(), Error> {
+        let checks = [
+            ("y", y_len, big_n * p),
+            ("out.x", self.x.len(), big_n * n),
+            ("out.p", self.p.len(), big_n * n * n),
+            ("out.zone", self.zone.len(), big_n),
+            ("out.v", self.v.len(), big_n),
+            ("out.updated", self.updated.len(), big_n),
+            ("out.innovation", self.innovation.len(), big_n * p),
+            ("out.innovation_cov", self.innovation_cov.len(), big_n * p * p),
+        ];
+        for (field, got, expected) in checks {
+            if got != expected {
+                return Err(Error::Dimension { field, expected, got });
+            }
+        }
+        Ok(())
+    }
+
+    /// Row k of P(k) (n x n), for the caller to fill.
+    #[inline(always)]
+    pub(crate) fn cov_row(&mut self, k: usize, n: usize) -> &mut [f64] {
+        &mut self.p[k * n * n..(k + 1) * n * n]
+    }
+
+    /// Writes row k of everything but P.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn write_row(&mut self, k: usize, x: &[f64], zone: u8, v: f64, updated: bool, innovation: &[f64],
+                            innovation_cov: &[f64]) {
+        let (n, p, pp) = (x.len(), innovation.len(), innovation_cov.len());
+        self.x[k * n..(k + 1) * n].copy_from_slice(x);
+        self.zone[k] = zone;
+        self.v[k] = v;
+        self.updated[k] = updated as u8;
+        self.innovation[k * p..(k + 1) * p].copy_from_slice(innovation);
+        self.innovation_cov[k * pp..(k + 1) * pp].copy_from_slice(innovation_cov);
+    }
+}
+
+/// A step error from a batch run, with the flat index into the caller's whole `u` or `y`
+/// (the step itself only knows the entry within y(k)): the step from k - 1 to k.
+pub(crate) fn at_step(e: Error, k: usize, p: usize) -> Error {
+    match e {
+        Error::NonFinite { field: "u", .. } => Error::NonFinite { field: "u", index: k - 1 },
+        Error::NonFinite { field: "y", index } => Error::NonFinite { field: "y", index: k * p + index },
+        other => other,
+    }
+}
+
 /// Runs a filter over N = `u.len()` steps: row 0 is the prior, row k+1 follows from
 /// u(k) and y(k+1) (`y` is N x p, row 0 unused). Equal, step for step, to driving a
 /// [`Filter`] by hand.
 #[allow(clippy::too_many_arguments)]
 pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64], p0: &[f64], out: EstimateOut<'_>) -> Result<(), Error> {
     let (n, p, big_n) = (m.n(), m.p(), u.len());
-    let checks = [
-        ("y", y.len(), big_n * p),
-        ("out.x", out.x.len(), big_n * n),
-        ("out.p", out.p.len(), big_n * n * n),
-        ("out.zone", out.zone.len(), big_n),
-        ("out.v", out.v.len(), big_n),
-        ("out.updated", out.updated.len(), big_n),
-        ("out.innovation", out.innovation.len(), big_n * p),
-        ("out.innovation_cov", out.innovation_cov.len(), big_n * p * p),
-    ];
-    for (field, got, expected) in checks {
-        if got != expected {
-            return Err(Error::Dimension { field, expected, got });
-        }
-    }
+    out.check(y.len(), big_n, n, p)?;
     if big_n == 0 {
         return Ok(());
     }
@@ -528,47 +566,29 @@ pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64]
 }
 
 /// [`estimate_into`] for the unscented filter.
-fn run_unscented(m: &Model, u: &[f64], y: &[f64], x0: &[f64], p0: &[f64], out: EstimateOut<'_>) -> Result<(), Error> {
+fn run_unscented(m: &Model, u: &[f64], y: &[f64], x0: &[f64], p0: &[f64], mut out: EstimateOut<'_>) -> Result<(), Error> {
     let (n, p) = (m.n(), m.p());
     let mut f = crate::unscented::UnscentedFilter::new(m, x0, p0)?;
     for k in 0..u.len() {
         if k > 0 {
-            f.step(m, u[k - 1], &y[k * p..(k + 1) * p]).map_err(|e| match e {
-                Error::NonFinite { field: "u", .. } => Error::NonFinite { field: "u", index: k - 1 },
-                Error::NonFinite { field: "y", index } => Error::NonFinite { field: "y", index: k * p + index },
-                other => other,
-            })?;
+            f.step(m, u[k - 1], &y[k * p..(k + 1) * p]).map_err(|e| at_step(e, k, p))?;
         }
-        out.x[k * n..(k + 1) * n].copy_from_slice(f.x());
-        f.cov_into(&mut out.p[k * n * n..(k + 1) * n * n]);
-        out.zone[k] = f.zone();
-        out.v[k] = f.v();
-        out.updated[k] = f.updated() as u8;
-        out.innovation[k * p..(k + 1) * p].copy_from_slice(f.innovation());
-        out.innovation_cov[k * p * p..(k + 1) * p * p].copy_from_slice(f.innovation_cov());
+        f.cov_into(out.cov_row(k, n));
+        out.write_row(k, f.x(), f.zone(), f.v(), f.updated(), f.innovation(), f.innovation_cov());
     }
     Ok(())
 }
 
 /// The loop of [`estimate_into`] for a given n (inlined once per n, see `Filter::step`).
 #[inline(always)]
-fn run_n(m: &Model, f: &mut Filter, u: &[f64], y: &[f64], out: EstimateOut<'_>, n: usize) -> Result<(), Error> {
+fn run_n(m: &Model, f: &mut Filter, u: &[f64], y: &[f64], mut out: EstimateOut<'_>, n: usize) -> Result<(), Error> {
     let p = m.p();
     for k in 0..u.len() {
         if k > 0 {
-            f.step_n(m, u[k - 1], &y[k * p..(k + 1) * p], n).map_err(|e| match e {
-                Error::NonFinite { field: "u", .. } => Error::NonFinite { field: "u", index: k - 1 },
-                Error::NonFinite { field: "y", index } => Error::NonFinite { field: "y", index: k * p + index },
-                other => other,
-            })?;
+            f.step_n(m, u[k - 1], &y[k * p..(k + 1) * p], n).map_err(|e| at_step(e, k, p))?;
         }
-        out.x[k * n..(k + 1) * n].copy_from_slice(&f.x[..n]);
-        out.p[k * n * n..(k + 1) * n * n].copy_from_slice(&f.cov[..n * n]);
-        out.zone[k] = f.zone;
-        out.v[k] = f.v;
-        out.updated[k] = f.updated as u8;
-        out.innovation[k * p..(k + 1) * p].copy_from_slice(&f.innovation[..p]);
-        out.innovation_cov[k * p * p..(k + 1) * p * p].copy_from_slice(&f.s[..p * p]);
+        out.cov_row(k, n).copy_from_slice(&f.cov[..n * n]);
+        out.write_row(k, &f.x[..n], f.zone, f.v, f.updated, &f.innovation[..p], &f.s[..p * p]);
     }
     Ok(())
 }

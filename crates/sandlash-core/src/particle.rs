@@ -870,40 +870,19 @@ impl ParticleFilter {
 /// prior, row k+1 follows from u(k) and y(k+1) (`y` is N x p, row 0 unused). `ess`
 /// (N) receives the effective sample size of each row. Equal, bit for bit, to driving
 /// a [`ParticleFilter`] by hand with the same configuration.
-pub fn particle_estimate_into(m: &Model, cfg: &ParticleConfig<'_>, u: &[f64], y: &[f64], out: EstimateOut<'_>, ess: &mut [f64]) -> Result<(), Error> {
+pub fn particle_estimate_into(m: &Model, cfg: &ParticleConfig<'_>, u: &[f64], y: &[f64], mut out: EstimateOut<'_>, ess: &mut [f64]) -> Result<(), Error> {
     let (n, p, big_n) = (m.n(), m.p(), u.len());
-    let checks = [
-        ("y", y.len(), big_n * p),
-        ("out.x", out.x.len(), big_n * n),
-        ("out.p", out.p.len(), big_n * n * n),
-        ("out.zone", out.zone.len(), big_n),
-        ("out.v", out.v.len(), big_n),
-        ("out.updated", out.updated.len(), big_n),
-        ("out.innovation", out.innovation.len(), big_n * p),
-        ("out.innovation_cov", out.innovation_cov.len(), big_n * p * p),
-        ("ess", ess.len(), big_n),
-    ];
-    for (field, got, expected) in checks {
-        if got != expected {
-            return Err(Error::Dimension { field, expected, got });
-        }
+    out.check(y.len(), big_n, n, p)?;
+    if ess.len() != big_n {
+        return Err(Error::Dimension { field: "ess", expected: big_n, got: ess.len() });
     }
     let mut f = ParticleFilter::new(m, cfg)?;
     for k in 0..big_n {
         if k > 0 {
-            f.step(m, u[k - 1], &y[k * p..(k + 1) * p]).map_err(|e| match e {
-                Error::NonFinite { field: "u", .. } => Error::NonFinite { field: "u", index: k - 1 },
-                Error::NonFinite { field: "y", index } => Error::NonFinite { field: "y", index: k * p + index },
-                other => other,
-            })?;
+            f.step(m, u[k - 1], &y[k * p..(k + 1) * p]).map_err(|e| crate::filter::at_step(e, k, p))?;
         }
-        out.x[k * n..(k + 1) * n].copy_from_slice(f.x());
-        out.p[k * n * n..(k + 1) * n * n].copy_from_slice(f.cov());
-        out.zone[k] = f.zone();
-        out.v[k] = f.v();
-        out.updated[k] = f.updated() as u8;
-        out.innovation[k * p..(k + 1) * p].copy_from_slice(f.innovation());
-        out.innovation_cov[k * p * p..(k + 1) * p * p].copy_from_slice(f.innovation_cov());
+        out.cov_row(k, n).copy_from_slice(f.cov());
+        out.write_row(k, f.x(), f.zone(), f.v(), f.updated(), f.innovation(), f.innovation_cov());
         ess[k] = f.ess();
     }
     Ok(())
