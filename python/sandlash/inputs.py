@@ -11,7 +11,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-__all__ = ["InputSpec", "GENERATORS", "sine", "square_plus_sine"]
+__all__ = ["InputSpec", "GENERATORS", "sine", "square_plus_sine", "random_steps", "random_binary"]
 
 
 def sine(steps: int, *, amplitude: float = 1.0, omega: float = 0.05, phase: float = 0.0,
@@ -50,13 +50,54 @@ def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053
     return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
 
 
+def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, min_hold: int = 5,
+                 max_hold: int = 50, seed: int = 0) -> np.ndarray:
+    """A multilevel random input for identification: levels drawn uniformly from
+    ``[u_min, u_max]``, each held for a number of samples drawn uniformly from
+    ``min_hold .. max_hold``; the same ``seed`` gives the same signal.
+
+    Unlike a periodic input it excites every frequency up to about 1 / min_hold of the
+    sample rate, and it moves the backlash through reversals of many sizes.
+    """
+    steps = _steps(steps)
+    if not u_max > u_min:
+        raise ValueError(f"u_max must be > u_min, got {u_min} .. {u_max}")
+    for name, value in (("min_hold", min_hold), ("max_hold", max_hold)):
+        if int(value) != value or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value}")
+    if max_hold < min_hold:
+        raise ValueError(f"max_hold ({max_hold}) must be >= min_hold ({min_hold})")
+    if int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    rng = np.random.default_rng(int(seed))
+    u = np.empty(steps)
+    k = 0
+    while k < steps:
+        hold = int(rng.integers(int(min_hold), int(max_hold) + 1))
+        u[k:k + hold] = rng.uniform(u_min, u_max)
+        k += hold
+    return u
+
+
+def random_binary(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, min_hold: int = 1,
+                  max_hold: int = 1, seed: int = 0) -> np.ndarray:
+    """A random binary input for identification: :func:`random_steps` with every level
+    moved to ``u_min`` or ``u_max`` (whichever side of the midpoint it fell on). With
+    the default holds of one sample it switches at random every sample, which gives the
+    most power at every frequency for a given range (the usual PRBS-like test signal).
+    """
+    u = random_steps(steps, u_min=u_min, u_max=u_max, min_hold=min_hold, max_hold=max_hold, seed=seed)
+    return np.where(u >= 0.5 * (u_min + u_max), float(u_max), float(u_min))
+
+
 def _steps(steps: Any) -> int:
     if int(steps) != steps or steps < 0:
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
     return int(steps)
 
 
-GENERATORS: dict[str, Callable[..., np.ndarray]] = {"sine": sine, "square-plus-sine": square_plus_sine}
+GENERATORS: dict[str, Callable[..., np.ndarray]] = {"sine": sine, "square-plus-sine": square_plus_sine,
+                                                    "random-steps": random_steps, "random-binary": random_binary}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,390 @@
+"""Identification of a sandwich system with backlash from a record of u and y.
+
+>>> from sandlash.identify import identify
+>>> result = identify(u, y, orders=(2, 2), dt=0.02)        # doctest: +SKIP
+>>> result.system                                           # a SandwichSystem
+>>> print(result.table())                                   # parameters with standard errors
+
+The structure and its normalisation (m1 = 1, B22[0] = 1, observer form) are in
+:mod:`.structure`; :func:`normalise` maps any single-output system onto it. The
+estimators:
+
+* :func:`recursive_pls` (:mod:`.recursive`): recursive pseudo-linear least squares with
+  key-term separation, the unmeasured o, v and the backlash zones replaced by their
+  estimates from the current parameters.
+* :func:`identify`: the batch pipeline. (1) Starts: for trial L1's (random stable poles
+  and zeros, seeded) and trial backlashes, L2 is a linear ARX fit from the trial v to
+  y. (2) Each start is refined by minimising the simulation error; the best few go on.
+  (3) Those are refined by maximising the likelihood of the unscented filter's
+  innovations (prediction error) over the parameters and the noise variances; the
+  best likelihood wins, and the inverse Fisher information gives the standard errors.
+
+What the data must hold: a record that starts at rest (x(0) = 0, v(-1) = 0; the
+filter's prior allows a small initial state), an input that excites the system
+(persistently exciting of order n1 + n2 + 1 at least) and moves the backlash through
+both of its sides many times.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from .. import _checks
+from ..model import Backlash, SandwichSystem
+from .batch import PredictionResult, Record, SimulationResult, prediction_fit, simulate_output, simulation_fit
+from .recursive import RecursiveResult, recursive_pls
+from .structure import Normalised, Structure, companion, difference_equation, from_difference_equation, normalise
+
+__all__ = [
+    "Identification",
+    "IdentificationWarning",
+    "Normalised",
+    "PredictionResult",
+    "RecursiveResult",
+    "SimulationResult",
+    "Structure",
+    "check_record",
+    "fit_ratio",
+    "identify",
+    "normalise",
+    "recursive_pls",
+    "simulate_output",
+    "simulation_fit",
+    "prediction_fit",
+]
+
+
+class IdentificationWarning(UserWarning):
+    """Something in the record limits what can be identified (missing samples, a side
+    of the backlash never reached)."""
+
+
+def fit_ratio(y: np.ndarray, y_model: np.ndarray) -> float:
+    """1 - ||y - y_model|| / ||y - mean(y)|| over the samples where y is finite."""
+    y = np.asarray(y, dtype=np.float64).reshape(-1)
+    y_model = np.asarray(y_model, dtype=np.float64).reshape(-1)
+    ok = np.isfinite(y)
+    yy = y[ok]
+    return 1.0 - float(np.linalg.norm(yy - y_model[ok]) / np.linalg.norm(yy - yy.mean()))
+
+
+def check_record(u: Any, y: Any, structure: Structure, *, source: str = "the record") -> Record:
+    """Checks a record for identification and returns it as a :class:`Record`.
+
+    Raises ``ValueError`` (naming ``source``) for a record too short for the number of
+    parameters, an input that is constant or not persistently exciting, an output that
+    is constant or mostly missing, more than one output column; warns
+    (:class:`IdentificationWarning`) when some samples of y are missing.
+    """
+    u = _checks.signal(u, "u")
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim == 2:
+        if y.shape[1] != 1:
+            raise ValueError(f"{source}: identification handles one output, y has {y.shape[1]} columns")
+        y = y[:, 0]
+    y = _checks.outputs(y, u.shape[0], 1)[:, 0]
+    N = u.shape[0]
+    need = max(200, 20 * structure.size)
+    if N < need:
+        raise ValueError(f"{source} has {N} samples; orders ({structure.n1}, {structure.n2}) have "
+                         f"{structure.size} parameters and need at least {need} samples")
+    ok = np.isfinite(y)
+    missing = int(N - ok.sum())
+    if missing > N // 2:
+        raise ValueError(f"{source}: {missing} of {N} samples of y are missing (NaN); at most half may be")
+    if missing:
+        first = int(np.argmin(ok))
+        warnings.warn(f"{source}: {missing} of {N} samples of y are missing (NaN, the first at row {first}); "
+                      "they are left out of the fit", IdentificationWarning, stacklevel=2)
+    span = float(np.ptp(u))
+    if span <= 1e-12 * max(float(np.max(np.abs(u))), 1.0):
+        raise ValueError(f"{source}: the input u is constant ({u[0]:g}); it excites nothing, so no model can be "
+                         "identified: use an input that moves the axis back and forth")
+    lags = structure.n1 + structure.n2 + 1
+    H = np.column_stack([u[lags - 1 - i:N - i] for i in range(lags)])
+    H = H - H.mean(axis=0)
+    s = np.linalg.svd(H / np.sqrt(H.shape[0]), compute_uv=False)
+    if s[-1] <= 1e-6 * s[0]:
+        raise ValueError(f"{source}: the input u is not persistently exciting of order {lags} (the smallest singular "
+                         f"value of its lag matrix is {s[-1] / s[0]:.2g} of the largest); orders "
+                         f"({structure.n1}, {structure.n2}) need a richer input (a random binary or multisine signal)")
+    yy = y[ok]
+    if float(np.ptp(yy)) <= 1e-12 * max(float(np.max(np.abs(yy))), 1.0):
+        raise ValueError(f"{source}: the output y is constant ({yy[0]:g}); the input did not move the system")
+    return Record(u=u, y=y)
+
+
+@dataclasses.dataclass(frozen=True)
+class Identification:
+    """The result of :func:`identify`.
+
+    Attributes
+    ----------
+    structure : Structure
+    theta, se : the parameters (order of ``structure.names``) and their standard errors
+    q1, q2, r, noise_se : the noise variances (Q = diag(q1 I_n1, q2 I_n2), R = r) and
+        their standard errors
+    system : SandwichSystem, the identified model (with ``dt``)
+    fit : simulation fit 1 - ||y - y_sim|| / ||y - mean y|| on the record
+    nll : -log L of the innovations at the optimum
+    whiteness : largest |autocorrelation| of the normalised innovations at lags 1..20
+        (about 2 / sqrt(N) for white innovations)
+    criterion : "prediction" or "simulation"
+    simulation : the best simulation-error fit (the prediction-error stage's start)
+    starts : number of starts tried
+    cov : full covariance of [theta, log q1, log q2, log r] (prediction criterion)
+    """
+
+    structure: Structure
+    theta: np.ndarray
+    se: np.ndarray
+    q1: float
+    q2: float
+    r: float
+    noise_se: np.ndarray
+    system: SandwichSystem
+    fit: float
+    nll: float
+    whiteness: float
+    criterion: str
+    simulation: SimulationResult
+    starts: int
+    cov: np.ndarray
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.structure.names
+
+    def table(self, truth: Optional[np.ndarray] = None) -> str:
+        """A plain-text table of the parameters with standard errors (and, given the
+        true parameter vector, the relative error)."""
+        rows = [("parameter", "estimate", "std err") + (("true", "rel err") if truth is not None else ())]
+        for i, name in enumerate(self.names):
+            row = (name, f"{self.theta[i]:.6g}", f"{self.se[i]:.2g}")
+            if truth is not None:
+                row += (f"{truth[i]:.6g}", f"{(self.theta[i] - truth[i]) / abs(truth[i]):+.2%}")
+            rows.append(row)
+        for name, value, se in (("noise.q1", self.q1, self.noise_se[0]), ("noise.q2", self.q2, self.noise_se[1]),
+                                ("noise.R", self.r, self.noise_se[2])):
+            row = (name, f"{value:.4g}", f"{se:.2g}")
+            rows.append(row + (("", "") if truth is not None else ()))
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+        return "\n".join("  ".join(c.ljust(w) if j == 0 else c.rjust(w) for j, (c, w) in enumerate(zip(r, widths)))
+                         for r in rows)
+
+
+def _lfilter(alpha: np.ndarray, beta: np.ndarray, s: np.ndarray) -> np.ndarray:
+    from scipy.signal import lfilter
+
+    return lfilter(np.concatenate([[0.0], beta]), np.concatenate([[1.0], -alpha]), s)
+
+
+def _poly_from_roots(roots: np.ndarray) -> np.ndarray:
+    """alpha of z^n - alpha_1 z^{n-1} - ... with the given roots."""
+    c = np.real(np.poly(roots))
+    return -c[1:]
+
+
+def _arx_l2(v: np.ndarray, y: np.ndarray, n2: int) -> Optional[tuple[np.ndarray, np.ndarray, float]]:
+    """Least-squares ARX fit y(k) = sum a_i y(k-i) + sum c_i v(k-i); returns (alpha,
+    beta / c_1, c_1), or None when it fails or is unstable."""
+    N = y.shape[0]
+    K = np.arange(n2, N)
+    Phi = np.column_stack([y[K - i] for i in range(1, n2 + 1)] + [v[K - i] for i in range(1, n2 + 1)])
+    target = y[K]
+    ok = np.isfinite(target) & np.all(np.isfinite(Phi), axis=1)
+    if ok.sum() < 4 * n2:
+        return None
+    c, *_ = np.linalg.lstsq(Phi[ok], target[ok], rcond=None)
+    alpha, gain = c[:n2], c[n2]
+    if not np.isfinite(gain) or abs(gain) < 1e-12:
+        return None
+    if np.max(np.abs(np.roots(np.concatenate([[1.0], -alpha])))) >= 1.0:
+        return None
+    return alpha, c[n2:] / gain, float(gain)
+
+
+def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Seeded starting points: trial L1 (random stable real poles, random real zeros,
+    unit gain), trial backlash on its output, L2 by linear ARX from the trial v to y;
+    the gain of that fit moves into L1 so that B22[0] = 1."""
+    out: list[np.ndarray] = []
+    y = np.where(np.isfinite(rec.y), rec.y, np.nan)
+    tries = 0
+    while len(out) < count and tries < 20 * count:
+        tries += 1
+        alpha1 = _poly_from_roots(rng.uniform(-0.9, 0.95, st.n1))
+        beta1 = np.concatenate([[1.0], -_poly_from_roots(rng.uniform(-2.0, 0.9, st.n1 - 1))]) if st.n1 > 1 else np.ones(1)
+        o = _lfilter(alpha1, beta1, rec.u)
+        so = float(np.std(o))
+        if not np.isfinite(so) or so == 0:
+            continue
+        d1, d2 = rng.uniform(0.0, 0.3, 2) * so
+        m2 = float(rng.uniform(0.7, 1.3))
+        v, _ = Backlash(m1=1.0, m2=m2, d1=d1, d2=d2).apply(o)
+        arx = _arx_l2(v, y, st.n2)
+        if arx is None or arx[2] <= 0:
+            continue
+        alpha2, beta2, g = arx
+        A11, B11 = from_difference_equation(alpha1, beta1 * g)
+        A22, B22 = from_difference_equation(alpha2, beta2)
+        out.append(np.concatenate([A11[-1], B11, [d1 * g, m2, d2 * g], A22[-1], B22[1:]]))
+    if not out:
+        raise ValueError("no usable starting model: every linear fit of L2 was unstable or had no gain "
+                         "(is y related to u at all?)")
+    return out
+
+
+def _whiteness(e: np.ndarray, S: np.ndarray, lags: int = 20) -> float:
+    z = e / np.sqrt(S)
+    z = z - z.mean()
+    denom = float(z @ z)
+    return max(abs(float(z[:-k] @ z[k:]) / denom) for k in range(1, lags + 1))
+
+
+def _sides(st: Structure, theta: np.ndarray, u: np.ndarray) -> tuple[int, int]:
+    A11, B11, (d1, m2, d2), _, _ = st.split(theta)
+    alpha, beta = difference_equation(A11, B11)
+    o = _lfilter(alpha, beta, u)
+    _, zone = Backlash(1.0, m2, d1, d2).apply(o)
+    return int(np.sum(zone == 1)), int(np.sum(zone == 3))
+
+
+def identify(
+    u: Any,
+    y: Any,
+    orders: Sequence[int],
+    *,
+    dt: float = 1.0,
+    criterion: str = "prediction",
+    starts: int = 12,
+    keep: int = 3,
+    seed: int = 0,
+    theta0: Optional[np.ndarray] = None,
+    source: str = "the record",
+    progress: Optional[Callable[[str, int, int], None]] = None,
+) -> Identification:
+    """Identifies a sandwich system with backlash of the given orders from u and y.
+
+    Parameters
+    ----------
+    u : (N,) input
+    y : (N,) or (N, 1) output; NaN marks a missing sample
+    orders : (n1, n2)
+    dt : sample time written into the model
+    criterion : "prediction" (default) or "simulation"
+        The last stage: maximum likelihood of the unscented filter's innovations, or
+        the simulation error alone (faster; its standard errors come from the
+        simulation-error Jacobian with a Newey-West correction for the coloured
+        residuals, which is only approximate).
+    starts : number of seeded starting models (ignored with ``theta0``)
+    keep : how many of the best simulation-error fits go on to the prediction stage
+    seed : seed of the starting models
+    theta0 : a starting parameter vector instead of the seeded starts
+    source : how errors name the record (a file name)
+    progress : callable(stage, done, total), optional
+
+    Returns
+    -------
+    Identification
+    """
+    if criterion not in ("prediction", "simulation"):
+        raise ValueError(f"criterion must be 'prediction' or 'simulation', got {criterion!r}")
+    try:
+        n1, n2 = (int(x) for x in orders)
+    except (TypeError, ValueError):
+        raise ValueError(f"orders must be two integers (n1, n2), got {orders!r}") from None
+    st = Structure(n1, n2)
+    rec = check_record(u, y, st, source=source)
+    if theta0 is not None:
+        start_list = [np.asarray(theta0, dtype=np.float64)]
+        st.split(start_list[0])
+    else:
+        if not (isinstance(starts, (int, np.integer)) and starts >= 1):
+            raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
+        start_list = _starts(st, rec, int(starts), np.random.default_rng(seed))
+    # Stage 1: every start briefly, then the best ones to convergence.
+    first: list[SimulationResult] = []
+    for i, th in enumerate(start_list):
+        first.append(simulation_fit(st, rec, th, max_evaluations=60 if len(start_list) > 1 else 400))
+        if progress is not None:
+            progress("simulation error, starts", i + 1, len(start_list))
+    first.sort(key=lambda r: r.cost)
+    best = [simulation_fit(st, rec, r.theta, max_evaluations=400) for r in first[:max(1, keep)]]
+    best.sort(key=lambda r: r.cost)
+    # Drop near-duplicates.
+    distinct: list[SimulationResult] = []
+    for r in best:
+        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
+            distinct.append(r)
+    sim = distinct[0]
+    ok = np.isfinite(rec.y)
+    if criterion == "prediction":
+        results: list[PredictionResult] = []
+        for i, r in enumerate(distinct):
+            e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
+            s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
+            try:
+                results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2)))
+            except ValueError:
+                pass
+            if progress is not None:
+                progress("prediction error", i + 1, len(distinct))
+        if not results:
+            raise ValueError(f"{source}: the prediction-error stage failed from every start")
+        pe = min(results, key=lambda p: p.nll)
+        theta, se, cov = pe.theta, pe.theta_se, pe.cov
+        q1, q2, r_ = pe.q1, pe.q2, pe.r
+        noise_se = pe.noise_se
+        nll, white = pe.nll, _whiteness(pe.innovation, pe.innovation_var)
+    else:
+        theta = sim.theta
+        se, cov, (q1, q2, r_) = _simulation_se(st, rec, theta)
+        noise_se = np.full(3, np.nan)
+        nll, white = float("nan"), float("nan")
+    system = st.system(theta, np.diag(np.concatenate([np.full(n1, q1), np.full(n2, q2)])), r_, dt=dt)
+    fit = fit_ratio(rec.y, simulate_output(st, theta, rec.u))
+    rising, falling = _sides(st, theta, rec.u)
+    for count, side in ((rising, "rising"), (falling, "falling")):
+        if count < 10 * st.size // 10 + 5:
+            warnings.warn(f"{source}: the identified backlash is on its {side} side at only {count} samples; its "
+                          f"{'d1' if side == 'rising' else 'd2, m2'} are poorly determined: use an input that "
+                          "reverses the motion more often", IdentificationWarning, stacklevel=2)
+    return Identification(structure=st, theta=theta, se=se, q1=q1, q2=q2, r=r_, noise_se=noise_se, system=system,
+                          fit=fit, nll=nll, whiteness=white, criterion=criterion, simulation=sim,
+                          starts=len(start_list), cov=cov)
+
+
+def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: Optional[int] = None
+                   ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
+    """Standard errors of a simulation-error fit: the least-squares sandwich
+    (J'J)^-1 (sum of Bartlett-weighted autocovariances of J_k e_k) (J'J)^-1; and a
+    rough noise split (all of the residual variance in R, since a noise-free
+    simulation cannot tell process from measurement noise)."""
+    ok = np.isfinite(rec.y)
+    e = simulate_output(st, theta, rec.u)[ok] - rec.y[ok]
+    J = np.empty((e.shape[0], st.size))
+    for i in range(st.size):
+        h = 1e-6 * max(abs(theta[i]), 1e-2)
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        J[:, i] = (simulate_output(st, tp, rec.u)[ok] - simulate_output(st, tm, rec.u)[ok]) / (2 * h)
+    L = bandwidth if bandwidth is not None else int(4 * (e.shape[0] / 100.0) ** (2.0 / 9.0)) * 10
+    g = J * e[:, None]
+    meat = g.T @ g
+    for lag in range(1, min(L, e.shape[0] - 1) + 1):
+        w = 1.0 - lag / (L + 1.0)
+        G = g[lag:].T @ g[:-lag]
+        meat += w * (G + G.T)
+    try:
+        bread = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        bread = np.full((st.size, st.size), np.inf)
+    cov = bread @ meat @ bread
+    s2 = float(e @ e) / max(e.shape[0] - st.size, 1)
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, (0.0, 0.0, s2)

@@ -1,0 +1,293 @@
+"""Batch refinement: simulation error and prediction error.
+
+``simulation_fit`` minimises the simulation error sum_k (y(k) - y_sim(k))^2 of the
+noise-free model started at rest (Levenberg-Marquardt-type trust region of
+scipy.optimize.least_squares). It needs no noise model and has a wide basin, so it is
+the stage that runs from many starts.
+
+``prediction_fit`` maximises the Gaussian likelihood of the innovations of the
+augmented unscented filter (``estimate(..., "ukf")``, the estimator of the estimators
+issue that comes within a few per cent of a 20000-particle filter):
+
+    -log L = 1/2 sum_k [ log S(k) + e(k)^2 / S(k) ] + const,
+
+over the model parameters and the noise variances Q = diag(q1 I_n1, q2 I_n2), R = r,
+i.e. the noise is estimated from the residuals of the filter. The iteration is Fisher
+scoring with Levenberg damping; e(k) and S(k) are differentiated by central
+differences. The inverse of the Fisher information,
+
+    I = sum_k [ de/dθ' de/dθ / S + 1/2 dS/dθ' dS/dθ / S^2 ],
+
+at the optimum gives the standard errors. Whiteness of the normalised innovations is
+the check that the noise model is adequate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from typing import Callable, Optional
+
+import numpy as np
+
+from .. import _core
+from .structure import Structure
+
+__all__ = ["Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
+
+# m2 is kept above this in every fit (the backlash needs m2 > 0).
+M2_MIN = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class Record:
+    """A record to fit: input u (N,), output y (N,) with NaN for missing samples."""
+
+    u: np.ndarray
+    y: np.ndarray
+
+    @property
+    def N(self) -> int:
+        return self.u.shape[0]
+
+
+def _bounds(st: Structure) -> tuple[np.ndarray, np.ndarray]:
+    lb = np.full(st.size, -np.inf)
+    ub = np.full(st.size, np.inf)
+    b = st.backlash_slice.start
+    lb[b] = 0.0
+    lb[b + 1] = M2_MIN
+    lb[b + 2] = 0.0
+    return lb, ub
+
+
+def simulate_output(st: Structure, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The noise-free output (N,) of the model ``theta`` started at rest."""
+    N, n = u.shape[0], st.n1 + st.n2
+    model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
+    out = _core.simulate(model, u, np.zeros(n), np.zeros((N, n)), np.zeros((N, 1)))
+    return out[3][:, 0]
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulationResult:
+    """Result of :func:`simulation_fit`: ``theta``, ``cost`` (sum of squared simulation
+    errors over the observed samples), ``fit`` (1 - ||e|| / ||y - mean y||),
+    ``evaluations``."""
+
+    theta: np.ndarray
+    cost: float
+    fit: float
+    evaluations: int
+
+
+def simulation_fit(st: Structure, rec: Record, theta0: np.ndarray, *, max_evaluations: int = 400) -> SimulationResult:
+    """Minimises the simulation error from ``theta0`` (bounds d >= 0, m2 >= 1e-3)."""
+    from scipy.optimize import least_squares
+
+    ok = np.isfinite(rec.y)
+    y = rec.y[ok]
+    lb, ub = _bounds(st)
+    theta0 = np.clip(np.asarray(theta0, dtype=np.float64), lb + 1e-12, ub)
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        try:
+            r = simulate_output(st, theta, rec.u)[ok] - y
+        except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
+            return np.full(y.shape[0], 1e150)
+        if not np.all(np.isfinite(r)):
+            return np.full(y.shape[0], 1e150)
+        return np.clip(r, -1e150, 1e150)
+
+    with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = least_squares(residual, theta0, bounds=(lb, ub), method="trf", x_scale="jac",
+                            max_nfev=max_evaluations)
+    e = residual(res.x)
+    fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(y - y.mean()))
+    return SimulationResult(theta=res.x, cost=float(e @ e), fit=fit, evaluations=int(res.nfev))
+
+
+@dataclasses.dataclass(frozen=True)
+class PredictionResult:
+    """Result of :func:`prediction_fit`.
+
+    Attributes
+    ----------
+    theta : model parameters (order of :attr:`Structure.names`)
+    q1, q2, r : noise variances (Q = diag(q1 I_n1, q2 I_n2), R = r)
+    cov : (size + 3, size + 3) inverse Fisher information of [theta, log q1, log q2,
+        log r]
+    nll : -log L at the optimum (without the constant)
+    innovation, innovation_var : (M,) the filter's innovations at the observed steps
+        and their variances S
+    iterations : int
+    converged : bool
+    """
+
+    theta: np.ndarray
+    q1: float
+    q2: float
+    r: float
+    cov: np.ndarray
+    nll: float
+    innovation: np.ndarray
+    innovation_var: np.ndarray
+    iterations: int
+    converged: bool
+
+    @property
+    def theta_se(self) -> np.ndarray:
+        k = self.theta.shape[0]
+        return np.sqrt(np.clip(np.diag(self.cov)[:k], 0.0, None))
+
+    @property
+    def noise_se(self) -> np.ndarray:
+        """Standard errors of (q1, q2, r), by the delta method from log space."""
+        k = self.theta.shape[0]
+        return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.clip(np.diag(self.cov)[k:], 0.0, None))
+
+
+class _Predictor:
+    """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r]."""
+
+    def __init__(self, st: Structure, rec: Record, x0: np.ndarray, P0: np.ndarray) -> None:
+        self.st = st
+        self.u = np.ascontiguousarray(rec.u)
+        self.y = np.ascontiguousarray(rec.y.reshape(-1, 1))
+        self.x0 = x0
+        self.P0 = P0
+        self.calls = 0
+
+    def __call__(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        st = self.st
+        theta, (lq1, lq2, lr) = z[:st.size], z[st.size:]
+        q = np.concatenate([np.full(st.n1, np.exp(lq1)), np.full(st.n2, np.exp(lq2))])
+        model = st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]))
+        self.calls += 1
+        out = _core.estimate(model, "ukf", self.u, self.y, self.x0, self.P0)
+        updated = out[4]
+        return out[5][updated, 0], out[6][updated, 0, 0]
+
+
+def _nll(e: np.ndarray, S: np.ndarray) -> float:
+    return 0.5 * float(np.sum(np.log(S) + e * e / S))
+
+
+def prediction_fit(
+    st: Structure,
+    rec: Record,
+    theta0: np.ndarray,
+    noise0: tuple[float, float, float],
+    *,
+    x0: Optional[np.ndarray] = None,
+    P0: Optional[np.ndarray] = None,
+    max_iterations: int = 60,
+    tol: float = 1e-7,
+    progress: Optional[Callable[[int, float], None]] = None,
+) -> PredictionResult:
+    """Maximum likelihood of the ukf's innovations over theta and (q1, q2, r).
+
+    Parameters
+    ----------
+    st, rec : the structure and the record
+    theta0 : starting parameters
+    noise0 : starting (q1, q2, r), all > 0
+    x0, P0 : the filter's prior; default x0 = 0 (the record starts at rest) and
+        P0 = 1e-4 var(y) I
+    max_iterations : int
+    tol : float
+        Stop when -log L improves by less than ``tol`` (relative to the number of
+        samples) and the scaled step is small.
+    progress : callable(iteration, nll), optional
+    """
+    n = st.n1 + st.n2
+    ok = np.isfinite(rec.y)
+    if x0 is None:
+        x0 = np.zeros(n)
+    if P0 is None:
+        P0 = max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(n)
+    pred = _Predictor(st, rec, np.ascontiguousarray(x0, dtype=np.float64), np.ascontiguousarray(P0, dtype=np.float64))
+    lb, ub = _bounds(st)
+    lb = np.concatenate([lb, np.full(3, -60.0)])
+    ub = np.concatenate([ub, np.full(3, 20.0)])
+    if min(noise0) <= 0:
+        raise ValueError(f"noise0 must be positive, got {noise0}")
+    z = np.concatenate([np.asarray(theta0, dtype=np.float64), np.log(np.asarray(noise0, dtype=np.float64))])
+    z = np.clip(z, lb, ub)
+
+    def evaluate(zz: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        try:
+            e, S = pred(zz)
+        except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
+            return np.inf, np.empty(0), np.empty(0)
+        if not (np.all(np.isfinite(e)) and np.all(S > 0)):
+            return np.inf, e, S
+        return _nll(e, S), e, S
+
+    def jacobians(zz: np.ndarray, e: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = zz.shape[0]
+        Je = np.empty((e.shape[0], m))
+        JS = np.empty((e.shape[0], m))
+        for i in range(m):
+            h = 1e-6 * max(abs(zz[i]), 1e-2) if i < st.size else 1e-5
+            zp, zm = zz.copy(), zz.copy()
+            zp[i] += h
+            zm[i] -= h
+            # One-sided at a bound.
+            if zm[i] < lb[i]:
+                zm[i] = zz[i]
+            ep, Sp = pred(zp)
+            em, Sm = pred(zm)
+            Je[:, i] = (ep - em) / (zp[i] - zm[i])
+            JS[:, i] = (Sp - Sm) / (zp[i] - zm[i])
+        return Je, JS
+
+    f, e, S = evaluate(z)
+    if not np.isfinite(f):
+        raise ValueError("the starting model gives a non-finite likelihood (an unstable or degenerate start)")
+    lam = 1e-3
+    converged = False
+    it = 0
+    info = np.eye(z.shape[0])
+    for it in range(1, max_iterations + 1):
+        Je, JS = jacobians(z, e, S)
+        w = 1.0 / S
+        info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
+        grad = Je.T @ (e * w) + 0.5 * JS.T @ (w - e * e * w * w)
+        improved = False
+        for _ in range(12):
+            A = info + lam * np.diag(np.diag(info))
+            try:
+                step = -np.linalg.solve(A, grad)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            zn = np.clip(z + step, lb, ub)
+            fn, en, Sn = evaluate(zn)
+            if fn < f:
+                improved = True
+                small = float(step @ info @ step) < tol * max(e.shape[0], 1) * 10
+                gain = f - fn
+                z, f, e, S = zn, fn, en, Sn
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam *= 10.0
+        if progress is not None:
+            progress(it, f)
+        if not improved:
+            converged = True
+            break
+        if gain < tol * e.shape[0] and small:
+            converged = True
+            break
+    Je, JS = jacobians(z, e, S)
+    w = 1.0 / S
+    info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        cov = np.full_like(info, np.inf)
+    q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
+    return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
+                            innovation_var=S, iterations=it, converged=converged)

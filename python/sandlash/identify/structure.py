@@ -1,0 +1,279 @@
+"""The identified model's structure: observer-form blocks and the two normalisations.
+
+A sandwich system seen only through u and y has two gain ambiguities. Scaling L1's
+output by c1 > 0 (o' = c1 o) and the backlash output by c2 > 0 (v' = c2 v) gives the
+same u -> y behaviour when the backlash becomes
+
+    m1' = m1 c2 / c1,  m2' = m2 c2 / c1,  d1' = c1 d1,  d2' = c1 d2,  v0' = c2 v0
+
+and L2's input vector B22' = B22 / c2. The paper's X-axis model (eq. 22) fixes both as
+this project does: **m1 = 1** and **the first entry of B22 equal to 1**. Both blocks are
+in the observer (observability canonical) form of that model,
+
+    A = [[0, 1, 0, ..], [0, 0, 1, ..], .., [a_n, .., a_1]],   C = [1, 0, .., 0],
+
+whose B holds the block's first n Markov parameters (B[i] = C A^i B), so B22[0] = 1
+says that L2's first Markov parameter is 1. The free parameters, in this order
+(:attr:`Structure.names`), are
+
+    l1.A[n1-1, 0 .. n1-1]   the last row of A11            (n1)
+    l1.B[0 .. n1-1]         B11                            (n1)
+    backlash.d1, backlash.m2, backlash.d2                  (3)
+    l2.A[n2-1, 0 .. n2-1]   the last row of A22            (n2)
+    l2.B[1 .. n2-1]         B22 without its first entry    (n2 - 1)
+
+so 2 n1 + 2 n2 + 2 in all (10 for the X axis). In difference-equation form a block is
+z(k) = sum_i alpha_i z(k-i) + sum_i beta_i s(k-i) with alpha_i = A[n-1, n-i] and
+beta_i = B[i-1] - sum_{j<i} alpha_j B[i-1-j] (:func:`difference_equation`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from .. import _core
+from ..model import Backlash, LinearSubsystem, SandwichSystem
+
+__all__ = ["Structure", "Normalised", "normalise", "structure_of", "companion", "difference_equation",
+           "from_difference_equation"]
+
+# Largest relative size of the first Markov parameter of L2 treated as zero, and the
+# smallest reciprocal condition number of an observability matrix treated as invertible.
+_TINY = 1e-12
+
+
+def companion(last_row: Any) -> np.ndarray:
+    """The n x n observer-form A with the given last row."""
+    a = np.asarray(last_row, dtype=np.float64).reshape(-1)
+    n = a.shape[0]
+    A = np.zeros((n, n))
+    A[:-1, 1:] = np.eye(n - 1)
+    A[-1, :] = a
+    return A
+
+
+def difference_equation(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(alpha, beta)`` of an observer-form block: z(k) = sum alpha_i z(k-i) + sum beta_i s(k-i)."""
+    n = A.shape[0]
+    alpha = A[-1, ::-1].copy()
+    beta = np.empty(n)
+    for i in range(n):
+        beta[i] = B[i] - sum(alpha[j] * B[i - 1 - j] for j in range(i))
+    return alpha, beta
+
+
+def from_difference_equation(alpha: Any, beta: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`difference_equation`: ``(A, B)`` in observer form."""
+    alpha = np.asarray(alpha, dtype=np.float64)
+    beta = np.asarray(beta, dtype=np.float64)
+    n = alpha.shape[0]
+    B = np.empty(n)
+    for i in range(n):
+        B[i] = beta[i] + sum(alpha[j] * B[i - 1 - j] for j in range(i))
+    return companion(alpha[::-1]), B
+
+
+@dataclasses.dataclass(frozen=True)
+class Structure:
+    """The parameterisation of a normalised sandwich model with blocks of order n1, n2
+    and one output (see the module docstring for the parameter order)."""
+
+    n1: int
+    n2: int
+
+    def __post_init__(self) -> None:
+        for name in ("n1", "n2"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.n1 + self.n2 > _core.MAX_STATES:
+            raise ValueError(f"n1 + n2 = {self.n1 + self.n2} states, at most {_core.MAX_STATES} are supported")
+
+    @property
+    def size(self) -> int:
+        """Number of free parameters, 2 n1 + 2 n2 + 2."""
+        return 2 * self.n1 + 2 * self.n2 + 2
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Parameter names, as the keys of a system TOML with an index."""
+        n1, n2 = self.n1, self.n2
+        return (tuple(f"l1.A[{n1 - 1},{j}]" for j in range(n1)) + tuple(f"l1.B[{j}]" for j in range(n1))
+                + ("backlash.d1", "backlash.m2", "backlash.d2")
+                + tuple(f"l2.A[{n2 - 1},{j}]" for j in range(n2)) + tuple(f"l2.B[{j}]" for j in range(1, n2)))
+
+    @property
+    def backlash_slice(self) -> slice:
+        """Where d1, m2, d2 sit in the parameter vector."""
+        return slice(2 * self.n1, 2 * self.n1 + 3)
+
+    def split(self, theta: Any) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray, np.ndarray]:
+        """``(A11, B11, (d1, m2, d2), A22, B22)`` of a parameter vector."""
+        th = np.asarray(theta, dtype=np.float64)
+        if th.shape != (self.size,):
+            raise ValueError(f"theta must have {self.size} entries for orders ({self.n1}, {self.n2}), got shape {th.shape}")
+        n1, n2 = self.n1, self.n2
+        A11 = companion(th[:n1])
+        B11 = th[n1:2 * n1].copy()
+        d1, m2, d2 = (float(x) for x in th[2 * n1:2 * n1 + 3])
+        A22 = companion(th[2 * n1 + 3:2 * n1 + 3 + n2])
+        B22 = np.concatenate([[1.0], th[2 * n1 + 3 + n2:]])
+        return A11, B11, (d1, m2, d2), A22, B22
+
+    def system(self, theta: Any, Q: Any, R: Any, dt: float = 1.0, v0: float = 0.0) -> SandwichSystem:
+        """The :class:`~sandlash.SandwichSystem` of a parameter vector (validated: a
+        parameter vector with d < 0 or m2 <= 0 is refused, naming the field)."""
+        A11, B11, (d1, m2, d2), A22, B22 = self.split(theta)
+        e1 = np.zeros((1, self.n1))
+        e1[0, 0] = 1.0
+        e2 = np.zeros((1, self.n2))
+        e2[0, 0] = 1.0
+        return SandwichSystem(
+            l1=LinearSubsystem(A11, B11, e1, name="l1"),
+            backlash=Backlash(m1=1.0, m2=m2, d1=d1, d2=d2, v0=v0),
+            l2=LinearSubsystem(A22, B22, e2, name="l2"),
+            Q=Q, R=R, dt=dt,
+        )
+
+    def core_model(self, theta: np.ndarray, Q: np.ndarray, R: np.ndarray, v0: float = 0.0) -> "_core.CoreModel":
+        """The core's model of a parameter vector, without the Python-level checks
+        (the optimisers call this thousands of times; the core still checks)."""
+        A11, B11, (d1, m2, d2), A22, B22 = self.split(theta)
+        c1 = np.zeros(self.n1)
+        c1[0] = 1.0
+        c2 = np.zeros((1, self.n2))
+        c2[0, 0] = 1.0
+        return _core.CoreModel(A11, B11, c1, (1.0, m2, d1, d2, v0), A22, B22, c2,
+                               np.ascontiguousarray(Q, dtype=np.float64), np.ascontiguousarray(R, dtype=np.float64))
+
+    def theta(self, system: SandwichSystem) -> np.ndarray:
+        """The parameter vector of a system that is already normalised (observer form,
+        m1 = 1, B22[0] = 1, one output); :func:`normalise` makes any system so."""
+        if not isinstance(system, SandwichSystem):
+            raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+        if (system.n1, system.n2) != (self.n1, self.n2):
+            raise ValueError(f"the system has orders ({system.n1}, {system.n2}), the structure ({self.n1}, {self.n2})")
+        if system.p != 1:
+            raise ValueError(f"identification handles one output; the system has p = {system.p}")
+        for block, name in ((system.l1, "l1"), (system.l2, "l2")):
+            n = block.n
+            e = np.zeros((1, n))
+            e[0, 0] = 1.0
+            if not (np.array_equal(block.C, e) and np.array_equal(block.A[:-1], companion(block.A[-1])[:-1])):
+                raise ValueError(f"{name} is not in observer form (C = [1, 0, ..], A = companion); "
+                                 "use sandlash.identify.normalise first")
+        if system.backlash.m1 != 1.0:
+            raise ValueError(f"backlash.m1 is {system.backlash.m1}, the normalised model has m1 = 1; use normalise first")
+        if system.l2.B[0] != 1.0:
+            raise ValueError(f"l2.B[0] is {system.l2.B[0]}, the normalised model has B22[0] = 1; use normalise first")
+        bl = system.backlash
+        return np.concatenate([system.l1.A[-1], system.l1.B, [bl.d1, bl.m2, bl.d2], system.l2.A[-1], system.l2.B[1:]])
+
+
+@dataclasses.dataclass(frozen=True)
+class Normalised:
+    """The result of :func:`normalise`.
+
+    Attributes
+    ----------
+    system : SandwichSystem
+        The equivalent normalised system (observer form, m1 = 1, B22[0] = 1).
+    T : (n, n) ndarray
+        The state map x' = T x between the given system and the normalised one (its Q
+        is T Q T'); an initial state x0 of the given system is T x0 in the new one.
+    mirrored : bool
+        Whether the directions of o and v were reversed (when L2's first Markov
+        parameter is negative; see :func:`normalise`).
+    """
+
+    system: SandwichSystem
+    T: np.ndarray
+    mirrored: bool
+
+
+def _observability(A: np.ndarray, C: np.ndarray, name: str) -> np.ndarray:
+    n = A.shape[0]
+    rows = [C]
+    for _ in range(n - 1):
+        rows.append(rows[-1] @ A)
+    O = np.vstack(rows)
+    s = np.linalg.svd(O, compute_uv=False)
+    if s[-1] <= _TINY * s[0]:
+        raise ValueError(f"{name} is not observable from its output (its observability matrix has rank "
+                         f"{int(np.sum(s > _TINY * s[0]))} < {n}); a block of lower order gives the same behaviour")
+    return O
+
+
+def normalise(system: SandwichSystem) -> Normalised:
+    """An equivalent system in the identified structure: both blocks in observer form,
+    m1 = 1 and B22[0] = 1.
+
+    The u -> y behaviour is unchanged (for an initial state x0 use ``T @ x0``). L2's
+    first Markov parameter h = C2 B22 must not be zero (when it is, v(k) first shows in
+    y(k+2), and B22[0] = 1 cannot be reached by scaling). When h < 0, the scaling c2 = h
+    would make the slopes negative; instead the directions of o and v are both reversed,
+    which swaps the rising and the falling side of the backlash (m1 <-> m2, d1 <-> d2).
+    That is exact except where the backlash starts outside its dead band (o(0) above the
+    rising or below the falling line with the first step at rest), because a step with
+    o(k) = o(k-1) counts as rising (paper-notes §2).
+
+    Raises
+    ------
+    ValueError
+        For more than one output, an unobservable block, or h = 0.
+    """
+    if not isinstance(system, SandwichSystem):
+        raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+    if system.p != 1:
+        raise ValueError(f"identification handles one output; the system has p = {system.p}")
+    l1, l2, bl = system.l1, system.l2, system.backlash
+    O1 = _observability(l1.A, l1.C, "l1")
+    O2 = _observability(l2.A, l2.C, "l2")
+    h = float(l2.C[0] @ l2.B)
+    if abs(h) <= _TINY * max(float(np.max(np.abs(l2.B))) * float(np.max(np.abs(l2.C))), np.finfo(float).tiny):
+        raise ValueError("l2's first Markov parameter C22 B22 is zero, so B22[0] = 1 cannot be reached by scaling: "
+                         "the normalisation needs v(k) to show in y(k+1)")
+    m1, m2, d1, d2, v0 = bl.params
+    sign = 1.0
+    if h < 0:
+        sign = -1.0
+        m1, m2, d1, d2, v0 = m2, m1, d2, d1, -v0
+        h = -h
+    c2 = h
+    c1 = m1 * c2
+    T1 = sign * c1 * O1
+    T2 = O2
+    A11 = T1 @ l1.A @ np.linalg.inv(T1)
+    B11 = T1 @ l1.B
+    # L2 sees v' = c2 v (sign included): B22' = O2 B22 sign / c2.
+    A22 = T2 @ l2.A @ np.linalg.inv(T2)
+    B22 = sign * (T2 @ l2.B) / c2
+    # Clean the structural zeros and ones the similarity transform gives to rounding.
+    A11 = companion(A11[-1])
+    A22 = companion(A22[-1])
+    B22[0] = 1.0
+    n1, n2 = l1.n, l2.n
+    T = np.zeros((n1 + n2, n1 + n2))
+    T[:n1, :n1] = T1
+    T[n1:, n1:] = T2
+    Q = T @ system.Q @ T.T
+    e1 = np.zeros((1, n1))
+    e1[0, 0] = 1.0
+    e2 = np.zeros((1, n2))
+    e2[0, 0] = 1.0
+    new = SandwichSystem(
+        l1=LinearSubsystem(A11, B11, e1, name="l1"),
+        backlash=Backlash(m1=1.0, m2=m2 / m1, d1=c1 * d1, d2=c1 * d2, v0=c2 * v0),
+        l2=LinearSubsystem(A22, B22, e2, name="l2"),
+        Q=0.5 * (Q + Q.T), R=system.R, dt=system.dt,
+    )
+    return Normalised(system=new, T=T, mirrored=sign < 0)
+
+
+def structure_of(system: SandwichSystem) -> Structure:
+    """The structure with the orders of ``system``."""
+    return Structure(system.n1, system.n2)
+
