@@ -14,7 +14,7 @@ all: test
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.6" "pytest>=7"
+	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "scipy>=1.10" "matplotlib>=3.6" "pytest>=7"
 	touch $(STAMP)
 
 setup: $(STAMP)

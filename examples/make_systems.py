@@ -8,6 +8,13 @@
   measured. (The model of the paper, y = C2 x2, measures only L2's states, so the
   motor angle itself, a state of L1, cannot be an output here.)
 
+and the two identification experiments of docs/identification.md:
+
+* ``systems/xaxis-identification.toml``: the X axis with the noise Q = 1e-5 I,
+  R = 1e-4, 5000 samples of a random binary input between the paper's extremes
+  (-1.0931 V, 1.053 V), switching at random every sample;
+* ``systems/xaxis-identification-noisy.toml``: the same with Q = 1e-4 I, R = 1e-3.
+
     python examples/make_systems.py
 """
 
@@ -46,8 +53,23 @@ def two_output() -> Scenario:
                     input=sc.input)
 
 
+def identification(name: str, Q: float, R: float) -> Scenario:
+    from sandlash.inputs import InputSpec
+
+    sc = sandlash.scenarios.paper_xaxis()
+    s = sc.system
+    system = sandlash.SandwichSystem(s.l1, s.backlash, s.l2, Q=Q, R=R, dt=s.dt)
+    spec = InputSpec("random-binary", {"u_min": -1.0931, "u_max": 1.053, "min_hold": 1, "max_hold": 1, "seed": 1})
+    steps = 5000
+    return Scenario(name=name, system=system, u=spec.generate(steps), x0=np.zeros(4), prior_x0=np.zeros(4),
+                    prior_P0=1e6 * np.eye(4), steps=steps,
+                    description=f"paper-xaxis, Q = {Q:g} I, R = {R:g}, random binary input (identification)",
+                    input=spec)
+
+
 if __name__ == "__main__":
     HERE.mkdir(exist_ok=True)
-    for sc in (wide_deadband(), two_output()):
+    for sc in (wide_deadband(), two_output(), identification("xaxis-identification", 1e-5, 1e-4),
+               identification("xaxis-identification-noisy", 1e-4, 1e-3)):
         io.write_scenario(HERE / f"{sc.name}.toml", sc)
         print(f"wrote {HERE / (sc.name + '.toml')}")

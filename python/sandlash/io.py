@@ -65,6 +65,7 @@ __all__ = [
     "Data",
     "read_data",
     "read_u",
+    "read_record",
     "trajectory_columns",
     "write_trajectory",
     "estimate_columns",
@@ -523,6 +524,37 @@ def read_u(path: PathLike) -> np.ndarray:
     _require(path, table, ["u"], "the input")
     _require_rows(path, table)
     return _parse_column(path, table, "u", missing_ok=False, what="the input u")
+
+
+def read_record(path: PathLike) -> Data:
+    """Reads a single-output record of ``u`` and ``y`` (or ``y_1``), and ``t`` when
+    present, for identification; other columns are ignored.
+
+    Returns
+    -------
+    Data
+        With ``x`` and ``x_clean`` None.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_data`; and when the file has more than one output column
+        (``y_2`` ..), since identification handles one output.
+    """
+    table = _read_table(path)
+    _require(path, table, ["u"], "the input")
+    if "y_2" in table.columns:
+        raise InputError("the file has the columns y_1, y_2, ..: identification handles one output (a column "
+                         "'y' or 'y_1')", path, line=1)
+    if "y" in table.columns and "y_1" in table.columns:
+        raise InputError("both 'y' and 'y_1' are present; keep one of them", path, line=1)
+    name = "y_1" if "y_1" in table.columns else "y"
+    _require(path, table, [name], "the measured output; 'y_1' is accepted too")
+    _require_rows(path, table)
+    u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
+    y = _parse_column(path, table, name, missing_ok=True, what="a measurement")
+    t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
+    return Data(u=u, y=np.ascontiguousarray(y[:, None]), t=t, x=None, x_clean=None)
 
 
 def _rows(a: Any, N: int, width: int, field: str) -> np.ndarray:

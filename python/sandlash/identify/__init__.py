@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Any, Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -37,6 +37,8 @@ from .. import _checks
 from ..model import Backlash, SandwichSystem
 from .batch import PredictionResult, Record, SimulationResult, prediction_fit, simulate_output, simulation_fit
 from .recursive import RecursiveResult, recursive_pls
+if TYPE_CHECKING:
+    from ..scenarios import Scenario
 from .structure import Normalised, Structure, companion, difference_equation, from_difference_equation, normalise
 
 __all__ = [
@@ -137,6 +139,8 @@ class Identification:
     simulation : the best simulation-error fit (the prediction-error stage's start)
     starts : number of starts tried
     cov : full covariance of [theta, log q1, log q2, log r] (prediction criterion)
+    steps : N, the record's length
+    prior_P0 : the filter prior's covariance used in the prediction-error stage
     """
 
     structure: Structure
@@ -154,10 +158,35 @@ class Identification:
     simulation: SimulationResult
     starts: int
     cov: np.ndarray
+    steps: int
+    prior_P0: np.ndarray
 
     @property
     def names(self) -> tuple[str, ...]:
         return self.structure.names
+
+    def scenario(self, name: str = "identified", description: str = "") -> "Scenario":
+        """The identified model as a :class:`~sandlash.scenarios.Scenario` (prior:
+        at rest, x̂(0) = 0 with the small P0 the prediction-error stage used), ready for
+        :func:`sandlash.io.write_scenario`, ``estimate`` and ``compare``."""
+        from ..scenarios import Scenario
+
+        n = self.system.n
+        return Scenario(name=name, system=self.system, u=np.zeros(0), x0=np.zeros(n), prior_x0=np.zeros(n),
+                        prior_P0=self.prior_P0.copy(), steps=self.steps, description=description)
+
+    def toml(self, name: str = "identified", description: str = "") -> str:
+        """The system file text: the scenario, preceded by comment lines with every
+        parameter's standard error."""
+        from ..io import scenario_to_toml
+
+        text = scenario_to_toml(self.scenario(name, description))
+        head, rest = text.split("\n", 1)
+        notes = [f"# identified with orders ({self.structure.n1}, {self.structure.n2}), criterion "
+                 f"{self.criterion}, normalised m1 = 1, B22[0] = 1 (docs/identification.md)",
+                 f"# simulation fit on the record {self.fit:.4f}; standard errors:"]
+        notes += ["#   " + line for line in self.table().splitlines()]
+        return "\n".join([head, *notes, rest])
 
     def table(self, truth: Optional[np.ndarray] = None) -> str:
         """A plain-text table of the parameters with standard errors (and, given the
@@ -237,6 +266,12 @@ def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) ->
         raise ValueError("no usable starting model: every linear fit of L2 was unstable or had no gain "
                          "(is y related to u at all?)")
     return out
+
+
+def _default_P0(st: Structure, rec: Record) -> np.ndarray:
+    """The prediction-error stage's prior covariance: small, the record starts at rest."""
+    ok = np.isfinite(rec.y)
+    return max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
 
 
 def _whiteness(e: np.ndarray, S: np.ndarray, lags: int = 20) -> float:
@@ -329,7 +364,8 @@ def identify(
             e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
             s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
             try:
-                results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2)))
+                results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2),
+                                              P0=_default_P0(st, rec)))
             except ValueError:
                 pass
             if progress is not None:
@@ -348,6 +384,14 @@ def identify(
         nll, white = float("nan"), float("nan")
     system = st.system(theta, np.diag(np.concatenate([np.full(n1, q1), np.full(n2, q2)])), r_, dt=dt)
     fit = fit_ratio(rec.y, simulate_output(st, theta, rec.u))
+    if not np.all(np.isfinite(se)):
+        warnings.warn(f"{source}: the information matrix is singular, so some standard errors are infinite: the "
+                      "record does not determine every parameter (or the fit stopped at a degenerate point; try "
+                      "more starts)", IdentificationWarning, stacklevel=2)
+    if np.isfinite(white) and white > 3 * 2.0 / np.sqrt(max(rec.N, 1)):
+        warnings.warn(f"{source}: the filter's innovations are not white (largest autocorrelation {white:.3f} at "
+                      f"lags 1..20, white is below about {2.0 / np.sqrt(rec.N):.3f}): the orders may be too low, "
+                      "or the fit found a local optimum (try more starts)", IdentificationWarning, stacklevel=2)
     rising, falling = _sides(st, theta, rec.u)
     for count, side in ((rising, "rising"), (falling, "falling")):
         if count < 10 * st.size // 10 + 5:
@@ -356,7 +400,7 @@ def identify(
                           "reverses the motion more often", IdentificationWarning, stacklevel=2)
     return Identification(structure=st, theta=theta, se=se, q1=q1, q2=q2, r=r_, noise_se=noise_se, system=system,
                           fit=fit, nll=nll, whiteness=white, criterion=criterion, simulation=sim,
-                          starts=len(start_list), cov=cov)
+                          starts=len(start_list), cov=cov, steps=rec.N, prior_P0=_default_P0(st, rec))
 
 
 def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: Optional[int] = None
@@ -385,6 +429,7 @@ def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: Opt
         bread = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         bread = np.full((st.size, st.size), np.inf)
-    cov = bread @ meat @ bread
+    with np.errstate(invalid="ignore", over="ignore"):
+        cov = bread @ meat @ bread
     s2 = float(e @ e) / max(e.shape[0] - st.size, 1)
     return np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, (0.0, 0.0, s2)

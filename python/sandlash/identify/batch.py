@@ -33,7 +33,7 @@ import numpy as np
 from .. import _core
 from .structure import Structure
 
-__all__ = ["Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
+__all__ = ["check_stable", "Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
 
 # m2 is kept above this in every fit (the backlash needs m2 > 0).
 M2_MIN = 1e-3
@@ -81,10 +81,22 @@ class SimulationResult:
     evaluations: int
 
 
+def check_stable(st: Structure, theta: np.ndarray, what: str = "the start") -> None:
+    """Refuses a parameter vector with a block whose poles are not inside the unit
+    circle (its simulation would grow without bound)."""
+    A11, _, _, A22, _ = st.split(theta)
+    for name, A in (("L1", A11), ("L2", A22)):
+        radius = float(np.max(np.abs(np.linalg.eigvals(A))))
+        if not radius < 1.0:
+            raise ValueError(f"{what} has an unstable {name} (a pole of modulus {radius:.4g}); start from a stable model")
+
+
 def simulation_fit(st: Structure, rec: Record, theta0: np.ndarray, *, max_evaluations: int = 400) -> SimulationResult:
-    """Minimises the simulation error from ``theta0`` (bounds d >= 0, m2 >= 1e-3)."""
+    """Minimises the simulation error from ``theta0`` (bounds d >= 0, m2 >= 1e-3);
+    the start must be stable."""
     from scipy.optimize import least_squares
 
+    check_stable(st, np.asarray(theta0, dtype=np.float64))
     ok = np.isfinite(rec.y)
     y = rec.y[ok]
     lb, ub = _bounds(st)
@@ -213,6 +225,7 @@ def prediction_fit(
     ub = np.concatenate([ub, np.full(3, 20.0)])
     if min(noise0) <= 0:
         raise ValueError(f"noise0 must be positive, got {noise0}")
+    check_stable(st, np.asarray(theta0, dtype=np.float64))
     z = np.concatenate([np.asarray(theta0, dtype=np.float64), np.log(np.asarray(noise0, dtype=np.float64))])
     z = np.clip(z, lb, ub)
 
