@@ -16,6 +16,7 @@ from .estimators import KALMAN_METHODS, METHODS, PAPER_METHODS, PARTICLE_METHODS
 from .estimators.smooth import fixed_lag, rts
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
 from .simulate import Trajectory, simulate
+from .track import Track, first_alarm, simulate_wear, track
 
 __version__ = "0.1.0"
 
@@ -35,12 +36,16 @@ __all__ = [
     "SandwichSystem",
     "StreamingFilter",
     "SwitchedModel",
+    "Track",
     "Trajectory",
     "estimate",
     "evaluate",
+    "first_alarm",
     "fixed_lag",
     "inputs",
     "rts",
     "scenarios",
     "simulate",
+    "simulate_wear",
+    "track",
 ]

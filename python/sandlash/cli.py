@@ -4,7 +4,9 @@
     sandlash estimate SYSTEM --data data.csv --method mkf|skf|kf|ukf|pf|rbpf --out est.csv [--plot est.png]
     sandlash reproduce paper-sim|paper-xaxis --out DIR [--runs M] [--seed S]
     sandlash info SYSTEM [--toml]
+    sandlash identify --data data.csv --orders N1,N2 --out system.toml [--validate other.csv]
     sandlash compare SYSTEM --methods mkf,skf,ukf,pf,rbpf:200 --runs M --seed S --out DIR
+    sandlash track SYSTEM --data data.csv --out track.csv [--plot gap.png] [--alarm WIDTH]
 
 SYSTEM is a scenario name (paper-sim, paper-xaxis) or the path of a system TOML file
 (docs/system-toml.md). Errors print one line on stderr and exit with status 2.
@@ -150,6 +152,58 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_track(args: argparse.Namespace) -> int:
+    import math
+
+    from . import io
+    from .track import DEFAULT_DRIFT, first_alarm, plot_track, track
+
+    _check_output_folders(args.out, args.plot)
+    drift = DEFAULT_DRIFT if args.drift is None else args.drift
+    if not (math.isfinite(drift) and drift >= 0):
+        raise CliError(f"--drift must be a finite number >= 0 (a standard deviation per step), got {drift}")
+    if args.alarm is not None and not math.isfinite(args.alarm):
+        raise CliError(f"--alarm must be a finite number (a gap width in units of o), got {args.alarm}")
+    if not (math.isfinite(args.alarm_sigmas) and args.alarm_sigmas >= 0):
+        raise CliError(f"--alarm-sigmas must be a finite number >= 0, got {args.alarm_sigmas}")
+    sc = _load_system(args.system)
+    data = io.read_data(args.data, sc.system)
+    res = track(sc.system, data.u, data.y, drift=drift, track_m2=args.track_m2, x0=sc.prior_x0, P0=sc.prior_P0)
+    t = data.t if data.t is not None else res.t
+    alarm = first_alarm(res, args.alarm, args.alarm_sigmas) if args.alarm is not None else None
+    bound = f"gap - {args.alarm_sigmas:g} std"
+    if args.plot:
+        # the figure first: a failure leaves no output at all
+        plot_track(args.plot, res, width=args.alarm, alarm=alarm, t=t,
+                   title=f"{sc.name}: tracked backlash gap d1 + d2, drift {drift:g} per step"
+                         + (f", alarm when {bound} > {args.alarm:g}" if args.alarm is not None else ""))
+    N = res.n_steps
+    header = ["k", "t", "d1", "d1_std", "d2", "d2_std"]
+    columns = [np.arange(N), t, res.d1, res.d1_std, res.d2, res.d2_std]
+    if args.track_m2:
+        header += ["m2", "m2_std"]
+        columns += [res.m2, res.m2_std]
+    header += ["gap", "gap_std"]
+    columns += [res.gap, res.gap_std]
+    if args.alarm is not None:
+        header.append("alarm")
+        columns.append((np.arange(N) >= alarm) if alarm is not None else np.zeros(N, dtype=bool))
+    io.write_csv(args.out, header, columns)
+    print(f"wrote {args.out}: backlash tracked over {N} steps ({', '.join(res.tracked) or 'nothing'} as states, "
+          f"drift {drift:g} per step)")
+    line = f"final gap d1 + d2 = {res.gap[-1]:.5f} ± {res.gap_std[-1]:.5f} (d1 = {res.d1[-1]:.5f} ± " \
+           f"{res.d1_std[-1]:.5f}, d2 = {res.d2[-1]:.5f} ± {res.d2_std[-1]:.5f})"
+    if args.alarm is not None:
+        if alarm is None:
+            line += f"; {bound} never exceeded the alarm width {args.alarm:g}"
+        else:
+            line += f"; {bound} exceeded the alarm width {args.alarm:g} at step {alarm}, t = {t[alarm]:g} s"
+    print(line)
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
 def _fmt(a: np.ndarray) -> str:
     return np.array2string(np.asarray(a), precision=6, suppress_small=False, max_line_width=100)
 
@@ -187,6 +241,78 @@ def cmd_info(args: argparse.Namespace) -> int:
         lines.append(f"eta{i} = {_fmt(eta)}" if eta is not None else f"eta2 = {_fmt(sm.eta2)} * v(k-1)")
     lines += [f"B = {_fmt(sm.B)}", f"C =\n{_fmt(sm.C)}", f"A_kf (backlash as identity) =\n{_fmt(sm.A_kf)}"]
     print("\n".join(lines))
+    return 0
+
+
+def _orders(text: str) -> tuple[int, int]:
+    parts = text.split(",")
+    try:
+        n1, n2 = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two orders N1,N2 such as 2,2, got {text!r}") from None
+    if n1 < 1 or n2 < 1:
+        raise argparse.ArgumentTypeError(f"orders must be >= 1, got {text!r}")
+    return n1, n2
+
+
+def _sample_time(data, path: str, given: Optional[float]) -> float:
+    if given is not None:
+        if not given > 0:
+            raise CliError(f"--dt must be > 0, got {given}")
+        return float(given)
+    if data.t is None or data.t.shape[0] < 2:
+        return 1.0
+    steps = np.diff(data.t)
+    # the mean step, to 12 significant digits (the file's times carry rounding)
+    dt = float(f"{(data.t[-1] - data.t[0]) / (data.t.shape[0] - 1):.12g}")
+    if not dt > 0 or np.max(np.abs(steps - dt)) > 1e-6 * dt:
+        raise CliError(f"{path}: the column t is not evenly spaced (steps {steps.min():g} .. {steps.max():g}); "
+                       "give the sample time with --dt")
+    return dt
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    import warnings
+
+    from . import io
+    from .identify import fit_ratio, identify, simulate_output
+
+    _check_output_folders(args.out)
+    data = io.read_record(args.data)
+    dt = _sample_time(data, args.data, args.dt)
+    validation = io.read_record(args.validate) if args.validate else None
+    progress = _progress("identify")
+
+    def report(stage: str, done: int, total: int) -> None:
+        if stage.startswith("simulation"):
+            progress(done, total)
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = identify(data.u, data.y, args.orders, dt=dt, criterion=args.criterion, starts=args.starts,
+                          rounds=args.rounds, seed=args.seed, source=args.data, progress=report)
+    for w in caught:
+        print(f"sandlash: warning: {w.message}", file=sys.stderr)
+    name = args.name or os.path.splitext(os.path.basename(args.data))[0]
+    text = result.toml(name=name, description=f"identified by sandlash identify from {os.path.basename(args.data)} "
+                                              f"({data.u.shape[0]} samples)")
+    fit_val = None
+    if validation is not None:
+        fit_val = fit_ratio(validation.y[:, 0], simulate_output(result.structure, result.theta, validation.u))
+    with io.atomic_write(args.out) as f:
+        f.write(text)
+    print(f"identified orders {args.orders[0]},{args.orders[1]} from {args.data} ({data.u.shape[0]} samples, "
+          f"{result.starts} starts, criterion {result.criterion})")
+    print()
+    print(result.table())
+    print()
+    print(f"simulation fit on {args.data}: {result.fit:.4f}")
+    if result.criterion == "prediction":
+        print(f"innovations: largest |autocorrelation| at lags 1..20 {result.whiteness:.3f} "
+              f"(white: below about {2.0 / np.sqrt(result.steps):.3f})")
+    if fit_val is not None:
+        print(f"simulation fit on {args.validate}: {fit_val:.4f}")
+    print(f"wrote {args.out}")
     return 0
 
 
@@ -248,6 +374,46 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("system", metavar="SYSTEM")
     p.add_argument("--toml", action="store_true", help="print as a system TOML file")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("track", help="track a growing backlash (d1, d2) online from a CSV of u and y",
+                       description="Track the backlash half-widths d1 and d2 (and with --track-m2 the falling "
+                                   "slope m2) of SYSTEM as slowly drifting states, with an unscented filter, "
+                                   "from the columns u and y of a CSV. Writes k, t, d1, d1_std, d2, d2_std, "
+                                   "(m2, m2_std), gap = d1 + d2 (the dead band at v = 0) and gap_std per step, "
+                                   "and with --alarm a column alarm (1 from the first step whose lower bound "
+                                   "gap - SIGMAS gap_std exceeds WIDTH on). See docs/tracking.md.")
+    p.add_argument("system", metavar="SYSTEM")
+    p.add_argument("--data", required=True, help="CSV with u and y")
+    p.add_argument("--out", required=True, help="output CSV of the tracked parameters")
+    p.add_argument("--plot", help="also draw the gap over time to this PNG")
+    p.add_argument("--alarm", type=float, metavar="WIDTH", help="alarm width of the gap (units of o)")
+    p.add_argument("--alarm-sigmas", type=float, default=2.0, metavar="SIGMAS",
+                   help="the alarm's lower bound lies SIGMAS standard deviations below the gap (default 2)")
+    p.add_argument("--drift", type=float, metavar="STD",
+                   help="random-walk standard deviation per step of d1, d2 (and m2) "
+                        "(default sandlash.track.DEFAULT_DRIFT = 1e-4)")
+    p.add_argument("--track-m2", action="store_true", help="also track m2")
+    p.set_defaults(func=cmd_track)
+
+    p = sub.add_parser("identify", help="identify a system from a CSV of u and y",
+                       description="Identify the sandwich model (L1 of order N1, backlash, L2 of order N2; "
+                                   "normalised m1 = 1, B22[0] = 1, observer form) from the columns u and y of a "
+                                   "CSV that starts at rest, write it as a system TOML that estimate and compare "
+                                   "take, and print every parameter with its standard error.")
+    p.add_argument("--data", required=True, help="CSV with u and y (and t)")
+    p.add_argument("--orders", required=True, type=_orders, metavar="N1,N2", help="orders of L1 and L2, e.g. 2,2")
+    p.add_argument("--out", required=True, help="output system TOML")
+    p.add_argument("--validate", help="CSV of another record: print the model's simulation fit on it")
+    p.add_argument("--criterion", choices=("prediction", "simulation"), default="prediction",
+                   help="last stage: likelihood of the ukf's innovations (default) or simulation error")
+    p.add_argument("--starts", type=int, default=12, help="seeded starting models per round (default 12)")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="at most this many rounds of starts, another only while the fit fails its whiteness "
+                        "check (default 3)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starting models (default 0)")
+    p.add_argument("--dt", type=float, help="sample time (default: from the column t, else 1)")
+    p.add_argument("--name", help="name written into the system file (default: the data file's name)")
+    p.set_defaults(func=cmd_identify)
     return parser
 
 

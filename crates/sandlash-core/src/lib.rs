@@ -45,12 +45,14 @@ pub mod model;
 pub mod particle;
 pub mod rng;
 pub mod simulate;
+pub mod track;
 pub mod unscented;
 
 pub use backlash::{Backlash, Zone};
 pub use error::Error;
 pub use filter::{estimate_into, EstimateOut, Estimator, Filter, Method};
-pub use unscented::UnscentedFilter;
+pub use track::{track_into, TrackConfig, TrackOut, Tracker};
+pub use unscented::{Param, UnscentedFilter, MAX_PARAMS};
 pub use model::{Model, ModelSpec};
 #[cfg(feature = "std")]
 pub use particle::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod, MAX_PARTICLES};

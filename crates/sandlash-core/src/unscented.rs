@@ -10,13 +10,25 @@
 //!
 //! Sigma points: the 2L points z̄ ± sqrt(L) S e_j (L = n + 2, S S' = P, weights 1/(2L)),
 //! i.e. the unscented transform with alpha = 1, kappa = 0; all weights are positive.
+//!
+//! The engine behind it (`Augmented`, crate-private) can carry backlash parameters (d1, d2, m2) as
+//! further states with a random walk, z = [x; v(k-1); o(k-1); theta]: every sigma
+//! point then runs the backlash with its own parameters. The online backlash tracker
+//! ([`crate::track::Tracker`]) is that; the ukf is the engine with no parameter states.
 
+use crate::backlash::Backlash;
 use crate::error::Error;
 use crate::linalg::sqrt;
 use crate::model::Model;
 use crate::{MAX_OUTPUTS, MAX_STATES};
 
-const ML: usize = MAX_STATES + 2;
+/// Largest number of backlash parameters carried as states (d1, d2, m2).
+pub const MAX_PARAMS: usize = 3;
+/// Smallest falling slope a sigma point's backlash is run with, relative to m1: a
+/// parameter state m2 below `M2_FLOOR * m1` is clipped to it (d1 and d2 below 0 to 0).
+pub const M2_FLOOR: f64 = 1e-3;
+
+const ML: usize = MAX_STATES + 2 + MAX_PARAMS;
 const MO: usize = MAX_OUTPUTS;
 const MP: usize = 2 * ML;
 
@@ -60,13 +72,54 @@ fn psd_sqrt(p: &[f64], m: usize, s: &mut [f64]) {
     }
 }
 
+/// A backlash parameter that an augmented filter may carry as a state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Param {
+    /// d1, the half-width of the dead band on the rising side.
+    D1,
+    /// d2, the half-width on the falling side.
+    D2,
+    /// m2, the slope of the falling line.
+    M2,
+}
+
+/// The backlash that a sigma point (or the mean) `pt` of an [`Augmented`] filter runs:
+/// `base` with the parameters that are states (`params`, the first `np`) taken from
+/// `pt`, clipped to d >= 0 and m2 >= M2_FLOOR m1.
+#[inline(always)]
+fn sigma_backlash(params: &[Param; MAX_PARAMS], base: &Backlash, pt: &[f64], n: usize, np: usize) -> Backlash {
+    let mut b = *base;
+    for a in 0..np {
+        let value = pt[n + 2 + a];
+        match params[a] {
+            Param::D1 => b.d1 = value.max(0.0),
+            Param::D2 => b.d2 = value.max(0.0),
+            Param::M2 => b.m2 = value.max(M2_FLOOR * b.m1),
+        }
+    }
+    b
+}
+
 /// The augmented unscented filter: state, memory and scratch, allocation-free.
 #[derive(Debug, Clone)]
 pub struct UnscentedFilter {
+    inner: Augmented,
+}
+
+/// The unscented engine over z = [x; v(k-1); o(k-1); theta] with `np` parameter states
+/// theta (np = 0 for the ukf): state, memory and scratch, allocation-free. Every
+/// sigma point runs the backlash `base` with its own parameters where they are states
+/// (clipped: d >= 0, m2 >= M2_FLOOR m1); theta(k+1) = theta(k) + w_theta,
+/// w_theta ~ N(0, diag(q_theta)).
+#[derive(Debug, Clone)]
+pub(crate) struct Augmented {
     n: usize,
     p: usize,
     k: usize,
     first: bool,
+    np: usize,
+    params: [Param; MAX_PARAMS],
+    q_theta: [f64; MAX_PARAMS],
     mean: [f64; ML],
     cov: [f64; ML * ML],
     // reported at k
@@ -91,15 +144,80 @@ impl UnscentedFilter {
     /// Starts at k = 0 from x̂(0) = `x0`, P(0) = `p0` (n x n), with the memory
     /// v(-1) = v0 known exactly and o(-1) = o(0) (notes §2).
     pub fn new(m: &Model, x0: &[f64], p0: &[f64]) -> Result<UnscentedFilter, Error> {
+        let mut inner = Augmented::new(m, x0, p0, &[], &[], &[], &[])?;
+        inner.prepare(m, m.backlash(), inner.n, 0);
+        Ok(UnscentedFilter { inner })
+    }
+
+    /// One step k -> k+1 with u(k) and y(k+1) (NaN entries missing). Returns whether
+    /// the measurement update was applied. On error the filter is left unchanged.
+    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+        let f = &mut self.inner;
+        with_state_dim!(f.n, |n| f.step_n(m, m.backlash(), u, y, n, 0))
+    }
+
+    /// The time index k.
+    pub fn k(&self) -> usize {
+        self.inner.k
+    }
+    /// x̂(k), n entries.
+    pub fn x(&self) -> &[f64] {
+        self.inner.x()
+    }
+    /// P(k) of x (the n x n block of the augmented covariance), copied into `out`.
+    pub fn cov_into(&self, out: &mut [f64]) {
+        self.inner.cov_into(out)
+    }
+    /// ô(k) = C1 x̂1(k).
+    pub fn o(&self) -> f64 {
+        self.inner.o
+    }
+    /// v̂(k): the sigma-point mean of the backlash output at k.
+    pub fn v(&self) -> f64 {
+        self.inner.v
+    }
+    /// zone(k): the backlash's zone at the posterior mean.
+    pub fn zone(&self) -> u8 {
+        self.inner.zone
+    }
+    /// Whether the last step applied the measurement update.
+    pub fn updated(&self) -> bool {
+        self.inner.updated
+    }
+    /// The last innovation (NaN where not applied).
+    pub fn innovation(&self) -> &[f64] {
+        self.inner.innovation()
+    }
+    /// Its covariance S (NaN where not applied).
+    pub fn innovation_cov(&self) -> &[f64] {
+        self.inner.innovation_cov()
+    }
+}
+
+impl Augmented {
+    /// Starts at k = 0 from x̂(0) = `x0`, P(0) = `p0` (n x n), with the memory
+    /// v(-1) = v0 known exactly and o(-1) = o(0) (notes §2), and the parameter states
+    /// `params` with prior mean `theta0`, prior covariance `theta_cov0` (np x np,
+    /// uncorrelated with x) and random-walk variances `q_theta` (all of length np;
+    /// checked by the caller). Call [`Augmented::prepare`] before the first step.
+    pub(crate) fn new(m: &Model, x0: &[f64], p0: &[f64], params: &[Param], theta0: &[f64], theta_cov0: &[f64],
+                      q_theta: &[f64]) -> Result<Augmented, Error> {
         // the same checks as the Kalman filters'
         crate::filter::Filter::new(m, crate::filter::Method::Skf, x0, p0)?;
         let (n, p, n1) = (m.n(), m.p(), m.n1());
-        let l = n + 2;
-        let mut f = UnscentedFilter {
+        let np = params.len();
+        if np > MAX_PARAMS {
+            return Err(Error::TooLarge { field: "parameter states", max: MAX_PARAMS, got: np });
+        }
+        let l = n + 2 + np;
+        let mut f = Augmented {
             n,
             p,
             k: 0,
             first: true,
+            np,
+            params: [Param::D1; MAX_PARAMS],
+            q_theta: [0.0; MAX_PARAMS],
             mean: [0.0; ML],
             cov: [0.0; ML * ML],
             o: 0.0,
@@ -133,19 +251,27 @@ impl UnscentedFilter {
             f.cov[i * l + n + 1] = cross;
         }
         f.cov[(n + 1) * l + n + 1] = (0..n1).map(|i| c1[i] * (0..n1).map(|j| p0[i * n + j] * c1[j]).sum::<f64>()).sum();
-        f.prepare(m, n);
+        // the parameter states: their own mean and covariance, no correlation with x
+        for a in 0..np {
+            f.params[a] = params[a];
+            f.q_theta[a] = q_theta[a];
+            f.mean[n + 2 + a] = theta0[a];
+            for b in 0..np {
+                f.cov[(n + 2 + a) * l + n + 2 + b] = theta_cov0[a * np + b];
+            }
+        }
         Ok(f)
     }
 
     /// Sigma points of the current posterior and the backlash on each; fills the
     /// reported ô(k), v̂(k), zone(k).
     #[inline(always)]
-    fn prepare(&mut self, m: &Model, n: usize) {
+    pub(crate) fn prepare(&mut self, m: &Model, base: &Backlash, n: usize, np: usize) {
         let n1 = m.n1();
-        let l = n + 2;
+        let l = n + 2 + np;
         psd_sqrt(&self.cov[..l * l], l, &mut self.root[..l * l]);
         let gamma = sqrt(l as f64);
-        let bl = m.backlash();
+        let params = self.params;
         let mut v_sum = 0.0;
         for j in 0..l {
             for (sign, idx) in [(1.0, j), (-1.0, j + l)] {
@@ -157,7 +283,7 @@ impl UnscentedFilter {
                 // o = C1 x1 of this sigma point; its memory (v(k-1), o(k-1))
                 let o: f64 = (0..n1).map(|q| m.c1[q] * pt[q]).sum();
                 let o_prev = if self.first { o } else { pt[n + 1] };
-                let (v, _) = bl.step(o, o_prev, pt[n]);
+                let (v, _) = sigma_backlash(&params, base, pt, n, np).step(o, o_prev, pt[n]);
                 self.sig_o[idx] = o;
                 self.sig_v[idx] = v;
                 v_sum += v;
@@ -167,30 +293,30 @@ impl UnscentedFilter {
         self.v = v_sum / (2 * l) as f64;
         let o_mean: f64 = (0..n1).map(|q| m.c1[q] * self.mean[q]).sum();
         let o_prev = if self.first { o_mean } else { self.mean[n + 1] };
-        let (_, zone) = bl.step(o_mean, o_prev, self.mean[n]);
+        let (_, zone) = sigma_backlash(&params, base, &self.mean, n, np).step(o_mean, o_prev, self.mean[n]);
         self.o = o_mean;
         self.zone = zone as u8;
     }
 
-    /// One step k -> k+1 with u(k) and y(k+1) (NaN entries missing). Returns whether
-    /// the measurement update was applied. On error the filter is left unchanged.
-    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
-        with_state_dim!(self.n, |n| self.step_n(m, u, y, n))
-    }
-
+    /// One step k -> k+1 with u(k) and y(k+1) (NaN entries missing), the sigma points
+    /// running the backlash `base` (their parameter states in place of its own).
+    /// Returns whether the measurement update was applied. On error the filter is left
+    /// unchanged. `n` and `np` are the filter's (passed for the caller to make them
+    /// constants).
     #[inline(always)]
-    fn step_n(&mut self, m: &Model, u: f64, y: &[f64], n: usize) -> Result<bool, Error> {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn step_n(&mut self, m: &Model, base: &Backlash, u: f64, y: &[f64], n: usize, np: usize) -> Result<bool, Error> {
         let (p, n1, n2) = (self.p, m.n1(), m.n2());
-        let l = n + 2;
+        let l = n + 2 + np;
         if m.n() != n {
             return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
         }
         crate::filter::check_step(m, n1, n2, p, self.k, u, y)?;
-        let np = 2 * l;
-        let w = 1.0 / np as f64;
+        let ns = 2 * l;
+        let w = 1.0 / ns as f64;
         // ---- predict each sigma point through the exact model (notes §4) ----
         self.pm = [0.0; ML];
-        for s in 0..np {
+        for s in 0..ns {
             let pt = &self.sig[s * ML..s * ML + l];
             let out = &mut self.pred[s * ML..s * ML + l];
             // x1(k+1) = A11 x1 + B11 u
@@ -212,26 +338,32 @@ impl UnscentedFilter {
             // the memory moves on: (v(k), o(k))
             out[n] = self.sig_v[s];
             out[n + 1] = self.sig_o[s];
+            // theta(k+1) = theta(k) (+ w_theta, in P below)
+            for a in 0..np {
+                out[n + 2 + a] = pt[n + 2 + a];
+            }
             for i in 0..l {
                 self.pm[i] += w * out[i];
             }
         }
         // deviations z_s - z̄, in place
-        for s in 0..np {
+        for s in 0..ns {
             for i in 0..l {
                 self.pred[s * ML + i] -= self.pm[i];
             }
         }
-        // P(k+1|k) = sum w (z - z̄)(z - z̄)' + Q on the x block
+        // P(k+1|k) = sum w (z - z̄)(z - z̄)' + Q on the x block + diag(q_theta) on theta
         for i in 0..l {
             for j in i..l {
                 let mut acc = 0.0;
-                for s in 0..np {
+                for s in 0..ns {
                     acc += self.pred[s * ML + i] * self.pred[s * ML + j];
                 }
                 let mut v = w * acc;
                 if i < n && j < n {
                     v += m.q()[i * n + j];
+                } else if i == j && i >= n + 2 {
+                    v += self.q_theta[i - n - 2];
                 }
                 self.pp[i * l + j] = v;
                 self.pp[j * l + i] = v;
@@ -248,8 +380,6 @@ impl UnscentedFilter {
             }
         }
         let mut mean = self.pm;
-        let mut cov = [0.0; ML * ML];
-        cov[..l * l].copy_from_slice(&self.pp[..l * l]);
         let mut innovation = [f64::NAN; MO];
         let mut s_full = [f64::NAN; MO * MO];
         if mo > 0 {
@@ -310,7 +440,9 @@ impl UnscentedFilter {
             // Joseph form P = (I - K C) P(k+1|k) (I - K C)' + K R K', multiplied out in
             // its factored order without forming I - K C:
             // T = P(k+1|k) - K (C P(k+1|k)), then P = T - (T C') K' + (K R) K'
-            let mut t = [0.0; ML * ML];
+            // (T in the scratch of the square root, which `prepare` recomputes; P
+            // straight into the state: nothing can fail from here on)
+            let t = &mut self.root;
             for i in 0..l {
                 for j in 0..l {
                     let mut acc = self.pp[i * l + j];
@@ -340,8 +472,8 @@ impl UnscentedFilter {
                     for a in 0..mo {
                         acc += tc_kr[i * MO + a] * gain[j * MO + a];
                     }
-                    cov[i * l + j] = acc;
-                    cov[j * l + i] = acc;
+                    self.cov[i * l + j] = acc;
+                    self.cov[j * l + i] = acc;
                 }
             }
             for (a, &ia) in obs[..mo].iter().enumerate() {
@@ -351,54 +483,74 @@ impl UnscentedFilter {
                 }
             }
         }
+        if mo == 0 {
+            // P(k+1) = P(k+1|k)
+            self.cov[..l * l].copy_from_slice(&self.pp[..l * l]);
+        }
         self.mean = mean;
-        self.cov = cov;
         self.innovation = innovation;
         self.s = s_full;
         self.updated = mo > 0;
         self.first = false;
         self.k += 1;
-        self.prepare(m, n);
+        self.prepare(m, base, n, np);
         Ok(self.updated)
     }
 
+    /// The number of states n.
+    pub(crate) fn n(&self) -> usize {
+        self.n
+    }
+    /// The number of parameter states.
+    pub(crate) fn np(&self) -> usize {
+        self.np
+    }
     /// The time index k.
-    pub fn k(&self) -> usize {
+    pub(crate) fn k(&self) -> usize {
         self.k
     }
+    /// ô(k) = C1 x̂1(k).
+    pub(crate) fn o(&self) -> f64 {
+        self.o
+    }
+    /// v̂(k): the sigma-point mean of the backlash output at k.
+    pub(crate) fn v(&self) -> f64 {
+        self.v
+    }
+    /// zone(k): the backlash's zone at the posterior mean.
+    pub(crate) fn zone(&self) -> u8 {
+        self.zone
+    }
+    /// Whether the last step applied the measurement update.
+    pub(crate) fn updated(&self) -> bool {
+        self.updated
+    }
     /// x̂(k), n entries.
-    pub fn x(&self) -> &[f64] {
+    pub(crate) fn x(&self) -> &[f64] {
         &self.mean[..self.n]
     }
     /// P(k) of x (the n x n block of the augmented covariance), copied into `out`.
-    pub fn cov_into(&self, out: &mut [f64]) {
-        let (n, l) = (self.n, self.n + 2);
+    pub(crate) fn cov_into(&self, out: &mut [f64]) {
+        let (n, l) = (self.n, self.n + 2 + self.np);
         for i in 0..n {
             out[i * n..i * n + n].copy_from_slice(&self.cov[i * l..i * l + n]);
         }
     }
-    /// ô(k) = C1 x̂1(k).
-    pub fn o(&self) -> f64 {
-        self.o
+    /// The posterior mean of parameter state `a` (0 .. np).
+    pub(crate) fn theta(&self, a: usize) -> f64 {
+        self.mean[self.n + 2 + a]
     }
-    /// v̂(k): the sigma-point mean of the backlash output at k.
-    pub fn v(&self) -> f64 {
-        self.v
-    }
-    /// zone(k): the backlash's zone at the posterior mean.
-    pub fn zone(&self) -> u8 {
-        self.zone
-    }
-    /// Whether the last step applied the measurement update.
-    pub fn updated(&self) -> bool {
-        self.updated
+    /// The posterior covariance of parameter states `a` and `b`.
+    pub(crate) fn theta_cov(&self, a: usize, b: usize) -> f64 {
+        let (n, l) = (self.n, self.n + 2 + self.np);
+        self.cov[(n + 2 + a) * l + n + 2 + b]
     }
     /// The last innovation (NaN where not applied).
-    pub fn innovation(&self) -> &[f64] {
+    pub(crate) fn innovation(&self) -> &[f64] {
         &self.innovation[..self.p]
     }
     /// Its covariance S (NaN where not applied).
-    pub fn innovation_cov(&self) -> &[f64] {
+    pub(crate) fn innovation_cov(&self) -> &[f64] {
         &self.s[..self.p * self.p]
     }
 }

@@ -288,6 +288,85 @@ impl CoreFilter {
     }
 }
 
+// ---- online backlash tracking ----
+
+/// The unscented backlash tracker over a whole record: returns (x, P, zone, v, updated,
+/// innovation, S, theta, theta_cov) with theta the mean of (d1, d2, m2) at each step
+/// (N x 3) and theta_cov its covariance (N x 3 x 3). `theta0` is the prior mean of
+/// (d1, d2, m2), `theta_cov0` its covariance (3 x 3), `q_theta` the random-walk
+/// variances per step; a parameter with zero prior variance and zero drift is held
+/// fixed, and m2 is held fixed unless `track_m2`.
+#[pyfunction]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+fn track<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    p0: PyReadonlyArray2<'py, f64>,
+    theta0: [f64; 3],
+    theta_cov0: PyReadonlyArray2<'py, f64>,
+    q_theta: [f64; 3],
+    track_m2: bool,
+) -> PyResult<(
+    F2<'py>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray1<u8>>,
+    F1<'py>,
+    Bound<'py, PyArray1<bool>>,
+    F2<'py>,
+    Bound<'py, PyArray3<f64>>,
+    F2<'py>,
+    Bound<'py, PyArray3<f64>>,
+)> {
+    let m = &model.inner;
+    let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
+    let tc = slice(&theta_cov0, "theta_cov0")?;
+    if tc.len() != 9 {
+        return Err(DimensionError::new_err(format!("theta_cov0 has {} entries, expected 9 (3 x 3)", tc.len())));
+    }
+    let mut theta_cov = [0.0; 9];
+    theta_cov.copy_from_slice(tc);
+    let cfg = core::TrackConfig { x0, p0, theta0, theta_cov0: theta_cov, q_theta, track_m2 };
+    let (n, p, big_n) = (m.n(), m.p(), u.len());
+    let res = py.detach(|| {
+        let mut x = vec![0.0; big_n * n];
+        let mut cov = vec![0.0; big_n * n * n];
+        let mut zone = vec![0u8; big_n];
+        let mut v = vec![0.0; big_n];
+        let mut updated = vec![0u8; big_n];
+        let mut innov = vec![0.0; big_n * p];
+        let mut s = vec![0.0; big_n * p * p];
+        let mut th = vec![0.0; big_n * 3];
+        let mut thc = vec![0.0; big_n * 9];
+        let est = core::EstimateOut {
+            x: &mut x,
+            p: &mut cov,
+            zone: &mut zone,
+            v: &mut v,
+            updated: &mut updated,
+            innovation: &mut innov,
+            innovation_cov: &mut s,
+        };
+        let out = core::TrackOut { est, theta: &mut th, theta_cov: &mut thc };
+        core::track_into(m, &cfg, u, y, out).map(|_| (x, cov, zone, v, updated, innov, s, th, thc))
+    });
+    let (x, cov, zone, v, updated, innov, s, th, thc) = res.map_err(to_py)?;
+    let updated: Vec<bool> = updated.into_iter().map(|b| b != 0).collect();
+    Ok((
+        Array2::from_shape_vec((big_n, n), x).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, n, n), cov).expect("shape").into_pyarray(py),
+        zone.into_pyarray(py),
+        v.into_pyarray(py),
+        Array1::from_vec(updated).into_pyarray(py),
+        Array2::from_shape_vec((big_n, p), innov).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
+        Array2::from_shape_vec((big_n, 3), th).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, 3, 3), thc).expect("shape").into_pyarray(py),
+    ))
+}
+
 // ---- particle filters (pf, rbpf) ----
 
 fn particle_method_from(name: &str) -> PyResult<core::ParticleMethod> {
@@ -491,5 +570,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreParticleFilter>()?;
     m.add_function(wrap_pyfunction!(particle_estimate, m)?)?;
     m.add("MAX_PARTICLES", core::MAX_PARTICLES)?;
+    m.add_function(wrap_pyfunction!(track, m)?)?;
+    m.add("M2_FLOOR", core::unscented::M2_FLOOR)?;
     Ok(())
 }

@@ -1,0 +1,438 @@
+"""Online tracking of a slowly growing backlash, and the simulation of a wearing axis.
+
+Gears and screws wear, and their backlash grows. :func:`track` follows the backlash
+half-widths d1 and d2 (and, optionally, the falling slope m2) of a known sandwich
+system from its input and output, together with the state, as a random walk:
+
+    theta(k+1) = theta(k) + w_theta(k),   w_theta ~ N(0, diag(drift**2)),
+
+with theta = (d1, d2[, m2]). The estimator is the augmented unscented filter ``ukf``
+of :mod:`sandlash.estimators` with theta as further states, z = [x; v(k-1); o(k-1);
+theta]: every sigma point runs the backlash with its own parameters (clipped to
+d >= 0 and m2 >= ``M2_FLOOR`` m1 where the backlash is applied), so the output tells
+it, through the zones, where the dead band's edges are. It runs in the Rust core
+(``sandlash-core/src/track.rs``) with the GIL released.
+
+The quantity to watch is the **gap** d1 + d2: the width of the dead band at v = 0,
+in units of o (the rising line starts at o = v/m1 + d1, the falling one at
+o = v/m2 - d2). :func:`first_alarm` reports the first step at which a lower
+confidence bound of the gap exceeds a given width, so that a consistent tracker does
+not alarm before the true gap has crossed it.
+
+The tradeoff in ``drift`` (the random-walk standard deviation per step): a larger
+drift follows a change faster (shorter lag) but averages fewer samples (a noisier
+estimate, a wider band, a later alarm from the wider band); a smaller drift is
+smoother and lags more behind a growing gap, which makes the estimate, and so the
+alarm, late rather than early. ``docs/tracking.md`` has the measurements behind the
+default.
+
+:func:`simulate_wear` simulates the noisy system with the half-widths changing from
+step to step, in the order of paper-notes §4, as a deliberately plain numpy loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Optional, Sequence, Union
+
+import numpy as np
+
+from . import _checks, _core
+from .estimators import particle as _particle
+from .model import SandwichSystem, covariance
+from .simulate import Seed, Trajectory, noise_factor
+
+__all__ = ["Track", "track", "first_alarm", "simulate_wear", "plot_track", "DEFAULT_DRIFT", "DEFAULT_D_STD0",
+           "M2_FLOOR"]
+
+# The random-walk standard deviation per step of d1 and d2 (units of o) used when none
+# is given: measured on paper-xaxis with d1 growing 0.11 -> 0.20 over 20000 steps
+# (docs/tracking.md, examples/track_wear.py).
+DEFAULT_DRIFT = 1e-4
+# The prior standard deviation of d1 and d2 (and m2) around their starting values.
+DEFAULT_D_STD0 = 0.02
+# Smallest m2 a sigma point's backlash is run with, relative to m1.
+M2_FLOOR = float(_core.M2_FLOOR)
+
+_NAMES = ("d1", "d2", "m2")
+
+
+@dataclasses.dataclass(frozen=True)
+class Track:
+    """The result of :func:`track`. Arrays are read-only; row k is time step k.
+
+    Attributes
+    ----------
+    t : (N,) time, k * dt
+    d1, d2, m2 : (N,) posterior means of the backlash parameters (a parameter that is not
+        tracked stays at its starting value, with std 0)
+    d1_std, d2_std, m2_std : (N,) their standard deviations
+    gap : (N,) d1 + d2, the width of the dead band at v = 0 (units of o)
+    gap_std : (N,) its standard deviation, sqrt(var d1 + var d2 + 2 cov(d1, d2))
+    theta_cov : (N, 3, 3) the covariance of (d1, d2, m2)
+    x : (N, n) the state estimate; row 0 is the prior
+    P : (N, n, n) its covariance
+    zone : (N,) int8, the zone of the backlash with the mean parameters, at the mean
+    v : (N,) the estimated backlash output
+    updated : (N,) bool, whether y(k) was used
+    innovation : (N, p) y(k) - C x̂(k|k-1) where updated, NaN elsewhere
+    innovation_cov : (N, p, p) its covariance where updated, NaN elsewhere
+    tracked : tuple of str, the parameters that were states ("d1", "d2", "m2")
+    drift : (3,) the random-walk standard deviation per step of (d1, d2, m2) used
+    """
+
+    t: np.ndarray
+    d1: np.ndarray
+    d2: np.ndarray
+    m2: np.ndarray
+    d1_std: np.ndarray
+    d2_std: np.ndarray
+    m2_std: np.ndarray
+    gap: np.ndarray
+    gap_std: np.ndarray
+    theta_cov: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    zone: np.ndarray
+    v: np.ndarray
+    updated: np.ndarray
+    innovation: np.ndarray
+    innovation_cov: np.ndarray
+    tracked: tuple
+    drift: np.ndarray
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+
+    @property
+    def n_steps(self) -> int:
+        """N."""
+        return self.t.shape[0]
+
+
+def _number(value: Any, field: str) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{field} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{field} is {x}, expected a finite number")
+    return x
+
+
+def _per_parameter(value: Any, count: int, field: str) -> np.ndarray:
+    """A scalar (the same for every tracked parameter) or one value per tracked
+    parameter (d1, d2[, m2]), finite and >= 0."""
+    names = ", ".join(_NAMES[:count])
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a number or {count} numbers ({names}), got {value!r}") from None
+    if a.ndim == 0:
+        a = np.full(count, float(a))
+    if a.shape != (count,):
+        raise ValueError(f"{field} must be a number or {count} numbers ({names}), got shape {a.shape}")
+    for i, x in enumerate(a):
+        if not math.isfinite(x):
+            raise ValueError(f"{field}[{i}] ({_NAMES[i]}) is {x}, expected a finite number")
+        if x < 0:
+            raise ValueError(f"{field}[{i}] ({_NAMES[i]}) is {x}, expected >= 0")
+    return a
+
+
+def track(
+    system: SandwichSystem,
+    u: Any,
+    y: Any,
+    *,
+    drift: Union[float, Sequence[float]] = DEFAULT_DRIFT,
+    track_m2: bool = False,
+    x0: Optional[Any] = None,
+    P0: Optional[Any] = None,
+    d0: Optional[Sequence[float]] = None,
+    m2_0: Optional[float] = None,
+    d_std0: Union[float, Sequence[float]] = DEFAULT_D_STD0,
+    prior_var_cap: Optional[float] = None,
+) -> Track:
+    """Tracks the backlash half-widths d1, d2 (and m2) over a record of u and y.
+
+    Parameters
+    ----------
+    system : SandwichSystem
+        The model: L1, L2, Q and R are taken as known; its backlash gives m1, v0 and
+        the default starting values of d1, d2, m2.
+    u : array_like, (N,)
+        Inputs, finite. u(N-1) is not used.
+    y : array_like, (N, p) or (N,) when p = 1
+        Measurements; NaN marks a missing one; y(0) is not used.
+    drift : float or sequence, default DEFAULT_DRIFT
+        The random-walk standard deviation per step of the tracked parameters (d1 and
+        d2 in units of o, m2 dimensionless): one number for all, or one per tracked
+        parameter (d1, d2[, m2]). 0 tracks a constant.
+    track_m2 : bool, default False
+        Also track the falling slope m2 (m1 stays fixed: it sets the scale of v).
+    x0, P0 : optional
+        The state prior, as for :func:`sandlash.estimate` (default zeros and I); P0's
+        eigenvalues are clipped to at most ``prior_var_cap`` as for the ukf.
+    d0 : (2,) sequence, optional
+        Starting values (prior means) of (d1, d2), >= 0; default the system's.
+    m2_0 : float, optional
+        Starting value of m2 (> 0); default the system's.
+    d_std0 : float or sequence, default DEFAULT_D_STD0
+        Prior standard deviation of the tracked parameters around their starting
+        values: one number for all, or one per tracked parameter. A parameter with
+        ``d_std0`` and ``drift`` both 0 is held fixed (and is not a state).
+    prior_var_cap : float, optional
+        Largest prior variance of the state x (> 0); default 1.0, as for the ukf.
+
+    Returns
+    -------
+    Track
+
+    Raises
+    ------
+    ValueError
+        For a bad argument, naming it.
+    """
+    if not isinstance(system, SandwichSystem):
+        raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+    if not isinstance(track_m2, (bool, np.bool_)):
+        raise ValueError(f"track_m2 must be True or False, got {track_m2!r}")
+    count = 3 if track_m2 else 2
+    u = _checks.signal(u, "u")
+    y = _checks.outputs(y, u.shape[0], system.p)
+    x0 = _checks.state(x0, system.n, "x0")
+    P0 = covariance(1.0 if P0 is None else P0, system.n, "P0", definite=False)
+    P0 = _particle.sampling_prior(np.ascontiguousarray(P0), _particle.check_cap(prior_var_cap))
+    b = system.backlash
+    if d0 is None:
+        d = np.array([b.d1, b.d2])
+    else:
+        try:
+            d = np.array(d0, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"d0 must be two numbers (d1, d2), got {d0!r}") from None
+        if d.shape != (2,):
+            raise ValueError(f"d0 must be two numbers (d1, d2), got shape {d.shape}")
+        for i, x in enumerate(d):
+            if not math.isfinite(x) or x < 0:
+                raise ValueError(f"d0[{i}] ({_NAMES[i]}) is {x}, expected a finite number >= 0")
+    m2 = b.m2 if m2_0 is None else _number(m2_0, "m2_0")
+    if not m2 > 0:
+        raise ValueError(f"m2_0 is {m2}, expected > 0")
+    sd = np.zeros(3)
+    sd[:count] = _per_parameter(d_std0, count, "d_std0")
+    dr = np.zeros(3)
+    dr[:count] = _per_parameter(drift, count, "drift")
+    theta0 = [float(d[0]), float(d[1]), float(m2)]
+    x, P, zone, v, updated, innov, S, th, thc = _core.track(
+        system._core_model, u, y, x0, np.ascontiguousarray(P0), theta0, np.ascontiguousarray(np.diag(sd ** 2)),
+        [float(q) for q in dr ** 2], bool(track_m2))
+    std = np.sqrt(np.clip(np.diagonal(thc, axis1=1, axis2=2), 0.0, None))
+    gap_var = thc[:, 0, 0] + thc[:, 1, 1] + 2.0 * thc[:, 0, 1]
+    tracked = tuple(name for i, name in enumerate(_NAMES) if i < count and (sd[i] > 0 or dr[i] > 0))
+    return Track(
+        t=np.arange(u.shape[0]) * system.dt,
+        d1=np.ascontiguousarray(th[:, 0]), d2=np.ascontiguousarray(th[:, 1]), m2=np.ascontiguousarray(th[:, 2]),
+        d1_std=np.ascontiguousarray(std[:, 0]), d2_std=np.ascontiguousarray(std[:, 1]),
+        m2_std=np.ascontiguousarray(std[:, 2]),
+        gap=th[:, 0] + th[:, 1], gap_std=np.sqrt(np.clip(gap_var, 0.0, None)), theta_cov=thc,
+        x=x, P=P, zone=zone.astype(np.int8), v=v, updated=updated, innovation=innov, innovation_cov=S,
+        tracked=tracked, drift=dr,
+    )
+
+
+def first_alarm(result: Track, width: float, sigmas: float = 2.0) -> Optional[int]:
+    """The first step k at which the gap exceeds ``width`` with confidence:
+    ``gap[k] - sigmas * gap_std[k] > width``; None if it never does.
+
+    A lower confidence bound rather than the estimate itself, so that the alarm is
+    not raised by noise before the true gap has crossed ``width`` (with sigmas = 2 a
+    consistent tracker's bound lies above the true gap at about 2.3 % of the steps).
+
+    Parameters
+    ----------
+    result : Track
+    width : float
+        The alarm width, in the units of the gap (units of o), finite.
+    sigmas : float, default 2.0
+        How many standard deviations below the estimate the bound lies, >= 0.
+
+    Returns
+    -------
+    int or None
+    """
+    if not isinstance(result, Track):
+        raise ValueError(f"result must be a sandlash.track.Track, got {type(result).__name__}")
+    width = _number(width, "width")
+    sigmas = _number(sigmas, "sigmas")
+    if sigmas < 0:
+        raise ValueError(f"sigmas is {sigmas}, expected >= 0")
+    above = np.flatnonzero(result.gap - sigmas * result.gap_std > width)
+    return int(above[0]) if above.size else None
+
+
+def _schedule(value: Any, default: float, N: int, field: str) -> np.ndarray:
+    if value is None:
+        return np.full(N, float(default))
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a number or an array of {N} numbers, got {value!r}") from None
+    if a.ndim == 0:
+        a = np.full(N, float(a))
+    if a.shape != (N,):
+        raise ValueError(f"{field} must be a number or an array of length N = {N} (one per step), "
+                         f"got shape {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"{field}[{k}] is {a[k]}, expected a finite number")
+    if (a < 0).any():
+        k = int(np.argmax(a < 0))
+        raise ValueError(f"{field}[{k}] is {a[k]}, expected >= 0")
+    return a
+
+
+def simulate_wear(
+    system: SandwichSystem,
+    u: Any,
+    *,
+    d1: Optional[Any] = None,
+    d2: Optional[Any] = None,
+    seed: Seed = 0,
+    x0: Optional[Any] = None,
+) -> Trajectory:
+    """Simulates the noisy system (and its clean twin) with the backlash half-widths
+    d1[k], d2[k] of step k.
+
+    The order at each k is that of paper-notes §4 (and of :func:`sandlash.simulate`):
+    o(k) = C1 x1(k); zone(k), v(k) from the backlash with d1[k], d2[k] and the
+    memory (o(k-1), v(k-1)); y(k) = C2 x2(k) + r(k); x1(k+1) = A11 x1(k) + B11 u(k)
+    + w1(k); x2(k+1) = A22 x2(k) + B22 v(k) + w2(k). The noise is drawn exactly as
+    :func:`sandlash.simulate` draws it (w first, then r, from
+    ``numpy.random.default_rng(seed)``), so with constant d1, d2 both give the same
+    trajectory (up to rounding). m1, m2 and v0 are the system's.
+
+    Parameters
+    ----------
+    system : SandwichSystem
+    u : array_like, (N,)
+        The input, finite.
+    d1, d2 : float or array_like (N,), optional
+        The half-widths at each step, finite and >= 0; default the system's (constant).
+    seed : int or numpy.random.Generator, default 0
+        Source of the noise.
+    x0 : array_like, (n,), optional
+        Initial state of both the noisy and the clean system; default zeros.
+
+    Returns
+    -------
+    Trajectory
+    """
+    if not isinstance(system, SandwichSystem):
+        raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+    u = _checks.signal(u, "u")
+    N, n, n1, p = u.shape[0], system.n, system.n1, system.p
+    x0 = _checks.state(x0, n, "x0")
+    b = system.backlash
+    d1 = _schedule(d1, b.d1, N, "d1")
+    d2 = _schedule(d2, b.d2, N, "d2")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    w = rng.standard_normal((N, n)) @ noise_factor(system.Q).T
+    r = rng.standard_normal((N, p)) @ noise_factor(system.R).T
+    A11, B11, C1 = system.l1.A, system.l1.B, system.l1.C[0]
+    A22, B22, C2 = system.l2.A, system.l2.B, system.l2.C
+    m1, m2, v0 = b.m1, b.m2, b.v0
+
+    def run(noise_w: np.ndarray, noise_r: np.ndarray):
+        x = np.empty((N, n))
+        y = np.empty((N, p))
+        o = np.empty(N)
+        v = np.empty(N)
+        zone = np.empty(N, dtype=np.int8)
+        xk = x0.copy()
+        o_prev, v_prev = None, v0
+        for k in range(N):
+            x[k] = xk
+            x1, x2 = xk[:n1], xk[n1:]
+            ok = float(C1 @ x1)
+            if o_prev is None:
+                o_prev = ok  # o(-1) = o(0): delta(0) = 0
+            delta = ok - o_prev
+            # the backlash of paper-notes §2 with d1[k], d2[k]
+            if delta >= 0 and ok > v_prev / m1 + d1[k]:
+                vk, zk = m1 * (ok - d1[k]), 1
+            elif delta < 0 and ok < v_prev / m2 - d2[k]:
+                vk, zk = m2 * (ok + d2[k]), 3
+            else:
+                vk, zk = v_prev, 2
+            o[k], v[k], zone[k] = ok, vk, zk
+            y[k] = C2 @ x2 + noise_r[k]
+            xk = np.concatenate([A11 @ x1 + B11 * u[k], A22 @ x2 + B22 * vk]) + noise_w[k]
+            o_prev, v_prev = ok, vk
+        return x, y, o, v, zone
+
+    x, y, o, v, zone = run(w, r)
+    xc, yc, _, _, _ = run(np.zeros_like(w), np.zeros_like(r))
+    return Trajectory(t=np.arange(N) * system.dt, u=u.copy(), y=y, x=x, x_clean=xc, y_clean=yc, o=o, v=v,
+                      zone=zone, w=w, r=r)
+
+
+def plot_track(path, result: Track, *, width: Optional[float] = None, alarm: Optional[int] = None,
+               truth: Optional[np.ndarray] = None, t: Optional[np.ndarray] = None, title: str = ""):
+    """Draws the gap estimate with its ±2 std band over time, the alarm ``width`` as a
+    horizontal line and the ``alarm`` step (an index) as a vertical one, and the true
+    gap when given (``truth``, (N,); with ``width``, its crossing is marked too).
+    ``t`` is the time axis (default ``result.t``). Saved as for every figure of
+    sandlash (Agg canvas, palette PNG, atomic write: :func:`sandlash.plots.save_figure`).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from . import plots
+
+    t = result.t if t is None else np.asarray(t, dtype=np.float64)
+    if t.shape != result.gap.shape:
+        raise ValueError(f"t has shape {t.shape}, expected {result.gap.shape} like the track")
+    fig, axes = plots._new_figure(1, 1, (11, 4.8))
+    ax = axes[0][0]
+    lo, hi = result.gap - 2 * result.gap_std, result.gap + 2 * result.gap_std
+    ax.fill_between(t, lo, hi, color="tab:purple", alpha=0.2, lw=0, label="±2 std")
+    ax.plot(t, result.gap, color="tab:purple", lw=1.1, label="tracked gap d1 + d2")
+    if truth is not None:
+        ax.plot(t, np.asarray(truth, dtype=float), color=plots.COLORS["clean"], lw=1.0, ls="--",
+                label="true gap")
+    if width is not None:
+        ax.axhline(width, color="tab:red", lw=0.9, label=f"alarm width {width:g}")
+    if truth is not None and width is not None:
+        crossed = np.flatnonzero(np.asarray(truth, dtype=float) > width)
+        if crossed.size:
+            k = int(crossed[0])
+            ax.axvline(t[k], color=plots.COLORS["clean"], lw=0.8, ls="--",
+                       label=f"true gap crosses the width at k = {k} (t = {t[k]:g} s)")
+    if alarm is not None:
+        ax.axvline(t[alarm], color="tab:red", lw=0.9, ls=":", label=f"alarm at k = {alarm} (t = {t[alarm]:g} s)")
+    ax.set_xlim(t[0], t[-1])
+    ax.set_xlabel("time t = k·T (s)")
+    ax.set_ylabel("gap d1 + d2 (units of o)")
+    ax.grid(True, alpha=0.3)
+    # the prior at k = 0 may be far wider than the rest: scale the axis to the band after it
+    skip = min(len(t) - 1, max(1, len(t) // 50))
+    vals = [lo[skip:], hi[skip:]] + ([np.asarray(truth, dtype=float)] if truth is not None else []) \
+        + ([np.array([width])] if width is not None else [])
+    finite = np.concatenate(vals)
+    finite = finite[np.isfinite(finite)]
+    if finite.size:
+        span = float(np.ptp(finite)) or 1.0
+        ax.set_ylim(float(finite.min()) - 0.1 * span, float(finite.max()) + 0.1 * span)
+    ax.legend(fontsize=9, loc="upper left")
+    plots._layout(fig, plots._title(fig, title or "backlash gap over time"), bottom=0.12, left=0.08)
+    return plots.save_figure(fig, path)
