@@ -60,6 +60,10 @@ __all__ = [
 ]
 
 
+# Fewer samples than this on a side of the identified backlash draws a warning.
+MIN_SIDE_SAMPLES = 20
+
+
 class IdentificationWarning(UserWarning):
     """Something in the record limits what can be identified (missing samples, a side
     of the backlash never reached)."""
@@ -297,7 +301,8 @@ def identify(
     dt: float = 1.0,
     criterion: str = "prediction",
     starts: int = 12,
-    keep: int = 3,
+    rounds: int = 3,
+    keep: int = 2,
     seed: int = 0,
     theta0: Optional[np.ndarray] = None,
     source: str = "the record",
@@ -316,7 +321,12 @@ def identify(
         the simulation error alone (faster; its standard errors come from the
         simulation-error Jacobian with a Newey-West correction for the coloured
         residuals, which is only approximate).
-    starts : number of seeded starting models (ignored with ``theta0``)
+    starts : number of seeded starting models per round (ignored with ``theta0``)
+    rounds : at most this many rounds of ``starts`` starts: another round runs (with
+        new starts from the same seeded stream) only while the best likelihood fit so
+        far fails its check (innovations not white: largest autocorrelation at lags
+        1..20 above 6 / sqrt(N); or a singular information matrix). Prediction
+        criterion only; the best likelihood over all rounds wins.
     keep : how many of the best simulation-error fits go on to the prediction stage
     seed : seed of the starting models
     theta0 : a starting parameter vector instead of the seeded starts
@@ -336,43 +346,35 @@ def identify(
     st = Structure(n1, n2)
     rec = check_record(u, y, st, source=source)
     if theta0 is not None:
-        start_list = [np.asarray(theta0, dtype=np.float64)]
-        st.split(start_list[0])
-    else:
-        if not (isinstance(starts, (int, np.integer)) and starts >= 1):
-            raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
-        start_list = _starts(st, rec, int(starts), np.random.default_rng(seed))
-    # Stage 1: every start briefly, then the best ones to convergence.
-    first: list[SimulationResult] = []
-    for i, th in enumerate(start_list):
-        first.append(simulation_fit(st, rec, th, max_evaluations=60 if len(start_list) > 1 else 400))
-        if progress is not None:
-            progress("simulation error, starts", i + 1, len(start_list))
-    first.sort(key=lambda r: r.cost)
-    best = [simulation_fit(st, rec, r.theta, max_evaluations=400) for r in first[:max(1, keep)]]
-    best.sort(key=lambda r: r.cost)
-    # Drop near-duplicates.
-    distinct: list[SimulationResult] = []
-    for r in best:
-        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
-            distinct.append(r)
-    sim = distinct[0]
-    ok = np.isfinite(rec.y)
+        theta0 = np.asarray(theta0, dtype=np.float64)
+        st.split(theta0)
+    elif not (isinstance(starts, (int, np.integer)) and starts >= 1):
+        raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
+    if not (isinstance(rounds, (int, np.integer)) and rounds >= 1):
+        raise ValueError(f"rounds must be an integer >= 1, got {rounds!r}")
+    rng = np.random.default_rng(seed)
+    white_limit = 3 * 2.0 / np.sqrt(rec.N)
+    sim: Optional[SimulationResult] = None
+    pe: Optional[PredictionResult] = None
+    tried = 0
+    for round_ in range(1 if theta0 is not None else int(rounds)):
+        start_list = [theta0] if theta0 is not None else _starts(st, rec, int(starts), rng)
+        tried += len(start_list)
+        label = f"round {round_ + 1}: " if round_ else ""
+        sim_r, pe_r = _one_round(st, rec, start_list, keep, criterion, label, progress)
+        if sim is None or sim_r.cost < sim.cost:
+            sim = sim_r
+        if pe_r is not None and (pe is None or pe_r.nll < pe.nll):
+            pe = pe_r
+        if criterion == "simulation":
+            break
+        if pe is not None and np.all(np.isfinite(pe.theta_se)) and \
+                _whiteness(pe.innovation, pe.innovation_var) <= white_limit:
+            break
+    assert sim is not None
     if criterion == "prediction":
-        results: list[PredictionResult] = []
-        for i, r in enumerate(distinct):
-            e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
-            s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
-            try:
-                results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2),
-                                              P0=_default_P0(st, rec)))
-            except ValueError:
-                pass
-            if progress is not None:
-                progress("prediction error", i + 1, len(distinct))
-        if not results:
+        if pe is None:
             raise ValueError(f"{source}: the prediction-error stage failed from every start")
-        pe = min(results, key=lambda p: p.nll)
         theta, se, cov = pe.theta, pe.theta_se, pe.cov
         q1, q2, r_ = pe.q1, pe.q2, pe.r
         noise_se = pe.noise_se
@@ -388,19 +390,54 @@ def identify(
         warnings.warn(f"{source}: the information matrix is singular, so some standard errors are infinite: the "
                       "record does not determine every parameter (or the fit stopped at a degenerate point; try "
                       "more starts)", IdentificationWarning, stacklevel=2)
-    if np.isfinite(white) and white > 3 * 2.0 / np.sqrt(max(rec.N, 1)):
+    if np.isfinite(white) and white > white_limit:
         warnings.warn(f"{source}: the filter's innovations are not white (largest autocorrelation {white:.3f} at "
                       f"lags 1..20, white is below about {2.0 / np.sqrt(rec.N):.3f}): the orders may be too low, "
                       "or the fit found a local optimum (try more starts)", IdentificationWarning, stacklevel=2)
     rising, falling = _sides(st, theta, rec.u)
     for count, side in ((rising, "rising"), (falling, "falling")):
-        if count < 10 * st.size // 10 + 5:
+        if count < MIN_SIDE_SAMPLES:
             warnings.warn(f"{source}: the identified backlash is on its {side} side at only {count} samples; its "
                           f"{'d1' if side == 'rising' else 'd2, m2'} are poorly determined: use an input that "
                           "reverses the motion more often", IdentificationWarning, stacklevel=2)
     return Identification(structure=st, theta=theta, se=se, q1=q1, q2=q2, r=r_, noise_se=noise_se, system=system,
                           fit=fit, nll=nll, whiteness=white, criterion=criterion, simulation=sim,
-                          starts=len(start_list), cov=cov, steps=rec.N, prior_P0=_default_P0(st, rec))
+                          starts=tried, cov=cov, steps=rec.N, prior_P0=_default_P0(st, rec))
+
+
+def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: int, criterion: str, label: str,
+               progress: Optional[Callable[[str, int, int], None]]
+               ) -> tuple[SimulationResult, Optional[PredictionResult]]:
+    """One round of the pipeline: every start briefly by simulation error, the best
+    ``keep`` to convergence, then (prediction criterion) the likelihood from each
+    distinct one; returns the best simulation fit and the best likelihood fit."""
+    first: list[SimulationResult] = []
+    for i, th in enumerate(start_list):
+        first.append(simulation_fit(st, rec, th, max_evaluations=40 if len(start_list) > 1 else 400))
+        if progress is not None:
+            progress(f"{label}simulation error, starts", i + 1, len(start_list))
+    first.sort(key=lambda r: r.cost)
+    best = [simulation_fit(st, rec, r.theta, max_evaluations=400) for r in first[:max(1, keep)]]
+    best.sort(key=lambda r: r.cost)
+    distinct: list[SimulationResult] = []
+    for r in best:
+        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
+            distinct.append(r)
+    if criterion != "prediction":
+        return distinct[0], None
+    ok = np.isfinite(rec.y)
+    results: list[PredictionResult] = []
+    for i, r in enumerate(distinct):
+        e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
+        s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
+        try:
+            results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2),
+                                          P0=_default_P0(st, rec)))
+        except ValueError:
+            pass
+        if progress is not None:
+            progress(f"{label}prediction error", i + 1, len(distinct))
+    return distinct[0], (min(results, key=lambda p: p.nll) if results else None)
 
 
 def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: Optional[int] = None

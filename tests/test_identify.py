@@ -1,0 +1,312 @@
+"""Identification: the normalisation, the structure, the recursive and the batch
+estimators, the identify command and its checks of bad data.
+
+Expected values come from the paper's X-axis model (which the normalised structure
+represents exactly), from a plain scipy.signal.lfilter simulation of the difference
+equations, or from the equivalence of two models' outputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import warnings
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+import sandlash
+from sandlash import io, scenarios
+from sandlash.cli import main
+from sandlash.identify import (IdentificationWarning, Structure, check_record, difference_equation,
+                               from_difference_equation, identify, normalise, prediction_fit, recursive_pls,
+                               simulate_output, simulation_fit)
+from sandlash.identify.batch import Record
+from sandlash.inputs import InputSpec, random_binary, random_steps
+
+XAXIS = scenarios.paper_xaxis().system
+ST = Structure(2, 2)
+TRUTH = np.array([0.4084, 0.0943, 0.1589, 0.2581, 0.1119, 0.9895, 0.1486, 0.4981, 0.4771, 0.63])
+
+
+def clean_output(system: sandlash.SandwichSystem, u: np.ndarray, x0=None) -> np.ndarray:
+    return sandlash.simulate(system, u, x0=x0, w=np.zeros((u.shape[0], system.n)),
+                             r=np.zeros((u.shape[0], system.p))).y_clean[:, 0]
+
+
+def noisy(Q: float, R: float) -> sandlash.SandwichSystem:
+    return dataclasses.replace(XAXIS, Q=Q * np.eye(4), R=R * np.eye(1))
+
+
+# --- structure and normalisation -------------------------------------------------------
+
+def test_xaxis_model_is_exactly_the_normalised_structure():
+    assert ST.names == ("l1.A[1,0]", "l1.A[1,1]", "l1.B[0]", "l1.B[1]", "backlash.d1", "backlash.m2",
+                        "backlash.d2", "l2.A[1,0]", "l2.A[1,1]", "l2.B[1]")
+    np.testing.assert_array_equal(ST.theta(XAXIS), TRUTH)
+    back = ST.system(TRUTH, XAXIS.Q, XAXIS.R, dt=XAXIS.dt)
+    assert back == XAXIS
+    # normalising it changes nothing
+    norm = normalise(XAXIS)
+    np.testing.assert_allclose(ST.theta(norm.system), TRUTH, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(norm.T, np.eye(4), atol=1e-15)
+
+
+def test_difference_equation_matches_the_state_space_block():
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3):
+        alpha = np.poly(rng.uniform(-0.8, 0.8, n))[1:] * -1
+        beta = rng.normal(size=n)
+        A, B = from_difference_equation(alpha, beta)
+        a2, b2 = difference_equation(A, B)
+        np.testing.assert_allclose(a2, alpha, atol=1e-14)
+        np.testing.assert_allclose(b2, beta, atol=1e-14)
+        s = rng.normal(size=200)
+        x = np.zeros(n)
+        z = np.empty(200)
+        for k in range(200):
+            z[k] = x[0]
+            x = A @ x + B * s[k]
+        expected = lfilter(np.concatenate([[0.0], beta]), np.concatenate([[1.0], -alpha]), s)
+        np.testing.assert_allclose(z, expected, atol=1e-12)
+
+
+def _disguise(system: sandlash.SandwichSystem, c1: float, c2: float, seed: int) -> sandlash.SandwichSystem:
+    """The same u -> y behaviour in another basis and with other gain splits."""
+    rng = np.random.default_rng(seed)
+    T1 = rng.normal(size=(system.n1, system.n1)) + 2 * np.eye(system.n1)
+    T2 = rng.normal(size=(system.n2, system.n2)) + 2 * np.eye(system.n2)
+    l1, l2, b = system.l1, system.l2, system.backlash
+    # o' = c1 o, v' = c2 v (c1, c2 > 0)
+    A11 = T1 @ l1.A @ np.linalg.inv(T1)
+    B11 = T1 @ l1.B
+    C1 = c1 * l1.C @ np.linalg.inv(T1)
+    A22 = T2 @ l2.A @ np.linalg.inv(T2)
+    B22 = T2 @ l2.B / c2
+    C2 = l2.C @ np.linalg.inv(T2)
+    bl = sandlash.Backlash(m1=b.m1 * c2 / c1, m2=b.m2 * c2 / c1, d1=c1 * b.d1, d2=c1 * b.d2, v0=c2 * b.v0)
+    return sandlash.SandwichSystem((A11, B11, C1), bl, (A22, B22, C2), Q=0.0, R=1e-3, dt=system.dt)
+
+
+@pytest.mark.parametrize("c1, c2, seed", [(2.5, 0.3, 0), (0.4, 7.0, 1)])
+def test_normalise_recovers_the_xaxis_parameters_from_a_disguised_model(c1, c2, seed):
+    disguised = _disguise(XAXIS, c1, c2, seed)
+    u = random_binary(800, seed=seed)
+    np.testing.assert_allclose(clean_output(disguised, u), clean_output(XAXIS, u), atol=1e-9)
+    norm = normalise(disguised)
+    np.testing.assert_allclose(ST.theta(norm.system), TRUTH, rtol=1e-9)
+    np.testing.assert_allclose(clean_output(norm.system, u), clean_output(disguised, u), atol=1e-9)
+
+
+def test_normalise_paper_sim_keeps_input_output_behaviour_and_maps_states():
+    sc = scenarios.paper_sim()
+    norm = normalise(sc.system)
+    assert norm.system.backlash.m1 == 1.0 and norm.system.l2.B[0] == 1.0
+    assert not norm.mirrored
+    u = sc.u
+    x0 = np.array([0.1, 0.2, 0.05, 0.3])  # o(0) = 0.14 starts the backlash on its rising line
+    a = sandlash.simulate(sc.system, u, x0=x0, w=np.zeros((1000, 4)), r=np.zeros((1000, 1)))
+    b = sandlash.simulate(norm.system, u, x0=norm.T @ x0, w=np.zeros((1000, 4)), r=np.zeros((1000, 1)))
+    np.testing.assert_allclose(b.y_clean, a.y_clean, atol=1e-10)
+    np.testing.assert_allclose(b.x_clean, a.x_clean @ norm.T.T, atol=1e-10)
+    # Q maps with the states
+    np.testing.assert_allclose(norm.system.Q, norm.T @ sc.system.Q @ norm.T.T, rtol=1e-12)
+
+
+def test_normalise_mirrors_when_the_first_markov_parameter_of_l2_is_negative():
+    l2 = sandlash.LinearSubsystem(XAXIS.l2.A, -XAXIS.l2.B, XAXIS.l2.C)
+    bl = sandlash.Backlash(m1=0.7, m2=1.3, d1=0.05, d2=0.2)
+    system = sandlash.SandwichSystem(XAXIS.l1, bl, l2, Q=0.0, R=1e-3)
+    norm = normalise(system)
+    assert norm.mirrored
+    b = norm.system.backlash
+    # sides swap: the new rising side is the old falling one (and the scale is set by m1' = 1)
+    assert b.m1 == 1.0
+    assert b.m2 == pytest.approx(0.7 / 1.3, rel=1e-12)
+    assert b.d2 / b.d1 == pytest.approx(0.05 / 0.2, rel=1e-12)
+    u = random_binary(800, seed=4)
+    np.testing.assert_allclose(clean_output(norm.system, u), clean_output(system, u), atol=1e-9)
+
+
+def test_normalise_refuses_what_it_cannot_normalise():
+    with pytest.raises(ValueError, match="first Markov parameter"):
+        normalise(sandlash.SandwichSystem(XAXIS.l1, XAXIS.backlash, (XAXIS.l2.A, [0.0, 1.0], [[1.0, 0.0]]),
+                                          Q=0.0, R=1e-3))
+    with pytest.raises(ValueError, match="l1 is not observable"):
+        normalise(sandlash.SandwichSystem(([[0.5, 0.0], [0.0, 0.3]], [1.0, 1.0], [[1.0, 0.0]]), XAXIS.backlash,
+                                          XAXIS.l2, Q=0.0, R=1e-3))
+    two = scenarios.paper_xaxis().system
+    two = sandlash.SandwichSystem(two.l1, two.backlash, (two.l2.A, two.l2.B, np.eye(2)), Q=0.0, R=np.eye(2))
+    with pytest.raises(ValueError, match="one output"):
+        normalise(two)
+    with pytest.raises(ValueError, match="not in observer form"):
+        ST.theta(scenarios.paper_sim().system)
+
+
+# --- the estimators on noise-free data -------------------------------------------------
+
+def test_recursive_pls_recovers_a_noise_free_system_from_a_nearby_start():
+    u = random_binary(5000, seed=1)
+    y = clean_output(XAXIS, u)
+    rng = np.random.default_rng(3)
+    start = TRUTH * (1 + 0.3 * rng.uniform(-1, 1, TRUTH.shape))
+    res = recursive_pls(ST, u, y, start)
+    np.testing.assert_allclose(res.theta, TRUTH, rtol=1e-6)
+    assert res.residual_rms[-1] < 1e-6 * np.std(y)
+    assert res.history.shape == (6 * 5000, ST.size)
+
+
+def test_simulation_fit_recovers_a_noise_free_system():
+    u = random_binary(3000, seed=2)
+    y = clean_output(XAXIS, u)
+    rng = np.random.default_rng(5)
+    start = TRUTH * (1 + 0.2 * rng.uniform(-1, 1, TRUTH.shape))
+    res = simulation_fit(ST, Record(u, y), start)
+    np.testing.assert_allclose(res.theta, TRUTH, rtol=1e-7)
+    assert res.fit > 1 - 1e-7
+
+
+def test_identify_from_seeded_starts_recovers_a_noise_free_system():
+    u = random_binary(3000, seed=3)
+    y = clean_output(XAXIS, u)
+    res = identify(u, y, (2, 2), criterion="simulation", starts=8, keep=2, dt=0.02)
+    np.testing.assert_allclose(res.theta, TRUTH, rtol=1e-6)
+    assert res.system.dt == 0.02
+
+
+def test_prediction_fit_on_noisy_data_is_within_its_standard_errors():
+    """Q = 1e-5 I, R = 1e-4 as in the issue; 3000 samples; from a start 5 % off."""
+    u = random_binary(3000, seed=6)
+    traj = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=60)
+    start = TRUTH * (1 + 0.05 * np.random.default_rng(1).uniform(-1, 1, TRUTH.shape))
+    res = prediction_fit(ST, Record(u, traj.y[:, 0]), start, (1e-5, 1e-5, 1e-4))
+    z = (res.theta - TRUTH) / res.theta_se
+    assert np.all(np.abs(z) < 4), z
+    assert np.all(res.theta_se / np.abs(TRUTH) < 0.05)
+    # the noise variances come out of the innovations
+    assert 0.5e-4 < res.r < 2e-4
+    assert 0.5e-5 < res.q1 < 2e-5
+
+
+# --- the command line -------------------------------------------------------------------
+
+def test_identify_command_round_trips_through_estimate(tmp_path, capsys):
+    sc = io.load_scenario(os.path.join(os.path.dirname(__file__), "..", "examples", "systems",
+                                       "xaxis-identification.toml"))
+    data = tmp_path / "data.csv"
+    assert main(["simulate", os.path.join(os.path.dirname(__file__), "..", "examples", "systems",
+                                          "xaxis-identification.toml"), "--steps", "2500", "--seed", "3",
+                 "--out", str(data)]) == 0
+    # validation: a fresh input (the paper's square plus sine), same noise
+    u_val = tmp_path / "u.csv"
+    io.write_csv(u_val, ["u"], [scenarios.XAXIS_INPUT.generate(2000)])
+    val = tmp_path / "val.csv"
+    assert main(["simulate", os.path.join(os.path.dirname(__file__), "..", "examples", "systems",
+                                          "xaxis-identification.toml"), "--input", str(u_val), "--seed", "4",
+                 "--out", str(val)]) == 0
+    out = tmp_path / "id.toml"
+    capsys.readouterr()
+    assert main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--validate", str(val)]) == 0
+    text = capsys.readouterr().out
+    assert "backlash.d1" in text and "std err" in text and "simulation fit on" in text
+    fit_val = float(text.split(f"simulation fit on {val}: ")[1].split()[0])
+    assert fit_val > 0.95
+    model = io.load_scenario(out)
+    assert model.system.dt == pytest.approx(sc.system.dt, rel=1e-12)
+    assert model.system.backlash.m1 == 1.0 and model.system.l2.B[0] == 1.0
+    theta = ST.theta(model.system)
+    np.testing.assert_allclose(theta, TRUTH, rtol=0.05)
+    est = tmp_path / "est.csv"
+    assert main(["estimate", str(out), "--data", str(val), "--method", "ukf", "--out", str(est)]) == 0
+    header, cols = io.read_csv(est)
+    assert "xhat2_1" in header
+    # the identified model's filter tracks the speed y = x2_1 of the validation record
+    truth = io.read_data(val, model.system).x
+    x21 = np.array([float(v) for v in cols["xhat2_1"]])
+    assert np.sqrt(np.mean((x21[1:] - truth[1:, 2]) ** 2)) < 0.1
+
+
+def test_identify_command_errors_leave_no_file(tmp_path, capsys):
+    out = tmp_path / "id.toml"
+    short = tmp_path / "short.csv"
+    io.write_csv(short, ["u", "y"], [np.linspace(0, 1, 50), np.linspace(0, 2, 50)])
+    assert main(["identify", "--data", str(short), "--orders", "2,2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "short.csv has 50 samples" in err and "at least 200" in err
+    assert not out.exists()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("u,y\n0.1,0.2\nabc,0.3\n")
+    assert main(["identify", "--data", str(bad), "--orders", "2,2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.csv, line 3, column 'u'" in err
+    with pytest.raises(SystemExit) as exc:
+        main(["identify", "--data", str(bad), "--orders", "2", "--out", str(out)])
+    assert exc.value.code == 2
+    assert "N1,N2" in capsys.readouterr().err
+    assert not out.exists()
+
+
+# --- bad data ---------------------------------------------------------------------------
+
+def test_bad_records_are_refused_with_the_reason():
+    u = random_binary(1000, seed=0)
+    y = clean_output(XAXIS, u)
+    with pytest.raises(ValueError, match="constant"):
+        check_record(np.full(1000, 0.3), y, ST)
+    with pytest.raises(ValueError, match="the output y is constant"):
+        check_record(u, np.zeros(1000), ST)
+    with pytest.raises(ValueError, match="not persistently exciting of order 5"):
+        check_record(np.sin(0.1 * np.arange(1000)), y, ST)
+    with pytest.raises(ValueError, match="120 samples"):
+        check_record(u[:120], y[:120], ST)
+    with pytest.raises(ValueError, match=r"u\[7\] is nan"):
+        uu = u.copy()
+        uu[7] = np.nan
+        check_record(uu, y, ST)
+    yy = y.copy()
+    yy[::3] = np.nan
+    with pytest.warns(IdentificationWarning, match="334 of 1000 samples of y are missing"):
+        rec = check_record(u, yy, ST)
+    assert np.isnan(rec.y).sum() == 334
+    yy[::2] = np.nan
+    with pytest.raises(ValueError, match="at most half"):
+        check_record(u, yy, ST)
+    with pytest.raises(ValueError, match="one output"):
+        check_record(u, np.column_stack([y, y]), ST)
+
+
+def test_missing_samples_are_left_out_of_the_fit():
+    u = random_binary(3000, seed=2)
+    y = clean_output(XAXIS, u).copy()
+    y[100:400] = np.nan
+    start = TRUTH * (1 + 0.05 * np.random.default_rng(2).uniform(-1, 1, TRUTH.shape))
+    res = simulation_fit(ST, Record(u, y), start)
+    np.testing.assert_allclose(res.theta, TRUTH, rtol=1e-7)
+
+
+def test_a_record_that_never_reverses_warns_about_the_backlash():
+    # a slow ramp up: the backlash is on its rising side only
+    u = np.linspace(0, 1, 1200) + 0.02 * random_binary(1200, u_min=-1, u_max=1, seed=1)
+    y = clean_output(XAXIS, u)
+    with pytest.warns(IdentificationWarning, match="falling side"):
+        identify(u, y, (2, 2), criterion="simulation", theta0=TRUTH * 1.02)
+
+
+# --- inputs for identification ----------------------------------------------------------
+
+def test_random_inputs_are_repeatable_and_in_range():
+    a = random_steps(3000, u_min=-1, u_max=2, min_hold=3, max_hold=7, seed=5)
+    np.testing.assert_array_equal(a, random_steps(3000, u_min=-1, u_max=2, min_hold=3, max_hold=7, seed=5))
+    assert a.min() >= -1 and a.max() <= 2
+    change = np.flatnonzero(np.diff(a)) + 1
+    holds = np.diff(np.concatenate([[0], change]))
+    assert holds.min() >= 3 and holds.max() <= 7
+    b = random_binary(3000, seed=1)
+    assert set(np.unique(b)) == {-1.0931, 1.053}
+    # switching every sample at random: about half the steps change level
+    assert 0.45 < np.mean(np.diff(b) != 0) < 0.55
+    spec = InputSpec("random-binary", {"seed": 1})
+    np.testing.assert_array_equal(spec.generate(3000), b)
+    with pytest.raises(ValueError, match="max_hold"):
+        random_steps(10, min_hold=5, max_hold=2)
