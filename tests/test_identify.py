@@ -146,6 +146,14 @@ def test_normalise_refuses_what_it_cannot_normalise():
 
 # --- the estimators on noise-free data -------------------------------------------------
 
+def test_simulate_output_is_the_clean_output_of_simulate():
+    u = random_binary(3000, seed=9)
+    theta = TRUTH * (1 + 0.1 * np.random.default_rng(4).uniform(-1, 1, TRUTH.shape))
+    system = ST.system(theta, 1e-3, 1e-3)
+    traj = sandlash.simulate(system, u, seed=1)
+    np.testing.assert_array_equal(simulate_output(ST, theta, u), traj.y_clean[:, 0])
+
+
 def test_recursive_pls_recovers_a_noise_free_system_from_a_nearby_start():
     u = random_binary(5000, seed=1)
     y = clean_output(XAXIS, u)

@@ -57,7 +57,7 @@ pub use model::{Model, ModelSpec};
 #[cfg(feature = "std")]
 pub use particle::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod, MAX_PARTICLES};
 pub use rng::{Rng, Ziggurat};
-pub use simulate::{simulate_into, SimulateOut};
+pub use simulate::{clean_output_into, simulate_into, SimulateOut};
 
 /// Largest number of states (n1 + n2) a model may have.
 pub const MAX_STATES: usize = 16;

@@ -66,6 +66,29 @@ fn system_step(m: &Model, x: &[f64], u: f64, o_prev: f64, v_prev: f64, y: &mut [
     (o, v, zone as u8)
 }
 
+/// The output of the clean system only (w = r = 0): y(k) for k < N = `u.len()` from
+/// x(0) = `x0`, into `y` (N x p). The same recursion as the clean half of
+/// [`simulate_into`], without storing the states; the identification's simulation-error
+/// fits call it thousands of times.
+pub fn clean_output_into(m: &Model, u: &[f64], x0: &[f64], y: &mut [f64]) -> Result<(), Error> {
+    let (n, p, big_n) = (m.n(), m.p, u.len());
+    check("x0", x0.len(), n)?;
+    check("y", y.len(), big_n * p)?;
+    check_finite("u", u)?;
+    check_finite("x0", x0)?;
+    let mut x = [0.0; MAX_STATES];
+    let mut next = [0.0; MAX_STATES];
+    x[..n].copy_from_slice(x0);
+    let (mut o_prev, mut v_prev) = (f64::NAN, m.backlash.v0);
+    for k in 0..big_n {
+        let (o, v, _) = system_step(m, &x[..n], u[k], o_prev, v_prev, &mut y[k * p..(k + 1) * p], &mut next[..n]);
+        x[..n].copy_from_slice(&next[..n]);
+        o_prev = o;
+        v_prev = v;
+    }
+    Ok(())
+}
+
 /// Simulates N = `u.len()` steps from x(0) = `x0` with process noise `w` (N x n, row k
 /// is w(k), the last row is never used) and measurement noise `r` (N x p), in the order
 /// of notes §4; the clean trajectory runs the same recursion with w = r = 0.
@@ -119,4 +142,31 @@ pub fn simulate_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out
         vc_prev = vc;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::tests::paper_sim;
+
+    #[test]
+    fn clean_output_is_the_clean_half_of_simulate() {
+        let m = paper_sim();
+        let big_n = 500;
+        // a deterministic input that reverses often: a stride through 0..23
+        let u: [f64; 500] = core::array::from_fn(|k| ((k * 37) % 23) as f64 / 2.0 - 5.0);
+        let x0 = [0.1, 0.2, -0.05, 0.3];
+        let (mut x, mut y, mut xc, mut yc) = ([0.0; 2000], [0.0; 500], [0.0; 2000], [0.0; 500]);
+        let (mut o, mut v, mut zone) = ([0.0; 500], [0.0; 500], [0u8; 500]);
+        // noise that moves the noisy twin elsewhere: the clean half must not see it
+        let w = [0.01; 2000];
+        let r = [0.02; 500];
+        let out = SimulateOut { x: &mut x, y: &mut y, x_clean: &mut xc, y_clean: &mut yc, o: &mut o, v: &mut v, zone: &mut zone };
+        simulate_into(&m, &u, &x0, &w, &r, out).unwrap();
+        let mut only = [0.0; 500];
+        clean_output_into(&m, &u, &x0, &mut only).unwrap();
+        assert_eq!(only[..big_n], yc[..big_n]);
+        assert!(only.iter().zip(y.iter()).any(|(a, b)| a != b));
+        assert!(matches!(clean_output_into(&m, &u, &x0, &mut only[..10]), Err(Error::Dimension { field: "y", .. })));
+    }
 }

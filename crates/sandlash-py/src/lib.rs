@@ -168,6 +168,21 @@ fn simulate<'py>(
     Ok((a2(x, n), a2(y, p), a2(xc, n), a2(yc, p), o.into_pyarray(py), v.into_pyarray(py), zone.into_pyarray(py)))
 }
 
+/// The clean system's output only (w = r = 0) from x0: (N, p).
+#[pyfunction]
+fn clean_output<'py>(py: Python<'py>, model: &CoreModel, u: PyReadonlyArray1<'py, f64>, x0: PyReadonlyArray1<'py, f64>) -> PyResult<F2<'py>> {
+    let m = &model.inner;
+    let (u, x0) = (slice(&u, "u")?, slice(&x0, "x0")?);
+    let (p, big_n) = (m.p(), u.len());
+    let y = py
+        .detach(|| {
+            let mut y = vec![0.0; big_n * p];
+            core::clean_output_into(m, u, x0, &mut y).map(|_| y)
+        })
+        .map_err(to_py)?;
+    Ok(Array2::from_shape_vec((big_n, p), y).expect("shape").into_pyarray(py))
+}
+
 /// A filter over a whole record: returns (x, P, zone, v, updated, innovation, S).
 #[pyfunction]
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
@@ -560,6 +575,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreFilter>()?;
     m.add_function(wrap_pyfunction!(backlash_apply, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(clean_output, m)?)?;
     m.add_function(wrap_pyfunction!(estimate, m)?)?;
     m.add("DimensionError", py.get_type::<DimensionError>())?;
     m.add("NonFiniteError", py.get_type::<NonFiniteError>())?;

@@ -63,10 +63,9 @@ def _bounds(st: Structure) -> tuple[np.ndarray, np.ndarray]:
 
 def simulate_output(st: Structure, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
     """The noise-free output (N,) of the model ``theta`` started at rest."""
-    N, n = u.shape[0], st.n1 + st.n2
+    n = st.n1 + st.n2
     model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
-    out = _core.simulate(model, u, np.zeros(n), np.zeros((N, n)), np.zeros((N, 1)))
-    return out[3][:, 0]
+    return _core.clean_output(model, u, np.zeros(n))[:, 0]
 
 
 @dataclasses.dataclass(frozen=True)

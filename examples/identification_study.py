@@ -1,0 +1,201 @@
+"""The identification measurements of docs/identification.md.
+
+For each noise level, ``--sets`` seeded data sets of the paper's X axis (N samples of
+a random binary input between the paper's extremes, each set with its own input and
+noise seed) are identified with orders (2, 2), by the prediction-error criterion (the
+default of ``sandlash identify``) and by the simulation error alone. Reported per
+parameter: the mean and the largest relative error, the mean standard error, the ratio
+of the actual spread to it, and how often the true value lies within two standard
+errors; per set: whether d1, d2 are within 3 %, m2 within 2 % and the linear
+parameters within 2 %, and the simulation fit on a fresh input (the paper's square
+plus sine, 5000 samples, fresh noise).
+
+    python examples/identification_study.py --out docs/identification           # 20 sets, both levels
+    python examples/identification_study.py --sets 4 --levels 1e-5:1e-4 --out /tmp/quick
+    python examples/identification_study.py --information      # input design, see below
+
+``--information`` prints, for several inputs of the same range, the standard error of
+every parameter that the Fisher information of the prediction-error criterion gives at
+the true parameters (Q = 1e-5 I, R = 1e-4, N samples): the smallest standard error an
+unbiased estimator can reach on that input, which is how the input was chosen.
+
+Writes ``study.md``, ``study.csv`` (per parameter) and ``sets.csv`` (per data set) in
+the output folder and prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import dataclasses
+import os
+import sys
+import time
+import warnings
+
+import numpy as np
+
+import sandlash
+from sandlash import io, scenarios
+from sandlash.identify import Structure, fit_ratio, identify, simulate_output
+from sandlash.inputs import random_binary
+
+N_VALIDATE = 5000
+ST = Structure(2, 2)
+
+
+def one_set(args: tuple[float, float, int, int, str]) -> dict:
+    Q, R, index, N, criterion = args
+    base = scenarios.paper_xaxis().system
+    system = dataclasses.replace(base, Q=Q * np.eye(4), R=R * np.eye(1))
+    truth = ST.theta(base)
+    u = random_binary(N, seed=1000 + index)
+    traj = sandlash.simulate(system, u, seed=2000 + index)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt, criterion=criterion, seed=index)
+    seconds = time.perf_counter() - t0
+    u_val = scenarios.XAXIS_INPUT.generate(N_VALIDATE)
+    val = sandlash.simulate(system, u_val, seed=3000 + index)
+    fit_val = fit_ratio(val.y[:, 0], simulate_output(ST, res.theta, u_val))
+    return dict(Q=Q, R=R, index=index, criterion=criterion, theta=res.theta, se=res.se, truth=truth,
+                fit=res.fit, fit_val=fit_val, q1=res.q1, q2=res.q2, r=res.r, seconds=seconds,
+                whiteness=res.whiteness)
+
+
+def summarise(rows: list[dict], Q: float, R: float, criterion: str) -> tuple[str, list[list]]:
+    theta = np.array([r["theta"] for r in rows])
+    se = np.array([r["se"] for r in rows])
+    truth = rows[0]["truth"]
+    rel = (theta - truth) / np.abs(truth)
+    z = (theta - truth) / se
+    inside = np.abs(z) <= 2.0
+    lines = [f"### Q = {Q:g} I, R = {R:g}, criterion {criterion} ({len(rows)} data sets of "
+             f"{ROWS_N[0]} samples)", "",
+             "| parameter | true | mean estimate | mean rel. error | largest abs. rel. error | mean std. error "
+             "(rel.) | spread / std. error | true within 2 SE |",
+             "|---|---|---|---|---|---|---|---|"]
+    csv_rows = []
+    for i, name in enumerate(ST.names):
+        spread = float(np.sqrt(np.mean((theta[:, i] - truth[i]) ** 2)))
+        ratio = spread / float(np.mean(se[:, i]))
+        lines.append(f"| {name} | {truth[i]:g} | {theta[:, i].mean():.5g} | {rel[:, i].mean():+.3%} | "
+                     f"{np.max(np.abs(rel[:, i])):.3%} | {np.mean(se[:, i]) / abs(truth[i]):.3%} | {ratio:.2f} | "
+                     f"{inside[:, i].sum()}/{len(rows)} |")
+        csv_rows.append([Q, R, criterion, name, truth[i], theta[:, i].mean(), rel[:, i].mean(),
+                         np.max(np.abs(rel[:, i])), np.mean(se[:, i]), ratio, inside[:, i].mean()])
+    b = ST.backlash_slice.start
+    d_ok = np.all(np.abs(rel[:, [b, b + 2]]) <= 0.03, axis=1)
+    m2_ok = np.abs(rel[:, b + 1]) <= 0.02
+    lin = [i for i in range(ST.size) if i not in (b, b + 1, b + 2)]
+    lin_ok = np.all(np.abs(rel[:, lin]) <= 0.02, axis=1)
+    fits = np.array([r["fit_val"] for r in rows])
+    secs = np.array([r["seconds"] for r in rows])
+    lines += ["",
+              f"* d1 and d2 within 3 %: {d_ok.sum()}/{len(rows)} sets; m2 within 2 %: {m2_ok.sum()}/{len(rows)}; "
+              f"the 7 linear parameters within 2 %: {lin_ok.sum()}/{len(rows)}; all at once: "
+              f"{(d_ok & m2_ok & lin_ok).sum()}/{len(rows)}",
+              f"* true value within two standard errors: {inside.sum()}/{inside.size} = {inside.mean():.1%} of the "
+              f"parameter estimates",
+              f"* simulation fit on a fresh input (square plus sine, {N_VALIDATE} samples): min {fits.min():.4f}, "
+              f"mean {fits.mean():.4f}; at least 0.95 in {(fits >= 0.95).sum()}/{len(rows)} sets",
+              f"* time per identification (one core): mean {secs.mean():.1f} s, max {secs.max():.1f} s"]
+    if criterion == "prediction":
+        q1 = np.array([r["q1"] for r in rows])
+        q2 = np.array([r["q2"] for r in rows])
+        rr = np.array([r["r"] for r in rows])
+        lines.append(f"* noise from the innovations (true q1 = q2 = {Q:g}, R = {R:g}): q1 median {np.median(q1):.3g} "
+                     f"(range {q1.min():.3g} .. {q1.max():.3g}), q2 median {np.median(q2):.3g} "
+                     f"({q2.min():.3g} .. {q2.max():.3g}), R median {np.median(rr):.3g} ({rr.min():.3g} .. "
+                     f"{rr.max():.3g})")
+    return "\n".join(lines) + "\n", csv_rows
+
+
+ROWS_N = [5000]
+
+
+def information(N: int) -> str:
+    from sandlash.identify import prediction_fit
+    from sandlash.identify.batch import Record
+    from sandlash.inputs import random_steps
+
+    base = scenarios.paper_xaxis().system
+    system = dataclasses.replace(base, Q=1e-5 * np.eye(4), R=1e-4 * np.eye(1))
+    truth = ST.theta(base)
+    inputs = [("square plus sine (paper-xaxis)", scenarios.XAXIS_INPUT.generate(N)),
+              ("random steps, holds 10..100", random_steps(N, min_hold=10, max_hold=100, seed=3)),
+              ("random steps, holds 5..50", random_steps(N, min_hold=5, max_hold=50, seed=3)),
+              ("random steps, holds 1..10", random_steps(N, min_hold=1, max_hold=10, seed=3)),
+              ("random binary, holds 1..10", random_binary(N, max_hold=10, seed=3)),
+              ("random binary, holds 1..3", random_binary(N, max_hold=3, seed=3)),
+              ("random binary, every sample", random_binary(N, seed=3))]
+    lines = [f"Relative standard error (%) from the Fisher information at the truth, N = {N}, Q = 1e-5 I, "
+             "R = 1e-4, all inputs within -1.0931 .. 1.053 V", "",
+             "| input | " + " | ".join(ST.names) + " |", "|---|" + "---|" * ST.size]
+    for name, u in inputs:
+        traj = sandlash.simulate(system, u, seed=1)
+        res = prediction_fit(ST, Record(u, traj.y[:, 0]), truth, (1e-5, 1e-5, 1e-4), max_iterations=0)
+        rel = 100 * res.theta_se / np.abs(truth)
+        lines.append(f"| {name} | " + " | ".join(f"{x:.2f}" for x in rel) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sets", type=int, default=20)
+    parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--levels", default="1e-5:1e-4,1e-4:1e-3", help="Q:R pairs, comma-separated")
+    parser.add_argument("--criteria", default="prediction,simulation")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out")
+    parser.add_argument("--information", action="store_true", help="only the input-design table")
+    args = parser.parse_args(argv)
+    if args.information:
+        print(information(args.steps))
+        return 0
+    if not args.out:
+        parser.error("--out is required")
+    ROWS_N[0] = args.steps
+    levels = [tuple(float(x) for x in pair.split(":")) for pair in args.levels.split(",")]
+    criteria = args.criteria.split(",")
+    os.makedirs(args.out, exist_ok=True)
+    jobs = [(Q, R, i, args.steps, c) for (Q, R) in levels for c in criteria for i in range(args.sets)]
+    results: dict[tuple, list[dict]] = {}
+    done = 0
+    with cf.ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for row in pool.map(one_set, jobs):
+            results.setdefault((row["Q"], row["R"], row["criterion"]), []).append(row)
+            done += 1
+            print(f"\r{done}/{len(jobs)} identifications", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    text = [f"# Identification study\n\n`python examples/identification_study.py --sets {args.sets} "
+            f"--steps {args.steps} --levels {args.levels} --criteria {args.criteria} --out {args.out}`\n"]
+    csv_rows = []
+    for key in [(Q, R, c) for (Q, R) in levels for c in criteria]:
+        md, rows = summarise(sorted(results[key], key=lambda r: r["index"]), *key)
+        text.append(md)
+        csv_rows += rows
+    report = "\n".join(text)
+    with io.atomic_write(os.path.join(args.out, "study.md")) as f:
+        f.write(report)
+    cols = list(zip(*csv_rows))
+    io.write_csv(os.path.join(args.out, "study.csv"),
+                 ["Q", "R", "criterion", "parameter", "true", "mean", "mean_rel_error", "max_abs_rel_error",
+                  "mean_se", "spread_over_se", "coverage_2se"], [list(c) for c in cols])
+    per_set = [r for key in results for r in sorted(results[key], key=lambda r: r["index"])]
+    names = [n.replace("backlash.", "") for n in ST.names]
+    io.write_csv(os.path.join(args.out, "sets.csv"),
+                 ["Q", "R", "criterion", "set", *names, *[f"se_{n}" for n in names], "fit_fresh_input", "whiteness",
+                  "seconds"],
+                 [[r["Q"] for r in per_set], [r["R"] for r in per_set], [r["criterion"] for r in per_set],
+                  [r["index"] for r in per_set],
+                  *[[r["theta"][i] for r in per_set] for i in range(ST.size)],
+                  *[[r["se"][i] for r in per_set] for i in range(ST.size)],
+                  [r["fit_val"] for r in per_set], [r["whiteness"] for r in per_set], [r["seconds"] for r in per_set]])
+    print(report)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
