@@ -127,9 +127,9 @@ def information(N: int) -> str:
               ("random steps, holds 10..100", random_steps(N, min_hold=10, max_hold=100, seed=3)),
               ("random steps, holds 5..50", random_steps(N, min_hold=5, max_hold=50, seed=3)),
               ("random steps, holds 1..10", random_steps(N, min_hold=1, max_hold=10, seed=3)),
-              ("random binary, holds 1..10", random_binary(N, max_hold=10, seed=3)),
-              ("random binary, holds 1..3", random_binary(N, max_hold=3, seed=3)),
-              ("random binary, every sample", random_binary(N, seed=3))]
+              ("random binary, segments 1..10", random_binary(N, max_hold=10, seed=3)),
+              ("random binary, segments 1..3", random_binary(N, max_hold=3, seed=3)),
+              ("random binary, redrawn every sample", random_binary(N, seed=3))]
     lines = [f"Relative standard error (%) from the Fisher information at the truth, N = {N}, Q = 1e-5 I, "
              "R = 1e-4, all inputs within -1.0931 .. 1.053 V", "",
              "| input | " + " | ".join(ST.names) + " |", "|---|" + "---|" * ST.size]

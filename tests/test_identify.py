@@ -175,7 +175,10 @@ def test_simulation_fit_recovers_a_noise_free_system():
     assert res.fit > 1 - 1e-7
 
 
+@pytest.mark.filterwarnings("ignore:the record. the filter's innovations are not white")
 def test_identify_from_seeded_starts_recovers_a_noise_free_system():
+    # (noise-free data: the ukf's innovations are its own approximation error, not
+    # white noise, so the whiteness warning is expected here)
     u = random_binary(3000, seed=3)
     y = clean_output(XAXIS, u)
     res = identify(u, y, (2, 2), criterion="simulation", starts=8, keep=2, dt=0.02)
@@ -188,13 +191,64 @@ def test_prediction_fit_on_noisy_data_is_within_its_standard_errors():
     u = random_binary(3000, seed=6)
     traj = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=60)
     start = TRUTH * (1 + 0.05 * np.random.default_rng(1).uniform(-1, 1, TRUTH.shape))
-    res = prediction_fit(ST, Record(u, traj.y[:, 0]), start, (1e-5, 1e-5, 1e-4))
+    y = traj.y[:, 0].copy()
+    y[1000:1100] = np.nan  # missing samples: the filter only predicts there
+    res = prediction_fit(ST, Record(u, y), start, (1e-5, 1e-5, 1e-4))
+    assert res.converged
+    assert res.innovation.shape == (3000 - 1 - 100,)
     z = (res.theta - TRUTH) / res.theta_se
     assert np.all(np.abs(z) < 4), z
     assert np.all(res.theta_se / np.abs(TRUTH) < 0.05)
     # the noise variances come out of the innovations
     assert 0.5e-4 < res.r < 2e-4
     assert 0.5e-5 < res.q1 < 2e-5
+
+
+def test_simulation_standard_errors_at_a_bound_and_a_singular_information():
+    from sandlash.identify import _simulation_se
+    from sandlash.identify.batch import inverse_information
+
+    theta = TRUTH.copy()
+    theta[ST.backlash_slice.start] = 0.0  # d1 = 0: the difference must not step below it
+    u = random_binary(1500, seed=8)
+    traj = sandlash.simulate(ST.system(theta, 1e-6, 1e-5), u, seed=3)
+    se, cov = _simulation_se(ST, Record(u, traj.y[:, 0]), theta)
+    assert np.all(np.isfinite(se)) and np.all(se > 0)
+    # the inverse: a regular matrix is inverted, a singular one gives inf
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(50, 4))
+    np.testing.assert_allclose(inverse_information(J.T @ J), np.linalg.inv(J.T @ J), rtol=1e-10)
+    J[:, 3] = J[:, 0] + J[:, 1]
+    assert np.all(np.isinf(inverse_information(J.T @ J)))
+
+
+def test_recursive_pls_checks_its_inputs():
+    u = random_binary(1000, seed=1)
+    y = clean_output(XAXIS, u)
+    with pytest.raises(ValueError, match="y has 999 rows but u has 1000"):
+        recursive_pls(ST, u, y[:-1], TRUTH)
+    unstable = TRUTH.copy()
+    unstable[7:9] = [0.6, 0.6]
+    with pytest.raises(ValueError, match="unstable L2"):
+        recursive_pls(ST, u, y, unstable)
+    with pytest.raises(ValueError, match="theta must have 10 entries"):
+        recursive_pls(ST, u, y, TRUTH[:5])
+
+
+def test_read_record_takes_one_output(tmp_path):
+    two = tmp_path / "two.csv"
+    io.write_csv(two, ["u", "y_1", "y_2"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
+    with pytest.raises(io.InputError, match="one output"):
+        io.read_record(two)
+    both = tmp_path / "both.csv"
+    io.write_csv(both, ["u", "y", "y_1"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
+    with pytest.raises(io.InputError, match="keep one of them"):
+        io.read_record(both)
+    ok = tmp_path / "ok.csv"
+    io.write_csv(ok, ["t", "u", "y_1"], [[0.0, 0.5], [1.0, 2.0], [3.0, float("nan")]])
+    rec = io.read_record(ok)
+    np.testing.assert_array_equal(rec.u, [1.0, 2.0])
+    assert rec.y.shape == (2, 1) and np.isnan(rec.y[1, 0])
 
 
 # --- the command line -------------------------------------------------------------------

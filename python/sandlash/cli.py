@@ -275,24 +275,32 @@ def cmd_identify(args: argparse.Namespace) -> int:
     import warnings
 
     from . import io
-    from .identify import fit_ratio, identify, simulate_output
+    from .identify import fit_ratio, identify, simulate_output, white_limit
 
     _check_output_folders(args.out)
     data = io.read_record(args.data)
     dt = _sample_time(data, args.data, args.dt)
     validation = io.read_record(args.validate) if args.validate else None
-    progress = _progress("identify")
+    if validation is not None and validation.t is not None and validation.t.shape[0] > 1:
+        dt_val = _sample_time(validation, args.validate, None)
+        if abs(dt_val - dt) > 1e-6 * dt:
+            raise CliError(f"{args.validate} has the sample time {dt_val:g}, {args.data} has {dt:g}: the model "
+                           "cannot be validated on a record sampled differently")
+    show = sys.stderr.isatty() or os.environ.get("SANDLASH_PROGRESS") == "1"
 
     def report(stage: str, done: int, total: int) -> None:
-        if stage.startswith("simulation"):
-            progress(done, total)
+        if show:
+            end = "\n" if done == total else ""
+            print(f"\ridentify, {stage}: {done}/{total}", end=end, file=sys.stderr, flush=True)
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = identify(data.u, data.y, args.orders, dt=dt, criterion=args.criterion, starts=args.starts,
-                          rounds=args.rounds, seed=args.seed, source=args.data, progress=report)
-    for w in caught:
-        print(f"sandlash: warning: {w.message}", file=sys.stderr)
+        try:
+            result = identify(data.u, data.y, args.orders, dt=dt, criterion=args.criterion, starts=args.starts,
+                              rounds=args.rounds, seed=args.seed, source=args.data, progress=report)
+        finally:
+            for w in caught:
+                print(f"sandlash: warning: {w.message}", file=sys.stderr)
     name = args.name or os.path.splitext(os.path.basename(args.data))[0]
     text = result.toml(name=name, description=f"identified by sandlash identify from {os.path.basename(args.data)} "
                                               f"({data.u.shape[0]} samples)")
@@ -307,9 +315,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     print(result.table())
     print()
     print(f"simulation fit on {args.data}: {result.fit:.4f}")
-    if result.criterion == "prediction":
-        print(f"innovations: largest |autocorrelation| at lags 1..20 {result.whiteness:.3f} "
-              f"(white: below about {2.0 / np.sqrt(result.steps):.3f})")
+    print(f"innovations of the ukf on the model: largest |autocorrelation| at lags 1..20 {result.whiteness:.3f} "
+          f"(the check: below 6 / sqrt(N) = {white_limit(result.steps):.3f})")
     if fit_val is not None:
         print(f"simulation fit on {args.validate}: {fit_val:.4f}")
     print(f"wrote {args.out}")
@@ -381,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "from the columns u and y of a CSV. Writes k, t, d1, d1_std, d2, d2_std, "
                                    "(m2, m2_std), gap = d1 + d2 (the dead band at v = 0) and gap_std per step, "
                                    "and with --alarm a column alarm (1 from the first step whose lower bound "
-                                   "gap - SIGMAS gap_std exceeds WIDTH on). See docs/tracking.md.")
+                                   "gap - SIGMAS gap_std exceeds WIDTH on). See docs/identification.md.")
     p.add_argument("system", metavar="SYSTEM")
     p.add_argument("--data", required=True, help="CSV with u and y")
     p.add_argument("--out", required=True, help="output CSV of the tracked parameters")

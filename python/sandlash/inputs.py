@@ -81,10 +81,13 @@ def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, mi
 
 def random_binary(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, min_hold: int = 1,
                   max_hold: int = 1, seed: int = 0) -> np.ndarray:
-    """A random binary input for identification: :func:`random_steps` with every level
-    moved to ``u_min`` or ``u_max`` (whichever side of the midpoint it fell on). With
-    the default holds of one sample it switches at random every sample, which gives the
-    most power at every frequency for a given range (the usual PRBS-like test signal).
+    """A random binary input for identification: the segments of :func:`random_steps`
+    (lengths drawn from ``min_hold .. max_hold``), each put at ``u_min`` or ``u_max``
+    with probability 1/2, independently. Neighbouring segments on the same side join,
+    so the level stays put for longer than ``max_hold`` at times. With the default
+    segments of one sample the level is redrawn every sample (it changes with
+    probability 1/2): the most power at every frequency for the given range, the usual
+    PRBS-like test signal.
     """
     u = random_steps(steps, u_min=u_min, u_max=u_max, min_hold=min_hold, max_hold=max_hold, seed=seed)
     return np.where(u >= 0.5 * (u_min + u_max), float(u_max), float(u_min))

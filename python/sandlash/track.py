@@ -23,7 +23,7 @@ The tradeoff in ``drift`` (the random-walk standard deviation per step): a large
 drift follows a change faster (shorter lag) but averages fewer samples (a noisier
 estimate, a wider band, a later alarm from the wider band); a smaller drift is
 smoother and lags more behind a growing gap, which makes the estimate, and so the
-alarm, late rather than early. ``docs/tracking.md`` has the measurements behind the
+alarm, late rather than early. ``docs/identification.md`` has the measurements behind the
 default.
 
 :func:`simulate_wear` simulates the noisy system with the half-widths changing from
@@ -48,7 +48,7 @@ __all__ = ["Track", "track", "first_alarm", "simulate_wear", "plot_track", "DEFA
 
 # The random-walk standard deviation per step of d1 and d2 (units of o) used when none
 # is given: measured on paper-xaxis with d1 growing 0.11 -> 0.20 over 20000 steps
-# (docs/tracking.md, examples/track_wear.py).
+# (docs/identification.md, examples/track_wear.py).
 DEFAULT_DRIFT = 1e-4
 # The prior standard deviation of d1 and d2 (and m2) around their starting values.
 DEFAULT_D_STD0 = 0.02

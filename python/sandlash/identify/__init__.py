@@ -35,7 +35,8 @@ import numpy as np
 
 from .. import _checks
 from ..model import Backlash, SandwichSystem
-from .batch import PredictionResult, Record, SimulationResult, prediction_fit, simulate_output, simulation_fit
+from .batch import (PredictionResult, Record, SimulationResult, default_P0, inverse_information, prediction_fit,
+                    simulate_output, simulation_fit)
 from .recursive import RecursiveResult, recursive_pls
 if TYPE_CHECKING:
     from ..scenarios import Scenario
@@ -56,12 +57,24 @@ __all__ = [
     "recursive_pls",
     "simulate_output",
     "simulation_fit",
+    "white_limit",
     "prediction_fit",
 ]
 
 
 # Fewer samples than this on a side of the identified backlash draws a warning.
 MIN_SIDE_SAMPLES = 20
+# The whiteness check: the largest |autocorrelation| of the normalised innovations at
+# lags 1..WHITE_LAGS must stay below WHITE_FACTOR / sqrt(N). For white innovations each
+# lag is about N(0, 1/N), so the largest of 20 stays below 3 / sqrt(N) in most records;
+# 6 / sqrt(N) leaves room for the small misfit of an approximate (unscented) predictor.
+WHITE_LAGS = 20
+WHITE_FACTOR = 6.0
+
+
+def white_limit(N: int) -> float:
+    """The whiteness check's threshold WHITE_FACTOR / sqrt(N)."""
+    return WHITE_FACTOR / np.sqrt(max(N, 1))
 
 
 class IdentificationWarning(UserWarning):
@@ -121,6 +134,12 @@ def check_record(u: Any, y: Any, structure: Structure, *, source: str = "the rec
     yy = y[ok]
     if float(np.ptp(yy)) <= 1e-12 * max(float(np.max(np.abs(yy))), 1.0):
         raise ValueError(f"{source}: the output y is constant ({yy[0]:g}); the input did not move the system")
+    head = y[:10][np.isfinite(y[:10])]
+    if head.size and abs(float(np.median(head))) > 0.1 * float(np.ptp(yy)):
+        warnings.warn(f"{source}: the record does not seem to start at rest (the first samples of y are near "
+                      f"{float(np.median(head)):.4g}, the range of y is {float(np.ptp(yy)):.4g}); the model has no "
+                      "offset and assumes x(0) = 0: remove the operating point from u and y, or start the record "
+                      "at rest", IdentificationWarning, stacklevel=2)
     return Record(u=u, y=y)
 
 
@@ -138,9 +157,11 @@ class Identification:
     fit : simulation fit 1 - ||y - y_sim|| / ||y - mean y|| on the record
     nll : -log L of the innovations at the optimum
     whiteness : largest |autocorrelation| of the normalised innovations at lags 1..20
-        (about 2 / sqrt(N) for white innovations)
+        (the check: below :func:`white_limit`, 6 / sqrt(N))
     criterion : "prediction" or "simulation"
-    simulation : the best simulation-error fit (the prediction-error stage's start)
+    simulation : the best simulation-error fit over all rounds (with the prediction
+        criterion, the winning likelihood fit started from one of the round's best
+        simulation fits, not necessarily this one)
     starts : number of starts tried
     cov : full covariance of [theta, log q1, log q2, log r] (prediction criterion)
     steps : N, the record's length
@@ -243,10 +264,10 @@ def _arx_l2(v: np.ndarray, y: np.ndarray, n2: int) -> Optional[tuple[np.ndarray,
 
 def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) -> list[np.ndarray]:
     """Seeded starting points: trial L1 (random stable real poles, random real zeros,
-    unit gain), trial backlash on its output, L2 by linear ARX from the trial v to y;
-    the gain of that fit moves into L1 so that B22[0] = 1."""
+    first Markov parameter 1), trial backlash on its output, L2 by linear ARX from the
+    trial v to y; the gain of that fit moves into L1 so that B22[0] = 1."""
     out: list[np.ndarray] = []
-    y = np.where(np.isfinite(rec.y), rec.y, np.nan)
+    y = rec.y
     tries = 0
     while len(out) < count and tries < 20 * count:
         tries += 1
@@ -270,12 +291,6 @@ def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) ->
         raise ValueError("no usable starting model: every linear fit of L2 was unstable or had no gain "
                          "(is y related to u at all?)")
     return out
-
-
-def _default_P0(st: Structure, rec: Record) -> np.ndarray:
-    """The prediction-error stage's prior covariance: small, the record starts at rest."""
-    ok = np.isfinite(rec.y)
-    return max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
 
 
 def _whiteness(e: np.ndarray, S: np.ndarray, lags: int = 20) -> float:
@@ -318,9 +333,10 @@ def identify(
     dt : sample time written into the model
     criterion : "prediction" (default) or "simulation"
         The last stage: maximum likelihood of the unscented filter's innovations, or
-        the simulation error alone (faster; its standard errors come from the
-        simulation-error Jacobian with a Newey-West correction for the coloured
-        residuals, which is only approximate).
+        the simulation error alone (its standard errors come from the simulation-error
+        Jacobian with a Newey-West correction for the coloured residuals, which is
+        only approximate; the noise variances are then fitted to the filter's
+        innovations with the parameters held fixed).
     starts : number of seeded starting models per round (ignored with ``theta0``)
     rounds : at most this many rounds of ``starts`` starts: another round runs (with
         new starts from the same seeded stream) only while the best likelihood fit so
@@ -352,16 +368,23 @@ def identify(
         raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
     if not (isinstance(rounds, (int, np.integer)) and rounds >= 1):
         raise ValueError(f"rounds must be an integer >= 1, got {rounds!r}")
+    if not (isinstance(keep, (int, np.integer)) and keep >= 1):
+        raise ValueError(f"keep must be an integer >= 1, got {keep!r}")
     rng = np.random.default_rng(seed)
-    white_limit = 3 * 2.0 / np.sqrt(rec.N)
+    limit = white_limit(rec.N)
     sim: Optional[SimulationResult] = None
     pe: Optional[PredictionResult] = None
     tried = 0
+    failure = ""
     for round_ in range(1 if theta0 is not None else int(rounds)):
         start_list = [theta0] if theta0 is not None else _starts(st, rec, int(starts), rng)
         tried += len(start_list)
         label = f"round {round_ + 1}: " if round_ else ""
-        sim_r, pe_r = _one_round(st, rec, start_list, keep, criterion, label, progress)
+        try:
+            sim_r, pe_r = _one_round(st, rec, start_list, keep, criterion, label, progress)
+        except ValueError as exc:
+            failure = str(exc)
+            continue
         if sim is None or sim_r.cost < sim.cost:
             sim = sim_r
         if pe_r is not None and (pe is None or pe_r.nll < pe.nll):
@@ -369,31 +392,38 @@ def identify(
         if criterion == "simulation":
             break
         if pe is not None and np.all(np.isfinite(pe.theta_se)) and \
-                _whiteness(pe.innovation, pe.innovation_var) <= white_limit:
+                _whiteness(pe.innovation, pe.innovation_var) <= limit:
             break
-    assert sim is not None
+    if sim is None or (criterion == "prediction" and pe is None):
+        raise ValueError(f"{source}: {failure}")
     if criterion == "prediction":
-        if pe is None:
-            raise ValueError(f"{source}: the prediction-error stage failed from every start")
         theta, se, cov = pe.theta, pe.theta_se, pe.cov
         q1, q2, r_ = pe.q1, pe.q2, pe.r
         noise_se = pe.noise_se
         nll, white = pe.nll, _whiteness(pe.innovation, pe.innovation_var)
     else:
         theta = sim.theta
-        se, cov, (q1, q2, r_) = _simulation_se(st, rec, theta)
-        noise_se = np.full(3, np.nan)
-        nll, white = float("nan"), float("nan")
+        se, cov = _simulation_se(st, rec, theta)
+        # the noise, for the filters that will use the model: the likelihood of the
+        # ukf's innovations over (q1, q2, r) alone, theta held at the simulation fit
+        noise = _noise_only(st, rec, theta)
+        q1, q2, r_ = noise.q1, noise.q2, noise.r
+        noise_se = noise.noise_se
+        nll, white = noise.nll, _whiteness(noise.innovation, noise.innovation_var)
     system = st.system(theta, np.diag(np.concatenate([np.full(n1, q1), np.full(n2, q2)])), r_, dt=dt)
     fit = fit_ratio(rec.y, simulate_output(st, theta, rec.u))
     if not np.all(np.isfinite(se)):
         warnings.warn(f"{source}: the information matrix is singular, so some standard errors are infinite: the "
                       "record does not determine every parameter (or the fit stopped at a degenerate point; try "
                       "more starts)", IdentificationWarning, stacklevel=2)
-    if np.isfinite(white) and white > white_limit:
+    if np.isfinite(white) and white > limit:
         warnings.warn(f"{source}: the filter's innovations are not white (largest autocorrelation {white:.3f} at "
-                      f"lags 1..20, white is below about {2.0 / np.sqrt(rec.N):.3f}): the orders may be too low, "
-                      "or the fit found a local optimum (try more starts)", IdentificationWarning, stacklevel=2)
+                      f"lags 1..{WHITE_LAGS}, the check wants below 6 / sqrt(N) = {limit:.3f}): the orders may be too "
+                      "low, or the fit found a local optimum (try more starts)", IdentificationWarning, stacklevel=2)
+    if pe is not None and criterion == "prediction" and not pe.converged:
+        warnings.warn(f"{source}: the likelihood maximisation stopped after {pe.iterations} iterations without "
+                      "meeting its convergence test; the estimates and standard errors are those of the last "
+                      "iterate", IdentificationWarning, stacklevel=2)
     rising, falling = _sides(st, theta, rec.u)
     for count, side in ((rising, "rising"), (falling, "falling")):
         if count < MIN_SIDE_SAMPLES:
@@ -402,7 +432,7 @@ def identify(
                           "reverses the motion more often", IdentificationWarning, stacklevel=2)
     return Identification(structure=st, theta=theta, se=se, q1=q1, q2=q2, r=r_, noise_se=noise_se, system=system,
                           fit=fit, nll=nll, whiteness=white, criterion=criterion, simulation=sim,
-                          starts=tried, cov=cov, steps=rec.N, prior_P0=_default_P0(st, rec))
+                          starts=tried, cov=cov, steps=rec.N, prior_P0=default_P0(st, rec))
 
 
 def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: int, criterion: str, label: str,
@@ -417,8 +447,11 @@ def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: i
         if progress is not None:
             progress(f"{label}simulation error, starts", i + 1, len(start_list))
     first.sort(key=lambda r: r.cost)
-    best = [simulation_fit(st, rec, r.theta, max_evaluations=400) for r in first[:max(1, keep)]]
-    best.sort(key=lambda r: r.cost)
+    if len(start_list) == 1:
+        best = first
+    else:
+        best = sorted((simulation_fit(st, rec, r.theta, max_evaluations=400) for r in first[:keep]),
+                      key=lambda r: r.cost)
     distinct: list[SimulationResult] = []
     for r in best:
         if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
@@ -427,46 +460,65 @@ def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: i
         return distinct[0], None
     ok = np.isfinite(rec.y)
     results: list[PredictionResult] = []
+    failures: list[str] = []
     for i, r in enumerate(distinct):
         e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
         s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
         try:
             results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2),
-                                          P0=_default_P0(st, rec)))
-        except ValueError:
-            pass
+                                          P0=default_P0(st, rec)))
+        except ValueError as exc:
+            failures.append(str(exc))
         if progress is not None:
             progress(f"{label}prediction error", i + 1, len(distinct))
-    return distinct[0], (min(results, key=lambda p: p.nll) if results else None)
+    if not results:
+        raise ValueError(f"the prediction-error stage failed from every start ({failures[-1]})")
+    return distinct[0], min(results, key=lambda p: p.nll)
 
 
-def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: Optional[int] = None
-                   ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
-    """Standard errors of a simulation-error fit: the least-squares sandwich
-    (J'J)^-1 (sum of Bartlett-weighted autocovariances of J_k e_k) (J'J)^-1; and a
-    rough noise split (all of the residual variance in R, since a noise-free
-    simulation cannot tell process from measurement noise)."""
+def _noise_only(st: Structure, rec: Record, theta: np.ndarray) -> PredictionResult:
     ok = np.isfinite(rec.y)
     e = simulate_output(st, theta, rec.u)[ok] - rec.y[ok]
-    J = np.empty((e.shape[0], st.size))
+    s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
+    free = np.zeros(st.size + 3, dtype=bool)
+    free[st.size:] = True
+    return prediction_fit(st, rec, theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), P0=default_P0(st, rec), free=free)
+
+
+# Bandwidth (lags) of the Newey-West correction of the simulation-error standard
+# errors: the residuals of a noise-free simulation carry the process noise through
+# L2, whose slowest pole (0.983 on the X axis) keeps them correlated for a few hundred
+# samples, far longer than the usual rule of thumb 4 (N / 100)^(2/9) (~10 for N = 5000).
+NEWEY_WEST_LAGS = 200
+
+
+def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: int = NEWEY_WEST_LAGS
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Standard errors of a simulation-error fit: the least-squares sandwich
+    (J'J)^-1 Omega (J'J)^-1, Omega the Bartlett-weighted sum of the autocovariances of
+    g(k) = J(k)' e(k) over ``bandwidth`` lags (on the full time grid: a missing
+    sample contributes g = 0). The Jacobian is by central differences, one-sided at a
+    bound (d = 0)."""
+    from .batch import _bounds
+
+    ok = np.isfinite(rec.y)
+    lb, ub = _bounds(st)
+    yy = np.where(ok, rec.y, 0.0)
+    e = np.where(ok, simulate_output(st, theta, rec.u) - yy, 0.0)
+    J = np.empty((rec.N, st.size))
     for i in range(st.size):
         h = 1e-6 * max(abs(theta[i]), 1e-2)
         tp, tm = theta.copy(), theta.copy()
-        tp[i] += h
-        tm[i] -= h
-        J[:, i] = (simulate_output(st, tp, rec.u)[ok] - simulate_output(st, tm, rec.u)[ok]) / (2 * h)
-    L = bandwidth if bandwidth is not None else int(4 * (e.shape[0] / 100.0) ** (2.0 / 9.0)) * 10
+        tp[i] = min(theta[i] + h, ub[i])
+        tm[i] = max(theta[i] - h, lb[i])
+        J[:, i] = (simulate_output(st, tp, rec.u) - simulate_output(st, tm, rec.u)) / (tp[i] - tm[i])
+    J[~ok] = 0.0
     g = J * e[:, None]
     meat = g.T @ g
-    for lag in range(1, min(L, e.shape[0] - 1) + 1):
-        w = 1.0 - lag / (L + 1.0)
+    for lag in range(1, min(bandwidth, rec.N - 1) + 1):
         G = g[lag:].T @ g[:-lag]
-        meat += w * (G + G.T)
-    try:
-        bread = np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
-        bread = np.full((st.size, st.size), np.inf)
+        meat += (1.0 - lag / (bandwidth + 1.0)) * (G + G.T)
+    bread = inverse_information(J.T @ J)
     with np.errstate(invalid="ignore", over="ignore"):
         cov = bread @ meat @ bread
-    s2 = float(e @ e) / max(e.shape[0] - st.size, 1)
-    return np.sqrt(np.clip(np.diag(cov), 0.0, None)), cov, (0.0, 0.0, s2)
+    return np.sqrt(np.diag(cov)), cov

@@ -1,8 +1,8 @@
 """Batch refinement: simulation error and prediction error.
 
 ``simulation_fit`` minimises the simulation error sum_k (y(k) - y_sim(k))^2 of the
-noise-free model started at rest (Levenberg-Marquardt-type trust region of
-scipy.optimize.least_squares). It needs no noise model and has a wide basin, so it is
+noise-free model started at rest (the trust-region reflective least squares of
+scipy.optimize.least_squares, which keeps d >= 0 and m2 > 0). It needs no noise model and has a wide basin, so it is
 the stage that runs from many starts.
 
 ``prediction_fit`` maximises the Gaussian likelihood of the innovations of the
@@ -33,7 +33,7 @@ import numpy as np
 from .. import _core
 from .structure import Structure
 
-__all__ = ["check_stable", "Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
+__all__ = ["check_stable", "inverse_information", "Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
 
 # m2 is kept above this in every fit (the backlash needs m2 > 0).
 M2_MIN = 1e-3
@@ -61,18 +61,26 @@ def _bounds(st: Structure) -> tuple[np.ndarray, np.ndarray]:
     return lb, ub
 
 
+def default_P0(st: Structure, rec: Record) -> np.ndarray:
+    """The filter prior's covariance of the prediction-error fit: small, 1e-4 var(y) I,
+    because the record starts at rest."""
+    ok = np.isfinite(rec.y)
+    return max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
+
+
 def simulate_output(st: Structure, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
     """The noise-free output (N,) of the model ``theta`` started at rest."""
     n = st.n1 + st.n2
     model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
-    return _core.clean_output(model, u, np.zeros(n))[:, 0]
+    return _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), np.zeros(n))[:, 0]
 
 
 @dataclasses.dataclass(frozen=True)
 class SimulationResult:
     """Result of :func:`simulation_fit`: ``theta``, ``cost`` (sum of squared simulation
     errors over the observed samples), ``fit`` (1 - ||e|| / ||y - mean y||),
-    ``evaluations``."""
+    ``evaluations`` (of the residual, not counting those of the finite-difference
+    Jacobian)."""
 
     theta: np.ndarray
     cost: float
@@ -134,6 +142,9 @@ class PredictionResult:
         and their variances S
     iterations : int
     converged : bool
+        Whether the Newton decrement fell below the tolerance (False: stopped at
+        ``max_iterations`` or where no damped step lowered -log L any more while the
+        gradient was still large).
     """
 
     theta: np.ndarray
@@ -149,14 +160,16 @@ class PredictionResult:
 
     @property
     def theta_se(self) -> np.ndarray:
+        """Standard errors of theta (inf where the information is singular, NaN for a
+        parameter held fixed)."""
         k = self.theta.shape[0]
-        return np.sqrt(np.clip(np.diag(self.cov)[:k], 0.0, None))
+        return np.sqrt(np.diag(self.cov)[:k])
 
     @property
     def noise_se(self) -> np.ndarray:
         """Standard errors of (q1, q2, r), by the delta method from log space."""
         k = self.theta.shape[0]
-        return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.clip(np.diag(self.cov)[k:], 0.0, None))
+        return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.diag(self.cov)[k:])
 
 
 class _Predictor:
@@ -181,6 +194,28 @@ class _Predictor:
         return out[5][updated, 0], out[6][updated, 0, 0]
 
 
+# Largest condition number of the (diagonally scaled) information matrix that is
+# inverted; beyond it the standard errors are reported as infinite.
+MAX_CONDITION = 1e12
+
+
+def inverse_information(info: np.ndarray) -> np.ndarray:
+    """The inverse of a Fisher information (or J'J) matrix, or a matrix of inf when it
+    is singular: a non-positive diagonal entry, or a condition number of the
+    diagonally scaled matrix above MAX_CONDITION."""
+    d = np.diag(info)
+    m = info.shape[0]
+    if not np.all(np.isfinite(info)) or np.any(d <= 0):
+        return np.full((m, m), np.inf)
+    scale = 1.0 / np.sqrt(d)
+    scaled = info * scale[:, None] * scale[None, :]
+    lam, vec = np.linalg.eigh(0.5 * (scaled + scaled.T))
+    if lam[0] <= lam[-1] / MAX_CONDITION:
+        return np.full((m, m), np.inf)
+    inv = (vec / lam) @ vec.T
+    return inv * scale[:, None] * scale[None, :]
+
+
 def _nll(e: np.ndarray, S: np.ndarray) -> float:
     return 0.5 * float(np.sum(np.log(S) + e * e / S))
 
@@ -195,6 +230,7 @@ def prediction_fit(
     P0: Optional[np.ndarray] = None,
     max_iterations: int = 60,
     tol: float = 1e-7,
+    free: Optional[np.ndarray] = None,
     progress: Optional[Callable[[int, float], None]] = None,
 ) -> PredictionResult:
     """Maximum likelihood of the ukf's innovations over theta and (q1, q2, r).
@@ -208,8 +244,11 @@ def prediction_fit(
         P0 = 1e-4 var(y) I
     max_iterations : int
     tol : float
-        Stop when -log L improves by less than ``tol`` (relative to the number of
-        samples) and the scaled step is small.
+        Converged when the Newton decrement g' I^-1 g (about twice the decrease of
+        -log L still to be had) is below ``tol`` times the number of samples.
+    free : bool mask over [theta, log q1, log q2, log r], optional
+        Which of them to fit (default all); the others stay at their start. Their rows
+        and columns of ``cov`` are NaN.
     progress : callable(iteration, nll), optional
     """
     n = st.n1 + st.n2
@@ -217,7 +256,7 @@ def prediction_fit(
     if x0 is None:
         x0 = np.zeros(n)
     if P0 is None:
-        P0 = max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(n)
+        P0 = default_P0(st, rec)
     pred = _Predictor(st, rec, np.ascontiguousarray(x0, dtype=np.float64), np.ascontiguousarray(P0, dtype=np.float64))
     lb, ub = _bounds(st)
     lb = np.concatenate([lb, np.full(3, -60.0)])
@@ -237,23 +276,30 @@ def prediction_fit(
             return np.inf, e, S
         return _nll(e, S), e, S
 
+    free_idx = np.arange(z.shape[0]) if free is None else np.flatnonzero(np.asarray(free, dtype=bool))
+    if free_idx.size == 0:
+        raise ValueError("free must leave at least one parameter free")
+
     def jacobians(zz: np.ndarray, e: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        m = zz.shape[0]
-        Je = np.empty((e.shape[0], m))
-        JS = np.empty((e.shape[0], m))
-        for i in range(m):
+        Je = np.empty((e.shape[0], free_idx.size))
+        JS = np.empty((e.shape[0], free_idx.size))
+        for col, i in enumerate(free_idx):
             h = 1e-6 * max(abs(zz[i]), 1e-2) if i < st.size else 1e-5
             zp, zm = zz.copy(), zz.copy()
-            zp[i] += h
-            zm[i] -= h
-            # One-sided at a bound.
-            if zm[i] < lb[i]:
-                zm[i] = zz[i]
+            zp[i] = min(zz[i] + h, ub[i])
+            zm[i] = max(zz[i] - h, lb[i])  # one-sided at a bound
             ep, Sp = pred(zp)
             em, Sm = pred(zm)
-            Je[:, i] = (ep - em) / (zp[i] - zm[i])
-            JS[:, i] = (Sp - Sm) / (zp[i] - zm[i])
+            Je[:, col] = (ep - em) / (zp[i] - zm[i])
+            JS[:, col] = (Sp - Sm) / (zp[i] - zm[i])
         return Je, JS
+
+    def scoring(zz: np.ndarray, e: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Je, JS = jacobians(zz, e, S)
+        w = 1.0 / S
+        info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
+        grad = Je.T @ (e * w) + 0.5 * JS.T @ (w - e * e * w * w)
+        return info, grad
 
     f, e, S = evaluate(z)
     if not np.isfinite(f):
@@ -261,12 +307,16 @@ def prediction_fit(
     lam = 1e-3
     converged = False
     it = 0
-    info = np.eye(z.shape[0])
     for it in range(1, max_iterations + 1):
-        Je, JS = jacobians(z, e, S)
-        w = 1.0 / S
-        info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
-        grad = Je.T @ (e * w) + 0.5 * JS.T @ (w - e * e * w * w)
+        info, grad = scoring(z, e, S)
+        # the Newton decrement g' I^-1 g: about twice the gain still available
+        try:
+            decrement = float(grad @ np.linalg.solve(info, grad))
+        except np.linalg.LinAlgError:
+            decrement = np.inf
+        if decrement < tol * e.shape[0]:
+            converged = True
+            break
         improved = False
         for _ in range(12):
             A = info + lam * np.diag(np.diag(info))
@@ -275,12 +325,11 @@ def prediction_fit(
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
-            zn = np.clip(z + step, lb, ub)
+            zn = z.copy()
+            zn[free_idx] = np.clip(z[free_idx] + step, lb[free_idx], ub[free_idx])
             fn, en, Sn = evaluate(zn)
             if fn < f:
                 improved = True
-                small = float(step @ info @ step) < tol * max(e.shape[0], 1) * 10
-                gain = f - fn
                 z, f, e, S = zn, fn, en, Sn
                 lam = max(lam / 3.0, 1e-9)
                 break
@@ -288,18 +337,13 @@ def prediction_fit(
         if progress is not None:
             progress(it, f)
         if not improved:
-            converged = True
+            # no step along the damped scoring direction lowers -log L: a minimum at
+            # the resolution of the finite differences, or stuck at a bound
+            converged = decrement < 1e3 * tol * e.shape[0]
             break
-        if gain < tol * e.shape[0] and small:
-            converged = True
-            break
-    Je, JS = jacobians(z, e, S)
-    w = 1.0 / S
-    info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
-    try:
-        cov = np.linalg.inv(info)
-    except np.linalg.LinAlgError:
-        cov = np.full_like(info, np.inf)
+    info, _ = scoring(z, e, S)
+    cov = np.full((z.shape[0], z.shape[0]), np.nan)
+    cov[np.ix_(free_idx, free_idx)] = inverse_information(info)
     q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
     return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
                             innovation_var=S, iterations=it, converged=converged)

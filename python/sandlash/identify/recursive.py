@@ -42,6 +42,7 @@ the measurements).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import Callable, Optional
 
 import numpy as np
@@ -59,7 +60,8 @@ class RecursiveResult:
     ----------
     theta : ndarray, the parameters in the order of :attr:`Structure.names`
     history : (passes * N, size) ndarray, theta after every sample of every pass
-        (NaN rows where a sample was skipped for a missing y)
+        (NaN rows where no update was made: the first samples of each pass, whose
+        regressors reach before the record, and samples skipped for a missing y)
     residual_rms : (passes,) ndarray, RMS of the a-priori residuals of each pass
     """
 
@@ -106,7 +108,8 @@ def recursive_pls(
     structure : Structure
     u : (N,) input
     y : (N,) output; NaN (missing) samples are skipped, with the regressors that need
-        them
+        them. The record is checked as :func:`sandlash.identify.check_record` does,
+        and ``theta0`` must be stable.
     theta0 : ndarray
         Starting parameters (order of :attr:`Structure.names`), e.g. a model
         identified earlier or by :func:`sandlash.identify.identify`.
@@ -125,10 +128,18 @@ def recursive_pls(
     progress : callable(done, total), optional
         Called after each pass.
     """
+    from . import check_record
+    from .batch import check_stable
+
     st = structure
     n1, n2 = st.n1, st.n2
-    u = np.asarray(u, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64).reshape(-1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the same checks as identify; its warnings are identify's to give
+        rec = check_record(u, y, st)
+    u, y = rec.u, rec.y
+    theta0 = np.asarray(theta0, dtype=np.float64)
+    st.split(theta0)
+    check_stable(st, theta0)
     N = u.shape[0]
     if not (isinstance(passes, (int, np.integer)) and passes >= 1):
         raise ValueError(f"passes must be an integer >= 1, got {passes!r}")
