@@ -13,7 +13,9 @@ and the two identification experiments of docs/identification.md:
 * ``systems/xaxis-identification.toml``: the X axis with the noise Q = 1e-5 I,
   R = 1e-4, 5000 samples of a random binary input between the paper's extremes
   (-1.0931 V, 1.053 V), switching at random every sample;
-* ``systems/xaxis-identification-noisy.toml``: the same with Q = 1e-4 I, R = 1e-3.
+* ``systems/xaxis-identification-noisy.toml``: the same with Q = 1e-4 I, R = 1e-3;
+* ``systems/xaxis-validation.toml``: Q = 1e-5 I, R = 1e-4 with the paper's square plus
+  sine input for 5000 samples, a fresh input to validate an identified model on.
 
     python examples/make_systems.py
 """
@@ -53,6 +55,17 @@ def two_output() -> Scenario:
                     input=sc.input)
 
 
+def validation() -> Scenario:
+    sc = sandlash.scenarios.paper_xaxis()
+    s = sc.system
+    system = sandlash.SandwichSystem(s.l1, s.backlash, s.l2, Q=1e-5, R=1e-4, dt=s.dt)
+    steps = 5000
+    return Scenario(name="xaxis-validation", system=system, u=sc.input.generate(steps), x0=np.zeros(4),
+                    prior_x0=np.zeros(4), prior_P0=1e6 * np.eye(4), steps=steps,
+                    description="paper-xaxis, Q = 1e-05 I, R = 0.0001, the paper's square plus sine input "
+                                "(validation of an identified model)", input=sc.input)
+
+
 def identification(name: str, Q: float, R: float) -> Scenario:
     from sandlash.inputs import InputSpec
 
@@ -70,6 +83,6 @@ def identification(name: str, Q: float, R: float) -> Scenario:
 if __name__ == "__main__":
     HERE.mkdir(exist_ok=True)
     for sc in (wide_deadband(), two_output(), identification("xaxis-identification", 1e-5, 1e-4),
-               identification("xaxis-identification-noisy", 1e-4, 1e-3)):
+               identification("xaxis-identification-noisy", 1e-4, 1e-3), validation()):
         io.write_scenario(HERE / f"{sc.name}.toml", sc)
         print(f"wrote {HERE / (sc.name + '.toml')}")

@@ -269,7 +269,10 @@ def test_identify_command_round_trips_through_estimate(tmp_path, capsys):
                  "--out", str(val)]) == 0
     out = tmp_path / "id.toml"
     capsys.readouterr()
-    assert main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--validate", str(val)]) == 0
+    png = tmp_path / "fit.png"
+    assert main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--validate", str(val),
+                 "--plot", str(png)]) == 0
+    assert png.stat().st_size > 10000
     text = capsys.readouterr().out
     assert "backlash.d1" in text and "std err" in text and "simulation fit on" in text
     fit_val = float(text.split(f"simulation fit on {val}: ")[1].split()[0])
@@ -302,6 +305,9 @@ def test_identify_command_errors_leave_no_file(tmp_path, capsys):
     assert main(["identify", "--data", str(bad), "--orders", "2,2", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "bad.csv, line 3, column 'u'" in err
+    assert main(["identify", "--data", str(short), "--orders", "2,2", "--out", str(out), "--plot",
+                 str(tmp_path / "nowhere" / "fit.png")]) == 2
+    assert "does not exist" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["identify", "--data", str(bad), "--orders", "2", "--out", str(out)])
     assert exc.value.code == 2

@@ -277,7 +277,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from . import io
     from .identify import fit_ratio, identify, simulate_output, white_limit
 
-    _check_output_folders(args.out)
+    _check_output_folders(args.out, args.plot)
     data = io.read_record(args.data)
     dt = _sample_time(data, args.data, args.dt)
     validation = io.read_record(args.validate) if args.validate else None
@@ -307,6 +307,22 @@ def cmd_identify(args: argparse.Namespace) -> int:
     fit_val = None
     if validation is not None:
         fit_val = fit_ratio(validation.y[:, 0], simulate_output(result.structure, result.theta, validation.u))
+    if args.plot:
+        # the figure first: a failure leaves no output at all
+        from . import plots
+
+        records = []
+        for path, rec, fit in ((args.data, data, result.fit), (args.validate, validation, fit_val)):
+            if rec is None:
+                continue
+            traj = simulate(result.system, rec.u, w=np.zeros((rec.u.shape[0], result.system.n)),
+                            r=np.zeros((rec.u.shape[0], 1)))
+            t = rec.t if rec.t is not None else np.arange(rec.u.shape[0]) * dt
+            records.append(dict(name=os.path.basename(path), t=t, y=rec.y[:, 0], y_sim=traj.y_clean[:, 0], fit=fit,
+                                o=traj.o, v=traj.v))
+        plots.identification_figure(args.plot, records, result.system.backlash,
+                                    title=f"identified from {os.path.basename(args.data)}: orders "
+                                          f"{args.orders[0]},{args.orders[1]}, criterion {result.criterion}")
     with io.atomic_write(args.out) as f:
         f.write(text)
     print(f"identified orders {args.orders[0]},{args.orders[1]} from {args.data} ({data.u.shape[0]} samples, "
@@ -320,6 +336,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if fit_val is not None:
         print(f"simulation fit on {args.validate}: {fit_val:.4f}")
     print(f"wrote {args.out}")
+    if args.plot:
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -420,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the starting models (default 0)")
     p.add_argument("--dt", type=float, help="sample time (default: from the column t, else 1)")
     p.add_argument("--name", help="name written into the system file (default: the data file's name)")
+    p.add_argument("--plot", help="also draw the fit (and the validation fit) and the identified backlash to this PNG")
     p.set_defaults(func=cmd_identify)
     return parser
 

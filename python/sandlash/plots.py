@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = ["DPI", "save_figure", "states_figure", "errors_figure", "mse_figure", "input_output_figure",
            "backlash_figure", "paper_sim_figures", "paper_xaxis_figures", "plot_estimate",
-           "efficiency_figure", "cost_accuracy_figure"]
+           "efficiency_figure", "cost_accuracy_figure", "identification_figure"]
 
 DPI = 120
 # Colours of the PNG palette: ample for line plots with a handful of colours plus antialiasing.
@@ -401,4 +401,47 @@ def cost_accuracy_figure(path, result, title: str = "") -> Path:
     ax.grid(True, which="both", alpha=0.3)
     _layout(fig, _title(fig, title or f"{result.scenario_name}: accuracy against cost, {result.runs} runs"),
             bottom=0.12, left=0.12)
+    return save_figure(fig, path)
+
+
+def identification_figure(path, records: Sequence[dict], backlash, title: str, window: int = 500) -> Path:
+    """The fit of an identified model: for each record (dicts with ``name``, ``t``,
+    ``y`` the measured output, ``y_sim`` the model's noise-free simulation, ``fit``)
+    the first ``window`` samples of both; and the identified backlash, v against o of
+    the model's simulation on the last record, with its rising and falling lines."""
+    rows = len(records)
+    fig = None
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 3.0 * rows + 0.6), dpi=DPI)
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(rows, 3)
+    for i, rec in enumerate(records):
+        ax = fig.add_subplot(grid[i, :2])
+        n = min(window, rec["t"].shape[0])
+        t = rec["t"][:n]
+        ax.plot(t, rec["y"][:n], color="tab:gray", lw=1.0, label="measured y")
+        ax.plot(t, rec["y_sim"][:n], color="tab:red", lw=0.9, ls="--", label="identified model, simulated")
+        ax.set_title(f"{rec['name']}: simulation fit {rec['fit']:.4f} (first {n} samples shown)", fontsize=10)
+        ax.set_ylabel("y")
+        ax.grid(True, alpha=0.3)
+        ax.set_xlim(t[0], t[-1])
+        ax.legend(loc="upper right", fontsize=8)
+        if i == rows - 1:
+            ax.set_xlabel("time t = k·T (s)")
+    ax = fig.add_subplot(grid[:, 2])
+    o, v = records[-1]["o"], records[-1]["v"]
+    lo, hi = float(np.min(o)), float(np.max(o))
+    line = np.linspace(lo, hi, 2)
+    ax.plot(line, line - backlash.d1, color="tab:gray", ls=":", lw=1.0, label=f"rising: v = o − {backlash.d1:.4g}")
+    ax.plot(line, backlash.m2 * (line + backlash.d2), color="tab:gray", ls="--", lw=1.0,
+            label=f"falling: v = {backlash.m2:.4g} (o + {backlash.d2:.4g})")
+    ax.plot(o, v, color="tab:red", lw=0.6, alpha=0.8, label="model: v against o")
+    ax.set_title("identified backlash (m1 = 1)", fontsize=10)
+    ax.set_xlabel("backlash input o")
+    ax.set_ylabel("backlash output v")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    _layout(fig, _title(fig, title), bottom=0.08, hspace=0.45, wspace=0.35)
     return save_figure(fig, path)
