@@ -39,6 +39,7 @@ bench: build
 	$(PY) -m pip install --quiet "filterpy>=1.4"
 	$(PY) benchmarks/bench_filters.py
 	$(PY) benchmarks/bench_estimators.py
+	$(PY) benchmarks/bench_identify.py
 
 clean:
 	rm -rf $(VENV) target out

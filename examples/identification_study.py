@@ -44,8 +44,9 @@ N_VALIDATE = 5000
 ST = Structure(2, 2)
 
 
-def one_set(args: tuple[float, float, int, int, str]) -> dict:
-    Q, R, index, N, criterion = args
+def one_set(args: tuple) -> dict:
+    Q, R, index, N, criterion = args[:5]
+    rounds = args[5] if len(args) > 5 else 3
     base = scenarios.paper_xaxis().system
     system = dataclasses.replace(base, Q=Q * np.eye(4), R=R * np.eye(1))
     truth = ST.theta(base)
@@ -54,7 +55,8 @@ def one_set(args: tuple[float, float, int, int, str]) -> dict:
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt, criterion=criterion, seed=index)
+        res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt, criterion=criterion, seed=index,
+                       rounds=rounds)
     seconds = time.perf_counter() - t0
     u_val = scenarios.XAXIS_INPUT.generate(N_VALIDATE)
     val = sandlash.simulate(system, u_val, seed=3000 + index)
@@ -97,7 +99,8 @@ def summarise(rows: list[dict], Q: float, R: float, criterion: str) -> tuple[str
               f"the 7 linear parameters within 2 %: {lin_ok.sum()}/{len(rows)}; all at once: "
               f"{(d_ok & m2_ok & lin_ok).sum()}/{len(rows)}",
               f"* true value within two standard errors: {inside.sum()}/{inside.size} = {inside.mean():.1%} of the "
-              f"parameter estimates",
+              f"parameter estimates" + (f" ({int(np.sum(~np.isfinite(se)))} of the standard errors are infinite, "
+                                        "a singular information)" if not np.all(np.isfinite(se)) else ""),
               f"* simulation fit on a fresh input (square plus sine, {N_VALIDATE} samples): min {fits.min():.4f}, "
               f"mean {fits.mean():.4f}; at least 0.95 in {(fits >= 0.95).sum()}/{len(rows)} sets",
               f"* time per identification (one core): mean {secs.mean():.1f} s, max {secs.max():.1f} s"]
@@ -148,6 +151,7 @@ def main(argv=None) -> int:
     parser.add_argument("--levels", default="1e-5:1e-4,1e-4:1e-3", help="Q:R pairs, comma-separated")
     parser.add_argument("--criteria", default="prediction,simulation")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=3, help="identify's rounds of starts (default 3)")
     parser.add_argument("--out")
     parser.add_argument("--information", action="store_true", help="only the input-design table")
     args = parser.parse_args(argv)
@@ -160,7 +164,7 @@ def main(argv=None) -> int:
     levels = [tuple(float(x) for x in pair.split(":")) for pair in args.levels.split(",")]
     criteria = args.criteria.split(",")
     os.makedirs(args.out, exist_ok=True)
-    jobs = [(Q, R, i, args.steps, c) for (Q, R) in levels for c in criteria for i in range(args.sets)]
+    jobs = [(Q, R, i, args.steps, c, args.rounds) for (Q, R) in levels for c in criteria for i in range(args.sets)]
     results: dict[tuple, list[dict]] = {}
     done = 0
     with cf.ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -170,7 +174,8 @@ def main(argv=None) -> int:
             print(f"\r{done}/{len(jobs)} identifications", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
     text = [f"# Identification study\n\n`python examples/identification_study.py --sets {args.sets} "
-            f"--steps {args.steps} --levels {args.levels} --criteria {args.criteria} --out {args.out}`\n"]
+            f"--steps {args.steps} --levels {args.levels} --criteria {args.criteria} --rounds {args.rounds} "
+            f"--out {args.out}`\n"]
     csv_rows = []
     for key in [(Q, R, c) for (Q, R) in levels for c in criteria]:
         md, rows = summarise(sorted(results[key], key=lambda r: r["index"]), *key)
