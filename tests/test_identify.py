@@ -282,6 +282,12 @@ def test_identify_command_round_trips_through_estimate(tmp_path, capsys):
     assert model.system.backlash.m1 == 1.0 and model.system.l2.B[0] == 1.0
     theta = ST.theta(model.system)
     np.testing.assert_allclose(theta, TRUTH, rtol=0.05)
+    # compare takes it as it is, with the record's input
+    capsys.readouterr()
+    assert main(["compare", str(out), "--input", str(val), "--methods", "skf,ukf", "--reference", "rbpf:100",
+                 "--runs", "2", "--out", str(tmp_path / "cmp")]) == 0
+    assert "ukf" in capsys.readouterr().out
+    assert (tmp_path / "cmp" / "compare.md").exists()
     est = tmp_path / "est.csv"
     assert main(["estimate", str(out), "--data", str(val), "--method", "ukf", "--out", str(est)]) == 0
     header, cols = io.read_csv(est)

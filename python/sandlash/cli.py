@@ -5,7 +5,7 @@
     sandlash reproduce paper-sim|paper-xaxis --out DIR [--runs M] [--seed S]
     sandlash info SYSTEM [--toml]
     sandlash identify --data data.csv --orders N1,N2 --out system.toml [--validate other.csv]
-    sandlash compare SYSTEM --methods mkf,skf,ukf,pf,rbpf:200 --runs M --seed S --out DIR
+    sandlash compare SYSTEM --methods mkf,skf,ukf,pf,rbpf:200 --runs M --seed S --out DIR [--input u.csv]
     sandlash track SYSTEM --data data.csv --out track.csv [--plot gap.png] [--alarm WIDTH]
 
 SYSTEM is a scenario name (paper-sim, paper-xaxis) or the path of a system TOML file
@@ -142,8 +142,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare, write_report
 
     sc = _load_system(args.system)
+    if args.input:
+        import dataclasses
+
+        from . import io
+
+        u = io.read_u(args.input)
+        sc = dataclasses.replace(sc, u=u, steps=u.shape[0], input=None)
     if sc.u.shape[0] < 2:
-        raise CliError(f"{args.system} defines no input to simulate (an [input] and steps)")
+        raise CliError(f"{args.system} defines no input to simulate (an [input] and steps); give --input u.csv "
+                       "(a CSV with a column u, such as the record a model was identified from)")
     res = compare(sc, args.methods, runs=args.runs, seed=args.seed, reference=args.reference,
                   progress=_progress(f"{sc.name} Monte Carlo runs"), workers=args.workers)
     paths = write_report(res, args.out)
@@ -390,6 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--reference", default="pf:20000", help="the method of efficiency 1.0 (default pf:20000)")
     p.add_argument("--workers", type=int, default=2, help="worker threads (default 2)")
+    p.add_argument("--input", help="CSV with a column u to simulate with instead of the system's input")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_compare)
 
