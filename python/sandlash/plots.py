@@ -218,9 +218,9 @@ def backlash_figure(path, o_hat: np.ndarray, v_hat: np.ndarray, o: np.ndarray, v
     for ax, (oo, vv, name, color) in zip(axes[0], ((o_hat, v_hat, "MKF estimate: v̂ against ô = C1 x̂1", "tab:red"),
                                                   (o, v, "simulated system: v against o", "black"))):
         ax.plot(grid, backlash.m1 * (grid - backlash.d1), color="tab:gray", ls=":", lw=1.0,
-                label=f"rising line v = m1 (o − d1)")
+                label="rising line v = m1 (o − d1)")
         ax.plot(grid, backlash.m2 * (grid + backlash.d2), color="tab:gray", ls="--", lw=1.0,
-                label=f"falling line v = m2 (o + d2)")
+                label="falling line v = m2 (o + d2)")
         ax.plot(oo, vv, color=color, lw=0.6, alpha=0.8, label=name.split(":")[0])
         ax.plot([oo[0]], [vv[0]], "o", ms=12, mfc="none", mec="tab:blue", mew=1.8, label="start (k = 0)")
         ax.set_title(name, fontsize=10)

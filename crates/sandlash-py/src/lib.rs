@@ -137,6 +137,67 @@ fn backlash_apply<'py>(
 
 type F2<'py> = Bound<'py, PyArray2<f64>>;
 type F1<'py> = Bound<'py, PyArray1<f64>>;
+type F3<'py> = Bound<'py, PyArray3<f64>>;
+/// The arrays of a batch run: (x, P, zone, v, updated, innovation, S).
+type EstimateArrays<'py> = (F2<'py>, F3<'py>, Bound<'py, PyArray1<u8>>, F1<'py>, Bound<'py, PyArray1<bool>>, F2<'py>, F3<'py>);
+
+/// The per-step outputs of a batch run (kalman, unscented, particle, tracker), owned:
+/// allocated once, lent to the core as an `EstimateOut`, then moved into numpy arrays.
+struct Records {
+    n: usize,
+    p: usize,
+    big_n: usize,
+    x: Vec<f64>,
+    cov: Vec<f64>,
+    zone: Vec<u8>,
+    v: Vec<f64>,
+    updated: Vec<u8>,
+    innov: Vec<f64>,
+    s: Vec<f64>,
+}
+
+impl Records {
+    fn new(n: usize, p: usize, big_n: usize) -> Self {
+        Records {
+            n,
+            p,
+            big_n,
+            x: vec![0.0; big_n * n],
+            cov: vec![0.0; big_n * n * n],
+            zone: vec![0u8; big_n],
+            v: vec![0.0; big_n],
+            updated: vec![0u8; big_n],
+            innov: vec![0.0; big_n * p],
+            s: vec![0.0; big_n * p * p],
+        }
+    }
+
+    fn out(&mut self) -> core::EstimateOut<'_> {
+        core::EstimateOut {
+            x: &mut self.x,
+            p: &mut self.cov,
+            zone: &mut self.zone,
+            v: &mut self.v,
+            updated: &mut self.updated,
+            innovation: &mut self.innov,
+            innovation_cov: &mut self.s,
+        }
+    }
+
+    fn into_py(self, py: Python<'_>) -> EstimateArrays<'_> {
+        let (n, p, big_n) = (self.n, self.p, self.big_n);
+        let updated: Vec<bool> = self.updated.into_iter().map(|b| b != 0).collect();
+        (
+            Array2::from_shape_vec((big_n, n), self.x).expect("shape").into_pyarray(py),
+            Array3::from_shape_vec((big_n, n, n), self.cov).expect("shape").into_pyarray(py),
+            self.zone.into_pyarray(py),
+            self.v.into_pyarray(py),
+            Array1::from_vec(updated).into_pyarray(py),
+            Array2::from_shape_vec((big_n, p), self.innov).expect("shape").into_pyarray(py),
+            Array3::from_shape_vec((big_n, p, p), self.s).expect("shape").into_pyarray(py),
+        )
+    }
+}
 
 /// Simulation with given noise: returns (x, y, x_clean, y_clean, o, v, zone).
 #[pyfunction]
@@ -194,49 +255,17 @@ fn estimate<'py>(
     y: PyReadonlyArray2<'py, f64>,
     x0: PyReadonlyArray1<'py, f64>,
     p0: PyReadonlyArray2<'py, f64>,
-) -> PyResult<(
-    F2<'py>,
-    Bound<'py, PyArray3<f64>>,
-    Bound<'py, PyArray1<u8>>,
-    F1<'py>,
-    Bound<'py, PyArray1<bool>>,
-    F2<'py>,
-    Bound<'py, PyArray3<f64>>,
-)> {
+) -> PyResult<EstimateArrays<'py>> {
     let m = &model.inner;
     let method = method_from(method)?;
     let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
-    let (n, p, big_n) = (m.n(), m.p(), u.len());
-    let res = py.detach(|| {
-        let mut x = vec![0.0; big_n * n];
-        let mut cov = vec![0.0; big_n * n * n];
-        let mut zone = vec![0u8; big_n];
-        let mut v = vec![0.0; big_n];
-        let mut updated = vec![0u8; big_n];
-        let mut innov = vec![0.0; big_n * p];
-        let mut s = vec![0.0; big_n * p * p];
-        let out = core::EstimateOut {
-            x: &mut x,
-            p: &mut cov,
-            zone: &mut zone,
-            v: &mut v,
-            updated: &mut updated,
-            innovation: &mut innov,
-            innovation_cov: &mut s,
-        };
-        core::estimate_into(m, method, u, y, x0, p0, out).map(|_| (x, cov, zone, v, updated, innov, s))
-    });
-    let (x, cov, zone, v, updated, innov, s) = res.map_err(to_py)?;
-    let updated: Vec<bool> = updated.into_iter().map(|b| b != 0).collect();
-    Ok((
-        Array2::from_shape_vec((big_n, n), x).expect("shape").into_pyarray(py),
-        Array3::from_shape_vec((big_n, n, n), cov).expect("shape").into_pyarray(py),
-        zone.into_pyarray(py),
-        v.into_pyarray(py),
-        Array1::from_vec(updated).into_pyarray(py),
-        Array2::from_shape_vec((big_n, p), innov).expect("shape").into_pyarray(py),
-        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
-    ))
+    let rec = py
+        .detach(|| {
+            let mut rec = Records::new(m.n(), m.p(), u.len());
+            core::estimate_into(m, method, u, y, x0, p0, rec.out()).map(|_| rec)
+        })
+        .map_err(to_py)?;
+    Ok(rec.into_py(py))
 }
 
 /// A running filter for one-sample-at-a-time use: the model and the filter state.
@@ -324,17 +353,7 @@ fn track<'py>(
     theta_cov0: PyReadonlyArray2<'py, f64>,
     q_theta: [f64; 3],
     track_m2: bool,
-) -> PyResult<(
-    F2<'py>,
-    Bound<'py, PyArray3<f64>>,
-    Bound<'py, PyArray1<u8>>,
-    F1<'py>,
-    Bound<'py, PyArray1<bool>>,
-    F2<'py>,
-    Bound<'py, PyArray3<f64>>,
-    F2<'py>,
-    Bound<'py, PyArray3<f64>>,
-)> {
+) -> PyResult<(F2<'py>, F3<'py>, Bound<'py, PyArray1<u8>>, F1<'py>, Bound<'py, PyArray1<bool>>, F2<'py>, F3<'py>, F2<'py>, F3<'py>)> {
     let m = &model.inner;
     let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
     let tc = slice(&theta_cov0, "theta_cov0")?;
@@ -344,39 +363,25 @@ fn track<'py>(
     let mut theta_cov = [0.0; 9];
     theta_cov.copy_from_slice(tc);
     let cfg = core::TrackConfig { x0, p0, theta0, theta_cov0: theta_cov, q_theta, track_m2 };
-    let (n, p, big_n) = (m.n(), m.p(), u.len());
-    let res = py.detach(|| {
-        let mut x = vec![0.0; big_n * n];
-        let mut cov = vec![0.0; big_n * n * n];
-        let mut zone = vec![0u8; big_n];
-        let mut v = vec![0.0; big_n];
-        let mut updated = vec![0u8; big_n];
-        let mut innov = vec![0.0; big_n * p];
-        let mut s = vec![0.0; big_n * p * p];
-        let mut th = vec![0.0; big_n * 3];
-        let mut thc = vec![0.0; big_n * 9];
-        let est = core::EstimateOut {
-            x: &mut x,
-            p: &mut cov,
-            zone: &mut zone,
-            v: &mut v,
-            updated: &mut updated,
-            innovation: &mut innov,
-            innovation_cov: &mut s,
-        };
-        let out = core::TrackOut { est, theta: &mut th, theta_cov: &mut thc };
-        core::track_into(m, &cfg, u, y, out).map(|_| (x, cov, zone, v, updated, innov, s, th, thc))
-    });
-    let (x, cov, zone, v, updated, innov, s, th, thc) = res.map_err(to_py)?;
-    let updated: Vec<bool> = updated.into_iter().map(|b| b != 0).collect();
+    let big_n = u.len();
+    let (rec, th, thc) = py
+        .detach(|| {
+            let mut rec = Records::new(m.n(), m.p(), big_n);
+            let mut th = vec![0.0; big_n * 3];
+            let mut thc = vec![0.0; big_n * 9];
+            let out = core::TrackOut { est: rec.out(), theta: &mut th, theta_cov: &mut thc };
+            core::track_into(m, &cfg, u, y, out).map(|_| (rec, th, thc))
+        })
+        .map_err(to_py)?;
+    let (x, cov, zone, v, updated, innov, s) = rec.into_py(py);
     Ok((
-        Array2::from_shape_vec((big_n, n), x).expect("shape").into_pyarray(py),
-        Array3::from_shape_vec((big_n, n, n), cov).expect("shape").into_pyarray(py),
-        zone.into_pyarray(py),
-        v.into_pyarray(py),
-        Array1::from_vec(updated).into_pyarray(py),
-        Array2::from_shape_vec((big_n, p), innov).expect("shape").into_pyarray(py),
-        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
+        x,
+        cov,
+        zone,
+        v,
+        updated,
+        innov,
+        s,
         Array2::from_shape_vec((big_n, 3), th).expect("shape").into_pyarray(py),
         Array3::from_shape_vec((big_n, 3, 3), thc).expect("shape").into_pyarray(py),
     ))
@@ -405,53 +410,20 @@ fn particle_estimate<'py>(
     particles: usize,
     seed: u64,
     ess_threshold: f64,
-) -> PyResult<(
-    F2<'py>,
-    Bound<'py, PyArray3<f64>>,
-    Bound<'py, PyArray1<u8>>,
-    F1<'py>,
-    Bound<'py, PyArray1<bool>>,
-    F2<'py>,
-    Bound<'py, PyArray3<f64>>,
-    F1<'py>,
-)> {
+) -> PyResult<(F2<'py>, F3<'py>, Bound<'py, PyArray1<u8>>, F1<'py>, Bound<'py, PyArray1<bool>>, F2<'py>, F3<'py>, F1<'py>)> {
     let m = &model.inner;
     let method = particle_method_from(method)?;
     let (u, y, x0, l0, lq) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&l0, "L0")?, slice(&lq, "LQ")?);
     let cfg = core::ParticleConfig { method, particles, seed, ess_threshold, x0, l0, lq };
-    let (n, p, big_n) = (m.n(), m.p(), u.len());
-    let res = py.detach(|| {
-        let mut x = vec![0.0; big_n * n];
-        let mut cov = vec![0.0; big_n * n * n];
-        let mut zone = vec![0u8; big_n];
-        let mut v = vec![0.0; big_n];
-        let mut updated = vec![0u8; big_n];
-        let mut innov = vec![0.0; big_n * p];
-        let mut s = vec![0.0; big_n * p * p];
-        let mut ess = vec![0.0; big_n];
-        let out = core::EstimateOut {
-            x: &mut x,
-            p: &mut cov,
-            zone: &mut zone,
-            v: &mut v,
-            updated: &mut updated,
-            innovation: &mut innov,
-            innovation_cov: &mut s,
-        };
-        core::particle_estimate_into(m, &cfg, u, y, out, &mut ess).map(|_| (x, cov, zone, v, updated, innov, s, ess))
-    });
-    let (x, cov, zone, v, updated, innov, s, ess) = res.map_err(to_py)?;
-    let updated: Vec<bool> = updated.into_iter().map(|b| b != 0).collect();
-    Ok((
-        Array2::from_shape_vec((big_n, n), x).expect("shape").into_pyarray(py),
-        Array3::from_shape_vec((big_n, n, n), cov).expect("shape").into_pyarray(py),
-        zone.into_pyarray(py),
-        v.into_pyarray(py),
-        Array1::from_vec(updated).into_pyarray(py),
-        Array2::from_shape_vec((big_n, p), innov).expect("shape").into_pyarray(py),
-        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
-        ess.into_pyarray(py),
-    ))
+    let (rec, ess) = py
+        .detach(|| {
+            let mut rec = Records::new(m.n(), m.p(), u.len());
+            let mut ess = vec![0.0; u.len()];
+            core::particle_estimate_into(m, &cfg, u, y, rec.out(), &mut ess).map(|_| (rec, ess))
+        })
+        .map_err(to_py)?;
+    let (x, cov, zone, v, updated, innov, s) = rec.into_py(py);
+    Ok((x, cov, zone, v, updated, innov, s, ess.into_pyarray(py)))
 }
 
 /// A running particle filter for one-sample-at-a-time use: the model and the cloud.

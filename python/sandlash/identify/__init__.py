@@ -40,7 +40,7 @@ from .batch import (PredictionResult, Record, SimulationResult, default_P0, inve
 from .recursive import RecursiveResult, recursive_pls
 if TYPE_CHECKING:
     from ..scenarios import Scenario
-from .structure import Normalised, Structure, companion, difference_equation, from_difference_equation, normalise
+from .structure import Normalised, Structure, difference_equation, from_difference_equation, normalise
 
 __all__ = [
     "Identification",

@@ -252,7 +252,6 @@ def prediction_fit(
     progress : callable(iteration, nll), optional
     """
     n = st.n1 + st.n2
-    ok = np.isfinite(rec.y)
     if x0 is None:
         x0 = np.zeros(n)
     if P0 is None:

@@ -37,7 +37,7 @@ import numpy as np
 from .. import _core
 from ..model import Backlash, LinearSubsystem, SandwichSystem
 
-__all__ = ["Structure", "Normalised", "normalise", "structure_of", "companion", "difference_equation",
+__all__ = ["Structure", "Normalised", "normalise", "companion", "difference_equation",
            "from_difference_equation"]
 
 # Largest relative size of the first Markov parameter of L2 treated as zero, and the
@@ -271,9 +271,4 @@ def normalise(system: SandwichSystem) -> Normalised:
         Q=0.5 * (Q + Q.T), R=system.R, dt=system.dt,
     )
     return Normalised(system=new, T=T, mirrored=sign < 0)
-
-
-def structure_of(system: SandwichSystem) -> Structure:
-    """The structure with the orders of ``system``."""
-    return Structure(system.n1, system.n2)
 
