@@ -29,7 +29,8 @@ import time
 import numpy as np
 
 import sandlash
-from sandlash.track import DEFAULT_DRIFT, first_alarm, plot_track, simulate_wear, track
+from sandlash import plots
+from sandlash.track import DEFAULT_DRIFT, first_alarm, simulate_wear, track
 
 N = 20000
 LAG = 1000
@@ -110,9 +111,10 @@ def main() -> None:
                           f"{fmt_step(m['cross'])} | {fmt_step(m['alarm'])} | {delay} |")
                     if args.plot and s == 0 and (Q, R) == LEVELS[0]:
                         alarm = m["alarm"]
-                        plot_track(args.plot, res, width=args.width, alarm=alarm, truth=d1 + D2,
-                                   title=f"paper-xaxis wear: d1 0.11 -> 0.20, Q = {Q:g} I, R = {R:g}, seed 0, "
-                                         f"drift {drift:g} per step")
+                        fig = plots.track_figure(res, width=args.width, alarm=alarm, truth=d1 + D2,
+                                                 title=f"paper-xaxis wear: d1 0.11 -> 0.20, Q = {Q:g} I, "
+                                                       f"R = {R:g}, seed 0, drift {drift:g} per step")
+                        plots.save_figure(fig, args.plot, clear=True)
             summary[drift] = (rows, t_track / (len(records) * N))
         print(f"\n### Q = {Q:g} I, R = {R:g}: the drift tradeoff over {args.seeds} seeds\n")
         print("| drift per step | worst max rel. error of d1, k >= 1000 | latest step into 10 % | worst d2 error "

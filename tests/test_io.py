@@ -384,3 +384,53 @@ def test_the_documented_example_is_the_paper_system(tmp_path, paper_sim):
     path = tmp_path / "example.toml"
     path.write_text(example, encoding="utf-8")
     assert_same_scenario(io.load_scenario(path), paper_sim)
+
+
+def test_write_text_png_and_make_folder(tmp_path):
+    folder = io.make_folder(tmp_path / "a" / "b")
+    assert folder == tmp_path / "a" / "b" and folder.is_dir()
+    assert io.make_folder(folder) == folder  # an existing folder is fine
+    text = "é\r\nno newline translation"
+    assert io.write_text(folder / "t.md", text) == folder / "t.md"
+    assert (folder / "t.md").read_bytes() == text.encode("utf-8")
+    rgb = np.zeros((20, 30, 3), dtype=np.uint8)
+    rgb[5:10, :, 0] = 255
+    png = io.write_png(folder / "i.png", rgb, colors=4)
+    import matplotlib.image
+
+    img = matplotlib.image.imread(png)
+    assert png.read_bytes()[:4] == b"\x89PNG" and img.shape[:2] == (20, 30)
+    assert img[7, 3, 0] == 1.0 and img[0, 0, 0] == 0.0
+    with pytest.raises(ValueError, match="uint8"):
+        io.write_png(folder / "bad.png", rgb.astype(float))
+    assert sorted(os.listdir(folder)) == ["i.png", "t.md"]
+
+
+def test_an_identified_model_as_a_system_file(tmp_path, paper_xaxis):
+    class Identified:  # what io needs of an Identification
+        structure = dataclasses.make_dataclass("S", ["n1", "n2"])(2, 2)
+        criterion = "prediction"
+        fit = 0.987654
+        system = paper_xaxis.system
+        prior_P0 = 1e-2 * np.eye(4)
+        steps = 1234
+
+        def table(self):
+            return "parameter  estimate  std err\na11        0.5       0.01"
+
+    text = io.identification_to_toml(Identified(), name="axis", description="from rig.csv")
+    lines = text.splitlines()
+    assert lines[0] == "# sandlash system file (docs/system-toml.md)"
+    assert lines[1] == ("# identified with orders (2, 2), criterion prediction, normalised m1 = 1, B22[0] = 1 "
+                        "(docs/identification.md)")
+    assert lines[2:5] == ["# simulation fit on the record 0.9877; standard errors:",
+                          "#   parameter  estimate  std err", "#   a11        0.5       0.01"]
+    assert "\n".join(lines[5:]) + "\n" == io.scenario_to_toml(sandlash.scenarios.from_identification(
+        Identified(), "axis", "from rig.csv")).split("\n", 1)[1]
+    path = io.write_identified(tmp_path / "axis.toml", Identified(), name="axis", description="from rig.csv")
+    assert path.read_text(encoding="utf-8") == text
+    sc = io.load_scenario(path)
+    assert sc.system == paper_xaxis.system and sc.name == "axis" and sc.description == "from rig.csv"
+    assert sc.steps == 1234 and sc.input is None and sc.u.size == 0
+    np.testing.assert_array_equal(sc.prior_P0, 1e-2 * np.eye(4))
+    np.testing.assert_array_equal(sc.prior_x0, np.zeros(4))

@@ -116,3 +116,15 @@ def test_one_run_has_no_spread_and_bad_arguments_are_refused(paper_sim):
             monte_carlo(paper_sim, **kw)
     with pytest.raises(ValueError, match="paper-sim"):
         reproduce("paper", "unused")
+
+
+def test_the_tables_numbers_have_four_significant_digits():
+    from sandlash.evaluate import format_sig
+
+    cases = {0.0040859: "0.004086", 12.3456: "12.35", 5.2891e-6: "5.289e-06", 0.0: "0", float("nan"): "n/a",
+             float("inf"): "inf", -0.099996: "-0.1000", 9.99996: "10.00", 123456.7: "123457", 1e6: "1.000e+06",
+             0.0001: "0.0001000", -2.5e-5: "-2.500e-05"}
+    assert {x: format_sig(x) for x in cases} == cases
+    assert format_sig(3.14159, digits=2) == "3.1" and format_sig(3.14159e-7, digits=1) == "3e-07"
+    with pytest.raises(ValueError, match="digits"):
+        format_sig(1.0, digits=0)

@@ -44,10 +44,6 @@ def _load_system(spec: str) -> scenarios.Scenario:
                    f"nor an existing file")
 
 
-def _state_names(system) -> list[str]:
-    return [f"x1_{i + 1}" for i in range(system.n1)] + [f"x2_{i + 1}" for i in range(system.n2)]
-
-
 def _progress(label: str):
     """A progress callback that writes 'label: done/total' on stderr (only on a terminal
     or when SANDLASH_PROGRESS=1)."""
@@ -105,12 +101,13 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         # the figure first: a failure leaves no output at all
         from . import plots
 
-        plots.plot_estimate(args.plot, t, est, sc.system, truth=data.x, clean=data.x_clean,
-                            title=f"{sc.name}: {args.method}")
+        fig = plots.estimate_figure(t, est, sc.system, truth=data.x, clean=data.x_clean,
+                                    title=f"{sc.name}: {args.method}")
+        plots.save_figure(fig, args.plot, clear=True)
     io.write_estimate(args.out, est, sc.system, t)
     updated = int(est.updated.sum())
     print(f"wrote {args.out}: {args.method} on {data.u.shape[0]} steps, measurement update at {updated} of them")
-    names = _state_names(sc.system)
+    names = sc.system.state_names
     if data.u.shape[0] > 1:
         for label, truth in (("actual", data.x), ("clean", data.x_clean)):
             if truth is not None:
@@ -164,7 +161,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     import math
 
     from . import io
-    from .track import DEFAULT_DRIFT, first_alarm, plot_track, track
+    from .track import DEFAULT_DRIFT, first_alarm, track
 
     _check_output_folders(args.out, args.plot)
     drift = DEFAULT_DRIFT if args.drift is None else args.drift
@@ -182,9 +179,12 @@ def cmd_track(args: argparse.Namespace) -> int:
     bound = f"gap - {args.alarm_sigmas:g} std"
     if args.plot:
         # the figure first: a failure leaves no output at all
-        plot_track(args.plot, res, width=args.alarm, alarm=alarm, t=t,
-                   title=f"{sc.name}: tracked backlash gap d1 + d2, drift {drift:g} per step"
-                         + (f", alarm when {bound} > {args.alarm:g}" if args.alarm is not None else ""))
+        from . import plots
+
+        fig = plots.track_figure(res, width=args.alarm, alarm=alarm, t=t,
+                                 title=f"{sc.name}: tracked backlash gap d1 + d2, drift {drift:g} per step"
+                                       + (f", alarm when {bound} > {args.alarm:g}" if args.alarm is not None else ""))
+        plots.save_figure(fig, args.plot, clear=True)
     N = res.n_steps
     header = ["k", "t", "d1", "d1_std", "d2", "d2_std"]
     columns = [np.arange(N), t, res.d1, res.d1_std, res.d2, res.d2_std]
@@ -310,8 +310,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
             for w in caught:
                 print(f"sandlash: warning: {w.message}", file=sys.stderr)
     name = args.name or os.path.splitext(os.path.basename(args.data))[0]
-    text = result.toml(name=name, description=f"identified by sandlash identify from {os.path.basename(args.data)} "
-                                              f"({data.u.shape[0]} samples)")
+    text = io.identification_to_toml(result, name=name,
+                                     description=f"identified by sandlash identify from "
+                                                 f"{os.path.basename(args.data)} ({data.u.shape[0]} samples)")
     fit_val = None
     if validation is not None:
         fit_val = fit_ratio(validation.y[:, 0], simulate_output(result.structure, result.theta, validation.u))
@@ -328,11 +329,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
             t = rec.t if rec.t is not None else np.arange(rec.u.shape[0]) * dt
             records.append(dict(name=os.path.basename(path), t=t, y=rec.y[:, 0], y_sim=traj.y_clean[:, 0], fit=fit,
                                 o=traj.o, v=traj.v))
-        plots.identification_figure(args.plot, records, result.system.backlash,
-                                    title=f"identified from {os.path.basename(args.data)}: orders "
-                                          f"{args.orders[0]},{args.orders[1]}, criterion {result.criterion}")
-    with io.atomic_write(args.out) as f:
-        f.write(text)
+        fig = plots.identification_figure(records, result.system.backlash,
+                                          title=f"identified from {os.path.basename(args.data)}: orders "
+                                                f"{args.orders[0]},{args.orders[1]}, criterion {result.criterion}")
+        plots.save_figure(fig, args.plot, clear=True)
+    io.write_text(args.out, text)
     print(f"identified orders {args.orders[0]},{args.orders[1]} from {args.data} ({data.u.shape[0]} samples, "
           f"{result.starts} starts, criterion {result.criterion})")
     print()

@@ -26,9 +26,11 @@ from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
 
+from . import plots
 from ._parallel import run_ordered
 from .estimators import PARTICLE_METHODS, estimate
-from .evaluate import nees, nis, rmse
+from .evaluate import format_sig, nees, nis, rmse
+from .io import make_folder, write_csv, write_text
 from .scenarios import Scenario
 from .simulate import simulate
 
@@ -47,6 +49,21 @@ class MethodSpec:
     particles: Optional[int] = None
 
     def run(self, scenario: Scenario, traj, seed: int):
+        """Runs the method on a simulated record with the scenario's prior.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The system and its prior.
+        traj : Trajectory
+            The record (its u and y are used).
+        seed : int
+            The seed of a particle method (ignored by the others).
+
+        Returns
+        -------
+        Estimate
+        """
         kw = {}
         if self.method in PARTICLE_METHODS:
             kw = {"particles": self.particles, "seed": seed} if self.particles else {"seed": seed}
@@ -54,7 +71,18 @@ class MethodSpec:
 
 
 def parse_methods(text: Union[str, Sequence[str]]) -> list[MethodSpec]:
-    """``"mkf,skf,rbpf:200"`` (or a list of such items) -> method specs."""
+    """Method specs from their written form.
+
+    Parameters
+    ----------
+    text : str or sequence of str
+        ``"mkf,skf,rbpf:200"``, or a list of such items: a method name, and for the
+        particle methods optionally a colon and the particle count.
+
+    Returns
+    -------
+    list of MethodSpec
+    """
     from .estimators import METHODS
 
     items = [t.strip() for t in text.split(",")] if isinstance(text, str) else [str(t).strip() for t in text]
@@ -103,13 +131,23 @@ class CompareResult:
         return np.median(self.seconds, axis=0) / self.steps * 1e9
 
     def efficiency(self) -> np.ndarray:
-        """(method, state): mean RMSE of the reference / mean RMSE of the method,
-        against the actual states."""
+        """The mean RMSE of the reference divided by the mean RMSE of the method,
+        against the actual states.
+
+        Returns
+        -------
+        (methods, n) array
+        """
         mean = self.rmse_actual.mean(axis=0)
         return mean[-1][None, :] / mean
 
     def rows(self) -> list[dict]:
-        """One dict per method and state with every figure (the CSV's rows)."""
+        """Every figure per method and state (the CSV's rows).
+
+        Returns
+        -------
+        list of dict
+        """
         eff = self.efficiency()
         ddof = 1 if self.runs > 1 else 0
         out = []
@@ -130,9 +168,12 @@ class CompareResult:
         return out
 
     def to_markdown(self) -> str:
-        """The comparison as Markdown tables."""
-        from .reproduce import _sig4
+        """The comparison as Markdown tables.
 
+        Returns
+        -------
+        str
+        """
         n = len(self.state_names)
         eff = self.efficiency()
         head = "| method | " + " | ".join(self.state_names) + " |"
@@ -147,7 +188,7 @@ class CompareResult:
                 cells = []
                 for j in range(n):
                     sd = arr[:, m, j].std(ddof=1) if self.runs > 1 else float("nan")
-                    cells.append(f"{_sig4(arr[:, m, j].mean())} ± {_sig4(sd)}" if self.runs > 1 else _sig4(arr[:, m, j].mean()))
+                    cells.append(f"{format_sig(arr[:, m, j].mean())} ± {format_sig(sd)}" if self.runs > 1 else format_sig(arr[:, m, j].mean()))
                 lines.append(f"| {label} | " + " | ".join(cells) + " |")
             lines.append("")
         lines += ["**Efficiency** (reference RMSE / method RMSE, actual states; 1.0 = as good as the data allow), "
@@ -163,9 +204,18 @@ class CompareResult:
         return "\n".join(lines) + "\n"
 
     def to_csv(self, path) -> Path:
-        """Writes :meth:`rows` as CSV (atomically)."""
-        from .io import write_csv
+        """Writes :meth:`rows` as CSV, atomically.
 
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The CSV file to write; its folder must exist.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
+        """
         rows = self.rows()
         keys = list(rows[0])
         columns = [np.array([r[k] for r in rows], dtype=object) for k in keys]
@@ -201,6 +251,10 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
     workers : int
         Threads (both cores by default); the results do not depend on it, the
         timings a little.
+
+    Returns
+    -------
+    CompareResult
     """
     specs = parse_methods(methods)
     ref = parse_methods(reference)[0]
@@ -229,21 +283,30 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
     children = np.random.SeedSequence(int(seed)).spawn(int(runs))
     results = run_ordered(one, children, workers, progress)
     stack = lambda i: np.array([[res[m][i] for m in range(len(all_specs))] for res in results])  # noqa: E731
-    names = tuple([f"x1_{i + 1}" for i in range(system.n1)] + [f"x2_{i + 1}" for i in range(system.n2)])
+    names = system.state_names
     return CompareResult(scenario_name=scenario.name, labels=tuple(s.label for s in all_specs), reference=ref.label,
                          state_names=names, runs=int(runs), seed=int(seed), steps=int(scenario.u.shape[0]),
                          rmse_actual=stack(0), rmse_clean=stack(1), nees=stack(2), nis=stack(3), seconds=stack(4))
 
 
 def write_report(result: CompareResult, out_dir) -> list[Path]:
-    """Writes ``compare.md``, ``compare.csv``, ``efficiency.png`` and
-    ``cost_accuracy.png`` into ``out_dir`` (created if missing); returns the paths."""
-    from . import plots
-    from .reproduce import _atomic_write_text
+    """Writes the report of a comparison into a folder.
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [_atomic_write_text(out / "compare.md", result.to_markdown()), result.to_csv(out / "compare.csv"),
-             plots.efficiency_figure(out / "efficiency.png", result),
-             plots.cost_accuracy_figure(out / "cost_accuracy.png", result)]
+    Parameters
+    ----------
+    result : CompareResult
+        What :func:`compare` returned.
+    out_dir : str or os.PathLike
+        The folder (created if missing).
+
+    Returns
+    -------
+    list of pathlib.Path
+        ``compare.md`` (:meth:`CompareResult.to_markdown`), ``compare.csv``,
+        ``efficiency.png`` and ``cost_accuracy.png``, in that order.
+    """
+    out = make_folder(out_dir)
+    paths = [write_text(out / "compare.md", result.to_markdown()), result.to_csv(out / "compare.csv"),
+             plots.save_figure(plots.efficiency_figure(result), out / "efficiency.png", clear=True),
+             plots.save_figure(plots.cost_accuracy_figure(result), out / "cost_accuracy.png", clear=True)]
     return paths

@@ -1,14 +1,16 @@
 """Accuracy and consistency measures: RMSE per state against the actual and the clean
 trajectory, and the normalised estimation error squared (NEES, needs the truth) and
-innovation squared (NIS) that tell whether an estimator's P is honest."""
+innovation squared (NIS) that tell whether an estimator's P is honest; and the text
+forms of such figures (:func:`rmse_table`, :func:`format_sig`)."""
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ["rmse", "rmse_table", "nees", "nis"]
+__all__ = ["rmse", "rmse_table", "nees", "nis", "format_sig"]
 
 
 def rmse(estimate: np.ndarray, reference: np.ndarray, skip: int = 0) -> np.ndarray:
@@ -17,8 +19,14 @@ def rmse(estimate: np.ndarray, reference: np.ndarray, skip: int = 0) -> np.ndarr
     Parameters
     ----------
     estimate, reference : (N, n) arrays
+        The estimates and what they are measured against.
     skip : int
         Leading rows to leave out (e.g. 1 to leave out the prior at k = 0).
+
+    Returns
+    -------
+    (n,) array
+        The RMSE of each column.
     """
     e = np.asarray(estimate, dtype=float)[skip:] - np.asarray(reference, dtype=float)[skip:]
     if e.shape[0] == 0:
@@ -27,7 +35,22 @@ def rmse(estimate: np.ndarray, reference: np.ndarray, skip: int = 0) -> np.ndarr
 
 
 def rmse_table(rows: dict[str, np.ndarray], state_names: Sequence[str], title: str = "") -> str:
-    """A plain-text table: one row per method, one column per state."""
+    """A plain-text table of RMSEs: one row per method, one column per state, 5
+    decimals.
+
+    Parameters
+    ----------
+    rows : dict of str to (n,) array
+        The RMSE per state, by method name.
+    state_names : sequence of str
+        The column headings.
+    title : str, optional
+        A line above the table.
+
+    Returns
+    -------
+    str
+    """
     width = max(10, *(len(s) + 2 for s in state_names))
     head = f"{'method':<8}" + "".join(f"{s:>{width}}" for s in state_names)
     lines = [title] if title else []
@@ -72,6 +95,15 @@ def nis(estimate) -> np.ndarray:
     """Normalised innovation squared per step, nu(k)' S(k)^-1 nu(k), over the observed
     components. For an honest estimator its mean is the number of components used
     (p when nothing is missing). NaN where no update was applied.
+
+    Parameters
+    ----------
+    estimate : Estimate
+        With its innovations and their covariances.
+
+    Returns
+    -------
+    (N,) array
     """
     nu = np.asarray(estimate.innovation, dtype=float)
     S = np.asarray(estimate.innovation_cov, dtype=float)
@@ -82,3 +114,38 @@ def nis(estimate) -> np.ndarray:
             v = nu[k, obs]
             out[k] = v @ np.linalg.solve(S[k][np.ix_(obs, obs)], v)
     return out
+
+
+def format_sig(x: float, digits: int = 4) -> str:
+    """A number as text with ``digits`` significant digits, as the tables of sandlash
+    write them: fixed point for 1e-4 <= |x| < 1e6 (``0.004086``, ``12.35``; a number
+    of more than ``digits`` integer digits is written whole, ``123457``), else exponent
+    form (``5.289e-06``); ``0`` for zero, ``n/a`` for NaN, ``inf``/``-inf``.
+
+    Parameters
+    ----------
+    x : float
+        The number.
+    digits : int, default 4
+        Significant digits, >= 1.
+
+    Returns
+    -------
+    str
+    """
+    if isinstance(digits, bool) or int(digits) != digits or digits < 1:
+        raise ValueError(f"digits must be an integer >= 1, got {digits!r}")
+    digits = int(digits)
+    x = float(x)
+    if not math.isfinite(x):
+        return "n/a" if math.isnan(x) else str(x)
+    if x == 0:
+        return "0"
+    if 1e-4 <= abs(x) < 1e6:
+        decimals = max(0, digits - 1 - int(math.floor(math.log10(abs(x)))))
+        s = f"{x:.{decimals}f}"
+        # rounding may carry into one more digit (0.099996 -> 0.1000): keep `digits` significant
+        if len(s.replace("-", "").replace(".", "").lstrip("0")) > digits and decimals > 0:
+            s = f"{x:.{decimals - 1}f}"
+        return s
+    return f"{x:.{digits - 1}e}"

@@ -10,27 +10,65 @@ import dataclasses
 from typing import Any, Callable, Mapping
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ["InputSpec", "GENERATORS", "sine", "square_plus_sine", "random_steps", "random_binary"]
 
 
 def sine(steps: int, *, amplitude: float = 1.0, omega: float = 0.05, phase: float = 0.0,
-         offset: float = 0.0) -> np.ndarray:
-    """``offset + amplitude * sin(omega * k + phase)``, k = 0 .. steps-1 (omega in
-    rad/sample)."""
+         offset: float = 0.0) -> NDArray[np.float64]:
+    """A sine input, ``offset + amplitude * sin(omega * k + phase)`` for k = 0 .. steps-1.
+
+    Parameters
+    ----------
+    steps : int >= 0
+        Number of samples.
+    amplitude : float, default 1
+        Amplitude of the sine.
+    omega : float, default 0.05
+        Angular frequency in rad/sample.
+    phase : float, default 0
+        Phase at k = 0, in rad.
+    offset : float, default 0
+        Constant added to the sine.
+
+    Returns
+    -------
+    numpy.ndarray of float64, (steps,)
+        The input u(k).
+    """
     k = np.arange(_steps(steps))
     return offset + amplitude * np.sin(omega * k + phase)
 
 
 def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053,
                      square_amplitude: float = 0.5, square_period: int = 400,
-                     sine_period: int = 40) -> np.ndarray:
+                     sine_period: int = 40) -> NDArray[np.float64]:
     """A square wave (high for the first half of each period) plus a sine, offset and
     scaled so that it spans exactly ``[u_min, u_max]``.
 
-    Periods are in samples. The range is reached exactly only if a sine peak falls on
-    a sample while the square is high and a trough while it is low; that holds for the
-    defaults (peak at k = 10, trough at k = 230).
+    The range is reached exactly only if a sine peak falls on a sample while the
+    square is high and a trough while it is low; that holds for the defaults (peak at
+    k = 10, trough at k = 230).
+
+    Parameters
+    ----------
+    steps : int >= 0
+        Number of samples.
+    u_min, u_max : float
+        The range of the input (u_max > u_min); the defaults are the X axis's
+        (paper-notes §8).
+    square_amplitude : float, default 0.5
+        Amplitude of the square wave, >= 0 and below half the range.
+    square_period : int >= 2, default 400
+        Period of the square wave, in samples.
+    sine_period : float > 0, default 40
+        Period of the sine, in samples.
+
+    Returns
+    -------
+    numpy.ndarray of float64, (steps,)
+        The input u(k).
     """
     steps = _steps(steps)
     if not u_max > u_min:
@@ -51,13 +89,29 @@ def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053
 
 
 def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, min_hold: int = 5,
-                 max_hold: int = 50, seed: int = 0) -> np.ndarray:
+                 max_hold: int = 50, seed: int = 0) -> NDArray[np.float64]:
     """A multilevel random input for identification: levels drawn uniformly from
     ``[u_min, u_max]``, each held for a number of samples drawn uniformly from
     ``min_hold .. max_hold``; the same ``seed`` gives the same signal.
 
     Unlike a periodic input it excites every frequency up to about 1 / min_hold of the
     sample rate, and it moves the backlash through reversals of many sizes.
+
+    Parameters
+    ----------
+    steps : int >= 0
+        Number of samples.
+    u_min, u_max : float
+        The range of the levels (u_max > u_min).
+    min_hold, max_hold : int >= 1
+        Shortest and longest hold of a level, in samples (max_hold >= min_hold).
+    seed : int >= 0, default 0
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    numpy.ndarray of float64, (steps,)
+        The input u(k).
     """
     steps = _steps(steps)
     if not u_max > u_min:
@@ -80,7 +134,7 @@ def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, mi
 
 
 def random_binary(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, min_hold: int = 1,
-                  max_hold: int = 1, seed: int = 0) -> np.ndarray:
+                  max_hold: int = 1, seed: int = 0) -> NDArray[np.float64]:
     """A random binary input for identification: the segments of :func:`random_steps`
     (lengths drawn from ``min_hold .. max_hold``), each put at ``u_min`` or ``u_max``
     with probability 1/2, independently. Neighbouring segments on the same side join,
@@ -88,6 +142,22 @@ def random_binary(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, m
     segments of one sample the level is redrawn every sample (it changes with
     probability 1/2): the most power at every frequency for the given range, the usual
     PRBS-like test signal.
+
+    Parameters
+    ----------
+    steps : int >= 0
+        Number of samples.
+    u_min, u_max : float
+        The two levels (u_max > u_min).
+    min_hold, max_hold : int >= 1
+        Shortest and longest segment, in samples (max_hold >= min_hold).
+    seed : int >= 0, default 0
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    numpy.ndarray of float64, (steps,)
+        The input u(k), each sample ``u_min`` or ``u_max``.
     """
     u = random_steps(steps, u_min=u_min, u_max=u_max, min_hold=min_hold, max_hold=max_hold, seed=seed)
     return np.where(u >= 0.5 * (u_min + u_max), float(u_max), float(u_min))
@@ -99,7 +169,7 @@ def _steps(steps: Any) -> int:
     return int(steps)
 
 
-GENERATORS: dict[str, Callable[..., np.ndarray]] = {"sine": sine, "square-plus-sine": square_plus_sine,
+GENERATORS: dict[str, Callable[..., NDArray[np.float64]]] = {"sine": sine, "square-plus-sine": square_plus_sine,
                                                     "random-steps": random_steps, "random-binary": random_binary}
 
 
@@ -122,6 +192,17 @@ class InputSpec:
                 raise ValueError(f"input kind {self.kind!r} has no parameter {key!r}; it takes {', '.join(allowed)}")
         object.__setattr__(self, "params", dict(self.params))
 
-    def generate(self, steps: int) -> np.ndarray:
-        """The input for ``steps`` samples."""
+    def generate(self, steps: int) -> NDArray[np.float64]:
+        """The input for ``steps`` samples.
+
+        Parameters
+        ----------
+        steps : int >= 0
+            Number of samples.
+
+        Returns
+        -------
+        numpy.ndarray of float64, (steps,)
+            The generator's output with this spec's parameters.
+        """
         return GENERATORS[self.kind](steps, **self.params)

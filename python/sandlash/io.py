@@ -22,7 +22,13 @@ Records (CSV)
 System files (TOML)
     A :class:`~sandlash.scenarios.Scenario` -- the system, its prior, initial state,
     length and input generator -- as described in ``docs/system-toml.md``:
-    :func:`load_scenario`, :func:`scenario_to_toml`, :func:`write_scenario`.
+    :func:`load_scenario`, :func:`scenario_to_toml`, :func:`write_scenario`; an
+    identified model with its standard errors as comments:
+    :func:`identification_to_toml`, :func:`write_identified`.
+
+Text, images and folders
+    :func:`write_text` (tables, reports), :func:`write_png` (the pixels of a figure,
+    which :func:`sandlash.plots.save_figure` draws), :func:`make_folder`.
 
 Every problem with the content of a file raises :class:`InputError`, whose message names
 the file, the line (1-based, the header is line 1) and column, or the TOML key, and
@@ -60,6 +66,9 @@ from .simulate import Trajectory
 __all__ = [
     "InputError",
     "atomic_write",
+    "write_text",
+    "write_png",
+    "make_folder",
     "write_csv",
     "read_csv",
     "Data",
@@ -73,6 +82,8 @@ __all__ = [
     "load_scenario",
     "scenario_to_toml",
     "write_scenario",
+    "identification_to_toml",
+    "write_identified",
 ]
 
 PathLike = Any  # str or os.PathLike
@@ -171,7 +182,7 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
         raise ValueError(f"mode must be 'w', 'wt' or 'wb', got {mode!r}")
     target = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(target))
-    text = {} if mode == "wb" else {"encoding": "utf-8", "newline": ""}
+    text: dict[str, Any] = {} if mode == "wb" else {"encoding": "utf-8", "newline": ""}
     try:
         tmp = tempfile.NamedTemporaryFile(mode="wb" if mode == "wb" else "w", dir=folder,
                                           prefix="." + os.path.basename(target) + ".", suffix=".tmp",
@@ -191,6 +202,75 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
             os.unlink(tmp.name)
         raise
     _fsync_folder(folder)
+
+
+def write_text(path: PathLike, text: str) -> Path:
+    """Writes a text file (UTF-8, the text as it is), atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist.
+    text : str
+        The whole content.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    with atomic_write(path) as f:
+        f.write(text)
+    return Path(path)
+
+
+def write_png(path: PathLike, image: Any, *, colors: Optional[int] = None) -> Path:
+    """Writes an image as a PNG file, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist.
+    image : (H, W, 3) or (H, W, 4) uint8 array
+        RGB or RGBA pixels, row 0 at the top.
+    colors : int, optional
+        Write a palette PNG of at most this many colours (median cut; RGB images
+        only) instead of full colour.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    from PIL import Image
+
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise ValueError(f"image must be an (H, W, 3) or (H, W, 4) uint8 array, got {a.dtype} {a.shape}")
+    img = Image.fromarray(a)
+    if colors is not None:
+        img = img.quantize(colors=int(colors), method=Image.Quantize.MEDIANCUT)
+    with atomic_write(path, "wb") as fh:
+        img.save(fh, format="png")
+    return Path(path)
+
+
+def make_folder(path: PathLike) -> Path:
+    """Creates a folder and its missing parents (nothing happens if it exists).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The folder.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    folder = Path(path)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
 
 
 def _fsync_folder(folder: str) -> None:
@@ -418,7 +498,8 @@ def _require_rows(path: PathLike, table: _Table) -> None:
 
 
 def _state_columns(prefix: str, system: SandwichSystem) -> list[str]:
-    return [f"{prefix}1_{i + 1}" for i in range(system.n1)] + [f"{prefix}2_{i + 1}" for i in range(system.n2)]
+    # "x1_1" -> prefix + "1_1": x1_1 (prefix "x"), clean_x1_1, xhat1_1, std1_1
+    return [prefix + name[1:] for name in system.state_names]
 
 
 def _output_columns(system: SandwichSystem) -> list[str]:
@@ -492,7 +573,7 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
     y = np.column_stack([_parse_column(path, table, n, missing_ok=True, what="a measurement") for n in y_names])
     t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
-    states = []
+    states: list[Optional[np.ndarray]] = []
     for prefix in ("x", "clean_x"):
         names = _state_columns(prefix, system)
         if all(n in table.columns for n in names):
@@ -529,6 +610,11 @@ def read_u(path: PathLike) -> np.ndarray:
 def read_record(path: PathLike) -> Data:
     """Reads a single-output record of ``u`` and ``y`` (or ``y_1``), and ``t`` when
     present, for identification; other columns are ignored.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A CSV file as :func:`read_csv` reads it.
 
     Returns
     -------
@@ -596,7 +682,17 @@ def trajectory_columns(traj: Trajectory, system: SandwichSystem) -> tuple[list[s
 
 def write_trajectory(path: PathLike, traj: Trajectory, system: SandwichSystem) -> None:
     """Writes a simulated record (:func:`trajectory_columns`) as CSV, atomically.
-    :func:`read_data` reads it back exactly."""
+    :func:`read_data` reads it back exactly.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file to write.
+    traj : Trajectory
+        The simulation.
+    system : SandwichSystem
+        The system it was simulated with.
+    """
     write_csv(path, *trajectory_columns(traj, system))
 
 
@@ -635,7 +731,19 @@ def estimate_columns(est: Estimate, system: SandwichSystem,
 
 
 def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Optional[Any]) -> None:
-    """Writes a filter run (:func:`estimate_columns`) as CSV, atomically."""
+    """Writes a filter run (:func:`estimate_columns`) as CSV, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file to write.
+    est : Estimate
+        The filter's result.
+    system : SandwichSystem
+        The model the filter used.
+    t : array_like, (N,), or None
+        The time of each row; None means ``k * system.dt``.
+    """
     write_csv(path, *estimate_columns(est, system, t))
 
 
@@ -998,7 +1106,7 @@ def scenario_to_toml(scenario: Scenario) -> str:
 
     top = [("name", scenario.name), ("description", scenario.description), ("dt", s.dt), ("steps", steps)]
     b = s.backlash
-    tables = [
+    tables: list[tuple[str, list[tuple[str, Any]]]] = [
         ("l1", [("A", s.l1.A), ("B", s.l1.B), ("C", s.l1.C)]),
         ("backlash", [("m1", b.m1), ("m2", b.m2), ("d1", b.d1), ("d2", b.d2), ("v0", b.v0)]),
         ("l2", [("A", s.l2.A), ("B", s.l2.B), ("C", s.l2.C)]),
@@ -1018,7 +1126,67 @@ def scenario_to_toml(scenario: Scenario) -> str:
 
 
 def write_scenario(path: PathLike, scenario: Scenario) -> None:
-    """Writes :func:`scenario_to_toml` to ``path``, atomically."""
-    text = scenario_to_toml(scenario)
-    with atomic_write(path) as f:
-        f.write(text)
+    """Writes :func:`scenario_to_toml` to ``path``, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The system file to write.
+    scenario : Scenario
+        What it holds.
+    """
+    write_text(path, scenario_to_toml(scenario))
+
+
+def identification_to_toml(result: Any, name: str = "identified", description: str = "") -> str:
+    """The system file text of an identified model, with its standard errors.
+
+    The scenario of :func:`sandlash.scenarios.from_identification` as
+    :func:`scenario_to_toml` writes it, with comment lines after the first one: the
+    orders, the criterion, the simulation fit and ``result.table()`` (every parameter
+    with its standard error). :func:`load_scenario` reads it back like any system file.
+
+    Parameters
+    ----------
+    result : sandlash.identify.Identification
+        What :func:`sandlash.identify.identify` returned.
+    name : str, default "identified"
+        The system's name in the file.
+    description : str, optional
+        Its description.
+
+    Returns
+    -------
+    str
+    """
+    from .scenarios import from_identification
+
+    text = scenario_to_toml(from_identification(result, name, description))
+    head, rest = text.split("\n", 1)
+    notes = [f"# identified with orders ({result.structure.n1}, {result.structure.n2}), criterion "
+             f"{result.criterion}, normalised m1 = 1, B22[0] = 1 (docs/identification.md)",
+             f"# simulation fit on the record {result.fit:.4f}; standard errors:"]
+    notes += ["#   " + line for line in result.table().splitlines()]
+    return "\n".join([head, *notes, rest])
+
+
+def write_identified(path: PathLike, result: Any, name: str = "identified", description: str = "") -> Path:
+    """Writes :func:`identification_to_toml` to ``path``, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The system file to write.
+    result : sandlash.identify.Identification
+        What :func:`sandlash.identify.identify` returned.
+    name : str, default "identified"
+        The system's name in the file.
+    description : str, optional
+        Its description.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    return write_text(path, identification_to_toml(result, name, description))

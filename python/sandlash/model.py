@@ -326,6 +326,18 @@ class SandwichSystem:
         """Number of measured outputs."""
         return self.l2.p
 
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The names of the states, in the order of x = [x1; x2].
+
+        Returns
+        -------
+        tuple of str
+            ``("x1_1", ..., "x1_n1", "x2_1", ..., "x2_n2")`` (the paper's x11, x12, x21,
+            x22); the column names of the states in every record and table.
+        """
+        return tuple(f"x1_{i + 1}" for i in range(self.n1)) + tuple(f"x2_{i + 1}" for i in range(self.n2))
+
     @functools.cached_property
     def _core_model(self) -> "_core.CoreModel":
         return _core.CoreModel(

@@ -1,9 +1,22 @@
-"""Figures of the paper reproduction (all matplotlib use of sandlash lives here).
+"""Figures (all matplotlib use of sandlash lives here).
+
+Every public function draws one figure from what it is given and returns it, a
+:class:`matplotlib.figure.Figure`; none of them writes a file. Given ``ax`` (figures of
+one panel) or ``axes`` (figures of several panels), a function draws into those axes of
+the caller's figure instead and returns that figure (``ax.figure``): the panels, their
+titles, labels and legends are drawn, the figure-level title, legend and spacing are
+then the caller's. Saving is a separate step, :func:`save_figure`, the one place a
+figure becomes a PNG (written atomically by :func:`sandlash.io.write_png`).
+
+Which figures the paper reproduction draws, with which titles and file names, is
+decided in :mod:`sandlash.reproduce`; this module only draws what it is given.
 
 matplotlib is imported lazily, inside the functions, and only its object-oriented API
 with the Agg canvas is used: no pyplot, no GUI backend, no global state, so it is safe
-headless and from threads. Every figure is saved as a PNG (dpi 120) atomically, through
-:func:`sandlash.io.atomic_write`.
+headless and from threads.
+
+>>> fig = efficiency_figure(result)                    # doctest: +SKIP
+>>> save_figure(fig, "efficiency.png")                 # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -11,13 +24,19 @@ from __future__ import annotations
 import math
 import textwrap
 from pathlib import Path
-from typing import Mapping, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence
 
 import numpy as np
 
+from .io import write_png
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
 __all__ = ["DPI", "save_figure", "states_figure", "errors_figure", "mse_figure", "input_output_figure",
-           "backlash_figure", "paper_sim_figures", "paper_xaxis_figures", "plot_estimate",
-           "efficiency_figure", "cost_accuracy_figure", "identification_figure"]
+           "backlash_figure", "estimate_figure", "efficiency_figure", "cost_accuracy_figure",
+           "identification_figure", "track_figure"]
 
 DPI = 120
 # Colours of the PNG palette: ample for line plots with a handful of colours plus antialiasing.
@@ -26,6 +45,7 @@ COLORS = {"clean": "black", "actual": "tab:gray", "mkf": "tab:red", "skf": "tab:
 LONG_NAMES = {"mkf": "MKF (paper, eq. 14 as printed)", "skf": "SKF (switched model, update every step)",
               "kf": "conventional KF"}
 SHORT_NAMES = {"mkf": "MKF", "skf": "SKF", "kf": "KF"}
+TIME_LABEL = "time t = k·T (s)"
 
 
 def _new_figure(nrows: int, ncols: int, figsize, **kw):
@@ -36,6 +56,17 @@ def _new_figure(nrows: int, ncols: int, figsize, **kw):
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
     return fig, axes
+
+
+def _given_axes(axes: Any, count: int, name: str = "axes") -> list:
+    """The caller's axes as a flat list of ``count`` Axes."""
+    flat = list(np.ravel(np.asarray(axes, dtype=object)))
+    if len(flat) != count:
+        raise ValueError(f"{name} must hold {count} Axes (one per panel), got {len(flat)}")
+    for a in flat:
+        if not hasattr(a, "plot") or getattr(a, "figure", None) is None:
+            raise ValueError(f"{name} must hold matplotlib Axes, got {type(a).__name__}")
+    return flat
 
 
 def _title(fig, title: str, width: int = 120) -> int:
@@ -52,32 +83,68 @@ def _layout(fig, title_lines: int, bottom: float = 0.12, left: float = 0.08, hsp
     fig.subplots_adjust(left=left, right=0.985, top=top, bottom=bottom, hspace=hspace, wspace=wspace)
 
 
-def _write_png(fig, fh) -> None:
+def _figure_legend(fig, own: bool, axes: list, ncol: int) -> None:
+    """The legend shared by the panels: below them in a figure of our own, in the first
+    panel in the caller's figure."""
+    if own:
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=9)
+    else:
+        axes[0].legend(fontsize=8)
+
+
+def _render(fig, dpi: int) -> np.ndarray:
+    """The figure drawn by the Agg renderer: an (H, W, 4) uint8 RGBA array."""
+    root = getattr(fig, "figure", None) or fig
+    root.set_dpi(dpi)
+    canvas = root.canvas
+    if hasattr(canvas, "buffer_rgba"):
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())
+    # a figure made without a canvas (matplotlib.figure.Figure()): draw it on an Agg
+    # canvas, then give it back its own
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    agg = FigureCanvasAgg(root)
     try:
-        from PIL import Image
-    except ImportError:  # pragma: no cover - matplotlib depends on pillow
-        fig.savefig(fh, dpi=DPI, format="png")
-        return
-    fig.set_dpi(DPI)
-    fig.canvas.draw()
-    rgba = np.asarray(fig.canvas.buffer_rgba())
-    # a small palette keeps line plots of noisy signals near 100 kB instead of 300
-    img = Image.fromarray(rgba[..., :3]).quantize(colors=PALETTE_COLORS, method=Image.Quantize.MEDIANCUT)
-    img.save(fh, format="png")
-
-
-def save_figure(fig, path) -> Path:
-    """Saves ``fig`` as a PNG at :data:`DPI` (a palette PNG of PALETTE_COLORS colours) atomically
-    (:func:`sandlash.io.atomic_write`); the figure is cleared afterwards, so nothing of it
-    stays in memory."""
-    from .io import atomic_write
-
-    try:
-        with atomic_write(path, "wb") as fh:
-            _write_png(fig, fh)
-        return Path(path)
+        agg.draw()
+        return np.array(agg.buffer_rgba())
     finally:
-        fig.clear()
+        root.set_canvas(canvas)
+
+
+def save_figure(fig: "Figure", path, *, dpi: int = DPI, clear: bool = False) -> Path:
+    """Saves a figure as a PNG, atomically.
+
+    The figure is drawn with the Agg renderer at ``dpi`` and written as a palette PNG
+    of :data:`PALETTE_COLORS` colours (a small palette keeps line plots of noisy
+    signals near 100 kB instead of 300) through :func:`sandlash.io.write_png`: either
+    the whole file is in place, or an existing one is left untouched.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        What one of the functions of this module returned, or any figure (for a
+        subfigure, its whole figure is saved).
+    path : str or os.PathLike
+        The PNG file to write; its folder must exist.
+    dpi : int, default DPI
+        Resolution; the figure's own dpi is set to it.
+    clear : bool, default False
+        Clear the figure afterwards (also when saving fails), so that nothing of it
+        stays in memory.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    try:
+        rgba = _render(fig, dpi)
+        return write_png(path, rgba[..., :3], colors=PALETTE_COLORS)
+    finally:
+        if clear:
+            fig.clear()
 
 
 def _grid(n: int) -> tuple[int, int]:
@@ -85,15 +152,22 @@ def _grid(n: int) -> tuple[int, int]:
     return math.ceil(n / ncols), ncols
 
 
-def _state_axes(n: int, figsize=(11, 7)):
+def _state_axes(n: int, axes: Any = None, figsize=(11, 7)):
+    """(figure, n axes, whether the figure is ours): one panel per state, on a grid of
+    our own or on the caller's ``axes``."""
+    if axes is not None:
+        flat = _given_axes(axes, n)
+        for ax in flat:
+            ax.set_xlabel(TIME_LABEL)
+        return flat[0].figure, flat, False
     nrows, ncols = _grid(n)
-    fig, axes = _new_figure(nrows, ncols, figsize, sharex=True)
-    flat = axes.ravel()
+    fig, grid = _new_figure(nrows, ncols, figsize, sharex=True)
+    flat = grid.ravel()
     for ax in flat[n:]:
         ax.set_visible(False)
-    for ax in axes[-1]:
-        ax.set_xlabel("time t = k·T (s)")
-    return fig, flat[:n]
+    for ax in grid[-1]:
+        ax.set_xlabel(TIME_LABEL)
+    return fig, list(flat[:n]), True
 
 
 def _label(name: str, units: Optional[Mapping[str, str]]) -> str:
@@ -102,13 +176,33 @@ def _label(name: str, units: Optional[Mapping[str, str]]) -> str:
     return name
 
 
-def states_figure(path, t: np.ndarray, series: Sequence[dict], state_names: Sequence[str], title: str,
-                  units: Optional[Mapping[str, str]] = None) -> Path:
-    """One subplot per state; ``series`` are dicts with ``x`` ((N, n) array), ``label``
-    and optional matplotlib line keywords (``color``, ``ls``, ``lw``, ``alpha``)."""
+def states_figure(t: np.ndarray, series: Sequence[dict], state_names: Sequence[str], title: str,
+                  units: Optional[Mapping[str, str]] = None, *, axes: Any = None) -> "Figure":
+    """Trajectories of the states, one panel per state.
+
+    Parameters
+    ----------
+    t : (N,) array
+        The time axis.
+    series : sequence of dict
+        The lines to draw in every panel: ``x`` ((N, n) array), ``label`` and optional
+        matplotlib line keywords (``color``, ``ls``, ``lw``, ``alpha``).
+    state_names : sequence of str
+        The n states (``system.state_names``), one panel each.
+    title : str
+        The figure title (when the figure is ours).
+    units : mapping of str to str, optional
+        Units by state name, written into the y labels.
+    axes : sequence of n matplotlib Axes, optional
+        Draw into these instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     n = len(state_names)
-    fig, axes = _state_axes(n)
-    for j, ax in enumerate(axes):
+    fig, panels, own = _state_axes(n, axes)
+    for j, ax in enumerate(panels):
         for s in series:
             kw = {k: v for k, v in s.items() if k not in ("x", "label")}
             kw.setdefault("lw", 1.0)
@@ -117,23 +211,50 @@ def states_figure(path, t: np.ndarray, series: Sequence[dict], state_names: Sequ
         ax.set_title(state_names[j], fontsize=10)
         ax.grid(True, alpha=0.3)
         ax.set_xlim(t[0], t[-1])
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=max(1, len(series)), fontsize=9)
-    _layout(fig, _title(fig, title))
-    return save_figure(fig, path)
+    _figure_legend(fig, own, panels, ncol=max(1, len(series)))
+    if own:
+        _layout(fig, _title(fig, title))
+    return fig
 
 
-def errors_figure(path, t: np.ndarray, x_hat: np.ndarray, x_clean: np.ndarray, x_actual: np.ndarray,
+def errors_figure(t: np.ndarray, x_hat: np.ndarray, x_clean: np.ndarray, x_actual: np.ndarray,
                   state_names: Sequence[str], title: str, units: Optional[Mapping[str, str]] = None,
-                  skip: int = 1) -> Path:
-    """Estimate minus clean state and estimate minus actual state, per state, from
-    k = ``skip`` on (k = 0 is the prior)."""
+                  skip: int = 1, *, axes: Any = None) -> "Figure":
+    """Estimation errors, one panel per state: estimate minus clean state and estimate
+    minus actual state, from k = ``skip`` on (k = 0 is the prior), with their RMSE in
+    the panel titles.
+
+    Parameters
+    ----------
+    t : (N,) array
+        The time axis.
+    x_hat : (N, n) array
+        The estimates.
+    x_clean : (N, n) array
+        The clean (noise-free) states.
+    x_actual : (N, n) array
+        The actual (noisy) states.
+    state_names : sequence of str
+        The n states, one panel each.
+    title : str
+        The figure title (when the figure is ours).
+    units : mapping of str to str, optional
+        Units by state name, written into the y labels.
+    skip : int, default 1
+        Leading steps left out.
+    axes : sequence of n matplotlib Axes, optional
+        Draw into these instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     n = len(state_names)
-    fig, axes = _state_axes(n)
+    fig, panels, own = _state_axes(n, axes)
     tt = t[skip:]
     e_act = (x_hat - x_actual)[skip:]
     e_cln = (x_hat - x_clean)[skip:]
-    for j, ax in enumerate(axes):
+    for j, ax in enumerate(panels):
         ax.plot(tt, e_act[:, j], color="tab:orange", lw=0.7, alpha=0.75, label="estimate − actual (noisy) state")
         ax.plot(tt, e_cln[:, j], color="indigo", lw=1.0, label="estimate − clean (noise-free) state")
         ax.axhline(0.0, color="black", lw=0.6)
@@ -143,23 +264,50 @@ def errors_figure(path, t: np.ndarray, x_hat: np.ndarray, x_clean: np.ndarray, x
         ax.set_ylabel(f"error in {_label(state_names[j], units)}")
         ax.grid(True, alpha=0.3)
         ax.set_xlim(tt[0], tt[-1])
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9)
-    _layout(fig, _title(fig, title))
-    return save_figure(fig, path)
+    _figure_legend(fig, own, panels, ncol=2)
+    if own:
+        _layout(fig, _title(fig, title))
+    return fig
 
 
-def mse_figure(path, t: np.ndarray, mse: np.ndarray, methods: Sequence[str], state_names: Sequence[str],
+def mse_figure(t: np.ndarray, mse: np.ndarray, methods: Sequence[str], state_names: Sequence[str],
                title: str, units: Optional[Mapping[str, str]] = None, skip: int = 1,
-               floor: float = 1e-10) -> Path:
-    """MSE over time ``mse`` ((methods, N, n)), one subplot per state, log y axis from
-    k = ``skip`` on. The y axis of a subplot is cut at ``floor`` times its largest value
-    (an estimate that coincides with the reference to rounding would otherwise stretch
-    it to 1e-30 or to -inf); the subplot says so when values fall below the cut."""
+               floor: float = 1e-10, *, axes: Any = None) -> "Figure":
+    """The MSE over time, one panel per state, log y axis, from k = ``skip`` on.
+
+    The y axis of a panel is cut at ``floor`` times its largest value (an estimate that
+    coincides with the reference to rounding would otherwise stretch it to 1e-30 or to
+    -inf); the panel's title says so when values fall below the cut.
+
+    Parameters
+    ----------
+    t : (N,) array
+        The time axis.
+    mse : (methods, N, n) array
+        The MSE of each method at each step, per state.
+    methods : sequence of str
+        The methods, in the order of the first axis of ``mse``.
+    state_names : sequence of str
+        The n states, one panel each.
+    title : str
+        The figure title (when the figure is ours).
+    units : mapping of str to str, optional
+        Units by state name, written into the panel titles.
+    skip : int, default 1
+        Leading steps left out.
+    floor : float, default 1e-10
+        Where the y axis is cut, relative to the panel's largest value.
+    axes : sequence of n matplotlib Axes, optional
+        Draw into these instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     n = len(state_names)
-    fig, axes = _state_axes(n)
+    fig, panels, own = _state_axes(n, axes)
     tt = t[skip:]
-    for j, ax in enumerate(axes):
+    for j, ax in enumerate(panels):
         data = mse[:, skip:, j]
         for i, m in enumerate(methods):
             ax.semilogy(tt, data[i], color=COLORS.get(m), lw=0.9, label=LONG_NAMES.get(m, m))
@@ -176,18 +324,46 @@ def mse_figure(path, t: np.ndarray, mse: np.ndarray, methods: Sequence[str], sta
         ax.set_title(title_j, fontsize=10)
         ax.grid(True, which="both", alpha=0.25)
         ax.set_xlim(tt[0], tt[-1])
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(methods), fontsize=9)
-    _layout(fig, _title(fig, title))
-    return save_figure(fig, path)
+    _figure_legend(fig, own, panels, ncol=len(methods))
+    if own:
+        _layout(fig, _title(fig, title))
+    return fig
 
 
-def input_output_figure(path, t: np.ndarray, u: np.ndarray, y: np.ndarray, title: str,
+def input_output_figure(t: np.ndarray, u: np.ndarray, y: np.ndarray, title: str,
                         y_clean: Optional[np.ndarray] = None, u_label: str = "u (V)",
-                        y_label: str = "y (mm/s)") -> Path:
-    """Two panels: the input u(t) and the measured output y(t)."""
-    fig, axes = _new_figure(2, 1, (11, 6), sharex=True)
-    a0, a1 = axes[:, 0]
+                        y_label: str = "y (mm/s)", *, axes: Any = None) -> "Figure":
+    """Two panels: the input u(t) and the measured output y(t) (its first component).
+
+    Parameters
+    ----------
+    t : (N,) array
+        The time axis.
+    u : (N,) array
+        The input.
+    y : (N,) or (N, p) array
+        The measured output.
+    title : str
+        The figure title (when the figure is ours).
+    y_clean : (N,) or (N, p) array, optional
+        The output of the clean system, drawn dashed.
+    u_label : str, default "u (V)"
+        The y label of the input panel.
+    y_label : str, default "y (mm/s)"
+        The y label of the output panel.
+    axes : sequence of 2 matplotlib Axes, optional
+        Draw into these (input, output) instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if axes is None:
+        fig, grid = _new_figure(2, 1, (11, 6), sharex=True)
+        a0, a1 = grid[:, 0]
+    else:
+        a0, a1 = _given_axes(axes, 2)
+        fig = a0.figure
     a0.plot(t, u, color="tab:blue", lw=0.9, label="input u")
     a0.set_ylabel(u_label)
     a0.set_title("input: motor voltage", fontsize=10)
@@ -197,29 +373,55 @@ def input_output_figure(path, t: np.ndarray, u: np.ndarray, y: np.ndarray, title
                 label="output of the clean system")
     a1.set_ylabel(y_label)
     a1.set_title("output: table speed", fontsize=10)
-    a1.set_xlabel("time t = k·T (s)")
+    a1.set_xlabel(TIME_LABEL)
     for ax in (a0, a1):
         ax.grid(True, alpha=0.3)
         ax.set_xlim(t[0], t[-1])
         ax.legend(loc="upper right", fontsize=9)
-    _layout(fig, _title(fig, title))
-    return save_figure(fig, path)
+    if axes is None:
+        _layout(fig, _title(fig, title))
+    return fig
 
 
-def backlash_figure(path, o_hat: np.ndarray, v_hat: np.ndarray, o: np.ndarray, v: np.ndarray, backlash,
-                    title: str, o_label: str = "backlash input o") -> Path:
-    """Left: the MKF's estimated backlash v̂ against ô; right: the true v against o of
-    the simulated system. Start points circled; the backlash's rising and falling lines
-    dotted."""
-    fig, axes = _new_figure(1, 2, (11, 5), sharex=True, sharey=True)
+def backlash_figure(o_hat: np.ndarray, v_hat: np.ndarray, o: np.ndarray, v: np.ndarray, backlash,
+                    title: str, o_label: str = "backlash input o", *, axes: Any = None) -> "Figure":
+    """The backlash characteristic, two panels: left the estimated v̂ against ô, right
+    the true v against o of the simulated system; start points circled, the
+    backlash's rising and falling lines dotted.
+
+    Parameters
+    ----------
+    o_hat, v_hat : (N,) arrays
+        The estimated backlash input and output.
+    o, v : (N,) arrays
+        The true backlash input and output.
+    backlash : Backlash
+        Its rising and falling lines are drawn.
+    title : str
+        The figure title (when the figure is ours).
+    o_label : str, default "backlash input o"
+        The x label.
+    axes : sequence of 2 matplotlib Axes, optional
+        Draw into these (estimate, truth) instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if axes is None:
+        fig, grid = _new_figure(1, 2, (11, 5), sharex=True, sharey=True)
+        panels = list(grid[0])
+    else:
+        panels = _given_axes(axes, 2)
+        fig = panels[0].figure
     lo = float(min(np.min(o_hat), np.min(o)))
     hi = float(max(np.max(o_hat), np.max(o)))
-    grid = np.linspace(lo, hi, 2)
-    for ax, (oo, vv, name, color) in zip(axes[0], ((o_hat, v_hat, "MKF estimate: v̂ against ô = C1 x̂1", "tab:red"),
-                                                  (o, v, "simulated system: v against o", "black"))):
-        ax.plot(grid, backlash.m1 * (grid - backlash.d1), color="tab:gray", ls=":", lw=1.0,
+    line = np.linspace(lo, hi, 2)
+    for ax, (oo, vv, name, color) in zip(panels, ((o_hat, v_hat, "MKF estimate: v̂ against ô = C1 x̂1", "tab:red"),
+                                                 (o, v, "simulated system: v against o", "black"))):
+        ax.plot(line, backlash.m1 * (line - backlash.d1), color="tab:gray", ls=":", lw=1.0,
                 label="rising line v = m1 (o − d1)")
-        ax.plot(grid, backlash.m2 * (grid + backlash.d2), color="tab:gray", ls="--", lw=1.0,
+        ax.plot(line, backlash.m2 * (line + backlash.d2), color="tab:gray", ls="--", lw=1.0,
                 label="falling line v = m2 (o + d2)")
         ax.plot(oo, vv, color=color, lw=0.6, alpha=0.8, label=name.split(":")[0])
         ax.plot([oo[0]], [vv[0]], "o", ms=12, mfc="none", mec="tab:blue", mew=1.8, label="start (k = 0)")
@@ -227,118 +429,44 @@ def backlash_figure(path, o_hat: np.ndarray, v_hat: np.ndarray, o: np.ndarray, v
         ax.set_xlabel(o_label)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", fontsize=8)
-    axes[0, 0].set_ylabel("backlash output v")
-    _layout(fig, _title(fig, title))
-    return save_figure(fig, path)
+    panels[0].set_ylabel("backlash output v")
+    if axes is None:
+        _layout(fig, _title(fig, title))
+    return fig
 
 
-def _estimate_series(traj, est, method: str) -> list[dict]:
-    return [
-        {"x": traj.x, "label": "actual (noisy) state", "color": COLORS["actual"], "lw": 0.7, "alpha": 0.45},
-        {"x": traj.x_clean, "label": "clean (noise-free) state", "color": COLORS["clean"], "lw": 1.1},
-        {"x": est.x, "label": f"{SHORT_NAMES[method]} estimate", "color": COLORS[method], "lw": 1.1, "ls": "--"},
-    ]
-
-
-def _method_pair(out: Path, prefix_est: str, prefix_err: str, t, traj, ests, method, names, units, where,
-                 seed) -> list[Path]:
-    est = ests[method]
-    frac = float(np.mean(est.updated[1:]))
-    extra = f"; measurement update at {100 * frac:.1f}% of the steps" if method == "mkf" else ""
-    p1 = states_figure(out / prefix_est, t, _estimate_series(traj, est, method), names,
-                       f"{where}: {LONG_NAMES[method]} estimates (dashed) over the clean states (solid), "
-                       f"noise seed {seed}{extra}", units)
-    p2 = errors_figure(out / prefix_err, t, est.x, traj.x_clean, traj.x, names,
-                       f"{where}: {LONG_NAMES[method]} estimation errors, noise seed {seed}", units)
-    return [p1, p2]
-
-
-def paper_sim_figures(sc, traj, ests, mc, out, seed: int) -> list[Path]:
-    """The analogues of the paper's Figs. 3-9 for the paper-sim scenario."""
-    from .reproduce import FIGURES, state_names
-
-    out = Path(out)
-    names = state_names(sc.system)
-    t = traj.t
-    where = "paper-sim"
-    paths = [
-        states_figure(out / "fig03_clean_states.png", t,
-                      [{"x": traj.x_clean, "label": "clean (noise-free) state", "color": COLORS["clean"]}], names,
-                      f"{where} (cf. paper Fig. 3): states of the noise-free system, u(k) = 5 sin(0.05 k)"),
-        states_figure(out / "fig04_actual_states.png", t,
-                      [{"x": traj.x, "label": "actual (noisy) state", "color": "tab:brown", "lw": 0.8}], names,
-                      f"{where} (cf. paper Fig. 4): states of the noisy system, Q = 0.005 I, R = 0.0002, "
-                      f"noise seed {seed}"),
-    ]
-    paths += _method_pair(out, "fig05_mkf_estimates.png", "fig06_mkf_errors.png", t, traj, ests, "mkf", names,
-                          None, f"{where} (cf. Figs. 5-6)", seed)
-    paths += _method_pair(out, "fig07_kf_estimates.png", "fig08_kf_errors.png", t, traj, ests, "kf", names,
-                          None, f"{where} (cf. Figs. 7-8)", seed)
-    paths += _method_pair(out, "figs_skf_estimates.png", "figs_skf_errors.png", t, traj, ests, "skf", names,
-                          None, f"{where} (our added method)", seed)
-    paths += _mse_pair(out, "fig09_mse.png", "figs_mse_clean.png", mc, names, None, f"{where} (cf. Fig. 9)")
-    assert [p.name for p in paths] == list(FIGURES["paper-sim"])
-    return paths
-
-
-def _mse_pair(out: Path, name_actual: str, name_clean: str, mc, names, units, where) -> list[Path]:
-    t = np.arange(mc.steps) * mc.dt
-    seeds = f"SeedSequence({mc.seed}).spawn({mc.runs})"
-    return [
-        mse_figure(out / name_actual, t, mc.mse_time_actual, mc.methods, names,
-                   f"{where}: MSE over time against the actual (noisy) state, mean over {mc.runs} Monte Carlo "
-                   f"runs ({seeds})", units),
-        mse_figure(out / name_clean, t, mc.mse_time_clean, mc.methods, names,
-                   f"{where}: MSE over time against the clean (noise-free) state, mean over {mc.runs} Monte "
-                   f"Carlo runs ({seeds})", units),
-    ]
-
-
-XAXIS_UNITS = {"x1_1": "motor angle, rad", "x1_2": "no physical meaning", "x2_1": "table speed, mm/s",
-               "x2_2": "no physical meaning"}
-
-
-def paper_xaxis_figures(sc, traj, ests, mc, out, seed: int) -> list[Path]:
-    """The analogues of the paper's Figs. 10-15 for the paper-xaxis scenario, on
-    simulated data (the stage's measured records are not public)."""
-    from .reproduce import FIGURES, state_names
-
-    out = Path(out)
-    names = state_names(sc.system)
-    t = traj.t
-    units = XAXIS_UNITS if sc.system.n1 == 2 and sc.system.n2 == 2 else None
-    where = "paper-xaxis, simulated data (the stage's measured records are not public)"
-    paths = [
-        input_output_figure(out / "fig10_input_output.png", t, traj.u, traj.y,
-                            f"{where} (cf. Fig. 10): input and output, noise seed {seed}", y_clean=traj.y_clean),
-    ]
-    paths += _method_pair(out, "fig11_mkf_estimates.png", "fig12_mkf_errors.png", t, traj, ests, "mkf", names,
-                          units, f"{where} (cf. Figs. 11-12)", seed)
-    paths += _method_pair(out, "fig13_kf_estimates.png", "fig14_kf_errors.png", t, traj, ests, "kf", names,
-                          units, f"{where} (cf. Figs. 13-14)", seed)
-    mkf = ests["mkf"]
-    o_hat = mkf.x[:, : sc.system.n1] @ sc.system.l1.C[0]
-    paths.append(backlash_figure(out / "fig15_backlash_characteristic.png", o_hat, mkf.v, traj.o, traj.v,
-                                 sc.system.backlash,
-                                 f"{where} (cf. Fig. 15): backlash characteristic, noise seed {seed}",
-                                 o_label="backlash input o = C1 x1 = x1_1, motor angle (rad)"))
-    paths += _method_pair(out, "figs_skf_estimates.png", "figs_skf_errors.png", t, traj, ests, "skf", names,
-                          units, f"{where} (our added method)", seed)
-    paths += _mse_pair(out, "figs_mse.png", "figs_mse_clean.png", mc, names, units, where)
-    assert [p.name for p in paths] == list(FIGURES["paper-xaxis"])
-    return paths
-
-
-def plot_estimate(path, t: np.ndarray, est, system, truth: Optional[np.ndarray] = None,
-                  clean: Optional[np.ndarray] = None, title: str = "") -> Path:
+def estimate_figure(t: np.ndarray, est, system, truth: Optional[np.ndarray] = None,
+                    clean: Optional[np.ndarray] = None, title: str = "", *, axes: Any = None) -> "Figure":
     """The estimates of one run (what ``sandlash estimate --plot`` draws): one panel per
     state with the estimate and its ±2 standard deviation band, and the actual and
-    clean states when the record holds them."""
-    names = [f"x1_{i + 1}" for i in range(system.n1)] + [f"x2_{i + 1}" for i in range(system.n2)]
-    fig, axes = _state_axes(len(names))
+    clean states when the record holds them.
+
+    Parameters
+    ----------
+    t : (N,) array
+        The time axis.
+    est : Estimate
+        The filter's result.
+    system : SandwichSystem
+        The model the filter used (for the state names).
+    truth : (N, n) array, optional
+        The actual states.
+    clean : (N, n) array, optional
+        The clean states.
+    title : str, optional
+        The figure title (when the figure is ours); default "METHOD estimates".
+    axes : sequence of n matplotlib Axes, optional
+        Draw into these instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    names = system.state_names
+    fig, panels, own = _state_axes(len(names), axes)
     sd = est.std
     color = COLORS.get(est.method, "tab:purple")
-    for j, ax in enumerate(axes):
+    for j, ax in enumerate(panels):
         if clean is not None:
             ax.plot(t, clean[:, j], color=COLORS["clean"], lw=1.0, label="clean state")
         if truth is not None:
@@ -353,19 +481,43 @@ def plot_estimate(path, t: np.ndarray, est, system, truth: Optional[np.ndarray] 
         finite = np.concatenate([a[1:, j] for a in (est.x, truth, clean) if a is not None])
         span = float(np.ptp(finite)) or 1.0
         ax.set_ylim(float(finite.min()) - 0.15 * span, float(finite.max()) + 0.15 * span)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9)
-    _layout(fig, _title(fig, title or f"{est.method} estimates"))
-    return save_figure(fig, path)
+    ncol = len(panels[0].get_legend_handles_labels()[1])
+    _figure_legend(fig, own, panels, ncol=ncol)
+    if own:
+        _layout(fig, _title(fig, title or f"{est.method} estimates"))
+    return fig
 
 
-def efficiency_figure(path, result, title: str = "") -> Path:
+def _single_axes(ax: Any, figsize):
+    """(figure, axes, whether the figure is ours)."""
+    if ax is None:
+        fig, grid = _new_figure(1, 1, figsize)
+        return fig, grid[0][0], True
+    ax = _given_axes(ax, 1, "ax")[0]
+    return ax.figure, ax, False
+
+
+def efficiency_figure(result, title: str = "", *, ax: Optional["Axes"] = None) -> "Figure":
     """Grouped bars: the efficiency (reference RMSE / method RMSE) of every method on
-    every state, with the line at 1.0 (as good as the reference)."""
+    every state, with the line at 1.0 (as good as the reference).
+
+    Parameters
+    ----------
+    result : CompareResult
+        What :func:`sandlash.compare.compare` returned.
+    title : str, optional
+        The figure title (when the figure is ours); default names the scenario, the
+        reference and the runs.
+    ax : matplotlib Axes, optional
+        Draw into it instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     eff = result.efficiency()
     labels, names = result.labels, result.state_names
-    fig, axes = _new_figure(1, 1, (11, 5))
-    ax = axes[0][0]
+    fig, ax, own = _single_axes(ax, (11, 5))
     width = 0.8 / len(labels)
     xs = np.arange(len(names))
     for m, label in enumerate(labels):
@@ -377,19 +529,34 @@ def efficiency_figure(path, result, title: str = "") -> Path:
     ax.set_ylim(0, max(1.1, float(np.nanmax(eff)) * 1.05))
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=9, ncol=min(len(labels), 6), loc="lower center", bbox_to_anchor=(0.5, 1.0))
-    _layout(fig, _title(fig, title or f"{result.scenario_name}: efficiency against {result.reference}, "
-                                      f"{result.runs} runs"), bottom=0.1)
-    fig.subplots_adjust(top=0.8)
-    return save_figure(fig, path)
+    if own:
+        _layout(fig, _title(fig, title or f"{result.scenario_name}: efficiency against {result.reference}, "
+                                          f"{result.runs} runs"), bottom=0.1)
+        fig.subplots_adjust(top=0.8)
+    return fig
 
 
-def cost_accuracy_figure(path, result, title: str = "") -> Path:
+def cost_accuracy_figure(result, title: str = "", *, ax: Optional["Axes"] = None) -> "Figure":
     """Each method as a point: time per step (log scale) against its worst efficiency
-    over the states."""
+    over the states.
+
+    Parameters
+    ----------
+    result : CompareResult
+        What :func:`sandlash.compare.compare` returned.
+    title : str, optional
+        The figure title (when the figure is ours); default names the scenario and the
+        runs.
+    ax : matplotlib Axes, optional
+        Draw into it instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     eff = result.efficiency()
     ns = result.ns_per_step
-    fig, axes = _new_figure(1, 1, (8, 5.5))
-    ax = axes[0][0]
+    fig, ax, own = _single_axes(ax, (8, 5.5))
     for m, label in enumerate(result.labels):
         worst = float(np.min(eff[m]))
         ax.scatter([ns[m]], [worst], s=40, color=COLORS.get(label.split(":")[0], None))
@@ -399,26 +566,52 @@ def cost_accuracy_figure(path, result, title: str = "") -> Path:
     ax.set_ylabel("worst efficiency over the states")
     ax.axhline(1.0, color="black", lw=0.8)
     ax.grid(True, which="both", alpha=0.3)
-    _layout(fig, _title(fig, title or f"{result.scenario_name}: accuracy against cost, {result.runs} runs"),
-            bottom=0.12, left=0.12)
-    return save_figure(fig, path)
+    if own:
+        _layout(fig, _title(fig, title or f"{result.scenario_name}: accuracy against cost, {result.runs} runs"),
+                bottom=0.12, left=0.12)
+    return fig
 
 
-def identification_figure(path, records: Sequence[dict], backlash, title: str, window: int = 500) -> Path:
-    """The fit of an identified model: for each record (dicts with ``name``, ``t``,
-    ``y`` the measured output, ``y_sim`` the model's noise-free simulation, ``fit``)
-    the first ``window`` samples of both; and the identified backlash, v against o of
-    the model's simulation on the last record, with its rising and falling lines."""
+def identification_figure(records: Sequence[dict], backlash, title: str, window: int = 500, *,
+                          axes: Any = None) -> "Figure":
+    """The fit of an identified model: for each record the first ``window`` samples of
+    the measured output and of the model's simulation, and the identified backlash, v
+    against o of the model's simulation on the last record, with its rising and
+    falling lines.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        One per record: ``name``, ``t`` (time), ``y`` (the measured output), ``y_sim``
+        (the model's noise-free simulation), ``fit`` (its simulation fit), and ``o``,
+        ``v`` (the model's backlash input and output; those of the last record are
+        drawn).
+    backlash : Backlash
+        The identified backlash (m1 = 1).
+    title : str
+        The figure title (when the figure is ours).
+    window : int, default 500
+        Samples of each record drawn.
+    axes : sequence of len(records) + 1 matplotlib Axes, optional
+        Draw into these (one per record, then the backlash) instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     rows = len(records)
-    fig = None
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    if axes is None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(12, 3.0 * rows + 0.6), dpi=DPI)
-    FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(rows, 3)
-    for i, rec in enumerate(records):
-        ax = fig.add_subplot(grid[i, :2])
+        fig: Any = Figure(figsize=(12, 3.0 * rows + 0.6), dpi=DPI)
+        FigureCanvasAgg(fig)
+        grid = fig.add_gridspec(rows, 3)
+        panels = [fig.add_subplot(grid[i, :2]) for i in range(rows)] + [fig.add_subplot(grid[:, 2])]
+    else:
+        panels = _given_axes(axes, rows + 1)
+        fig = panels[0].figure
+    for i, (ax, rec) in enumerate(zip(panels, records)):
         n = min(window, rec["t"].shape[0])
         t = rec["t"][:n]
         ax.plot(t, rec["y"][:n], color="tab:gray", lw=1.0, label="measured y")
@@ -429,8 +622,8 @@ def identification_figure(path, records: Sequence[dict], backlash, title: str, w
         ax.set_xlim(t[0], t[-1])
         ax.legend(loc="upper right", fontsize=8)
         if i == rows - 1:
-            ax.set_xlabel("time t = k·T (s)")
-    ax = fig.add_subplot(grid[:, 2])
+            ax.set_xlabel(TIME_LABEL)
+    ax = panels[-1]
     o, v = records[-1]["o"], records[-1]["v"]
     lo, hi = float(np.min(o)), float(np.max(o))
     line = np.linspace(lo, hi, 2)
@@ -443,5 +636,72 @@ def identification_figure(path, records: Sequence[dict], backlash, title: str, w
     ax.set_ylabel("backlash output v")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
-    _layout(fig, _title(fig, title), bottom=0.08, hspace=0.45, wspace=0.35)
-    return save_figure(fig, path)
+    if axes is None:
+        _layout(fig, _title(fig, title), bottom=0.08, hspace=0.45, wspace=0.35)
+    return fig
+
+
+def track_figure(result, *, width: Optional[float] = None, alarm: Optional[int] = None,
+                 truth: Optional[np.ndarray] = None, t: Optional[np.ndarray] = None, title: str = "",
+                 ax: Optional["Axes"] = None) -> "Figure":
+    """A tracked backlash over time: the gap estimate d1 + d2 with its ±2 std band, the
+    alarm ``width`` as a horizontal line and the ``alarm`` step as a vertical one, and
+    the true gap when given (with ``width``, its crossing is marked too).
+
+    Parameters
+    ----------
+    result : Track
+        What :func:`sandlash.track` returned.
+    width : float, optional
+        The alarm width of the gap.
+    alarm : int, optional
+        The step of the alarm (:func:`sandlash.first_alarm`).
+    truth : (N,) array, optional
+        The true gap.
+    t : (N,) array, optional
+        The time axis; default ``result.t``.
+    title : str, optional
+        The figure title (when the figure is ours); default "backlash gap over time".
+    ax : matplotlib Axes, optional
+        Draw into it instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    t = result.t if t is None else np.asarray(t, dtype=np.float64)
+    if t.shape != result.gap.shape:
+        raise ValueError(f"t has shape {t.shape}, expected {result.gap.shape} like the track")
+    fig, ax, own = _single_axes(ax, (11, 4.8))
+    lo, hi = result.gap - 2 * result.gap_std, result.gap + 2 * result.gap_std
+    ax.fill_between(t, lo, hi, color="tab:purple", alpha=0.2, lw=0, label="±2 std")
+    ax.plot(t, result.gap, color="tab:purple", lw=1.1, label="tracked gap d1 + d2")
+    if truth is not None:
+        ax.plot(t, np.asarray(truth, dtype=float), color=COLORS["clean"], lw=1.0, ls="--", label="true gap")
+    if width is not None:
+        ax.axhline(width, color="tab:red", lw=0.9, label=f"alarm width {width:g}")
+    if truth is not None and width is not None:
+        crossed = np.flatnonzero(np.asarray(truth, dtype=float) > width)
+        if crossed.size:
+            k = int(crossed[0])
+            ax.axvline(t[k], color=COLORS["clean"], lw=0.8, ls="--",
+                       label=f"true gap crosses the width at k = {k} (t = {t[k]:g} s)")
+    if alarm is not None:
+        ax.axvline(t[alarm], color="tab:red", lw=0.9, ls=":", label=f"alarm at k = {alarm} (t = {t[alarm]:g} s)")
+    ax.set_xlim(t[0], t[-1])
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel("gap d1 + d2 (units of o)")
+    ax.grid(True, alpha=0.3)
+    # the prior at k = 0 may be far wider than the rest: scale the axis to the band after it
+    skip = min(len(t) - 1, max(1, len(t) // 50))
+    vals = [lo[skip:], hi[skip:]] + ([np.asarray(truth, dtype=float)] if truth is not None else []) \
+        + ([np.array([width])] if width is not None else [])
+    finite = np.concatenate(vals)
+    finite = finite[np.isfinite(finite)]
+    if finite.size:
+        span = float(np.ptp(finite)) or 1.0
+        ax.set_ylim(float(finite.min()) - 0.1 * span, float(finite.max()) + 0.1 * span)
+    ax.legend(fontsize=9, loc="upper left")
+    if own:
+        _layout(fig, _title(fig, title or "backlash gap over time"), bottom=0.12, left=0.08)
+    return fig

@@ -4,7 +4,9 @@
 analogues of the paper's Figs. 3-9 (for "paper-xaxis": Figs. 10-15, on simulated data)
 for one noise realisation, then a Monte Carlo table of the RMSE per state, against the
 actual (noisy) states and against the clean (noise-free) states, as ``table.md`` and
-``table.csv``.
+``table.csv``. Which figures the paper has, with their titles and file names, is
+decided here (:func:`paper_sim_figures`, :func:`paper_xaxis_figures`); :mod:`sandlash.plots`
+draws them and :mod:`sandlash.io` writes every file.
 
 Noise seeds
 -----------
@@ -25,20 +27,26 @@ import csv
 import dataclasses
 import math
 import os
+from io import StringIO
 from pathlib import Path
-from typing import Callable, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Callable, Optional, Sequence, Union
 
 import numpy as np
 
+from . import plots
 from . import scenarios as _scenarios
-from .estimators import PAPER_METHODS, estimate
-from .evaluate import rmse
 from ._parallel import run_ordered
+from .estimators import PAPER_METHODS, estimate
+from .evaluate import format_sig, rmse
+from .io import make_folder, write_text
 from .scenarios import Scenario
 from .simulate import simulate
 
-__all__ = ["MonteCarloResult", "ReproduceResult", "monte_carlo", "reproduce", "state_names",
-           "REFERENCES", "FIGURES"]
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+__all__ = ["MonteCarloResult", "ReproduceResult", "monte_carlo", "reproduce", "paper_sim_figures",
+           "paper_xaxis_figures", "REFERENCES", "FIGURES", "XAXIS_UNITS"]
 
 Progress = Optional[Callable[[int, int], None]]
 PathLike = Union[str, "os.PathLike[str]"]
@@ -70,39 +78,15 @@ FIGURES = {
 }
 
 
-def state_names(system) -> tuple[str, ...]:
-    """``x1_1 .. x1_n1, x2_1 .. x2_n2`` (the paper's x11, x12, x21, x22)."""
-    return tuple(f"x1_{i + 1}" for i in range(system.n1)) + tuple(f"x2_{i + 1}" for i in range(system.n2))
+# The units of the paper-xaxis states (paper, section 5), written into the figures' labels.
+XAXIS_UNITS = {"x1_1": "motor angle, rad", "x1_2": "no physical meaning", "x2_1": "table speed, mm/s",
+               "x2_2": "no physical meaning"}
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=np.float64)
     a.setflags(write=False)
     return a
-
-
-def _sig4(x: float) -> str:
-    """4 significant digits, no exponent for 1e-4 <= |x| < 1e6."""
-    if not math.isfinite(x):
-        return "n/a" if math.isnan(x) else str(x)
-    if x == 0:
-        return "0"
-    if 1e-4 <= abs(x) < 1e6:
-        digits = max(0, 3 - int(math.floor(math.log10(abs(x)))))
-        s = f"{x:.{digits}f}"
-        # rounding may carry into one more digit (0.099996 -> 0.1000): keep 4 significant
-        if len(s.replace("-", "").replace(".", "").lstrip("0")) > 4 and digits > 0:
-            s = f"{x:.{digits - 1}f}"
-        return s
-    return f"{x:.3e}"
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    from .io import atomic_write
-
-    with atomic_write(path) as f:
-        f.write(text)
-    return Path(path)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,20 +132,46 @@ class MonteCarloResult:
         return self.rmse_actual if reference == "actual" else self.rmse_clean
 
     def mean(self, reference: str = "actual") -> np.ndarray:
-        """(methods, n) mean RMSE over runs."""
+        """The mean RMSE over runs.
+
+        Parameters
+        ----------
+        reference : {"actual", "clean"}
+            Against the actual (noisy) or the clean states.
+
+        Returns
+        -------
+        (methods, n) array
+        """
         return self._rmse(reference).mean(axis=0)
 
     def std(self, reference: str = "actual") -> np.ndarray:
-        """(methods, n) sample standard deviation (ddof=1) of the RMSE over runs; NaN
-        when runs == 1."""
+        """The sample standard deviation (ddof=1) of the RMSE over runs.
+
+        Parameters
+        ----------
+        reference : {"actual", "clean"}
+            Against the actual (noisy) or the clean states.
+
+        Returns
+        -------
+        (methods, n) array
+            NaN when runs == 1.
+        """
         r = self._rmse(reference)
         if r.shape[0] < 2:
             return np.full(r.shape[1:], np.nan)
         return r.std(axis=0, ddof=1)
 
     def table_rows(self) -> list[dict]:
-        """One dict per (reference, method, state): ``reference`` ("actual" or
-        "clean"), ``method``, ``state``, ``mean`` and ``std`` of the RMSE over runs."""
+        """The table as rows.
+
+        Returns
+        -------
+        list of dict
+            One per (reference, method, state): ``reference`` ("actual" or "clean"),
+            ``method``, ``state``, ``mean`` and ``std`` of the RMSE over runs.
+        """
         rows = []
         for ref in REFERENCES:
             mean, std = self.mean(ref), self.std(ref)
@@ -174,7 +184,12 @@ class MonteCarloResult:
     def to_markdown(self) -> str:
         """Two Markdown tables (against the actual and the clean states), one row per
         method, one column per state, cells ``mean ± std`` of the RMSE over runs with 4
-        significant digits; and the fraction of steps with a measurement update."""
+        significant digits; and the fraction of steps with a measurement update.
+
+        Returns
+        -------
+        str
+        """
         N = self.steps
         name = f"{self.scenario_name}: " if self.scenario_name else ""
         lines = [
@@ -191,12 +206,12 @@ class MonteCarloResult:
             lines.append("| method | " + " | ".join(self.state_names) + " |")
             lines.append("|---|" + "---|" * len(self.state_names))
             for i, method in enumerate(self.methods):
-                cells = [f"{_sig4(mean[i, j])} ± {_sig4(std[i, j])}" for j in range(len(self.state_names))]
+                cells = [f"{format_sig(mean[i, j])} ± {format_sig(std[i, j])}" for j in range(len(self.state_names))]
                 lines.append(f"| {method} | " + " | ".join(cells) + " |")
             lines.append("")
         if self.update_fraction is not None:
             f = self.update_fraction
-            parts = [f"{m} {_sig4(f[:, i].mean())} (min {_sig4(f[:, i].min())}, max {_sig4(f[:, i].max())})"
+            parts = [f"{m} {format_sig(f[:, i].mean())} (min {format_sig(f[:, i].min())}, max {format_sig(f[:, i].max())})"
                      for i, m in enumerate(self.methods)]
             lines.append(f"Fraction of steps k = 1 .. {N - 1} with a measurement update, mean over runs: "
                          + "; ".join(parts) + ".")
@@ -206,8 +221,18 @@ class MonteCarloResult:
     def mse_summary(self, windows: Sequence[float] = (1.0, 10.0)) -> list[dict]:
         """The MSE over time (mean over runs) averaged over time windows, per
         reference, method and state: ``(0, w1]``, ``(w1, w2]``, ..., ``(w_last, end]``
-        in seconds (k >= 1 only). Returns dicts with reference, method, state, window
-        (a label such as "0-1 s") and mse."""
+        in seconds (k >= 1 only).
+
+        Parameters
+        ----------
+        windows : sequence of float, default (1.0, 10.0)
+            The window edges in seconds, increasing.
+
+        Returns
+        -------
+        list of dict
+            With reference, method, state, window (a label such as "0-1 s") and mse.
+        """
         t = np.arange(self.steps) * self.dt
         edges = [0.0, *windows, math.inf]
         rows = []
@@ -225,7 +250,17 @@ class MonteCarloResult:
         return rows
 
     def mse_summary_markdown(self, windows: Sequence[float] = (1.0, 10.0)) -> str:
-        """:meth:`mse_summary` as Markdown tables, one per reference."""
+        """:meth:`mse_summary` as Markdown tables, one per reference.
+
+        Parameters
+        ----------
+        windows : sequence of float, default (1.0, 10.0)
+            The window edges in seconds, increasing.
+
+        Returns
+        -------
+        str
+        """
         rows = self.mse_summary(windows)
         labels = list(dict.fromkeys(r["window"] for r in rows))
         lines = [f"MSE over time (mean over the {self.runs} runs of (x̂ - x)^2 at each k), averaged over "
@@ -240,24 +275,31 @@ class MonteCarloResult:
                 for state in self.state_names:
                     vals = {r["window"]: r["mse"] for r in rows
                             if r["reference"] == ref and r["method"] == method and r["state"] == state}
-                    lines.append(f"| {method} | {state} | " + " | ".join(_sig4(vals[w]) for w in labels) + " |")
+                    lines.append(f"| {method} | {state} | " + " | ".join(format_sig(vals[w]) for w in labels) + " |")
             lines.append("")
         return "\n".join(lines)
 
     def to_csv(self, path: PathLike) -> Path:
         """Writes :meth:`table_rows` as CSV (columns reference, method, state, mean, std,
-        runs, seed; full precision), atomically. Returns the path."""
-        path = Path(path)
-        import io
+        runs, seed; full precision), atomically.
 
-        buf = io.StringIO()
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The CSV file to write; its folder must exist.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
+        """
+        buf = StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["reference", "method", "state", "mean", "std", "runs", "seed"])
         for r in self.table_rows():
             w.writerow([r["reference"], r["method"], r["state"], repr(r["mean"]), repr(r["std"]),
                         self.runs, self.seed])
-        _atomic_write_text(path, buf.getvalue())
-        return path
+        return write_text(path, buf.getvalue())
 
 
 def _one_run(scenario: Scenario, methods: Sequence[str], child: np.random.SeedSequence):
@@ -330,7 +372,7 @@ def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"
     return MonteCarloResult(
         rmse_actual=_readonly(r_act), rmse_clean=_readonly(r_cln),
         mse_time_actual=_readonly(mse_act), mse_time_clean=_readonly(mse_cln),
-        methods=methods, state_names=state_names(scenario.system), runs=runs, seed=seed,
+        methods=methods, state_names=scenario.system.state_names, runs=runs, seed=seed,
         update_fraction=_readonly(upd), scenario_name=scenario.name, dt=float(scenario.system.dt),
     )
 
@@ -374,30 +416,24 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     """
     if name not in FIGURES:
         raise ValueError(f"reproduce knows the scenarios {', '.join(FIGURES)}; got {name!r}")
-    from . import plots
-
     sc = _scenarios.get(name)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_folder(out_dir)
     mc = monte_carlo(sc, PAPER_METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
 
     traj = simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
     ests = {m: estimate(sc.system, traj.u, traj.y, m, sc.prior_x0, sc.prior_P0) for m in PAPER_METHODS}
-    if name == "paper-sim":
-        figures = plots.paper_sim_figures(sc, traj, ests, mc, out, seed=seed)
-    else:
-        figures = plots.paper_xaxis_figures(sc, traj, ests, mc, out, seed=seed)
-    figures = [Path(p) for p in figures]
-    expected = [out / f for f in FIGURES[name]]
-    if figures != expected:
-        raise RuntimeError(f"the figures written ({figures}) are not the ones listed for {name} ({expected})")
+    draw = paper_sim_figures if name == "paper-sim" else paper_xaxis_figures
+    drawn = draw(sc, traj, ests, mc, seed=seed)
+    if list(drawn) != list(FIGURES[name]):
+        raise RuntimeError(f"the figures drawn ({list(drawn)}) are not the ones listed for {name} "
+                           f"({list(FIGURES[name])})")
+    figures = [plots.save_figure(fig, out / file, clear=True) for file, fig in drawn.items()]
 
     single = _single_run_markdown(sc, traj, ests, seed)
     text = (f"# Monte Carlo table: {name}\n\n"
             f"Reproduce with `sandlash reproduce {name} --out {out_dir} --runs {runs} --seed {seed}`.\n\n"
             + mc.to_markdown() + "\n" + mc.mse_summary_markdown() + "\n" + single)
-    table_md = out / "table.md"
-    _atomic_write_text(table_md, text)
+    table_md = write_text(out / "table.md", text)
     table_csv = mc.to_csv(out / "table.csv")
     return ReproduceResult(scenario_name=name, out_dir=out, figures=figures, table_markdown=text,
                            table_csv=table_csv, table_md=table_md, result=mc)
@@ -405,7 +441,7 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
 
 def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
     """The RMSE of the single run drawn in the figures, and its zone statistics."""
-    names = state_names(sc.system)
+    names = sc.system.state_names
     lines = [f"**The single run drawn in the figures** (`simulate(..., seed={seed})`): RMSE over "
              f"k = 1 .. {traj.n_steps - 1}", "",
              "| reference | method | " + " | ".join(names) + " | update fraction |",
@@ -413,26 +449,158 @@ def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
     for ref, x in (("actual", traj.x), ("clean", traj.x_clean)):
         for m, est in ests.items():
             r = rmse(est.x, x, skip=1)
-            lines.append(f"| {ref} | {m} | " + " | ".join(_sig4(v) for v in r)
-                         + f" | {_sig4(float(np.mean(est.updated[1:])))} |")
+            lines.append(f"| {ref} | {m} | " + " | ".join(format_sig(v) for v in r)
+                         + f" | {format_sig(float(np.mean(est.updated[1:])))} |")
     zone = traj.zone
     mz = ests["mkf"].zone if "mkf" in ests else None
     lines.append("")
-    frac = ", ".join(f"zone {z}: {_sig4(float(np.mean(zone == z)))}" for z in (1, 2, 3))
+    frac = ", ".join(f"zone {z}: {format_sig(float(np.mean(zone == z)))}" for z in (1, 2, 3))
     lines.append(f"Backlash zones of the simulated (noisy) system over k = 0 .. {traj.n_steps - 1}: {frac}.")
     if mz is not None:
-        frac = ", ".join(f"zone {z}: {_sig4(float(np.mean(mz == z)))}" for z in (1, 2, 3))
+        frac = ", ".join(f"zone {z}: {format_sig(float(np.mean(mz == z)))}" for z in (1, 2, 3))
         agree = float(np.mean(mz == zone))
         lines.append(f"Zones of the MKF's own backlash (on ô = C1 x̂1): {frac}; equal to the true zone at "
-                     f"{_sig4(agree)} of the steps.")
+                     f"{format_sig(agree)} of the steps.")
     clean_zone = sc.system.backlash.apply(traj.x_clean[:, : sc.system.n1] @ sc.system.l1.C[0])[1]
     lines.append(f"Zones of the clean (noise-free) system: "
-                 + ", ".join(f"zone {z}: {_sig4(float(np.mean(clean_zone == z)))}" for z in (1, 2, 3))
-                 + (f"; the MKF's zone equals the clean system's zone at {_sig4(float(np.mean(mz == clean_zone)))}"
+                 + ", ".join(f"zone {z}: {format_sig(float(np.mean(clean_zone == z)))}" for z in (1, 2, 3))
+                 + (f"; the MKF's zone equals the clean system's zone at {format_sig(float(np.mean(mz == clean_zone)))}"
                     " of the steps." if mz is not None else "."))
-    close = ", ".join(f"{m} {_sig4(float(np.mean(np.max(np.abs(est.x - traj.x_clean), axis=1)[1:] < 1e-9)))}"
+    close = ", ".join(f"{m} {format_sig(float(np.mean(np.max(np.abs(est.x - traj.x_clean), axis=1)[1:] < 1e-9)))}"
                       for m, est in ests.items())
     lines.append(f"Fraction of the steps k = 1 .. {traj.n_steps - 1} at which the estimate equals the clean state "
                  f"to 1e-9 in every component: {close}.")
     lines.append("")
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------
+# The paper's figures: which ones, with which titles (plots draws them)
+
+def _estimate_series(traj, est, method: str) -> list[dict]:
+    return [
+        {"x": traj.x, "label": "actual (noisy) state", "color": plots.COLORS["actual"], "lw": 0.7, "alpha": 0.45},
+        {"x": traj.x_clean, "label": "clean (noise-free) state", "color": plots.COLORS["clean"], "lw": 1.1},
+        {"x": est.x, "label": f"{plots.SHORT_NAMES[method]} estimate", "color": plots.COLORS[method], "lw": 1.1,
+         "ls": "--"},
+    ]
+
+
+def _method_pair(name_est: str, name_err: str, t, traj, ests, method: str, names, units, where: str,
+                 seed: int) -> dict[str, "Figure"]:
+    """A method's estimates over the clean states, and its estimation errors."""
+    est = ests[method]
+    frac = float(np.mean(est.updated[1:]))
+    extra = f"; measurement update at {100 * frac:.1f}% of the steps" if method == "mkf" else ""
+    long_name = plots.LONG_NAMES[method]
+    return {
+        name_est: plots.states_figure(t, _estimate_series(traj, est, method), names,
+                                      f"{where}: {long_name} estimates (dashed) over the clean states (solid), "
+                                      f"noise seed {seed}{extra}", units),
+        name_err: plots.errors_figure(t, est.x, traj.x_clean, traj.x, names,
+                                      f"{where}: {long_name} estimation errors, noise seed {seed}", units),
+    }
+
+
+def _mse_pair(name_actual: str, name_clean: str, mc: MonteCarloResult, names, units,
+              where: str) -> dict[str, "Figure"]:
+    """The Monte Carlo MSE over time against the actual and against the clean states."""
+    t = np.arange(mc.steps) * mc.dt
+    seeds = f"SeedSequence({mc.seed}).spawn({mc.runs})"
+    return {
+        name_actual: plots.mse_figure(t, mc.mse_time_actual, mc.methods, names,
+                                      f"{where}: MSE over time against the actual (noisy) state, mean over "
+                                      f"{mc.runs} Monte Carlo runs ({seeds})", units),
+        name_clean: plots.mse_figure(t, mc.mse_time_clean, mc.methods, names,
+                                     f"{where}: MSE over time against the clean (noise-free) state, mean over "
+                                     f"{mc.runs} Monte Carlo runs ({seeds})", units),
+    }
+
+
+def paper_sim_figures(sc: Scenario, traj, ests: dict, mc: MonteCarloResult, seed: int) -> dict[str, "Figure"]:
+    """The analogues of the paper's Figs. 3-9 for the paper-sim scenario.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The paper-sim scenario.
+    traj : Trajectory
+        The single run drawn, ``simulate(sc.system, sc.u, seed=seed, x0=sc.x0)``.
+    ests : dict of str to Estimate
+        The estimates of "mkf", "kf" and "skf" on ``traj``.
+    mc : MonteCarloResult
+        The Monte Carlo runs of the MSE-over-time figures.
+    seed : int
+        The noise seed of ``traj``, named in the titles.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        The figures by file name, in the order of :data:`FIGURES` ["paper-sim"].
+    """
+    names = sc.system.state_names
+    t = traj.t
+    where = "paper-sim"
+    figures = {
+        "fig03_clean_states.png": plots.states_figure(
+            t, [{"x": traj.x_clean, "label": "clean (noise-free) state", "color": plots.COLORS["clean"]}], names,
+            f"{where} (cf. paper Fig. 3): states of the noise-free system, u(k) = 5 sin(0.05 k)"),
+        "fig04_actual_states.png": plots.states_figure(
+            t, [{"x": traj.x, "label": "actual (noisy) state", "color": "tab:brown", "lw": 0.8}], names,
+            f"{where} (cf. paper Fig. 4): states of the noisy system, Q = 0.005 I, R = 0.0002, noise seed {seed}"),
+    }
+    figures.update(_method_pair("fig05_mkf_estimates.png", "fig06_mkf_errors.png", t, traj, ests, "mkf", names,
+                                None, f"{where} (cf. Figs. 5-6)", seed))
+    figures.update(_method_pair("fig07_kf_estimates.png", "fig08_kf_errors.png", t, traj, ests, "kf", names,
+                                None, f"{where} (cf. Figs. 7-8)", seed))
+    figures.update(_method_pair("figs_skf_estimates.png", "figs_skf_errors.png", t, traj, ests, "skf", names,
+                                None, f"{where} (our added method)", seed))
+    figures.update(_mse_pair("fig09_mse.png", "figs_mse_clean.png", mc, names, None, f"{where} (cf. Fig. 9)"))
+    return figures
+
+
+def paper_xaxis_figures(sc: Scenario, traj, ests: dict, mc: MonteCarloResult, seed: int) -> dict[str, "Figure"]:
+    """The analogues of the paper's Figs. 10-15 for the paper-xaxis scenario, on
+    simulated data (the stage's measured records are not public).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The paper-xaxis scenario (or a system like it; the units of
+        :data:`XAXIS_UNITS` are written when it has n1 = n2 = 2).
+    traj : Trajectory
+        The single run drawn, ``simulate(sc.system, sc.u, seed=seed, x0=sc.x0)``.
+    ests : dict of str to Estimate
+        The estimates of "mkf", "kf" and "skf" on ``traj``.
+    mc : MonteCarloResult
+        The Monte Carlo runs of the MSE-over-time figures.
+    seed : int
+        The noise seed of ``traj``, named in the titles.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        The figures by file name, in the order of :data:`FIGURES` ["paper-xaxis"].
+    """
+    names = sc.system.state_names
+    t = traj.t
+    units = XAXIS_UNITS if sc.system.n1 == 2 and sc.system.n2 == 2 else None
+    where = "paper-xaxis, simulated data (the stage's measured records are not public)"
+    figures = {
+        "fig10_input_output.png": plots.input_output_figure(
+            t, traj.u, traj.y, f"{where} (cf. Fig. 10): input and output, noise seed {seed}", y_clean=traj.y_clean),
+    }
+    figures.update(_method_pair("fig11_mkf_estimates.png", "fig12_mkf_errors.png", t, traj, ests, "mkf", names,
+                                units, f"{where} (cf. Figs. 11-12)", seed))
+    figures.update(_method_pair("fig13_kf_estimates.png", "fig14_kf_errors.png", t, traj, ests, "kf", names,
+                                units, f"{where} (cf. Figs. 13-14)", seed))
+    mkf = ests["mkf"]
+    o_hat = mkf.x[:, : sc.system.n1] @ sc.system.l1.C[0]
+    figures["fig15_backlash_characteristic.png"] = plots.backlash_figure(
+        o_hat, mkf.v, traj.o, traj.v, sc.system.backlash,
+        f"{where} (cf. Fig. 15): backlash characteristic, noise seed {seed}",
+        o_label="backlash input o = C1 x1 = x1_1, motor angle (rad)")
+    figures.update(_method_pair("figs_skf_estimates.png", "figs_skf_errors.png", t, traj, ests, "skf", names,
+                                units, f"{where} (our added method)", seed))
+    figures.update(_mse_pair("figs_mse.png", "figs_mse_clean.png", mc, names, units, where))
+    return figures

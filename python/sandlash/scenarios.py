@@ -5,19 +5,23 @@
 ``paper_xaxis()``
     The identified model of the X axis of the X-Y positioning stage (section 5,
     eqs. 22-24), with the choices the paper leaves open fixed here (see its docstring).
+
+:func:`from_identification` makes a scenario of a model that
+:func:`sandlash.identify.identify` found (what ``sandlash identify`` writes as a
+system file).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
 from .inputs import InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem
 
-__all__ = ["Scenario", "paper_sim", "paper_xaxis", "get", "NAMES"]
+__all__ = ["Scenario", "paper_sim", "paper_xaxis", "get", "from_identification", "NAMES"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +66,10 @@ def paper_sim() -> Scenario:
     C2 = [0.3, 0.2]; Q = 0.005 I4, R = 0.0002; T = 0.1 s; u(k) = 5 sin(0.05 k);
     x(0) = 0, x̂(0) = [0.5, 0.5, 0.5, 0.5]', P0 = 1e6 I4. The paper does not print N;
     its plots span 100 s, so N = 1000.
+
+    Returns
+    -------
+    Scenario
     """
     system = SandwichSystem(
         l1=LinearSubsystem([[0.25, 0.0], [0.1, 0.75]], [0.05, 0.0], [[0.4, 0.5]]),
@@ -113,6 +121,10 @@ def paper_xaxis() -> Scenario:
       noise levels that the identification work of this project examines.
     * Prior: the stage starts at rest, x(0) = 0; the filters start at x̂(0) = 0 with
       the paper's uninformative P0 = 1e6 I4 (as in its simulation example).
+
+    Returns
+    -------
+    Scenario
     """
     system = SandwichSystem(
         l1=LinearSubsystem([[0.0, 1.0], [0.4084, 0.0943]], [0.1589, 0.2581], [[1.0, 0.0]]),
@@ -141,8 +153,44 @@ NAMES = tuple(_REGISTRY)
 
 
 def get(name: str) -> Scenario:
-    """The scenario called ``name`` (one of :data:`NAMES`)."""
+    """The scenario called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`NAMES` ("paper-sim", "paper-xaxis").
+
+    Returns
+    -------
+    Scenario
+    """
     try:
         return _REGISTRY[name]()
     except KeyError:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(NAMES)}") from None
+
+
+def from_identification(result: Any, name: str = "identified", description: str = "") -> Scenario:
+    """An identified model as a scenario, ready for :func:`sandlash.io.write_scenario`,
+    ``estimate`` and ``compare``.
+
+    The prior is "at rest": x(0) = 0 and x̂(0) = 0, with the small P0 that the
+    prediction-error stage of the identification used; ``steps`` is the record's
+    length; there is no input generator (``u`` is empty).
+
+    Parameters
+    ----------
+    result : sandlash.identify.Identification
+        What :func:`sandlash.identify.identify` returned.
+    name : str, default "identified"
+        The scenario's name.
+    description : str, optional
+        Its description.
+
+    Returns
+    -------
+    Scenario
+    """
+    n = result.system.n
+    return Scenario(name=name, system=result.system, u=np.zeros(0), x0=np.zeros(n), prior_x0=np.zeros(n),
+                    prior_P0=result.prior_P0.copy(), steps=result.steps, description=description)

@@ -43,8 +43,7 @@ from .estimators import particle as _particle
 from .model import SandwichSystem, covariance
 from .simulate import Seed, Trajectory, noise_factor
 
-__all__ = ["Track", "track", "first_alarm", "simulate_wear", "plot_track", "DEFAULT_DRIFT", "DEFAULT_D_STD0",
-           "M2_FLOOR"]
+__all__ = ["Track", "track", "first_alarm", "simulate_wear", "DEFAULT_DRIFT", "DEFAULT_D_STD0", "M2_FLOOR"]
 
 # The random-walk standard deviation per step of d1 and d2 (units of o) used when none
 # is given: measured on paper-xaxis with d1 growing 0.11 -> 0.20 over 20000 steps
@@ -384,55 +383,3 @@ def simulate_wear(
     return Trajectory(t=np.arange(N) * system.dt, u=u.copy(), y=y, x=x, x_clean=xc, y_clean=yc, o=o, v=v,
                       zone=zone, w=w, r=r)
 
-
-def plot_track(path, result: Track, *, width: Optional[float] = None, alarm: Optional[int] = None,
-               truth: Optional[np.ndarray] = None, t: Optional[np.ndarray] = None, title: str = ""):
-    """Draws the gap estimate with its ±2 std band over time, the alarm ``width`` as a
-    horizontal line and the ``alarm`` step (an index) as a vertical one, and the true
-    gap when given (``truth``, (N,); with ``width``, its crossing is marked too).
-    ``t`` is the time axis (default ``result.t``). Saved as for every figure of
-    sandlash (Agg canvas, palette PNG, atomic write: :func:`sandlash.plots.save_figure`).
-
-    Returns
-    -------
-    pathlib.Path
-    """
-    from . import plots
-
-    t = result.t if t is None else np.asarray(t, dtype=np.float64)
-    if t.shape != result.gap.shape:
-        raise ValueError(f"t has shape {t.shape}, expected {result.gap.shape} like the track")
-    fig, axes = plots._new_figure(1, 1, (11, 4.8))
-    ax = axes[0][0]
-    lo, hi = result.gap - 2 * result.gap_std, result.gap + 2 * result.gap_std
-    ax.fill_between(t, lo, hi, color="tab:purple", alpha=0.2, lw=0, label="±2 std")
-    ax.plot(t, result.gap, color="tab:purple", lw=1.1, label="tracked gap d1 + d2")
-    if truth is not None:
-        ax.plot(t, np.asarray(truth, dtype=float), color=plots.COLORS["clean"], lw=1.0, ls="--",
-                label="true gap")
-    if width is not None:
-        ax.axhline(width, color="tab:red", lw=0.9, label=f"alarm width {width:g}")
-    if truth is not None and width is not None:
-        crossed = np.flatnonzero(np.asarray(truth, dtype=float) > width)
-        if crossed.size:
-            k = int(crossed[0])
-            ax.axvline(t[k], color=plots.COLORS["clean"], lw=0.8, ls="--",
-                       label=f"true gap crosses the width at k = {k} (t = {t[k]:g} s)")
-    if alarm is not None:
-        ax.axvline(t[alarm], color="tab:red", lw=0.9, ls=":", label=f"alarm at k = {alarm} (t = {t[alarm]:g} s)")
-    ax.set_xlim(t[0], t[-1])
-    ax.set_xlabel("time t = k·T (s)")
-    ax.set_ylabel("gap d1 + d2 (units of o)")
-    ax.grid(True, alpha=0.3)
-    # the prior at k = 0 may be far wider than the rest: scale the axis to the band after it
-    skip = min(len(t) - 1, max(1, len(t) // 50))
-    vals = [lo[skip:], hi[skip:]] + ([np.asarray(truth, dtype=float)] if truth is not None else []) \
-        + ([np.array([width])] if width is not None else [])
-    finite = np.concatenate(vals)
-    finite = finite[np.isfinite(finite)]
-    if finite.size:
-        span = float(np.ptp(finite)) or 1.0
-        ax.set_ylim(float(finite.min()) - 0.1 * span, float(finite.max()) + 0.1 * span)
-    ax.legend(fontsize=9, loc="upper left")
-    plots._layout(fig, plots._title(fig, title or "backlash gap over time"), bottom=0.12, left=0.08)
-    return plots.save_figure(fig, path)

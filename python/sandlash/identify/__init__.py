@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -38,8 +38,6 @@ from ..model import Backlash, SandwichSystem
 from .batch import (PredictionResult, Record, SimulationResult, default_P0, inverse_information, prediction_fit,
                     simulate_output, simulation_fit)
 from .recursive import RecursiveResult, recursive_pls
-if TYPE_CHECKING:
-    from ..scenarios import Scenario
 from .structure import Normalised, Structure, difference_equation, from_difference_equation, normalise
 
 __all__ = [
@@ -189,29 +187,6 @@ class Identification:
     @property
     def names(self) -> tuple[str, ...]:
         return self.structure.names
-
-    def scenario(self, name: str = "identified", description: str = "") -> "Scenario":
-        """The identified model as a :class:`~sandlash.scenarios.Scenario` (prior:
-        at rest, x̂(0) = 0 with the small P0 the prediction-error stage used), ready for
-        :func:`sandlash.io.write_scenario`, ``estimate`` and ``compare``."""
-        from ..scenarios import Scenario
-
-        n = self.system.n
-        return Scenario(name=name, system=self.system, u=np.zeros(0), x0=np.zeros(n), prior_x0=np.zeros(n),
-                        prior_P0=self.prior_P0.copy(), steps=self.steps, description=description)
-
-    def toml(self, name: str = "identified", description: str = "") -> str:
-        """The system file text: the scenario, preceded by comment lines with every
-        parameter's standard error."""
-        from ..io import scenario_to_toml
-
-        text = scenario_to_toml(self.scenario(name, description))
-        head, rest = text.split("\n", 1)
-        notes = [f"# identified with orders ({self.structure.n1}, {self.structure.n2}), criterion "
-                 f"{self.criterion}, normalised m1 = 1, B22[0] = 1 (docs/identification.md)",
-                 f"# simulation fit on the record {self.fit:.4f}; standard errors:"]
-        notes += ["#   " + line for line in self.table().splitlines()]
-        return "\n".join([head, *notes, rest])
 
     def table(self, truth: Optional[np.ndarray] = None) -> str:
         """A plain-text table of the parameters with standard errors (and, given the
