@@ -20,6 +20,11 @@ It follows ``shared/design/paper-notes.md`` to the letter:
 * section 6 -- the conventional KF baseline ("kf": backlash replaced by the
   identity, A = [[A11, 0], [B22 C1, A22]], no eta, update at every step).
 
+Beyond the paper: the simulation with backlash half-widths that change from step to
+step (:func:`simulate_wear`), and the recursive pseudo-linear least squares of the
+identification (:func:`recursive_pls`), both as the plain loops the package ran before
+the core took them over.
+
 Missing measurements: a NaN entry of y(k) means that component is missing; only
 the observed components are used, and a step with no observed component gets no
 measurement update, whatever the method.
@@ -335,3 +340,177 @@ def kalman(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, Q, R, u, y, x0, P0,
         "innovation": innovation,
         "innovation_cov": innovation_cov,
     }
+
+
+# ---------------------------------------------------------------------------
+# Section 4 with a wearing backlash: half-widths d1[k], d2[k] per step
+# ---------------------------------------------------------------------------
+
+def simulate_wear(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r):
+    """Simulate the noisy system and its clean twin with the backlash half-widths
+    d1[k], d2[k] of step k (arrays of N; m1, m2, v0 fixed), in the order of section 4.
+
+    The plain loop that ``sandlash.simulate_wear`` ran in Python before the core took
+    it over.  Returns a dict with x, y, x_clean, y_clean, o, v, zone as
+    :func:`simulate` does.
+    """
+    A11, B11, C1, A22, B22, C2 = _blocks(A11, B11, C1, A22, B22, C2)
+    n1 = A11.shape[0]
+    n = n1 + A22.shape[0]
+    p = C2.shape[0]
+    u = np.asarray(u, dtype=float).reshape(-1)
+    N = len(u)
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    d1 = np.asarray(d1, dtype=float).reshape(N)
+    d2 = np.asarray(d2, dtype=float).reshape(N)
+
+    def run(noise_w, noise_r):
+        x = np.empty((N, n))
+        y = np.empty((N, p))
+        o = np.empty(N)
+        v = np.empty(N)
+        zone = np.empty(N, dtype=int)
+        xk = x0.copy()
+        o_prev, v_prev = None, float(v0)
+        for k in range(N):
+            x[k] = xk
+            x1, x2 = xk[:n1], xk[n1:]
+            ok = float(C1 @ x1)
+            if o_prev is None:
+                o_prev = ok  # o(-1) = o(0): delta(0) = 0
+            # the backlash of section 2 with d1[k], d2[k]
+            vk, zk = backlash_step(ok, o_prev, v_prev, m1, m2, d1[k], d2[k])
+            o[k], v[k], zone[k] = ok, vk, zk
+            y[k] = C2 @ x2 + noise_r[k]
+            xk = np.concatenate([A11 @ x1 + B11 * u[k], A22 @ x2 + B22 * vk]) + noise_w[k]
+            o_prev, v_prev = ok, vk
+        return x, y, o, v, zone
+
+    w = np.asarray(w, dtype=float).reshape(N, n)
+    r = np.asarray(r, dtype=float).reshape(N, p)
+    x, y, o, v, zone = run(w, r)
+    x_clean, y_clean, _, _, _ = run(np.zeros((N, n)), np.zeros((N, p)))
+    return {"x": x, "y": y, "x_clean": x_clean, "y_clean": y_clean, "o": o, "v": v, "zone": zone}
+
+
+# ---------------------------------------------------------------------------
+# Identification: recursive pseudo-linear least squares
+# ---------------------------------------------------------------------------
+
+def _markov(alpha, beta):
+    """B of an observer-form block: B[i] = beta[i] + sum_{j<i} alpha[j] B[i-1-j]."""
+    n = len(alpha)
+    B = np.zeros(n)
+    for i in range(n):
+        B[i] = beta[i] + sum(alpha[j] * B[i - 1 - j] for j in range(i))
+    return B
+
+
+def _difference(A_last, B):
+    """(alpha, beta) of an observer-form block with last row A_last and input B."""
+    n = len(A_last)
+    alpha = np.asarray(A_last, dtype=float)[::-1].copy()
+    beta = np.zeros(n)
+    for i in range(n):
+        beta[i] = B[i] - sum(alpha[j] * B[i - 1 - j] for j in range(i))
+    return alpha, beta
+
+
+def _theta_to_regression(n1, n2, theta):
+    """theta = [A11 last row, B11, d1, m2, d2, A22 last row, B22[1:]] ->
+    p = [a2, b2[1:], a1, b1, d1, m2 - 1, m2 d2]."""
+    theta = np.asarray(theta, dtype=float)
+    a1, b1 = _difference(theta[:n1], theta[n1:2 * n1])
+    d1, m2, d2 = theta[2 * n1:2 * n1 + 3]
+    B22 = np.concatenate([[1.0], theta[2 * n1 + 3 + n2:]])
+    a2, b2 = _difference(theta[2 * n1 + 3:2 * n1 + 3 + n2], B22)
+    return np.concatenate([a2, b2[1:], a1, b1, [d1, m2 - 1.0, m2 * d2]])
+
+
+def _regression_to_theta(n1, n2, p):
+    """The inverse of :func:`_theta_to_regression` (d2 = 0 where m2 <= 0)."""
+    a2, b2 = p[:n2], np.concatenate([[1.0], p[n2:2 * n2 - 1]])
+    a1, b1 = p[2 * n2 - 1:2 * n2 - 1 + n1], p[2 * n2 - 1 + n1:2 * n2 - 1 + 2 * n1]
+    d1, m2m1, m2d2 = p[-3:]
+    m2 = 1.0 + m2m1
+    d2 = m2d2 / m2 if m2 > 0 else 0.0
+    return np.concatenate([a1[::-1], _markov(a1, b1), [d1, m2, d2], a2[::-1], _markov(a2, b2)[1:]])
+
+
+def recursive_pls(n1, n2, u, y, theta0, passes=6, p0=1.0, forgetting=0.999, m2_min=0.05):
+    """Recursive pseudo-linear least squares with key-term separation (the loop that
+    ``sandlash.identify.recursive_pls`` ran in Python before the core took it over).
+
+    u (N,), y (N,) with NaN for missing samples, theta0 the starting parameters in the
+    order [A11 last row, B11, d1, m2, d2, A22 last row, B22[1:]].  Returns (theta,
+    history, residual_rms): the final parameters, the parameters after every update of
+    every pass ((passes * N, size), NaN where no update was made) and the RMS of the
+    a-priori residuals of each pass.
+    """
+    u = np.asarray(u, dtype=float).reshape(-1)
+    y = np.asarray(y, dtype=float).reshape(-1)
+    N = len(u)
+    p = _theta_to_regression(n1, n2, theta0)
+    size = p.shape[0]
+    i_a1 = 2 * n2 - 1
+    i_b1 = i_a1 + n1
+    i_d1 = size - 3
+    start = max(n2, n1 + 1) + 1
+    history = np.full((passes * N, size), np.nan)
+    rms = np.empty(passes)
+    y_ok = np.isfinite(y)
+    P = p0 * np.eye(size)
+    for ps in range(passes):
+        o = np.zeros(N)
+        v = np.zeros(N)
+        zone = np.full(N, 2, dtype=np.int8)
+        sq, count = 0.0, 0
+        phi = np.empty(size)
+        for k in range(1, N):
+            # o(k-1) and the backlash at k-1 from the latest parameters.
+            j = k - 1
+            oj = 0.0
+            for i in range(1, n1 + 1):
+                if j - i >= 0:
+                    oj += p[i_a1 + i - 1] * o[j - i] + p[i_b1 + i - 1] * u[j - i]
+            o[j] = oj
+            d1 = max(p[i_d1], 0.0)
+            m2 = max(1.0 + p[i_d1 + 1], m2_min)
+            d2 = max(p[i_d1 + 2], 0.0) / m2
+            vprev = v[j - 1] if j >= 1 else 0.0
+            oprev = o[j - 1] if j >= 1 else oj
+            delta = oj - oprev
+            if oj > vprev + d1 and delta >= 0:
+                zone[j], v[j] = 1, oj - d1
+            elif oj < vprev / m2 - d2 and delta < 0:
+                zone[j], v[j] = 3, m2 * (oj + d2)
+            else:
+                zone[j], v[j] = 2, vprev
+            if k < start or not y_ok[k] or not np.all(y_ok[k - n2:k]):
+                continue
+            f1, f2, f3 = float(zone[j] == 1), float(zone[j] == 2), float(zone[j] == 3)
+            phi[:n2] = y[k - n2:k][::-1]
+            for i in range(2, n2 + 1):
+                phi[n2 + i - 2] = v[k - i]
+            for i in range(1, n1 + 1):
+                phi[i_a1 + i - 1] = f1 * o[j - i]
+                phi[i_b1 + i - 1] = f1 * u[j - i]
+            phi[i_d1] = -f1
+            phi[i_d1 + 1] = f3 * oj
+            phi[i_d1 + 2] = f3
+            target = y[k] - f2 * vprev - f3 * oj
+            e = target - phi @ p
+            Pphi = P @ phi
+            denom = forgetting + phi @ Pphi
+            gain = Pphi / denom
+            p = p + gain * e
+            P = (P - np.outer(gain, Pphi)) / forgetting
+            P = 0.5 * (P + P.T)
+            p[i_d1] = max(p[i_d1], 0.0)
+            p[i_d1 + 1] = max(p[i_d1 + 1], m2_min - 1.0)
+            p[i_d1 + 2] = max(p[i_d1 + 2], 0.0)
+            sq += e * e
+            count += 1
+            history[ps * N + k] = _regression_to_theta(n1, n2, p)
+        rms[ps] = np.sqrt(sq / max(count, 1))
+    return _regression_to_theta(n1, n2, p), history, rms

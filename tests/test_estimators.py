@@ -196,7 +196,7 @@ def test_estimate_errors(paper_sim):
 
 def test_core_errors_map_to_their_own_exceptions(paper_sim):
     from sandlash import _core
-    m = paper_sim.system._core_model
+    m = paper_sim.system.core_model
     with pytest.raises(sandlash.DimensionError, match="y has 3 entries, expected 2"):
         _core.estimate(m, "kf", np.zeros(2), np.zeros((3, 1)), np.zeros(4), np.eye(4))
     with pytest.raises(sandlash.NonFiniteError, match="u has a non-finite entry at flat index 0"):
@@ -207,3 +207,42 @@ def test_core_errors_map_to_their_own_exceptions(paper_sim):
         _core.estimate(m, "kf", np.zeros(2), np.zeros((2, 1)), np.zeros(4), P0)
     assert issubclass(sandlash.DimensionError, ValueError)
     assert issubclass(sandlash.NumericalError, ArithmeticError)
+
+
+def test_the_switched_model_of_each_zone(paper_sim):
+    sm = paper_sim.system.switched_model()
+    for zone, (A, eta) in {1: (sm.A1, sm.eta1), 3: (sm.A3, sm.eta3)}.items():
+        got_A, got_eta = sm.for_zone(zone, 7.0)
+        assert got_A is A and got_eta is eta
+    A, eta = sm.for_zone(2, 0.5)
+    assert A is sm.A2
+    np.testing.assert_array_equal(eta, 0.5 * sm.eta2)
+    assert sm.for_zone(0, 0.5) == (sm.A_kf, 0.0)
+    with pytest.raises(ValueError, match="zone must be 0, 1, 2 or 3, got 4"):
+        sm.for_zone(4, 0.0)
+
+
+def test_streaming_particle_accessors_and_their_refusal_for_the_kalman_methods(paper_sim):
+    s = paper_sim.system
+    f = sandlash.StreamingFilter(s, "rbpf", particles=50, seed=3)
+    for k in range(30):
+        f.step(paper_sim.u[k], 0.01 * k)
+    states, w = f.particle_states, f.weights
+    assert states.shape == (50, s.n) and w.shape == (50,)
+    assert abs(w.sum() - 1.0) < 1e-12
+    assert f.ancestors.shape == (50,) and isinstance(f.resampled, bool)
+    assert f.conditional_cov.shape == (s.n2, s.n2)
+    # after a step that did not resample, the estimate is the weighted cloud (x2 of
+    # rbpf: the mixture mean of the m2)
+    k = 30
+    while f.resampled and k < 80:
+        f.step(paper_sim.u[k], 0.01 * k)
+        k += 1
+    assert not f.resampled
+    np.testing.assert_allclose(f.state().x, f.weights @ f.particle_states, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="conditional_cov: only rbpf"):
+        _ = sandlash.StreamingFilter(s, "pf", particles=10).conditional_cov
+    kf = sandlash.StreamingFilter(s, "kf")
+    for name in ("particle_states", "weights", "ancestors", "resampled", "conditional_cov"):
+        with pytest.raises(ValueError, match=f"{name}: only the particle filters pf, rbpf"):
+            getattr(kf, name)

@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+import reference
 import sandlash
+from conftest import TOL, assert_rows_close
 from sandlash import io, scenarios
 from sandlash.cli import main
 from sandlash.identify import (IdentificationWarning, Structure, check_record, difference_equation,
@@ -219,6 +221,24 @@ def test_simulation_standard_errors_at_a_bound_and_a_singular_information():
     np.testing.assert_allclose(inverse_information(J.T @ J), np.linalg.inv(J.T @ J), rtol=1e-10)
     J[:, 3] = J[:, 0] + J[:, 1]
     assert np.all(np.isinf(inverse_information(J.T @ J)))
+
+
+@pytest.mark.parametrize("Q, R, missing", [(1e-5, 1e-4, False), (1e-4, 1e-3, True), (0.0, 1e-12, True)])
+def test_recursive_pls_in_the_core_equals_the_plain_loop_of_the_reference(Q, R, missing):
+    # a paper-xaxis record with noise (and every 97th sample missing), three passes
+    # from a start 20 % off: the core's recursion against tests/reference.py's loop
+    u = random_binary(3000, seed=2)
+    y = sandlash.simulate(noisy(Q, R), u, seed=5).y[:, 0].copy()
+    if missing:
+        y[::97] = np.nan
+    start = TRUTH * (1 + 0.2 * np.random.default_rng(1).uniform(-1, 1, TRUTH.shape))
+    progress = []
+    res = recursive_pls(ST, u, y, start, passes=3, progress=lambda done, total: progress.append((done, total)))
+    theta, history, rms = reference.recursive_pls(ST.n1, ST.n2, u, y, start, passes=3)
+    assert progress == [(1, 3), (2, 3), (3, 3)]
+    assert_rows_close(res.theta[None, :], theta[None, :], TOL, "theta", per_row=False)
+    assert_rows_close(res.history, history, TOL, "history", per_row=False)
+    assert_rows_close(res.residual_rms[None, :], rms[None, :], TOL, "residual_rms", per_row=False)
 
 
 def test_recursive_pls_checks_its_inputs():

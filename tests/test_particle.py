@@ -448,11 +448,11 @@ def test_argument_errors(paper_sim):
 
 
 def test_core_checks_its_particle_arguments(paper_sim):
-    m = paper_sim.system._core_model
+    m = paper_sim.system.core_model
     u, y, x0, eye = np.zeros(3), np.zeros((3, 1)), np.zeros(4), np.eye(4)
     lq = np.sqrt(0.005) * eye
     ok = _core.particle_estimate(m, "pf", u, y, x0, eye, lq, 10, 0, 0.5)
-    assert len(ok) == 8 and ok[7].shape == (3,)
+    assert ok.ess is not None and ok.ess.shape == (3,)
     with pytest.raises(sandlash.InvalidParameterError, match="LQ must be a factor of Q"):
         _core.particle_estimate(m, "pf", u, y, x0, eye, eye, 10, 0, 0.5)
     with pytest.raises(sandlash.InvalidParameterError, match="L0 must be lower triangular"):

@@ -10,7 +10,7 @@ import pytest
 
 import reference
 import sandlash
-from conftest import TOL, assert_rows_close
+from conftest import TOL, assert_rows_close, reference_args
 from sandlash import io
 from sandlash.cli import main
 from sandlash.track import M2_FLOOR, first_alarm, simulate_wear, track
@@ -230,6 +230,23 @@ def test_simulate_wear_with_constant_d_is_simulate(paper_xaxis):
             np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=0, atol=1e-12, err_msg=key)
         np.testing.assert_array_equal(a.zone, b.zone)
         assert a.zone.dtype == b.zone.dtype and isinstance(a, sandlash.Trajectory)
+
+
+@pytest.mark.parametrize("name", ["paper-sim", "paper-xaxis"])
+def test_simulate_wear_equals_the_plain_loop_of_the_reference(name):
+    # the core's recursion with per-step half-widths against tests/reference.py's loop
+    # (the one simulate_wear ran in Python), with the same noise, noisy and clean twin
+    sc = sandlash.scenarios.get(name)
+    N = 1500
+    u = sc.u[:N] if sc.u.shape[0] >= N else np.resize(sc.u, N)
+    b = sc.system.backlash
+    d1 = np.linspace(b.d1, 3 * b.d1 + 0.05, N)
+    d2 = b.d2 * (1 + 0.5 * np.sin(np.arange(N) / 40))
+    tr = simulate_wear(sc.system, u, d1=d1, d2=d2, seed=4, x0=sc.x0)
+    ref = reference.simulate_wear(*reference_args(sc.system)[:8], d1, d2, b.v0, u, sc.x0, tr.w, tr.r)
+    for key in ("x", "y", "x_clean", "y_clean", "o", "v"):
+        assert_rows_close(getattr(tr, key), ref[key], TOL, key, per_row=False)
+    np.testing.assert_array_equal(tr.zone, ref["zone"])
 
 
 def test_simulate_wear_runs_the_backlash_with_the_half_widths_of_each_step(paper_xaxis):

@@ -153,8 +153,8 @@ class Backlash:
         a = _as_float_array(o, "o")
         if a.ndim != 1:
             raise ValueError(f"o must be one-dimensional, got shape {a.shape}")
-        v, zone = _core.backlash_apply(self.params, np.ascontiguousarray(a))
-        return v, zone.astype(np.int8)
+        out = _core.backlash_apply(self.params, np.ascontiguousarray(a))
+        return out.v, out.zone.astype(np.int8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -245,6 +245,34 @@ class SwitchedModel:
     def A(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A1, A2, A3)``."""
         return (self.A1, self.A2, self.A3)
+
+    def for_zone(self, zone: int, v_prev: float) -> tuple[np.ndarray, Union[np.ndarray, float]]:
+        """The model of one step: ``(A_i, eta_i)`` of zone i, with which
+        x(k+1) = A_i x(k) + B u(k) + eta_i.
+
+        Parameters
+        ----------
+        zone : int
+            1 (rising), 2 (memory) or 3 (falling); 0 is the conventional KF's cascade
+            (the zone code its estimates carry), ``(A_kf, 0.0)``.
+        v_prev : float
+            v(k-1), which eta_2 = [0; B22] v(k-1) carries (unused in the other zones).
+
+        Returns
+        -------
+        A : (n, n) ndarray
+        eta : (n,) ndarray, or the float 0.0 for zone 0
+        """
+        if zone == 0:
+            return self.A_kf, 0.0
+        if zone == 1:
+            return self.A1, self.eta1
+        if zone == 2:
+            # eta_2 = [0; B22] v(k-1)
+            return self.A2, self.eta2 * v_prev
+        if zone == 3:
+            return self.A3, self.eta3
+        raise ValueError(f"zone must be 0, 1, 2 or 3, got {zone!r}")
 
 
 Subsystem = Union[LinearSubsystem, tuple]
@@ -339,7 +367,15 @@ class SandwichSystem:
         return tuple(f"x1_{i + 1}" for i in range(self.n1)) + tuple(f"x2_{i + 1}" for i in range(self.n2))
 
     @functools.cached_property
-    def _core_model(self) -> "_core.CoreModel":
+    def core_model(self) -> _core.CoreModel:
+        """The system as the Rust core holds it: the binding's checked model
+        (``sandlash._core.CoreModel``) that the estimators, the simulation, the tracker
+        and the identification hand to the core. Built once, on first use.
+
+        Returns
+        -------
+        sandlash._core.CoreModel
+        """
         return _core.CoreModel(
             self.l1.A, self.l1.B, np.ascontiguousarray(self.l1.C[0]), self.backlash.params,
             self.l2.A, self.l2.B, self.l2.C, self.Q, self.R,
@@ -352,8 +388,8 @@ class SandwichSystem:
         -------
         SwitchedModel
         """
-        A1, A2, A3, A_kf, B, C, eta1, eta2, eta3 = self._core_model.switched()
-        return SwitchedModel(*(_frozen(a) for a in (A1, A2, A3, B, C, eta1, eta2, eta3, A_kf)))
+        m = self.core_model.switched()
+        return SwitchedModel(*(_frozen(a) for a in (m.A1, m.A2, m.A3, m.B, m.C, m.eta1, m.eta2, m.eta3, m.A_kf)))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SandwichSystem):

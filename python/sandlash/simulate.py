@@ -10,7 +10,7 @@ import numpy as np
 from . import _checks, _core
 from .model import SandwichSystem
 
-__all__ = ["Trajectory", "simulate", "noise_factor"]
+__all__ = ["Trajectory", "simulate", "noise_factor", "draw_noise", "trajectory"]
 
 Seed = Union[int, np.random.Generator]
 
@@ -57,7 +57,17 @@ class Trajectory:
 
 def noise_factor(cov: np.ndarray) -> np.ndarray:
     """A factor L with L L' = cov for a symmetric positive semidefinite ``cov``
-    (Cholesky when it is definite, otherwise from the eigen-decomposition)."""
+    (Cholesky when it is definite, otherwise from the eigen-decomposition).
+
+    Parameters
+    ----------
+    cov : (m, m) ndarray
+        Symmetric positive semidefinite.
+
+    Returns
+    -------
+    (m, m) ndarray
+    """
     try:
         return np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
@@ -107,15 +117,60 @@ def simulate(
     if (w is None) != (r is None):
         raise ValueError("give both w and r, or neither")
     if w is None:
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        w = rng.standard_normal((N, n)) @ noise_factor(system.Q).T
-        r = rng.standard_normal((N, p)) @ noise_factor(system.R).T
+        w, r = draw_noise(system, N, seed)
     w = _noise(w, N, n, "w")
     r = _noise(r, N, p, "r")
-    x, y, xc, yc, o, v, zone = _core.simulate(system._core_model, u, x0, w, r)
-    t = np.arange(N) * system.dt
-    return Trajectory(t=t, u=u.copy(), y=y, x=x, x_clean=xc, y_clean=yc, o=o, v=v,
-                      zone=zone.astype(np.int8), w=w, r=r)
+    out = _core.simulate(system.core_model, u, x0, w, r)
+    return trajectory(system, u, out, w, r)
+
+
+def draw_noise(system: SandwichSystem, N: int, seed: Seed = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The noise :func:`simulate` draws: ``w = Z_w L_Q'`` and then ``r = Z_r L_R'``, Z
+    standard normal of shapes (N, n) and (N, p), from ``seed``.
+
+    Parameters
+    ----------
+    system : SandwichSystem
+        Its Q and R are the noise's covariances.
+    N : int
+        Number of steps.
+    seed : int or numpy.random.Generator, default 0
+        A Generator is used as it is (and advanced).
+
+    Returns
+    -------
+    w : (N, n) ndarray
+    r : (N, p) ndarray
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    w = rng.standard_normal((N, system.n)) @ noise_factor(system.Q).T
+    r = rng.standard_normal((N, system.p)) @ noise_factor(system.R).T
+    return np.ascontiguousarray(w), np.ascontiguousarray(r)
+
+
+def trajectory(system: SandwichSystem, u: np.ndarray, out: _core.SimulateResult, w: np.ndarray,
+               r: np.ndarray) -> Trajectory:
+    """The :class:`Trajectory` of a core simulation (``sandlash._core.simulate`` or
+    ``simulate_wear``) of ``system`` with the input ``u`` and the noise ``w``, ``r``.
+
+    Parameters
+    ----------
+    system : SandwichSystem
+        The simulated system (its ``dt`` gives the time axis).
+    u : (N,) ndarray
+        The input (copied into the trajectory).
+    out : sandlash._core.SimulateResult
+        What the core returned.
+    w, r : (N, n) and (N, p) ndarrays
+        The noise the core was given.
+
+    Returns
+    -------
+    Trajectory
+    """
+    N = u.shape[0]
+    return Trajectory(t=np.arange(N) * system.dt, u=u.copy(), y=out.y, x=out.x, x_clean=out.x_clean,
+                      y_clean=out.y_clean, o=out.o, v=out.v, zone=out.zone.astype(np.int8), w=w, r=r)
 
 
 def _noise(value: Any, N: int, size: int, field: str) -> np.ndarray:

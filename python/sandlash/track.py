@@ -27,7 +27,9 @@ alarm, late rather than early. ``docs/identification.md`` has the measurements b
 default.
 
 :func:`simulate_wear` simulates the noisy system with the half-widths changing from
-step to step, in the order of paper-notes §4, as a deliberately plain numpy loop.
+step to step, in the order of paper-notes §4: the recursion of :func:`sandlash.simulate`,
+run by the core with the backlash of each step (tests/reference.py keeps a plain numpy
+loop to check it against).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ import numpy as np
 from . import _checks, _core
 from .estimators import particle as _particle
 from .model import SandwichSystem, covariance
-from .simulate import Seed, Trajectory, noise_factor
+from .simulate import Seed, Trajectory, draw_noise, trajectory
 
 __all__ = ["Track", "track", "first_alarm", "simulate_wear", "DEFAULT_DRIFT", "DEFAULT_D_STD0", "M2_FLOOR"]
 
@@ -230,9 +232,10 @@ def track(
     dr = np.zeros(3)
     dr[:count] = _per_parameter(drift, count, "drift")
     theta0 = [float(d[0]), float(d[1]), float(m2)]
-    x, P, zone, v, updated, innov, S, th, thc = _core.track(
-        system._core_model, u, y, x0, np.ascontiguousarray(P0), theta0, np.ascontiguousarray(np.diag(sd ** 2)),
+    out = _core.track(
+        system.core_model, u, y, x0, np.ascontiguousarray(P0), theta0, np.ascontiguousarray(np.diag(sd ** 2)),
         [float(q) for q in dr ** 2], bool(track_m2))
+    th, thc = out.theta, out.theta_cov
     std = np.sqrt(np.clip(np.diagonal(thc, axis1=1, axis2=2), 0.0, None))
     gap_var = thc[:, 0, 0] + thc[:, 1, 1] + 2.0 * thc[:, 0, 1]
     tracked = tuple(name for i, name in enumerate(_NAMES) if i < count and (sd[i] > 0 or dr[i] > 0))
@@ -242,8 +245,8 @@ def track(
         d1_std=np.ascontiguousarray(std[:, 0]), d2_std=np.ascontiguousarray(std[:, 1]),
         m2_std=np.ascontiguousarray(std[:, 2]),
         gap=th[:, 0] + th[:, 1], gap_std=np.sqrt(np.clip(gap_var, 0.0, None)), theta_cov=thc,
-        x=x, P=P, zone=zone.astype(np.int8), v=v, updated=updated, innovation=innov, innovation_cov=S,
-        tracked=tracked, drift=dr,
+        x=out.x, P=out.P, zone=out.zone.astype(np.int8), v=out.v, updated=out.updated,
+        innovation=out.innovation, innovation_cov=out.innovation_cov, tracked=tracked, drift=dr,
     )
 
 
@@ -338,48 +341,13 @@ def simulate_wear(
     if not isinstance(system, SandwichSystem):
         raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
     u = _checks.signal(u, "u")
-    N, n, n1, p = u.shape[0], system.n, system.n1, system.p
-    x0 = _checks.state(x0, n, "x0")
+    N = u.shape[0]
+    x0 = _checks.state(x0, system.n, "x0")
     b = system.backlash
     d1 = _schedule(d1, b.d1, N, "d1")
     d2 = _schedule(d2, b.d2, N, "d2")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    w = rng.standard_normal((N, n)) @ noise_factor(system.Q).T
-    r = rng.standard_normal((N, p)) @ noise_factor(system.R).T
-    A11, B11, C1 = system.l1.A, system.l1.B, system.l1.C[0]
-    A22, B22, C2 = system.l2.A, system.l2.B, system.l2.C
-    m1, m2, v0 = b.m1, b.m2, b.v0
-
-    def run(noise_w: np.ndarray, noise_r: np.ndarray):
-        x = np.empty((N, n))
-        y = np.empty((N, p))
-        o = np.empty(N)
-        v = np.empty(N)
-        zone = np.empty(N, dtype=np.int8)
-        xk = x0.copy()
-        o_prev, v_prev = None, v0
-        for k in range(N):
-            x[k] = xk
-            x1, x2 = xk[:n1], xk[n1:]
-            ok = float(C1 @ x1)
-            if o_prev is None:
-                o_prev = ok  # o(-1) = o(0): delta(0) = 0
-            delta = ok - o_prev
-            # the backlash of paper-notes §2 with d1[k], d2[k]
-            if delta >= 0 and ok > v_prev / m1 + d1[k]:
-                vk, zk = m1 * (ok - d1[k]), 1
-            elif delta < 0 and ok < v_prev / m2 - d2[k]:
-                vk, zk = m2 * (ok + d2[k]), 3
-            else:
-                vk, zk = v_prev, 2
-            o[k], v[k], zone[k] = ok, vk, zk
-            y[k] = C2 @ x2 + noise_r[k]
-            xk = np.concatenate([A11 @ x1 + B11 * u[k], A22 @ x2 + B22 * vk]) + noise_w[k]
-            o_prev, v_prev = ok, vk
-        return x, y, o, v, zone
-
-    x, y, o, v, zone = run(w, r)
-    xc, yc, _, _, _ = run(np.zeros_like(w), np.zeros_like(r))
-    return Trajectory(t=np.arange(N) * system.dt, u=u.copy(), y=y, x=x, x_clean=xc, y_clean=yc, o=o, v=v,
-                      zone=zone, w=w, r=r)
+    w, r = draw_noise(system, N, seed)
+    # the recursion of sandlash.simulate with the half-widths of each step, in the core
+    out = _core.simulate_wear(system.core_model, u, x0, w, r, d1, d2)
+    return trajectory(system, u, out, w, r)
 

@@ -2,7 +2,7 @@
 //! `cargo run --release -p sandlash-core --example time_filters [steps]`.
 //! The benchmark users see is benchmarks/bench_filters.py (through the Python API).
 
-use sandlash_core::{estimate_into, Backlash, EstimateOut, Method, Model, ModelSpec};
+use sandlash_core::{estimate_into, particle_estimate_into, Backlash, EstimateOut, Method, Model, ModelSpec, ParticleConfig, ParticleMethod};
 use std::time::Instant;
 
 fn main() {
@@ -42,7 +42,7 @@ fn main() {
     let mut upd = vec![0u8; n_steps];
     let mut inn = vec![0.0; n_steps * p];
     let mut s = vec![0.0; n_steps * p * p];
-    for method in [Method::Mkf, Method::Skf, Method::Kf] {
+    for method in [Method::Mkf, Method::Skf, Method::Kf, Method::Ukf] {
         let mut best = f64::INFINITY;
         for _ in 0..5 {
             let t0 = Instant::now();
@@ -51,5 +51,33 @@ fn main() {
             best = best.min(t0.elapsed().as_secs_f64());
         }
         println!("{method:?}: {:.1} ns/step (core only, buffers preallocated)", best / n_steps as f64 * 1e9);
+    }
+    // the particle filters on a shorter record (their step costs microseconds)
+    let pn = (n_steps / 100).max(2);
+    let mut lq = [0.0; 16];
+    let mut l0 = [0.0; 16];
+    for i in 0..4 {
+        lq[i * 4 + i] = 0.005f64.sqrt();
+        l0[i * 4 + i] = 1.0;
+    }
+    let mut ess = vec![0.0; pn];
+    for (method, particles) in [(ParticleMethod::Pf, 1000), (ParticleMethod::Rbpf, 200)] {
+        let cfg = ParticleConfig { method, particles, seed: 1, ess_threshold: 0.5, x0: &x0, l0: &l0, lq: &lq };
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let t0 = Instant::now();
+            let out = EstimateOut {
+                x: &mut x[..pn * n],
+                p: &mut cov[..pn * n * n],
+                zone: &mut zone[..pn],
+                v: &mut v[..pn],
+                updated: &mut upd[..pn],
+                innovation: &mut inn[..pn * p],
+                innovation_cov: &mut s[..pn * p * p],
+            };
+            particle_estimate_into(&m, &cfg, &u[..pn], &y[..pn], out, &mut ess).unwrap();
+            best = best.min(t0.elapsed().as_secs_f64());
+        }
+        println!("{method:?} ({particles} particles): {:.2} us/step", best / pn as f64 * 1e6);
     }
 }

@@ -2,6 +2,13 @@
 
 use crate::error::Error;
 
+/// The smallest falling slope m2 any estimate of the backlash is run with, relative to
+/// m1 (m2 >= `M2_FLOOR * m1`): the model floor shared by the tracker's sigma points
+/// ([`crate::track`]), the identification's fits (`sandlash.identify`) and, through
+/// `sandlash._core.M2_FLOOR`, the Python layer. A backlash needs m2 > 0; the floor keeps
+/// an estimate that drifts there finite (the falling line's threshold is v / m2).
+pub const M2_FLOOR: f64 = 1e-3;
+
 /// The zone the backlash is in at a time step (notes §2, table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]

@@ -12,6 +12,25 @@
 //!   default `std` feature off the crate is `no_std`;
 //! * the caller owns every output buffer; failure is an [`Error`] value, never a panic
 //!   on user data.
+//!
+//! The modules, each piece of mathematics in one of them (imports go down this list,
+//! never up):
+//! * [`estimator`]: [`Method`], the streaming [`Estimator`] and [`estimate_into`], the
+//!   dispatch over the deterministic filters;
+//! * [`filter`]: the paper's switched Kalman filters ([`Filter`], [`SwitchedMethod`]);
+//! * [`track`] over [`unscented`]: the augmented unscented filter and the backlash
+//!   tracker;
+//! * [`particle`]: the bootstrap and the Rao-Blackwellised particle filters over shared
+//!   weighting and resampling (needs `std`);
+//! * [`step`]: what every filter's step shares (the checks, the [`FilterState`] trait,
+//!   the batch rows [`EstimateOut`]);
+//! * [`kalman`]: the one Kalman measurement update and the selection of the observed
+//!   outputs;
+//! * [`simulate`]: the noisy and the clean system, with fixed or per-step backlash
+//!   half-widths; [`recursive`]: the recursive pseudo-linear least squares of the
+//!   identification;
+//! * [`model`], [`backlash`], [`linalg`], [`rng`], [`error`]: the model, the backlash
+//!   operator, small dense algebra, the seeded generator, the error type.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
 // Index loops mirror the equations (x[i] = sum_j A[i][j] x[j]) and stay readable.
@@ -38,28 +57,38 @@ macro_rules! with_state_dim {
 
 pub mod backlash;
 pub mod error;
+pub mod estimator;
 pub mod filter;
+pub mod kalman;
 pub mod linalg;
 pub mod model;
 #[cfg(feature = "std")]
 pub mod particle;
+pub mod recursive;
 pub mod rng;
 pub mod simulate;
+pub mod step;
 pub mod track;
 pub mod unscented;
 
-pub use backlash::{Backlash, Zone};
+pub use backlash::{Backlash, Zone, M2_FLOOR};
 pub use error::Error;
-pub use filter::{estimate_into, EstimateOut, Estimator, Filter, Method};
-pub use track::{track_into, TrackConfig, TrackOut, Tracker};
-pub use unscented::{Param, UnscentedFilter, MAX_PARAMS};
+pub use estimator::{estimate_into, Estimator, Method};
+pub use filter::{Filter, SwitchedMethod, NO_ZONE};
+pub use kalman::{KalmanScratch, Measurement, Observed};
 pub use model::{Model, ModelSpec};
 #[cfg(feature = "std")]
 pub use particle::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod, MAX_PARTICLES};
+pub use recursive::{RecursiveConfig, RecursivePls, MAX_REGRESSORS};
 pub use rng::{Rng, Ziggurat};
-pub use simulate::{clean_output_into, simulate_into, SimulateOut};
+pub use simulate::{clean_output_into, simulate_into, simulate_wear_into, SimulateOut, Wear};
+pub use step::{EstimateOut, FilterState};
+pub use track::{track_into, TrackConfig, TrackOut, Tracker};
+pub use unscented::{Param, UnscentedFilter};
 
 /// Largest number of states (n1 + n2) a model may have.
 pub const MAX_STATES: usize = 16;
 /// Largest number of measured outputs p.
 pub const MAX_OUTPUTS: usize = 4;
+/// Largest number of backlash parameters the tracker carries as states (d1, d2, m2).
+pub const MAX_PARAMS: usize = 3;

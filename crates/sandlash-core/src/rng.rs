@@ -275,6 +275,7 @@ mod tests {
     }
 
     /// Kolmogorov-Smirnov distance of `z` from the standard normal distribution.
+    #[cfg(feature = "std")]
     fn ks_normal(z: &mut [f64]) -> f64 {
         z.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let n = z.len() as f64;

@@ -1,5 +1,9 @@
-//! Simulation of the noisy and the clean sandwich system, notes §4.
+//! Simulation of the noisy and the clean sandwich system, notes §4: with the model's
+//! backlash ([`simulate_into`]), or with half-widths d1(k), d2(k) that change from step
+//! to step, as a wearing gear's do ([`simulate_wear_into`]). Both run the one recursion
+//! below; with constant half-widths the second is the first, bit for bit.
 
+use crate::backlash::Backlash;
 use crate::error::Error;
 use crate::linalg::mat_vec;
 use crate::model::Model;
@@ -38,10 +42,13 @@ fn check_finite(field: &'static str, a: &[f64]) -> Result<(), Error> {
     }
 }
 
-/// One step of the system: from x(k) and memory (o(k-1), v(k-1)), the output y(k)
-/// (without measurement noise), o(k), v(k), zone(k), and x(k+1) without process noise.
+/// One step of the system with the backlash `bl`: from x(k) and memory (o(k-1),
+/// v(k-1)), the output y(k) (without measurement noise), o(k), v(k), zone(k), and
+/// x(k+1) without process noise.
 #[inline]
-fn system_step(m: &Model, x: &[f64], u: f64, o_prev: f64, v_prev: f64, y: &mut [f64], x_next: &mut [f64]) -> (f64, f64, u8) {
+#[allow(clippy::too_many_arguments)]
+fn system_step(m: &Model, bl: &Backlash, x: &[f64], u: f64, o_prev: f64, v_prev: f64, y: &mut [f64],
+               x_next: &mut [f64]) -> (f64, f64, u8) {
     let (n1, n2, p) = (m.n1, m.n2, m.p);
     let (x1, x2) = x.split_at(n1);
     // o(k) = C1 x1(k), eq. (1)
@@ -50,7 +57,7 @@ fn system_step(m: &Model, x: &[f64], u: f64, o_prev: f64, v_prev: f64, y: &mut [
         o += m.c1[j] * x1[j];
     }
     let o_prev = if o_prev.is_nan() { o } else { o_prev };
-    let (v, zone) = m.backlash.step(o, o_prev, v_prev);
+    let (v, zone) = bl.step(o, o_prev, v_prev);
     // y(k) = C2 x2(k), eq. (2)
     mat_vec(&m.c2[..p * n2], p, n2, x2, y);
     // x1(k+1) = A11 x1(k) + B11 u(k);  x2(k+1) = A22 x2(k) + B22 v(k)
@@ -81,7 +88,7 @@ pub fn clean_output_into(m: &Model, u: &[f64], x0: &[f64], y: &mut [f64]) -> Res
     x[..n].copy_from_slice(x0);
     let (mut o_prev, mut v_prev) = (f64::NAN, m.backlash.v0);
     for k in 0..big_n {
-        let (o, v, _) = system_step(m, &x[..n], u[k], o_prev, v_prev, &mut y[k * p..(k + 1) * p], &mut next[..n]);
+        let (o, v, _) = system_step(m, &m.backlash, &x[..n], u[k], o_prev, v_prev, &mut y[k * p..(k + 1) * p], &mut next[..n]);
         x[..n].copy_from_slice(&next[..n]);
         o_prev = o;
         v_prev = v;
@@ -93,6 +100,40 @@ pub fn clean_output_into(m: &Model, u: &[f64], x0: &[f64], y: &mut [f64]) -> Res
 /// is w(k), the last row is never used) and measurement noise `r` (N x p), in the order
 /// of notes §4; the clean trajectory runs the same recursion with w = r = 0.
 pub fn simulate_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<'_>) -> Result<(), Error> {
+    run(m, u, x0, w, r, out, |_| m.backlash)
+}
+
+/// The backlash half-widths of each step of [`simulate_wear_into`]: step k runs the
+/// backlash with d1 = `d1[k]`, d2 = `d2[k]` (N entries each, finite and >= 0) and the
+/// model's m1, m2 and v0.
+#[derive(Debug, Clone, Copy)]
+pub struct Wear<'a> {
+    /// d1(k), N.
+    pub d1: &'a [f64],
+    /// d2(k), N.
+    pub d2: &'a [f64],
+}
+
+/// [`simulate_into`] with the backlash half-widths of step k taken from `wear`: o(k),
+/// zone(k) and v(k) come from the backlash with d1(k), d2(k) and the memory (o(k-1),
+/// v(k-1)); the clean twin runs the same half-widths. With constant half-widths equal
+/// to the model's it is [`simulate_into`], bit for bit.
+pub fn simulate_wear_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], wear: Wear<'_>,
+                          out: SimulateOut<'_>) -> Result<(), Error> {
+    let big_n = u.len();
+    for (field, d) in [("d1", wear.d1), ("d2", wear.d2)] {
+        check(field, d.len(), big_n)?;
+        check_finite(field, d)?;
+        if d.iter().any(|&v| v < 0.0) {
+            return Err(Error::Invalid { field, reason: "must be >= 0 at every step" });
+        }
+    }
+    run(m, u, x0, w, r, out, |k| Backlash { d1: wear.d1[k], d2: wear.d2[k], ..m.backlash })
+}
+
+/// The recursion of [`simulate_into`] with the backlash of step k from `backlash_at`.
+fn run(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<'_>,
+       backlash_at: impl Fn(usize) -> Backlash) -> Result<(), Error> {
     let (n, p, big_n) = (m.n(), m.p, u.len());
     check("x0", x0.len(), n)?;
     check("w", w.len(), big_n * n)?;
@@ -119,9 +160,10 @@ pub fn simulate_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out
     let (mut o_prev, mut v_prev) = (f64::NAN, m.backlash.v0);
     let (mut oc_prev, mut vc_prev) = (f64::NAN, m.backlash.v0);
     for k in 0..big_n {
+        let bl = backlash_at(k);
         // the noisy system
         out.x[k * n..(k + 1) * n].copy_from_slice(&x[..n]);
-        let (o, v, zone) = system_step(m, &x[..n], u[k], o_prev, v_prev, &mut yk[..p], &mut next[..n]);
+        let (o, v, zone) = system_step(m, &bl, &x[..n], u[k], o_prev, v_prev, &mut yk[..p], &mut next[..n]);
         for i in 0..p {
             out.y[k * p + i] = yk[i] + r[k * p + i];
         }
@@ -135,7 +177,7 @@ pub fn simulate_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out
         v_prev = v;
         // the clean system
         out.x_clean[k * n..(k + 1) * n].copy_from_slice(&xc[..n]);
-        let (oc, vc, _) = system_step(m, &xc[..n], u[k], oc_prev, vc_prev, &mut yk[..p], &mut next[..n]);
+        let (oc, vc, _) = system_step(m, &bl, &xc[..n], u[k], oc_prev, vc_prev, &mut yk[..p], &mut next[..n]);
         out.y_clean[k * p..(k + 1) * p].copy_from_slice(&yk[..p]);
         xc[..n].copy_from_slice(&next[..n]);
         oc_prev = oc;
@@ -168,5 +210,45 @@ mod tests {
         assert_eq!(only[..big_n], yc[..big_n]);
         assert!(only.iter().zip(y.iter()).any(|(a, b)| a != b));
         assert!(matches!(clean_output_into(&m, &u, &x0, &mut only[..10]), Err(Error::Dimension { field: "y", .. })));
+    }
+
+    #[test]
+    fn wear_with_constant_half_widths_is_simulate_and_a_wider_band_holds_longer() {
+        let m = paper_sim();
+        let u: [f64; 300] = core::array::from_fn(|k| 5.0 * libm::sin(0.05 * k as f64));
+        let x0 = [0.1, 0.2, -0.05, 0.3];
+        let w: [f64; 1200] = core::array::from_fn(|i| 1e-3 * libm::sin(i as f64));
+        let r: [f64; 300] = core::array::from_fn(|i| 1e-3 * libm::cos(i as f64));
+        let b = *m.backlash();
+        let mut bufs = ([0.0; 1200], [0.0; 300], [0.0; 1200], [0.0; 300], [0.0; 300], [0.0; 300], [0u8; 300]);
+        let mut wear = bufs;
+        {
+            let (x, y, xc, yc, o, v, zone) = (&mut bufs.0, &mut bufs.1, &mut bufs.2, &mut bufs.3, &mut bufs.4, &mut bufs.5, &mut bufs.6);
+            simulate_into(&m, &u, &x0, &w, &r, SimulateOut { x, y, x_clean: xc, y_clean: yc, o, v, zone }).unwrap();
+        }
+        let (d1, d2) = ([b.d1; 300], [b.d2; 300]);
+        {
+            let (x, y, xc, yc, o, v, zone) = (&mut wear.0, &mut wear.1, &mut wear.2, &mut wear.3, &mut wear.4, &mut wear.5, &mut wear.6);
+            let out = SimulateOut { x, y, x_clean: xc, y_clean: yc, o, v, zone };
+            simulate_wear_into(&m, &u, &x0, &w, &r, Wear { d1: &d1, d2: &d2 }, out).unwrap();
+        }
+        assert!(bufs.0.iter().zip(&wear.0).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(bufs.3.iter().zip(&wear.3).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert_eq!(bufs.6, wear.6);
+        // a band ten times wider keeps the backlash in its memory zone more often
+        let (d1, d2) = ([10.0 * b.d1; 300], [10.0 * b.d2; 300]);
+        {
+            let (x, y, xc, yc, o, v, zone) = (&mut wear.0, &mut wear.1, &mut wear.2, &mut wear.3, &mut wear.4, &mut wear.5, &mut wear.6);
+            let out = SimulateOut { x, y, x_clean: xc, y_clean: yc, o, v, zone };
+            simulate_wear_into(&m, &u, &x0, &w, &r, Wear { d1: &d1, d2: &d2 }, out).unwrap();
+        }
+        let memory = |z: &[u8; 300]| z.iter().filter(|&&c| c == 2).count();
+        assert!(memory(&wear.6) > memory(&bufs.6));
+        // bad half-widths are refused
+        let neg = [-1.0; 300];
+        let (x, y, xc, yc, o, v, zone) = (&mut wear.0, &mut wear.1, &mut wear.2, &mut wear.3, &mut wear.4, &mut wear.5, &mut wear.6);
+        let out = SimulateOut { x, y, x_clean: xc, y_clean: yc, o, v, zone };
+        let e = simulate_wear_into(&m, &u, &x0, &w, &r, Wear { d1: &neg, d2: &d2 }, out).unwrap_err();
+        assert!(matches!(e, Error::Invalid { field: "d1", .. }));
     }
 }

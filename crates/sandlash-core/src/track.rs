@@ -10,7 +10,7 @@
 //!
 //! independent of the process noise w and the measurement noise r of notes §4. Every
 //! sigma point runs the backlash of notes §2 with its own parameters (clipped to the
-//! valid range, d >= 0 and m2 >= M2_FLOOR m1, when the backlash is applied; the state
+//! valid range, d >= 0 and m2 >= [`crate::M2_FLOOR`] m1, when the backlash is applied; the state
 //! itself is not clipped), so the zone uncertainty carries the parameter uncertainty.
 //! Time k uses theta(k): the step k -> k+1 runs the backlash at k with theta(k), as
 //! the simulation of notes §4 with per-step parameters does.
@@ -21,10 +21,11 @@
 
 use crate::backlash::Backlash;
 use crate::error::Error;
-use crate::filter::{at_step, EstimateOut};
 use crate::linalg::relative_asymmetry;
 use crate::model::Model;
-use crate::unscented::{Augmented, Param, MAX_PARAMS};
+use crate::step::{delegate_filter_state, run_rows, EstimateOut};
+use crate::unscented::{Augmented, Param};
+use crate::MAX_PARAMS;
 
 /// The parameters a tracker can follow, in the order of every array of this module.
 pub const PARAMS: [Param; MAX_PARAMS] = [Param::D1, Param::D2, Param::M2];
@@ -50,6 +51,8 @@ pub struct TrackConfig<'a> {
 }
 
 /// A running tracker: the augmented unscented filter and the parameters held fixed.
+/// Read its state through [`crate::FilterState`] (zone(k) there is the zone of the
+/// backlash with the mean parameters, at the mean).
 #[derive(Debug, Clone)]
 pub struct Tracker {
     inner: Augmented,
@@ -157,18 +160,6 @@ impl Tracker {
         self.inner.step_n(m, &self.base, u, y, n, np)
     }
 
-    /// The time index k.
-    pub fn k(&self) -> usize {
-        self.inner.k()
-    }
-    /// x̂(k), n entries.
-    pub fn x(&self) -> &[f64] {
-        self.inner.x()
-    }
-    /// P(k) of x (n x n) into `out`.
-    pub fn cov_into(&self, out: &mut [f64]) {
-        self.inner.cov_into(out)
-    }
     /// Which of (d1, d2, m2) are states (the others are held at their prior mean).
     pub fn tracked(&self) -> [bool; MAX_PARAMS] {
         [self.slot[0].is_some(), self.slot[1].is_some(), self.slot[2].is_some()]
@@ -197,31 +188,9 @@ impl Tracker {
         }
         out
     }
-    /// ô(k) = C1 x̂1(k).
-    pub fn o(&self) -> f64 {
-        self.inner.o()
-    }
-    /// v̂(k): the sigma-point mean of the backlash output at k.
-    pub fn v(&self) -> f64 {
-        self.inner.v()
-    }
-    /// zone(k): the zone of the backlash with the mean parameters, at the mean.
-    pub fn zone(&self) -> u8 {
-        self.inner.zone()
-    }
-    /// Whether the last step applied the measurement update.
-    pub fn updated(&self) -> bool {
-        self.inner.updated()
-    }
-    /// The last innovation (NaN where not applied).
-    pub fn innovation(&self) -> &[f64] {
-        self.inner.innovation()
-    }
-    /// Its covariance S (NaN where not applied).
-    pub fn innovation_cov(&self) -> &[f64] {
-        self.inner.innovation_cov()
-    }
 }
+
+delegate_filter_state!(Tracker, |s| s.inner);
 
 /// Caller-owned output buffers of [`track_into`], N rows each.
 pub struct TrackOut<'a> {
@@ -248,22 +217,17 @@ pub fn track_into(m: &Model, cfg: &TrackConfig<'_>, u: &[f64], y: &[f64], out: T
         return Err(Error::Dimension { field: "out.theta_cov", expected: big_n * mm * mm, got: theta_cov.len() });
     }
     let mut f = Tracker::new(m, cfg)?;
-    for k in 0..big_n {
-        if k > 0 {
-            f.step(m, u[k - 1], &y[k * p..(k + 1) * p]).map_err(|e| at_step(e, k, p))?;
-        }
-        f.cov_into(est.cov_row(k, n));
-        est.write_row(k, f.x(), f.zone(), f.v(), f.updated(), f.innovation(), f.innovation_cov());
+    run_rows(&mut f, u, y, p, &mut est, |f, u, y| f.step(m, u, y), |k, f| {
         theta[k * mm..(k + 1) * mm].copy_from_slice(&f.theta());
         theta_cov[k * mm * mm..(k + 1) * mm * mm].copy_from_slice(&f.theta_cov());
-    }
-    Ok(())
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::model::ModelSpec;
+    use crate::FilterState;
     use crate::rng::Rng;
     use crate::unscented::UnscentedFilter;
 

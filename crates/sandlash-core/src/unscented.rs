@@ -6,7 +6,8 @@
 //! memory and of the zone is part of P: the backlash is applied to each sigma point,
 //! and sigma points on different sides of a switching threshold blend the zones'
 //! models in proportion to how likely each is. The measurement y = C2 x2 is linear in z,
-//! so the update is the exact Kalman update (Joseph form) of the predicted moments.
+//! so the update is the exact Kalman update (Joseph form) of the predicted moments: the
+//! crate's one update, [`crate::kalman`], on the augmented state.
 //!
 //! Sigma points: the 2L points z̄ ± sqrt(L) S e_j (L = n + 2, S S' = P, weights 1/(2L)),
 //! i.e. the unscented transform with alpha = 1, kappa = 0; all weights are positive.
@@ -16,19 +17,15 @@
 //! point then runs the backlash with its own parameters. The online backlash tracker
 //! ([`crate::track::Tracker`]) is that; the ukf is the engine with no parameter states.
 
-use crate::backlash::Backlash;
+use crate::backlash::{Backlash, M2_FLOOR};
 use crate::error::Error;
+use crate::kalman::{KalmanScratch, Measurement, Observed, MAX_UPDATE_STATES};
 use crate::linalg::sqrt;
 use crate::model::Model;
-use crate::{MAX_OUTPUTS, MAX_STATES};
+use crate::step::{check_prior, check_step, delegate_filter_state, FilterState};
+use crate::{MAX_OUTPUTS, MAX_PARAMS};
 
-/// Largest number of backlash parameters carried as states (d1, d2, m2).
-pub const MAX_PARAMS: usize = 3;
-/// Smallest falling slope a sigma point's backlash is run with, relative to m1: a
-/// parameter state m2 below `M2_FLOOR * m1` is clipped to it (d1 and d2 below 0 to 0).
-pub const M2_FLOOR: f64 = 1e-3;
-
-const ML: usize = MAX_STATES + 2 + MAX_PARAMS;
+const ML: usize = MAX_UPDATE_STATES;
 const MO: usize = MAX_OUTPUTS;
 const MP: usize = 2 * ML;
 
@@ -85,7 +82,8 @@ pub enum Param {
 
 /// The backlash that a sigma point (or the mean) `pt` of an [`Augmented`] filter runs:
 /// `base` with the parameters that are states (`params`, the first `np`) taken from
-/// `pt`, clipped to d >= 0 and m2 >= M2_FLOOR m1.
+/// `pt`, clipped to d >= 0 and m2 >= [`M2_FLOOR`] m1 (a parameter state m2 below the
+/// floor is run with the floor, d1 and d2 below 0 with 0).
 #[inline(always)]
 fn sigma_backlash(params: &[Param; MAX_PARAMS], base: &Backlash, pt: &[f64], n: usize, np: usize) -> Backlash {
     let mut b = *base;
@@ -100,7 +98,8 @@ fn sigma_backlash(params: &[Param; MAX_PARAMS], base: &Backlash, pt: &[f64], n: 
     b
 }
 
-/// The augmented unscented filter: state, memory and scratch, allocation-free.
+/// The augmented unscented filter: state, memory and scratch, allocation-free. Read
+/// its state through [`FilterState`].
 #[derive(Debug, Clone)]
 pub struct UnscentedFilter {
     inner: Augmented,
@@ -138,6 +137,7 @@ pub(crate) struct Augmented {
     pred: [f64; MP * ML],
     pm: [f64; ML],
     pp: [f64; ML * ML],
+    kalman: KalmanScratch,
 }
 
 impl UnscentedFilter {
@@ -155,44 +155,9 @@ impl UnscentedFilter {
         let f = &mut self.inner;
         with_state_dim!(f.n, |n| f.step_n(m, m.backlash(), u, y, n, 0))
     }
-
-    /// The time index k.
-    pub fn k(&self) -> usize {
-        self.inner.k
-    }
-    /// x̂(k), n entries.
-    pub fn x(&self) -> &[f64] {
-        self.inner.x()
-    }
-    /// P(k) of x (the n x n block of the augmented covariance), copied into `out`.
-    pub fn cov_into(&self, out: &mut [f64]) {
-        self.inner.cov_into(out)
-    }
-    /// ô(k) = C1 x̂1(k).
-    pub fn o(&self) -> f64 {
-        self.inner.o
-    }
-    /// v̂(k): the sigma-point mean of the backlash output at k.
-    pub fn v(&self) -> f64 {
-        self.inner.v
-    }
-    /// zone(k): the backlash's zone at the posterior mean.
-    pub fn zone(&self) -> u8 {
-        self.inner.zone
-    }
-    /// Whether the last step applied the measurement update.
-    pub fn updated(&self) -> bool {
-        self.inner.updated
-    }
-    /// The last innovation (NaN where not applied).
-    pub fn innovation(&self) -> &[f64] {
-        self.inner.innovation()
-    }
-    /// Its covariance S (NaN where not applied).
-    pub fn innovation_cov(&self) -> &[f64] {
-        self.inner.innovation_cov()
-    }
 }
+
+delegate_filter_state!(UnscentedFilter, |s| s.inner);
 
 impl Augmented {
     /// Starts at k = 0 from x̂(0) = `x0`, P(0) = `p0` (n x n), with the memory
@@ -203,7 +168,7 @@ impl Augmented {
     pub(crate) fn new(m: &Model, x0: &[f64], p0: &[f64], params: &[Param], theta0: &[f64], theta_cov0: &[f64],
                       q_theta: &[f64]) -> Result<Augmented, Error> {
         // the same checks as the Kalman filters'
-        crate::filter::Filter::new(m, crate::filter::Method::Skf, x0, p0)?;
+        check_prior(m, x0, p0)?;
         let (n, p, n1) = (m.n(), m.p(), m.n1());
         let np = params.len();
         if np > MAX_PARAMS {
@@ -233,6 +198,7 @@ impl Augmented {
             pred: [0.0; MP * ML],
             pm: [0.0; ML],
             pp: [0.0; ML * ML],
+            kalman: KalmanScratch::new(),
         };
         f.mean[..n].copy_from_slice(x0);
         for i in 0..n {
@@ -311,7 +277,7 @@ impl Augmented {
         if m.n() != n {
             return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
         }
-        crate::filter::check_step(m, n1, n2, p, self.k, u, y)?;
+        check_step(m, n1, n2, p, self.k, u, y)?;
         let ns = 2 * l;
         let w = 1.0 / ns as f64;
         // ---- predict each sigma point through the exact model (notes §4) ----
@@ -371,125 +337,22 @@ impl Augmented {
         }
 
         // ---- update with the observed components of y = C2 x2 ----
-        let mut obs = [0usize; MO];
-        let mut mo = 0;
-        for i in 0..p {
-            if !y[i].is_nan() {
-                obs[mo] = i;
-                mo += 1;
-            }
-        }
-        let mut mean = self.pm;
-        let mut innovation = [f64::NAN; MO];
-        let mut s_full = [f64::NAN; MO * MO];
-        if mo > 0 {
-            let c = m.c();
-            let r = m.r();
-            // CP = C_o P(k+1|k) (C acts on the x block only), mo x L
-            let mut cp = [0.0; MO * ML];
-            for (a, &ia) in obs[..mo].iter().enumerate() {
-                for j in 0..l {
-                    let mut acc = 0.0;
-                    for q in 0..n {
-                        acc += c[ia * n + q] * self.pp[q * l + j];
-                    }
-                    cp[a * ML + j] = acc;
-                }
-            }
-            // S = C_o P C_o' + R_oo
-            let mut so = [0.0; MO * MO];
-            for a in 0..mo {
-                for b in 0..mo {
-                    let mut acc = r[obs[a] * p + obs[b]];
-                    for q in 0..n {
-                        acc += cp[a * ML + q] * c[obs[b] * n + q];
-                    }
-                    so[a * mo + b] = acc;
-                }
-            }
-            let mut chol = [0.0; MO * MO];
-            if !crate::linalg::cholesky(&so[..mo * mo], mo, &mut chol[..mo * mo]) {
-                return Err(Error::NotPositiveDefinite { what: "innovation covariance S", step: self.k + 1 });
-            }
-            // K = P C_o' S^-1 (L x mo)
-            let mut gain = [0.0; ML * MO];
-            let mut col = [0.0; MO];
-            for j in 0..l {
-                for a in 0..mo {
-                    col[a] = cp[a * ML + j];
-                }
-                crate::linalg::cholesky_solve(&chol[..mo * mo], mo, &mut col[..mo]);
-                for a in 0..mo {
-                    gain[j * MO + a] = col[a];
-                }
-            }
-            // e = y_o - C_o z̄(k+1|k)
-            let mut e = [0.0; MO];
-            for (a, &ia) in obs[..mo].iter().enumerate() {
-                let mut acc = 0.0;
-                for q in 0..n {
-                    acc += c[ia * n + q] * self.pm[q];
-                }
-                e[a] = y[ia] - acc;
-            }
-            for i in 0..l {
-                for a in 0..mo {
-                    mean[i] += gain[i * MO + a] * e[a];
-                }
-            }
-            // Joseph form P = (I - K C) P(k+1|k) (I - K C)' + K R K', multiplied out in
-            // its factored order without forming I - K C:
-            // T = P(k+1|k) - K (C P(k+1|k)), then P = T - (T C') K' + (K R) K'
-            // (T in the scratch of the square root, which `prepare` recomputes; P
-            // straight into the state: nothing can fail from here on)
-            let t = &mut self.root;
-            for i in 0..l {
-                for j in 0..l {
-                    let mut acc = self.pp[i * l + j];
-                    for a in 0..mo {
-                        acc -= gain[i * MO + a] * cp[a * ML + j];
-                    }
-                    t[i * l + j] = acc;
-                }
-            }
-            let mut tc_kr = [0.0; ML * MO];
-            for i in 0..l {
-                for a in 0..mo {
-                    let mut tc = 0.0;
-                    for q in 0..n {
-                        tc += t[i * l + q] * c[obs[a] * n + q];
-                    }
-                    let mut kr = 0.0;
-                    for b in 0..mo {
-                        kr += gain[i * MO + b] * r[obs[b] * p + obs[a]];
-                    }
-                    tc_kr[i * MO + a] = kr - tc;
-                }
-            }
-            for i in 0..l {
-                for j in i..l {
-                    let mut acc = t[i * l + j];
-                    for a in 0..mo {
-                        acc += tc_kr[i * MO + a] * gain[j * MO + a];
-                    }
-                    self.cov[i * l + j] = acc;
-                    self.cov[j * l + i] = acc;
-                }
-            }
-            for (a, &ia) in obs[..mo].iter().enumerate() {
-                innovation[ia] = e[a];
-                for (b, &ib) in obs[..mo].iter().enumerate() {
-                    s_full[ia * p + ib] = so[a * mo + b];
-                }
-            }
-        }
-        if mo == 0 {
+        // (C acts on the x block of z only; nothing can fail after the gain, so the
+        // update writes the posterior straight into the state)
+        let obs = Observed::of(y);
+        if obs.is_empty() {
             // P(k+1) = P(k+1|k)
+            self.mean = self.pm;
             self.cov[..l * l].copy_from_slice(&self.pp[..l * l]);
+            self.innovation = [f64::NAN; MO];
+            self.s = [f64::NAN; MO * MO];
+        } else {
+            let meas = Measurement { c: m.c(), cols: n, r: m.r(), p };
+            self.kalman.update(&meas, &obs, y, &self.pm[..l], &self.pp[..l * l], &mut self.mean[..l],
+                               &mut self.cov[..l * l], l, l, self.k + 1)?;
+            self.kalman.report(&obs, p, &mut self.innovation, &mut self.s);
         }
-        self.mean = mean;
-        self.innovation = innovation;
-        self.s = s_full;
+        let mo = obs.len();
         self.updated = mo > 0;
         self.first = false;
         self.k += 1;
@@ -505,37 +368,6 @@ impl Augmented {
     pub(crate) fn np(&self) -> usize {
         self.np
     }
-    /// The time index k.
-    pub(crate) fn k(&self) -> usize {
-        self.k
-    }
-    /// ô(k) = C1 x̂1(k).
-    pub(crate) fn o(&self) -> f64 {
-        self.o
-    }
-    /// v̂(k): the sigma-point mean of the backlash output at k.
-    pub(crate) fn v(&self) -> f64 {
-        self.v
-    }
-    /// zone(k): the backlash's zone at the posterior mean.
-    pub(crate) fn zone(&self) -> u8 {
-        self.zone
-    }
-    /// Whether the last step applied the measurement update.
-    pub(crate) fn updated(&self) -> bool {
-        self.updated
-    }
-    /// x̂(k), n entries.
-    pub(crate) fn x(&self) -> &[f64] {
-        &self.mean[..self.n]
-    }
-    /// P(k) of x (the n x n block of the augmented covariance), copied into `out`.
-    pub(crate) fn cov_into(&self, out: &mut [f64]) {
-        let (n, l) = (self.n, self.n + 2 + self.np);
-        for i in 0..n {
-            out[i * n..i * n + n].copy_from_slice(&self.cov[i * l..i * l + n]);
-        }
-    }
     /// The posterior mean of parameter state `a` (0 .. np).
     pub(crate) fn theta(&self, a: usize) -> f64 {
         self.mean[self.n + 2 + a]
@@ -545,12 +377,40 @@ impl Augmented {
         let (n, l) = (self.n, self.n + 2 + self.np);
         self.cov[(n + 2 + a) * l + n + 2 + b]
     }
-    /// The last innovation (NaN where not applied).
-    pub(crate) fn innovation(&self) -> &[f64] {
+}
+
+impl FilterState for Augmented {
+    fn k(&self) -> usize {
+        self.k
+    }
+    fn x(&self) -> &[f64] {
+        &self.mean[..self.n]
+    }
+    /// P(k) of x: the n x n block of the augmented covariance.
+    fn cov_into(&self, out: &mut [f64]) {
+        let (n, l) = (self.n, self.n + 2 + self.np);
+        for i in 0..n {
+            out[i * n..i * n + n].copy_from_slice(&self.cov[i * l..i * l + n]);
+        }
+    }
+    fn o(&self) -> f64 {
+        self.o
+    }
+    /// v̂(k): the sigma-point mean of the backlash output at k.
+    fn v(&self) -> f64 {
+        self.v
+    }
+    /// zone(k): the backlash's zone at the posterior mean.
+    fn zone(&self) -> u8 {
+        self.zone
+    }
+    fn updated(&self) -> bool {
+        self.updated
+    }
+    fn innovation(&self) -> &[f64] {
         &self.innovation[..self.p]
     }
-    /// Its covariance S (NaN where not applied).
-    pub(crate) fn innovation_cov(&self) -> &[f64] {
+    fn innovation_cov(&self) -> &[f64] {
         &self.s[..self.p * self.p]
     }
 }

@@ -73,7 +73,7 @@ the particles' v(k), ``updated`` whether y(k) was used, ``innovation`` y(k) - C 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional
+from typing import Any, Optional, Union
 
 import numpy as np
 
@@ -240,15 +240,13 @@ def estimate(
     if method in PARTICLE_METHODS:
         count, seed, thr, cap = options
         mean, L0, LQ = _particle.core_arguments(system, x0, P0, cap)
-        x, P, zone, v, updated, innov, S, ess = _core.particle_estimate(
-            system._core_model, method, u, y, mean, L0, LQ, count, seed, thr)
-        return Estimate(method=method, x=x, P=P, zone=zone.astype(np.int8), v=v, updated=updated,
-                        innovation=innov, innovation_cov=S, ess=ess)
-    if method == "ukf":
-        P0 = _particle.sampling_prior(P0, options[3])
-    x, P, zone, v, updated, innov, S = _core.estimate(system._core_model, method, u, y, x0, P0)
-    return Estimate(method=method, x=x, P=P, zone=zone.astype(np.int8), v=v, updated=updated,
-                    innovation=innov, innovation_cov=S)
+        out = _core.particle_estimate(system.core_model, method, u, y, mean, L0, LQ, count, seed, thr)
+    else:
+        if method == "ukf":
+            P0 = _particle.sampling_prior(P0, options[3])
+        out = _core.estimate(system.core_model, method, u, y, x0, P0)
+    return Estimate(method=method, x=out.x, P=out.P, zone=out.zone.astype(np.int8), v=out.v, updated=out.updated,
+                    innovation=out.innovation, innovation_cov=out.innovation_cov, ess=out.ess)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -302,11 +300,12 @@ class StreamingFilter:
         if method in PARTICLE_METHODS:
             count, seed, thr, cap = options
             mean, L0, LQ = _particle.core_arguments(system, x0, P0, cap)
-            self._f = _core.CoreParticleFilter(system._core_model, method, mean, L0, LQ, count, seed, thr)
+            self._f: Union[_core.CoreFilter, _core.CoreParticleFilter] = _core.CoreParticleFilter(
+                system.core_model, method, mean, L0, LQ, count, seed, thr)
         else:
             if method == "ukf":
                 P0 = _particle.sampling_prior(P0, options[3])
-            self._f = _core.CoreFilter(system._core_model, method, x0, P0)
+            self._f = _core.CoreFilter(system.core_model, method, x0, P0)
 
     @property
     def system(self) -> SandwichSystem:
@@ -318,16 +317,77 @@ class StreamingFilter:
         """The method."""
         return self._method
 
-    def state(self) -> FilterStep:
-        """The current estimate."""
+    def _cloud(self, name: str) -> _core.CoreParticleFilter:
         f = self._f
-        ess = f.ess if self._method in PARTICLE_METHODS else float("nan")
+        if not isinstance(f, _core.CoreParticleFilter):
+            raise ValueError(f"{name}: only the particle filters {', '.join(PARTICLE_METHODS)} have particles, "
+                             f"not method {self._method!r}")
+        return f
+
+    @property
+    def particle_states(self) -> np.ndarray:
+        """pf and rbpf only: the particles' states at the current k, (particles, n) --
+        [x1; x2] for pf, [x1; m2] (x1 and the Kalman mean of x2) for rbpf -- after
+        the last step's resampling when it resampled. A fresh array at every call."""
+        return np.asarray(self._cloud("particle_states").particle_states)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """pf and rbpf only: the particles' normalised weights, (particles,), in the
+        order of :attr:`particle_states`."""
+        return np.asarray(self._cloud("weights").weights)
+
+    @property
+    def resampled(self) -> bool:
+        """pf and rbpf only: whether the last step resampled the cloud."""
+        return bool(self._cloud("resampled").resampled)
+
+    @property
+    def ancestors(self) -> np.ndarray:
+        """pf and rbpf only: for each particle the index (before the resampling) of
+        the particle it was copied from at the last resampling, (particles,) uint32;
+        meaningful when :attr:`resampled`."""
+        return np.asarray(self._cloud("ancestors").ancestors)
+
+    @property
+    def conditional_cov(self) -> np.ndarray:
+        """rbpf only: the covariance P2 of x2 given a particle (the same for every
+        particle), (n2, n2)."""
+        f = self._cloud("conditional_cov")
+        if self._method != "rbpf":
+            raise ValueError(f"conditional_cov: only rbpf has a conditional covariance, not method {self._method!r}")
+        n2 = self._system.n2
+        return np.asarray(f.conditional_cov).reshape(n2, n2)
+
+    def state(self) -> FilterStep:
+        """The current estimate.
+
+        Returns
+        -------
+        FilterStep
+            The estimate at the filter's current time k.
+        """
+        f = self._f
+        ess = f.ess if isinstance(f, _core.CoreParticleFilter) else float("nan")
         return FilterStep(k=f.k, x=f.x, P=f.P, zone=int(f.zone), v=f.v, updated=f.updated,
                           innovation=f.innovation, innovation_cov=f.innovation_cov, ess=ess)
 
     def step(self, u_k: float, y_next: Any) -> FilterStep:
-        """Advances from k to k+1 with the input u(k) and the measurement y(k+1)
-        (a scalar when p = 1, else p values; NaN = missing). Returns the new estimate."""
+        """Advances from k to k+1 with the input u(k) and the measurement y(k+1).
+
+        Parameters
+        ----------
+        u_k : float
+            The input u(k), finite.
+        y_next : float or array_like, (p,)
+            The measurement y(k+1): a scalar when p = 1, else p values; NaN marks a
+            missing component.
+
+        Returns
+        -------
+        FilterStep
+            The new estimate, at k + 1.
+        """
         try:
             u_k = float(u_k)
         except (TypeError, ValueError) as exc:

@@ -123,6 +123,13 @@ def check_arguments(method: str, particles: Optional[Any], seed: Optional[Any], 
                     prior_var_cap: Optional[Any]) -> tuple[int, int, float, float]:
     """Checks the particle filters' keyword arguments and fills in the defaults.
 
+    Parameters
+    ----------
+    method : {"pf", "rbpf"}
+        Sets the default number of particles.
+    particles, seed, ess_threshold, prior_var_cap : optional
+        As given to :func:`sandlash.estimate` (None: the default).
+
     Returns
     -------
     (particles, seed, ess_threshold, prior_var_cap)
@@ -155,8 +162,28 @@ def check_cap(prior_var_cap: Optional[Any]) -> float:
 
 
 def core_arguments(system, x0: np.ndarray, P0: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(x0, L0, LQ)`` for the core: the prior mean, a lower-triangular factor of the
-    sampling prior (:func:`sampling_prior`) and one of the system's Q."""
+    """The prior and noise arguments of the core's particle filters.
+
+    Parameters
+    ----------
+    system : SandwichSystem
+        Its Q is factored.
+    x0 : (n,) ndarray
+        The prior mean.
+    P0 : (n, n) ndarray
+        The prior covariance (checked).
+    cap : float
+        The largest prior variance the cloud is drawn with (:func:`sampling_prior`).
+
+    Returns
+    -------
+    x0 : (n,) ndarray
+        The prior mean, C-contiguous.
+    L0 : (n, n) ndarray
+        A lower-triangular factor of the sampling prior.
+    LQ : (n, n) ndarray
+        A lower-triangular factor of Q.
+    """
     L0 = lower_factor(sampling_prior(P0, cap), "P0")
     LQ = lower_factor(system.Q, "Q")
     return np.ascontiguousarray(x0, dtype=np.float64), L0, LQ

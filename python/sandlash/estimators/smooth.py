@@ -14,17 +14,20 @@ filter's estimates with all the data:
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .. import _checks
 from ..model import SandwichSystem
 
+if TYPE_CHECKING:  # the package imports this module; at run time Estimate comes late
+    from . import Estimate
+
 __all__ = ["rts", "fixed_lag"]
 
 
-def rts(system: SandwichSystem, u: Any, est) -> "Estimate":  # noqa: F821 (Estimate from the package)
+def rts(system: SandwichSystem, u: Any, est: "Estimate") -> "Estimate":
     """Smooths an ``mkf``, ``skf`` or ``kf`` estimate with the RTS recursion along the
     filter's own zone sequence.
 
@@ -56,13 +59,9 @@ def rts(system: SandwichSystem, u: Any, est) -> "Estimate":  # noqa: F821 (Estim
     xs = np.array(est.x, dtype=float)
     Ps = np.array(est.P, dtype=float)
     for k in range(N - 2, -1, -1):
-        if est.method == "kf":
-            A, eta = sm.A_kf, 0.0
-        else:
-            zone = int(est.zone[k])
-            A = sm.A[zone - 1]
-            # eta_2 = [0; B22] v̂(k-1), and v̂(k) = v̂(k-1) in the memory zone
-            eta = sm.eta2 * est.v[k] if zone == 2 else (sm.eta1 if zone == 1 else sm.eta3)
+        # the filter's model of step k: zone 0 is the kf's cascade; in the memory zone
+        # eta_2 = [0; B22] v̂(k-1), and v̂(k) = v̂(k-1) there
+        A, eta = sm.for_zone(0 if est.method == "kf" else int(est.zone[k]), float(est.v[k]))
         # x(k+1|k) = A_k x̂(k) + B u(k) + eta_k;  P(k+1|k) = A_k P(k) A_k' + Q
         x_pred = A @ est.x[k] + sm.B * u[k] + eta
         P_pred = A @ est.P[k] @ A.T + Q
@@ -78,7 +77,7 @@ def rts(system: SandwichSystem, u: Any, est) -> "Estimate":  # noqa: F821 (Estim
 
 
 def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag: int = 10,
-              x0: Any = None, P0: Any = None, **options: Any) -> "Estimate":  # noqa: F821
+              x0: Any = None, P0: Any = None, **options: Any) -> "Estimate":
     """Fixed-lag particle smoother for ``pf`` and ``rbpf``, by tracing the particles'
     ancestry.
 
@@ -121,7 +120,6 @@ def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag:
     y = _checks.outputs(y, u.shape[0], system.p)
     N, n, n1 = u.shape[0], system.n, system.n1
     f = StreamingFilter(system, method, x0, P0, **options)
-    core = f._f
     xs, Ps = np.zeros((N, n)), np.zeros((N, n, n))
     zone, v, upd = np.zeros(N, np.int8), np.zeros(N), np.zeros(N, bool)
     innov, S, ess = np.full((N, system.p), np.nan), np.full((N, system.p, system.p), np.nan), np.zeros(N)
@@ -139,19 +137,19 @@ def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag:
     for k in range(N):
         if k > 0:
             st = f.step(u[k - 1], y[k])
-            if core.resampled:
-                anc = np.asarray(core.ancestors, dtype=np.intp)
+            if f.resampled:
+                anc = np.asarray(f.ancestors, dtype=np.intp)
                 hist = deque((t, h[anc], p2) for t, h, p2 in hist)
         else:
             st = f.state()
         zone[k], v[k], upd[k], ess[k] = st.zone, st.v, st.updated, st.ess
         innov[k], S[k] = st.innovation, st.innovation_cov
-        p2 = np.asarray(core.conditional_cov).reshape(system.n2, system.n2) if method == "rbpf" else None
-        hist.append((k, np.asarray(core.particle_states).copy(), p2))
+        p2 = f.conditional_cov if method == "rbpf" else None
+        hist.append((k, f.particle_states.copy(), p2))
         if len(hist) > lag:
             t, states, p2_t = hist.popleft()
-            emit(t, states, p2_t, np.asarray(core.weights))
-    w = np.asarray(core.weights)
+            emit(t, states, p2_t, f.weights)
+    w = f.weights
     for t, states, p2_t in hist:
         emit(t, states, p2_t, w)
     return Estimate(method=f"{method}+lag{lag}", x=xs, P=Ps, zone=zone, v=v, updated=upd,

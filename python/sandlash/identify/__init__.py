@@ -32,6 +32,7 @@ import warnings
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import _checks
 from ..model import Backlash, SandwichSystem
@@ -70,9 +71,21 @@ WHITE_LAGS = 20
 WHITE_FACTOR = 6.0
 
 
-def white_limit(N: int) -> float:
-    """The whiteness check's threshold WHITE_FACTOR / sqrt(N)."""
-    return WHITE_FACTOR / np.sqrt(max(N, 1))
+def white_limit(steps: int) -> float:
+    """The whiteness check's threshold, ``WHITE_FACTOR / sqrt(steps)``.
+
+    Parameters
+    ----------
+    steps : int
+        Number of samples of the record.
+
+    Returns
+    -------
+    float
+        The largest |autocorrelation| of the normalised innovations (at lags 1..20)
+        that the check accepts as white.
+    """
+    return WHITE_FACTOR / np.sqrt(max(steps, 1))
 
 
 class IdentificationWarning(UserWarning):
@@ -80,8 +93,21 @@ class IdentificationWarning(UserWarning):
     of the backlash never reached)."""
 
 
-def fit_ratio(y: np.ndarray, y_model: np.ndarray) -> float:
-    """1 - ||y - y_model|| / ||y - mean(y)|| over the samples where y is finite."""
+def fit_ratio(y: ArrayLike, y_model: ArrayLike) -> float:
+    """The fit ``1 - ||y - y_model|| / ||y - mean(y)||`` over the samples where y is finite.
+
+    Parameters
+    ----------
+    y : array_like, (N,) or (N, 1)
+        The measured output; NaN marks a missing sample.
+    y_model : array_like, like y
+        The model's output (e.g. simulated from u alone).
+
+    Returns
+    -------
+    float
+        1 for a perfect fit, 0 for a model no better than the mean of y.
+    """
     y = np.asarray(y, dtype=np.float64).reshape(-1)
     y_model = np.asarray(y_model, dtype=np.float64).reshape(-1)
     ok = np.isfinite(y)
@@ -92,10 +118,33 @@ def fit_ratio(y: np.ndarray, y_model: np.ndarray) -> float:
 def check_record(u: Any, y: Any, structure: Structure, *, source: str = "the record") -> Record:
     """Checks a record for identification and returns it as a :class:`Record`.
 
-    Raises ``ValueError`` (naming ``source``) for a record too short for the number of
-    parameters, an input that is constant or not persistently exciting, an output that
-    is constant or mostly missing, more than one output column; warns
-    (:class:`IdentificationWarning`) when some samples of y are missing.
+    Parameters
+    ----------
+    u : array_like, (N,)
+        The input, finite.
+    y : array_like, (N,) or (N, 1)
+        The output; NaN marks a missing sample.
+    structure : Structure
+        The orders to be identified (they set how long the record must be).
+    source : str, default "the record"
+        How the record is named in messages (e.g. its file name).
+
+    Returns
+    -------
+    Record
+        u and y as float64 arrays.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source``: a record too short for the number of parameters, an input
+        that is constant or not persistently exciting, an output that is constant or
+        mostly missing, more than one output column.
+
+    Warns
+    -----
+    IdentificationWarning
+        When some samples of y are missing.
     """
     u = _checks.signal(u, "u")
     y = np.asarray(y, dtype=np.float64)
@@ -186,14 +235,27 @@ class Identification:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """The parameter names, in the order of ``theta`` and ``se``."""
         return self.structure.names
 
     def table(self, truth: Optional[np.ndarray] = None) -> str:
-        """A plain-text table of the parameters with standard errors (and, given the
-        true parameter vector, the relative error)."""
-        rows = [("parameter", "estimate", "std err") + (("true", "rel err") if truth is not None else ())]
+        """A plain-text table of the parameters with their standard errors.
+
+        Parameters
+        ----------
+        truth : array_like, optional
+            The true parameter vector (order of :attr:`names`); when given, the table
+            adds it and the relative error of each estimate.
+
+        Returns
+        -------
+        str
+            One parameter a line (then the noise variances), columns aligned.
+        """
+        rows: list[tuple[str, ...]] = [("parameter", "estimate", "std err")
+                                       + (("true", "rel err") if truth is not None else ())]
         for i, name in enumerate(self.names):
-            row = (name, f"{self.theta[i]:.6g}", f"{self.se[i]:.2g}")
+            row: tuple[str, ...] = (name, f"{self.theta[i]:.6g}", f"{self.se[i]:.2g}")
             if truth is not None:
                 row += (f"{truth[i]:.6g}", f"{(self.theta[i] - truth[i]) / abs(truth[i]):+.2%}")
             rows.append(row)
@@ -372,6 +434,7 @@ def identify(
     if sim is None or (criterion == "prediction" and pe is None):
         raise ValueError(f"{source}: {failure}")
     if criterion == "prediction":
+        assert pe is not None  # checked just above
         theta, se, cov = pe.theta, pe.theta_se, pe.cov
         q1, q2, r_ = pe.q1, pe.q2, pe.r
         noise_se = pe.noise_se
@@ -474,10 +537,10 @@ def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: int
     g(k) = J(k)' e(k) over ``bandwidth`` lags (on the full time grid: a missing
     sample contributes g = 0). The Jacobian is by central differences, one-sided at a
     bound (d = 0)."""
-    from .batch import _bounds
+    from .batch import parameter_bounds
 
     ok = np.isfinite(rec.y)
-    lb, ub = _bounds(st)
+    lb, ub = parameter_bounds(st)
     yy = np.where(ok, rec.y, 0.0)
     e = np.where(ok, simulate_output(st, theta, rec.u) - yy, 0.0)
     J = np.empty((rec.N, st.size))

@@ -33,10 +33,8 @@ import numpy as np
 from .. import _core
 from .structure import Structure
 
-__all__ = ["check_stable", "inverse_information", "Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
+__all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
 
-# m2 is kept above this in every fit (the backlash needs m2 > 0).
-M2_MIN = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,15 +46,30 @@ class Record:
 
     @property
     def N(self) -> int:
+        """The number of samples."""
         return self.u.shape[0]
 
 
-def _bounds(st: Structure) -> tuple[np.ndarray, np.ndarray]:
+def parameter_bounds(st: Structure) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds every fit keeps the parameters in: d1, d2 >= 0 and m2 >= M2_FLOOR.
+
+    Parameters
+    ----------
+    st : Structure
+
+    Returns
+    -------
+    lb, ub : (size,) ndarrays
+        Lower and upper bounds in the order of :attr:`Structure.names` (-inf and inf
+        where a parameter is free).
+    """
     lb = np.full(st.size, -np.inf)
     ub = np.full(st.size, np.inf)
     b = st.backlash_slice.start
     lb[b] = 0.0
-    lb[b + 1] = M2_MIN
+    # every fit keeps m2 at or above the model floor of the core (times m1 = 1), the
+    # one the tracker's sigma points are clipped to: the backlash needs m2 > 0
+    lb[b + 1] = _core.M2_FLOOR
     lb[b + 2] = 0.0
     return lb, ub
 
@@ -69,7 +82,20 @@ def default_P0(st: Structure, rec: Record) -> np.ndarray:
 
 
 def simulate_output(st: Structure, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """The noise-free output (N,) of the model ``theta`` started at rest."""
+    """The noise-free output of the model ``theta`` started at rest.
+
+    Parameters
+    ----------
+    st : Structure
+    theta : (size,) ndarray
+        The parameters, in the order of :attr:`Structure.names`.
+    u : (N,) array_like
+        The input.
+
+    Returns
+    -------
+    (N,) ndarray
+    """
     n = st.n1 + st.n2
     model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
     return _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), np.zeros(n))[:, 0]
@@ -90,7 +116,21 @@ class SimulationResult:
 
 def check_stable(st: Structure, theta: np.ndarray, what: str = "the start") -> None:
     """Refuses a parameter vector with a block whose poles are not inside the unit
-    circle (its simulation would grow without bound)."""
+    circle (its simulation would grow without bound).
+
+    Parameters
+    ----------
+    st : Structure
+    theta : (size,) ndarray
+        The parameters, in the order of :attr:`Structure.names`.
+    what : str, default "the start"
+        How the parameter vector is named in the message.
+
+    Raises
+    ------
+    ValueError
+        Naming the unstable block and its largest pole modulus.
+    """
     A11, _, _, A22, _ = st.split(theta)
     for name, A in (("L1", A11), ("L2", A22)):
         radius = float(np.max(np.abs(np.linalg.eigvals(A))))
@@ -99,14 +139,29 @@ def check_stable(st: Structure, theta: np.ndarray, what: str = "the start") -> N
 
 
 def simulation_fit(st: Structure, rec: Record, theta0: np.ndarray, *, max_evaluations: int = 400) -> SimulationResult:
-    """Minimises the simulation error from ``theta0`` (bounds d >= 0, m2 >= 1e-3);
-    the start must be stable."""
+    """Minimises the simulation error from ``theta0`` within :func:`parameter_bounds`
+    (d >= 0, m2 >= M2_FLOOR = 1e-3, the core's ``sandlash._core.M2_FLOOR``).
+
+    Parameters
+    ----------
+    st : Structure
+    rec : Record
+        The record; missing samples of y are left out.
+    theta0 : (size,) ndarray
+        The start, which must be stable.
+    max_evaluations : int, default 400
+        Largest number of evaluations of the residual.
+
+    Returns
+    -------
+    SimulationResult
+    """
     from scipy.optimize import least_squares
 
     check_stable(st, np.asarray(theta0, dtype=np.float64))
     ok = np.isfinite(rec.y)
     y = rec.y[ok]
-    lb, ub = _bounds(st)
+    lb, ub = parameter_bounds(st)
     theta0 = np.clip(np.asarray(theta0, dtype=np.float64), lb + 1e-12, ub)
 
     def residual(theta: np.ndarray) -> np.ndarray:
@@ -190,8 +245,8 @@ class _Predictor:
         model = st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]))
         self.calls += 1
         out = _core.estimate(model, "ukf", self.u, self.y, self.x0, self.P0)
-        updated = out[4]
-        return out[5][updated, 0], out[6][updated, 0, 0]
+        updated = out.updated
+        return out.innovation[updated, 0], out.innovation_cov[updated, 0, 0]
 
 
 # Largest condition number of the (diagonally scaled) information matrix that is
@@ -202,7 +257,17 @@ MAX_CONDITION = 1e12
 def inverse_information(info: np.ndarray) -> np.ndarray:
     """The inverse of a Fisher information (or J'J) matrix, or a matrix of inf when it
     is singular: a non-positive diagonal entry, or a condition number of the
-    diagonally scaled matrix above MAX_CONDITION."""
+    diagonally scaled matrix above MAX_CONDITION.
+
+    Parameters
+    ----------
+    info : (m, m) ndarray
+        The information matrix, symmetric.
+
+    Returns
+    -------
+    (m, m) ndarray
+    """
     d = np.diag(info)
     m = info.shape[0]
     if not np.all(np.isfinite(info)) or np.any(d <= 0):
@@ -250,6 +315,10 @@ def prediction_fit(
         Which of them to fit (default all); the others stay at their start. Their rows
         and columns of ``cov`` are NaN.
     progress : callable(iteration, nll), optional
+
+    Returns
+    -------
+    PredictionResult
     """
     n = st.n1 + st.n2
     if x0 is None:
@@ -257,7 +326,7 @@ def prediction_fit(
     if P0 is None:
         P0 = default_P0(st, rec)
     pred = _Predictor(st, rec, np.ascontiguousarray(x0, dtype=np.float64), np.ascontiguousarray(P0, dtype=np.float64))
-    lb, ub = _bounds(st)
+    lb, ub = parameter_bounds(st)
     lb = np.concatenate([lb, np.full(3, -60.0)])
     ub = np.concatenate([ub, np.full(3, 20.0)])
     if min(noise0) <= 0:

@@ -47,9 +47,21 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .structure import Structure, difference_equation, from_difference_equation
+from .. import _core
+from .structure import Structure, difference_equation, markov_parameters
 
-__all__ = ["RecursiveResult", "recursive_pls"]
+__all__ = ["RecursiveResult", "recursive_pls", "M2_GUARD"]
+
+# The recursion guard of m2: after every update the recursion projects m2 back to at
+# least this, and runs its auxiliary backlash with at least it. It is not the model
+# floor of m2 (``sandlash._core.M2_FLOOR`` = 1e-3, which the batch fits and the tracker
+# use): it guards a regression whose intermediate estimates can wander far while the
+# auxiliary model's zones are still wrong, and a falling slope near 1e-3 puts the
+# falling threshold v / m2 so far out that the zones, and with them the regressors,
+# lose the falling branch. Measured on examples/recursive_study.py: 8 of its 96 runs
+# reach the guard on the way, and with the guard at the model floor those 8 end
+# elsewhere (one at m2 = 0.24 instead of 1.03); the other 88 do not depend on it.
+M2_GUARD = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,16 +82,25 @@ class RecursiveResult:
     residual_rms: np.ndarray
 
 
-def _to_theta(st: Structure, p: np.ndarray) -> np.ndarray:
+def _to_theta_rows(st: Structure, p: np.ndarray) -> np.ndarray:
+    """The parameters (order of :attr:`Structure.names`) of each row of regression
+    parameters ``p`` (M, size): each block's observer form (:func:`markov_parameters`) and the
+    backlash's (d1, m2, d2) from (d1, m2 - 1, m2 d2)."""
     n1, n2 = st.n1, st.n2
-    a2, b2 = p[:n2], np.concatenate([[1.0], p[n2:2 * n2 - 1]])
-    a1, b1 = p[2 * n2 - 1:2 * n2 - 1 + n1], p[2 * n2 - 1 + n1:2 * n2 - 1 + 2 * n1]
-    d1, m2m1, m2d2 = p[-3:]
+    a2, b2 = p[:, :n2], np.concatenate([np.ones((p.shape[0], 1)), p[:, n2:2 * n2 - 1]], axis=1)
+    a1, b1 = p[:, 2 * n2 - 1:2 * n2 - 1 + n1], p[:, 2 * n2 - 1 + n1:2 * n2 - 1 + 2 * n1]
+    d1, m2m1, m2d2 = p[:, -3], p[:, -2], p[:, -1]
     m2 = 1.0 + m2m1
-    A11, B11 = from_difference_equation(a1, b1)
-    A22, B22 = from_difference_equation(a2, b2)
-    d2 = m2d2 / m2 if m2 > 0 else 0.0
-    return np.concatenate([A11[-1], B11, [d1, m2, d2], A22[-1], B22[1:]])
+    B11 = markov_parameters(a1, b1)
+    B22 = markov_parameters(a2, b2)
+    positive = m2 > 0
+    d2 = np.where(positive, m2d2 / np.where(positive, m2, 1.0), 0.0)
+    # observer form: the last row of A is alpha reversed
+    return np.concatenate([a1[:, ::-1], B11, d1[:, None], m2[:, None], d2[:, None], a2[:, ::-1], B22[:, 1:]], axis=1)
+
+
+def _to_theta(st: Structure, p: np.ndarray) -> np.ndarray:
+    return _to_theta_rows(st, p[None, :])[0]
 
 
 def _from_theta(st: Structure, theta: np.ndarray) -> np.ndarray:
@@ -98,7 +119,7 @@ def recursive_pls(
     passes: int = 6,
     p0: float = 1.0,
     forgetting: float = 0.999,
-    m2_min: float = 0.05,
+    m2_min: float = M2_GUARD,
     progress: Optional[Callable[[int, int], None]] = None,
 ) -> RecursiveResult:
     """Recursive pseudo-linear least squares over ``passes`` passes of the record.
@@ -122,11 +143,23 @@ def recursive_pls(
         parameters out of the basin).
     forgetting : float in (0, 1], default 0.999
         Forgetting factor (memory of about 1 / (1 - forgetting) samples).
-    m2_min : float, default 0.05
-        The recursion keeps d1 >= 0, d2 >= 0 and m2 >= m2_min after every update (an
-        estimate outside that range would make the backlash undefined).
+    m2_min : float > 0, default M2_GUARD (0.05)
+        The recursion guard: the recursion keeps d1 >= 0, d2 >= 0 and m2 >= m2_min
+        after every update (an estimate outside that range would make the backlash
+        undefined). Deliberately larger than the model floor ``M2_FLOOR`` (see
+        :data:`M2_GUARD`).
     progress : callable(done, total), optional
         Called after each pass.
+
+    Returns
+    -------
+    RecursiveResult
+
+    Notes
+    -----
+    The per-sample loop (backlash step, L1's output from the current parameters, the
+    regressor, the update with forgetting and the projections) runs in the Rust core,
+    one pass at a time with the GIL released.
     """
     from . import check_record
     from .batch import check_stable
@@ -146,68 +179,10 @@ def recursive_pls(
     if not (0.0 < forgetting <= 1.0):
         raise ValueError(f"forgetting must be in (0, 1], got {forgetting}")
     p = _from_theta(st, np.asarray(theta0, dtype=np.float64))
-    size = p.shape[0]
-    i_a1 = 2 * n2 - 1
-    i_b1 = i_a1 + n1
-    i_d1 = size - 3
-    start = max(n2, n1 + 1) + 1
+    # the per-sample loop runs in the core (sandlash-core/src/recursive.rs), one pass at
+    # a time with the GIL released; tests/reference.py keeps it as a plain numpy loop
+    out = _core.recursive_pls(n1, n2, np.ascontiguousarray(u), np.ascontiguousarray(y), p, int(passes), float(p0),
+                              float(forgetting), float(m2_min), progress)
     history = np.full((passes * N, st.size), np.nan)
-    rms = np.empty(passes)
-    y_ok = np.isfinite(y)
-    P = p0 * np.eye(size)
-    for ps in range(passes):
-        o = np.zeros(N)
-        v = np.zeros(N)
-        zone = np.full(N, 2, dtype=np.int8)
-        sq, count = 0.0, 0
-        phi = np.empty(size)
-        for k in range(1, N):
-            # o(k-1) and the backlash at k-1 from the latest parameters.
-            j = k - 1
-            oj = 0.0
-            for i in range(1, n1 + 1):
-                if j - i >= 0:
-                    oj += p[i_a1 + i - 1] * o[j - i] + p[i_b1 + i - 1] * u[j - i]
-            o[j] = oj
-            d1 = max(p[i_d1], 0.0)
-            m2 = max(1.0 + p[i_d1 + 1], m2_min)
-            d2 = max(p[i_d1 + 2], 0.0) / m2
-            vprev = v[j - 1] if j >= 1 else 0.0
-            oprev = o[j - 1] if j >= 1 else oj
-            delta = oj - oprev
-            if oj > vprev + d1 and delta >= 0:
-                zone[j], v[j] = 1, oj - d1
-            elif oj < vprev / m2 - d2 and delta < 0:
-                zone[j], v[j] = 3, m2 * (oj + d2)
-            else:
-                zone[j], v[j] = 2, vprev
-            if k < start or not y_ok[k] or not np.all(y_ok[k - n2:k]):
-                continue
-            f1, f2, f3 = float(zone[j] == 1), float(zone[j] == 2), float(zone[j] == 3)
-            phi[:n2] = y[k - n2:k][::-1]
-            for i in range(2, n2 + 1):
-                phi[n2 + i - 2] = v[k - i]
-            for i in range(1, n1 + 1):
-                phi[i_a1 + i - 1] = f1 * o[j - i]
-                phi[i_b1 + i - 1] = f1 * u[j - i]
-            phi[i_d1] = -f1
-            phi[i_d1 + 1] = f3 * oj
-            phi[i_d1 + 2] = f3
-            target = y[k] - f2 * vprev - f3 * oj
-            e = target - phi @ p
-            Pphi = P @ phi
-            denom = forgetting + phi @ Pphi
-            gain = Pphi / denom
-            p = p + gain * e
-            P = (P - np.outer(gain, Pphi)) / forgetting
-            P = 0.5 * (P + P.T)
-            p[i_d1] = max(p[i_d1], 0.0)
-            p[i_d1 + 1] = max(p[i_d1 + 1], m2_min - 1.0)
-            p[i_d1 + 2] = max(p[i_d1 + 2], 0.0)
-            sq += e * e
-            count += 1
-            history[ps * N + k] = _to_theta(st, p)
-        rms[ps] = np.sqrt(sq / max(count, 1))
-        if progress is not None:
-            progress(ps + 1, passes)
-    return RecursiveResult(theta=_to_theta(st, p), history=history, residual_rms=rms)
+    history[out.updated] = _to_theta_rows(st, out.history[out.updated])
+    return RecursiveResult(theta=_to_theta(st, out.p), history=history, residual_rms=out.residual_rms)

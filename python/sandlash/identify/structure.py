@@ -38,7 +38,7 @@ from .. import _core
 from ..model import Backlash, LinearSubsystem, SandwichSystem
 
 __all__ = ["Structure", "Normalised", "normalise", "companion", "difference_equation",
-           "from_difference_equation"]
+           "from_difference_equation", "markov_parameters"]
 
 # Largest relative size of the first Markov parameter of L2 treated as zero, and the
 # smallest reciprocal condition number of an observability matrix treated as invertible.
@@ -46,7 +46,17 @@ _TINY = 1e-12
 
 
 def companion(last_row: Any) -> np.ndarray:
-    """The n x n observer-form A with the given last row."""
+    """The n x n observer-form A with the given last row.
+
+    Parameters
+    ----------
+    last_row : array_like, (n,)
+
+    Returns
+    -------
+    (n, n) ndarray
+        Ones on the superdiagonal, ``last_row`` as the last row, zeros elsewhere.
+    """
     a = np.asarray(last_row, dtype=np.float64).reshape(-1)
     n = a.shape[0]
     A = np.zeros((n, n))
@@ -56,7 +66,20 @@ def companion(last_row: Any) -> np.ndarray:
 
 
 def difference_equation(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(alpha, beta)`` of an observer-form block: z(k) = sum alpha_i z(k-i) + sum beta_i s(k-i)."""
+    """The difference equation z(k) = sum alpha_i z(k-i) + sum beta_i s(k-i) of an
+    observer-form block.
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        The block's state matrix, in observer form.
+    B : (n,) ndarray
+        Its input vector.
+
+    Returns
+    -------
+    alpha, beta : (n,) ndarrays
+    """
     n = A.shape[0]
     alpha = A[-1, ::-1].copy()
     beta = np.empty(n)
@@ -65,15 +88,48 @@ def difference_equation(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.nd
     return alpha, beta
 
 
-def from_difference_equation(alpha: Any, beta: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The inverse of :func:`difference_equation`: ``(A, B)`` in observer form."""
+def markov_parameters(alpha: Any, beta: Any) -> np.ndarray:
+    """The B of the observer-form block with difference-equation coefficients
+    ``alpha``, ``beta`` -- its first n Markov parameters, B[i] = beta[i] +
+    sum_{j<i} alpha[j] B[i-1-j] -- along the last axis (so for many blocks at once).
+
+    Parameters
+    ----------
+    alpha, beta : array_like, (..., n)
+        The coefficients of z(k) = sum alpha_i z(k-i) + sum beta_i s(k-i).
+
+    Returns
+    -------
+    (..., n) ndarray
+    """
     alpha = np.asarray(alpha, dtype=np.float64)
     beta = np.asarray(beta, dtype=np.float64)
-    n = alpha.shape[0]
-    B = np.empty(n)
-    for i in range(n):
-        B[i] = beta[i] + sum(alpha[j] * B[i - 1 - j] for j in range(i))
-    return companion(alpha[::-1]), B
+    B = np.empty(beta.shape)
+    for i in range(beta.shape[-1]):
+        acc = np.zeros(beta.shape[:-1])  # the sum starts at 0: 0 + x is x
+        for j in range(i):
+            acc = acc + alpha[..., j] * B[..., i - 1 - j]
+        B[..., i] = beta[..., i] + acc
+    return B
+
+
+def from_difference_equation(alpha: Any, beta: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`difference_equation`.
+
+    Parameters
+    ----------
+    alpha, beta : array_like, (n,)
+        The coefficients of z(k) = sum alpha_i z(k-i) + sum beta_i s(k-i).
+
+    Returns
+    -------
+    A : (n, n) ndarray
+        The state matrix in observer form.
+    B : (n,) ndarray
+        The input vector (:func:`markov_parameters`).
+    """
+    alpha = np.asarray(alpha, dtype=np.float64)
+    return companion(alpha[::-1]), markov_parameters(alpha, beta)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,7 +167,18 @@ class Structure:
         return slice(2 * self.n1, 2 * self.n1 + 3)
 
     def split(self, theta: Any) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray, np.ndarray]:
-        """``(A11, B11, (d1, m2, d2), A22, B22)`` of a parameter vector."""
+        """The blocks of a parameter vector.
+
+        Parameters
+        ----------
+        theta : array_like, (size,)
+            In the order of :attr:`names`.
+
+        Returns
+        -------
+        tuple
+            ``(A11, B11, (d1, m2, d2), A22, B22)``.
+        """
         th = np.asarray(theta, dtype=np.float64)
         if th.shape != (self.size,):
             raise ValueError(f"theta must have {self.size} entries for orders ({self.n1}, {self.n2}), got shape {th.shape}")
@@ -125,7 +192,23 @@ class Structure:
 
     def system(self, theta: Any, Q: Any, R: Any, dt: float = 1.0, v0: float = 0.0) -> SandwichSystem:
         """The :class:`~sandlash.SandwichSystem` of a parameter vector (validated: a
-        parameter vector with d < 0 or m2 <= 0 is refused, naming the field)."""
+        parameter vector with d < 0 or m2 <= 0 is refused, naming the field).
+
+        Parameters
+        ----------
+        theta : array_like, (size,)
+            In the order of :attr:`names`.
+        Q, R : float or array_like
+            The noise covariances, as :class:`~sandlash.SandwichSystem` takes them.
+        dt : float, default 1.0
+            The sample time.
+        v0 : float, default 0.0
+            The backlash's initial output v(-1).
+
+        Returns
+        -------
+        SandwichSystem
+        """
         A11, B11, (d1, m2, d2), A22, B22 = self.split(theta)
         e1 = np.zeros((1, self.n1))
         e1[0, 0] = 1.0
@@ -140,7 +223,23 @@ class Structure:
 
     def core_model(self, theta: np.ndarray, Q: np.ndarray, R: np.ndarray, v0: float = 0.0) -> "_core.CoreModel":
         """The core's model of a parameter vector, without the Python-level checks
-        (the optimisers call this thousands of times; the core still checks)."""
+        (the optimisers call this thousands of times; the core still checks).
+
+        Parameters
+        ----------
+        theta : (size,) ndarray
+            In the order of :attr:`names`.
+        Q : (n, n) ndarray
+            Process noise covariance.
+        R : (1, 1) ndarray
+            Measurement noise covariance.
+        v0 : float, default 0.0
+            The backlash's initial output v(-1).
+
+        Returns
+        -------
+        sandlash._core.CoreModel
+        """
         A11, B11, (d1, m2, d2), A22, B22 = self.split(theta)
         c1 = np.zeros(self.n1)
         c1[0] = 1.0
@@ -151,7 +250,23 @@ class Structure:
 
     def theta(self, system: SandwichSystem) -> np.ndarray:
         """The parameter vector of a system that is already normalised (observer form,
-        m1 = 1, B22[0] = 1, one output); :func:`normalise` makes any system so."""
+        m1 = 1, B22[0] = 1, one output); :func:`normalise` makes any system so.
+
+        Parameters
+        ----------
+        system : SandwichSystem
+            Normalised, of this structure's orders.
+
+        Returns
+        -------
+        (size,) ndarray
+            In the order of :attr:`names`.
+
+        Raises
+        ------
+        ValueError
+            When the system is not normalised or has other orders.
+        """
         if not isinstance(system, SandwichSystem):
             raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
         if (system.n1, system.n2) != (self.n1, self.n2):
@@ -219,6 +334,16 @@ def normalise(system: SandwichSystem) -> Normalised:
     That is exact except where the backlash starts outside its dead band (o(0) above the
     rising or below the falling line with the first step at rest), because a step with
     o(k) = o(k-1) counts as rising (paper-notes §2).
+
+    Parameters
+    ----------
+    system : SandwichSystem
+        With one output.
+
+    Returns
+    -------
+    Normalised
+        The normalised system, the state map and whether it was mirrored.
 
     Raises
     ------

@@ -1,0 +1,325 @@
+"""Typed description of ``sandlash._core``, the Rust core's Python binding
+(crates/sandlash-py). Written by hand; tests/test_stub.py checks that it names exactly
+what the built module defines, with the same parameter names.
+
+Every array argument must be a C-contiguous float64 numpy array of the shape given;
+results are fresh numpy arrays. Errors of the core arrive as the four exceptions
+below (the binding refuses an argument it cannot convert with a TypeError).
+"""
+
+from typing import Callable, Optional, Sequence, final
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+MAX_STATES: int
+"""Largest number of states n1 + n2 of a model."""
+MAX_OUTPUTS: int
+"""Largest number of measured outputs p."""
+MAX_PARTICLES: int
+"""Largest number of particles of a particle filter."""
+M2_FLOOR: float
+"""The model floor of the falling slope: estimates run the backlash with m2 >= M2_FLOOR m1."""
+
+class DimensionError(ValueError):
+    """An array has the wrong shape or exceeds the core's capacity."""
+
+class NonFiniteError(ValueError):
+    """A value that must be finite is NaN or infinite."""
+
+class InvalidParameterError(ValueError):
+    """A parameter violates its constraint."""
+
+class NumericalError(ArithmeticError):
+    """A matrix lost positive definiteness during a run."""
+
+@final
+class SwitchedMatrices:
+    """The switched model of a :class:`CoreModel`: A_i of zones 1-3, the KF's cascade
+    A_kf, B, C, and eta_i (eta2 multiplies v(k-1))."""
+
+    @property
+    def A1(self) -> F64: ...
+    @property
+    def A2(self) -> F64: ...
+    @property
+    def A3(self) -> F64: ...
+    @property
+    def A_kf(self) -> F64: ...
+    @property
+    def B(self) -> F64: ...
+    @property
+    def C(self) -> F64: ...
+    @property
+    def eta1(self) -> F64: ...
+    @property
+    def eta2(self) -> F64: ...
+    @property
+    def eta3(self) -> F64: ...
+
+@final
+class CoreModel:
+    """A checked sandwich system with its switched model."""
+
+    def __init__(
+        self,
+        a11: F64,
+        b11: F64,
+        c1: F64,
+        backlash: tuple[float, float, float, float, float],
+        a22: F64,
+        b22: F64,
+        c2: F64,
+        q: F64,
+        r: F64,
+    ) -> None:
+        """A11 (n1, n1), B11 (n1,), C1 (n1,), backlash (m1, m2, d1, d2, v0), A22 (n2, n2),
+        B22 (n2,), C2 (p, n2), Q (n, n), R (p, p)."""
+    def switched(self) -> SwitchedMatrices:
+        """The A_i, A_kf, B, C and eta_i of the switched model."""
+
+@final
+class BacklashResult:
+    """What :func:`backlash_apply` returns."""
+
+    @property
+    def v(self) -> F64:
+        """(N,) the backlash output v(k)."""
+    @property
+    def zone(self) -> NDArray[np.uint8]:
+        """(N,) the zone code: 1 rising, 2 memory, 3 falling."""
+
+@final
+class SimulateResult:
+    """What :func:`simulate` and :func:`simulate_wear` return, N rows each."""
+
+    @property
+    def x(self) -> F64:
+        """(N, n) the noisy system's state."""
+    @property
+    def y(self) -> F64:
+        """(N, p) its output with measurement noise."""
+    @property
+    def x_clean(self) -> F64:
+        """(N, n) the clean twin's state (w = r = 0)."""
+    @property
+    def y_clean(self) -> F64:
+        """(N, p) the clean twin's output."""
+    @property
+    def o(self) -> F64:
+        """(N,) the noisy system's backlash input."""
+    @property
+    def v(self) -> F64:
+        """(N,) its backlash output."""
+    @property
+    def zone(self) -> NDArray[np.uint8]:
+        """(N,) its backlash zone (1, 2, 3)."""
+
+@final
+class EstimateResult:
+    """What :func:`estimate` and :func:`particle_estimate` return, N rows each."""
+
+    @property
+    def x(self) -> F64:
+        """(N, n) the estimate x̂(k)."""
+    @property
+    def P(self) -> F64:
+        """(N, n, n) its covariance."""
+    @property
+    def zone(self) -> NDArray[np.uint8]:
+        """(N,) the estimated zone (0 for the kf)."""
+    @property
+    def v(self) -> F64:
+        """(N,) the estimated backlash output."""
+    @property
+    def updated(self) -> NDArray[np.bool_]:
+        """(N,) whether y(k) was used."""
+    @property
+    def innovation(self) -> F64:
+        """(N, p) the innovation, NaN where not used."""
+    @property
+    def innovation_cov(self) -> F64:
+        """(N, p, p) its covariance, NaN where not used."""
+    @property
+    def ess(self) -> Optional[F64]:
+        """(N,) the particle filters' effective sample size; None for the Kalman methods."""
+
+@final
+class TrackResult:
+    """What :func:`track` returns, N rows each."""
+
+    @property
+    def x(self) -> F64: ...
+    @property
+    def P(self) -> F64: ...
+    @property
+    def zone(self) -> NDArray[np.uint8]: ...
+    @property
+    def v(self) -> F64: ...
+    @property
+    def updated(self) -> NDArray[np.bool_]: ...
+    @property
+    def innovation(self) -> F64: ...
+    @property
+    def innovation_cov(self) -> F64: ...
+    @property
+    def theta(self) -> F64:
+        """(N, 3) the mean of (d1, d2, m2)."""
+    @property
+    def theta_cov(self) -> F64:
+        """(N, 3, 3) its covariance."""
+
+@final
+class RecursivePlsResult:
+    """What :func:`recursive_pls` returns."""
+
+    @property
+    def p(self) -> F64:
+        """(size,) the final regression parameters."""
+    @property
+    def history(self) -> F64:
+        """(passes * N, size) the parameters after each update, NaN where none was made."""
+    @property
+    def updated(self) -> NDArray[np.bool_]:
+        """(passes * N,) which rows of ``history`` hold an update."""
+    @property
+    def residual_rms(self) -> F64:
+        """(passes,) the RMS of the a-priori residuals of each pass."""
+
+@final
+class CoreFilter:
+    """A running mkf, skf, kf or ukf."""
+
+    def __init__(self, model: CoreModel, method: str, x0: F64, p0: F64) -> None: ...
+    def step(self, u: float, y: F64) -> bool:
+        """One step with u(k) and y(k+1) (p,); whether the update was applied."""
+    @property
+    def k(self) -> int: ...
+    @property
+    def x(self) -> F64: ...
+    @property
+    def P(self) -> F64: ...
+    @property
+    def zone(self) -> int: ...
+    @property
+    def v(self) -> float: ...
+    @property
+    def o(self) -> float: ...
+    @property
+    def updated(self) -> bool: ...
+    @property
+    def innovation(self) -> F64: ...
+    @property
+    def innovation_cov(self) -> F64: ...
+
+@final
+class CoreParticleFilter:
+    """A running pf or rbpf."""
+
+    def __init__(
+        self,
+        model: CoreModel,
+        method: str,
+        x0: F64,
+        l0: F64,
+        lq: F64,
+        particles: int,
+        seed: int,
+        ess_threshold: float,
+    ) -> None: ...
+    def step(self, u: float, y: F64) -> bool:
+        """One step with u(k) and y(k+1) (p,), with the GIL released; whether y(k+1) was used."""
+    @property
+    def k(self) -> int: ...
+    @property
+    def particles(self) -> int: ...
+    @property
+    def x(self) -> F64: ...
+    @property
+    def P(self) -> F64: ...
+    @property
+    def zone(self) -> int: ...
+    @property
+    def v(self) -> float: ...
+    @property
+    def o(self) -> float: ...
+    @property
+    def updated(self) -> bool: ...
+    @property
+    def innovation(self) -> F64: ...
+    @property
+    def innovation_cov(self) -> F64: ...
+    @property
+    def ess(self) -> float: ...
+    @property
+    def resampled(self) -> bool: ...
+    @property
+    def particle_states(self) -> F64:
+        """(particles, n): [x1; x2] for pf, [x1; m2] for rbpf."""
+    @property
+    def weights(self) -> F64:
+        """(particles,) the normalised weights."""
+    @property
+    def ancestors(self) -> NDArray[np.uint32]:
+        """(particles,) the index each particle was copied from at the last resampling."""
+    @property
+    def conditional_cov(self) -> F64:
+        """rbpf: P2 (n2 * n2,), flattened; empty for pf."""
+
+def backlash_apply(params: tuple[float, float, float, float, float], o: F64) -> BacklashResult:
+    """The backlash (m1, m2, d1, d2, v0) on a whole sequence o (N,)."""
+
+def simulate(model: CoreModel, u: F64, x0: F64, w: F64, r: F64) -> SimulateResult:
+    """Simulation with given noise: u (N,), x0 (n,), w (N, n), r (N, p)."""
+
+def simulate_wear(model: CoreModel, u: F64, x0: F64, w: F64, r: F64, d1: F64, d2: F64) -> SimulateResult:
+    """:func:`simulate` with the backlash half-widths d1 (N,), d2 (N,) of each step."""
+
+def clean_output(model: CoreModel, u: F64, x0: F64) -> F64:
+    """The clean system's output (N, p) from x0."""
+
+def estimate(model: CoreModel, method: str, u: F64, y: F64, x0: F64, p0: F64) -> EstimateResult:
+    """mkf, skf, kf or ukf over a record: u (N,), y (N, p), x0 (n,), P0 (n, n)."""
+
+def particle_estimate(
+    model: CoreModel,
+    method: str,
+    u: F64,
+    y: F64,
+    x0: F64,
+    l0: F64,
+    lq: F64,
+    particles: int,
+    seed: int,
+    ess_threshold: float,
+) -> EstimateResult:
+    """pf or rbpf over a record (the result's ``ess`` is set)."""
+
+def track(
+    model: CoreModel,
+    u: F64,
+    y: F64,
+    x0: F64,
+    p0: F64,
+    theta0: Sequence[float],
+    theta_cov0: F64,
+    q_theta: Sequence[float],
+    track_m2: bool,
+) -> TrackResult:
+    """The unscented backlash tracker over a record; theta = (d1, d2, m2)."""
+
+def recursive_pls(
+    n1: int,
+    n2: int,
+    u: F64,
+    y: F64,
+    p: F64,
+    passes: int,
+    p0: float,
+    forgetting: float,
+    m2_guard: float,
+    progress: Optional[Callable[[int, int], object]] = None,
+) -> RecursivePlsResult:
+    """Recursive pseudo-linear least squares from the regression parameters p."""
