@@ -37,7 +37,7 @@ def main() -> None:
         best = float("inf")
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            sandlash.estimate(sc.system, tr.u[:n], tr.y[:n], spec.method, sc.prior_x0, sc.prior_P0, **kw)
+            sandlash.estimate(sc.system, tr.u[:n], tr.y[:n], spec.method, x0=sc.prior_x0, P0=sc.prior_P0, **kw)
             best = min(best, time.perf_counter() - t0)
         ns = best / n * 1e9
         shown = f"{ns / 1000:9.2f} µs" if ns >= 1000 else f"{ns:9.0f} ns"

@@ -68,7 +68,7 @@ def main() -> None:
 
     results = {}
     for method in sandlash.PAPER_METHODS:
-        dt = best_of(args.repeat, lambda: sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0))
+        dt = best_of(args.repeat, lambda: sandlash.estimate(sc.system, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0))
         results[method] = dt / N * 1e9
         print(f"sandlash {method:<4} {results[method]:10.1f} ns/step   (best of {args.repeat}, whole estimate() call)")
 
@@ -78,7 +78,7 @@ def main() -> None:
     print(f"filterpy KalmanFilter {fp:10.1f} ns/step   (one run of {M} steps, predict + update)")
 
     # the same estimates: filterpy's KF and sandlash's kf are the same filter
-    ref = sandlash.estimate(sc.system, tr.u[:M], tr.y[:M], "kf", sc.prior_x0, sc.prior_P0)
+    ref = sandlash.estimate(sc.system, tr.u[:M], tr.y[:M], "kf", x0=sc.prior_x0, P0=sc.prior_P0)
     diff = float(np.max(np.abs(ref.x - xf)))
     print(f"check: max |x_kf(sandlash) - x(filterpy)| = {diff:.2e}")
     print()

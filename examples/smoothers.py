@@ -33,11 +33,11 @@ def main() -> None:
             for r in range(args.runs):
                 tr = sandlash.simulate(sc.system, sc.u, seed=1000 + r, x0=sc.x0)
                 opts = dict(kw, seed=r) if kw else {}
-                est = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0, **opts)
+                est = sandlash.estimate(sc.system, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0, **opts)
                 if method in ("skf", "kf"):
                     sm = sandlash.rts(sc.system, tr.u, est)
                 else:
-                    sm = sandlash.fixed_lag(sc.system, tr.u, tr.y, method, args.lag, sc.prior_x0, sc.prior_P0, **opts)
+                    sm = sandlash.fixed_lag(sc.system, tr.u, tr.y, method, args.lag, x0=sc.prior_x0, P0=sc.prior_P0, **opts)
                 f_err.append(rmse(est.x, tr.x, skip=SKIP))
                 s_err.append(rmse(sm.x, tr.x, skip=SKIP))
             a, b = np.mean(f_err, axis=0), np.mean(s_err, axis=0)

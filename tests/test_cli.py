@@ -34,7 +34,7 @@ def test_simulate_then_estimate_gives_the_api_numbers(tmp_path, capsys, paper_si
     for method in sandlash.PAPER_METHODS:
         code, out, _ = run(["estimate", "paper-sim", "--data", str(sim), "--method", method, "--out", str(est_csv)], capsys)
         assert code == 0
-        api = sandlash.estimate(sc.system, traj.u, traj.y, method, sc.prior_x0, sc.prior_P0)
+        api = sandlash.estimate(sc.system, traj.u, traj.y, method, x0=sc.prior_x0, P0=sc.prior_P0)
         header, cols = io.read_csv(est_csv)
         assert header[:2] == ["k", "t"] and header[-3:] == ["zone", "v", "updated"]
         for i, name in enumerate(["xhat1_1", "xhat1_2", "xhat2_1", "xhat2_2"]):

@@ -27,7 +27,7 @@ def test_compare_computes_what_it_says(paper_sim):
     # run 0 recomputed by hand from the documented seeding
     child = np.random.SeedSequence(5).spawn(2)[0]
     tr = sandlash.simulate(sc.system, sc.u, seed=np.random.default_rng(child), x0=sc.x0)
-    est = sandlash.estimate(sc.system, tr.u, tr.y, "ukf", sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(sc.system, tr.u, tr.y, "ukf", x0=sc.prior_x0, P0=sc.prior_P0)
     np.testing.assert_allclose(res.rmse_actual[0, 1], rmse(est.x, tr.x, skip=1), rtol=1e-12)
     np.testing.assert_allclose(res.rmse_clean[0, 1], rmse(est.x, tr.x_clean, skip=1), rtol=1e-12)
     assert res.nees[0, 1] == pytest.approx(np.mean(nees(est, tr.x)[1:]), rel=1e-12)
@@ -36,7 +36,7 @@ def test_compare_computes_what_it_says(paper_sim):
     for r, ch in enumerate(np.random.SeedSequence(5).spawn(2)):
         t = sandlash.simulate(sc.system, sc.u, seed=np.random.default_rng(ch), x0=sc.x0)
         for m in ("mkf", "skf"):
-            e = sandlash.estimate(sc.system, t.u, t.y, m, sc.prior_x0, sc.prior_P0)
+            e = sandlash.estimate(sc.system, t.u, t.y, m, x0=sc.prior_x0, P0=sc.prior_P0)
             by_hand.setdefault(m, []).append(rmse(e.x, t.x, skip=1))
     want = np.mean(by_hand["skf"], axis=0) / np.mean(by_hand["mkf"], axis=0)
     np.testing.assert_allclose(res.efficiency()[0], want, rtol=1e-12)

@@ -12,7 +12,7 @@ KEYS = ("x", "P", "v", "innovation", "innovation_cov")
 
 
 def compare(system, u, y, method, x0, P0, tol=TOL):
-    est = sandlash.estimate(system, u, y, method, x0, P0)
+    est = sandlash.estimate(system, u, y, method, x0=x0, P0=P0)
     ref = reference.kalman(*reference_args(system), system.Q, system.R, u, y, x0, P0, method)
     np.testing.assert_array_equal(est.zone, ref["zone"], err_msg=f"{method} zone")
     np.testing.assert_array_equal(est.updated, ref["updated"], err_msg=f"{method} updated")
@@ -77,8 +77,8 @@ def test_streaming_equals_batch(paper_xaxis, method):
     tr = sandlash.simulate(sc.system, sc.u, seed=8, x0=sc.x0)
     y = tr.y.copy()
     y[50:60] = np.nan
-    est = sandlash.estimate(sc.system, tr.u, y, method, sc.prior_x0, sc.prior_P0)
-    f = sandlash.StreamingFilter(sc.system, method, sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(sc.system, tr.u, y, method, x0=sc.prior_x0, P0=sc.prior_P0)
+    f = sandlash.StreamingFilter(sc.system, method, x0=sc.prior_x0, P0=sc.prior_P0)
     first = f.state()
     np.testing.assert_array_equal(first.x, est.x[0])
     assert first.zone == est.zone[0] and first.k == 0
@@ -138,7 +138,7 @@ def test_partly_missing_outputs_use_the_observed_ones():
 def test_all_missing_is_open_loop_prediction(paper_sim):
     sc = paper_sim
     y = np.full(sc.steps, np.nan)
-    est = sandlash.estimate(sc.system, sc.u, y, "skf", sc.prior_x0, 1.0)
+    est = sandlash.estimate(sc.system, sc.u, y, "skf", x0=sc.prior_x0, P0=1.0)
     assert not est.updated.any()
     # open loop: x̂ follows the switched model of its own zone sequence from x̂(0)
     sm = sc.system.switched_model()

@@ -240,7 +240,7 @@ def test_two_output_trajectory_round_trips(tmp_path):
 def test_estimate_csv_has_the_documented_header(tmp_path, paper_sim):
     sc = paper_sim
     traj = sandlash.simulate(sc.system, sc.u[:100], seed=0, x0=sc.x0)
-    est = sandlash.estimate(sc.system, traj.u, traj.y, "mkf", sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(sc.system, traj.u, traj.y, "mkf", x0=sc.prior_x0, P0=sc.prior_P0)
     path = tmp_path / "est.csv"
     io.write_estimate(path, est, sc.system, traj.t)
     header, cols = io.read_csv(path)

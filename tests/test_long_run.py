@@ -20,7 +20,7 @@ def long_record():
 @pytest.mark.parametrize("method", sandlash.KALMAN_METHODS)
 def test_covariance_stays_healthy(long_record, method):
     sc, tr = long_record
-    est = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(sc.system, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0)
     P = est.P
     assert np.isfinite(P).all() and np.isfinite(est.x).all()
     # exactly symmetric: the core computes one triangle and mirrors it

@@ -194,11 +194,11 @@ def test_seeded_runs_repeat_bit_for_bit_in_batch_and_streaming(paper_xaxis, meth
     y = tr.y.copy()
     y[40:45] = np.nan
     kw = dict(particles=150, seed=123)
-    a = sandlash.estimate(sc.system, tr.u, y, method, sc.prior_x0, sc.prior_P0, **kw)
-    b = sandlash.estimate(sc.system, tr.u, y, method, sc.prior_x0, sc.prior_P0, **kw)
+    a = sandlash.estimate(sc.system, tr.u, y, method, x0=sc.prior_x0, P0=sc.prior_P0, **kw)
+    b = sandlash.estimate(sc.system, tr.u, y, method, x0=sc.prior_x0, P0=sc.prior_P0, **kw)
     assert_same(a, b)
     assert a.method == method
-    f = sandlash.StreamingFilter(sc.system, method, sc.prior_x0, sc.prior_P0, **kw)
+    f = sandlash.StreamingFilter(sc.system, method, x0=sc.prior_x0, P0=sc.prior_P0, **kw)
     first = f.state()
     np.testing.assert_array_equal(first.x, a.x[0])
     np.testing.assert_array_equal(first.P, a.P[0])
@@ -226,7 +226,7 @@ def test_core_matches_the_plain_implementation(paper_sim, method):
         y = tr.y.copy()
         y[7] = np.nan
         y[::4, 0] = np.nan
-        e = sandlash.estimate(system, u, y, method, x0, P0, particles=25, seed=seed, ess_threshold=0.8)
+        e = sandlash.estimate(system, u, y, method, x0=x0, P0=P0, particles=25, seed=seed, ess_threshold=0.8)
         mean, L0, LQ = particle_mod.core_arguments(system, x0, P0, 1.0)
         ref = plain_particle_filter(system, method, u, y, mean, L0, LQ, 25, seed, 0.8)
         np.testing.assert_array_equal(e.zone, ref["zone"])
@@ -241,8 +241,8 @@ def test_core_matches_the_plain_implementation(paper_sim, method):
 def test_different_seeds_differ_and_outputs_are_sane(paper_xaxis, method):
     sc = paper_xaxis
     tr = short_xaxis(sc)
-    a = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0, particles=100, seed=1)
-    b = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0, particles=100, seed=2)
+    a = sandlash.estimate(sc.system, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0, particles=100, seed=1)
+    b = sandlash.estimate(sc.system, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0, particles=100, seed=2)
     assert not np.array_equal(a.x, b.x)
     for e in (a, b):
         assert np.isfinite(e.x).all() and np.isfinite(e.P).all()
@@ -266,7 +266,7 @@ def identity_backlash_case(seed):
     s = random_system(rng, 2, 2, 1, backlash=sandlash.Backlash(1.0, 1.0, 0.0, 0.0, v0=-100.0))
     tr = sandlash.simulate(s, np.sin(0.05 * np.arange(400)) * 3, seed=seed)
     x0, P0 = np.zeros(4), 0.5 * np.eye(4)
-    kf = sandlash.estimate(s, tr.u, tr.y, "kf", x0, P0)
+    kf = sandlash.estimate(s, tr.u, tr.y, "kf", x0=x0, P0=P0)
     return s, tr, x0, P0, kf
 
 
@@ -275,7 +275,7 @@ def test_pf_approaches_the_kalman_filter_as_particles_grow():
     for seed in (11, 12):
         s, tr, x0, P0, kf = identity_backlash_case(seed)
         for P in err:
-            pf = sandlash.estimate(s, tr.u, tr.y, "pf", x0, P0, particles=P, seed=seed)
+            pf = sandlash.estimate(s, tr.u, tr.y, "pf", x0=x0, P0=P0, particles=P, seed=seed)
             assert (pf.zone[1:] == 1).mean() > 0.3 and 2 not in pf.zone
             err[P].append(np.mean(np.abs(pf.x - kf.x)))
     # Monte Carlo error shrinks like 1/sqrt(P): sqrt(30) = 5.5 in theory
@@ -285,7 +285,7 @@ def test_pf_approaches_the_kalman_filter_as_particles_grow():
 def test_rbpf_matches_the_kalman_filter_with_a_few_hundred_particles():
     for seed in (11, 12):
         s, tr, x0, P0, kf = identity_backlash_case(seed)
-        rb = sandlash.estimate(s, tr.u, tr.y, "rbpf", x0, P0, particles=300, seed=seed)
+        rb = sandlash.estimate(s, tr.u, tr.y, "rbpf", x0=x0, P0=P0, particles=300, seed=seed)
         scale = np.mean(kf.std)
         # the estimate and its uncertainty agree to a small part of the posterior spread
         # (measured over seeds 11-14: at most 0.11 and 0.054), and so do the innovations
@@ -305,7 +305,7 @@ def test_missing_measurements_leave_the_weights_alone(paper_sim, method):
     missing[[5, 6, 7, 100, 299]] = True
     missing[150:190] = True
     y[missing] = np.nan
-    e = sandlash.estimate(sc.system, tr.u, y, method, sc.prior_x0, sc.prior_P0, particles=100, seed=0)
+    e = sandlash.estimate(sc.system, tr.u, y, method, x0=sc.prior_x0, P0=sc.prior_P0, particles=100, seed=0)
     assert not e.updated[missing].any() and e.updated[1:][~missing[1:]].all()
     assert np.isnan(e.innovation[missing]).all() and np.isnan(e.innovation_cov[missing]).all()
     assert np.isfinite(e.innovation[1:][~missing[1:]]).all()
@@ -313,7 +313,7 @@ def test_missing_measurements_leave_the_weights_alone(paper_sim, method):
         # no reweighting: the ESS is the previous one, or the full cloud after resampling
         assert e.ess[k] == e.ess[k - 1] or np.isclose(e.ess[k], 100)
     # no measurement at all: the weights never move and no particle is resampled
-    none = sandlash.estimate(sc.system, tr.u, np.full(300, np.nan), method, sc.prior_x0, sc.prior_P0,
+    none = sandlash.estimate(sc.system, tr.u, np.full(300, np.nan), method, x0=sc.prior_x0, P0=sc.prior_P0,
                              particles=50, seed=0)
     assert not none.updated.any()
     np.testing.assert_allclose(none.ess, 50, rtol=1e-12)
@@ -339,16 +339,16 @@ def test_the_prior_is_clipped_and_the_first_row_is_the_cloud(paper_xaxis):
     tr = short_xaxis(sc, steps=5)
     P = 4000
     # the paper's P0 = 1e6 I is clipped to the cap (default 1) ...
-    e = sandlash.estimate(sc.system, tr.u, tr.y, "pf", sc.prior_x0, sc.prior_P0, particles=P, seed=5)
+    e = sandlash.estimate(sc.system, tr.u, tr.y, "pf", x0=sc.prior_x0, P0=sc.prior_P0, particles=P, seed=5)
     np.testing.assert_allclose(e.P[0], np.eye(4), atol=0.1)
     assert np.abs(e.x[0] - sc.prior_x0).max() < 5 / np.sqrt(P)
     assert not np.array_equal(e.x[0], sc.prior_x0)  # the cloud's mean, not x0
     # ... to a chosen cap; a prior below the cap is used as it is
-    e = sandlash.estimate(sc.system, tr.u, tr.y, "pf", sc.prior_x0, sc.prior_P0, particles=P, seed=5,
+    e = sandlash.estimate(sc.system, tr.u, tr.y, "pf", x0=sc.prior_x0, P0=sc.prior_P0, particles=P, seed=5,
                           prior_var_cap=0.25)
     np.testing.assert_allclose(e.P[0], 0.25 * np.eye(4), atol=0.025)
     P0 = np.diag([0.1, 0.02, 0.05, 0.01])
-    e = sandlash.estimate(sc.system, tr.u, tr.y, "rbpf", sc.prior_x0, P0, particles=P, seed=5)
+    e = sandlash.estimate(sc.system, tr.u, tr.y, "rbpf", x0=sc.prior_x0, P0=P0, particles=P, seed=5)
     np.testing.assert_allclose(e.P[0], P0, atol=0.01)
     # the clipping itself
     P0 = np.array([[4.0, 1.0], [1.0, 0.5]])
@@ -368,7 +368,7 @@ def test_lower_factor_handles_singular_matrices():
                                 Q=np.diag([0.005, 0.0, 0.005, 0.0]), R=sc.system.R)
     tr = sandlash.simulate(s, sc.u[:100], seed=1, x0=sc.x0)
     for method in PARTICLE_METHODS:
-        e = sandlash.estimate(s, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0, particles=50)
+        e = sandlash.estimate(s, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0, particles=50)
         assert np.isfinite(e.x).all()
 
 
@@ -387,8 +387,8 @@ def test_rbpf_is_no_worse_than_skf_on_paper_xaxis(paper_xaxis):
     errs = {"skf": [], "rbpf": []}
     for seed in range(5):
         tr = sandlash.simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
-        skf = sandlash.estimate(sc.system, tr.u, tr.y, "skf", sc.prior_x0, sc.prior_P0)
-        rb = sandlash.estimate(sc.system, tr.u, tr.y, "rbpf", sc.prior_x0, sc.prior_P0, particles=200, seed=seed)
+        skf = sandlash.estimate(sc.system, tr.u, tr.y, "skf", x0=sc.prior_x0, P0=sc.prior_P0)
+        rb = sandlash.estimate(sc.system, tr.u, tr.y, "rbpf", x0=sc.prior_x0, P0=sc.prior_P0, particles=200, seed=seed)
         errs["skf"].append(rmse(skf.x, tr.x, skip=skip))
         errs["rbpf"].append(rmse(rb.x, tr.x, skip=skip))
     skf, rb = np.mean(errs["skf"], axis=0), np.mean(errs["rbpf"], axis=0)
@@ -402,12 +402,12 @@ def test_rbpf_is_no_worse_than_skf_on_paper_xaxis(paper_xaxis):
 def test_ess_of_kalman_methods_is_nan(paper_sim):
     sc = paper_sim
     tr = sandlash.simulate(sc.system, sc.u[:20], seed=0, x0=sc.x0)
-    e = sandlash.estimate(sc.system, tr.u, tr.y, "skf", sc.prior_x0, sc.prior_P0)
+    e = sandlash.estimate(sc.system, tr.u, tr.y, "skf", x0=sc.prior_x0, P0=sc.prior_P0)
     assert e.ess.shape == (20,) and np.isnan(e.ess).all()
-    f = sandlash.StreamingFilter(sc.system, "mkf", sc.prior_x0, sc.prior_P0)
+    f = sandlash.StreamingFilter(sc.system, "mkf", x0=sc.prior_x0, P0=sc.prior_P0)
     assert np.isnan(f.step(tr.u[0], tr.y[1]).ess)
     # one particle: a noisy simulation that never resamples
-    e = sandlash.estimate(sc.system, tr.u, tr.y, "pf", sc.prior_x0, sc.prior_P0, particles=1)
+    e = sandlash.estimate(sc.system, tr.u, tr.y, "pf", x0=sc.prior_x0, P0=sc.prior_P0, particles=1)
     assert (e.ess == 1).all() and (e.P == 0).all()
 
 

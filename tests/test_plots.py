@@ -22,7 +22,7 @@ def cases(paper_xaxis):
     sc = paper_xaxis
     system = sc.system
     traj = sandlash.simulate(system, sc.u[:N], seed=0, x0=sc.x0)
-    est = sandlash.estimate(system, traj.u, traj.y, "mkf", sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(system, traj.u, traj.y, "mkf", x0=sc.prior_x0, P0=sc.prior_P0)
     tr = sandlash.track(system, traj.u, traj.y, x0=sc.prior_x0, P0=sc.prior_P0)
     names, t = system.state_names, traj.t
     mse = np.stack([(est.x - traj.x) ** 2, (est.x - traj.x_clean) ** 2])

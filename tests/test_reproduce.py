@@ -93,7 +93,7 @@ def test_monte_carlo_equals_runs_computed_by_hand(paper_sim):
     by_hand_actual, by_hand_clean, se = [], [], []
     for child in np.random.SeedSequence(seed).spawn(runs):
         traj = sandlash.simulate(sc.system, sc.u, seed=np.random.default_rng(child), x0=sc.x0)
-        est = sandlash.estimate(sc.system, traj.u, traj.y, "kf", sc.prior_x0, sc.prior_P0)
+        est = sandlash.estimate(sc.system, traj.u, traj.y, "kf", x0=sc.prior_x0, P0=sc.prior_P0)
         by_hand_actual.append(sandlash.evaluate.rmse(est.x, traj.x, skip=1))
         by_hand_clean.append(sandlash.evaluate.rmse(est.x, traj.x_clean, skip=1))
         se.append((est.x - traj.x) ** 2)

@@ -19,7 +19,7 @@ def test_rts_equals_the_batch_least_squares_solution():
     N, n = 30, 4
     tr = sandlash.simulate(s, 3 * np.sin(0.05 * np.arange(N)), seed=0)
     P0 = np.eye(n)
-    sm = sandlash.rts(s, tr.u, sandlash.estimate(s, tr.u, tr.y, "kf", np.zeros(n), P0))
+    sm = sandlash.rts(s, tr.u, sandlash.estimate(s, tr.u, tr.y, "kf", x0=np.zeros(n), P0=P0))
     A, B, C = s.switched_model().A_kf, s.switched_model().B, s.switched_model().C
     Qi, Ri = np.linalg.inv(s.Q), np.linalg.inv(s.R)
     H = np.zeros((N * n, N * n))
@@ -61,7 +61,7 @@ def test_smoother_beats_its_filter_on_average(method, names, per_state):
         f_err, s_err = [], []
         for seed in range(RUNS):
             tr = sandlash.simulate(sc.system, sc.u, seed=100 + seed, x0=sc.x0)
-            est = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0)
+            est = sandlash.estimate(sc.system, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0)
             sm = sandlash.rts(sc.system, tr.u, est)
             assert sm.method == f"{method}+rts"
             # the last step has no future data: smoothed = filtered there
@@ -78,7 +78,7 @@ def test_smoother_beats_its_filter_on_average(method, names, per_state):
 def test_smoothed_covariance_is_smaller():
     sc = sandlash.scenarios.paper_sim()
     tr = sandlash.simulate(sc.system, sc.u, seed=3, x0=sc.x0)
-    est = sandlash.estimate(sc.system, tr.u, tr.y, "skf", sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(sc.system, tr.u, tr.y, "skf", x0=sc.prior_x0, P0=sc.prior_P0)
     sm = sandlash.rts(sc.system, tr.u, est)
     # Ps(k) <= P(k) in the Loewner order: P(k) - Ps(k) is positive semidefinite
     for k in range(5, 995, 37):
@@ -110,7 +110,7 @@ def test_skf_is_consistent_on_a_linear_system(p):
         x0 = rng.normal(size=4)
         tr = sandlash.simulate(s, u, seed=seed, x0=x0)
         # the prior N(0, I) is the distribution x0 was drawn from: the filter is exact
-        est = sandlash.estimate(s, tr.u, tr.y, "skf", np.zeros(4), np.eye(4))
+        est = sandlash.estimate(s, tr.u, tr.y, "skf", x0=np.zeros(4), P0=np.eye(4))
         ne.append(nees(est, tr.x))
         ni.append(nis(est)[1:])
     # E[NEES] = n = 4 and E[NIS] = p for the exact filter; 20 x 600 samples
@@ -123,7 +123,7 @@ def test_nees_and_nis_by_hand(paper_xaxis):
     tr = sandlash.simulate(sc.system, sc.u, seed=1, x0=sc.x0)
     y = tr.y.copy()
     y[7] = np.nan
-    est = sandlash.estimate(sc.system, tr.u, y, "mkf", sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(sc.system, tr.u, y, "mkf", x0=sc.prior_x0, P0=sc.prior_P0)
     a, b = nees(est, tr.x), nis(est)
     for k in (1, 50, 400):
         e = est.x[k] - tr.x[k]
@@ -151,8 +151,8 @@ def test_fixed_lag_smoother_beats_its_filter(method, particles, name, per_state)
     f_err, s_err = [], []
     for seed in range(6):
         tr = sandlash.simulate(sc.system, sc.u, seed=200 + seed, x0=sc.x0)
-        est = sandlash.estimate(sc.system, tr.u, tr.y, method, sc.prior_x0, sc.prior_P0, particles=particles, seed=seed)
-        sm = sandlash.fixed_lag(sc.system, tr.u, tr.y, method, 10, sc.prior_x0, sc.prior_P0,
+        est = sandlash.estimate(sc.system, tr.u, tr.y, method, x0=sc.prior_x0, P0=sc.prior_P0, particles=particles, seed=seed)
+        sm = sandlash.fixed_lag(sc.system, tr.u, tr.y, method, 10, x0=sc.prior_x0, P0=sc.prior_P0,
                                 particles=particles, seed=seed)
         assert sm.method == f"{method}+lag10"
         # the smoother runs the same filter: its zone and update sequence are the filter's

@@ -189,7 +189,7 @@ def test_with_nothing_to_track_it_is_the_ukf(paper_xaxis):
     sc = paper_xaxis
     tr = sandlash.simulate(sc.system, sc.u[:600], seed=2, x0=sc.x0)
     res = track(sc.system, tr.u, tr.y, drift=0.0, d_std0=0.0, x0=sc.prior_x0, P0=sc.prior_P0)
-    est = sandlash.estimate(sc.system, tr.u, tr.y, "ukf", sc.prior_x0, sc.prior_P0)
+    est = sandlash.estimate(sc.system, tr.u, tr.y, "ukf", x0=sc.prior_x0, P0=sc.prior_P0)
     assert res.tracked == ()
     for key in ("x", "P", "zone", "v", "updated", "innovation", "innovation_cov"):
         np.testing.assert_array_equal(getattr(res, key), getattr(est, key), err_msg=key)

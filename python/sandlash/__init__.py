@@ -5,7 +5,7 @@
 >>> import sandlash
 >>> sc = sandlash.scenarios.paper_sim()
 >>> traj = sandlash.simulate(sc.system, sc.u, seed=0, x0=sc.x0)
->>> est = sandlash.estimate(sc.system, traj.u, traj.y, "mkf", sc.prior_x0, sc.prior_P0)
+>>> est = sandlash.estimate(sc.system, traj.u, traj.y, "mkf", x0=sc.prior_x0, P0=sc.prior_P0)
 >>> est.x.shape
 (1000, 4)
 """

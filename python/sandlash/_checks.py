@@ -24,7 +24,7 @@ def signal(value: Any, field: str, *, allow_nan: bool = False) -> np.ndarray:
     return a
 
 
-def outputs(value: Any, n_steps: int, p: int, field: str = "y") -> np.ndarray:
+def outputs(value: Any, steps: int, p: int, field: str = "y") -> np.ndarray:
     """An (N, p) float64 array; a 1-D array is accepted when p = 1. NaN marks a missing
     measurement; infinities are refused."""
     try:
@@ -35,8 +35,8 @@ def outputs(value: Any, n_steps: int, p: int, field: str = "y") -> np.ndarray:
         a = a[:, None]
     if a.ndim != 2 or a.shape[1] != p:
         raise ValueError(f"{field} must have shape (N, {p}) for a system with {p} output(s), got {a.shape}")
-    if a.shape[0] != n_steps:
-        raise ValueError(f"{field} has {a.shape[0]} rows but u has {n_steps} samples")
+    if a.shape[0] != steps:
+        raise ValueError(f"{field} has {a.shape[0]} rows but u has {steps} samples")
     if np.isinf(a).any():
         k, i = (int(v) for v in np.argwhere(np.isinf(a))[0])
         raise ValueError(f"{field}[{k}, {i}] is {a[k, i]}, expected a finite number or NaN (missing)")

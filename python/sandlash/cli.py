@@ -76,7 +76,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         u = sc.input.generate(sc.steps if args.steps is None else args.steps)
     traj = simulate(sc.system, u, seed=args.seed, x0=sc.x0)
     io.write_trajectory(args.out, traj, sc.system)
-    print(f"wrote {args.out}: {traj.n_steps} steps of {sc.name}, noise seed {args.seed}")
+    print(f"wrote {args.out}: {traj.steps} steps of {sc.name}, noise seed {args.seed}")
     return 0
 
 
@@ -95,7 +95,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     _check_output_folders(args.out, args.plot)
     sc = _load_system(args.system)
     data = io.read_data(args.data, sc.system)
-    est = estimate(sc.system, data.u, data.y, args.method, sc.prior_x0, sc.prior_P0)
+    est = estimate(sc.system, data.u, data.y, args.method, x0=sc.prior_x0, P0=sc.prior_P0)
     t = data.t if data.t is not None else np.arange(data.u.shape[0]) * sc.system.dt
     if args.plot:
         # the figure first: a failure leaves no output at all
@@ -185,7 +185,7 @@ def cmd_track(args: argparse.Namespace) -> int:
                                  title=f"{sc.name}: tracked backlash gap d1 + d2, drift {drift:g} per step"
                                        + (f", alarm when {bound} > {args.alarm:g}" if args.alarm is not None else ""))
         plots.save_figure(fig, args.plot, clear=True)
-    N = res.n_steps
+    N = res.steps
     header = ["k", "t", "d1", "d1_std", "d2", "d2_std"]
     columns = [np.arange(N), t, res.d1, res.d1_std, res.d2, res.d2_std]
     if args.track_m2:

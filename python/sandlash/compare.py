@@ -67,7 +67,7 @@ class MethodSpec:
         kw = {}
         if self.method in PARTICLE_METHODS:
             kw = {"particles": self.particles, "seed": seed} if self.particles else {"seed": seed}
-        return estimate(scenario.system, traj.u, traj.y, self.method, scenario.prior_x0, scenario.prior_P0, **kw)
+        return estimate(scenario.system, traj.u, traj.y, self.method, x0=scenario.prior_x0, P0=scenario.prior_P0, **kw)
 
 
 def parse_methods(text: Union[str, Sequence[str]]) -> list[MethodSpec]:

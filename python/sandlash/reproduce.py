@@ -305,12 +305,12 @@ class MonteCarloResult:
 def _one_run(scenario: Scenario, methods: Sequence[str], child: np.random.SeedSequence):
     system = scenario.system
     traj = simulate(system, scenario.u, seed=np.random.default_rng(child), x0=scenario.x0)
-    m, N, n = len(methods), traj.n_steps, system.n
+    m, N, n = len(methods), traj.steps, system.n
     r_act, r_cln = np.empty((m, n)), np.empty((m, n))
     se_act, se_cln = np.empty((m, N, n)), np.empty((m, N, n))
     upd = np.empty(m)
     for i, method in enumerate(methods):
-        est = estimate(system, traj.u, traj.y, method, scenario.prior_x0, scenario.prior_P0)
+        est = estimate(system, traj.u, traj.y, method, x0=scenario.prior_x0, P0=scenario.prior_P0)
         r_act[i] = rmse(est.x, traj.x, skip=1)
         r_cln[i] = rmse(est.x, traj.x_clean, skip=1)
         se_act[i] = (est.x - traj.x) ** 2
@@ -421,7 +421,7 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     mc = monte_carlo(sc, PAPER_METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
 
     traj = simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
-    ests = {m: estimate(sc.system, traj.u, traj.y, m, sc.prior_x0, sc.prior_P0) for m in PAPER_METHODS}
+    ests = {m: estimate(sc.system, traj.u, traj.y, m, x0=sc.prior_x0, P0=sc.prior_P0) for m in PAPER_METHODS}
     draw = paper_sim_figures if name == "paper-sim" else paper_xaxis_figures
     drawn = draw(sc, traj, ests, mc, seed=seed)
     if list(drawn) != list(FIGURES[name]):
@@ -443,7 +443,7 @@ def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
     """The RMSE of the single run drawn in the figures, and its zone statistics."""
     names = sc.system.state_names
     lines = [f"**The single run drawn in the figures** (`simulate(..., seed={seed})`): RMSE over "
-             f"k = 1 .. {traj.n_steps - 1}", "",
+             f"k = 1 .. {traj.steps - 1}", "",
              "| reference | method | " + " | ".join(names) + " | update fraction |",
              "|---|---|" + "---|" * (len(names) + 1)]
     for ref, x in (("actual", traj.x), ("clean", traj.x_clean)):
@@ -455,7 +455,7 @@ def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
     mz = ests["mkf"].zone if "mkf" in ests else None
     lines.append("")
     frac = ", ".join(f"zone {z}: {format_sig(float(np.mean(zone == z)))}" for z in (1, 2, 3))
-    lines.append(f"Backlash zones of the simulated (noisy) system over k = 0 .. {traj.n_steps - 1}: {frac}.")
+    lines.append(f"Backlash zones of the simulated (noisy) system over k = 0 .. {traj.steps - 1}: {frac}.")
     if mz is not None:
         frac = ", ".join(f"zone {z}: {format_sig(float(np.mean(mz == z)))}" for z in (1, 2, 3))
         agree = float(np.mean(mz == zone))
@@ -468,7 +468,7 @@ def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
                     " of the steps." if mz is not None else "."))
     close = ", ".join(f"{m} {format_sig(float(np.mean(np.max(np.abs(est.x - traj.x_clean), axis=1)[1:] < 1e-9)))}"
                       for m, est in ests.items())
-    lines.append(f"Fraction of the steps k = 1 .. {traj.n_steps - 1} at which the estimate equals the clean state "
+    lines.append(f"Fraction of the steps k = 1 .. {traj.steps - 1} at which the estimate equals the clean state "
                  f"to 1e-9 in every component: {close}.")
     lines.append("")
     return "\n".join(lines)

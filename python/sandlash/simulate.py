@@ -50,8 +50,8 @@ class Trajectory:
             getattr(self, f.name).setflags(write=False)
 
     @property
-    def n_steps(self) -> int:
-        """N."""
+    def steps(self) -> int:
+        """The number of samples N (rows of every array)."""
         return self.u.shape[0]
 
 
@@ -78,9 +78,9 @@ def noise_factor(cov: np.ndarray) -> np.ndarray:
 def simulate(
     system: SandwichSystem,
     u: Any,
+    *,
     seed: Seed = 0,
     x0: Optional[Any] = None,
-    *,
     w: Optional[Any] = None,
     r: Optional[Any] = None,
 ) -> Trajectory:

@@ -110,8 +110,8 @@ class Track:
                 value.setflags(write=False)
 
     @property
-    def n_steps(self) -> int:
-        """N."""
+    def steps(self) -> int:
+        """The number of samples N (rows of every array)."""
         return self.t.shape[0]
 
 

@@ -130,6 +130,11 @@ class Estimate:
                 value.setflags(write=False)
 
     @property
+    def steps(self) -> int:
+        """The number of samples N (rows of every array)."""
+        return int(np.shape(self.x)[0])
+
+    @property
     def std(self) -> np.ndarray:
         """(N, n) standard deviations, the square roots of P's diagonal."""
         return np.sqrt(np.clip(np.diagonal(self.P, axis1=1, axis2=2), 0.0, None))
@@ -174,9 +179,9 @@ def estimate(
     u: Any,
     y: Any,
     method: str = "mkf",
+    *,
     x0: Optional[Any] = None,
     P0: Optional[Any] = None,
-    *,
     particles: Optional[int] = None,
     seed: Optional[int] = None,
     ess_threshold: Optional[float] = None,
@@ -198,8 +203,9 @@ def estimate(
         Prior mean x̂(0); default zeros.
     P0 : float, (n,) or (n, n), optional
         Prior covariance P(0) (scalar times I, diagonal, or matrix); default I. The
-        particle filters draw their cloud from it with its eigenvalues clipped to at
-        most ``prior_var_cap`` (see the module docstring).
+        ukf starts from it, and the particle filters draw their cloud from it, with
+        its eigenvalues clipped to at most ``prior_var_cap`` (see the module
+        docstring); mkf, skf and kf use it as given.
     particles : int, optional
         pf and rbpf only: number of particles, 1 .. ``MAX_PARTICLES`` (default 1000
         for pf, 200 for rbpf).
@@ -210,8 +216,9 @@ def estimate(
         pf and rbpf only: resample when the effective sample size falls below this
         fraction of the particles, in (0, 1]; default 0.5.
     prior_var_cap : float, optional
-        pf and rbpf only: largest prior variance the cloud is drawn with (> 0);
-        default 1.0.
+        ukf, pf and rbpf only: largest eigenvalue of P0 the filter starts from (> 0;
+        larger ones are clipped to it): the ukf's sigma points and the particle
+        filters' cloud are drawn from the clipped prior. Default 1.0.
 
     Returns
     -------
@@ -220,8 +227,9 @@ def estimate(
     Raises
     ------
     ValueError
-        For a bad argument (naming it), and when ``particles``, ``seed``,
-        ``ess_threshold`` or ``prior_var_cap`` is given to a Kalman method.
+        For a bad argument (naming it), when ``particles``, ``seed`` or
+        ``ess_threshold`` is given to a Kalman method (mkf, skf, kf, ukf), and when
+        ``prior_var_cap`` is given to mkf, skf or kf.
 
     Notes
     -----
@@ -276,21 +284,24 @@ class StreamingFilter:
     ----------
     system, method, x0, P0
         As for :func:`estimate`.
-    particles, seed, ess_threshold, prior_var_cap
+    particles, seed, ess_threshold
         As for :func:`estimate` (pf and rbpf only). The same seed gives, step for
         step, the same numbers as :func:`estimate`.
+    prior_var_cap : float, optional
+        As for :func:`estimate` (ukf, pf and rbpf): the largest eigenvalue of P0 the
+        filter starts from; default 1.0.
 
     Examples
     --------
-    >>> f = StreamingFilter(system, "mkf", x0, P0)     # doctest: +SKIP
+    >>> f = StreamingFilter(system, "mkf", x0=x0, P0=P0)  # doctest: +SKIP
     >>> for k in range(N - 1):                           # doctest: +SKIP
     ...     est = f.step(u[k], y[k + 1])
     """
 
     __slots__ = ("_system", "_method", "_f")
 
-    def __init__(self, system: SandwichSystem, method: str = "mkf", x0: Optional[Any] = None,
-                 P0: Optional[Any] = None, *, particles: Optional[int] = None, seed: Optional[int] = None,
+    def __init__(self, system: SandwichSystem, method: str = "mkf", *, x0: Optional[Any] = None,
+                 P0: Optional[Any] = None, particles: Optional[int] = None, seed: Optional[int] = None,
                  ess_threshold: Optional[float] = None, prior_var_cap: Optional[float] = None) -> None:
         self._system = _check_system(system)
         self._method = _method(method)

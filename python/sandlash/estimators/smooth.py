@@ -76,7 +76,7 @@ def rts(system: SandwichSystem, u: Any, est: "Estimate") -> "Estimate":
                     updated=np.array(est.updated), innovation=nan_innov, innovation_cov=nan_S)
 
 
-def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag: int = 10,
+def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag: int = 10, *,
               x0: Any = None, P0: Any = None, **options: Any) -> "Estimate":
     """Fixed-lag particle smoother for ``pf`` and ``rbpf``, by tracing the particles'
     ancestry.
@@ -119,7 +119,7 @@ def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag:
     u = _checks.signal(u, "u")
     y = _checks.outputs(y, u.shape[0], system.p)
     N, n, n1 = u.shape[0], system.n, system.n1
-    f = StreamingFilter(system, method, x0, P0, **options)
+    f = StreamingFilter(system, method, x0=x0, P0=P0, **options)
     xs, Ps = np.zeros((N, n)), np.zeros((N, n, n))
     zone, v, upd = np.zeros(N, np.int8), np.zeros(N), np.zeros(N, bool)
     innov, S, ess = np.full((N, system.p), np.nan), np.full((N, system.p, system.p), np.nan), np.zeros(N)

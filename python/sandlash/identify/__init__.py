@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _checks
-from ..model import Backlash, SandwichSystem
+from ..model import Backlash, SandwichSystem, covariance
 from .batch import (PredictionResult, Record, SimulationResult, default_P0, inverse_information, prediction_fit,
                     simulate_output, simulation_fit)
 from .recursive import RecursiveResult, recursive_pls
@@ -357,6 +357,8 @@ def identify(
     keep: int = 2,
     seed: int = 0,
     theta0: Optional[np.ndarray] = None,
+    x0: Optional[ArrayLike] = None,
+    P0: Optional[ArrayLike] = None,
     source: str = "the record",
     progress: Optional[Callable[[str, int, int], None]] = None,
 ) -> Identification:
@@ -383,6 +385,13 @@ def identify(
     keep : how many of the best simulation-error fits go on to the prediction stage
     seed : seed of the starting models
     theta0 : a starting parameter vector instead of the seeded starts
+    x0 : array_like, (n1 + n2,), optional
+        Prior mean of the initial state of the prediction-error stage's filter, in the
+        coordinates of the identified structure (observer form); default zeros, a
+        record that starts at rest. Passed as for :func:`sandlash.estimate`.
+    P0 : float, (n,) or (n, n), optional
+        Its prior covariance (scalar times I, diagonal, or matrix); default
+        ``1e-4 var(y) I``. Used as given (no ``prior_var_cap``: the start is near rest).
     source : how errors name the record (a file name)
     progress : callable(stage, done, total), optional
 
@@ -398,6 +407,8 @@ def identify(
         raise ValueError(f"orders must be two integers (n1, n2), got {orders!r}") from None
     st = Structure(n1, n2)
     rec = check_record(u, y, st, source=source)
+    x0 = _checks.state(x0, n1 + n2, "x0")
+    P0 = default_P0(st, rec) if P0 is None else covariance(P0, n1 + n2, "P0", definite=False)
     if theta0 is not None:
         theta0 = np.asarray(theta0, dtype=np.float64)
         st.split(theta0)
@@ -408,7 +419,7 @@ def identify(
     if not (isinstance(keep, (int, np.integer)) and keep >= 1):
         raise ValueError(f"keep must be an integer >= 1, got {keep!r}")
     rng = np.random.default_rng(seed)
-    limit = white_limit(rec.N)
+    limit = white_limit(rec.steps)
     sim: Optional[SimulationResult] = None
     pe: Optional[PredictionResult] = None
     tried = 0
@@ -418,7 +429,7 @@ def identify(
         tried += len(start_list)
         label = f"round {round_ + 1}: " if round_ else ""
         try:
-            sim_r, pe_r = _one_round(st, rec, start_list, keep, criterion, label, progress)
+            sim_r, pe_r = _one_round(st, rec, start_list, keep, criterion, label, progress, x0, P0)
         except ValueError as exc:
             failure = str(exc)
             continue
@@ -444,7 +455,7 @@ def identify(
         se, cov = _simulation_se(st, rec, theta)
         # the noise, for the filters that will use the model: the likelihood of the
         # ukf's innovations over (q1, q2, r) alone, theta held at the simulation fit
-        noise = _noise_only(st, rec, theta)
+        noise = _noise_only(st, rec, theta, x0, P0)
         q1, q2, r_ = noise.q1, noise.q2, noise.r
         noise_se = noise.noise_se
         nll, white = noise.nll, _whiteness(noise.innovation, noise.innovation_var)
@@ -470,11 +481,11 @@ def identify(
                           "reverses the motion more often", IdentificationWarning, stacklevel=2)
     return Identification(structure=st, theta=theta, se=se, q1=q1, q2=q2, r=r_, noise_se=noise_se, system=system,
                           fit=fit, nll=nll, whiteness=white, criterion=criterion, simulation=sim,
-                          starts=tried, cov=cov, steps=rec.N, prior_P0=default_P0(st, rec))
+                          starts=tried, cov=cov, steps=rec.steps, prior_P0=P0)
 
 
 def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: int, criterion: str, label: str,
-               progress: Optional[Callable[[str, int, int], None]]
+               progress: Optional[Callable[[str, int, int], None]], x0: np.ndarray, P0: np.ndarray
                ) -> tuple[SimulationResult, Optional[PredictionResult]]:
     """One round of the pipeline: every start briefly by simulation error, the best
     ``keep`` to convergence, then (prediction criterion) the likelihood from each
@@ -504,7 +515,7 @@ def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: i
         s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
         try:
             results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2),
-                                          P0=default_P0(st, rec)))
+                                          x0=x0, P0=P0))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
@@ -514,13 +525,13 @@ def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: i
     return distinct[0], min(results, key=lambda p: p.nll)
 
 
-def _noise_only(st: Structure, rec: Record, theta: np.ndarray) -> PredictionResult:
+def _noise_only(st: Structure, rec: Record, theta: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> PredictionResult:
     ok = np.isfinite(rec.y)
     e = simulate_output(st, theta, rec.u)[ok] - rec.y[ok]
     s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
     free = np.zeros(st.size + 3, dtype=bool)
     free[st.size:] = True
-    return prediction_fit(st, rec, theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), P0=default_P0(st, rec), free=free)
+    return prediction_fit(st, rec, theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0, P0=P0, free=free)
 
 
 # Bandwidth (lags) of the Newey-West correction of the simulation-error standard
@@ -543,7 +554,7 @@ def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: int
     lb, ub = parameter_bounds(st)
     yy = np.where(ok, rec.y, 0.0)
     e = np.where(ok, simulate_output(st, theta, rec.u) - yy, 0.0)
-    J = np.empty((rec.N, st.size))
+    J = np.empty((rec.steps, st.size))
     for i in range(st.size):
         h = 1e-6 * max(abs(theta[i]), 1e-2)
         tp, tm = theta.copy(), theta.copy()
@@ -553,7 +564,7 @@ def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: int
     J[~ok] = 0.0
     g = J * e[:, None]
     meat = g.T @ g
-    for lag in range(1, min(bandwidth, rec.N - 1) + 1):
+    for lag in range(1, min(bandwidth, rec.steps - 1) + 1):
         G = g[lag:].T @ g[:-lag]
         meat += (1.0 - lag / (bandwidth + 1.0)) * (G + G.T)
     bread = inverse_information(J.T @ J)

@@ -45,8 +45,8 @@ class Record:
     y: np.ndarray
 
     @property
-    def N(self) -> int:
-        """The number of samples."""
+    def steps(self) -> int:
+        """The number of samples N."""
         return self.u.shape[0]
 
 
