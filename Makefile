@@ -7,14 +7,15 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.deps-installed
 
-.PHONY: all setup build demo test test-rust test-python bench clean
+.PHONY: all setup build demo test test-rust test-python typecheck bench clean
 
 all: test
 
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "scipy>=1.10" "matplotlib>=3.6" "pytest>=7"
+	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "scipy>=1.10" "matplotlib>=3.6" \
+		"pytest>=7" "mypy>=1.10" "numpydoc>=1.6"
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -30,10 +31,14 @@ test-rust:
 	# the core must also build, and pass its tests, as no_std (no default features)
 	cargo test -p sandlash-core --no-default-features --quiet
 
+# the package's types, checked against the extension's stub python/sandlash/_core.pyi
+typecheck: build
+	$(PY) -m mypy python/sandlash
+
 test-python: build
 	$(PY) -m pytest -q
 
-test: test-rust test-python
+test: test-rust typecheck test-python
 
 bench: build
 	$(PY) -m pip install --quiet "filterpy>=1.4"

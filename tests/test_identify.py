@@ -403,3 +403,24 @@ def test_random_inputs_are_repeatable_and_in_range():
     np.testing.assert_array_equal(spec.generate(3000), b)
     with pytest.raises(ValueError, match="max_hold"):
         random_steps(10, min_hold=5, max_hold=2)
+
+
+def test_identify_takes_the_filter_prior_as_estimate_does():
+    """x0 and P0 reach the prediction-error stage: the documented default, given
+    explicitly, gives the same fit bit for bit; another P0 is the one used; a bad one
+    is refused by name."""
+    u = random_binary(1000, seed=6)
+    y = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=61).y[:, 0]
+    kw = dict(theta0=TRUTH, rounds=1, keep=1)
+    default = identify(u, y, (2, 2), **kw)
+    expect_P0 = 1e-4 * np.nanvar(y) * np.eye(4)  # the documented default, 1e-4 var(y) I
+    np.testing.assert_allclose(default.prior_P0, expect_P0, rtol=1e-12)
+    same = identify(u, y, (2, 2), x0=np.zeros(4), P0=default.prior_P0, **kw)
+    np.testing.assert_array_equal(same.theta, default.theta)
+    other = identify(u, y, (2, 2), P0=0.5, **kw)
+    np.testing.assert_array_equal(other.prior_P0, 0.5 * np.eye(4))
+    assert not np.array_equal(other.nll, default.nll)
+    with pytest.raises(ValueError, match="P0"):
+        identify(u, y, (2, 2), P0=np.eye(3), **kw)
+    with pytest.raises(ValueError, match="x0"):
+        identify(u, y, (2, 2), x0=[0.0, 1.0], **kw)

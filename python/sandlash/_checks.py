@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 
-def signal(value: Any, field: str, *, allow_nan: bool = False) -> np.ndarray:
+def signal(value: ArrayLike, field: str, *, allow_nan: bool = False) -> NDArray[np.float64]:
     """A 1-D float64 C-contiguous array."""
     try:
         a = np.ascontiguousarray(value, dtype=np.float64)
@@ -24,7 +25,7 @@ def signal(value: Any, field: str, *, allow_nan: bool = False) -> np.ndarray:
     return a
 
 
-def outputs(value: Any, steps: int, p: int, field: str = "y") -> np.ndarray:
+def outputs(value: ArrayLike, steps: int, p: int, field: str = "y") -> NDArray[np.float64]:
     """An (N, p) float64 array; a 1-D array is accepted when p = 1. NaN marks a missing
     measurement; infinities are refused."""
     try:
@@ -43,7 +44,7 @@ def outputs(value: Any, steps: int, p: int, field: str = "y") -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
-def state(value: Optional[Any], n: int, field: str, default: float = 0.0) -> np.ndarray:
+def state(value: Optional[ArrayLike], n: int, field: str, default: float = 0.0) -> NDArray[np.float64]:
     """A length-n finite state vector (a scalar is broadcast; None gives the default)."""
     if value is None:
         return np.full(n, default)

@@ -17,14 +17,18 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import scenarios
 from .estimators import METHODS, estimate
 from .evaluate import rmse, rmse_table
 from .simulate import simulate
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .io import Data
 
 EXIT_USAGE = 2
 
@@ -44,7 +48,7 @@ def _load_system(spec: str) -> scenarios.Scenario:
                    f"nor an existing file")
 
 
-def _progress(label: str):
+def _progress(label: str) -> Callable[[int, int], None]:
     """A progress callback that writes 'label: done/total' on stderr (only on a terminal
     or when SANDLASH_PROGRESS=1)."""
     show = sys.stderr.isatty() or os.environ.get("SANDLASH_PROGRESS") == "1"
@@ -96,7 +100,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     sc = _load_system(args.system)
     data = io.read_data(args.data, sc.system)
     est = estimate(sc.system, data.u, data.y, args.method, x0=sc.prior_x0, P0=sc.prior_P0)
-    t = data.t if data.t is not None else np.arange(data.u.shape[0]) * sc.system.dt
+    t = data.t if data.t is not None else np.arange(data.u.shape[0], dtype=np.float64) * sc.system.dt
     if args.plot:
         # the figure first: a failure leaves no output at all
         from . import plots
@@ -187,7 +191,7 @@ def cmd_track(args: argparse.Namespace) -> int:
         plots.save_figure(fig, args.plot, clear=True)
     N = res.steps
     header = ["k", "t", "d1", "d1_std", "d2", "d2_std"]
-    columns = [np.arange(N), t, res.d1, res.d1_std, res.d2, res.d2_std]
+    columns: list[NDArray[np.generic]] = [np.arange(N), t, res.d1, res.d1_std, res.d2, res.d2_std]
     if args.track_m2:
         header += ["m2", "m2_std"]
         columns += [res.m2, res.m2_std]
@@ -212,7 +216,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fmt(a: np.ndarray) -> str:
+def _fmt(a: ArrayLike) -> str:
     return np.array2string(np.asarray(a), precision=6, suppress_small=False, max_line_width=100)
 
 
@@ -263,7 +267,7 @@ def _orders(text: str) -> tuple[int, int]:
     return n1, n2
 
 
-def _sample_time(data, path: str, given: Optional[float]) -> float:
+def _sample_time(data: Data, path: str, given: Optional[float]) -> float:
     if given is not None:
         if not given > 0:
             raise CliError(f"--dt must be > 0, got {given}")

@@ -25,14 +25,15 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
+from numpy.typing import NDArray
 
 from . import plots
 from ._parallel import run_ordered
-from .estimators import PARTICLE_METHODS, estimate
+from .estimators import PARTICLE_METHODS, Estimate, estimate
 from .evaluate import format_sig, nees, nis, rmse
-from .io import make_folder, write_csv, write_text
+from .io import PathLike, make_folder, write_csv, write_text
 from .scenarios import Scenario
-from .simulate import simulate
+from .simulate import Trajectory, simulate
 
 __all__ = ["MethodSpec", "parse_methods", "compare", "CompareResult", "REFERENCE", "write_report"]
 
@@ -48,7 +49,7 @@ class MethodSpec:
     method: str
     particles: Optional[int] = None
 
-    def run(self, scenario: Scenario, traj, seed: int):
+    def run(self, scenario: Scenario, traj: Trajectory, seed: int) -> Estimate:
         """Runs the method on a simulated record with the scenario's prior.
 
         Parameters
@@ -113,24 +114,24 @@ class CompareResult:
     reference is the last method."""
 
     scenario_name: str
-    labels: tuple
+    labels: tuple[str, ...]
     reference: str
-    state_names: tuple
+    state_names: tuple[str, ...]
     runs: int
     seed: int
     steps: int
-    rmse_actual: np.ndarray
-    rmse_clean: np.ndarray
-    nees: np.ndarray
-    nis: np.ndarray
-    seconds: np.ndarray
+    rmse_actual: NDArray[np.float64]
+    rmse_clean: NDArray[np.float64]
+    nees: NDArray[np.float64]
+    nis: NDArray[np.float64]
+    seconds: NDArray[np.float64]
 
     @property
-    def ns_per_step(self) -> np.ndarray:
+    def ns_per_step(self) -> NDArray[np.float64]:
         """Median over runs of the wall-clock time per step, per method (ns)."""
         return np.median(self.seconds, axis=0) / self.steps * 1e9
 
-    def efficiency(self) -> np.ndarray:
+    def efficiency(self) -> NDArray[np.float64]:
         """The mean RMSE of the reference divided by the mean RMSE of the method,
         against the actual states.
 
@@ -203,7 +204,7 @@ class CompareResult:
                          + f" | {np.nanmean(self.nees[:, m]):.3g} | {np.nanmean(self.nis[:, m]):.3g} | {t} |")
         return "\n".join(lines) + "\n"
 
-    def to_csv(self, path) -> Path:
+    def to_csv(self, path: PathLike) -> Path:
         """Writes :meth:`rows` as CSV, atomically.
 
         Parameters
@@ -289,7 +290,7 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
                          rmse_actual=stack(0), rmse_clean=stack(1), nees=stack(2), nis=stack(3), seconds=stack(4))
 
 
-def write_report(result: CompareResult, out_dir) -> list[Path]:
+def write_report(result: CompareResult, out_dir: PathLike) -> list[Path]:
     """Writes the report of a comparison into a folder.
 
     Parameters

@@ -6,14 +6,35 @@ forms of such figures (:func:`rmse_table`, :func:`format_sig`)."""
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Mapping, Protocol, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["rmse", "rmse_table", "nees", "nis", "format_sig"]
 
 
-def rmse(estimate: np.ndarray, reference: np.ndarray, skip: int = 0) -> np.ndarray:
+class _States(Protocol):
+    """What :func:`nees` reads of an estimate (an ``Estimate``, a ``Track``, ...)."""
+
+    @property
+    def x(self) -> NDArray[np.float64]: ...
+    @property
+    def P(self) -> NDArray[np.float64]: ...
+
+
+class _Innovations(Protocol):
+    """What :func:`nis` reads of an estimate."""
+
+    @property
+    def updated(self) -> NDArray[np.bool_]: ...
+    @property
+    def innovation(self) -> NDArray[np.float64]: ...
+    @property
+    def innovation_cov(self) -> NDArray[np.float64]: ...
+
+
+def rmse(estimate: ArrayLike, reference: ArrayLike, skip: int = 0) -> NDArray[np.float64]:
     """Root-mean-square error per column over the rows from ``skip`` on.
 
     Parameters
@@ -34,7 +55,7 @@ def rmse(estimate: np.ndarray, reference: np.ndarray, skip: int = 0) -> np.ndarr
     return np.sqrt(np.mean(e * e, axis=0))
 
 
-def rmse_table(rows: dict[str, np.ndarray], state_names: Sequence[str], title: str = "") -> str:
+def rmse_table(rows: Mapping[str, NDArray[np.float64]], state_names: Sequence[str], title: str = "") -> str:
     """A plain-text table of RMSEs: one row per method, one column per state, 5
     decimals.
 
@@ -60,7 +81,7 @@ def rmse_table(rows: dict[str, np.ndarray], state_names: Sequence[str], title: s
     return "\n".join(lines)
 
 
-def nees(estimate, truth: np.ndarray) -> np.ndarray:
+def nees(estimate: _States, truth: ArrayLike) -> NDArray[np.float64]:
     """Normalised estimation error squared per step, e(k)' P(k)^-1 e(k) with
     e = x̂ - x. For an honest estimator its mean is n (the number of states).
 
@@ -91,7 +112,7 @@ def nees(estimate, truth: np.ndarray) -> np.ndarray:
     return out
 
 
-def nis(estimate) -> np.ndarray:
+def nis(estimate: _Innovations) -> NDArray[np.float64]:
     """Normalised innovation squared per step, nu(k)' S(k)^-1 nu(k), over the observed
     components. For an honest estimator its mean is the number of components used
     (p when nothing is missing). NaN where no update was applied.

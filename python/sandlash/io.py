@@ -48,9 +48,10 @@ import os
 import sys
 import tempfile
 from pathlib import Path
-from typing import IO, Any, Iterator, Optional, Sequence
+from typing import IO, TYPE_CHECKING, Any, Callable, Iterator, Optional, Sequence, SupportsFloat, TypeVar, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -62,6 +63,11 @@ from .inputs import GENERATORS, InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem, covariance
 from .scenarios import Scenario
 from .simulate import Trajectory
+
+if TYPE_CHECKING:
+    from .identify import Identification
+
+_T = TypeVar("_T")
 
 __all__ = [
     "InputError",
@@ -86,7 +92,7 @@ __all__ = [
     "write_identified",
 ]
 
-PathLike = Any  # str or os.PathLike
+PathLike = Union[str, "os.PathLike[str]"]
 
 
 class InputError(ValueError):
@@ -224,7 +230,7 @@ def write_text(path: PathLike, text: str) -> Path:
     return Path(path)
 
 
-def write_png(path: PathLike, image: Any, *, colors: Optional[int] = None) -> Path:
+def write_png(path: PathLike, image: ArrayLike, *, colors: Optional[int] = None) -> Path:
     """Writes an image as a PNG file, atomically.
 
     Parameters
@@ -290,7 +296,7 @@ def _fsync_folder(folder: str) -> None:
 # ---------------------------------------------------------------------------------------
 # CSV
 
-def _format_column(column: Any, name: str) -> list[str]:
+def _format_column(column: ArrayLike, name: str) -> list[str]:
     a = np.asarray(column)
     if a.ndim != 1:
         raise ValueError(f"column {name!r} must be one-dimensional, got shape {a.shape}")
@@ -321,7 +327,7 @@ def _format_cell(v: Any, name: str) -> str:
     raise ValueError(f"column {name!r} holds {type(v).__name__} {v!r}; expected numbers, booleans or strings")
 
 
-def write_csv(path: PathLike, header: Sequence[str], columns: Sequence[Any]) -> None:
+def write_csv(path: PathLike, header: Sequence[str], columns: Sequence[ArrayLike]) -> None:
     """Writes columns of equal length as a CSV file, atomically.
 
     Parameters
@@ -452,7 +458,7 @@ def read_csv(path: PathLike) -> tuple[list[str], dict[str, list[str]]]:
     return list(table.header), table.columns
 
 
-def _parse_column(path: PathLike, table: _Table, name: str, *, missing_ok: bool, what: str) -> np.ndarray:
+def _parse_column(path: PathLike, table: _Table, name: str, *, missing_ok: bool, what: str) -> NDArray[np.float64]:
     """The column as floats: every cell a finite number, or (``missing_ok``) empty/NaN
     for a missing value."""
     cells = table.columns[name]
@@ -521,11 +527,11 @@ class Data:
         of them are present
     """
 
-    u: np.ndarray
-    y: np.ndarray
-    t: Optional[np.ndarray]
-    x: Optional[np.ndarray]
-    x_clean: Optional[np.ndarray]
+    u: NDArray[np.float64]
+    y: NDArray[np.float64]
+    t: Optional[NDArray[np.float64]]
+    x: Optional[NDArray[np.float64]]
+    x_clean: Optional[NDArray[np.float64]]
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -573,7 +579,7 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
     y = np.column_stack([_parse_column(path, table, n, missing_ok=True, what="a measurement") for n in y_names])
     t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
-    states: list[Optional[np.ndarray]] = []
+    states: list[Optional[NDArray[np.float64]]] = []
     for prefix in ("x", "clean_x"):
         names = _state_columns(prefix, system)
         if all(n in table.columns for n in names):
@@ -584,7 +590,7 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
     return Data(u=u, y=np.ascontiguousarray(y), t=t, x=states[0], x_clean=states[1])
 
 
-def read_u(path: PathLike) -> np.ndarray:
+def read_u(path: PathLike) -> NDArray[np.float64]:
     """Reads only the input column ``u`` of a CSV file (other columns are ignored).
 
     Parameters
@@ -643,7 +649,7 @@ def read_record(path: PathLike) -> Data:
     return Data(u=u, y=np.ascontiguousarray(y[:, None]), t=t, x=None, x_clean=None)
 
 
-def _rows(a: Any, N: int, width: int, field: str) -> np.ndarray:
+def _rows(a: NDArray[np.float64], N: int, width: int, field: str) -> NDArray[np.float64]:
     a = np.asarray(a)
     if a.ndim == 1 and width == 1:
         a = a[:, None]
@@ -652,7 +658,7 @@ def _rows(a: Any, N: int, width: int, field: str) -> np.ndarray:
     return a
 
 
-def trajectory_columns(traj: Trajectory, system: SandwichSystem) -> tuple[list[str], list[np.ndarray]]:
+def trajectory_columns(traj: Trajectory, system: SandwichSystem) -> tuple[list[str], list[NDArray[np.generic]]]:
     """The columns :func:`write_trajectory` writes.
 
     ``k, t, u``; ``y`` (p = 1) or ``y_1 .. y_p``; the states ``x1_1 .. x1_n1,
@@ -697,7 +703,7 @@ def write_trajectory(path: PathLike, traj: Trajectory, system: SandwichSystem) -
 
 
 def estimate_columns(est: Estimate, system: SandwichSystem,
-                     t: Optional[Any]) -> tuple[list[str], list[np.ndarray]]:
+                     t: Optional[ArrayLike]) -> tuple[list[str], list[NDArray[np.generic]]]:
     """The columns :func:`write_estimate` writes.
 
     ``k, t``; the estimates ``xhat1_1 .. xhat1_n1, xhat2_1 .. xhat2_n2``; their standard
@@ -730,7 +736,7 @@ def estimate_columns(est: Estimate, system: SandwichSystem,
     return header, columns
 
 
-def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Optional[Any]) -> None:
+def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Optional[ArrayLike]) -> None:
     """Writes a filter run (:func:`estimate_columns`) as CSV, atomically.
 
     Parameters
@@ -841,7 +847,7 @@ class _Reader:
             raise self.error(f"{key} must be a string (in double quotes), got {_describe(value)}", key)
         return value
 
-    def array(self, value: Any, key: str) -> np.ndarray:
+    def array(self, value: Any, key: str) -> NDArray[np.float64]:
         """A number, a vector [a, b] or a matrix [[a, b], [c, d]]."""
         if not isinstance(value, list):
             return np.array(self.number(value, key))
@@ -861,7 +867,7 @@ class _Reader:
                              f"matrix [[a, b], [c, d]]", key)
         return np.array([self.number(v, key, f", entry {i + 1}") for i, v in enumerate(value)], dtype=np.float64)
 
-    def state(self, value: Any, n: int, key: str) -> np.ndarray:
+    def state(self, value: Any, n: int, key: str) -> NDArray[np.float64]:
         if value is None:
             return np.zeros(n)
         a = self.array(value, key)
@@ -874,7 +880,7 @@ class _Reader:
                              f"or a vector of {n}", key)
         return a
 
-    def model(self, make, *args, prefix: str = "", **kwargs):
+    def model(self, make: Callable[..., _T], *args: Any, prefix: str = "", **kwargs: Any) -> _T:
         """Calls a model constructor, turning its ValueError (which names the field)
         into an InputError."""
         try:
@@ -919,7 +925,7 @@ class _Reader:
         return Scenario(name=name, system=system, u=u, x0=x0, prior_x0=prior_x0, prior_P0=prior_P0,
                         steps=0 if steps is None else steps, description=description, input=spec)
 
-    def input(self, doc: dict, steps: Optional[int]) -> tuple[Optional[InputSpec], np.ndarray]:
+    def input(self, doc: dict, steps: Optional[int]) -> tuple[Optional[InputSpec], NDArray[np.float64]]:
         if "input" not in doc:
             return None, np.zeros(0)
         t = doc["input"]
@@ -1016,14 +1022,14 @@ def _toml_key(key: str) -> str:
     return key if key and set(key) <= _BARE_KEY else _toml_string(key)
 
 
-def _toml_float(x: Any, key: str) -> str:
+def _toml_float(x: SupportsFloat, key: str) -> str:
     x = float(x)
     if not math.isfinite(x):
         raise ValueError(f"{key} is {x}; a system file holds finite numbers only")
     return repr(x)  # the shortest text that reads back to the same double; valid TOML
 
 
-def _toml_value(v: Any, key: str) -> str:
+def _toml_value(v: ArrayLike, key: str) -> str:
     if isinstance(v, str):
         return _toml_string(v)
     if isinstance(v, (bool, np.bool_)):
@@ -1045,7 +1051,7 @@ def _toml_value(v: Any, key: str) -> str:
     raise ValueError(f"{key} has shape {a.shape}; a system file holds numbers, vectors and matrices")
 
 
-def _compact_cov(M: np.ndarray) -> Any:
+def _compact_cov(M: ArrayLike) -> Union[float, NDArray[np.float64]]:
     """A covariance as a human would write it: a scalar when it is a multiple of the
     identity, its diagonal when it is diagonal, else the matrix. Loading gives back the
     same array exactly."""
@@ -1056,7 +1062,7 @@ def _compact_cov(M: np.ndarray) -> Any:
     return M
 
 
-def _check_shape(a: np.ndarray, shape: tuple, field: str) -> np.ndarray:
+def _check_shape(a: ArrayLike, shape: tuple[int, ...], field: str) -> NDArray[np.float64]:
     a = np.asarray(a, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"scenario.{field} has shape {a.shape}, expected {shape}")
@@ -1104,9 +1110,10 @@ def scenario_to_toml(scenario: Scenario) -> str:
         raise ValueError(f"scenario {scenario.name!r}: u is not what its input {scenario.input.kind!r} generates "
                          f"for steps = {steps}; a system file holds only the generator")
 
-    top = [("name", scenario.name), ("description", scenario.description), ("dt", s.dt), ("steps", steps)]
+    top: list[tuple[str, ArrayLike]] = [("name", scenario.name), ("description", scenario.description),
+                                        ("dt", s.dt), ("steps", steps)]
     b = s.backlash
-    tables: list[tuple[str, list[tuple[str, Any]]]] = [
+    tables: list[tuple[str, list[tuple[str, ArrayLike]]]] = [
         ("l1", [("A", s.l1.A), ("B", s.l1.B), ("C", s.l1.C)]),
         ("backlash", [("m1", b.m1), ("m2", b.m2), ("d1", b.d1), ("d2", b.d2), ("v0", b.v0)]),
         ("l2", [("A", s.l2.A), ("B", s.l2.B), ("C", s.l2.C)]),
@@ -1138,7 +1145,7 @@ def write_scenario(path: PathLike, scenario: Scenario) -> None:
     write_text(path, scenario_to_toml(scenario))
 
 
-def identification_to_toml(result: Any, name: str = "identified", description: str = "") -> str:
+def identification_to_toml(result: Identification, name: str = "identified", description: str = "") -> str:
     """The system file text of an identified model, with its standard errors.
 
     The scenario of :func:`sandlash.scenarios.from_identification` as
@@ -1170,7 +1177,7 @@ def identification_to_toml(result: Any, name: str = "identified", description: s
     return "\n".join([head, *notes, rest])
 
 
-def write_identified(path: PathLike, result: Any, name: str = "identified", description: str = "") -> Path:
+def write_identified(path: PathLike, result: Identification, name: str = "identified", description: str = "") -> Path:
     """Writes :func:`identification_to_toml` to ``path``, atomically.
 
     Parameters

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, Union
+from typing import Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-
-ArrayLike = Any
 
 __all__ = ["Backlash", "LinearSubsystem", "SandwichSystem", "SwitchedModel"]
 
@@ -31,13 +30,13 @@ __all__ = ["Backlash", "LinearSubsystem", "SandwichSystem", "SwitchedModel"]
 SYMMETRY_RTOL = 1e-12
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
+def _frozen(a: ArrayLike) -> NDArray[np.float64]:
     a = np.ascontiguousarray(a, dtype=np.float64)
     a.setflags(write=False)
     return a
 
 
-def _as_float_array(value: ArrayLike, field: str) -> np.ndarray:
+def _as_float_array(value: ArrayLike, field: str) -> NDArray[np.float64]:
     try:
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -48,18 +47,18 @@ def _as_float_array(value: ArrayLike, field: str) -> np.ndarray:
     return a
 
 
-def _as_scalar(value: Any, field: str) -> float:
+def _as_scalar(value: ArrayLike, field: str) -> float:
     a = _as_float_array(value, field)
     if a.ndim != 0:
         raise ValueError(f"{field} must be a scalar, got an array of shape {a.shape}")
     return float(a)
 
 
-def _shape(a: np.ndarray) -> str:
+def _shape(a: NDArray[np.generic]) -> str:
     return "x".join(str(s) for s in a.shape) if a.ndim else "a scalar"
 
 
-def covariance(value: ArrayLike, size: int, field: str, *, definite: bool) -> np.ndarray:
+def covariance(value: ArrayLike, size: int, field: str, *, definite: bool) -> NDArray[np.float64]:
     """A covariance matrix from a scalar (times identity), a vector (the diagonal) or a
     matrix, checked to be symmetric and positive semidefinite (``definite=False``) or
     positive definite (``definite=True``)."""
@@ -135,7 +134,7 @@ class Backlash:
         """``(m1, m2, d1, d2, v0)``."""
         return (self.m1, self.m2, self.d1, self.d2, self.v0)
 
-    def apply(self, o: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    def apply(self, o: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
         """Runs the backlash over a whole input sequence.
 
         Parameters
@@ -157,7 +156,7 @@ class Backlash:
         return out.v, out.zone.astype(np.int8)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class LinearSubsystem:
     """A discrete linear block ``x(k+1) = A x(k) + B s(k)``, ``z(k) = C x(k)`` with a
     scalar input s.
@@ -174,16 +173,19 @@ class LinearSubsystem:
         given plain ``(A, B, C)`` tuples).
     """
 
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
     name: str = dataclasses.field(default="", compare=False, repr=False)
 
-    def __post_init__(self) -> None:
-        pre = f"{self.name}." if self.name else ""
-        A = _as_float_array(self.A, pre + "A")
-        B = _as_float_array(self.B, pre + "B")
-        C = _as_float_array(self.C, pre + "C")
+    # Written out (init=False) so that the parameters accept array-likes while the
+    # fields hold what they are converted to; repr and the fields stay the dataclass's.
+    def __init__(self, A: ArrayLike, B: ArrayLike, C: ArrayLike, name: str = "") -> None:
+        object.__setattr__(self, "name", name)
+        pre = f"{name}." if name else ""
+        A = _as_float_array(A, pre + "A")
+        B = _as_float_array(B, pre + "B")
+        C = _as_float_array(C, pre + "C")
         if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
             raise ValueError(f"{pre}A must be a non-empty square matrix, got shape {_shape(A)}")
         n = A.shape[0]
@@ -231,22 +233,22 @@ class SwitchedModel:
     (paper-notes section 6).
     """
 
-    A1: np.ndarray
-    A2: np.ndarray
-    A3: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    eta1: np.ndarray
-    eta2: np.ndarray
-    eta3: np.ndarray
-    A_kf: np.ndarray
+    A1: NDArray[np.float64]
+    A2: NDArray[np.float64]
+    A3: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    eta1: NDArray[np.float64]
+    eta2: NDArray[np.float64]
+    eta3: NDArray[np.float64]
+    A_kf: NDArray[np.float64]
 
     @property
-    def A(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def A(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(A1, A2, A3)``."""
         return (self.A1, self.A2, self.A3)
 
-    def for_zone(self, zone: int, v_prev: float) -> tuple[np.ndarray, Union[np.ndarray, float]]:
+    def for_zone(self, zone: int, v_prev: float) -> tuple[NDArray[np.float64], Union[NDArray[np.float64], float]]:
         """The model of one step: ``(A_i, eta_i)`` of zone i, with which
         x(k+1) = A_i x(k) + B u(k) + eta_i.
 
@@ -275,10 +277,10 @@ class SwitchedModel:
         raise ValueError(f"zone must be 0, 1, 2 or 3, got {zone!r}")
 
 
-Subsystem = Union[LinearSubsystem, tuple]
+Subsystem = Union[LinearSubsystem, tuple[ArrayLike, ArrayLike, ArrayLike]]
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class SandwichSystem:
     """A sandwich system with backlash: L1, the backlash, L2, and the noise (eq. 12).
 
@@ -301,15 +303,19 @@ class SandwichSystem:
     l1: LinearSubsystem
     backlash: Backlash
     l2: LinearSubsystem
-    Q: np.ndarray
-    R: np.ndarray
+    Q: NDArray[np.float64]
+    R: NDArray[np.float64]
     dt: float = 1.0
 
-    def __post_init__(self) -> None:
-        l1 = self._subsystem(self.l1, "l1")
-        l2 = self._subsystem(self.l2, "l2")
-        if not isinstance(self.backlash, Backlash):
-            raise ValueError(f"backlash must be a sandlash.Backlash, got {type(self.backlash).__name__}")
+    # Written out (init=False) so that l1, l2 accept (A, B, C) tuples and Q, R
+    # array-likes while the fields hold what they are converted to (see LinearSubsystem).
+    def __init__(self, l1: Subsystem, backlash: Backlash, l2: Subsystem, Q: ArrayLike, R: ArrayLike,
+                 dt: float = 1.0) -> None:
+        object.__setattr__(self, "backlash", backlash)
+        l1 = self._subsystem(l1, "l1")
+        l2 = self._subsystem(l2, "l2")
+        if not isinstance(backlash, Backlash):
+            raise ValueError(f"backlash must be a sandlash.Backlash, got {type(backlash).__name__}")
         if l1.p != 1:
             raise ValueError(f"l1.C must have one row (the backlash input o is scalar), got {l1.p}")
         n, p = l1.n + l2.n, l2.p
@@ -319,9 +325,9 @@ class SandwichSystem:
             raise ValueError(f"l2.C has {p} rows (outputs), at most {_core.MAX_OUTPUTS} are supported")
         object.__setattr__(self, "l1", l1)
         object.__setattr__(self, "l2", l2)
-        object.__setattr__(self, "Q", covariance(self.Q, n, "Q", definite=False))
-        object.__setattr__(self, "R", covariance(self.R, p, "R", definite=True))
-        dt = _as_scalar(self.dt, "dt")
+        object.__setattr__(self, "Q", covariance(Q, n, "Q", definite=False))
+        object.__setattr__(self, "R", covariance(R, p, "R", definite=True))
+        dt = _as_scalar(dt, "dt")
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         object.__setattr__(self, "dt", dt)

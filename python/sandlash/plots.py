@@ -24,15 +24,23 @@ from __future__ import annotations
 import math
 import textwrap
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from .io import write_png
+from .io import PathLike, write_png
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+
+    from .estimators import Estimate
+    from .model import Backlash, SandwichSystem
+    from .track import Track
+
+    # the caller's panels: one Axes, a sequence (or a grid) of them, or matplotlib's array of them
+    AxesLike = Union[Axes, Sequence[Axes], Sequence[Sequence[Axes]], NDArray[np.object_]]
 
 __all__ = ["DPI", "save_figure", "states_figure", "errors_figure", "mse_figure", "input_output_figure",
            "backlash_figure", "estimate_figure", "efficiency_figure", "cost_accuracy_figure",
@@ -58,7 +66,7 @@ def _new_figure(nrows: int, ncols: int, figsize, **kw):
     return fig, axes
 
 
-def _given_axes(axes: Any, count: int, name: str = "axes") -> list:
+def _given_axes(axes: AxesLike, count: int, name: str = "axes") -> list:
     """The caller's axes as a flat list of ``count`` Axes."""
     flat = list(np.ravel(np.asarray(axes, dtype=object)))
     if len(flat) != count:
@@ -93,7 +101,7 @@ def _figure_legend(fig, own: bool, axes: list, ncol: int) -> None:
         axes[0].legend(fontsize=8)
 
 
-def _render(fig, dpi: int) -> np.ndarray:
+def _render(fig, dpi: int) -> NDArray[np.uint8]:
     """The figure drawn by the Agg renderer: an (H, W, 4) uint8 RGBA array."""
     root = getattr(fig, "figure", None) or fig
     root.set_dpi(dpi)
@@ -113,7 +121,7 @@ def _render(fig, dpi: int) -> np.ndarray:
         root.set_canvas(canvas)
 
 
-def save_figure(fig: "Figure", path, *, dpi: int = DPI, clear: bool = False) -> Path:
+def save_figure(fig: "Figure", path: PathLike, *, dpi: int = DPI, clear: bool = False) -> Path:
     """Saves a figure as a PNG, atomically.
 
     The figure is drawn with the Agg renderer at ``dpi`` and written as a palette PNG
@@ -152,7 +160,7 @@ def _grid(n: int) -> tuple[int, int]:
     return math.ceil(n / ncols), ncols
 
 
-def _state_axes(n: int, axes: Any = None, figsize=(11, 7)):
+def _state_axes(n: int, axes: Optional[AxesLike] = None, figsize=(11, 7)):
     """(figure, n axes, whether the figure is ours): one panel per state, on a grid of
     our own or on the caller's ``axes``."""
     if axes is not None:
@@ -176,8 +184,8 @@ def _label(name: str, units: Optional[Mapping[str, str]]) -> str:
     return name
 
 
-def states_figure(t: np.ndarray, series: Sequence[dict], state_names: Sequence[str], title: str,
-                  units: Optional[Mapping[str, str]] = None, *, axes: Any = None) -> "Figure":
+def states_figure(t: NDArray[np.float64], series: Sequence[dict], state_names: Sequence[str], title: str,
+                  units: Optional[Mapping[str, str]] = None, *, axes: Optional[AxesLike] = None) -> "Figure":
     """Trajectories of the states, one panel per state.
 
     Parameters
@@ -217,9 +225,10 @@ def states_figure(t: np.ndarray, series: Sequence[dict], state_names: Sequence[s
     return fig
 
 
-def errors_figure(t: np.ndarray, x_hat: np.ndarray, x_clean: np.ndarray, x_actual: np.ndarray,
-                  state_names: Sequence[str], title: str, units: Optional[Mapping[str, str]] = None,
-                  skip: int = 1, *, axes: Any = None) -> "Figure":
+def errors_figure(t: NDArray[np.float64], x_hat: NDArray[np.float64], x_clean: NDArray[np.float64],
+                  x_actual: NDArray[np.float64], state_names: Sequence[str], title: str,
+                  units: Optional[Mapping[str, str]] = None, skip: int = 1, *,
+                  axes: Optional[AxesLike] = None) -> "Figure":
     """Estimation errors, one panel per state: estimate minus clean state and estimate
     minus actual state, from k = ``skip`` on (k = 0 is the prior), with their RMSE in
     the panel titles.
@@ -270,9 +279,9 @@ def errors_figure(t: np.ndarray, x_hat: np.ndarray, x_clean: np.ndarray, x_actua
     return fig
 
 
-def mse_figure(t: np.ndarray, mse: np.ndarray, methods: Sequence[str], state_names: Sequence[str],
-               title: str, units: Optional[Mapping[str, str]] = None, skip: int = 1,
-               floor: float = 1e-10, *, axes: Any = None) -> "Figure":
+def mse_figure(t: NDArray[np.float64], mse: NDArray[np.float64], methods: Sequence[str],
+               state_names: Sequence[str], title: str, units: Optional[Mapping[str, str]] = None, skip: int = 1,
+               floor: float = 1e-10, *, axes: Optional[AxesLike] = None) -> "Figure":
     """The MSE over time, one panel per state, log y axis, from k = ``skip`` on.
 
     The y axis of a panel is cut at ``floor`` times its largest value (an estimate that
@@ -330,9 +339,9 @@ def mse_figure(t: np.ndarray, mse: np.ndarray, methods: Sequence[str], state_nam
     return fig
 
 
-def input_output_figure(t: np.ndarray, u: np.ndarray, y: np.ndarray, title: str,
-                        y_clean: Optional[np.ndarray] = None, u_label: str = "u (V)",
-                        y_label: str = "y (mm/s)", *, axes: Any = None) -> "Figure":
+def input_output_figure(t: NDArray[np.float64], u: NDArray[np.float64], y: NDArray[np.float64], title: str,
+                        y_clean: Optional[NDArray[np.float64]] = None, u_label: str = "u (V)",
+                        y_label: str = "y (mm/s)", *, axes: Optional[AxesLike] = None) -> "Figure":
     """Two panels: the input u(t) and the measured output y(t) (its first component).
 
     Parameters
@@ -383,8 +392,9 @@ def input_output_figure(t: np.ndarray, u: np.ndarray, y: np.ndarray, title: str,
     return fig
 
 
-def backlash_figure(o_hat: np.ndarray, v_hat: np.ndarray, o: np.ndarray, v: np.ndarray, backlash,
-                    title: str, o_label: str = "backlash input o", *, axes: Any = None) -> "Figure":
+def backlash_figure(o_hat: NDArray[np.float64], v_hat: NDArray[np.float64], o: NDArray[np.float64],
+                    v: NDArray[np.float64], backlash: Backlash, title: str, o_label: str = "backlash input o", *,
+                    axes: Optional[AxesLike] = None) -> "Figure":
     """The backlash characteristic, two panels: left the estimated v̂ against ô, right
     the true v against o of the simulated system; start points circled, the
     backlash's rising and falling lines dotted.
@@ -435,8 +445,9 @@ def backlash_figure(o_hat: np.ndarray, v_hat: np.ndarray, o: np.ndarray, v: np.n
     return fig
 
 
-def estimate_figure(t: np.ndarray, est, system, truth: Optional[np.ndarray] = None,
-                    clean: Optional[np.ndarray] = None, title: str = "", *, axes: Any = None) -> "Figure":
+def estimate_figure(t: NDArray[np.float64], est: Estimate, system: SandwichSystem,
+                    truth: Optional[NDArray[np.float64]] = None, clean: Optional[NDArray[np.float64]] = None,
+                    title: str = "", *, axes: Optional[AxesLike] = None) -> "Figure":
     """The estimates of one run (what ``sandlash estimate --plot`` draws): one panel per
     state with the estimate and its ±2 standard deviation band, and the actual and
     clean states when the record holds them.
@@ -488,7 +499,7 @@ def estimate_figure(t: np.ndarray, est, system, truth: Optional[np.ndarray] = No
     return fig
 
 
-def _single_axes(ax: Any, figsize):
+def _single_axes(ax: Optional[Axes], figsize):
     """(figure, axes, whether the figure is ours)."""
     if ax is None:
         fig, grid = _new_figure(1, 1, figsize)
@@ -572,8 +583,8 @@ def cost_accuracy_figure(result, title: str = "", *, ax: Optional["Axes"] = None
     return fig
 
 
-def identification_figure(records: Sequence[dict], backlash, title: str, window: int = 500, *,
-                          axes: Any = None) -> "Figure":
+def identification_figure(records: Sequence[dict], backlash: Backlash, title: str, window: int = 500, *,
+                          axes: Optional[AxesLike] = None) -> "Figure":
     """The fit of an identified model: for each record the first ``window`` samples of
     the measured output and of the model's simulation, and the identified backlash, v
     against o of the model's simulation on the last record, with its rising and
@@ -641,8 +652,8 @@ def identification_figure(records: Sequence[dict], backlash, title: str, window:
     return fig
 
 
-def track_figure(result, *, width: Optional[float] = None, alarm: Optional[int] = None,
-                 truth: Optional[np.ndarray] = None, t: Optional[np.ndarray] = None, title: str = "",
+def track_figure(result: Track, *, width: Optional[float] = None, alarm: Optional[int] = None,
+                 truth: Optional[ArrayLike] = None, t: Optional[ArrayLike] = None, title: str = "",
                  ax: Optional["Axes"] = None) -> "Figure":
     """A tracked backlash over time: the gap estimate d1 + d2 with its ±2 std band, the
     alarm ``width`` as a horizontal line and the ``alarm`` step as a vertical one, and

@@ -29,18 +29,19 @@ import math
 import os
 from io import StringIO
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import plots
 from . import scenarios as _scenarios
 from ._parallel import run_ordered
-from .estimators import PAPER_METHODS, estimate
+from .estimators import PAPER_METHODS, Estimate, estimate
 from .evaluate import format_sig, rmse
 from .io import make_folder, write_text
 from .scenarios import Scenario
-from .simulate import simulate
+from .simulate import Trajectory, simulate
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -83,7 +84,7 @@ XAXIS_UNITS = {"x1_1": "motor angle, rad", "x1_2": "no physical meaning", "x2_1"
                "x2_2": "no physical meaning"}
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
+def _readonly(a: ArrayLike) -> NDArray[np.float64]:
     a = np.ascontiguousarray(a, dtype=np.float64)
     a.setflags(write=False)
     return a
@@ -109,15 +110,15 @@ class MonteCarloResult:
     dt : the sample time, for the time axis
     """
 
-    rmse_actual: np.ndarray
-    rmse_clean: np.ndarray
-    mse_time_actual: np.ndarray
-    mse_time_clean: np.ndarray
+    rmse_actual: NDArray[np.float64]
+    rmse_clean: NDArray[np.float64]
+    mse_time_actual: NDArray[np.float64]
+    mse_time_clean: NDArray[np.float64]
     methods: tuple[str, ...]
     state_names: tuple[str, ...]
     runs: int
     seed: int
-    update_fraction: Optional[np.ndarray] = None
+    update_fraction: Optional[NDArray[np.float64]] = None
     scenario_name: str = ""
     dt: float = 1.0
 
@@ -126,12 +127,12 @@ class MonteCarloResult:
         """N, the length of each run."""
         return int(self.mse_time_actual.shape[1])
 
-    def _rmse(self, reference: str) -> np.ndarray:
+    def _rmse(self, reference: str) -> NDArray[np.float64]:
         if reference not in REFERENCES:
             raise ValueError(f"reference must be one of {', '.join(REFERENCES)}; got {reference!r}")
         return self.rmse_actual if reference == "actual" else self.rmse_clean
 
-    def mean(self, reference: str = "actual") -> np.ndarray:
+    def mean(self, reference: str = "actual") -> NDArray[np.float64]:
         """The mean RMSE over runs.
 
         Parameters
@@ -145,7 +146,7 @@ class MonteCarloResult:
         """
         return self._rmse(reference).mean(axis=0)
 
-    def std(self, reference: str = "actual") -> np.ndarray:
+    def std(self, reference: str = "actual") -> NDArray[np.float64]:
         """The sample standard deviation (ddof=1) of the RMSE over runs.
 
         Parameters
@@ -302,7 +303,8 @@ class MonteCarloResult:
         return write_text(path, buf.getvalue())
 
 
-def _one_run(scenario: Scenario, methods: Sequence[str], child: np.random.SeedSequence):
+def _one_run(scenario: Scenario, methods: Sequence[str], child: np.random.SeedSequence) -> tuple[
+        NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     system = scenario.system
     traj = simulate(system, scenario.u, seed=np.random.default_rng(child), x0=scenario.x0)
     m, N, n = len(methods), traj.steps, system.n
@@ -439,7 +441,7 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
                            table_csv=table_csv, table_md=table_md, result=mc)
 
 
-def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
+def _single_run_markdown(sc: Scenario, traj: Trajectory, ests: Mapping[str, Estimate], seed: int) -> str:
     """The RMSE of the single run drawn in the figures, and its zone statistics."""
     names = sc.system.state_names
     lines = [f"**The single run drawn in the figures** (`simulate(..., seed={seed})`): RMSE over "
@@ -477,7 +479,7 @@ def _single_run_markdown(sc: Scenario, traj, ests, seed: int) -> str:
 # ---------------------------------------------------------------------------------------
 # The paper's figures: which ones, with which titles (plots draws them)
 
-def _estimate_series(traj, est, method: str) -> list[dict]:
+def _estimate_series(traj: Trajectory, est: Estimate, method: str) -> list[dict]:
     return [
         {"x": traj.x, "label": "actual (noisy) state", "color": plots.COLORS["actual"], "lw": 0.7, "alpha": 0.45},
         {"x": traj.x_clean, "label": "clean (noise-free) state", "color": plots.COLORS["clean"], "lw": 1.1},
@@ -486,8 +488,9 @@ def _estimate_series(traj, est, method: str) -> list[dict]:
     ]
 
 
-def _method_pair(name_est: str, name_err: str, t, traj, ests, method: str, names, units, where: str,
-                 seed: int) -> dict[str, "Figure"]:
+def _method_pair(name_est: str, name_err: str, t: NDArray[np.float64], traj: Trajectory,
+                 ests: Mapping[str, Estimate], method: str, names: Sequence[str],
+                 units: Optional[Mapping[str, str]], where: str, seed: int) -> dict[str, "Figure"]:
     """A method's estimates over the clean states, and its estimation errors."""
     est = ests[method]
     frac = float(np.mean(est.updated[1:]))
@@ -502,10 +505,10 @@ def _method_pair(name_est: str, name_err: str, t, traj, ests, method: str, names
     }
 
 
-def _mse_pair(name_actual: str, name_clean: str, mc: MonteCarloResult, names, units,
-              where: str) -> dict[str, "Figure"]:
+def _mse_pair(name_actual: str, name_clean: str, mc: MonteCarloResult, names: Sequence[str],
+              units: Optional[Mapping[str, str]], where: str) -> dict[str, "Figure"]:
     """The Monte Carlo MSE over time against the actual and against the clean states."""
-    t = np.arange(mc.steps) * mc.dt
+    t = np.arange(mc.steps, dtype=np.float64) * mc.dt
     seeds = f"SeedSequence({mc.seed}).spawn({mc.runs})"
     return {
         name_actual: plots.mse_figure(t, mc.mse_time_actual, mc.methods, names,
@@ -517,7 +520,8 @@ def _mse_pair(name_actual: str, name_clean: str, mc: MonteCarloResult, names, un
     }
 
 
-def paper_sim_figures(sc: Scenario, traj, ests: dict, mc: MonteCarloResult, seed: int) -> dict[str, "Figure"]:
+def paper_sim_figures(sc: Scenario, traj: Trajectory, ests: Mapping[str, Estimate], mc: MonteCarloResult,
+                      seed: int) -> dict[str, "Figure"]:
     """The analogues of the paper's Figs. 3-9 for the paper-sim scenario.
 
     Parameters
@@ -559,7 +563,8 @@ def paper_sim_figures(sc: Scenario, traj, ests: dict, mc: MonteCarloResult, seed
     return figures
 
 
-def paper_xaxis_figures(sc: Scenario, traj, ests: dict, mc: MonteCarloResult, seed: int) -> dict[str, "Figure"]:
+def paper_xaxis_figures(sc: Scenario, traj: Trajectory, ests: Mapping[str, Estimate], mc: MonteCarloResult,
+                        seed: int) -> dict[str, "Figure"]:
     """The analogues of the paper's Figs. 10-15 for the paper-xaxis scenario, on
     simulated data (the stage's measured records are not public).
 

@@ -14,12 +14,16 @@ system file).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Optional
+from typing import TYPE_CHECKING, Callable, Optional
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .inputs import InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem
+
+if TYPE_CHECKING:
+    from .identify import Identification
 
 __all__ = ["Scenario", "paper_sim", "paper_xaxis", "get", "from_identification", "NAMES"]
 
@@ -45,10 +49,10 @@ class Scenario:
 
     name: str
     system: SandwichSystem
-    u: np.ndarray
-    x0: np.ndarray
-    prior_x0: np.ndarray
-    prior_P0: np.ndarray
+    u: NDArray[np.float64]
+    x0: NDArray[np.float64]
+    prior_x0: NDArray[np.float64]
+    prior_P0: NDArray[np.float64]
     steps: int
     description: str
     input: Optional[InputSpec] = None
@@ -170,7 +174,7 @@ def get(name: str) -> Scenario:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(NAMES)}") from None
 
 
-def from_identification(result: Any, name: str = "identified", description: str = "") -> Scenario:
+def from_identification(result: Identification, name: str = "identified", description: str = "") -> Scenario:
     """An identified model as a scenario, ready for :func:`sandlash.io.write_scenario`,
     ``estimate`` and ``compare``.
 

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional, Union
+from typing import Optional, Union, cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _checks, _core
 from .model import SandwichSystem
@@ -33,17 +34,17 @@ class Trajectory:
     r : (N, p) the measurement noise used
     """
 
-    t: np.ndarray
-    u: np.ndarray
-    y: np.ndarray
-    x: np.ndarray
-    x_clean: np.ndarray
-    y_clean: np.ndarray
-    o: np.ndarray
-    v: np.ndarray
-    zone: np.ndarray
-    w: np.ndarray
-    r: np.ndarray
+    t: NDArray[np.float64]
+    u: NDArray[np.float64]
+    y: NDArray[np.float64]
+    x: NDArray[np.float64]
+    x_clean: NDArray[np.float64]
+    y_clean: NDArray[np.float64]
+    o: NDArray[np.float64]
+    v: NDArray[np.float64]
+    zone: NDArray[np.int8]
+    w: NDArray[np.float64]
+    r: NDArray[np.float64]
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -55,7 +56,7 @@ class Trajectory:
         return self.u.shape[0]
 
 
-def noise_factor(cov: np.ndarray) -> np.ndarray:
+def noise_factor(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     """A factor L with L L' = cov for a symmetric positive semidefinite ``cov``
     (Cholesky when it is definite, otherwise from the eigen-decomposition).
 
@@ -69,7 +70,8 @@ def noise_factor(cov: np.ndarray) -> np.ndarray:
     (m, m) ndarray
     """
     try:
-        return np.linalg.cholesky(cov)
+        # numpy's stubs type the factor of a float64 matrix as floating[Any]; it is float64
+        return cast("NDArray[np.float64]", np.linalg.cholesky(cov))
     except np.linalg.LinAlgError:
         lam, vec = np.linalg.eigh(cov)
         return vec * np.sqrt(np.clip(lam, 0.0, None))
@@ -77,12 +79,12 @@ def noise_factor(cov: np.ndarray) -> np.ndarray:
 
 def simulate(
     system: SandwichSystem,
-    u: Any,
+    u: ArrayLike,
     *,
     seed: Seed = 0,
-    x0: Optional[Any] = None,
-    w: Optional[Any] = None,
-    r: Optional[Any] = None,
+    x0: Optional[ArrayLike] = None,
+    w: Optional[ArrayLike] = None,
+    r: Optional[ArrayLike] = None,
 ) -> Trajectory:
     """Simulates the noisy system and its clean twin for N = len(u) steps.
 
@@ -118,22 +120,24 @@ def simulate(
         raise ValueError("give both w and r, or neither")
     if w is None:
         w, r = draw_noise(system, N, seed)
+    assert r is not None  # given together with w (checked above) or drawn with it
     w = _noise(w, N, n, "w")
     r = _noise(r, N, p, "r")
     out = _core.simulate(system.core_model, u, x0, w, r)
     return trajectory(system, u, out, w, r)
 
 
-def draw_noise(system: SandwichSystem, N: int, seed: Seed = 0) -> tuple[np.ndarray, np.ndarray]:
+def draw_noise(system: SandwichSystem, steps: int,
+               seed: Seed = 0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The noise :func:`simulate` draws: ``w = Z_w L_Q'`` and then ``r = Z_r L_R'``, Z
-    standard normal of shapes (N, n) and (N, p), from ``seed``.
+    standard normal of shapes (N, n) and (N, p) for N = ``steps``, from ``seed``.
 
     Parameters
     ----------
     system : SandwichSystem
         Its Q and R are the noise's covariances.
-    N : int
-        Number of steps.
+    steps : int
+        Number of samples N.
     seed : int or numpy.random.Generator, default 0
         A Generator is used as it is (and advanced).
 
@@ -143,13 +147,13 @@ def draw_noise(system: SandwichSystem, N: int, seed: Seed = 0) -> tuple[np.ndarr
     r : (N, p) ndarray
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    w = rng.standard_normal((N, system.n)) @ noise_factor(system.Q).T
-    r = rng.standard_normal((N, system.p)) @ noise_factor(system.R).T
+    w = rng.standard_normal((steps, system.n)) @ noise_factor(system.Q).T
+    r = rng.standard_normal((steps, system.p)) @ noise_factor(system.R).T
     return np.ascontiguousarray(w), np.ascontiguousarray(r)
 
 
-def trajectory(system: SandwichSystem, u: np.ndarray, out: _core.SimulateResult, w: np.ndarray,
-               r: np.ndarray) -> Trajectory:
+def trajectory(system: SandwichSystem, u: NDArray[np.float64], out: _core.SimulateResult, w: NDArray[np.float64],
+               r: NDArray[np.float64]) -> Trajectory:
     """The :class:`Trajectory` of a core simulation (``sandlash._core.simulate`` or
     ``simulate_wear``) of ``system`` with the input ``u`` and the noise ``w``, ``r``.
 
@@ -169,11 +173,11 @@ def trajectory(system: SandwichSystem, u: np.ndarray, out: _core.SimulateResult,
     Trajectory
     """
     N = u.shape[0]
-    return Trajectory(t=np.arange(N) * system.dt, u=u.copy(), y=out.y, x=out.x, x_clean=out.x_clean,
+    return Trajectory(t=np.arange(N, dtype=np.float64) * system.dt, u=u.copy(), y=out.y, x=out.x, x_clean=out.x_clean,
                       y_clean=out.y_clean, o=out.o, v=out.v, zone=out.zone.astype(np.int8), w=w, r=r)
 
 
-def _noise(value: Any, N: int, size: int, field: str) -> np.ndarray:
+def _noise(value: ArrayLike, N: int, size: int, field: str) -> NDArray[np.float64]:
     a = np.array(value, dtype=np.float64)
     if a.ndim == 1 and size == 1:
         a = a[:, None]

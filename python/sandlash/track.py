@@ -39,6 +39,7 @@ import math
 from typing import Any, Optional, Sequence, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _checks, _core
 from .estimators import particle as _particle
@@ -83,25 +84,25 @@ class Track:
     drift : (3,) the random-walk standard deviation per step of (d1, d2, m2) used
     """
 
-    t: np.ndarray
-    d1: np.ndarray
-    d2: np.ndarray
-    m2: np.ndarray
-    d1_std: np.ndarray
-    d2_std: np.ndarray
-    m2_std: np.ndarray
-    gap: np.ndarray
-    gap_std: np.ndarray
-    theta_cov: np.ndarray
-    x: np.ndarray
-    P: np.ndarray
-    zone: np.ndarray
-    v: np.ndarray
-    updated: np.ndarray
-    innovation: np.ndarray
-    innovation_cov: np.ndarray
-    tracked: tuple
-    drift: np.ndarray
+    t: NDArray[np.float64]
+    d1: NDArray[np.float64]
+    d2: NDArray[np.float64]
+    m2: NDArray[np.float64]
+    d1_std: NDArray[np.float64]
+    d2_std: NDArray[np.float64]
+    m2_std: NDArray[np.float64]
+    gap: NDArray[np.float64]
+    gap_std: NDArray[np.float64]
+    theta_cov: NDArray[np.float64]
+    x: NDArray[np.float64]
+    P: NDArray[np.float64]
+    zone: NDArray[np.int8]
+    v: NDArray[np.float64]
+    updated: NDArray[np.bool_]
+    innovation: NDArray[np.float64]
+    innovation_cov: NDArray[np.float64]
+    tracked: tuple[str, ...]
+    drift: NDArray[np.float64]
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -127,7 +128,7 @@ def _number(value: Any, field: str) -> float:
     return x
 
 
-def _per_parameter(value: Any, count: int, field: str) -> np.ndarray:
+def _per_parameter(value: ArrayLike, count: int, field: str) -> NDArray[np.float64]:
     """A scalar (the same for every tracked parameter) or one value per tracked
     parameter (d1, d2[, m2]), finite and >= 0."""
     names = ", ".join(_NAMES[:count])
@@ -149,13 +150,13 @@ def _per_parameter(value: Any, count: int, field: str) -> np.ndarray:
 
 def track(
     system: SandwichSystem,
-    u: Any,
-    y: Any,
+    u: ArrayLike,
+    y: ArrayLike,
     *,
     drift: Union[float, Sequence[float]] = DEFAULT_DRIFT,
     track_m2: bool = False,
-    x0: Optional[Any] = None,
-    P0: Optional[Any] = None,
+    x0: Optional[ArrayLike] = None,
+    P0: Optional[ArrayLike] = None,
     d0: Optional[Sequence[float]] = None,
     m2_0: Optional[float] = None,
     d_std0: Union[float, Sequence[float]] = DEFAULT_D_STD0,
@@ -240,7 +241,7 @@ def track(
     gap_var = thc[:, 0, 0] + thc[:, 1, 1] + 2.0 * thc[:, 0, 1]
     tracked = tuple(name for i, name in enumerate(_NAMES) if i < count and (sd[i] > 0 or dr[i] > 0))
     return Track(
-        t=np.arange(u.shape[0]) * system.dt,
+        t=np.arange(u.shape[0], dtype=np.float64) * system.dt,
         d1=np.ascontiguousarray(th[:, 0]), d2=np.ascontiguousarray(th[:, 1]), m2=np.ascontiguousarray(th[:, 2]),
         d1_std=np.ascontiguousarray(std[:, 0]), d2_std=np.ascontiguousarray(std[:, 1]),
         m2_std=np.ascontiguousarray(std[:, 2]),
@@ -280,7 +281,7 @@ def first_alarm(result: Track, width: float, sigmas: float = 2.0) -> Optional[in
     return int(above[0]) if above.size else None
 
 
-def _schedule(value: Any, default: float, N: int, field: str) -> np.ndarray:
+def _schedule(value: Optional[ArrayLike], default: float, N: int, field: str) -> NDArray[np.float64]:
     if value is None:
         return np.full(N, float(default))
     try:
@@ -304,12 +305,12 @@ def _schedule(value: Any, default: float, N: int, field: str) -> np.ndarray:
 
 def simulate_wear(
     system: SandwichSystem,
-    u: Any,
+    u: ArrayLike,
     *,
-    d1: Optional[Any] = None,
-    d2: Optional[Any] = None,
+    d1: Optional[ArrayLike] = None,
+    d2: Optional[ArrayLike] = None,
     seed: Seed = 0,
-    x0: Optional[Any] = None,
+    x0: Optional[ArrayLike] = None,
 ) -> Trajectory:
     """Simulates the noisy system (and its clean twin) with the backlash half-widths
     d1[k], d2[k] of step k.

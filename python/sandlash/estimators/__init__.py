@@ -76,6 +76,7 @@ import dataclasses
 from typing import Any, Optional, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import _checks, _core
 from ..model import SandwichSystem, covariance
@@ -92,7 +93,7 @@ KALMAN_METHODS = PAPER_METHODS + ("ukf",)
 METHODS = KALMAN_METHODS + PARTICLE_METHODS
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class Estimate:
     """The result of :func:`estimate`. Arrays are read-only; row k is time step k.
 
@@ -112,18 +113,29 @@ class Estimate:
     """
 
     method: str
-    x: np.ndarray
-    P: np.ndarray
-    zone: np.ndarray
-    v: np.ndarray
-    updated: np.ndarray
-    innovation: np.ndarray
-    innovation_cov: np.ndarray
-    ess: Optional[np.ndarray] = None
+    x: NDArray[np.float64]
+    P: NDArray[np.float64]
+    zone: NDArray[np.int8]
+    v: NDArray[np.float64]
+    updated: NDArray[np.bool_]
+    innovation: NDArray[np.float64]
+    innovation_cov: NDArray[np.float64]
+    ess: NDArray[np.float64]
 
-    def __post_init__(self) -> None:
-        if self.ess is None:
-            object.__setattr__(self, "ess", np.full(np.shape(self.x)[0], np.nan))
+    # Written out (init=False) so that ``ess`` may be left out (None) while the field
+    # always holds an array; repr, equality and the fields stay the dataclass's.
+    def __init__(self, method: str, x: NDArray[np.float64], P: NDArray[np.float64], zone: NDArray[np.int8],
+                 v: NDArray[np.float64], updated: NDArray[np.bool_], innovation: NDArray[np.float64],
+                 innovation_cov: NDArray[np.float64], ess: Optional[NDArray[np.float64]] = None) -> None:
+        object.__setattr__(self, "method", method)
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "P", P)
+        object.__setattr__(self, "zone", zone)
+        object.__setattr__(self, "v", v)
+        object.__setattr__(self, "updated", updated)
+        object.__setattr__(self, "innovation", innovation)
+        object.__setattr__(self, "innovation_cov", innovation_cov)
+        object.__setattr__(self, "ess", np.full(np.shape(x)[0], np.nan) if ess is None else ess)
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, np.ndarray):
@@ -135,7 +147,7 @@ class Estimate:
         return int(np.shape(self.x)[0])
 
     @property
-    def std(self) -> np.ndarray:
+    def std(self) -> NDArray[np.float64]:
         """(N, n) standard deviations, the square roots of P's diagonal."""
         return np.sqrt(np.clip(np.diagonal(self.P, axis1=1, axis2=2), 0.0, None))
 
@@ -162,7 +174,8 @@ def _particle_options(method: str, options: dict[str, Any]) -> tuple[int, int, f
     return _particle.check_arguments(method, **options)
 
 
-def _prior(system: SandwichSystem, x0: Optional[Any], P0: Optional[Any]) -> tuple[np.ndarray, np.ndarray]:
+def _prior(system: SandwichSystem, x0: Optional[ArrayLike],
+           P0: Optional[ArrayLike]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     x0 = _checks.state(x0, system.n, "x0")
     P0 = covariance(1.0 if P0 is None else P0, system.n, "P0", definite=False)
     return x0, np.ascontiguousarray(P0)
@@ -176,12 +189,12 @@ def _check_system(system: Any) -> SandwichSystem:
 
 def estimate(
     system: SandwichSystem,
-    u: Any,
-    y: Any,
+    u: ArrayLike,
+    y: ArrayLike,
     method: str = "mkf",
     *,
-    x0: Optional[Any] = None,
-    P0: Optional[Any] = None,
+    x0: Optional[ArrayLike] = None,
+    P0: Optional[ArrayLike] = None,
     particles: Optional[int] = None,
     seed: Optional[int] = None,
     ess_threshold: Optional[float] = None,
@@ -264,13 +277,13 @@ class FilterStep:
     methods)."""
 
     k: int
-    x: np.ndarray
-    P: np.ndarray
+    x: NDArray[np.float64]
+    P: NDArray[np.float64]
     zone: int
     v: float
     updated: bool
-    innovation: np.ndarray
-    innovation_cov: np.ndarray
+    innovation: NDArray[np.float64]
+    innovation_cov: NDArray[np.float64]
     ess: float = float("nan")
 
 
@@ -300,8 +313,8 @@ class StreamingFilter:
 
     __slots__ = ("_system", "_method", "_f")
 
-    def __init__(self, system: SandwichSystem, method: str = "mkf", *, x0: Optional[Any] = None,
-                 P0: Optional[Any] = None, particles: Optional[int] = None, seed: Optional[int] = None,
+    def __init__(self, system: SandwichSystem, method: str = "mkf", *, x0: Optional[ArrayLike] = None,
+                 P0: Optional[ArrayLike] = None, particles: Optional[int] = None, seed: Optional[int] = None,
                  ess_threshold: Optional[float] = None, prior_var_cap: Optional[float] = None) -> None:
         self._system = _check_system(system)
         self._method = _method(method)
@@ -336,14 +349,14 @@ class StreamingFilter:
         return f
 
     @property
-    def particle_states(self) -> np.ndarray:
+    def particle_states(self) -> NDArray[np.float64]:
         """pf and rbpf only: the particles' states at the current k, (particles, n) --
         [x1; x2] for pf, [x1; m2] (x1 and the Kalman mean of x2) for rbpf -- after
         the last step's resampling when it resampled. A fresh array at every call."""
         return np.asarray(self._cloud("particle_states").particle_states)
 
     @property
-    def weights(self) -> np.ndarray:
+    def weights(self) -> NDArray[np.float64]:
         """pf and rbpf only: the particles' normalised weights, (particles,), in the
         order of :attr:`particle_states`."""
         return np.asarray(self._cloud("weights").weights)
@@ -354,14 +367,14 @@ class StreamingFilter:
         return bool(self._cloud("resampled").resampled)
 
     @property
-    def ancestors(self) -> np.ndarray:
+    def ancestors(self) -> NDArray[np.uint32]:
         """pf and rbpf only: for each particle the index (before the resampling) of
         the particle it was copied from at the last resampling, (particles,) uint32;
         meaningful when :attr:`resampled`."""
         return np.asarray(self._cloud("ancestors").ancestors)
 
     @property
-    def conditional_cov(self) -> np.ndarray:
+    def conditional_cov(self) -> NDArray[np.float64]:
         """rbpf only: the covariance P2 of x2 given a particle (the same for every
         particle), (n2, n2)."""
         f = self._cloud("conditional_cov")
@@ -383,7 +396,7 @@ class StreamingFilter:
         return FilterStep(k=f.k, x=f.x, P=f.P, zone=int(f.zone), v=f.v, updated=f.updated,
                           innovation=f.innovation, innovation_cov=f.innovation_cov, ess=ess)
 
-    def step(self, u_k: float, y_next: Any) -> FilterStep:
+    def step(self, u_k: float, y_next: ArrayLike) -> FilterStep:
         """Advances from k to k+1 with the input u(k) and the measurement y(k+1).
 
         Parameters

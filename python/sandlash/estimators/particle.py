@@ -11,8 +11,10 @@ import operator
 from typing import Any, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
+from ..model import SandwichSystem
 
 __all__ = [
     "PARTICLE_METHODS",
@@ -42,7 +44,7 @@ MAX_PARTICLES = int(_core.MAX_PARTICLES)
 PARTICLE_ARGUMENTS = ("particles", "seed", "ess_threshold", "prior_var_cap")
 
 
-def lower_factor(a: np.ndarray, field: str) -> np.ndarray:
+def lower_factor(a: ArrayLike, field: str) -> NDArray[np.float64]:
     """A lower-triangular L with L L' = a, for a symmetric positive semidefinite ``a``,
     singular ones included.
 
@@ -80,7 +82,7 @@ def lower_factor(a: np.ndarray, field: str) -> np.ndarray:
     return np.ascontiguousarray(L)
 
 
-def sampling_prior(P0: np.ndarray, cap: float) -> np.ndarray:
+def sampling_prior(P0: NDArray[np.float64], cap: float) -> NDArray[np.float64]:
     """The covariance the particle cloud is drawn from: ``P0`` with its eigenvalues
     clipped to at most ``cap`` (``P0`` itself when none exceeds it).
 
@@ -161,7 +163,8 @@ def check_cap(prior_var_cap: Optional[Any]) -> float:
     return cap
 
 
-def core_arguments(system, x0: np.ndarray, P0: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def core_arguments(system: SandwichSystem, x0: ArrayLike, P0: NDArray[np.float64],
+                   cap: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """The prior and noise arguments of the core's particle filters.
 
     Parameters

@@ -14,9 +14,10 @@ filter's estimates with all the data:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import _checks
 from ..model import SandwichSystem
@@ -27,7 +28,7 @@ if TYPE_CHECKING:  # the package imports this module; at run time Estimate comes
 __all__ = ["rts", "fixed_lag"]
 
 
-def rts(system: SandwichSystem, u: Any, est: "Estimate") -> "Estimate":
+def rts(system: SandwichSystem, u: ArrayLike, est: "Estimate") -> "Estimate":
     """Smooths an ``mkf``, ``skf`` or ``kf`` estimate with the RTS recursion along the
     filter's own zone sequence.
 
@@ -76,8 +77,8 @@ def rts(system: SandwichSystem, u: Any, est: "Estimate") -> "Estimate":
                     updated=np.array(est.updated), innovation=nan_innov, innovation_cov=nan_S)
 
 
-def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag: int = 10, *,
-              x0: Any = None, P0: Any = None, **options: Any) -> "Estimate":
+def fixed_lag(system: SandwichSystem, u: ArrayLike, y: ArrayLike, method: str = "rbpf", lag: int = 10, *,
+              x0: Optional[ArrayLike] = None, P0: Optional[ArrayLike] = None, **options: Any) -> "Estimate":
     """Fixed-lag particle smoother for ``pf`` and ``rbpf``, by tracing the particles'
     ancestry.
 
@@ -123,9 +124,10 @@ def fixed_lag(system: SandwichSystem, u: Any, y: Any, method: str = "rbpf", lag:
     xs, Ps = np.zeros((N, n)), np.zeros((N, n, n))
     zone, v, upd = np.zeros(N, np.int8), np.zeros(N), np.zeros(N, bool)
     innov, S, ess = np.full((N, system.p), np.nan), np.full((N, system.p, system.p), np.nan), np.zeros(N)
-    hist: deque = deque()  # (time, states (P, n), P2 or None)
+    # (time, states (P, n), P2 or None)
+    hist: deque[tuple[int, NDArray[np.float64], Optional[NDArray[np.float64]]]] = deque()
 
-    def emit(j: int, states: np.ndarray, p2, w: np.ndarray) -> None:
+    def emit(j: int, states: NDArray[np.float64], p2: Optional[NDArray[np.float64]], w: NDArray[np.float64]) -> None:
         # x(j | later) = sum_i w_i x_i(j) over the ancestors of the current particles
         mean = w @ states
         d = states - mean

@@ -29,10 +29,10 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Any, Callable, Optional, Sequence
+from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from .. import _checks
 from ..model import Backlash, SandwichSystem, covariance
@@ -115,7 +115,7 @@ def fit_ratio(y: ArrayLike, y_model: ArrayLike) -> float:
     return 1.0 - float(np.linalg.norm(yy - y_model[ok]) / np.linalg.norm(yy - yy.mean()))
 
 
-def check_record(u: Any, y: Any, structure: Structure, *, source: str = "the record") -> Record:
+def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: str = "the record") -> Record:
     """Checks a record for identification and returns it as a :class:`Record`.
 
     Parameters
@@ -216,12 +216,12 @@ class Identification:
     """
 
     structure: Structure
-    theta: np.ndarray
-    se: np.ndarray
+    theta: NDArray[np.float64]
+    se: NDArray[np.float64]
     q1: float
     q2: float
     r: float
-    noise_se: np.ndarray
+    noise_se: NDArray[np.float64]
     system: SandwichSystem
     fit: float
     nll: float
@@ -229,16 +229,16 @@ class Identification:
     criterion: str
     simulation: SimulationResult
     starts: int
-    cov: np.ndarray
+    cov: NDArray[np.float64]
     steps: int
-    prior_P0: np.ndarray
+    prior_P0: NDArray[np.float64]
 
     @property
     def names(self) -> tuple[str, ...]:
         """The parameter names, in the order of ``theta`` and ``se``."""
         return self.structure.names
 
-    def table(self, truth: Optional[np.ndarray] = None) -> str:
+    def table(self, truth: Optional[Union[Sequence[float], NDArray[np.float64]]] = None) -> str:
         """A plain-text table of the parameters with their standard errors.
 
         Parameters
@@ -268,19 +268,20 @@ class Identification:
                          for r in rows)
 
 
-def _lfilter(alpha: np.ndarray, beta: np.ndarray, s: np.ndarray) -> np.ndarray:
+def _lfilter(alpha: NDArray[np.float64], beta: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
     from scipy.signal import lfilter
 
     return lfilter(np.concatenate([[0.0], beta]), np.concatenate([[1.0], -alpha]), s)
 
 
-def _poly_from_roots(roots: np.ndarray) -> np.ndarray:
+def _poly_from_roots(roots: NDArray[np.float64]) -> NDArray[np.float64]:
     """alpha of z^n - alpha_1 z^{n-1} - ... with the given roots."""
     c = np.real(np.poly(roots))
     return -c[1:]
 
 
-def _arx_l2(v: np.ndarray, y: np.ndarray, n2: int) -> Optional[tuple[np.ndarray, np.ndarray, float]]:
+def _arx_l2(v: NDArray[np.float64], y: NDArray[np.float64],
+            n2: int) -> Optional[tuple[NDArray[np.float64], NDArray[np.float64], float]]:
     """Least-squares ARX fit y(k) = sum a_i y(k-i) + sum c_i v(k-i); returns (alpha,
     beta / c_1, c_1), or None when it fails or is unstable."""
     N = y.shape[0]
@@ -299,11 +300,11 @@ def _arx_l2(v: np.ndarray, y: np.ndarray, n2: int) -> Optional[tuple[np.ndarray,
     return alpha, c[n2:] / gain, float(gain)
 
 
-def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) -> list[NDArray[np.float64]]:
     """Seeded starting points: trial L1 (random stable real poles, random real zeros,
     first Markov parameter 1), trial backlash on its output, L2 by linear ARX from the
     trial v to y; the gain of that fit moves into L1 so that B22[0] = 1."""
-    out: list[np.ndarray] = []
+    out: list[NDArray[np.float64]] = []
     y = rec.y
     tries = 0
     while len(out) < count and tries < 20 * count:
@@ -330,14 +331,14 @@ def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) ->
     return out
 
 
-def _whiteness(e: np.ndarray, S: np.ndarray, lags: int = 20) -> float:
+def _whiteness(e: NDArray[np.float64], S: NDArray[np.float64], lags: int = 20) -> float:
     z = e / np.sqrt(S)
     z = z - z.mean()
     denom = float(z @ z)
     return max(abs(float(z[:-k] @ z[k:]) / denom) for k in range(1, lags + 1))
 
 
-def _sides(st: Structure, theta: np.ndarray, u: np.ndarray) -> tuple[int, int]:
+def _sides(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64]) -> tuple[int, int]:
     A11, B11, (d1, m2, d2), _, _ = st.split(theta)
     alpha, beta = difference_equation(A11, B11)
     o = _lfilter(alpha, beta, u)
@@ -346,8 +347,8 @@ def _sides(st: Structure, theta: np.ndarray, u: np.ndarray) -> tuple[int, int]:
 
 
 def identify(
-    u: Any,
-    y: Any,
+    u: ArrayLike,
+    y: ArrayLike,
     orders: Sequence[int],
     *,
     dt: float = 1.0,
@@ -356,7 +357,7 @@ def identify(
     rounds: int = 3,
     keep: int = 2,
     seed: int = 0,
-    theta0: Optional[np.ndarray] = None,
+    theta0: Optional[ArrayLike] = None,
     x0: Optional[ArrayLike] = None,
     P0: Optional[ArrayLike] = None,
     source: str = "the record",
@@ -484,8 +485,8 @@ def identify(
                           starts=tried, cov=cov, steps=rec.steps, prior_P0=P0)
 
 
-def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: int, criterion: str, label: str,
-               progress: Optional[Callable[[str, int, int], None]], x0: np.ndarray, P0: np.ndarray
+def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep: int, criterion: str, label: str,
+               progress: Optional[Callable[[str, int, int], None]], x0: NDArray[np.float64], P0: NDArray[np.float64]
                ) -> tuple[SimulationResult, Optional[PredictionResult]]:
     """One round of the pipeline: every start briefly by simulation error, the best
     ``keep`` to convergence, then (prediction criterion) the likelihood from each
@@ -525,7 +526,8 @@ def _one_round(st: Structure, rec: Record, start_list: list[np.ndarray], keep: i
     return distinct[0], min(results, key=lambda p: p.nll)
 
 
-def _noise_only(st: Structure, rec: Record, theta: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> PredictionResult:
+def _noise_only(st: Structure, rec: Record, theta: NDArray[np.float64], x0: NDArray[np.float64],
+                P0: NDArray[np.float64]) -> PredictionResult:
     ok = np.isfinite(rec.y)
     e = simulate_output(st, theta, rec.u)[ok] - rec.y[ok]
     s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
@@ -541,8 +543,8 @@ def _noise_only(st: Structure, rec: Record, theta: np.ndarray, x0: np.ndarray, P
 NEWEY_WEST_LAGS = 200
 
 
-def _simulation_se(st: Structure, rec: Record, theta: np.ndarray, bandwidth: int = NEWEY_WEST_LAGS
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def _simulation_se(st: Structure, rec: Record, theta: NDArray[np.float64], bandwidth: int = NEWEY_WEST_LAGS
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Standard errors of a simulation-error fit: the least-squares sandwich
     (J'J)^-1 Omega (J'J)^-1, Omega the Bartlett-weighted sum of the autocovariances of
     g(k) = J(k)' e(k) over ``bandwidth`` lags (on the full time grid: a missing

@@ -29,6 +29,7 @@ import warnings
 from typing import Callable, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
 from .structure import Structure
@@ -41,8 +42,8 @@ __all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", 
 class Record:
     """A record to fit: input u (N,), output y (N,) with NaN for missing samples."""
 
-    u: np.ndarray
-    y: np.ndarray
+    u: NDArray[np.float64]
+    y: NDArray[np.float64]
 
     @property
     def steps(self) -> int:
@@ -50,7 +51,7 @@ class Record:
         return self.u.shape[0]
 
 
-def parameter_bounds(st: Structure) -> tuple[np.ndarray, np.ndarray]:
+def parameter_bounds(st: Structure) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The bounds every fit keeps the parameters in: d1, d2 >= 0 and m2 >= M2_FLOOR.
 
     Parameters
@@ -74,14 +75,14 @@ def parameter_bounds(st: Structure) -> tuple[np.ndarray, np.ndarray]:
     return lb, ub
 
 
-def default_P0(st: Structure, rec: Record) -> np.ndarray:
+def default_P0(st: Structure, rec: Record) -> NDArray[np.float64]:
     """The filter prior's covariance of the prediction-error fit: small, 1e-4 var(y) I,
     because the record starts at rest."""
     ok = np.isfinite(rec.y)
     return max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
 
 
-def simulate_output(st: Structure, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
+def simulate_output(st: Structure, theta: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
     """The noise-free output of the model ``theta`` started at rest.
 
     Parameters
@@ -108,13 +109,13 @@ class SimulationResult:
     ``evaluations`` (of the residual, not counting those of the finite-difference
     Jacobian)."""
 
-    theta: np.ndarray
+    theta: NDArray[np.float64]
     cost: float
     fit: float
     evaluations: int
 
 
-def check_stable(st: Structure, theta: np.ndarray, what: str = "the start") -> None:
+def check_stable(st: Structure, theta: ArrayLike, what: str = "the start") -> None:
     """Refuses a parameter vector with a block whose poles are not inside the unit
     circle (its simulation would grow without bound).
 
@@ -138,7 +139,7 @@ def check_stable(st: Structure, theta: np.ndarray, what: str = "the start") -> N
             raise ValueError(f"{what} has an unstable {name} (a pole of modulus {radius:.4g}); start from a stable model")
 
 
-def simulation_fit(st: Structure, rec: Record, theta0: np.ndarray, *, max_evaluations: int = 400) -> SimulationResult:
+def simulation_fit(st: Structure, rec: Record, theta0: ArrayLike, *, max_evaluations: int = 400) -> SimulationResult:
     """Minimises the simulation error from ``theta0`` within :func:`parameter_bounds`
     (d >= 0, m2 >= M2_FLOOR = 1e-3, the core's ``sandlash._core.M2_FLOOR``).
 
@@ -164,7 +165,7 @@ def simulation_fit(st: Structure, rec: Record, theta0: np.ndarray, *, max_evalua
     lb, ub = parameter_bounds(st)
     theta0 = np.clip(np.asarray(theta0, dtype=np.float64), lb + 1e-12, ub)
 
-    def residual(theta: np.ndarray) -> np.ndarray:
+    def residual(theta: NDArray[np.float64]) -> NDArray[np.float64]:
         try:
             r = simulate_output(st, theta, rec.u)[ok] - y
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
@@ -202,26 +203,26 @@ class PredictionResult:
         gradient was still large).
     """
 
-    theta: np.ndarray
+    theta: NDArray[np.float64]
     q1: float
     q2: float
     r: float
-    cov: np.ndarray
+    cov: NDArray[np.float64]
     nll: float
-    innovation: np.ndarray
-    innovation_var: np.ndarray
+    innovation: NDArray[np.float64]
+    innovation_var: NDArray[np.float64]
     iterations: int
     converged: bool
 
     @property
-    def theta_se(self) -> np.ndarray:
+    def theta_se(self) -> NDArray[np.float64]:
         """Standard errors of theta (inf where the information is singular, NaN for a
         parameter held fixed)."""
         k = self.theta.shape[0]
         return np.sqrt(np.diag(self.cov)[:k])
 
     @property
-    def noise_se(self) -> np.ndarray:
+    def noise_se(self) -> NDArray[np.float64]:
         """Standard errors of (q1, q2, r), by the delta method from log space."""
         k = self.theta.shape[0]
         return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.diag(self.cov)[k:])
@@ -230,7 +231,7 @@ class PredictionResult:
 class _Predictor:
     """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r]."""
 
-    def __init__(self, st: Structure, rec: Record, x0: np.ndarray, P0: np.ndarray) -> None:
+    def __init__(self, st: Structure, rec: Record, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
         self.st = st
         self.u = np.ascontiguousarray(rec.u)
         self.y = np.ascontiguousarray(rec.y.reshape(-1, 1))
@@ -238,7 +239,7 @@ class _Predictor:
         self.P0 = P0
         self.calls = 0
 
-    def __call__(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         st = self.st
         theta, (lq1, lq2, lr) = z[:st.size], z[st.size:]
         q = np.concatenate([np.full(st.n1, np.exp(lq1)), np.full(st.n2, np.exp(lq2))])
@@ -254,7 +255,7 @@ class _Predictor:
 MAX_CONDITION = 1e12
 
 
-def inverse_information(info: np.ndarray) -> np.ndarray:
+def inverse_information(info: NDArray[np.float64]) -> NDArray[np.float64]:
     """The inverse of a Fisher information (or J'J) matrix, or a matrix of inf when it
     is singular: a non-positive diagonal entry, or a condition number of the
     diagonally scaled matrix above MAX_CONDITION.
@@ -281,21 +282,21 @@ def inverse_information(info: np.ndarray) -> np.ndarray:
     return inv * scale[:, None] * scale[None, :]
 
 
-def _nll(e: np.ndarray, S: np.ndarray) -> float:
+def _nll(e: NDArray[np.float64], S: NDArray[np.float64]) -> float:
     return 0.5 * float(np.sum(np.log(S) + e * e / S))
 
 
 def prediction_fit(
     st: Structure,
     rec: Record,
-    theta0: np.ndarray,
+    theta0: ArrayLike,
     noise0: tuple[float, float, float],
     *,
-    x0: Optional[np.ndarray] = None,
-    P0: Optional[np.ndarray] = None,
+    x0: Optional[ArrayLike] = None,
+    P0: Optional[ArrayLike] = None,
     max_iterations: int = 60,
     tol: float = 1e-7,
-    free: Optional[np.ndarray] = None,
+    free: Optional[ArrayLike] = None,
     progress: Optional[Callable[[int, float], None]] = None,
 ) -> PredictionResult:
     """Maximum likelihood of the ukf's innovations over theta and (q1, q2, r).
@@ -335,7 +336,7 @@ def prediction_fit(
     z = np.concatenate([np.asarray(theta0, dtype=np.float64), np.log(np.asarray(noise0, dtype=np.float64))])
     z = np.clip(z, lb, ub)
 
-    def evaluate(zz: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def evaluate(zz: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
         try:
             e, S = pred(zz)
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
@@ -348,7 +349,8 @@ def prediction_fit(
     if free_idx.size == 0:
         raise ValueError("free must leave at least one parameter free")
 
-    def jacobians(zz: np.ndarray, e: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def jacobians(zz: NDArray[np.float64], e: NDArray[np.float64],
+                  S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         Je = np.empty((e.shape[0], free_idx.size))
         JS = np.empty((e.shape[0], free_idx.size))
         for col, i in enumerate(free_idx):
@@ -362,7 +364,8 @@ def prediction_fit(
             JS[:, col] = (Sp - Sm) / (zp[i] - zm[i])
         return Je, JS
 
-    def scoring(zz: np.ndarray, e: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def scoring(zz: NDArray[np.float64], e: NDArray[np.float64],
+                S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         Je, JS = jacobians(zz, e, S)
         w = 1.0 / S
         info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS

@@ -46,6 +46,7 @@ import warnings
 from typing import Callable, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
 from .structure import Structure, difference_equation, markov_parameters
@@ -77,12 +78,12 @@ class RecursiveResult:
     residual_rms : (passes,) ndarray, RMS of the a-priori residuals of each pass
     """
 
-    theta: np.ndarray
-    history: np.ndarray
-    residual_rms: np.ndarray
+    theta: NDArray[np.float64]
+    history: NDArray[np.float64]
+    residual_rms: NDArray[np.float64]
 
 
-def _to_theta_rows(st: Structure, p: np.ndarray) -> np.ndarray:
+def _to_theta_rows(st: Structure, p: NDArray[np.float64]) -> NDArray[np.float64]:
     """The parameters (order of :attr:`Structure.names`) of each row of regression
     parameters ``p`` (M, size): each block's observer form (:func:`markov_parameters`) and the
     backlash's (d1, m2, d2) from (d1, m2 - 1, m2 d2)."""
@@ -99,11 +100,11 @@ def _to_theta_rows(st: Structure, p: np.ndarray) -> np.ndarray:
     return np.concatenate([a1[:, ::-1], B11, d1[:, None], m2[:, None], d2[:, None], a2[:, ::-1], B22[:, 1:]], axis=1)
 
 
-def _to_theta(st: Structure, p: np.ndarray) -> np.ndarray:
+def _to_theta(st: Structure, p: NDArray[np.float64]) -> NDArray[np.float64]:
     return _to_theta_rows(st, p[None, :])[0]
 
 
-def _from_theta(st: Structure, theta: np.ndarray) -> np.ndarray:
+def _from_theta(st: Structure, theta: ArrayLike) -> NDArray[np.float64]:
     A11, B11, (d1, m2, d2), A22, B22 = st.split(theta)
     a1, b1 = difference_equation(A11, B11)
     a2, b2 = difference_equation(A22, B22)
@@ -112,9 +113,9 @@ def _from_theta(st: Structure, theta: np.ndarray) -> np.ndarray:
 
 def recursive_pls(
     structure: Structure,
-    u: np.ndarray,
-    y: np.ndarray,
-    theta0: np.ndarray,
+    u: ArrayLike,
+    y: ArrayLike,
+    theta0: ArrayLike,
     *,
     passes: int = 6,
     p0: float = 1.0,

@@ -30,9 +30,8 @@ beta_i = B[i-1] - sum_{j<i} alpha_j B[i-1-j] (:func:`difference_equation`).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
-
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
 from ..model import Backlash, LinearSubsystem, SandwichSystem
@@ -45,7 +44,7 @@ __all__ = ["Structure", "Normalised", "normalise", "companion", "difference_equa
 _TINY = 1e-12
 
 
-def companion(last_row: Any) -> np.ndarray:
+def companion(last_row: ArrayLike) -> NDArray[np.float64]:
     """The n x n observer-form A with the given last row.
 
     Parameters
@@ -65,7 +64,8 @@ def companion(last_row: Any) -> np.ndarray:
     return A
 
 
-def difference_equation(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def difference_equation(A: NDArray[np.float64],
+                        B: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The difference equation z(k) = sum alpha_i z(k-i) + sum beta_i s(k-i) of an
     observer-form block.
 
@@ -88,7 +88,7 @@ def difference_equation(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.nd
     return alpha, beta
 
 
-def markov_parameters(alpha: Any, beta: Any) -> np.ndarray:
+def markov_parameters(alpha: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
     """The B of the observer-form block with difference-equation coefficients
     ``alpha``, ``beta`` -- its first n Markov parameters, B[i] = beta[i] +
     sum_{j<i} alpha[j] B[i-1-j] -- along the last axis (so for many blocks at once).
@@ -113,7 +113,7 @@ def markov_parameters(alpha: Any, beta: Any) -> np.ndarray:
     return B
 
 
-def from_difference_equation(alpha: Any, beta: Any) -> tuple[np.ndarray, np.ndarray]:
+def from_difference_equation(alpha: ArrayLike, beta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The inverse of :func:`difference_equation`.
 
     Parameters
@@ -166,7 +166,8 @@ class Structure:
         """Where d1, m2, d2 sit in the parameter vector."""
         return slice(2 * self.n1, 2 * self.n1 + 3)
 
-    def split(self, theta: Any) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray, np.ndarray]:
+    def split(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float, float],
+                                               NDArray[np.float64], NDArray[np.float64]]:
         """The blocks of a parameter vector.
 
         Parameters
@@ -190,7 +191,7 @@ class Structure:
         B22 = np.concatenate([[1.0], th[2 * n1 + 3 + n2:]])
         return A11, B11, (d1, m2, d2), A22, B22
 
-    def system(self, theta: Any, Q: Any, R: Any, dt: float = 1.0, v0: float = 0.0) -> SandwichSystem:
+    def system(self, theta: ArrayLike, Q: ArrayLike, R: ArrayLike, dt: float = 1.0, v0: float = 0.0) -> SandwichSystem:
         """The :class:`~sandlash.SandwichSystem` of a parameter vector (validated: a
         parameter vector with d < 0 or m2 <= 0 is refused, naming the field).
 
@@ -221,7 +222,7 @@ class Structure:
             Q=Q, R=R, dt=dt,
         )
 
-    def core_model(self, theta: np.ndarray, Q: np.ndarray, R: np.ndarray, v0: float = 0.0) -> "_core.CoreModel":
+    def core_model(self, theta: ArrayLike, Q: ArrayLike, R: ArrayLike, v0: float = 0.0) -> "_core.CoreModel":
         """The core's model of a parameter vector, without the Python-level checks
         (the optimisers call this thousands of times; the core still checks).
 
@@ -248,7 +249,7 @@ class Structure:
         return _core.CoreModel(A11, B11, c1, (1.0, m2, d1, d2, v0), A22, B22, c2,
                                np.ascontiguousarray(Q, dtype=np.float64), np.ascontiguousarray(R, dtype=np.float64))
 
-    def theta(self, system: SandwichSystem) -> np.ndarray:
+    def theta(self, system: SandwichSystem) -> NDArray[np.float64]:
         """The parameter vector of a system that is already normalised (observer form,
         m1 = 1, B22[0] = 1, one output); :func:`normalise` makes any system so.
 
@@ -305,11 +306,11 @@ class Normalised:
     """
 
     system: SandwichSystem
-    T: np.ndarray
+    T: NDArray[np.float64]
     mirrored: bool
 
 
-def _observability(A: np.ndarray, C: np.ndarray, name: str) -> np.ndarray:
+def _observability(A: NDArray[np.float64], C: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     n = A.shape[0]
     rows = [C]
     for _ in range(n - 1):
