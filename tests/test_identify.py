@@ -417,9 +417,21 @@ def test_identify_takes_the_filter_prior_as_estimate_does():
     np.testing.assert_allclose(default.prior_P0, expect_P0, rtol=1e-12)
     same = identify(u, y, (2, 2), x0=np.zeros(4), P0=default.prior_P0, **kw)
     np.testing.assert_array_equal(same.theta, default.theta)
-    other = identify(u, y, (2, 2), P0=0.5, **kw)
+    np.testing.assert_array_equal(default.prior_x0, np.zeros(4))
+    other = identify(u, y, (2, 2), x0=[0.01, 0.0, 0.0, 0.0], P0=0.5, **kw)
     np.testing.assert_array_equal(other.prior_P0, 0.5 * np.eye(4))
+    np.testing.assert_array_equal(other.prior_x0, [0.01, 0.0, 0.0, 0.0])
     assert not np.array_equal(other.nll, default.nll)
+    # the prior travels into the scenario (and so the system file) made from the result
+    sc = scenarios.from_identification(other)
+    np.testing.assert_array_equal(sc.prior_x0, other.prior_x0)
+    np.testing.assert_array_equal(sc.prior_P0, other.prior_P0)
+    # prediction_fit takes the prior as estimate does: a scalar P0 is that times I
+    scalar = prediction_fit(ST, Record(u, y), TRUTH, (1e-5, 1e-5, 1e-4), P0=0.5, max_iterations=1)
+    matrix = prediction_fit(ST, Record(u, y), TRUTH, (1e-5, 1e-5, 1e-4), P0=0.5 * np.eye(4), max_iterations=1)
+    np.testing.assert_array_equal(scalar.theta, matrix.theta)
+    with pytest.raises(ValueError, match="x0"):
+        prediction_fit(ST, Record(u, y), TRUTH, (1e-5, 1e-5, 1e-4), x0=[1.0])
     with pytest.raises(ValueError, match="P0"):
         identify(u, y, (2, 2), P0=np.eye(3), **kw)
     with pytest.raises(ValueError, match="x0"):

@@ -412,6 +412,7 @@ def test_an_identified_model_as_a_system_file(tmp_path, paper_xaxis):
         criterion = "prediction"
         fit = 0.987654
         system = paper_xaxis.system
+        prior_x0 = np.zeros(4)
         prior_P0 = 1e-2 * np.eye(4)
         steps = 1234
 

@@ -9,7 +9,8 @@
   modules of its own tier and of the tiers below (``plots`` never imports
   ``reproduce``; ``model`` never imports ``estimators``).
 * Every module is classified: a new one fails here until it is added to one list.
-* No module reaches into another module's private names (``from .x import _y``).
+* No module reaches into another module's private names (``from .x import _y``, even
+  within a package) or private members (``obj._name`` that the module never defines).
 * Every file write goes through :mod:`sandlash.io`: no other module opens a file for
   writing, renames, creates folders, or saves figures or arrays itself.
 
@@ -150,8 +151,31 @@ def layer_violations(source: str, path: str, module: str, is_package: bool,
         elif own in RANK and RANK[comp] < RANK[own]:
             found.append(f"{where}: {module} imports {what}, a tier above it ({', '.join(sorted(TIERS[RANK[comp]]))} "
                          f"over {', '.join(sorted(TIERS[RANK[own]]))})")
-        if name and name.startswith("_") and not name.startswith("__") and full not in known and comp != own:
+        if name and name.startswith("_") and not name.startswith("__") and full not in known and target != module:
             found.append(f"{where}: imports the private name {name} of {target}")
+    return found
+
+
+def private_access_violations(source: str, path: str) -> list[str]:
+    """Every ``obj._name`` in ``source`` whose private name the module itself never
+    defines (as a function, class, assignment target, attribute it sets, or a
+    ``__slots__`` entry): a reach into another module's object, as "path:line: what"."""
+    tree = ast.parse(source)
+    defined: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            defined.add(node.name)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+            defined.add(node.attr)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            defined.add(node.id)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value.startswith("_"):
+            defined.add(node.value)  # __slots__ = ("_f", ...)
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__") \
+                and node.attr not in defined:
+            found.append(f"{path}:{node.lineno}: {ast.unparse(node)} reaches into another module's private member")
     return found
 
 
@@ -242,6 +266,32 @@ def test_no_domain_module_imports_the_application():
     assert not found, "\n".join(found)
 
 
+def test_no_module_reaches_into_another_modules_private_members():
+    found = []
+    for path in _files():
+        found += private_access_violations(_source(path), _rel(path))
+    assert not found, "\n".join(found)
+
+
+@pytest.mark.parametrize("source, expect", [
+    ("def f(system):\n    return system._core_model\n", "system._core_model"),
+    ("def f(s):\n    return s._f.weights()\n", "s._f"),
+    ("class A:\n    def g(self):\n        return self._x\n", "self._x"),
+])
+def test_the_private_access_check_catches(source, expect):
+    found = private_access_violations(source, "m.py")
+    assert any(expect in f for f in found), found
+
+
+@pytest.mark.parametrize("source", [
+    "class A:\n    __slots__ = ('_f',)\n    def g(self, other):\n        return self._f, other._f\n",
+    "class A:\n    def __init__(self):\n        self._x = 1\n    def g(self):\n        return self._x\n",
+    "def _helper():\n    pass\nimport m\nm._helper = _helper\n",
+])
+def test_the_private_access_check_lets_pass(source):
+    assert private_access_violations(source, "m.py") == []
+
+
 def test_only_io_writes_files():
     found = []
     for path in _files():
@@ -270,6 +320,7 @@ KNOWN = {"sandlash", "sandlash.model", "sandlash.plots", "sandlash.io", "sandlas
     ("sandlash.model", False, "from . import newthing\n", "import it from the module"),
     ("sandlash.model", False, "import sandlash.newthing.sub\n", "in neither layer"),
     ("sandlash.compare", False, "from .reproduce import _sig4\n", "private name _sig4 of sandlash.reproduce"),
+    ("sandlash.identify", True, "from .batch import _bounds\n", "private name _bounds of sandlash.identify.batch"),
     ("sandlash.plots", False, "def f():\n    from .reproduce import FIGURES\n", "a tier above it"),
     ("sandlash.io", False, "from . import cli\n", "a tier above it"),
     ("sandlash.model", False, "from .estimators import Estimate\n", "a tier above it"),
@@ -282,7 +333,6 @@ def test_the_layer_check_catches(module, is_package, source, expect):
 
 @pytest.mark.parametrize("module, is_package, source", [
     ("sandlash.track", False, "from . import _checks, _core\nfrom .estimators import particle as _particle\n"),
-    ("sandlash.identify", True, "from .batch import _bounds\nfrom ..model import Backlash\n"),
     ("sandlash.plots", False, "from .io import write_png\nfrom . import scenarios\nfrom .model import Backlash\n"),
     ("sandlash.cli", False, "from . import compare, io, plots, track\nfrom .reproduce import reproduce\n"),
     ("sandlash", True, "from . import plots, track\nfrom .model import Backlash\n"),

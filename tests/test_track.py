@@ -228,6 +228,8 @@ def test_simulate_wear_with_constant_d_is_simulate(paper_xaxis):
         # the clean trajectory (w = r = 0), and with the same noise the noisy one
         for key in ("x_clean", "y_clean", "x", "y", "o", "v", "w", "r", "t", "u"):
             np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=0, atol=1e-12, err_msg=key)
+            # both run the one simulation loop of the core: equal bit for bit, as documented
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
         np.testing.assert_array_equal(a.zone, b.zone)
         assert a.zone.dtype == b.zone.dtype and isinstance(a, sandlash.Trajectory)
 

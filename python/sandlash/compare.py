@@ -43,7 +43,23 @@ REFERENCE = "pf:20000"
 @dataclasses.dataclass(frozen=True)
 class MethodSpec:
     """A method with its options: ``label`` as written, ``method`` for
-    :func:`sandlash.estimate`, ``particles`` for the particle methods."""
+    :func:`sandlash.estimate`, ``particles`` for the particle methods.
+
+    Made by :func:`parse_methods`; each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    label : str
+        The method as written, e.g. ``"rbpf:200"``; names it in tables and seeds its
+        particle filter.
+    method : str
+        The method's name for :func:`sandlash.estimate`, one of
+        :data:`sandlash.METHODS`.
+    particles : int, optional
+        The particle count written after the colon; None for the Kalman methods and
+        for a particle method written without one (it then gets
+        :func:`sandlash.estimate`'s default).
+    """
 
     label: str
     method: str
@@ -64,6 +80,8 @@ class MethodSpec:
         Returns
         -------
         Estimate
+            The method's estimate over the whole record, from the scenario's
+            ``prior_x0`` and ``prior_P0``.
         """
         kw = {}
         if self.method in PARTICLE_METHODS:
@@ -83,6 +101,13 @@ def parse_methods(text: Union[str, Sequence[str]]) -> list[MethodSpec]:
     Returns
     -------
     list of MethodSpec
+        One per item, in the order written.
+
+    Raises
+    ------
+    ValueError
+        For an empty or unknown name, a particle count on a Kalman method or one that
+        is not a positive integer, and for a method listed twice.
     """
     from .estimators import METHODS
 
@@ -111,7 +136,39 @@ def parse_methods(text: Union[str, Sequence[str]]) -> list[MethodSpec]:
 @dataclasses.dataclass(frozen=True)
 class CompareResult:
     """Per-run figures of :func:`compare`, arrays indexed (run, method[, state]); the
-    reference is the last method."""
+    reference is the last method.
+
+    Each parameter is also the field of that name. R = ``runs``, M = the number of
+    methods with the reference, n = the number of states.
+
+    Parameters
+    ----------
+    scenario_name : str
+        The name of the scenario that was simulated.
+    labels : tuple of str
+        The methods as written, in the order of the method axis; the reference last
+        (once, even when it was listed among the methods).
+    reference : str
+        The reference's label, whose RMSE defines efficiency 1.0.
+    state_names : tuple of str
+        The states' names, in the order of the state axis.
+    runs : int
+        The number of Monte Carlo runs R.
+    seed : int
+        The root of the SeedSequence the runs' noise was drawn from.
+    steps : int
+        The number of samples N of each run.
+    rmse_actual : ndarray, shape (R, M, n)
+        RMSE over k = 1 .. N-1 against the actual (noisy) states.
+    rmse_clean : ndarray, shape (R, M, n)
+        RMSE over k = 1 .. N-1 against the clean states.
+    nees : ndarray, shape (R, M)
+        Mean NEES over k = 1 .. N-1 against the actual states.
+    nis : ndarray, shape (R, M)
+        Mean NIS over k = 1 .. N-1; NaN for a run without any update.
+    seconds : ndarray, shape (R, M)
+        Wall-clock time of each run's ``estimate`` call, in seconds.
+    """
 
     scenario_name: str
     labels: tuple[str, ...]
@@ -137,7 +194,10 @@ class CompareResult:
 
         Returns
         -------
-        (methods, n) array
+        (methods, n) ndarray
+            For each method (rows in the order of ``labels``) and state, the
+            reference's RMSE (mean over runs) over the method's; the last row, the
+            reference's own, is 1.
         """
         mean = self.rmse_actual.mean(axis=0)
         return mean[-1][None, :] / mean
@@ -148,6 +208,10 @@ class CompareResult:
         Returns
         -------
         list of dict
+            One dict per (method, state), method-major: ``method``, ``state``, the
+            mean and std over runs of both RMSEs (std NaN for a single run),
+            ``efficiency``, ``nees_mean``, ``nis_mean``, ``ns_per_step``, ``runs`` and
+            ``seed``.
         """
         eff = self.efficiency()
         ddof = 1 if self.runs > 1 else 0
@@ -174,6 +238,10 @@ class CompareResult:
         Returns
         -------
         str
+            A line naming the scenario, runs, seeds, N and reference, then three
+            tables: RMSE against the actual and against the clean states (mean ± std
+            over runs), and efficiency, mean NEES, mean NIS and time per step; ends
+            with a newline.
         """
         n = len(self.state_names)
         eff = self.efficiency()
@@ -241,21 +309,28 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
     Parameters
     ----------
     scenario : Scenario
+        What is simulated and estimated: its system, input ``u``, true initial state
+        ``x0`` and the filters' prior ``prior_x0``, ``prior_P0``.
     methods : str or sequence of str
-        E.g. ``"mkf,skf,ukf,rbpf:200"``.
+        E.g. ``"mkf,skf,ukf,rbpf:200"`` (as :func:`parse_methods` reads it).
     runs : int >= 1
+        The number of simulated records (noise realisations), default 50.
     seed : int >= 0
         Root of the SeedSequence: run r's noise is drawn from its r-th child.
     reference : str
         The method whose RMSE defines efficiency 1.0 (default ``"pf:20000"``).
     progress : callable(done, total), optional
+        Called in the calling thread after each finished run with the number of runs
+        done and ``runs``; None reports nothing.
     workers : int
-        Threads (both cores by default); the results do not depend on it, the
-        timings a little.
+        Threads (2 by default); the results do not depend on it, the timings a
+        little.
 
     Returns
     -------
     CompareResult
+        Per run and method: RMSE against the actual and the clean states, mean NEES
+        and NIS, and the time taken; the reference is the last method.
     """
     specs = parse_methods(methods)
     ref = parse_methods(reference)[0]

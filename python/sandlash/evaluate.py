@@ -71,6 +71,9 @@ def rmse_table(rows: Mapping[str, NDArray[np.float64]], state_names: Sequence[st
     Returns
     -------
     str
+        The lines of the table joined by newlines (no trailing newline): the title if
+        given, a heading ``method`` plus the state names, a rule of dashes, then one
+        line per entry of ``rows`` in its order.
     """
     width = max(10, *(len(s) + 2 for s in state_names))
     head = f"{'method':<8}" + "".join(f"{s:>{width}}" for s in state_names)
@@ -88,11 +91,21 @@ def nees(estimate: _States, truth: ArrayLike) -> NDArray[np.float64]:
     Parameters
     ----------
     estimate : Estimate
-    truth : (N, n) array, the states that produced the data
+        Anything with ``x`` (N, n) and ``P`` (N, n, n): an :class:`~sandlash.Estimate`,
+        a smoothed estimate, a :class:`~sandlash.Track`.
+    truth : array_like, (N, n)
+        The states that produced the data (a trajectory's ``x`` or ``x_clean``), of the
+        estimate's shape.
 
     Returns
     -------
-    (N,) array; NaN where P(k) is singular.
+    (N,) ndarray
+        e(k)' P(k)^-1 e(k) for each step k; NaN where P(k) is singular.
+
+    Raises
+    ------
+    ValueError
+        When ``truth`` and the estimate's ``x`` differ in shape.
     """
     x = np.asarray(estimate.x, dtype=float)
     truth = np.asarray(truth, dtype=float)
@@ -124,7 +137,9 @@ def nis(estimate: _Innovations) -> NDArray[np.float64]:
 
     Returns
     -------
-    (N,) array
+    (N,) ndarray
+        nu(k)' S(k)^-1 nu(k) over the components observed at k; NaN at the steps with
+        no update (row 0 among them) and where no component was observed.
     """
     nu = np.asarray(estimate.innovation, dtype=float)
     S = np.asarray(estimate.innovation_cov, dtype=float)
@@ -153,6 +168,7 @@ def format_sig(x: float, digits: int = 4) -> str:
     Returns
     -------
     str
+        The number's text, as the rules above write it.
     """
     if isinstance(digits, bool) or int(digits) != digits or digits < 1:
         raise ValueError(f"digits must be an integer >= 1, got {digits!r}")

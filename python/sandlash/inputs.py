@@ -176,7 +176,20 @@ GENERATORS: dict[str, Callable[..., NDArray[np.float64]]] = {"sine": sine, "squa
 @dataclasses.dataclass(frozen=True)
 class InputSpec:
     """A named input generator with its parameters, e.g.
-    ``InputSpec("sine", {"amplitude": 5.0, "omega": 0.05})``."""
+    ``InputSpec("sine", {"amplitude": 5.0, "omega": 0.05})``.
+
+    Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    kind : str
+        The generator's name, a key of :data:`GENERATORS`: "sine", "square-plus-sine",
+        "random-steps" or "random-binary".
+    params : mapping of str to float, default {}
+        Keyword arguments of that generator (all but ``steps``); one it does not take
+        raises ValueError. Those left out take the generator's defaults. Stored as a
+        plain dict (a copy).
+    """
 
     kind: str
     params: Mapping[str, float] = dataclasses.field(default_factory=dict)

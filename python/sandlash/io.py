@@ -61,7 +61,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 from .estimators import Estimate
 from .inputs import GENERATORS, InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem, covariance
-from .scenarios import Scenario
+from .scenarios import Scenario, from_identification
 from .simulate import Trajectory
 
 if TYPE_CHECKING:
@@ -178,6 +178,7 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
     Yields
     ------
     file object
+        The open temporary file (text or binary as ``mode`` says) to write into.
 
     Examples
     --------
@@ -333,6 +334,8 @@ def write_csv(path: PathLike, header: Sequence[str], columns: Sequence[ArrayLike
     Parameters
     ----------
     path : str or os.PathLike
+        The CSV file to write; its folder must exist. An existing file is replaced
+        only once the whole new one is written.
     header : list of str
         Column names, distinct and non-empty; written as line 1.
     columns : list of array_like, each (N,)
@@ -516,15 +519,23 @@ def _output_columns(system: SandwichSystem) -> list[str]:
 class Data:
     """A record read by :func:`read_data`. Arrays are read-only; row k is time step k.
 
-    Attributes
+    Also what :func:`read_record` returns (with p = 1 and no states). Each parameter
+    is also the field of that name.
+
+    Parameters
     ----------
-    u : (N,) the input
-    y : (N, p) the measurements, NaN where a cell was empty or NaN (missing)
-    t : (N,) or None, the column ``t`` when the file has one
-    x : (N, n) or None, the true states from ``x1_1 .. x1_n1, x2_1 .. x2_n2`` when all
-        of them are present
-    x_clean : (N, n) or None, the clean states from ``clean_x1_1 .. clean_x2_n2`` when all
-        of them are present
+    u : ndarray, shape (N,)
+        The input, the column ``u``.
+    y : ndarray, shape (N, p)
+        The measurements, NaN where a cell was empty or NaN (missing).
+    t : ndarray, shape (N,), or None
+        The column ``t`` when the file has one, else None.
+    x : ndarray, shape (N, n), or None
+        The true states from ``x1_1 .. x1_n1, x2_1 .. x2_n2`` when all of them are
+        present (NaN where a cell was empty), else None.
+    x_clean : ndarray, shape (N, n), or None
+        The clean states from ``clean_x1_1 .. clean_x2_n2`` when all of them are
+        present, else None.
     """
 
     u: NDArray[np.float64]
@@ -553,6 +564,9 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
     Returns
     -------
     Data
+        ``u``, ``y`` (N, p), and ``t``, ``x``, ``x_clean`` where the file has those
+        columns (None where not).
+
 
     Raises
     ------
@@ -596,10 +610,13 @@ def read_u(path: PathLike) -> NDArray[np.float64]:
     Parameters
     ----------
     path : str or os.PathLike
+        A CSV file as :func:`read_csv` reads it, with a column ``u``.
 
     Returns
     -------
     ndarray, (N,)
+        The column ``u`` as floats, one entry per data row.
+
 
     Raises
     ------
@@ -667,13 +684,17 @@ def trajectory_columns(traj: Trajectory, system: SandwichSystem) -> tuple[list[s
     Parameters
     ----------
     traj : Trajectory
+        The simulated record; its y, x and x_clean must fit ``system``'s p and n.
     system : SandwichSystem
         The system it was simulated with.
 
     Returns
     -------
     header : list of str
+        The column names above, in that order.
     columns : list of ndarray, each (N,)
+        One per name: k as integers, floats for the signals and states, zone as
+        integers.
     """
     N = traj.u.shape[0]
     y = _rows(traj.y, N, system.p, "traj.y")
@@ -714,6 +735,7 @@ def estimate_columns(est: Estimate, system: SandwichSystem,
     Parameters
     ----------
     est : Estimate
+        The filter's result; its x and std must fit ``system``'s n.
     system : SandwichSystem
         The model the filter used.
     t : array_like, (N,), or None
@@ -722,7 +744,10 @@ def estimate_columns(est: Estimate, system: SandwichSystem,
     Returns
     -------
     header : list of str
+        The column names above, in that order.
     columns : list of ndarray, each (N,)
+        One per name: k and zone as integers, ``updated`` as booleans, floats
+        otherwise.
     """
     N = est.x.shape[0]
     x = _rows(est.x, N, system.n, "est.x")
@@ -1081,10 +1106,16 @@ def scenario_to_toml(scenario: Scenario) -> str:
     Parameters
     ----------
     scenario : Scenario
+        What the file holds: the system, the prior, the initial state, ``steps``, name,
+        description and the input generator (``u`` itself is not written).
 
     Returns
     -------
     str
+        The TOML text: a comment line, the top-level keys name, description, dt and
+        steps, then the tables l1, backlash, l2, noise, prior, initial (and input when
+        there is a generator); ends with a newline.
+
 
     Raises
     ------
@@ -1165,8 +1196,9 @@ def identification_to_toml(result: Identification, name: str = "identified", des
     Returns
     -------
     str
+        The TOML text of :func:`scenario_to_toml` with the comment lines on the
+        identification inserted after its first line.
     """
-    from .scenarios import from_identification
 
     text = scenario_to_toml(from_identification(result, name, description))
     head, rest = text.split("\n", 1)

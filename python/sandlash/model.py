@@ -164,6 +164,7 @@ class LinearSubsystem:
     Parameters
     ----------
     A : array_like, (n, n)
+        The state matrix, finite, non-empty and square; n is the block's order.
     B : array_like, (n,) or (n, 1)
         Stored as a vector of length n.
     C : array_like, (p, n) or (n,)
@@ -230,7 +231,26 @@ class SwitchedModel:
 
     ``eta2`` is the vector that multiplies v(k-1) (so eta_2 = eta2 * v(k-1)); ``A_kf``
     is the conventional KF's cascade with the backlash replaced by the identity
-    (paper-notes section 6).
+    (paper-notes section 6). Made by :meth:`SandwichSystem.switched_model`; each
+    parameter is also the field of that name. n = n1 + n2 states, p outputs.
+
+    Parameters
+    ----------
+    A1, A2, A3 : ndarray, shape (n, n)
+        A_i = [[A11, 0], [A21_i, A22]] of zones 1 (rising), 2 (memory) and 3 (falling),
+        with A21_1 = m1 B22 C1, A21_2 = 0, A21_3 = m2 B22 C1 (eqs. 9, 11).
+    B : ndarray, shape (n,)
+        The input vector [B11; 0] (eq. 10).
+    C : ndarray, shape (p, n)
+        The output matrix [0, C2] (eq. 10).
+    eta1 : ndarray, shape (n,)
+        eta_1 = [0; -m1 d1 B22], the constant term of zone 1.
+    eta2 : ndarray, shape (n,)
+        [0; B22], which v(k-1) multiplies to give eta_2 of zone 2.
+    eta3 : ndarray, shape (n,)
+        eta_3 = [0; m2 d2 B22], the constant term of zone 3.
+    A_kf : ndarray, shape (n, n)
+        The conventional KF's cascade, A21 = B22 C1 (the backlash taken as v = o).
     """
 
     A1: NDArray[np.float64]
@@ -263,7 +283,9 @@ class SwitchedModel:
         Returns
         -------
         A : (n, n) ndarray
+            A_i of the zone (``A_kf`` for zone 0).
         eta : (n,) ndarray, or the float 0.0 for zone 0
+            eta_i of the zone: ``eta1``, ``eta2 * v_prev`` or ``eta3``.
         """
         if zone == 0:
             return self.A_kf, 0.0
@@ -289,6 +311,7 @@ class SandwichSystem:
     l1 : LinearSubsystem or (A11, B11, C1)
         The input block; its output o = C1 x1 must be scalar.
     backlash : Backlash
+        The gear play between L1 and L2 (slopes, half-widths and initial memory v0).
     l2 : LinearSubsystem or (A22, B22, C2)
         The output block; C2 may have p >= 1 rows (the paper has p = 1).
     Q : float, (n,) or (n, n)
@@ -393,6 +416,8 @@ class SandwichSystem:
         Returns
         -------
         SwitchedModel
+            A1, A2, A3, B, C, eta1, eta2, eta3 and A_kf as the core computes them from
+            this system, as read-only arrays.
         """
         m = self.core_model.switched()
         return SwitchedModel(*(_frozen(a) for a in (m.A1, m.A2, m.A3, m.B, m.C, m.eta1, m.eta2, m.eta3, m.A_kf)))

@@ -207,6 +207,8 @@ def states_figure(t: NDArray[np.float64], series: Sequence[dict], state_names: S
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of one panel per state (a grid of two columns when n > 1) with a legend
+        below, or, given ``axes``, the figure they belong to.
     """
     n = len(state_names)
     fig, panels, own = _state_axes(n, axes)
@@ -257,6 +259,8 @@ def errors_figure(t: NDArray[np.float64], x_hat: NDArray[np.float64], x_clean: N
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of one panel per state, or, given ``axes``, the figure they belong
+        to.
     """
     n = len(state_names)
     fig, panels, own = _state_axes(n, axes)
@@ -312,6 +316,8 @@ def mse_figure(t: NDArray[np.float64], mse: NDArray[np.float64], methods: Sequen
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of one panel per state, or, given ``axes``, the figure they belong
+        to.
     """
     n = len(state_names)
     fig, panels, own = _state_axes(n, axes)
@@ -366,6 +372,8 @@ def input_output_figure(t: NDArray[np.float64], u: NDArray[np.float64], y: NDArr
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of two panels (input above, output below), or, given ``axes``,
+        the figure they belong to.
     """
     if axes is None:
         fig, grid = _new_figure(2, 1, (11, 6), sharex=True)
@@ -417,6 +425,8 @@ def backlash_figure(o_hat: NDArray[np.float64], v_hat: NDArray[np.float64], o: N
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of two panels side by side (estimate, truth), or, given ``axes``,
+        the figure they belong to.
     """
     if axes is None:
         fig, grid = _new_figure(1, 2, (11, 5), sharex=True, sharey=True)
@@ -472,6 +482,8 @@ def estimate_figure(t: NDArray[np.float64], est: Estimate, system: SandwichSyste
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of one panel per state, or, given ``axes``, the figure they belong
+        to.
     """
     names = system.state_names
     fig, panels, own = _state_axes(len(names), axes)
@@ -525,6 +537,7 @@ def efficiency_figure(result, title: str = "", *, ax: Optional["Axes"] = None) -
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of one panel, or, given ``ax``, the figure it belongs to.
     """
     eff = result.efficiency()
     labels, names = result.labels, result.state_names
@@ -564,6 +577,7 @@ def cost_accuracy_figure(result, title: str = "", *, ax: Optional["Axes"] = None
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of one panel, or, given ``ax``, the figure it belongs to.
     """
     eff = result.efficiency()
     ns = result.ns_per_step
@@ -609,6 +623,8 @@ def identification_figure(records: Sequence[dict], backlash: Backlash, title: st
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure (one panel per record on the left, the backlash on the right), or,
+        given ``axes``, the figure they belong to.
     """
     rows = len(records)
     if axes is None:
@@ -679,6 +695,7 @@ def track_figure(result: Track, *, width: Optional[float] = None, alarm: Optiona
     Returns
     -------
     matplotlib.figure.Figure
+        A new figure of one panel, or, given ``ax``, the figure it belongs to.
     """
     t = result.t if t is None else np.asarray(t, dtype=np.float64)
     if t.shape != result.gap.shape:

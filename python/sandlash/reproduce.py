@@ -26,10 +26,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-import os
 from io import StringIO
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,7 +38,7 @@ from . import scenarios as _scenarios
 from ._parallel import run_ordered
 from .estimators import PAPER_METHODS, Estimate, estimate
 from .evaluate import format_sig, rmse
-from .io import make_folder, write_text
+from .io import PathLike, make_folder, write_text
 from .scenarios import Scenario
 from .simulate import Trajectory, simulate
 
@@ -50,7 +49,6 @@ __all__ = ["MonteCarloResult", "ReproduceResult", "monte_carlo", "reproduce", "p
            "paper_xaxis_figures", "REFERENCES", "FIGURES", "XAXIS_UNITS"]
 
 Progress = Optional[Callable[[int, int], None]]
-PathLike = Union[str, "os.PathLike[str]"]
 
 # The two references every error is measured against.
 REFERENCES = ("actual", "clean")
@@ -94,20 +92,35 @@ def _readonly(a: ArrayLike) -> NDArray[np.float64]:
 class MonteCarloResult:
     """What :func:`monte_carlo` returns. Arrays are read-only.
 
-    Attributes
+    Each parameter is also the field of that name.
+
+    Parameters
     ----------
-    rmse_actual : (runs, methods, n) RMSE per run, method and state against the actual
-        (noisy) states, over k = 1 .. N-1
-    rmse_clean : (runs, methods, n) the same against the clean (noise-free) states
-    mse_time_actual : (methods, N, n) mean over runs of (x̂(k) - x(k))^2
-    mse_time_clean : (methods, N, n) the same against the clean states
-    methods : the methods, in the order of the method axis
-    state_names : ``x1_1 .. x2_n2``
-    runs, seed : the number of runs and the root seed of the SeedSequence
-    update_fraction : (runs, methods) fraction of steps k = 1 .. N-1 at which the
-        measurement update was applied (mkf: the steps gated open by eq. 14)
-    scenario_name : the scenario's name ("" if unknown)
-    dt : the sample time, for the time axis
+    rmse_actual : ndarray, shape (runs, methods, n)
+        RMSE per run, method and state against the actual (noisy) states, over
+        k = 1 .. N-1.
+    rmse_clean : ndarray, shape (runs, methods, n)
+        The same against the clean (noise-free) states.
+    mse_time_actual : ndarray, shape (methods, N, n)
+        The mean over runs of (x̂(k) - x(k))^2, for k = 0 .. N-1.
+    mse_time_clean : ndarray, shape (methods, N, n)
+        The same against the clean states.
+    methods : tuple of str
+        The methods, in the order of the method axis.
+    state_names : tuple of str
+        The states' names ``x1_1 .. x2_n2``, in the order of the state axis.
+    runs : int
+        The number of Monte Carlo runs.
+    seed : int
+        The root seed of the SeedSequence the runs' noise was drawn from.
+    update_fraction : ndarray, shape (runs, methods), optional
+        The fraction of steps k = 1 .. N-1 at which the measurement update was
+        applied (mkf: the steps gated open by eq. 14); NaN for N = 1. None leaves the
+        line on it out of :meth:`to_markdown`.
+    scenario_name : str, default ""
+        The scenario's name ("" if unknown).
+    dt : float, default 1.0
+        The sample time in seconds, for the time axis.
     """
 
     rmse_actual: NDArray[np.float64]
@@ -142,7 +155,8 @@ class MonteCarloResult:
 
         Returns
         -------
-        (methods, n) array
+        (methods, n) ndarray
+            The RMSE per method and state, averaged over the runs.
         """
         return self._rmse(reference).mean(axis=0)
 
@@ -156,8 +170,8 @@ class MonteCarloResult:
 
         Returns
         -------
-        (methods, n) array
-            NaN when runs == 1.
+        (methods, n) ndarray
+            The standard deviation per method and state; NaN when runs == 1.
         """
         r = self._rmse(reference)
         if r.shape[0] < 2:
@@ -190,6 +204,9 @@ class MonteCarloResult:
         Returns
         -------
         str
+            A header line (scenario, runs, seeds, N, dt), the two tables, and, when
+            ``update_fraction`` is known, a line with each method's mean (min, max)
+            update fraction.
         """
         N = self.steps
         name = f"{self.scenario_name}: " if self.scenario_name else ""
@@ -261,6 +278,9 @@ class MonteCarloResult:
         Returns
         -------
         str
+            A header line, then for the actual and the clean states a table with one
+            row per (method, state) and one column per time window, 4 significant
+            digits.
         """
         rows = self.mse_summary(windows)
         labels = list(dict.fromkeys(r["window"] for r in rows))
@@ -331,17 +351,25 @@ def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"
     Parameters
     ----------
     scenario : Scenario
+        What is simulated and estimated: its system, input ``u``, true initial state
+        ``x0`` and the filters' prior ``prior_x0``, ``prior_P0``.
     methods : sequence of {"mkf", "skf", "kf"}
+        The paper's filters to run, distinct and at least one; default all three.
     runs : int >= 1
-    seed : int >= 0, the root of the SeedSequence
+        The number of simulated records (noise realisations), default 50.
+    seed : int >= 0
+        The root of the SeedSequence whose r-th child draws run r's noise; default 0.
     progress : callable(done, total), optional
-        Called in the calling thread after each run finishes.
+        Called in the calling thread after each run finishes, with the number of runs
+        done and ``runs``; None reports nothing.
     workers : int >= 1
         Threads (the filters release the GIL). The result does not depend on it.
 
     Returns
     -------
     MonteCarloResult
+        RMSE per run, method and state against the actual and the clean states, the
+        MSE over time (mean over runs), and each run's update fraction.
     """
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario must be a sandlash.scenarios.Scenario, got {type(scenario).__name__}")
@@ -381,7 +409,28 @@ def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"
 
 @dataclasses.dataclass(frozen=True)
 class ReproduceResult:
-    """What :func:`reproduce` returns."""
+    """What :func:`reproduce` returns.
+
+    Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    scenario_name : str
+        The scenario reproduced, "paper-sim" or "paper-xaxis".
+    out_dir : pathlib.Path
+        The output folder.
+    figures : list of pathlib.Path
+        The PNG files written, in the order of :data:`FIGURES` [scenario_name].
+    table_markdown : str
+        The text of ``table.md``: the Monte Carlo tables, the MSE by time window and
+        the single run's RMSE and zone statistics.
+    table_csv : pathlib.Path
+        The file ``table.csv`` (:meth:`MonteCarloResult.to_csv`).
+    table_md : pathlib.Path
+        The file ``table.md``.
+    result : MonteCarloResult
+        The Monte Carlo run behind the table and the MSE figures.
+    """
 
     scenario_name: str
     out_dir: Path
@@ -399,6 +448,7 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     Parameters
     ----------
     name : {"paper-sim", "paper-xaxis"}
+        The scenario whose figures are drawn.
     out_dir : path
         Created if missing. Receives the PNGs listed in :data:`FIGURES` [name],
         ``table.md`` and ``table.csv``.
@@ -409,12 +459,15 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
         and root of the Monte Carlo SeedSequence.
     progress : callable(done, total), optional
         Passed to :func:`monte_carlo`.
-    workers : int
-        Threads for the Monte Carlo.
+    workers : int, default 2
+        Threads for the Monte Carlo (:func:`monte_carlo`); the result does not depend
+        on it.
 
     Returns
     -------
     ReproduceResult
+        The paths of the figures and tables written, the text of ``table.md`` and the
+        Monte Carlo result.
     """
     if name not in FIGURES:
         raise ValueError(f"reproduce knows the scenarios {', '.join(FIGURES)}; got {name!r}")
@@ -464,7 +517,7 @@ def _single_run_markdown(sc: Scenario, traj: Trajectory, ests: Mapping[str, Esti
         lines.append(f"Zones of the MKF's own backlash (on ô = C1 x̂1): {frac}; equal to the true zone at "
                      f"{format_sig(agree)} of the steps.")
     clean_zone = sc.system.backlash.apply(traj.x_clean[:, : sc.system.n1] @ sc.system.l1.C[0])[1]
-    lines.append(f"Zones of the clean (noise-free) system: "
+    lines.append("Zones of the clean (noise-free) system: "
                  + ", ".join(f"zone {z}: {format_sig(float(np.mean(clean_zone == z)))}" for z in (1, 2, 3))
                  + (f"; the MKF's zone equals the clean system's zone at {format_sig(float(np.mean(mz == clean_zone)))}"
                     " of the steps." if mz is not None else "."))

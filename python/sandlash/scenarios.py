@@ -32,17 +32,30 @@ __all__ = ["Scenario", "paper_sim", "paper_xaxis", "get", "from_identification",
 class Scenario:
     """A system with the input, initial state, filter prior and length it is run with.
 
-    Attributes
+    Each parameter is also the field of that name; the arrays are made read-only.
+
+    Parameters
     ----------
     name : str
+        The scenario's name: "paper-sim", "paper-xaxis", or for a system file its
+        ``name`` key (else the file's stem).
     system : SandwichSystem
-    u : (steps,) the input
-    x0 : (n,) the true initial state of the simulated system
-    prior_x0 : (n,) the filters' prior mean x̂(0)
-    prior_P0 : (n, n) the filters' prior covariance P(0)
+        The system that is simulated and that the filters use.
+    u : ndarray, shape (steps,)
+        The input; empty (length 0) for a scenario without one, such as one made by
+        :func:`from_identification`.
+    x0 : ndarray, shape (n,)
+        The true initial state x(0) of the simulated system.
+    prior_x0 : ndarray, shape (n,)
+        The filters' prior mean x̂(0).
+    prior_P0 : ndarray, shape (n, n)
+        The filters' prior covariance P(0).
     steps : int
+        The number of samples N the scenario is run for (0 when a system file gives
+        none).
     description : str
-    input : InputSpec or None
+        One line on where the scenario comes from (may be empty).
+    input : InputSpec or None, default None
         The generator of ``u``, when it has one (so the scenario can be written to a
         system file).
     """
@@ -74,6 +87,8 @@ def paper_sim() -> Scenario:
     Returns
     -------
     Scenario
+        "paper-sim": that system, u for 1000 samples, x0, the prior above, and the
+        input generator ``InputSpec("sine", {"amplitude": 5.0, "omega": 0.05})``.
     """
     system = SandwichSystem(
         l1=LinearSubsystem([[0.25, 0.0], [0.1, 0.75]], [0.05, 0.0], [[0.4, 0.5]]),
@@ -129,6 +144,8 @@ def paper_xaxis() -> Scenario:
     Returns
     -------
     Scenario
+        "paper-xaxis": that system, the square-plus-sine input for 2000 samples, x0
+        and the prior above, and the input's generator.
     """
     system = SandwichSystem(
         l1=LinearSubsystem([[0.0, 1.0], [0.4084, 0.0943]], [0.1589, 0.2581], [[1.0, 0.0]]),
@@ -167,6 +184,12 @@ def get(name: str) -> Scenario:
     Returns
     -------
     Scenario
+        A fresh one, as :func:`paper_sim` or :func:`paper_xaxis` makes it.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, listing the known ones.
     """
     try:
         return _REGISTRY[name]()
@@ -178,9 +201,10 @@ def from_identification(result: Identification, name: str = "identified", descri
     """An identified model as a scenario, ready for :func:`sandlash.io.write_scenario`,
     ``estimate`` and ``compare``.
 
-    The prior is "at rest": x(0) = 0 and x̂(0) = 0, with the small P0 that the
-    prediction-error stage of the identification used; ``steps`` is the record's
-    length; there is no input generator (``u`` is empty).
+    The true initial state is "at rest", x(0) = 0; the filter prior (x̂(0) and P0) is
+    the one the prediction-error stage of the identification used (copies of
+    ``result.prior_x0`` and ``result.prior_P0``); ``steps`` is the record's length;
+    there is no input generator (``u`` is empty).
 
     Parameters
     ----------
@@ -194,7 +218,9 @@ def from_identification(result: Identification, name: str = "identified", descri
     Returns
     -------
     Scenario
+        The identified ``result.system`` with that prior, x0 = 0, ``steps`` the
+        record's length, an empty ``u`` and no input generator.
     """
     n = result.system.n
-    return Scenario(name=name, system=result.system, u=np.zeros(0), x0=np.zeros(n), prior_x0=np.zeros(n),
+    return Scenario(name=name, system=result.system, u=np.zeros(0), x0=np.zeros(n), prior_x0=result.prior_x0.copy(),
                     prior_P0=result.prior_P0.copy(), steps=result.steps, description=description)

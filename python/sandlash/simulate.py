@@ -20,18 +20,32 @@ Seed = Union[int, np.random.Generator]
 class Trajectory:
     """A simulated record. Arrays are read-only; row k is time step k.
 
-    Attributes
+    Made by :func:`simulate` and :func:`sandlash.simulate_wear`; each parameter is also
+    the field of that name.
+
+    Parameters
     ----------
-    t : (N,) time, k * dt
-    u : (N,) input
-    y : (N, p) measured output y(k) = C2 x2(k) + r(k)
-    x : (N, n) state [x1; x2] of the noisy system (the "actual" state)
-    x_clean : (N, n) state of the same system without noise (w = r = 0)
-    y_clean : (N, p) its output
-    o, v : (N,) backlash input and output of the noisy system
-    zone : (N,) int8, backlash zone of the noisy system (1 rising, 2 memory, 3 falling)
-    w : (N, n) the process noise used (row N-1 is never applied)
-    r : (N, p) the measurement noise used
+    t : ndarray, shape (N,)
+        Time of each sample, k * dt (in the units of the system's ``dt``).
+    u : ndarray, shape (N,)
+        The input u(k) (a copy of the one given).
+    y : ndarray, shape (N, p)
+        The measured output y(k) = C2 x2(k) + r(k).
+    x : ndarray, shape (N, n)
+        The state [x1; x2] of the noisy system (the "actual" state), x(0) = x0.
+    x_clean : ndarray, shape (N, n)
+        The state of the same system from the same x0 without noise (w = r = 0).
+    y_clean : ndarray, shape (N, p)
+        The clean system's output C2 x2_clean(k), without measurement noise.
+    o, v : ndarray, shape (N,)
+        The backlash input o(k) = C1 x1(k) and output v(k) of the noisy system.
+    zone : ndarray of int8, shape (N,)
+        The backlash zone of the noisy system at each step: 1 rising, 2 memory,
+        3 falling.
+    w : ndarray, shape (N, n)
+        The process noise used; row k drives x(k+1), so row N-1 is never applied.
+    r : ndarray, shape (N, p)
+        The measurement noise used, added to y(k).
     """
 
     t: NDArray[np.float64]
@@ -68,6 +82,8 @@ def noise_factor(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     Returns
     -------
     (m, m) ndarray
+        L with L L' = cov: the lower Cholesky factor when ``cov`` is positive definite,
+        otherwise V sqrt(max(lambda, 0)) from the eigenvalues lambda and eigenvectors V.
     """
     try:
         # numpy's stubs type the factor of a float64 matrix as floating[Any]; it is float64
@@ -97,6 +113,8 @@ def simulate(
     Parameters
     ----------
     system : SandwichSystem
+        The system to simulate; its Q and R are the covariances of the drawn noise, its
+        ``dt`` the time step of ``t``.
     u : array_like, (N,)
         The input, finite.
     seed : int or numpy.random.Generator, default 0
@@ -110,6 +128,8 @@ def simulate(
     Returns
     -------
     Trajectory
+        N rows: the noisy system's x, y, o, v, zone, the clean twin's x_clean, y_clean,
+        and the noise w, r that was used.
     """
     if not isinstance(system, SandwichSystem):
         raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
@@ -144,7 +164,9 @@ def draw_noise(system: SandwichSystem, steps: int,
     Returns
     -------
     w : (N, n) ndarray
+        Process noise with covariance Q in each row, drawn first.
     r : (N, p) ndarray
+        Measurement noise with covariance R in each row, drawn after ``w``.
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     w = rng.standard_normal((steps, system.n)) @ noise_factor(system.Q).T
@@ -171,6 +193,8 @@ def trajectory(system: SandwichSystem, u: NDArray[np.float64], out: _core.Simula
     Returns
     -------
     Trajectory
+        The core's arrays with the time axis k * dt, a copy of ``u`` and the given
+        ``w``, ``r`` (zone as int8).
     """
     N = u.shape[0]
     return Trajectory(t=np.arange(N, dtype=np.float64) * system.dt, u=u.copy(), y=out.y, x=out.x, x_clean=out.x_clean,

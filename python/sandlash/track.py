@@ -64,24 +64,45 @@ _NAMES = ("d1", "d2", "m2")
 class Track:
     """The result of :func:`track`. Arrays are read-only; row k is time step k.
 
-    Attributes
+    Each parameter is also the field of that name.
+
+    Parameters
     ----------
-    t : (N,) time, k * dt
-    d1, d2, m2 : (N,) posterior means of the backlash parameters (a parameter that is not
-        tracked stays at its starting value, with std 0)
-    d1_std, d2_std, m2_std : (N,) their standard deviations
-    gap : (N,) d1 + d2, the width of the dead band at v = 0 (units of o)
-    gap_std : (N,) its standard deviation, sqrt(var d1 + var d2 + 2 cov(d1, d2))
-    theta_cov : (N, 3, 3) the covariance of (d1, d2, m2)
-    x : (N, n) the state estimate; row 0 is the prior
-    P : (N, n, n) its covariance
-    zone : (N,) int8, the zone of the backlash with the mean parameters, at the mean
-    v : (N,) the estimated backlash output
-    updated : (N,) bool, whether y(k) was used
-    innovation : (N, p) y(k) - C x̂(k|k-1) where updated, NaN elsewhere
-    innovation_cov : (N, p, p) its covariance where updated, NaN elsewhere
-    tracked : tuple of str, the parameters that were states ("d1", "d2", "m2")
-    drift : (3,) the random-walk standard deviation per step of (d1, d2, m2) used
+    t : ndarray, shape (N,)
+        Time of each sample, k * dt.
+    d1, d2, m2 : ndarray, shape (N,)
+        The posterior means of the backlash parameters (d1, d2 in units of o, m2
+        dimensionless); a parameter that is not tracked stays at its starting value,
+        with std 0.
+    d1_std, d2_std, m2_std : ndarray, shape (N,)
+        Their standard deviations, the square roots of the diagonal of ``theta_cov``.
+    gap : ndarray, shape (N,)
+        d1 + d2, the width of the dead band at v = 0 (units of o).
+    gap_std : ndarray, shape (N,)
+        Its standard deviation, sqrt(var d1 + var d2 + 2 cov(d1, d2)).
+    theta_cov : ndarray, shape (N, 3, 3)
+        The covariance of (d1, d2, m2).
+    x : ndarray, shape (N, n)
+        The state estimate; row 0 is the prior.
+    P : ndarray, shape (N, n, n)
+        Its covariance.
+    zone : ndarray of int8, shape (N,)
+        The zone (1 rising, 2 memory, 3 falling) of the backlash with the mean
+        parameters, at the mean.
+    v : ndarray, shape (N,)
+        The estimated backlash output.
+    updated : ndarray of bool, shape (N,)
+        Whether y(k) was used.
+    innovation : ndarray, shape (N, p)
+        y(k) - C x̂(k|k-1) where updated, NaN elsewhere.
+    innovation_cov : ndarray, shape (N, p, p)
+        Its covariance where updated, NaN elsewhere.
+    tracked : tuple of str
+        The parameters that were states, in the order ("d1", "d2", "m2"): those with
+        a non-zero ``d_std0`` or ``drift`` (m2 only with ``track_m2``).
+    drift : ndarray, shape (3,)
+        The random-walk standard deviation per step of (d1, d2, m2) used; m2's is 0
+        when m2 was not tracked.
     """
 
     t: NDArray[np.float64]
@@ -196,6 +217,9 @@ def track(
     Returns
     -------
     Track
+        N rows: the parameters' means and standard deviations, the gap d1 + d2 with
+        its standard deviation, the state estimate with its covariance, zone, v and
+        the innovations, and which parameters were tracked with what drift.
 
     Raises
     ------
@@ -262,6 +286,7 @@ def first_alarm(result: Track, width: float, sigmas: float = 2.0) -> Optional[in
     Parameters
     ----------
     result : Track
+        A tracker's result, from :func:`track`; its ``gap`` and ``gap_std`` are read.
     width : float
         The alarm width, in the units of the gap (units of o), finite.
     sigmas : float, default 2.0
@@ -270,6 +295,8 @@ def first_alarm(result: Track, width: float, sigmas: float = 2.0) -> Optional[in
     Returns
     -------
     int or None
+        The first row k of ``result`` with ``gap[k] - sigmas * gap_std[k] > width``
+        (a step index, not a time); None when there is none.
     """
     if not isinstance(result, Track):
         raise ValueError(f"result must be a sandlash.track.Track, got {type(result).__name__}")
@@ -321,23 +348,30 @@ def simulate_wear(
     + w1(k); x2(k+1) = A22 x2(k) + B22 v(k) + w2(k). The noise is drawn exactly as
     :func:`sandlash.simulate` draws it (w first, then r, from
     ``numpy.random.default_rng(seed)``), so with constant d1, d2 both give the same
-    trajectory (up to rounding). m1, m2 and v0 are the system's.
+    trajectory, bit for bit (both run the same loop in the core). m1, m2 and v0 are
+    the system's.
 
     Parameters
     ----------
     system : SandwichSystem
+        The system to simulate: its L1, L2, m1, m2, v0, Q and R are used, and its d1,
+        d2 where ``d1``, ``d2`` are not given.
     u : array_like, (N,)
         The input, finite.
     d1, d2 : float or array_like (N,), optional
         The half-widths at each step, finite and >= 0; default the system's (constant).
     seed : int or numpy.random.Generator, default 0
-        Source of the noise.
+        Source of the noise, as for :func:`sandlash.simulate` (a Generator is used as
+        it is, and advanced).
     x0 : array_like, (n,), optional
         Initial state of both the noisy and the clean system; default zeros.
 
     Returns
     -------
     Trajectory
+        As from :func:`sandlash.simulate`: N rows of the noisy system's x, y, o, v,
+        zone, the clean twin's x_clean, y_clean (run with the same half-widths), and
+        the noise w, r.
     """
     if not isinstance(system, SandwichSystem):
         raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")

@@ -97,18 +97,30 @@ METHODS = KALMAN_METHODS + PARTICLE_METHODS
 class Estimate:
     """The result of :func:`estimate`. Arrays are read-only; row k is time step k.
 
-    Attributes
+    Each parameter is also the field of that name.
+
+    Parameters
     ----------
     method : str
-    x : (N, n) posterior estimate x̂(k); row 0 is the prior (y(0) is not used)
-    P : (N, n, n) its covariance P(k)
-    zone : (N,) int8, zone(k) of the backlash run on the estimate (0 for "kf")
-    v : (N,) v̂(k), the estimated backlash output (for "kf": ô(k))
-    updated : (N,) bool, whether the measurement update was applied at k
-    innovation : (N, p) y(k) - C x̂(k|k-1) where updated, NaN elsewhere
-    innovation_cov : (N, p, p) its covariance S(k) where updated, NaN elsewhere
-    ess : (N,) effective sample size of the particle filters at k (after the weight
-        update, before resampling; row 0: the number of particles); NaN for the Kalman
+        The method that made the estimate, one of :data:`METHODS`.
+    x : ndarray, shape (N, n)
+        The posterior estimate x̂(k); row 0 is the prior (y(0) is not used).
+    P : ndarray, shape (N, n, n)
+        Its covariance P(k).
+    zone : ndarray of int8, shape (N,)
+        zone(k) of the backlash run on the estimate: 1 rising, 2 memory, 3 falling;
+        0 throughout for "kf".
+    v : ndarray, shape (N,)
+        v̂(k), the estimated backlash output (for "kf": ô(k)).
+    updated : ndarray of bool, shape (N,)
+        Whether the measurement update was applied at k.
+    innovation : ndarray, shape (N, p)
+        y(k) - C x̂(k|k-1) where updated, NaN elsewhere.
+    innovation_cov : ndarray, shape (N, p, p)
+        Its covariance S(k) where updated, NaN elsewhere.
+    ess : ndarray, shape (N,), optional
+        The particle filters' effective sample size at k (after the weight update,
+        before resampling; row 0: the number of particles); NaN for the Kalman
         methods. Left out (None) it is filled with NaN.
     """
 
@@ -158,20 +170,52 @@ def _method(method: str) -> str:
     return method
 
 
-def _particle_options(method: str, options: dict[str, Any]) -> tuple[int, int, float, float]:
-    """The particle filters' checked options; for the Kalman methods, a ValueError when
-    any of them was given."""
-    if method not in PARTICLE_METHODS:
-        allowed = ("prior_var_cap",) if method == "ukf" else ()
-        given = [name for name in _particle.PARTICLE_ARGUMENTS if options[name] is not None and name not in allowed]
-        if given:
-            raise ValueError(f"{', '.join(given)}: only the particle filters pf and rbpf take "
-                             f"{'this argument' if len(given) == 1 else 'these arguments'}, not method {method!r}")
-        cap = options["prior_var_cap"]
-        if method == "ukf":
-            cap = _particle.check_cap(cap)
-        return (0, 0, 0.0, cap if cap is not None else 0.0)
-    return _particle.check_arguments(method, **options)
+@dataclasses.dataclass(frozen=True)
+class _KalmanStart:
+    """What a Kalman-type filter (mkf, skf, kf, ukf) starts from: the prior as the core
+    takes it (for the ukf with P0's eigenvalues clipped to ``prior_var_cap``)."""
+
+    x0: NDArray[np.float64]
+    P0: NDArray[np.float64]
+
+
+@dataclasses.dataclass(frozen=True)
+class _ParticleStart:
+    """What a particle filter (pf, rbpf) starts from: the cloud's mean and the factors
+    of its sampling prior and of Q, and the checked options."""
+
+    mean: NDArray[np.float64]
+    L0: NDArray[np.float64]
+    LQ: NDArray[np.float64]
+    options: _particle.ParticleOptions
+
+
+def _options(method: str, options: dict[str, Any]) -> Union[_particle.ParticleOptions, Optional[float]]:
+    """The checked options of ``method``: all four for a particle filter; for the
+    Kalman methods a ValueError when a particle filter's option was given, and the
+    checked ``prior_var_cap`` for the ukf (None for mkf, skf, kf)."""
+    if method in PARTICLE_METHODS:
+        return _particle.check_arguments(method, **options)
+    allowed = ("prior_var_cap",) if method == "ukf" else ()
+    given = [name for name in _particle.PARTICLE_ARGUMENTS if options[name] is not None and name not in allowed]
+    if given:
+        raise ValueError(f"{', '.join(given)}: only the particle filters pf and rbpf take "
+                         f"{'this argument' if len(given) == 1 else 'these arguments'}, not method {method!r}")
+    return _particle.check_cap(options["prior_var_cap"]) if method == "ukf" else None
+
+
+def _start(system: SandwichSystem, x0: Optional[ArrayLike], P0: Optional[ArrayLike],
+           options: Union[_particle.ParticleOptions, Optional[float]]) -> Union[_KalmanStart, _ParticleStart]:
+    """The one start-up path of :func:`estimate` and :class:`StreamingFilter`: the checked
+    prior, prepared as the core filter of the method whose ``options`` (from
+    :func:`_options`) are given takes it."""
+    x0, P0 = _prior(system, x0, P0)
+    if isinstance(options, _particle.ParticleOptions):
+        mean, L0, LQ = _particle.core_arguments(system, x0, P0, options.prior_var_cap)
+        return _ParticleStart(mean=mean, L0=L0, LQ=LQ, options=options)
+    if options is not None:  # the ukf: P0's eigenvalues clipped to prior_var_cap
+        P0 = _particle.sampling_prior(P0, options)
+    return _KalmanStart(x0=x0, P0=P0)
 
 
 def _prior(system: SandwichSystem, x0: Optional[ArrayLike],
@@ -212,6 +256,7 @@ def estimate(
         Measurements. NaN marks a missing measurement (a step with no component
         observed only predicts); y(0) is not used.
     method : {"mkf", "skf", "kf", "ukf", "pf", "rbpf"}
+        The filter (default "mkf"); the module docstring describes each.
     x0 : array_like, (n,), optional
         Prior mean x̂(0); default zeros.
     P0 : float, (n,) or (n, n), optional
@@ -236,6 +281,9 @@ def estimate(
     Returns
     -------
     Estimate
+        N rows, one per sample: x̂(k) and P(k), the backlash zone(k) and v̂(k), whether
+        y(k) was used, the innovation and its covariance (NaN where not updated), and
+        the effective sample size (NaN for the Kalman methods).
 
     Raises
     ------
@@ -253,19 +301,17 @@ def estimate(
     """
     system = _check_system(system)
     method = _method(method)
-    options = _particle_options(method, dict(particles=particles, seed=seed, ess_threshold=ess_threshold,
-                                             prior_var_cap=prior_var_cap))
+    options = _options(method, dict(particles=particles, seed=seed, ess_threshold=ess_threshold,
+                                     prior_var_cap=prior_var_cap))
     u = _checks.signal(u, "u")
     y = _checks.outputs(y, u.shape[0], system.p)
-    x0, P0 = _prior(system, x0, P0)
-    if method in PARTICLE_METHODS:
-        count, seed, thr, cap = options
-        mean, L0, LQ = _particle.core_arguments(system, x0, P0, cap)
-        out = _core.particle_estimate(system.core_model, method, u, y, mean, L0, LQ, count, seed, thr)
+    start = _start(system, x0, P0, options)
+    if isinstance(start, _ParticleStart):
+        o = start.options
+        out = _core.particle_estimate(system.core_model, method, u, y, start.mean, start.L0, start.LQ, o.particles,
+                                      o.seed, o.ess_threshold)
     else:
-        if method == "ukf":
-            P0 = _particle.sampling_prior(P0, options[3])
-        out = _core.estimate(system.core_model, method, u, y, x0, P0)
+        out = _core.estimate(system.core_model, method, u, y, start.x0, start.P0)
     return Estimate(method=method, x=out.x, P=out.P, zone=out.zone.astype(np.int8), v=out.v, updated=out.updated,
                     innovation=out.innovation, innovation_cov=out.innovation_cov, ess=out.ess)
 
@@ -274,7 +320,33 @@ def estimate(
 class FilterStep:
     """What :meth:`StreamingFilter.step` returns: the estimate at the new time k
     (``ess`` is the particle filters' effective sample size, NaN for the Kalman
-    methods)."""
+    methods).
+
+    One row of an :class:`Estimate`; each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    k : int
+        The time step the estimate is for (0 before the first step).
+    x : ndarray, shape (n,)
+        The posterior estimate x̂(k).
+    P : ndarray, shape (n, n)
+        Its covariance P(k).
+    zone : int
+        zone(k) of the backlash run on the estimate: 1 rising, 2 memory, 3 falling;
+        0 for "kf".
+    v : float
+        v̂(k), the estimated backlash output (for "kf": ô(k)).
+    updated : bool
+        Whether the last step used the measurement y(k) (False at k = 0).
+    innovation : ndarray, shape (p,)
+        y(k) - C x̂(k|k-1) of the last step; NaN where it was not updated.
+    innovation_cov : ndarray, shape (p, p)
+        Its covariance S(k); NaN where it was not updated.
+    ess : float, default NaN
+        The particle filters' effective sample size after the last weight update;
+        NaN for the Kalman methods.
+    """
 
     k: int
     x: NDArray[np.float64]
@@ -295,11 +367,25 @@ class StreamingFilter:
 
     Parameters
     ----------
-    system, method, x0, P0
-        As for :func:`estimate`.
-    particles, seed, ess_threshold
-        As for :func:`estimate` (pf and rbpf only). The same seed gives, step for
-        step, the same numbers as :func:`estimate`.
+    system : SandwichSystem
+        The model the filter uses (with its Q and R).
+    method : {"mkf", "skf", "kf", "ukf", "pf", "rbpf"}
+        The filter, default "mkf" (as for :func:`estimate`).
+    x0 : array_like, (n,), optional
+        Prior mean x̂(0); default zeros.
+    P0 : float, (n,) or (n, n), optional
+        Prior covariance P(0) (scalar times I, diagonal, or matrix); default I; for
+        the ukf, pf and rbpf with its eigenvalues clipped to ``prior_var_cap``.
+    particles : int, optional
+        pf and rbpf only: number of particles, 1 .. ``MAX_PARTICLES`` (default 1000
+        for pf, 200 for rbpf).
+    seed : int, optional
+        pf and rbpf only: seed (>= 0, below 2**64) of the filter's random numbers;
+        default 0. The same seed gives, step for step, the same numbers as
+        :func:`estimate`.
+    ess_threshold : float, optional
+        pf and rbpf only: resample when the effective sample size falls below this
+        fraction of the particles, in (0, 1]; default 0.5.
     prior_var_cap : float, optional
         As for :func:`estimate` (ukf, pf and rbpf): the largest eigenvalue of P0 the
         filter starts from; default 1.0.
@@ -318,27 +404,25 @@ class StreamingFilter:
                  ess_threshold: Optional[float] = None, prior_var_cap: Optional[float] = None) -> None:
         self._system = _check_system(system)
         self._method = _method(method)
-        options = _particle_options(method, dict(particles=particles, seed=seed, ess_threshold=ess_threshold,
-                                                 prior_var_cap=prior_var_cap))
-        x0, P0 = _prior(system, x0, P0)
-        if method in PARTICLE_METHODS:
-            count, seed, thr, cap = options
-            mean, L0, LQ = _particle.core_arguments(system, x0, P0, cap)
-            self._f: Union[_core.CoreFilter, _core.CoreParticleFilter] = _core.CoreParticleFilter(
-                system.core_model, method, mean, L0, LQ, count, seed, thr)
+        options = _options(self._method, dict(particles=particles, seed=seed, ess_threshold=ess_threshold,
+                                              prior_var_cap=prior_var_cap))
+        start = _start(self._system, x0, P0, options)
+        self._f: Union[_core.CoreFilter, _core.CoreParticleFilter]
+        if isinstance(start, _ParticleStart):
+            o = start.options
+            self._f = _core.CoreParticleFilter(self._system.core_model, self._method, start.mean, start.L0, start.LQ,
+                                               o.particles, o.seed, o.ess_threshold)
         else:
-            if method == "ukf":
-                P0 = _particle.sampling_prior(P0, options[3])
-            self._f = _core.CoreFilter(system.core_model, method, x0, P0)
+            self._f = _core.CoreFilter(self._system.core_model, self._method, start.x0, start.P0)
 
     @property
     def system(self) -> SandwichSystem:
-        """The model."""
+        """The model the filter runs with, as given to the constructor."""
         return self._system
 
     @property
     def method(self) -> str:
-        """The method."""
+        """The filter's method name, one of :data:`METHODS`."""
         return self._method
 
     def _cloud(self, name: str) -> _core.CoreParticleFilter:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import operator
-from typing import Any, Optional
+from typing import Any, NamedTuple, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,6 +23,7 @@ __all__ = [
     "DEFAULT_ESS_THRESHOLD",
     "DEFAULT_PRIOR_VAR_CAP",
     "MAX_PARTICLES",
+    "ParticleOptions",
     "check_arguments",
     "core_arguments",
     "lower_factor",
@@ -55,13 +56,23 @@ def lower_factor(a: ArrayLike, field: str) -> NDArray[np.float64]:
 
     Parameters
     ----------
-    a : (n, n) array, symmetric positive semidefinite (checked by the caller)
+    a : array_like, (n, n)
+        The matrix to factor: symmetric positive semidefinite (checked by the caller),
+        possibly singular.
     field : str
         Name for error messages.
 
     Returns
     -------
-    (n, n) C-contiguous array, zero above the diagonal.
+    (n, n) C-contiguous ndarray
+        L, lower triangular (zero above the diagonal), with L L' = a to within 1e-10
+        of a's largest entry.
+
+    Raises
+    ------
+    ValueError
+        Naming ``field`` when no such factor reproduces ``a`` (it is not positive
+        semidefinite).
     """
     a = np.asarray(a, dtype=np.float64)
     try:
@@ -88,12 +99,16 @@ def sampling_prior(P0: NDArray[np.float64], cap: float) -> NDArray[np.float64]:
 
     Parameters
     ----------
-    P0 : (n, n) symmetric positive semidefinite
-    cap : float > 0
+    P0 : (n, n) ndarray
+        The prior covariance, symmetric positive semidefinite (checked by the caller).
+    cap : float
+        The largest eigenvalue kept (> 0); larger ones are replaced by it.
 
     Returns
     -------
-    (n, n) array
+    (n, n) ndarray
+        ``V diag(min(lambda, cap)) V'`` from P0's eigen-decomposition, symmetrised; a
+        P0 itself (made C-contiguous) when no eigenvalue exceeds ``cap``.
     """
     lam, vec = np.linalg.eigh(P0)
     if lam.max(initial=0.0) <= cap:
@@ -121,8 +136,29 @@ def _number(value: Any, field: str) -> float:
         raise ValueError(f"{field} must be a number, got {value!r}") from None
 
 
+class ParticleOptions(NamedTuple):
+    """The particle filters' checked options, defaults filled in.
+
+    Parameters
+    ----------
+    particles : int
+        Number of particles, 1 .. :data:`MAX_PARTICLES`.
+    seed : int
+        Seed of the filter's random numbers, in [0, 2**64).
+    ess_threshold : float
+        Resampling threshold as a fraction of the particles, in (0, 1].
+    prior_var_cap : float
+        Largest eigenvalue of P0 the cloud is drawn with (> 0).
+    """
+
+    particles: int
+    seed: int
+    ess_threshold: float
+    prior_var_cap: float
+
+
 def check_arguments(method: str, particles: Optional[Any], seed: Optional[Any], ess_threshold: Optional[Any],
-                    prior_var_cap: Optional[Any]) -> tuple[int, int, float, float]:
+                    prior_var_cap: Optional[Any]) -> ParticleOptions:
     """Checks the particle filters' keyword arguments and fills in the defaults.
 
     Parameters
@@ -134,7 +170,8 @@ def check_arguments(method: str, particles: Optional[Any], seed: Optional[Any], 
 
     Returns
     -------
-    (particles, seed, ess_threshold, prior_var_cap)
+    ParticleOptions
+        The four options, checked, with the defaults where None was given.
 
     Raises
     ------
@@ -152,7 +189,7 @@ def check_arguments(method: str, particles: Optional[Any], seed: Optional[Any], 
     thr = DEFAULT_ESS_THRESHOLD if ess_threshold is None else _number(ess_threshold, "ess_threshold")
     if not (0.0 < thr <= 1.0):
         raise ValueError(f"ess_threshold must be in (0, 1], got {thr}")
-    return particles, seed, thr, check_cap(prior_var_cap)
+    return ParticleOptions(particles=particles, seed=seed, ess_threshold=thr, prior_var_cap=check_cap(prior_var_cap))
 
 
 def check_cap(prior_var_cap: Optional[Any]) -> float:

@@ -93,11 +93,21 @@ def fixed_lag(system: SandwichSystem, u: ArrayLike, y: ArrayLike, method: str = 
 
     Parameters
     ----------
-    system, u, y, x0, P0
-        As for :func:`sandlash.estimate`.
+    system : SandwichSystem
+        The model the filter uses (with its Q and R).
+    u : array_like, (N,)
+        Inputs, finite. u(N-1) is not used.
+    y : array_like, (N, p) or (N,) when p = 1
+        Measurements; NaN marks a missing one; y(0) is not used.
     method : {"pf", "rbpf"}
+        The particle filter to smooth, default "rbpf".
     lag : int >= 1
-        Steps of future data used for each estimate.
+        Steps of future data used for each estimate, default 10.
+    x0 : array_like, (n,), optional
+        Prior mean x̂(0), as for :func:`sandlash.estimate`; default zeros.
+    P0 : float, (n,) or (n, n), optional
+        Prior covariance P(0), as for :func:`sandlash.estimate` (the cloud is drawn
+        with its eigenvalues clipped to ``prior_var_cap``); default I.
     **options
         ``particles``, ``seed``, ``ess_threshold``, ``prior_var_cap``, as for
         :func:`sandlash.estimate`.

@@ -38,6 +38,7 @@ from .. import _checks
 from ..model import Backlash, SandwichSystem, covariance
 from .batch import (PredictionResult, Record, SimulationResult, default_P0, inverse_information, prediction_fit,
                     simulate_output, simulation_fit)
+from .checks import IdentificationWarning, check_record
 from .recursive import RecursiveResult, recursive_pls
 from .structure import Normalised, Structure, difference_equation, from_difference_equation, normalise
 
@@ -88,11 +89,6 @@ def white_limit(steps: int) -> float:
     return WHITE_FACTOR / np.sqrt(max(steps, 1))
 
 
-class IdentificationWarning(UserWarning):
-    """Something in the record limits what can be identified (missing samples, a side
-    of the backlash never reached)."""
-
-
 def fit_ratio(y: ArrayLike, y_model: ArrayLike) -> float:
     """The fit ``1 - ||y - y_model|| / ||y - mean(y)||`` over the samples where y is finite.
 
@@ -115,104 +111,54 @@ def fit_ratio(y: ArrayLike, y_model: ArrayLike) -> float:
     return 1.0 - float(np.linalg.norm(yy - y_model[ok]) / np.linalg.norm(yy - yy.mean()))
 
 
-def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: str = "the record") -> Record:
-    """Checks a record for identification and returns it as a :class:`Record`.
-
-    Parameters
-    ----------
-    u : array_like, (N,)
-        The input, finite.
-    y : array_like, (N,) or (N, 1)
-        The output; NaN marks a missing sample.
-    structure : Structure
-        The orders to be identified (they set how long the record must be).
-    source : str, default "the record"
-        How the record is named in messages (e.g. its file name).
-
-    Returns
-    -------
-    Record
-        u and y as float64 arrays.
-
-    Raises
-    ------
-    ValueError
-        Naming ``source``: a record too short for the number of parameters, an input
-        that is constant or not persistently exciting, an output that is constant or
-        mostly missing, more than one output column.
-
-    Warns
-    -----
-    IdentificationWarning
-        When some samples of y are missing.
-    """
-    u = _checks.signal(u, "u")
-    y = np.asarray(y, dtype=np.float64)
-    if y.ndim == 2:
-        if y.shape[1] != 1:
-            raise ValueError(f"{source}: identification handles one output, y has {y.shape[1]} columns")
-        y = y[:, 0]
-    y = _checks.outputs(y, u.shape[0], 1)[:, 0]
-    N = u.shape[0]
-    need = max(200, 20 * structure.size)
-    if N < need:
-        raise ValueError(f"{source} has {N} samples; orders ({structure.n1}, {structure.n2}) have "
-                         f"{structure.size} parameters and need at least {need} samples")
-    ok = np.isfinite(y)
-    missing = int(N - ok.sum())
-    if missing > N // 2:
-        raise ValueError(f"{source}: {missing} of {N} samples of y are missing (NaN); at most half may be")
-    if missing:
-        first = int(np.argmin(ok))
-        warnings.warn(f"{source}: {missing} of {N} samples of y are missing (NaN, the first at row {first}); "
-                      "they are left out of the fit", IdentificationWarning, stacklevel=2)
-    span = float(np.ptp(u))
-    if span <= 1e-12 * max(float(np.max(np.abs(u))), 1.0):
-        raise ValueError(f"{source}: the input u is constant ({u[0]:g}); it excites nothing, so no model can be "
-                         "identified: use an input that moves the axis back and forth")
-    lags = structure.n1 + structure.n2 + 1
-    H = np.column_stack([u[lags - 1 - i:N - i] for i in range(lags)])
-    H = H - H.mean(axis=0)
-    s = np.linalg.svd(H / np.sqrt(H.shape[0]), compute_uv=False)
-    if s[-1] <= 1e-6 * s[0]:
-        raise ValueError(f"{source}: the input u is not persistently exciting of order {lags} (the smallest singular "
-                         f"value of its lag matrix is {s[-1] / s[0]:.2g} of the largest); orders "
-                         f"({structure.n1}, {structure.n2}) need a richer input (a random binary or multisine signal)")
-    yy = y[ok]
-    if float(np.ptp(yy)) <= 1e-12 * max(float(np.max(np.abs(yy))), 1.0):
-        raise ValueError(f"{source}: the output y is constant ({yy[0]:g}); the input did not move the system")
-    head = y[:10][np.isfinite(y[:10])]
-    if head.size and abs(float(np.median(head))) > 0.1 * float(np.ptp(yy)):
-        warnings.warn(f"{source}: the record does not seem to start at rest (the first samples of y are near "
-                      f"{float(np.median(head)):.4g}, the range of y is {float(np.ptp(yy)):.4g}); the model has no "
-                      "offset and assumes x(0) = 0: remove the operating point from u and y, or start the record "
-                      "at rest", IdentificationWarning, stacklevel=2)
-    return Record(u=u, y=y)
-
-
 @dataclasses.dataclass(frozen=True)
 class Identification:
     """The result of :func:`identify`.
 
-    Attributes
+    Each parameter is also the field of that name.
+
+    Parameters
     ----------
     structure : Structure
-    theta, se : the parameters (order of ``structure.names``) and their standard errors
-    q1, q2, r, noise_se : the noise variances (Q = diag(q1 I_n1, q2 I_n2), R = r) and
-        their standard errors
-    system : SandwichSystem, the identified model (with ``dt``)
-    fit : simulation fit 1 - ||y - y_sim|| / ||y - mean y|| on the record
-    nll : -log L of the innovations at the optimum
-    whiteness : largest |autocorrelation| of the normalised innovations at lags 1..20
-        (the check: below :func:`white_limit`, 6 / sqrt(N))
-    criterion : "prediction" or "simulation"
-    simulation : the best simulation-error fit over all rounds (with the prediction
-        criterion, the winning likelihood fit started from one of the round's best
-        simulation fits, not necessarily this one)
-    starts : number of starts tried
-    cov : full covariance of [theta, log q1, log q2, log r] (prediction criterion)
-    steps : N, the record's length
-    prior_P0 : the filter prior's covariance used in the prediction-error stage
+        The orders (n1, n2) and the order of the parameters.
+    theta, se : ndarray, shape (size,)
+        The parameters (order of ``structure.names``) and their standard errors (not
+        finite where the record does not determine a parameter; a warning says so).
+    q1, q2, r : float
+        The noise variances: Q = diag(q1 I_n1, q2 I_n2), R = r.
+    noise_se : ndarray, shape (3,)
+        The standard errors of (q1, q2, r).
+    system : SandwichSystem
+        The identified model, normalised (m1 = 1, B22[0] = 1, observer form), with its
+        noise and ``dt``.
+    fit : float
+        The simulation fit 1 - ||y - y_sim|| / ||y - mean y|| on the record (the
+        noise-free model started at rest).
+    nll : float
+        -log L of the innovations at the optimum (with the simulation criterion, of
+        the noise-only fit).
+    whiteness : float
+        The largest |autocorrelation| of the normalised innovations at lags 1..20
+        (the check: below :func:`white_limit`, 6 / sqrt(N)).
+    criterion : {"prediction", "simulation"}
+        The criterion of the last stage.
+    simulation : SimulationResult
+        The best simulation-error fit over all rounds (with the prediction criterion,
+        the winning likelihood fit started from one of the round's best simulation
+        fits, not necessarily this one).
+    starts : int
+        The number of starting models tried, over all rounds.
+    cov : ndarray
+        With the prediction criterion the full (size + 3, size + 3) covariance of
+        [theta, log q1, log q2, log r]; with the simulation criterion the
+        (size, size) Newey-West covariance of theta.
+    steps : int
+        N, the record's length.
+    prior_x0 : ndarray, shape (n,)
+        The filter prior's mean used in the prediction-error stage, in the
+        coordinates of ``system``.
+    prior_P0 : ndarray, shape (n, n)
+        The filter prior's covariance used there.
     """
 
     structure: Structure
@@ -231,6 +177,7 @@ class Identification:
     starts: int
     cov: NDArray[np.float64]
     steps: int
+    prior_x0: NDArray[np.float64]
     prior_P0: NDArray[np.float64]
 
     @property
@@ -367,25 +314,44 @@ def identify(
 
     Parameters
     ----------
-    u : (N,) input
-    y : (N,) or (N, 1) output; NaN marks a missing sample
-    orders : (n1, n2)
-    dt : sample time written into the model
-    criterion : "prediction" (default) or "simulation"
+    u : array_like, (N,)
+        The input, finite; persistently exciting of order n1 + n2 + 1 at least. The
+        record must have at least max(200, 20 (2 n1 + 2 n2 + 2)) samples
+        (:func:`check_record`).
+    y : array_like, (N,) or (N, 1)
+        The single measured output; NaN marks a missing sample (at most half of
+        them). The record should start at rest (x(0) = 0).
+    orders : sequence of two int
+        (n1, n2), the orders of L1 and L2, each >= 1.
+    dt : float, default 1.0
+        The sample time (> 0) written into the identified model; it does not enter
+        the fit.
+    criterion : {"prediction", "simulation"}, default "prediction"
         The last stage: maximum likelihood of the unscented filter's innovations, or
         the simulation error alone (its standard errors come from the simulation-error
         Jacobian with a Newey-West correction for the coloured residuals, which is
         only approximate; the noise variances are then fitted to the filter's
         innovations with the parameters held fixed).
-    starts : number of seeded starting models per round (ignored with ``theta0``)
-    rounds : at most this many rounds of ``starts`` starts: another round runs (with
-        new starts from the same seeded stream) only while the best likelihood fit so
-        far fails its check (innovations not white: largest autocorrelation at lags
-        1..20 above 6 / sqrt(N); or a singular information matrix). Prediction
-        criterion only; the best likelihood over all rounds wins.
-    keep : how many of the best simulation-error fits go on to the prediction stage
-    seed : seed of the starting models
-    theta0 : a starting parameter vector instead of the seeded starts
+    starts : int, default 12
+        The number of seeded starting models per round (>= 1; ignored with
+        ``theta0``). Each is first refined briefly by simulation error (40
+        evaluations of the residual when there are several starts, 400 for one).
+    rounds : int, default 3
+        At most this many rounds of ``starts`` starts: another round runs (with new
+        starts from the same seeded stream) only while the best likelihood fit so far
+        fails its check (innovations not white: largest autocorrelation at lags 1..20
+        above 6 / sqrt(N); or a singular information matrix). Prediction criterion
+        only; the best likelihood over all rounds wins. One round with ``theta0``.
+    keep : int, default 2
+        How many of the best brief simulation-error fits of a round are refined to
+        convergence (400 evaluations) and, those that differ, go on to the
+        prediction stage.
+    seed : int, default 0
+        Seed of ``numpy.random.default_rng``, which draws the starting models; the
+        same seed draws the same starts.
+    theta0 : array_like, (2 n1 + 2 n2 + 2,), optional
+        A starting parameter vector (order of :attr:`Structure.names`, stable) used
+        instead of the seeded starts; None (default) uses the seeded starts.
     x0 : array_like, (n1 + n2,), optional
         Prior mean of the initial state of the prediction-error stage's filter, in the
         coordinates of the identified structure (observer form); default zeros, a
@@ -393,12 +359,33 @@ def identify(
     P0 : float, (n,) or (n, n), optional
         Its prior covariance (scalar times I, diagonal, or matrix); default
         ``1e-4 var(y) I``. Used as given (no ``prior_var_cap``: the start is near rest).
-    source : how errors name the record (a file name)
+    source : str, default "the record"
+        How error messages and warnings name the record (e.g. its file name).
     progress : callable(stage, done, total), optional
+        Called after each start's brief simulation-error fit and after each fit of
+        the prediction-error stage, with the stage's name ("simulation error, starts"
+        or "prediction error", prefixed "round k: " from the second round on), the
+        fits done and their number; None reports nothing.
 
     Returns
     -------
     Identification
+        The identified normalised model with its parameters, standard errors, noise
+        variances, simulation fit, whiteness and the filter prior used.
+
+    Raises
+    ------
+    ValueError
+        For a bad argument, a record :func:`check_record` refuses, or when no start
+        gives a usable fit (naming ``source``).
+
+    Warns
+    -----
+    IdentificationWarning
+        When the record limits the result: missing samples, no start at rest,
+        infinite standard errors, innovations that are not white, a likelihood
+        maximisation that did not converge, or a side of the backlash reached at
+        fewer than 20 samples.
     """
     if criterion not in ("prediction", "simulation"):
         raise ValueError(f"criterion must be 'prediction' or 'simulation', got {criterion!r}")
@@ -482,7 +469,7 @@ def identify(
                           "reverses the motion more often", IdentificationWarning, stacklevel=2)
     return Identification(structure=st, theta=theta, se=se, q1=q1, q2=q2, r=r_, noise_se=noise_se, system=system,
                           fit=fit, nll=nll, whiteness=white, criterion=criterion, simulation=sim,
-                          starts=tried, cov=cov, steps=rec.steps, prior_P0=P0)
+                          starts=tried, cov=cov, steps=rec.steps, prior_x0=x0, prior_P0=P0)
 
 
 def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep: int, criterion: str, label: str,

@@ -31,7 +31,8 @@ from typing import Callable, Optional
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .. import _core
+from .. import _checks, _core
+from ..model import covariance
 from .structure import Structure
 
 __all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
@@ -40,7 +41,18 @@ __all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", 
 
 @dataclasses.dataclass(frozen=True)
 class Record:
-    """A record to fit: input u (N,), output y (N,) with NaN for missing samples."""
+    """A record to fit: input u (N,), output y (N,) with NaN for missing samples.
+
+    Made by :func:`sandlash.identify.check_record`, which checks it; each parameter
+    is also the field of that name.
+
+    Parameters
+    ----------
+    u : ndarray, shape (N,)
+        The input, finite, float64.
+    y : ndarray, shape (N,)
+        The single output, float64; NaN marks a missing sample.
+    """
 
     u: NDArray[np.float64]
     y: NDArray[np.float64]
@@ -57,6 +69,7 @@ def parameter_bounds(st: Structure) -> tuple[NDArray[np.float64], NDArray[np.flo
     Parameters
     ----------
     st : Structure
+        The orders, which place d1, m2, d2 in the parameter vector.
 
     Returns
     -------
@@ -88,6 +101,7 @@ def simulate_output(st: Structure, theta: ArrayLike, u: ArrayLike) -> NDArray[np
     Parameters
     ----------
     st : Structure
+        The orders n1, n2 of the model.
     theta : (size,) ndarray
         The parameters, in the order of :attr:`Structure.names`.
     u : (N,) array_like
@@ -96,6 +110,8 @@ def simulate_output(st: Structure, theta: ArrayLike, u: ArrayLike) -> NDArray[np
     Returns
     -------
     (N,) ndarray
+        y(k) for k = 0 .. N-1 of the model without noise, from x(0) = 0 and the
+        backlash's v(-1) = 0.
     """
     n = st.n1 + st.n2
     model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
@@ -104,10 +120,23 @@ def simulate_output(st: Structure, theta: ArrayLike, u: ArrayLike) -> NDArray[np
 
 @dataclasses.dataclass(frozen=True)
 class SimulationResult:
-    """Result of :func:`simulation_fit`: ``theta``, ``cost`` (sum of squared simulation
-    errors over the observed samples), ``fit`` (1 - ||e|| / ||y - mean y||),
-    ``evaluations`` (of the residual, not counting those of the finite-difference
-    Jacobian)."""
+    """Result of :func:`simulation_fit`.
+
+    Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (size,)
+        The fitted parameters, in the order of :attr:`Structure.names`.
+    cost : float
+        The sum of squared simulation errors over the observed samples.
+    fit : float
+        The simulation fit 1 - ||e|| / ||y - mean y|| over the observed samples (1 is
+        a perfect fit).
+    evaluations : int
+        Evaluations of the residual, not counting those of the finite-difference
+        Jacobian.
+    """
 
     theta: NDArray[np.float64]
     cost: float
@@ -122,6 +151,7 @@ def check_stable(st: Structure, theta: ArrayLike, what: str = "the start") -> No
     Parameters
     ----------
     st : Structure
+        The orders n1, n2, which say where A11's and A22's last rows are in ``theta``.
     theta : (size,) ndarray
         The parameters, in the order of :attr:`Structure.names`.
     what : str, default "the start"
@@ -146,16 +176,19 @@ def simulation_fit(st: Structure, rec: Record, theta0: ArrayLike, *, max_evaluat
     Parameters
     ----------
     st : Structure
+        The orders n1, n2 of the model.
     rec : Record
         The record; missing samples of y are left out.
     theta0 : (size,) ndarray
-        The start, which must be stable.
+        The start, which must be stable (it is moved just inside the bounds).
     max_evaluations : int, default 400
         Largest number of evaluations of the residual.
 
     Returns
     -------
     SimulationResult
+        The parameters found, their cost and simulation fit, and the number of
+        residual evaluations.
     """
     from scipy.optimize import least_squares
 
@@ -187,16 +220,25 @@ def simulation_fit(st: Structure, rec: Record, theta0: ArrayLike, *, max_evaluat
 class PredictionResult:
     """Result of :func:`prediction_fit`.
 
-    Attributes
+    Each parameter is also the field of that name.
+
+    Parameters
     ----------
-    theta : model parameters (order of :attr:`Structure.names`)
-    q1, q2, r : noise variances (Q = diag(q1 I_n1, q2 I_n2), R = r)
-    cov : (size + 3, size + 3) inverse Fisher information of [theta, log q1, log q2,
-        log r]
-    nll : -log L at the optimum (without the constant)
-    innovation, innovation_var : (M,) the filter's innovations at the observed steps
-        and their variances S
+    theta : ndarray, shape (size,)
+        The model parameters (order of :attr:`Structure.names`).
+    q1, q2, r : float
+        The noise variances, Q = diag(q1 I_n1, q2 I_n2), R = r.
+    cov : ndarray, shape (size + 3, size + 3)
+        The inverse Fisher information of [theta, log q1, log q2, log r] (inf
+        throughout where the information is singular, NaN in the rows and columns of
+        a parameter held fixed).
+    nll : float
+        -log L at the optimum (without the constant).
+    innovation, innovation_var : ndarray, shape (M,)
+        The filter's innovations e(k) at the M steps it updated (the observed steps
+        after k = 0) and their variances S(k).
     iterations : int
+        The number of scoring iterations run.
     converged : bool
         Whether the Newton decrement fell below the tolerance (False: stopped at
         ``max_iterations`` or where no damped step lowered -log L any more while the
@@ -268,6 +310,8 @@ def inverse_information(info: NDArray[np.float64]) -> NDArray[np.float64]:
     Returns
     -------
     (m, m) ndarray
+        ``info``'s inverse (computed from the eigen-decomposition of the diagonally
+        scaled matrix), or inf in every entry when it is singular or not finite.
     """
     d = np.diag(info)
     m = info.shape[0]
@@ -303,30 +347,45 @@ def prediction_fit(
 
     Parameters
     ----------
-    st, rec : the structure and the record
-    theta0 : starting parameters
-    noise0 : starting (q1, q2, r), all > 0
-    x0, P0 : the filter's prior; default x0 = 0 (the record starts at rest) and
-        P0 = 1e-4 var(y) I
-    max_iterations : int
-    tol : float
+    st : Structure
+        The orders n1, n2 of the model; Q has q1 on L1's n1 states, q2 on L2's n2.
+    rec : Record
+        The record; the filter skips the update where y is missing.
+    theta0 : array_like, (size,)
+        The starting parameters (order of :attr:`Structure.names`); must be stable,
+        and are moved into :func:`parameter_bounds`.
+    noise0 : tuple of 3 floats
+        The starting (q1, q2, r), all > 0; the fit works on their logarithms, kept in
+        [-60, 20].
+    x0 : array_like, (n,), optional
+        The filter's prior mean, as :func:`sandlash.estimate` takes it; default zeros
+        (the record starts at rest).
+    P0 : float, (n,) or (n, n), optional
+        The filter's prior covariance (scalar times I, diagonal, or matrix; symmetric
+        positive semidefinite), as :func:`sandlash.estimate` takes it; default
+        1e-4 var(y) I (at least 1e-12 I).
+    max_iterations : int, default 60
+        The most Fisher-scoring iterations.
+    tol : float, default 1e-7
         Converged when the Newton decrement g' I^-1 g (about twice the decrease of
-        -log L still to be had) is below ``tol`` times the number of samples.
+        -log L still to be had) is below ``tol`` times the number M of innovations.
     free : bool mask over [theta, log q1, log q2, log r], optional
         Which of them to fit (default all); the others stay at their start. Their rows
         and columns of ``cov`` are NaN.
     progress : callable(iteration, nll), optional
+        Called after each iteration with its number (from 1) and the current -log L;
+        None reports nothing.
 
     Returns
     -------
     PredictionResult
+        The parameters and noise variances found, their inverse Fisher information,
+        -log L, the innovations and whether the iteration converged.
     """
     n = st.n1 + st.n2
-    if x0 is None:
-        x0 = np.zeros(n)
-    if P0 is None:
-        P0 = default_P0(st, rec)
-    pred = _Predictor(st, rec, np.ascontiguousarray(x0, dtype=np.float64), np.ascontiguousarray(P0, dtype=np.float64))
+    x0 = _checks.state(x0, n, "x0")
+    P0 = default_P0(st, rec) if P0 is None else covariance(P0, n, "P0", definite=False)
+    pred = _Predictor(st, rec, x0, np.ascontiguousarray(P0))
     lb, ub = parameter_bounds(st)
     lb = np.concatenate([lb, np.full(3, -60.0)])
     ub = np.concatenate([ub, np.full(3, 20.0)])

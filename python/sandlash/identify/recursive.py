@@ -49,6 +49,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
+from .batch import check_stable
+from .checks import check_record
 from .structure import Structure, difference_equation, markov_parameters
 
 __all__ = ["RecursiveResult", "recursive_pls", "M2_GUARD"]
@@ -69,13 +71,18 @@ M2_GUARD = 0.05
 class RecursiveResult:
     """Result of :func:`recursive_pls`.
 
-    Attributes
+    Each parameter is also the field of that name.
+
+    Parameters
     ----------
-    theta : ndarray, the parameters in the order of :attr:`Structure.names`
-    history : (passes * N, size) ndarray, theta after every sample of every pass
-        (NaN rows where no update was made: the first samples of each pass, whose
-        regressors reach before the record, and samples skipped for a missing y)
-    residual_rms : (passes,) ndarray, RMS of the a-priori residuals of each pass
+    theta : ndarray, shape (size,)
+        The parameters after the last pass, in the order of :attr:`Structure.names`.
+    history : ndarray, shape (passes * N, size)
+        theta after every sample of every pass (NaN rows where no update was made:
+        the first samples of each pass, whose regressors reach before the record, and
+        samples skipped for a missing y).
+    residual_rms : ndarray, shape (passes,)
+        The RMS of the a-priori residuals of each pass.
     """
 
     theta: NDArray[np.float64]
@@ -118,9 +125,9 @@ def recursive_pls(
     theta0: ArrayLike,
     *,
     passes: int = 6,
-    p0: float = 1.0,
+    rls_cov0: float = 1.0,
     forgetting: float = 0.999,
-    m2_min: float = M2_GUARD,
+    m2_guard: float = M2_GUARD,
     progress: Optional[Callable[[int, int], None]] = None,
 ) -> RecursiveResult:
     """Recursive pseudo-linear least squares over ``passes`` passes of the record.
@@ -128,33 +135,41 @@ def recursive_pls(
     Parameters
     ----------
     structure : Structure
-    u : (N,) input
-    y : (N,) output; NaN (missing) samples are skipped, with the regressors that need
-        them. The record is checked as :func:`sandlash.identify.check_record` does,
-        and ``theta0`` must be stable.
+        The orders n1, n2 of the model and the order of the parameters.
+    u : array_like, (N,)
+        The input, finite.
+    y : array_like, (N,) or (N, 1)
+        The output; NaN (missing) samples are skipped, with the regressors that need
+        them. The record is checked as :func:`sandlash.identify.check_record` does
+        (its warnings are not given here), and ``theta0`` must be stable.
     theta0 : ndarray
         Starting parameters (order of :attr:`Structure.names`), e.g. a model
         identified earlier or by :func:`sandlash.identify.identify`.
     passes : int, default 6
         Passes over the record; each starts the internal signals from rest and keeps
         the parameters and the covariance.
-    p0 : float, default 1
-        Initial covariance p0 I of the least-squares recursion (small, because the
-        start is meant to be near: a large p0 lets the first samples throw the
+    rls_cov0 : float, default 1
+        Initial covariance rls_cov0 I of the least-squares recursion (not the state
+        prior P0 of the filters; small, because the
+        start is meant to be near: a large one lets the first samples throw the
         parameters out of the basin).
     forgetting : float in (0, 1], default 0.999
         Forgetting factor (memory of about 1 / (1 - forgetting) samples).
-    m2_min : float > 0, default M2_GUARD (0.05)
-        The recursion guard: the recursion keeps d1 >= 0, d2 >= 0 and m2 >= m2_min
+    m2_guard : float > 0, default M2_GUARD (0.05)
+        The recursion guard: the recursion keeps d1 >= 0, d2 >= 0 and m2 >= m2_guard
         after every update (an estimate outside that range would make the backlash
         undefined). Deliberately larger than the model floor ``M2_FLOOR`` (see
         :data:`M2_GUARD`).
     progress : callable(done, total), optional
-        Called after each pass.
+        Called after each pass with the number of passes done and ``passes``; None
+        reports nothing.
 
     Returns
     -------
     RecursiveResult
+        The final parameters, their history sample by sample and the residual RMS of
+        each pass.
+
 
     Notes
     -----
@@ -162,9 +177,6 @@ def recursive_pls(
     regressor, the update with forgetting and the projections) runs in the Rust core,
     one pass at a time with the GIL released.
     """
-    from . import check_record
-    from .batch import check_stable
-
     st = structure
     n1, n2 = st.n1, st.n2
     with warnings.catch_warnings():
@@ -182,8 +194,8 @@ def recursive_pls(
     p = _from_theta(st, np.asarray(theta0, dtype=np.float64))
     # the per-sample loop runs in the core (sandlash-core/src/recursive.rs), one pass at
     # a time with the GIL released; tests/reference.py keeps it as a plain numpy loop
-    out = _core.recursive_pls(n1, n2, np.ascontiguousarray(u), np.ascontiguousarray(y), p, int(passes), float(p0),
-                              float(forgetting), float(m2_min), progress)
+    out = _core.recursive_pls(n1, n2, np.ascontiguousarray(u), np.ascontiguousarray(y), p, int(passes), float(rls_cov0),
+                              float(forgetting), float(m2_guard), progress)
     history = np.full((passes * N, st.size), np.nan)
     history[out.updated] = _to_theta_rows(st, out.history[out.updated])
     return RecursiveResult(theta=_to_theta(st, out.p), history=history, residual_rms=out.residual_rms)

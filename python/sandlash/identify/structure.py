@@ -50,6 +50,7 @@ def companion(last_row: ArrayLike) -> NDArray[np.float64]:
     Parameters
     ----------
     last_row : array_like, (n,)
+        The entries of the last row, A[n-1, 0 .. n-1] (flattened); n >= 1 is the order.
 
     Returns
     -------
@@ -79,6 +80,8 @@ def difference_equation(A: NDArray[np.float64],
     Returns
     -------
     alpha, beta : (n,) ndarrays
+        alpha_i = A[n-1, n-i] (the last row reversed) and beta_i = B[i-1] -
+        sum_{j<i} alpha_j B[i-1-j], for i = 1 .. n (entry i-1).
     """
     n = A.shape[0]
     alpha = A[-1, ::-1].copy()
@@ -101,6 +104,7 @@ def markov_parameters(alpha: ArrayLike, beta: ArrayLike) -> NDArray[np.float64]:
     Returns
     -------
     (..., n) ndarray
+        B, of the shape of ``beta``: B[..., i] is the block's (i+1)-th Markov parameter.
     """
     alpha = np.asarray(alpha, dtype=np.float64)
     beta = np.asarray(beta, dtype=np.float64)
@@ -135,7 +139,17 @@ def from_difference_equation(alpha: ArrayLike, beta: ArrayLike) -> tuple[NDArray
 @dataclasses.dataclass(frozen=True)
 class Structure:
     """The parameterisation of a normalised sandwich model with blocks of order n1, n2
-    and one output (see the module docstring for the parameter order)."""
+    and one output (see the module docstring for the parameter order).
+
+    Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    n1 : int
+        The order of L1 (>= 1).
+    n2 : int
+        The order of L2 (>= 1); n1 + n2 is at most the core's ``MAX_STATES``.
+    """
 
     n1: int
     n2: int
@@ -209,6 +223,8 @@ class Structure:
         Returns
         -------
         SandwichSystem
+            Both blocks in observer form (C = [1, 0, ..]), m1 = 1, B22[0] = 1, and the
+            given noise and sample time.
         """
         A11, B11, (d1, m2, d2), A22, B22 = self.split(theta)
         e1 = np.zeros((1, self.n1))
@@ -240,6 +256,8 @@ class Structure:
         Returns
         -------
         sandlash._core.CoreModel
+            The core's model of the blocks of ``theta`` (observer form, m1 = 1,
+            B22[0] = 1) with ``Q``, ``R`` and ``v0`` as given; checked by the core only.
         """
         A11, B11, (d1, m2, d2), A22, B22 = self.split(theta)
         c1 = np.zeros(self.n1)
@@ -293,7 +311,9 @@ class Structure:
 class Normalised:
     """The result of :func:`normalise`.
 
-    Attributes
+    Each parameter is also the field of that name.
+
+    Parameters
     ----------
     system : SandwichSystem
         The equivalent normalised system (observer form, m1 = 1, B22[0] = 1).

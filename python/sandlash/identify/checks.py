@@ -1,0 +1,97 @@
+"""The checks a record must pass before identification: :func:`check_record`, and the
+warning it gives (:class:`IdentificationWarning`) for what limits what can be
+identified. Its own module so that the batch and the recursive estimators use it
+without importing the pipeline of :mod:`sandlash.identify`."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .. import _checks
+from .batch import Record
+from .structure import Structure
+
+__all__ = ["IdentificationWarning", "check_record"]
+
+
+class IdentificationWarning(UserWarning):
+    """Something in the record limits what can be identified (missing samples, a side
+    of the backlash never reached)."""
+
+
+def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: str = "the record") -> Record:
+    """Checks a record for identification and returns it as a :class:`Record`.
+
+    Parameters
+    ----------
+    u : array_like, (N,)
+        The input, finite.
+    y : array_like, (N,) or (N, 1)
+        The output; NaN marks a missing sample.
+    structure : Structure
+        The orders to be identified (they set how long the record must be).
+    source : str, default "the record"
+        How the record is named in messages (e.g. its file name).
+
+    Returns
+    -------
+    Record
+        u and y as float64 arrays.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source``: a record too short for the number of parameters, an input
+        that is constant or not persistently exciting, an output that is constant or
+        mostly missing, more than one output column.
+
+    Warns
+    -----
+    IdentificationWarning
+        When some samples of y are missing.
+    """
+    u = _checks.signal(u, "u")
+    y = np.asarray(y, dtype=np.float64)
+    if y.ndim == 2:
+        if y.shape[1] != 1:
+            raise ValueError(f"{source}: identification handles one output, y has {y.shape[1]} columns")
+        y = y[:, 0]
+    y = _checks.outputs(y, u.shape[0], 1)[:, 0]
+    N = u.shape[0]
+    need = max(200, 20 * structure.size)
+    if N < need:
+        raise ValueError(f"{source} has {N} samples; orders ({structure.n1}, {structure.n2}) have "
+                         f"{structure.size} parameters and need at least {need} samples")
+    ok = np.isfinite(y)
+    missing = int(N - ok.sum())
+    if missing > N // 2:
+        raise ValueError(f"{source}: {missing} of {N} samples of y are missing (NaN); at most half may be")
+    if missing:
+        first = int(np.argmin(ok))
+        warnings.warn(f"{source}: {missing} of {N} samples of y are missing (NaN, the first at row {first}); "
+                      "they are left out of the fit", IdentificationWarning, stacklevel=2)
+    span = float(np.ptp(u))
+    if span <= 1e-12 * max(float(np.max(np.abs(u))), 1.0):
+        raise ValueError(f"{source}: the input u is constant ({u[0]:g}); it excites nothing, so no model can be "
+                         "identified: use an input that moves the axis back and forth")
+    lags = structure.n1 + structure.n2 + 1
+    H = np.column_stack([u[lags - 1 - i:N - i] for i in range(lags)])
+    H = H - H.mean(axis=0)
+    s = np.linalg.svd(H / np.sqrt(H.shape[0]), compute_uv=False)
+    if s[-1] <= 1e-6 * s[0]:
+        raise ValueError(f"{source}: the input u is not persistently exciting of order {lags} (the smallest singular "
+                         f"value of its lag matrix is {s[-1] / s[0]:.2g} of the largest); orders "
+                         f"({structure.n1}, {structure.n2}) need a richer input (a random binary or multisine signal)")
+    yy = y[ok]
+    if float(np.ptp(yy)) <= 1e-12 * max(float(np.max(np.abs(yy))), 1.0):
+        raise ValueError(f"{source}: the output y is constant ({yy[0]:g}); the input did not move the system")
+    head = y[:10][np.isfinite(y[:10])]
+    if head.size and abs(float(np.median(head))) > 0.1 * float(np.ptp(yy)):
+        warnings.warn(f"{source}: the record does not seem to start at rest (the first samples of y are near "
+                      f"{float(np.median(head)):.4g}, the range of y is {float(np.ptp(yy)):.4g}); the model has no "
+                      "offset and assumes x(0) = 0: remove the operating point from u and y, or start the record "
+                      "at rest", IdentificationWarning, stacklevel=2)
+    return Record(u=u, y=y)
