@@ -123,3 +123,16 @@ def test_capacity_limits():
         random_system(rng, 9, 8, 1)
     with pytest.raises(ValueError, match=r"l2\.C has 5 rows \(outputs\), at most 4"):
         random_system(rng, 1, 2, 5)
+
+
+def test_a_system_pickles_after_its_core_model_was_built(paper_xaxis):
+    # a system goes to worker processes: the binding's cached model must not travel
+    import pickle
+
+    sc = paper_xaxis
+    system = sc.system
+    before = sandlash.estimate(system, sc.u[:100], np.zeros(100), "skf")  # builds system.core_model
+    copy = pickle.loads(pickle.dumps(system))
+    assert copy == system and "core_model" not in vars(copy)
+    after = sandlash.estimate(copy, sc.u[:100], np.zeros(100), "skf")
+    np.testing.assert_array_equal(after.x, before.x)

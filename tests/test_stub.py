@@ -2,7 +2,14 @@
 ``sandlash._core``: the same public names (classes, functions, constants, exceptions),
 the same members on every class, and the same parameter names (and defaults) on every
 function, method and constructor, as the binding's ``__text_signature__`` gives them.
-Also that the wheel's package ships the stub and the ``py.typed`` marker."""
+
+Also that the installed package ships the stub and the ``py.typed`` marker next to the
+extension: the directory checked is the imported package's own,
+``pathlib.Path(sandlash.__file__).parent``, and the stub compared above is the one in
+it. With ``maturin develop`` (``make build``), an editable install, that directory is
+the source tree ``python/sandlash``; when the package under test was installed from a
+wheel it is the wheel's copy in site-packages, which must then equal the source tree's
+stub."""
 
 from __future__ import annotations
 
@@ -13,10 +20,13 @@ from typing import Optional
 
 import pytest
 
+import sandlash
 from sandlash import _core
 
-PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "python" / "sandlash"
+# the installed package's directory (the source tree under maturin develop)
+PACKAGE = pathlib.Path(sandlash.__file__).resolve().parent
 STUB = PACKAGE / "_core.pyi"
+SOURCE_STUB = pathlib.Path(__file__).resolve().parent.parent / "python" / "sandlash" / "_core.pyi"
 
 
 def _stub() -> ast.Module:
@@ -120,8 +130,11 @@ def test_class_members_and_signatures_match(node):
         assert isinstance(member, ast.FunctionDef), f"{node.name}.{name}"
         is_property = any(ast.unparse(d) == "property" for d in member.decorator_list)
         if is_property:
-            # a getter or a frozen field: a data descriptor without a signature
-            assert not callable(runtime) or hasattr(runtime, "__get__"), f"{node.name}.{name}"
+            # a getter (getset_descriptor) or a frozen field (member_descriptor): a data
+            # descriptor, not callable, without a signature; a method (method_descriptor)
+            # is callable and not a data descriptor
+            assert inspect.isdatadescriptor(runtime), f"{node.name}.{name} is not a property or field"
+            assert not callable(runtime), f"{node.name}.{name} is a method"
             assert getattr(runtime, "__text_signature__", None) is None, f"{node.name}.{name} is a method"
         else:
             assert getattr(runtime, "__text_signature__", None), f"{node.name}.{name} is not a method"
@@ -129,7 +142,20 @@ def test_class_members_and_signatures_match(node):
 
 
 def test_the_package_ships_the_stub_and_the_typed_marker():
-    assert STUB.is_file()
-    assert (PACKAGE / "py.typed").is_file()
+    assert STUB.is_file(), f"no _core.pyi in the installed package {PACKAGE}"
+    assert (PACKAGE / "py.typed").is_file(), f"no py.typed in the installed package {PACKAGE}"
     # the stub sits next to the extension it describes
     assert pathlib.Path(_core.__file__).resolve().parent == PACKAGE
+    # an installed copy (from a wheel) is the source tree's stub
+    if STUB != SOURCE_STUB and SOURCE_STUB.is_file():
+        assert STUB.read_bytes() == SOURCE_STUB.read_bytes(), "the installed _core.pyi is not the source tree's"
+
+
+def test_the_property_check_tells_a_method_from_a_field():
+    # what the member check above relies on, on one of each kind
+    field = inspect.getattr_static(_core.EstimateResult, "x")
+    getter = inspect.getattr_static(_core.CoreFilter, "x")
+    method = inspect.getattr_static(_core.CoreFilter, "step")
+    assert inspect.isdatadescriptor(field) and not callable(field)
+    assert inspect.isdatadescriptor(getter) and not callable(getter)
+    assert not inspect.isdatadescriptor(method) and callable(method)

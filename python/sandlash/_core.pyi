@@ -7,7 +7,7 @@ results are fresh numpy arrays. Errors of the core arrive as the four exceptions
 below (the binding refuses an argument it cannot convert with a TypeError).
 """
 
-from typing import Callable, Optional, Sequence, final
+from typing import Callable, Optional, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -303,9 +303,9 @@ def track(
     y: F64,
     x0: F64,
     p0: F64,
-    theta0: Sequence[float],
+    theta0: tuple[float, float, float],
     theta_cov0: F64,
-    q_theta: Sequence[float],
+    q_theta: tuple[float, float, float],
     track_m2: bool,
 ) -> TrackResult:
     """The unscented backlash tracker over a record; theta = (d1, d2, m2)."""

@@ -422,6 +422,13 @@ class SandwichSystem:
         m = self.core_model.switched()
         return SwitchedModel(*(_frozen(a) for a in (m.A1, m.A2, m.A3, m.B, m.C, m.eta1, m.eta2, m.eta3, m.A_kf)))
 
+    def __getstate__(self) -> dict[str, object]:
+        # The cached core model is the binding's object and does not pickle; it is
+        # rebuilt on first use after unpickling (a system sent to a worker process).
+        state = dict(self.__dict__)
+        state.pop("core_model", None)
+        return state
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SandwichSystem):
             return NotImplemented

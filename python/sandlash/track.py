@@ -256,10 +256,11 @@ def track(
     sd[:count] = _per_parameter(d_std0, count, "d_std0")
     dr = np.zeros(3)
     dr[:count] = _per_parameter(drift, count, "drift")
-    theta0 = [float(d[0]), float(d[1]), float(m2)]
+    theta0 = (float(d[0]), float(d[1]), float(m2))
+    q0, q1, q2 = (float(q) for q in dr ** 2)
     out = _core.track(
         system.core_model, u, y, x0, np.ascontiguousarray(P0), theta0, np.ascontiguousarray(np.diag(sd ** 2)),
-        [float(q) for q in dr ** 2], bool(track_m2))
+        (q0, q1, q2), bool(track_m2))
     th, thc = out.theta, out.theta_cov
     std = np.sqrt(np.clip(np.diagonal(thc, axis1=1, axis2=2), 0.0, None))
     gap_var = thc[:, 0, 0] + thc[:, 1, 1] + 2.0 * thc[:, 0, 1]

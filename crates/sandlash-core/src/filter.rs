@@ -50,6 +50,7 @@ pub const NO_ZONE: u8 = 0;
 #[derive(Debug, Clone)]
 pub struct Filter {
     method: SwitchedMethod,
+    n1: usize,
     n: usize,
     p: usize,
     k: usize,
@@ -77,6 +78,7 @@ impl Filter {
         let (n, p) = (m.n(), m.p());
         let mut f = Filter {
             method,
+            n1: m.n1(),
             n,
             p,
             k: 0,
@@ -134,10 +136,8 @@ impl Filter {
     #[inline(always)]
     fn step_n(&mut self, m: &Model, u: f64, y: &[f64], n: usize) -> Result<bool, Error> {
         let p = self.p;
-        if m.n() != n {
-            return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
-        }
-        check_step(m, m.n1(), n - m.n1(), p, self.k, u, y)?;
+        // the model has the filter's n1, n2 = n - n1 and p
+        check_step(m, self.n1, n - self.n1, p, self.k, u, y)?;
 
         // ---- predict, eq. (13), with i = zone(k) ----
         let (a, eta, eta_scale): (&[f64], &[f64], f64) = match self.method {
@@ -237,6 +237,13 @@ pub(crate) fn run_into(m: &Model, method: SwitchedMethod, u: &[f64], y: &[f64], 
 }
 
 /// The loop of [`run_into`] for a given n (inlined once per n, see `Filter::step`).
+///
+/// It is `step::run_rows` specialised for speed, not a second version of it: the
+/// same rows in the same order, but with n a constant it calls `step_n` directly and
+/// copies x̂ and P with lengths known at compile time. Going through `run_rows` (a
+/// closure over `step_n`, rows written through `FilterState` with n at run time)
+/// measured about twice the instructions per step for mkf, skf and kf (callgrind,
+/// `examples/time_filters.rs`), so this loop stays; keep the two in step.
 #[inline(always)]
 fn run_n(m: &Model, f: &mut Filter, u: &[f64], y: &[f64], mut out: EstimateOut<'_>, n: usize) -> Result<(), Error> {
     let p = m.p();
@@ -337,5 +344,52 @@ mod tests {
         assert!(matches!(f.step(&m, f64::NAN, &[0.0]), Err(Error::NonFinite { field: "u", .. })));
         assert!(matches!(f.step(&m, 0.0, &[0.0, 1.0]), Err(Error::Dimension { field: "y", .. })));
         assert_eq!(f.x(), before.x());
+    }
+
+    /// A model with the orders n1, n2 (one output), stable and with a backlash.
+    fn chain(n1: usize, n2: usize) -> Model {
+        let n = n1 + n2;
+        let (mut a11, mut a22, mut q) = ([0.0; MS * MS], [0.0; MS * MS], [0.0; MS * MS]);
+        for i in 0..n1 {
+            a11[i * n1 + i] = 0.5;
+        }
+        for i in 0..n2 {
+            a22[i * n2 + i] = 0.5;
+        }
+        for i in 0..n {
+            q[i * n + i] = 0.01;
+        }
+        Model::new(&ModelSpec {
+            n1,
+            n2,
+            p: 1,
+            a11: &a11[..n1 * n1],
+            b11: &[1.0; MS][..n1],
+            c1: &[1.0; MS][..n1],
+            backlash: Backlash { m1: 1.0, m2: 1.0, d1: 0.1, d2: 0.1, v0: 0.0 },
+            a22: &a22[..n2 * n2],
+            b22: &[1.0; MS][..n2],
+            c2: &[1.0; MS][..n2],
+            q: &q[..n * n],
+            r: &[0.1],
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn rejects_a_model_of_other_dimensions() {
+        // a filter for n1 = 1, n2 = 2 stepped with a model of another n, or of the same
+        // n split otherwise: the same error, and the filter unchanged
+        let m = chain(1, 2);
+        let (x0, p0) = prior(3, 0.0, 1.0);
+        for method in [SwitchedMethod::Mkf, SwitchedMethod::Skf, SwitchedMethod::Kf] {
+            let mut f = Filter::new(&m, method, &x0[..3], &p0[..9]).unwrap();
+            for other in [chain(2, 1), chain(2, 2), chain(1, 1)] {
+                let e = f.step(&other, 0.0, &[0.0]).unwrap_err();
+                assert!(matches!(e, Error::Invalid { field: "model", reason: "has other dimensions than the filter" }));
+                assert_eq!(f.k(), 0);
+            }
+            assert!(f.step(&m, 0.0, &[0.0]).is_ok());
+        }
     }
 }

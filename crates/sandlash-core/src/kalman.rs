@@ -5,7 +5,9 @@
 //! r ~ N(0, R), does it here: the switched Kalman filters ([`crate::filter`]) on
 //! x = [x1; x2], the unscented engine ([`crate::unscented`], and so the tracker) on its
 //! augmented state z = [x; v(k-1); o(k-1); theta], and the Rao-Blackwellised particle
-//! filter ([`crate::particle`]) on x2 alone. Only the observed components of y enter:
+// (a link only where the particle filters are built, with `std`)
+#![cfg_attr(feature = "std", doc = " filter ([`crate::particle`]) on x2 alone. Only the observed components of y enter:")]
+#![cfg_attr(not(feature = "std"), doc = " filter (`particle`, with `std`) on x2 alone. Only the observed components of y enter:")]
 //! [`Observed`] lists them, and the update uses C_o (their rows of C) and R_oo.
 //!
 //! The covariance update is the Joseph form, multiplied out in its factored order

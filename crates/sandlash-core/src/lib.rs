@@ -20,8 +20,10 @@
 //! * [`filter`]: the paper's switched Kalman filters ([`Filter`], [`SwitchedMethod`]);
 //! * [`track`] over [`unscented`]: the augmented unscented filter and the backlash
 //!   tracker;
-//! * [`particle`]: the bootstrap and the Rao-Blackwellised particle filters over shared
-//!   weighting and resampling (needs `std`);
+// (the links to the particle filters resolve only where they are built, with `std`)
+#![cfg_attr(feature = "std", doc = " * [`particle`]: the bootstrap and the Rao-Blackwellised particle filters over shared")]
+#![cfg_attr(not(feature = "std"), doc = " * `particle`: the bootstrap and the Rao-Blackwellised particle filters over shared")]
+//!   weighting and resampling (needs `std`, so not in this build without it);
 //! * [`step`]: what every filter's step shares (the checks, the [`FilterState`] trait,
 //!   the batch rows [`EstimateOut`]);
 //! * [`kalman`]: the one Kalman measurement update and the selection of the observed
@@ -78,7 +80,9 @@ pub use filter::{Filter, SwitchedMethod, NO_ZONE};
 pub use kalman::{KalmanScratch, Measurement, Observed};
 pub use model::{Model, ModelSpec};
 #[cfg(feature = "std")]
-pub use particle::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod, MAX_PARTICLES};
+pub use particle::filter::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod};
+#[cfg(feature = "std")]
+pub use particle::MAX_PARTICLES;
 pub use recursive::{RecursiveConfig, RecursivePls, MAX_REGRESSORS};
 pub use rng::{Rng, Ziggurat};
 pub use simulate::{clean_output_into, simulate_into, simulate_wear_into, SimulateOut, Wear};

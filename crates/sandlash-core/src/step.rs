@@ -7,7 +7,10 @@ use crate::linalg::relative_asymmetry;
 use crate::model::Model;
 
 /// The state of a running filter at time k, read the same way for every filter
-/// ([`crate::Filter`], [`crate::UnscentedFilter`], [`crate::ParticleFilter`],
+/// ([`crate::Filter`], [`crate::UnscentedFilter`],
+// (a link only where the particle filters are built, with `std`)
+#[cfg_attr(feature = "std", doc = " [`crate::ParticleFilter`],")]
+#[cfg_attr(not(feature = "std"), doc = " `ParticleFilter` (with `std`),")]
 /// [`crate::Tracker`] and the [`crate::Estimator`] that holds one of the first two).
 pub trait FilterState {
     /// The time index k of the current estimate.
@@ -141,7 +144,10 @@ pub(crate) fn at_step(e: Error, k: usize, p: usize) -> Error {
 }
 
 /// Caller-owned output buffers of the batch runs ([`crate::estimate_into`],
-/// [`crate::particle_estimate_into`], [`crate::track_into`]), N rows each.
+// (a link only where the particle filters are built, with `std`)
+#[cfg_attr(feature = "std", doc = " [`crate::particle_estimate_into`],")]
+#[cfg_attr(not(feature = "std"), doc = " `particle_estimate_into` (with `std`),")]
+/// [`crate::track_into`]), N rows each.
 pub struct EstimateOut<'a> {
     /// x̂(k), N x n.
     pub x: &'a mut [f64],

@@ -11,10 +11,10 @@ use pyo3::exceptions::{PyArithmeticError, PyValueError};
 use pyo3::prelude::*;
 use sandlash_core::{self as core, Backlash, Error, Estimator, FilterState, Method, Model, ModelSpec, Zone};
 
-create_exception!(_core, DimensionError, PyValueError, "An array has the wrong shape or exceeds the core's capacity.");
-create_exception!(_core, NonFiniteError, PyValueError, "A value that must be finite is NaN or infinite.");
-create_exception!(_core, InvalidParameterError, PyValueError, "A parameter violates its constraint.");
-create_exception!(_core, NumericalError, PyArithmeticError, "A matrix lost positive definiteness during a run.");
+create_exception!(sandlash._core, DimensionError, PyValueError, "An array has the wrong shape or exceeds the core's capacity.");
+create_exception!(sandlash._core, NonFiniteError, PyValueError, "A value that must be finite is NaN or infinite.");
+create_exception!(sandlash._core, InvalidParameterError, PyValueError, "A parameter violates its constraint.");
+create_exception!(sandlash._core, NumericalError, PyArithmeticError, "A matrix lost positive definiteness during a run.");
 
 /// Maps each core error to its own Python exception.
 fn to_py(e: Error) -> PyErr {

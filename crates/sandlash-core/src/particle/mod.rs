@@ -1,6 +1,20 @@
 //! Particle filters on the exact sandwich model (notes §2 and §4): the bootstrap
 //! filter (`pf`, [`bootstrap`]) and a Rao-Blackwellised one (`rbpf`, [`rao_blackwell`]),
-//! over the cloud, the weighting and the resampling they share (this module).
+//! over the cloud, the weighting and the resampling they share (this module), behind
+//! one public type, [`filter::ParticleFilter`].
+//!
+//! The parts and their imports, which go one way (upwards in this list, never down):
+//! * this module: the cloud (states, backlash memory, weights, generator), the
+//!   normalising of the weights, the systematic resampling, the summary of the
+//!   weighted cloud, the per-particle pieces both methods use, and the `MethodStep`
+//!   trait through which the shared step calls a method's own part. It imports
+//!   nothing from the files below it;
+//! * [`bootstrap`] and [`rao_blackwell`]: each method's own state and part of a step
+//!   (the pf's is empty; the rbpf's is the Kalman filter of x2 that its particles
+//!   share), each implementing `MethodStep`; they import from this module only;
+//! * [`filter`]: the public [`filter::ParticleFilter`], [`filter::ParticleMethod`],
+//!   [`filter::ParticleConfig`] and [`filter::particle_estimate_into`], which hold the
+//!   shared part and one method's part and dispatch to them.
 //!
 //! Both run the noisy system of notes §4 on every particle, in the order of the
 //! simulation there: from x(k) and the backlash memory (o(k-1), v(k-1)) the backlash
@@ -27,9 +41,9 @@
 //! weighted cloud before resampling.
 //!
 //! The particle buffers are allocated once, at construction (which needs `std`);
-//! [`ParticleFilter::step`] allocates nothing (resampling writes into a second set of
-//! buffers and swaps them). Random numbers come from the filter's own [`Rng`], seeded
-//! explicitly (normal numbers from a [`Ziggurat`]), so a run repeats bit for bit.
+//! [`filter::ParticleFilter::step`] allocates nothing (resampling writes into a second
+//! set of buffers and swaps them). Random numbers come from the filter's own [`Rng`],
+//! seeded explicitly (normal numbers from a [`Ziggurat`]), so a run repeats bit for bit.
 //!
 //! The order of the draws, which fixes every number a seed gives: at construction, for
 //! each particle in turn, n normal numbers (rbpf: n1); at each step, for each particle
@@ -37,6 +51,7 @@
 //! uniform number.
 
 pub mod bootstrap;
+pub mod filter;
 pub mod rao_blackwell;
 
 use crate::backlash::Backlash;
@@ -45,9 +60,8 @@ use crate::kalman::Observed;
 use crate::linalg::mirror_upper;
 use crate::model::Model;
 use crate::rng::{Rng, Ziggurat};
-use crate::step::{check_step, run_rows, EstimateOut, FilterState};
+use crate::step::{check_step, FilterState};
 use crate::{MAX_OUTPUTS, MAX_STATES};
-use rao_blackwell::Conditional;
 
 const MS: usize = MAX_STATES;
 const MO: usize = MAX_OUTPUTS;
@@ -58,52 +72,21 @@ pub const MAX_PARTICLES: usize = 1_000_000;
 /// The default resampling threshold, as a fraction of the number of particles.
 pub const DEFAULT_ESS_THRESHOLD: f64 = 0.5;
 
-/// Which particle filter.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ParticleMethod {
-    /// Bootstrap particle filter over the whole state x = [x1; x2].
-    Pf,
-    /// Rao-Blackwellised: particles over x1 and the backlash memory, a Kalman filter
-    /// for x2 on each.
-    Rbpf,
-}
-
-impl ParticleMethod {
-    /// Parses "pf" or "rbpf".
-    pub fn from_name(name: &str) -> Option<ParticleMethod> {
-        match name {
-            "pf" => Some(ParticleMethod::Pf),
-            "rbpf" => Some(ParticleMethod::Rbpf),
-            _ => None,
-        }
-    }
-}
-
-/// What a [`ParticleFilter`] starts from: the method, the cloud's size, the seed, the
-/// resampling threshold, the prior N(x0, L0 L0') the particles are drawn from, and a
-/// lower-triangular factor of Q.
+/// What the shared part starts from, whichever the method: the cloud's size, the seed,
+/// the resampling threshold, the prior N(x0, L0 L0') and a lower-triangular factor of Q
+/// (the fields of [`filter::ParticleConfig`] but the method).
 #[derive(Debug, Clone, Copy)]
-pub struct ParticleConfig<'a> {
-    /// Which filter.
-    pub method: ParticleMethod,
-    /// Number of particles, 1 ..= [`MAX_PARTICLES`].
-    pub particles: usize,
-    /// Seed of the filter's random number generator.
-    pub seed: u64,
-    /// Resample when ESS < `ess_threshold` * particles; in (0, 1].
-    pub ess_threshold: f64,
-    /// Prior mean, n entries.
-    pub x0: &'a [f64],
-    /// Lower-triangular factor of the prior covariance, n x n row-major (entries above
-    /// the diagonal must be zero). It may be singular.
-    pub l0: &'a [f64],
-    /// Lower-triangular factor L of the model's Q (L L' = Q), n x n row-major. It may
-    /// be singular (zero columns where Q is).
-    pub lq: &'a [f64],
+struct Setup<'a> {
+    particles: usize,
+    seed: u64,
+    ess_threshold: f64,
+    x0: &'a [f64],
+    l0: &'a [f64],
+    lq: &'a [f64],
 }
 
-/// The cloud: every particle's state (d = n1 + n2 numbers each: [x1; x2] for pf,
-/// [x1; m2] for rbpf), its backlash o(k), v(k), zone(k), its weight, the generator,
+/// The cloud: every particle's state (d = n1 + n2 numbers each, what the method
+/// carries), its backlash o(k), v(k), zone(k), its weight, the generator,
 /// and the second set of buffers resampling copies the survivors into.
 #[derive(Debug, Clone)]
 struct Cloud {
@@ -235,12 +218,42 @@ struct Reported {
     resampled: bool,
 }
 
-/// A running particle filter: the cloud (states, backlash memory, weights), the
-/// generator, and the estimate of the last step, plus the second set of buffers that
-/// resampling writes into. Read its estimate through [`FilterState`].
+/// What a method's part of a step hands to the shared rest: the largest log-weight,
+/// the weighted sums of the particles' innovations e_i and e_i e_i' (lower triangle),
+/// and the likelihood's covariance S_o (mo x mo, lower triangle used).
+struct Weighed {
+    lmax: f64,
+    se: [f64; MO],
+    see: [f64; MO * MO],
+    s_o: [f64; MO * MO],
+}
+
+/// A method's own part of the shared step, implemented in the method's file: it moves
+/// every particle to k+1 and weighs it (drawing its random numbers from the cloud's
+/// generator), and may add to the reported covariance. The shared step (normalising,
+/// summary, resampling) is [`Shared::step`]'s.
+trait MethodStep {
+    /// Moves the cloud of `s` from k to k+1 with u(k) and weighs it by the observed
+    /// components `obs` of y(k+1) (`n1`, `n2` are the model's orders, constants in the
+    /// specialised copies of the step).
+    #[allow(clippy::too_many_arguments)]
+    fn weigh(&mut self, s: &mut Shared, m: &Model, u: f64, y: &[f64], obs: &Observed, n1: usize, n2: usize)
+             -> Result<Weighed, Error>;
+
+    /// Adds the method's own part to the upper triangle (entries r <= c) of the
+    /// covariance `cov` (d x d, d = n1 + n2) of the weighted cloud, before it is
+    /// mirrored and reported; nothing by default.
+    #[inline(always)]
+    fn add_to_cov(&self, cov: &mut [f64; MS * MS], n1: usize, n2: usize) {
+        let _ = (cov, n1, n2);
+    }
+}
+
+/// The part of a running particle filter that does not depend on the method: the
+/// dimensions, the time index, the cloud, the blocks of the noise factor, the reported
+/// estimate and C1.
 #[derive(Debug, Clone)]
-pub struct ParticleFilter {
-    method: ParticleMethod,
+struct Shared {
     n1: usize,
     n2: usize,
     p: usize,
@@ -248,11 +261,287 @@ pub struct ParticleFilter {
     ess_threshold: f64,
     cloud: Cloud,
     noise: NoiseBlocks,
-    // rbpf: the Kalman filter of x2 shared by the particles (unused by pf)
-    cond: Conditional,
     est: Reported,
     // C1, for ô(k) = C1 x̄1(k)
     c1: [f64; MS],
+}
+
+impl Shared {
+    /// Checks `setup` against the model, splits the noise factor into its blocks, and
+    /// draws the cloud at k = 0 from the prior N(x0, L0 L0'), of whose standard normal
+    /// coordinates z only the first `drawn` are drawn (the rest are zero): particle i
+    /// holds x0 + L0 z. Each particle's backlash runs on o(0) = C1 x1(0) with
+    /// o(-1) = o(0), v(-1) = v0 (notes §2). The caller then reports the estimate at
+    /// k = 0 with [`Shared::summarise`] and its method.
+    fn new(m: &Model, cfg: &Setup<'_>, drawn: usize) -> Result<Shared, Error> {
+        let (n1, n2, p) = (m.n1(), m.n2(), m.p());
+        let n = n1 + n2;
+        if cfg.particles == 0 || cfg.particles > MAX_PARTICLES {
+            return Err(Error::Invalid { field: "particles", reason: "must be between 1 and 1000000" });
+        }
+        if !(cfg.ess_threshold > 0.0 && cfg.ess_threshold <= 1.0) {
+            return Err(Error::Invalid { field: "ess_threshold", reason: "must be in (0, 1]" });
+        }
+        if cfg.x0.len() != n {
+            return Err(Error::Dimension { field: "x0", expected: n, got: cfg.x0.len() });
+        }
+        if let Some(index) = cfg.x0.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { field: "x0", index });
+        }
+        check_square("L0", cfg.l0, n)?;
+        check_lower("L0", cfg.l0, n)?;
+        check_square("LQ", cfg.lq, n)?;
+        check_lower("LQ", cfg.lq, n)?;
+        // L L' must reproduce the model's Q
+        let q = m.q();
+        let scale = q.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
+        for i in 0..n {
+            for j in 0..=i {
+                // (L L')_ij = sum_l L_il L_jl
+                let mut s = 0.0;
+                for l in 0..=j {
+                    s += cfg.lq[i * n + l] * cfg.lq[j * n + l];
+                }
+                if (s - q[i * n + j]).abs() > 1e-9 * scale {
+                    return Err(Error::Invalid { field: "LQ", reason: "must be a factor of Q (L L' = Q)" });
+                }
+            }
+        }
+
+        let count = cfg.particles;
+        let mut noise = NoiseBlocks { l11: [0.0; MS * MS], l21: [0.0; MS * MS], l22: [0.0; MS * MS] };
+        for i in 0..n1 {
+            for j in 0..n1 {
+                noise.l11[i * n1 + j] = cfg.lq[i * n + j];
+            }
+        }
+        for i in 0..n2 {
+            for j in 0..n1 {
+                noise.l21[i * n1 + j] = cfg.lq[(n1 + i) * n + j];
+            }
+            for j in 0..n2 {
+                noise.l22[i * n2 + j] = cfg.lq[(n1 + i) * n + n1 + j];
+            }
+        }
+        let mut f = Shared {
+            n1,
+            n2,
+            p,
+            k: 0,
+            ess_threshold: cfg.ess_threshold,
+            cloud: Cloud::new(count, n, cfg.seed),
+            noise,
+            est: Reported {
+                x: [0.0; MS],
+                cov: [0.0; MS * MS],
+                zone: 0,
+                v: 0.0,
+                updated: false,
+                innovation: [f64::NAN; MO],
+                s: [f64::NAN; MO * MO],
+                ess: count as f64,
+                resampled: false,
+            },
+            c1: m.c1,
+        };
+        let bl = m.backlash;
+        let mut z = [0.0; MS];
+        let cl = &mut f.cloud;
+        for i in 0..count {
+            for zj in z[..drawn].iter_mut() {
+                *zj = cl.zig.normal(&mut cl.rng);
+            }
+            let xi = &mut cl.xs[i * n..(i + 1) * n];
+            // x(0) = x0 + L0 z, with z_j = 0 for j >= drawn
+            for r in 0..n {
+                let mut s = cfg.x0[r];
+                for c in 0..drawn.min(r + 1) {
+                    s += cfg.l0[r * n + c] * z[c];
+                }
+                xi[r] = s;
+            }
+            // o(0) = C1 x1(0); the backlash with o(-1) = o(0), v(-1) = v0
+            let mut o = 0.0;
+            for c in 0..n1 {
+                o += m.c1[c] * xi[c];
+            }
+            let (v, zone) = bl.step(o, o, bl.v0);
+            cl.os[i] = o;
+            cl.vs[i] = v;
+            cl.zs[i] = zone as u8;
+        }
+        Ok(f)
+    }
+
+    /// One step k -> k+1 with u(k) and y(k+1) (p entries; a NaN entry is a missing
+    /// component, and with none observed the weights stay as they are), the method's
+    /// part by `method`: see [`filter::ParticleFilter::step`].
+    #[inline(always)]
+    fn step<M: MethodStep>(&mut self, method: &mut M, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+        check_step(m, self.n1, self.n2, self.p, self.k, u, y)?;
+        let obs = Observed::of(y);
+        // One copy of each method's step per (n1, n2) for the small orders: with the
+        // dimensions constant the per-particle loops (and the summary's) unroll, as in
+        // `Filter::step`.
+        macro_rules! dispatch {
+            ($(($a:literal, $b:literal))*) => {
+                match (self.n1, self.n2) {
+                    $(($a, $b) => {
+                        let weighed = method.weigh(self, m, u, y, &obs, $a, $b)?;
+                        self.finish_step(method, &obs, &weighed, $a, $b)
+                    })*
+                    (n1, n2) => {
+                        let weighed = method.weigh(self, m, u, y, &obs, n1, n2)?;
+                        self.finish_step(method, &obs, &weighed, n1, n2)
+                    }
+                }
+            };
+        }
+        dispatch!((1, 1) (1, 2) (2, 1) (2, 2) (2, 3) (3, 2) (3, 3))
+    }
+
+    /// The rest of a step, the same for every method: normalise the weights, report the
+    /// estimate (and the mixture's innovation) from the weighted cloud, resample when
+    /// the ESS is low.
+    #[inline(always)]
+    fn finish_step<M: MethodStep>(&mut self, method: &M, obs: &Observed, wd: &Weighed, n1: usize, n2: usize) -> Result<bool, Error> {
+        let p = self.p;
+        let mo = obs.len();
+        if mo > 0 {
+            self.cloud.normalise(wd.lmax, self.k + 1)?;
+        }
+        self.k += 1;
+        self.est.updated = mo > 0;
+        self.summarise(method, n1, n2);
+
+        // innovation y - C x(k+1|k) of the mixture and S = C Cov(k+1|k) C' + R
+        let est = &mut self.est;
+        est.innovation = [f64::NAN; MO];
+        est.s = [f64::NAN; MO * MO];
+        let obs = obs.indices();
+        for a in 0..mo {
+            let ia = obs[a];
+            // e = sum_i w_i e_i (the weights at k sum to one)
+            est.innovation[ia] = wd.se[a];
+            for b in 0..=a {
+                let ib = obs[b];
+                // S = S_o + sum_i w_i e_i e_i' - e e'
+                let v = wd.s_o[a * mo + b] + wd.see[a * mo + b] - wd.se[a] * wd.se[b];
+                est.s[ia * p + ib] = v;
+                est.s[ib * p + ia] = v;
+            }
+        }
+
+        let count = self.cloud.count;
+        est.resampled = est.ess < self.ess_threshold * count as f64;
+        if est.resampled {
+            self.cloud.resample(n1 + n2);
+        }
+        Ok(est.updated)
+    }
+
+    /// The estimate from the weighted cloud: mean, covariance (with the method's own
+    /// part added, [`MethodStep::add_to_cov`]), mean v, the weighted-majority zone and
+    /// the ESS.
+    #[inline(always)]
+    fn summarise<M: MethodStep>(&mut self, method: &M, n1: usize, n2: usize) {
+        let cl = &self.cloud;
+        let (d, count) = (n1 + n2, cl.count);
+        let xs = &cl.xs[..count * d];
+        let w = &cl.w[..count];
+        let mut xm = [0.0; MS];
+        let mut vm = 0.0;
+        let mut zone_w = [0.0; 4];
+        let mut sw2 = 0.0;
+        for i in 0..count {
+            let wi = w[i];
+            let xi = &xs[i * d..(i + 1) * d];
+            // x̄ = sum_i w_i x_i
+            for c in 0..d {
+                xm[c] += wi * xi[c];
+            }
+            // v̄ = sum_i w_i v_i
+            vm += wi * cl.vs[i];
+            zone_w[cl.zs[i] as usize & 3] += wi;
+            sw2 += wi * wi;
+        }
+        let mut cov = [0.0; MS * MS];
+        for i in 0..count {
+            let wi = w[i];
+            let xi = &xs[i * d..(i + 1) * d];
+            let mut dx = [0.0; MS];
+            for c in 0..d {
+                dx[c] = xi[c] - xm[c];
+            }
+            // P = sum_i w_i (x_i - x̄)(x_i - x̄)' (upper triangle)
+            for r in 0..d {
+                let t = wi * dx[r];
+                for c in r..d {
+                    cov[r * d + c] += t * dx[c];
+                }
+            }
+        }
+        method.add_to_cov(&mut cov, n1, n2);
+        mirror_upper(&mut cov[..d * d], d);
+        let est = &mut self.est;
+        est.x[..d].copy_from_slice(&xm[..d]);
+        est.cov[..d * d].copy_from_slice(&cov[..d * d]);
+        est.v = vm;
+        // ties go to the lower zone code
+        let mut best = 1;
+        for z in 2..4 {
+            if zone_w[z] > zone_w[best] {
+                best = z;
+            }
+        }
+        est.zone = best as u8;
+        // ESS = 1 / sum_i w_i^2 (exactly P for equal weights)
+        est.ess = if cl.uniform { count as f64 } else { 1.0 / sw2 };
+    }
+
+    /// Number of particles.
+    fn particles(&self) -> usize {
+        self.cloud.count
+    }
+    /// The reported covariance at k, n x n row-major.
+    fn cov(&self) -> &[f64] {
+        let n = self.n1 + self.n2;
+        &self.est.cov[..n * n]
+    }
+}
+
+impl FilterState for Shared {
+    fn k(&self) -> usize {
+        self.k
+    }
+    fn x(&self) -> &[f64] {
+        &self.est.x[..self.n1 + self.n2]
+    }
+    fn cov_into(&self, out: &mut [f64]) {
+        out.copy_from_slice(self.cov())
+    }
+    fn o(&self) -> f64 {
+        let mut o = 0.0;
+        for j in 0..self.n1 {
+            o += self.c1[j] * self.est.x[j];
+        }
+        o
+    }
+    fn v(&self) -> f64 {
+        self.est.v
+    }
+    fn zone(&self) -> u8 {
+        self.est.zone
+    }
+    fn updated(&self) -> bool {
+        self.est.updated
+    }
+    fn innovation(&self) -> &[f64] {
+        &self.est.innovation[..self.p]
+    }
+    fn innovation_cov(&self) -> &[f64] {
+        &self.est.s[..self.p * self.p]
+    }
 }
 
 fn check_square(field: &'static str, a: &[f64], n: usize) -> Result<(), Error> {
@@ -368,510 +657,3 @@ fn particle_backlash(bl: &Backlash, c1: &[f64], x1n: &[f64; MS], n1: usize, o: &
     *zone = zn as u8;
 }
 
-/// What a method's part of a step hands to the shared rest: the largest log-weight,
-/// the weighted sums of the particles' innovations e_i and e_i e_i' (lower triangle),
-/// and the likelihood's covariance S_o (mo x mo, lower triangle used).
-struct Weighed {
-    lmax: f64,
-    se: [f64; MO],
-    see: [f64; MO * MO],
-    s_o: [f64; MO * MO],
-}
-
-impl ParticleFilter {
-    /// Draws the cloud at k = 0 from the prior N(x0, L0 L0') and runs each particle's
-    /// backlash on o(0) = C1 x1(0) with o(-1) = o(0), v(-1) = v0 (notes §2). The
-    /// estimate at k = 0 is the cloud's (equally weighted) mean and covariance.
-    ///
-    /// For `rbpf` only x1(0) is drawn, x1(0) = x0_1 + L0_11 z; the Kalman filters
-    /// start at the conditional mean m2(0) = x0_2 + L0_21 z and covariance
-    /// P2(0) = L0_22 L0_22' of x2(0) given it.
-    pub fn new(m: &Model, cfg: &ParticleConfig<'_>) -> Result<ParticleFilter, Error> {
-        let (n1, n2, p) = (m.n1(), m.n2(), m.p());
-        let n = n1 + n2;
-        if cfg.particles == 0 || cfg.particles > MAX_PARTICLES {
-            return Err(Error::Invalid { field: "particles", reason: "must be between 1 and 1000000" });
-        }
-        if !(cfg.ess_threshold > 0.0 && cfg.ess_threshold <= 1.0) {
-            return Err(Error::Invalid { field: "ess_threshold", reason: "must be in (0, 1]" });
-        }
-        if cfg.x0.len() != n {
-            return Err(Error::Dimension { field: "x0", expected: n, got: cfg.x0.len() });
-        }
-        if let Some(index) = cfg.x0.iter().position(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { field: "x0", index });
-        }
-        check_square("L0", cfg.l0, n)?;
-        check_lower("L0", cfg.l0, n)?;
-        check_square("LQ", cfg.lq, n)?;
-        check_lower("LQ", cfg.lq, n)?;
-        // L L' must reproduce the model's Q
-        let q = m.q();
-        let scale = q.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
-        for i in 0..n {
-            for j in 0..=i {
-                // (L L')_ij = sum_l L_il L_jl
-                let mut s = 0.0;
-                for l in 0..=j {
-                    s += cfg.lq[i * n + l] * cfg.lq[j * n + l];
-                }
-                if (s - q[i * n + j]).abs() > 1e-9 * scale {
-                    return Err(Error::Invalid { field: "LQ", reason: "must be a factor of Q (L L' = Q)" });
-                }
-            }
-        }
-
-        let count = cfg.particles;
-        let mut noise = NoiseBlocks { l11: [0.0; MS * MS], l21: [0.0; MS * MS], l22: [0.0; MS * MS] };
-        for i in 0..n1 {
-            for j in 0..n1 {
-                noise.l11[i * n1 + j] = cfg.lq[i * n + j];
-            }
-        }
-        for i in 0..n2 {
-            for j in 0..n1 {
-                noise.l21[i * n1 + j] = cfg.lq[(n1 + i) * n + j];
-            }
-            for j in 0..n2 {
-                noise.l22[i * n2 + j] = cfg.lq[(n1 + i) * n + n1 + j];
-            }
-        }
-        let rb = cfg.method == ParticleMethod::Rbpf;
-        let cond = Conditional::new(&noise.l22, cfg.l0, n1, n2, rb);
-        let mut f = ParticleFilter {
-            method: cfg.method,
-            n1,
-            n2,
-            p,
-            k: 0,
-            ess_threshold: cfg.ess_threshold,
-            cloud: Cloud::new(count, n, cfg.seed),
-            noise,
-            cond,
-            est: Reported {
-                x: [0.0; MS],
-                cov: [0.0; MS * MS],
-                zone: 0,
-                v: 0.0,
-                updated: false,
-                innovation: [f64::NAN; MO],
-                s: [f64::NAN; MO * MO],
-                ess: count as f64,
-                resampled: false,
-            },
-            c1: m.c1,
-        };
-        // rbpf draws only the first n1 coordinates of z; the rest would be integrated
-        let drawn = if rb { n1 } else { n };
-        let bl = m.backlash;
-        let mut z = [0.0; MS];
-        let cl = &mut f.cloud;
-        for i in 0..count {
-            for zj in z[..drawn].iter_mut() {
-                *zj = cl.zig.normal(&mut cl.rng);
-            }
-            let xi = &mut cl.xs[i * n..(i + 1) * n];
-            // x(0) = x0 + L0 z (for rbpf: [x1(0); m2(0)] from z1 alone)
-            for r in 0..n {
-                let mut s = cfg.x0[r];
-                for c in 0..drawn.min(r + 1) {
-                    s += cfg.l0[r * n + c] * z[c];
-                }
-                xi[r] = s;
-            }
-            // o(0) = C1 x1(0); the backlash with o(-1) = o(0), v(-1) = v0
-            let mut o = 0.0;
-            for c in 0..n1 {
-                o += m.c1[c] * xi[c];
-            }
-            let (v, zone) = bl.step(o, o, bl.v0);
-            cl.os[i] = o;
-            cl.vs[i] = v;
-            cl.zs[i] = zone as u8;
-        }
-        f.summarise(n1, n2);
-        Ok(f)
-    }
-
-    /// One step k -> k+1 with u(k) and y(k+1) (p entries; a NaN entry is a missing
-    /// component, and with none observed the weights stay as they are). Returns
-    /// whether y(k+1) was used.
-    ///
-    /// Input errors leave the filter unchanged. A numerical failure (every particle's
-    /// likelihood zero or not a number, which takes states that overflow) is reported
-    /// as [`Error::NotPositiveDefinite`] and leaves the cloud unusable.
-    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
-        check_step(m, self.n1, self.n2, self.p, self.k, u, y)?;
-        let obs = Observed::of(y);
-        // One copy of each method's step per (n1, n2) for the small orders: with the
-        // dimensions constant the per-particle loops (and the summary's) unroll, as in
-        // `Filter::step`.
-        macro_rules! dispatch {
-            ($f:ident, $(($a:literal, $b:literal))*) => {
-                match (self.n1, self.n2) {
-                    $(($a, $b) => {
-                        let weighed = self.$f(m, u, y, &obs, $a, $b)?;
-                        self.finish_step(&obs, &weighed, $a, $b)
-                    })*
-                    (n1, n2) => {
-                        let weighed = self.$f(m, u, y, &obs, n1, n2)?;
-                        self.finish_step(&obs, &weighed, n1, n2)
-                    }
-                }
-            };
-        }
-        match self.method {
-            ParticleMethod::Pf => dispatch!(weigh_bootstrap, (1, 1) (1, 2) (2, 1) (2, 2) (2, 3) (3, 2) (3, 3)),
-            ParticleMethod::Rbpf => dispatch!(weigh_rao_blackwell, (1, 1) (1, 2) (2, 1) (2, 2) (2, 3) (3, 2) (3, 3)),
-        }
-    }
-
-    /// The rest of a step, the same for both methods: normalise the weights, report the
-    /// estimate (and the mixture's innovation) from the weighted cloud, resample when
-    /// the ESS is low.
-    #[inline(always)]
-    fn finish_step(&mut self, obs: &Observed, wd: &Weighed, n1: usize, n2: usize) -> Result<bool, Error> {
-        let p = self.p;
-        let mo = obs.len();
-        if mo > 0 {
-            self.cloud.normalise(wd.lmax, self.k + 1)?;
-        }
-        self.k += 1;
-        self.est.updated = mo > 0;
-        self.summarise(n1, n2);
-
-        // innovation y - C x(k+1|k) of the mixture and S = C Cov(k+1|k) C' + R
-        let est = &mut self.est;
-        est.innovation = [f64::NAN; MO];
-        est.s = [f64::NAN; MO * MO];
-        let obs = obs.indices();
-        for a in 0..mo {
-            let ia = obs[a];
-            // e = sum_i w_i e_i (the weights at k sum to one)
-            est.innovation[ia] = wd.se[a];
-            for b in 0..=a {
-                let ib = obs[b];
-                // S = S_o + sum_i w_i e_i e_i' - e e'
-                let v = wd.s_o[a * mo + b] + wd.see[a * mo + b] - wd.se[a] * wd.se[b];
-                est.s[ia * p + ib] = v;
-                est.s[ib * p + ia] = v;
-            }
-        }
-
-        let count = self.cloud.count;
-        est.resampled = est.ess < self.ess_threshold * count as f64;
-        if est.resampled {
-            self.cloud.resample(n1 + n2);
-        }
-        Ok(est.updated)
-    }
-
-    /// The estimate from the weighted cloud: mean, covariance (for rbpf with P2 added
-    /// to the x2 block), mean v, the weighted-majority zone and the ESS.
-    #[inline(always)]
-    fn summarise(&mut self, n1: usize, n2: usize) {
-        let cl = &self.cloud;
-        let (d, count) = (n1 + n2, cl.count);
-        let xs = &cl.xs[..count * d];
-        let w = &cl.w[..count];
-        let mut xm = [0.0; MS];
-        let mut vm = 0.0;
-        let mut zone_w = [0.0; 4];
-        let mut sw2 = 0.0;
-        for i in 0..count {
-            let wi = w[i];
-            let xi = &xs[i * d..(i + 1) * d];
-            // x̄ = sum_i w_i x_i
-            for c in 0..d {
-                xm[c] += wi * xi[c];
-            }
-            // v̄ = sum_i w_i v_i
-            vm += wi * cl.vs[i];
-            zone_w[cl.zs[i] as usize & 3] += wi;
-            sw2 += wi * wi;
-        }
-        let mut cov = [0.0; MS * MS];
-        for i in 0..count {
-            let wi = w[i];
-            let xi = &xs[i * d..(i + 1) * d];
-            let mut dx = [0.0; MS];
-            for c in 0..d {
-                dx[c] = xi[c] - xm[c];
-            }
-            // P = sum_i w_i (x_i - x̄)(x_i - x̄)' (upper triangle)
-            for r in 0..d {
-                let t = wi * dx[r];
-                for c in r..d {
-                    cov[r * d + c] += t * dx[c];
-                }
-            }
-        }
-        if self.method == ParticleMethod::Rbpf {
-            // P_22 += P2: the x2 block of a Gaussian mixture with a common covariance
-            let p2 = self.cond.cov(n2);
-            for r in 0..n2 {
-                for c in r..n2 {
-                    cov[(n1 + r) * d + n1 + c] += p2[r * n2 + c];
-                }
-            }
-        }
-        mirror_upper(&mut cov[..d * d], d);
-        let est = &mut self.est;
-        est.x[..d].copy_from_slice(&xm[..d]);
-        est.cov[..d * d].copy_from_slice(&cov[..d * d]);
-        est.v = vm;
-        // ties go to the lower zone code
-        let mut best = 1;
-        for z in 2..4 {
-            if zone_w[z] > zone_w[best] {
-                best = z;
-            }
-        }
-        est.zone = best as u8;
-        // ESS = 1 / sum_i w_i^2 (exactly P for equal weights)
-        est.ess = if cl.uniform { count as f64 } else { 1.0 / sw2 };
-    }
-
-    /// The method.
-    pub fn method(&self) -> ParticleMethod {
-        self.method
-    }
-    /// Number of particles.
-    pub fn particles(&self) -> usize {
-        self.cloud.count
-    }
-    /// The weighted covariance of the cloud at k, n x n row-major (for rbpf including
-    /// the common P2 and the mixture spread), borrowed (what [`FilterState::cov_into`]
-    /// copies).
-    pub fn cov(&self) -> &[f64] {
-        let n = self.n1 + self.n2;
-        &self.est.cov[..n * n]
-    }
-    /// The effective sample size 1 / sum w_i^2 at k, before any resampling.
-    pub fn ess(&self) -> f64 {
-        self.est.ess
-    }
-    /// Whether the last step resampled.
-    pub fn resampled(&self) -> bool {
-        self.est.resampled
-    }
-    /// The ancestors of the last resampling: particle i is a copy of the particle
-    /// that had index `ancestors()[i]` before it (meaningful when [`Self::resampled`]).
-    pub fn ancestors(&self) -> &[u32] {
-        &self.cloud.anc
-    }
-    /// The particles' states, particle after particle, n1 + n2 numbers each
-    /// ([x1; x2] for pf, [x1; m2] for rbpf); after resampling when that happened.
-    pub fn particle_states(&self) -> &[f64] {
-        &self.cloud.xs
-    }
-    /// The particles' normalised weights, in the order of [`Self::particle_states`].
-    pub fn weights(&self) -> &[f64] {
-        &self.cloud.w
-    }
-    /// For rbpf the covariance P2 of x2 given a particle (the same for all), n2 x n2;
-    /// empty for pf.
-    pub fn conditional_cov(&self) -> &[f64] {
-        match self.method {
-            ParticleMethod::Rbpf => self.cond.cov(self.n2),
-            ParticleMethod::Pf => &[],
-        }
-    }
-}
-
-impl FilterState for ParticleFilter {
-    fn k(&self) -> usize {
-        self.k
-    }
-    /// The weighted mean of the cloud at k, n entries (for rbpf: x1 and the mixture
-    /// mean of x2).
-    fn x(&self) -> &[f64] {
-        &self.est.x[..self.n1 + self.n2]
-    }
-    fn cov_into(&self, out: &mut [f64]) {
-        out.copy_from_slice(self.cov())
-    }
-    /// C1 x̄1(k): the weighted mean of the particles' o(k) (o is linear in x1).
-    fn o(&self) -> f64 {
-        let mut o = 0.0;
-        for j in 0..self.n1 {
-            o += self.c1[j] * self.est.x[j];
-        }
-        o
-    }
-    /// The weighted mean of the particles' v(k).
-    fn v(&self) -> f64 {
-        self.est.v
-    }
-    /// The zone with the largest total weight at k (1, 2 or 3; ties to the lower code).
-    fn zone(&self) -> u8 {
-        self.est.zone
-    }
-    fn updated(&self) -> bool {
-        self.est.updated
-    }
-    /// The last step's innovation y - C x(k|k-1) of the cloud, p entries, NaN where not
-    /// observed.
-    fn innovation(&self) -> &[f64] {
-        &self.est.innovation[..self.p]
-    }
-    /// Its covariance S = C Cov(k|k-1) C' + R, p x p, NaN where not observed.
-    fn innovation_cov(&self) -> &[f64] {
-        &self.est.s[..self.p * self.p]
-    }
-}
-
-/// Runs a particle filter over N = `u.len()` steps: row 0 is the cloud drawn from the
-/// prior, row k+1 follows from u(k) and y(k+1) (`y` is N x p, row 0 unused). `ess`
-/// (N) receives the effective sample size of each row. Equal, bit for bit, to driving
-/// a [`ParticleFilter`] by hand with the same configuration.
-pub fn particle_estimate_into(m: &Model, cfg: &ParticleConfig<'_>, u: &[f64], y: &[f64], mut out: EstimateOut<'_>, ess: &mut [f64]) -> Result<(), Error> {
-    let (n, p, big_n) = (m.n(), m.p(), u.len());
-    out.check(y.len(), big_n, n, p)?;
-    if ess.len() != big_n {
-        return Err(Error::Dimension { field: "ess", expected: big_n, got: ess.len() });
-    }
-    let mut f = ParticleFilter::new(m, cfg)?;
-    run_rows(&mut f, u, y, p, &mut out, |f, u, y| f.step(m, u, y), |k, f| ess[k] = f.ess())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::model::tests::paper_sim;
-    use crate::{Backlash, ModelSpec};
-
-    fn diag(n: usize, v: f64) -> [f64; MS * MS] {
-        let mut a = [0.0; MS * MS];
-        for i in 0..n {
-            a[i * n + i] = v;
-        }
-        a
-    }
-
-    fn run(m: &Model, cfg: &ParticleConfig<'_>, steps: usize) -> (Vec<f64>, Vec<f64>) {
-        let mut f = ParticleFilter::new(m, cfg).unwrap();
-        let mut xs = f.x().to_vec();
-        let mut ess = vec![f.ess()];
-        for k in 0..steps {
-            let u = 5.0 * (0.05 * k as f64).sin();
-            let y = if k % 11 == 4 { f64::NAN } else { 0.2 * (0.05 * k as f64 - 0.3).sin() };
-            let upd = f.step(m, u, &[y]).unwrap();
-            assert_eq!(upd, !y.is_nan());
-            xs.extend_from_slice(f.x());
-            ess.push(f.ess());
-        }
-        (xs, ess)
-    }
-
-    #[test]
-    fn seeded_runs_repeat_and_seeds_differ() {
-        let m = paper_sim();
-        let q = diag(4, 0.005f64.sqrt());
-        let l0 = diag(4, 1.0);
-        for method in [ParticleMethod::Pf, ParticleMethod::Rbpf] {
-            let cfg = ParticleConfig { method, particles: 300, seed: 9, ess_threshold: 0.5, x0: &[0.5; 4], l0: &l0[..16], lq: &q[..16] };
-            let (a, ea) = run(&m, &cfg, 120);
-            let (b, eb) = run(&m, &cfg, 120);
-            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
-            assert_eq!(ea, eb);
-            let (c, _) = run(&m, &ParticleConfig { seed: 10, ..cfg }, 120);
-            assert!(a.iter().zip(&c).any(|(x, y)| x != y));
-            assert!(a.iter().all(|v| v.is_finite()));
-            // the ESS stays within [1, P]
-            assert!(ea.iter().all(|&e| (1.0 - 1e-9..=300.0 + 1e-9).contains(&e)));
-        }
-    }
-
-    #[test]
-    fn one_particle_is_a_noisy_simulation() {
-        // with one particle the filter never reweighs anything: ESS = 1, no resampling
-        // (1 < 0.5 is false) and the estimate is the particle, with zero covariance
-        let m = paper_sim();
-        let q = diag(4, 0.005f64.sqrt());
-        let l0 = diag(4, 0.0);
-        let cfg = ParticleConfig { method: ParticleMethod::Pf, particles: 1, seed: 1, ess_threshold: 0.5, x0: &[0.0; 4], l0: &l0[..16], lq: &q[..16] };
-        let mut f = ParticleFilter::new(&m, &cfg).unwrap();
-        assert_eq!(f.x(), &[0.0; 4]);
-        for _ in 0..10 {
-            f.step(&m, 1.0, &[0.0]).unwrap();
-            assert_eq!(f.ess(), 1.0);
-            assert!(!f.resampled());
-            assert!(f.cov().iter().all(|&v| v == 0.0));
-            assert_eq!(f.x(), f.particle_states());
-        }
-    }
-
-    #[test]
-    fn rbpf_shares_a_kalman_covariance() {
-        // scalar L1 and L2: P2 follows the scalar Riccati recursion exactly
-        let m = Model::new(&ModelSpec {
-            n1: 1,
-            n2: 1,
-            p: 1,
-            a11: &[0.5],
-            b11: &[1.0],
-            c1: &[1.0],
-            backlash: Backlash { m1: 1.0, m2: 1.0, d1: 0.1, d2: 0.1, v0: 0.0 },
-            a22: &[0.8],
-            b22: &[1.0],
-            c2: &[2.0],
-            q: &[0.04, 0.0, 0.0, 0.09],
-            r: &[0.5],
-        })
-        .unwrap();
-        let cfg = ParticleConfig { method: ParticleMethod::Rbpf, particles: 50, seed: 3, ess_threshold: 0.5, x0: &[0.0, 0.0], l0: &[1.0, 0.0, 0.5, 2.0], lq: &[0.2, 0.0, 0.0, 0.3] };
-        let mut f = ParticleFilter::new(&m, &cfg).unwrap();
-        // P2(0) = L0_22^2 = 4
-        let mut p2 = 4.0;
-        assert_eq!(f.conditional_cov(), &[p2]);
-        for k in 0..30 {
-            let y = if k == 7 { f64::NAN } else { 0.3 };
-            f.step(&m, 0.2, &[y]).unwrap();
-            // P2(k+1|k) = 0.64 P2 + 0.09; with a measurement K = 2 P / (4 P + 0.5)
-            let pp = 0.64 * p2 + 0.09;
-            if y.is_nan() {
-                p2 = pp;
-            } else {
-                let kk = 2.0 * pp / (4.0 * pp + 0.5);
-                p2 = (1.0 - 2.0 * kk) * pp * (1.0 - 2.0 * kk) + kk * 0.5 * kk;
-                // S of the mixture is at least the shared part 4 P + R
-                assert!(f.innovation_cov()[0] >= 4.0 * pp + 0.5 - 1e-12);
-            }
-            assert!((f.conditional_cov()[0] - p2).abs() < 1e-12);
-            // the x2 variance of the estimate is P2 plus the spread of the means
-            assert!(f.cov()[3] >= p2 - 1e-12);
-        }
-    }
-
-    #[test]
-    fn rejects_bad_configurations() {
-        let m = paper_sim();
-        let q = diag(4, 0.005f64.sqrt());
-        let l0 = diag(4, 1.0);
-        let good = ParticleConfig { method: ParticleMethod::Pf, particles: 10, seed: 0, ess_threshold: 0.5, x0: &[0.0; 4], l0: &l0[..16], lq: &q[..16] };
-        assert!(ParticleFilter::new(&m, &good).is_ok());
-        let e = ParticleFilter::new(&m, &ParticleConfig { particles: 0, ..good }).unwrap_err();
-        assert!(matches!(e, Error::Invalid { field: "particles", .. }));
-        let e = ParticleFilter::new(&m, &ParticleConfig { ess_threshold: 0.0, ..good }).unwrap_err();
-        assert!(matches!(e, Error::Invalid { field: "ess_threshold", .. }));
-        let e = ParticleFilter::new(&m, &ParticleConfig { ess_threshold: f64::NAN, ..good }).unwrap_err();
-        assert!(matches!(e, Error::Invalid { field: "ess_threshold", .. }));
-        let wrong_q = diag(4, 0.1);
-        let e = ParticleFilter::new(&m, &ParticleConfig { lq: &wrong_q[..16], ..good }).unwrap_err();
-        assert!(matches!(e, Error::Invalid { field: "LQ", .. }));
-        let mut upper = l0;
-        upper[1] = 0.5;
-        let e = ParticleFilter::new(&m, &ParticleConfig { l0: &upper[..16], ..good }).unwrap_err();
-        assert!(matches!(e, Error::Invalid { field: "L0", reason: "must be lower triangular" }));
-        let e = ParticleFilter::new(&m, &ParticleConfig { x0: &[0.0; 3], ..good }).unwrap_err();
-        assert!(matches!(e, Error::Dimension { field: "x0", .. }));
-        let mut f = ParticleFilter::new(&m, &good).unwrap();
-        let before = f.clone();
-        assert!(matches!(f.step(&m, f64::NAN, &[0.0]), Err(Error::NonFinite { field: "u", .. })));
-        assert!(matches!(f.step(&m, 0.0, &[f64::INFINITY]), Err(Error::NonFinite { field: "y", .. })));
-        assert!(matches!(f.step(&m, 0.0, &[0.0, 0.0]), Err(Error::Dimension { field: "y", .. })));
-        assert_eq!(f.particle_states(), before.particle_states());
-        assert_eq!(f.k(), 0);
-    }
-}
