@@ -396,6 +396,60 @@ fn estimate(
     Ok(rec.into_py(py, None))
 }
 
+/// The `#[pymethods]` of a streaming filter class (a struct with `model: Model` and a
+/// `filter` implementing the core's `FilterState`): the class's own methods as given,
+/// plus the getters every running filter has, written once for both classes.
+macro_rules! streaming_filter_methods {
+    ($ty:ident, $($own:tt)*) => {
+        #[pymethods]
+        impl $ty {
+            $($own)*
+
+            #[getter]
+            fn k(&self) -> usize {
+                self.filter.k()
+            }
+            #[getter]
+            fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+                vec1(py, self.filter.x())
+            }
+            #[getter]
+            #[allow(non_snake_case)]
+            fn P<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+                let n = self.model.n();
+                let mut cov = vec![0.0; n * n];
+                self.filter.cov_into(&mut cov);
+                mat(py, &cov, n, n)
+            }
+            #[getter]
+            fn zone(&self) -> u8 {
+                self.filter.zone()
+            }
+            #[getter]
+            fn v(&self) -> f64 {
+                self.filter.v()
+            }
+            #[getter]
+            fn o(&self) -> f64 {
+                self.filter.o()
+            }
+            #[getter]
+            fn updated(&self) -> bool {
+                self.filter.updated()
+            }
+            #[getter]
+            fn innovation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+                vec1(py, self.filter.innovation())
+            }
+            #[getter]
+            fn innovation_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+                let p = self.model.p();
+                mat(py, self.filter.innovation_cov(), p, p)
+            }
+        }
+    };
+}
+
 /// A running filter for one-sample-at-a-time use: the model and the filter state.
 #[pyclass(module = "sandlash._core")]
 struct CoreFilter {
@@ -403,8 +457,8 @@ struct CoreFilter {
     filter: Estimator,
 }
 
-#[pymethods]
-impl CoreFilter {
+streaming_filter_methods! {
+CoreFilter,
     #[new]
     fn new(model: &CoreModel, method: &str, x0: PyReadonlyArray1<'_, f64>, p0: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
         let method = method_from(method)?;
@@ -417,47 +471,6 @@ impl CoreFilter {
         self.filter.step(&self.model, u, slice(&y, "y")?).map_err(to_py)
     }
 
-    #[getter]
-    fn k(&self) -> usize {
-        self.filter.k()
-    }
-    #[getter]
-    fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vec1(py, self.filter.x())
-    }
-    #[getter]
-    #[allow(non_snake_case)]
-    fn P<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let n = self.model.n();
-        let mut cov = vec![0.0; n * n];
-        self.filter.cov_into(&mut cov);
-        mat(py, &cov, n, n)
-    }
-    #[getter]
-    fn zone(&self) -> u8 {
-        self.filter.zone()
-    }
-    #[getter]
-    fn v(&self) -> f64 {
-        self.filter.v()
-    }
-    #[getter]
-    fn o(&self) -> f64 {
-        self.filter.o()
-    }
-    #[getter]
-    fn updated(&self) -> bool {
-        self.filter.updated()
-    }
-    #[getter]
-    fn innovation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vec1(py, self.filter.innovation())
-    }
-    #[getter]
-    fn innovation_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let p = self.model.p();
-        mat(py, self.filter.innovation_cov(), p, p)
-    }
 }
 
 // ---- online backlash tracking ----
@@ -559,8 +572,8 @@ struct CoreParticleFilter {
     filter: core::ParticleFilter,
 }
 
-#[pymethods]
-impl CoreParticleFilter {
+streaming_filter_methods! {
+CoreParticleFilter,
     #[new]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -596,47 +609,8 @@ impl CoreParticleFilter {
     }
 
     #[getter]
-    fn k(&self) -> usize {
-        self.filter.k()
-    }
-    #[getter]
     fn particles(&self) -> usize {
         self.filter.particles()
-    }
-    #[getter]
-    fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vec1(py, self.filter.x())
-    }
-    #[getter]
-    #[allow(non_snake_case)]
-    fn P<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let n = self.model.n();
-        mat(py, self.filter.cov(), n, n)
-    }
-    #[getter]
-    fn zone(&self) -> u8 {
-        self.filter.zone()
-    }
-    #[getter]
-    fn v(&self) -> f64 {
-        self.filter.v()
-    }
-    #[getter]
-    fn o(&self) -> f64 {
-        self.filter.o()
-    }
-    #[getter]
-    fn updated(&self) -> bool {
-        self.filter.updated()
-    }
-    #[getter]
-    fn innovation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vec1(py, self.filter.innovation())
-    }
-    #[getter]
-    fn innovation_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let p = self.model.p();
-        mat(py, self.filter.innovation_cov(), p, p)
     }
     #[getter]
     fn ess(&self) -> f64 {
