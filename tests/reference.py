@@ -11,7 +11,7 @@ right when read side by side with the design notes.
 It follows ``shared/design/paper-notes.md`` to the letter:
 
 * section 2 -- the backlash (zones 1 rising, 2 memory, 3 falling; v(-1) = v0,
-  o(-1) = o(0) so delta(0) = 0; delta = 0 counts as rising; strict thresholds);
+  o(-1) = o(0) so delta(0) = 0; delta = 0 may engage either side, rising tested first (changed 2026-12-16); strict thresholds);
 * section 3 -- the switched pseudo-linear model A_i, B, C, eta_i;
 * section 4 -- the noisy and clean simulation, in the order printed there;
 * section 5 -- the modified Kalman filter ("mkf", gate Phi = 1 only when
@@ -48,7 +48,7 @@ def backlash_step(o, o_prev, v_prev, m1, m2, d1, d2):
     delta = o - o_prev
     if o > v_prev / m1 + d1 and delta >= 0:
         return m1 * (o - d1), RISING
-    if o < v_prev / m2 - d2 and delta < 0:
+    if o < v_prev / m2 - d2 and delta <= 0:
         return m2 * (o + d2), FALLING
     return v_prev, MEMORY
 
@@ -482,7 +482,7 @@ def recursive_pls(n1, n2, u, y, theta0, passes=6, p0=1.0, forgetting=0.999, m2_m
             delta = oj - oprev
             if oj > vprev + d1 and delta >= 0:
                 zone[j], v[j] = 1, oj - d1
-            elif oj < vprev / m2 - d2 and delta < 0:
+            elif oj < vprev / m2 - d2 and delta <= 0:
                 zone[j], v[j] = 3, m2 * (oj + d2)
             else:
                 zone[j], v[j] = 2, vprev

@@ -4,6 +4,7 @@ paper-notes §2) and against the reference on random ones."""
 import numpy as np
 import pytest
 
+import control  # python-control, a test dependency: an independent backlash
 import reference
 import sandlash
 
@@ -38,17 +39,49 @@ def test_ties_follow_the_table_literally():
     assert zone[1] == 1
     # ... but the second 0.8 sits exactly on the new threshold 0.3 + 0.5: memory
     assert zone[2] == 2 and v[2] == v[1]
-    # delta = 0 never counts as falling, however far below
+    # delta = 0 below the falling threshold engages the falling side (paper-notes §2,
+    # changed 2026-12-16): o(0) = -3 falls at once, v = m2 (o + d2) = -2.5, then holds
     v, zone = run([-3.0, -3.0])
-    assert zone == [2, 2]
+    assert zone == [3, 2]
+    np.testing.assert_array_equal(v, [-2.5, -2.5])
 
 
 def test_first_sample_has_delta_zero():
-    # o(-1) = o(0): a first sample far above the band is rising, far below it is memory
+    # o(-1) = o(0): a first sample far above the band is rising, far below it falling
     v, zone = run([3.0])
     assert zone == [1] and v[0] == 2.5
     v, zone = run([-3.0, -3.5])
-    assert zone == [2, 3] and v[1] == pytest.approx(-3.0)
+    assert zone == [3, 3] and v[0] == -2.5 and v[1] == pytest.approx(-3.0)
+
+
+def _python_control(o, b):
+    # python-control's play operator (slope 1, total play b), an implementation
+    # independent of ours; it starts with its centre at 0, our v0 = 0
+    nl = control.friction_backlash_nonlinearity(b)
+    return np.array([float(nl(x)) for x in o])
+
+
+def test_constant_input_below_the_band_matches_python_control():
+    # the case of issue 10 item 12: a constant -0.5 with a play of 0.4 (d1 = d2 = 0.2)
+    # engages at once, v = -0.3, as python-control's backlash does; before the tie rule
+    # changed it held v0 = 0 for all 600 samples
+    o = np.full(600, -0.5)
+    v, zone = run(o, d1=0.2, d2=0.2)
+    np.testing.assert_allclose(v, _python_control(o, 0.4), rtol=0, atol=1e-15)
+    assert zone[0] == 3 and set(zone[1:]) == {2}
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_random_walks_match_python_control(seed):
+    # unit slopes and equal half-widths make ours the play operator: same output at
+    # every step, from any start (inside, above or below the band), with repeated
+    # samples (delta = 0) included
+    rng = np.random.default_rng(seed)
+    d = float(rng.uniform(0.05, 0.6))
+    o = np.cumsum(rng.normal(0.0, 0.3, 400)) + rng.uniform(-2, 2)
+    o = np.round(o, 1)  # rounding to 0.1 makes many exact repeats
+    v, _ = run(o, d1=d, d2=d)
+    np.testing.assert_allclose(v, _python_control(o, 2 * d), rtol=0, atol=1e-12)
 
 
 def test_initial_memory_v0():

@@ -109,8 +109,10 @@ class Backlash:
     -----
     With ``delta(k) = o(k) - o(k-1)`` and ``o(-1) = o(0)``: zone 1 (rising) when
     ``o(k) > v(k-1)/m1 + d1`` and ``delta >= 0``, output ``m1 (o - d1)``; zone 3
-    (falling) when ``o(k) < v(k-1)/m2 - d2`` and ``delta < 0``, output ``m2 (o + d2)``;
-    otherwise zone 2 (memory), output ``v(k-1)``.
+    (falling) when ``o(k) < v(k-1)/m2 - d2`` and ``delta <= 0``, output ``m2 (o + d2)``
+    (rising is tested first); otherwise zone 2 (memory), output ``v(k-1)``. So an
+    ``o(0)`` outside the dead band engages at once on either side, as the play operator
+    does (paper-notes §2).
     """
 
     m1: float

@@ -61,8 +61,9 @@ impl Backlash {
 
     /// One step of the backlash: from the input `o` = o(k), the previous input
     /// `o_prev` = o(k-1) and the previous output `v_prev` = v(k-1), the output v(k) and
-    /// the zone. Ties follow the table literally: delta = 0 counts as rising, the
-    /// thresholds are strict (notes §2).
+    /// the zone. Ties follow the table literally: the thresholds are strict and delta = 0
+    /// may engage either side, rising tested first (notes §2), so an o(0) outside the
+    /// dead band engages at once on either side, as the play operator does.
     #[inline]
     pub fn step(&self, o: f64, o_prev: f64, v_prev: f64) -> (f64, Zone) {
         // delta(k) = o(k) - o(k-1), eq. (4)
@@ -70,7 +71,7 @@ impl Backlash {
         if delta >= 0.0 && o > v_prev / self.m1 + self.d1 {
             // f1k = 1: v = m1 (o - D1), eq. (5)
             (self.m1 * (o - self.d1), Zone::Rising)
-        } else if delta < 0.0 && o < v_prev / self.m2 - self.d2 {
+        } else if delta <= 0.0 && o < v_prev / self.m2 - self.d2 {
             // f2k = 1: v = m2 (o + D2), eq. (5)
             (self.m2 * (o + self.d2), Zone::Falling)
         } else {
@@ -135,12 +136,17 @@ mod tests {
         // second 0.7: threshold is now v/m1 + d1 = 0.2 + 0.5 = 0.7, strict: memory
         assert_eq!(v[1], 0.7 - 0.5);
         assert_eq!(v[2], v[1]);
-        // first sample with o(0) far above: delta(0) = 0 counts as rising
+        // first sample with o(0) far above: delta(0) = 0 engages the rising side
         let (v, z) = run(&b, &[3.0]);
         assert_eq!((v[0], z[0]), (2.5, 1));
-        // first sample far below: delta(0) = 0 is never falling
+        // first sample far below: delta(0) = 0 engages the falling side too (notes §2,
+        // changed 2026-12-16), v = m2 (o + d2)
         let (v, z) = run(&b, &[-3.0]);
-        assert_eq!((v[0], z[0]), (0.0, 2));
+        assert_eq!((v[0], z[0]), (-2.5, 3));
+        // a constant o below the band: falls at k = 0, then holds on the falling line
+        let (v, z) = run(&b, &[-3.0, -3.0, -3.0]);
+        assert_eq!(&z[..3], &[3, 2, 2]);
+        assert_eq!(&v[..3], &[-2.5, -2.5, -2.5]);
     }
 
     #[test]
