@@ -1,17 +1,20 @@
 """Accuracy and consistency measures: RMSE per state against the actual and the clean
 trajectory, and the normalised estimation error squared (NEES, needs the truth) and
-innovation squared (NIS) that tell whether an estimator's P is honest; and the text
-forms of such figures (:func:`rmse_table`, :func:`format_sig`)."""
+innovation squared (NIS) that tell whether an estimator's P is honest; the windowed
+NIS test every :class:`~sandlash.Estimate` carries (:class:`Consistency`, which needs
+no truth, computed chunk by chunk by :class:`NisMonitor`); and the text forms of such
+figures (:func:`rmse_table`, :func:`format_sig`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Mapping, Protocol, Sequence
+from typing import Mapping, Optional, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["rmse", "rmse_table", "nees", "nis", "format_sig"]
+__all__ = ["rmse", "rmse_table", "nees", "nis", "nis_dof", "Consistency", "NisMonitor", "consistency", "format_sig"]
 
 
 class _States(Protocol):
@@ -141,15 +144,257 @@ def nis(estimate: _Innovations) -> NDArray[np.float64]:
         nu(k)' S(k)^-1 nu(k) over the components observed at k; NaN at the steps with
         no update (row 0 among them) and where no component was observed.
     """
+    return _nis(np.asarray(estimate.updated, dtype=bool), np.asarray(estimate.innovation, dtype=float),
+                np.asarray(estimate.innovation_cov, dtype=float))
+
+
+def nis_dof(estimate: _Innovations) -> NDArray[np.int64]:
+    """The number of innovation components :func:`nis` uses at each step: the
+    chi-square degrees of freedom of an honest filter's NIS.
+
+    Parameters
+    ----------
+    estimate : Estimate
+        With its innovations.
+
+    Returns
+    -------
+    (N,) ndarray of int
+        The components observed at k where the update was applied, else 0.
+    """
     nu = np.asarray(estimate.innovation, dtype=float)
-    S = np.asarray(estimate.innovation_cov, dtype=float)
+    return np.where(np.asarray(estimate.updated, dtype=bool), np.sum(~np.isnan(nu), axis=1), 0).astype(np.int64)
+
+
+def _nis(updated: NDArray[np.bool_], nu: NDArray[np.float64], S: NDArray[np.float64]) -> NDArray[np.float64]:
+    """nu' S^-1 nu per row over the observed components (NaN where none or not updated):
+    one batched solve for the rows with every component observed, a loop for the rest."""
     out = np.full(nu.shape[0], np.nan)
-    for k in np.flatnonzero(np.asarray(estimate.updated)):
-        obs = ~np.isnan(nu[k])
-        if obs.any():
-            v = nu[k, obs]
-            out[k] = v @ np.linalg.solve(S[k][np.ix_(obs, obs)], v)
+    obs = ~np.isnan(nu)
+    full = np.flatnonzero(updated & obs.all(axis=1))
+    if full.size:
+        try:
+            out[full] = np.einsum("ki,ki->k", nu[full], np.linalg.solve(S[full], nu[full][..., None])[..., 0])
+        except np.linalg.LinAlgError:
+            for k in full:
+                out[k] = _solve_quad(S[k], nu[k])
+    for k in np.flatnonzero(updated & obs.any(axis=1) & ~obs.all(axis=1)):
+        o = obs[k]
+        out[k] = _solve_quad(S[k][np.ix_(o, o)], nu[k, o])
     return out
+
+
+def _solve_quad(S: NDArray[np.float64], v: NDArray[np.float64]) -> float:
+    try:
+        return float(v @ np.linalg.solve(S, v))
+    except np.linalg.LinAlgError:
+        return math.nan
+
+
+#: The two-sided level of each window's chi-square interval in :class:`Consistency`.
+NIS_LEVEL = 0.99
+#: A verdict of over- or underconfidence needs the count of windows outside that side
+#: of their interval to be this improbable for an honest filter (binomial tail).
+NIS_ALARM = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class Consistency:
+    """A filter's check of its own honesty, from its innovations alone (no truth).
+
+    An honest filter's normalised innovations squared, NIS(k) = nu(k)' S(k)^-1 nu(k),
+    are independent chi-square variables with p(k) degrees of freedom (the observed
+    components). The updates are cut into consecutive windows of ``window`` updates;
+    each window's sum is compared with the central ``level`` interval of its
+    chi-square distribution. For an honest filter a window falls above (or below) its
+    interval with probability (1 - level) / 2, so the number that do is binomial; a
+    count whose binomial tail probability is below :data:`NIS_ALARM` is the verdict
+    "overconfident" (P too small: the reported std understates the error) or
+    "underconfident" (P too large). ``ratio`` = mean NIS / mean p is the whole record's
+    inflation: about 1 for an honest filter, and its square root is roughly the factor
+    by which the reported innovation std is too small.
+
+    Parameters
+    ----------
+    verdict : {"consistent", "overconfident", "underconfident", "too short"}
+        The outcome; "too short" when fewer than ``2 * MIN_WINDOW`` updates were
+        made (nothing is claimed).
+    updates : int
+        Updates with a finite NIS that the check used.
+    ratio : float
+        Mean NIS over mean degrees of freedom, over all those updates (NaN if none).
+    window : int
+        Updates per window (0 when too short).
+    windows : int
+        Complete windows tested.
+    high, low : int
+        Windows above and below their chi-square interval.
+    p_high, p_low : float
+        The binomial tail probabilities of counts at least ``high`` and ``low`` for an
+        honest filter (1.0 when the count is 0).
+    worst_step : int
+        The last time step of the window with the largest NIS sum over its degrees of
+        freedom (-1 when no window was complete).
+    worst_ratio : float
+        That window's NIS sum over its degrees of freedom (NaN when none).
+    level : float
+        The two-sided level of each window's interval, :data:`NIS_LEVEL`.
+    """
+
+    verdict: str
+    updates: int
+    ratio: float
+    window: int
+    windows: int
+    high: int
+    low: int
+    p_high: float
+    p_low: float
+    worst_step: int
+    worst_ratio: float
+    level: float = NIS_LEVEL
+
+    @property
+    def ok(self) -> bool:
+        """False when the check found the filter over- or underconfident."""
+        return self.verdict in ("consistent", "too short")
+
+    def message(self) -> str:
+        """The verdict as one line of text, with the figures behind it.
+
+        Returns
+        -------
+        str
+            E.g. ``overconfident: 37 of 200 windows of 100 updates have their NIS above
+            the 99 % chi-square interval (about 1 expected); mean NIS / p = 25.7``.
+        """
+        if self.verdict == "too short":
+            return f"too short: {self.updates} updates, the windowed NIS check needs {2 * MIN_WINDOW}"
+        expected = self.windows * (1.0 - self.level) / 2.0
+        head = (f"{self.verdict}: {self.high} of {self.windows} windows of {self.window} updates have their NIS "
+                f"above and {self.low} below the {100 * self.level:g} % chi-square interval "
+                f"(about {format_sig(expected, 2)} expected each way); mean NIS / p = {format_sig(self.ratio, 3)}")
+        if self.verdict == "overconfident":
+            head += (f", so the reported std is about {format_sig(math.sqrt(self.ratio), 2)} times too small"
+                     f" (worst window ending at step {self.worst_step}: {format_sig(self.worst_ratio, 3)})")
+        return head
+
+
+#: The fewest updates a window holds; a record gets windows of
+#: ``min(MAX_WINDOW, max(MIN_WINDOW, updates // 10))`` updates.
+MIN_WINDOW = 10
+MAX_WINDOW = 100
+
+
+class NisMonitor:
+    """The windowed NIS test of :class:`Consistency`, fed step by step or chunk by
+    chunk (the streaming pipelines), giving the same result as one call of
+    :func:`consistency` on the whole record.
+
+    Parameters
+    ----------
+    window : int, optional
+        Updates per window. Default: :data:`MAX_WINDOW` (a short record given whole
+        to :func:`consistency` gets a smaller one).
+    """
+
+    def __init__(self, window: Optional[int] = None) -> None:
+        w = MAX_WINDOW if window is None else window
+        if isinstance(w, bool) or int(w) != w or w < 1:
+            raise ValueError(f"window must be an integer >= 1, got {window!r}")
+        self._window = int(w)
+        self._updates = 0
+        self._nis_total = 0.0
+        self._dof_total = 0
+        self._in_window = 0
+        self._nis_window = 0.0
+        self._dof_window = 0
+        self._sums: list[tuple[float, int, int]] = []  # (NIS sum, dof sum, last step) per complete window
+        self._step = 0
+
+    def update(self, nis_values: ArrayLike, dof: ArrayLike) -> None:
+        """Add the next steps.
+
+        Parameters
+        ----------
+        nis_values : (M,) array_like
+            NIS of each step (NaN where no update: skipped).
+        dof : (M,) array_like of int
+            Its degrees of freedom (:func:`nis_dof`).
+        """
+        values = np.asarray(nis_values, dtype=float).reshape(-1)
+        dofs = np.asarray(dof).reshape(-1)
+        if values.shape != dofs.shape:
+            raise ValueError(f"nis_values has {values.size} steps, dof {dofs.size}")
+        use = np.flatnonzero(np.isfinite(values) & (dofs > 0))
+        base = self._step
+        self._step += values.size
+        for i in use:
+            v, d = float(values[i]), int(dofs[i])
+            self._updates += 1
+            self._nis_total += v
+            self._dof_total += d
+            self._nis_window += v
+            self._dof_window += d
+            self._in_window += 1
+            if self._in_window == self._window:
+                self._sums.append((self._nis_window, self._dof_window, base + int(i)))
+                self._in_window, self._nis_window, self._dof_window = 0, 0.0, 0
+
+    def result(self) -> Consistency:
+        """The test on everything added so far.
+
+        Returns
+        -------
+        Consistency
+            The verdict and its figures.
+        """
+        from scipy import stats
+
+        ratio = self._nis_total / self._dof_total if self._dof_total else math.nan
+        if self._updates < 2 * MIN_WINDOW or not self._sums:
+            return Consistency("too short", self._updates, ratio, 0, 0, 0, 0, 1.0, 1.0, -1, math.nan)
+        sums = np.array([s for s, _, _ in self._sums])
+        dofs = np.array([d for _, d, _ in self._sums], dtype=float)
+        tail = (1.0 - NIS_LEVEL) / 2.0
+        high = int(np.sum(sums > stats.chi2.ppf(1.0 - tail, dofs)))
+        low = int(np.sum(sums < stats.chi2.ppf(tail, dofs)))
+        m = len(self._sums)
+        p_high = float(stats.binom.sf(high - 1, m, tail)) if high else 1.0
+        p_low = float(stats.binom.sf(low - 1, m, tail)) if low else 1.0
+        if p_high < NIS_ALARM and p_high <= p_low:
+            verdict = "overconfident"
+        elif p_low < NIS_ALARM:
+            verdict = "underconfident"
+        else:
+            verdict = "consistent"
+        worst = int(np.argmax(sums / dofs))
+        return Consistency(verdict, self._updates, ratio, self._window, m, high, low, p_high, p_low,
+                           self._sums[worst][2], float(sums[worst] / dofs[worst]))
+
+
+def consistency(estimate: _Innovations, window: Optional[int] = None) -> Consistency:
+    """The windowed NIS test of an estimate (see :class:`Consistency`).
+
+    Parameters
+    ----------
+    estimate : Estimate
+        With its innovations and their covariances.
+    window : int, optional
+        Updates per window; default ``min(MAX_WINDOW, max(MIN_WINDOW, updates // 10))``.
+
+    Returns
+    -------
+    Consistency
+        The verdict and its figures.
+    """
+    values, dof = nis(estimate), nis_dof(estimate)
+    if window is None:
+        used = int(np.sum(np.isfinite(values) & (dof > 0)))
+        window = min(MAX_WINDOW, max(MIN_WINDOW, used // 10))
+    monitor = NisMonitor(window)
+    monitor.update(values, dof)
+    return monitor.result()
 
 
 def format_sig(x: float, digits: int = 4) -> str:

@@ -73,12 +73,14 @@ the particles' v(k), ``updated`` whether y(k) was used, ``innovation`` y(k) - C 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Optional, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _checks, _core
+from ..evaluate import Consistency, consistency
 from ..model import SandwichSystem, covariance
 from . import particle as _particle
 from .particle import PARTICLE_METHODS
@@ -162,6 +164,13 @@ class Estimate:
     def std(self) -> NDArray[np.float64]:
         """(N, n) standard deviations, the square roots of P's diagonal."""
         return np.sqrt(np.clip(np.diagonal(self.P, axis1=1, axis2=2), 0.0, None))
+
+    @functools.cached_property
+    def consistency(self) -> Consistency:
+        """The filter's check of its own honesty from its innovations (the windowed NIS
+        test of :class:`~sandlash.evaluate.Consistency`; no truth needed): its
+        ``verdict`` is "overconfident" when P understates the error."""
+        return consistency(self)
 
 
 def _method(method: str) -> str:
