@@ -54,7 +54,7 @@ covariance and the first measurements shrink it; a particle method has to *sampl
 its prior, and a cloud spread over a range of +-3000 leaves almost no particle near
 the truth, so it collapses onto a few bad ones at the first measurement (on the
 paper's scenarios with P0 = 1e6 I unclipped, pf's effective sample size is 1 after the
-first step and its RMSE 100 to 5000 times larger). The clipped prior still covers the
+first step and its RMSE 80 to 1900 times larger: ``examples/unclipped_prior.py``). The clipped prior still covers the
 paper's offset of 0.5 between x̂(0) and x(0) (one standard deviation per state at the
 default cap); a P0 within the cap is used as it is. Where the prior mean is known to
 be good (paper-xaxis starts the filters at x̂(0) = x(0)), a smaller cap shortens the
