@@ -9,15 +9,30 @@
     sandlash track SYSTEM --data data.csv --out track.csv [--plot gap.png] [--alarm WIDTH]
 
 SYSTEM is a scenario name (paper-sim, paper-xaxis) or the path of a system TOML file
-(docs/system-toml.md). Errors print one line on stderr and exit with status 2.
+(docs/system-toml.md). Errors print one line on stderr and exit with status 2; a usage
+error prints one line too. SIGINT exits with 130, SIGTERM with 143 (SIGHUP 129), after
+deleting every temporary file: an interrupted run leaves nothing behind.
+
+Outputs never destroy inputs: an output that is the same file as an input (SYSTEM,
+--data, --input, --validate) or as another output, through a hard or a symbolic link
+too, is refused before any work. ``--out -`` (and ``--plot -``) writes to standard
+output (the messages then go to stderr); a device or a FIFO is written straight into
+(never replaced by a file). The folders of reproduce and compare are built beside their
+name and renamed into place when complete; an existing folder is replaced whole, and
+only when it holds nothing but a previous run's output (else refused).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
 import os
+import re
+import signal
 import sys
-from typing import TYPE_CHECKING, Callable, Optional, Sequence
+import warnings
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Optional, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,15 +46,104 @@ if TYPE_CHECKING:  # pragma: no cover
     from .io import Data
 
 EXIT_USAGE = 2
+#: 128 + the signal's number, as a shell reports a process the signal ended.
+EXIT_SIGINT = 130
+EXIT_SIGTERM = 143
 
 
 class CliError(Exception):
     """An error to report in one line with exit status 2."""
 
 
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread by SIGTERM (and SIGHUP), so that it unwinds as Ctrl-C
+    does: every atomic write deletes its temporary file or folder on the way out.
+
+    Parameters
+    ----------
+    signum : int
+        The signal's number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _signals_unwind() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the block (the main thread only;
+    elsewhere, and for the previous handlers afterwards, nothing changes)."""
+    names = [n for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    previous = {}
+    try:
+        for n in names:
+            sig = getattr(signal, n)
+            previous[sig] = signal.signal(sig, _raise_terminated)
+    except ValueError:  # not the main thread: signals stay as they are
+        pass
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a usage error in one line: ``sandlash estimate: error: ... (see
+    sandlash estimate --help)``, exit status 2."""
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
+def _integer(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= minimum, in plain ASCII digits (int() would take
+    '1_000' and non-ASCII digits)."""
+
+    def parse(text: str) -> int:
+        if not _INTEGER.fullmatch(text.strip()) or int(text) < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
+        return int(text)
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def _number(minimum: float, *, strict: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite number >= minimum (> minimum when strict), written as
+    a record's cell would be (no '_', no 'infinity')."""
+    from . import io
+
+    relation = ">" if strict else ">="
+
+    def parse(text: str) -> float:
+        value = io.parse_number(text.strip())
+        if value is None or not math.isfinite(value) or value < minimum or (strict and value == minimum):
+            raise argparse.ArgumentTypeError(f"expected a finite number {relation} {minimum:g}, got {text!r}")
+        return value
+
+    parse.__name__ = f"number {relation} {minimum:g}"
+    return parse
+
+
+def _is_scenario_name(spec: str) -> bool:
+    return spec in scenarios.NAMES
+
+
 def _load_system(spec: str) -> scenarios.Scenario:
     if spec in scenarios.NAMES:
         return scenarios.get(spec)
+    if os.path.isdir(spec):
+        raise CliError(f"SYSTEM {spec} is a folder; expected a scenario name ({', '.join(scenarios.NAMES)}) or a "
+                       f"system TOML file")
     if os.path.isfile(spec):
         from . import io
 
@@ -78,6 +182,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if sc.input is None:
             raise CliError(f"{args.system} defines no [input]; give --input u.csv")
         u = sc.input.generate(sc.steps if args.steps is None else args.steps)
+    if u.shape[0] == 0:
+        raise CliError(f"nothing to simulate: {args.system} gives 0 steps; give --steps N (N >= 1)")
     traj = simulate(sc.system, u, seed=args.seed, x0=sc.x0)
     io.write_trajectory(args.out, traj, sc.system)
     print(f"wrote {args.out}: {traj.steps} steps of {sc.name}, noise seed {args.seed}")
@@ -87,10 +193,140 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def _check_output_folders(*paths: Optional[str]) -> None:
     """Refuses before any work is done when an output file's folder does not exist."""
     for path in paths:
-        if path:
+        if path and path != "-":
             folder = os.path.dirname(os.path.abspath(path))
             if not os.path.isdir(folder):
                 raise CliError(f"cannot write {path}: the folder {folder} does not exist")
+
+
+# The arguments of each command that name files: inputs, output files, output folders.
+# SYSTEM counts as an input when it is a file. main checks them all before any work.
+FILE_ARGUMENTS: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
+    "simulate": (("system", "input"), ("out",), ()),
+    "estimate": (("system", "data"), ("out", "plot"), ()),
+    "track": (("system", "data"), ("out", "plot"), ()),
+    "identify": (("data", "validate"), ("out", "plot"), ()),
+    "compare": (("system", "input"), (), ("out",)),
+    "reproduce": ((), (), ("out",)),
+    "info": (("system",), (), ()),
+}
+
+# The suffixes --plot may have (the figures are PNG).
+PLOT_SUFFIXES = (".png",)
+
+
+def _flag(name: str) -> str:
+    return "SYSTEM" if name == "system" else f"--{name.replace('_', '-')}"
+
+
+def _identity(path: str) -> Optional[tuple[Any, ...]]:
+    """What makes two names the same file: standard output; (device, inode) of an existing
+    file or folder (through links); the resolved name of one that does not exist yet.
+    None for other devices and FIFOs, which two names may share harmlessly."""
+    import stat
+
+    if path == "-":
+        return ("stdout",)
+    try:
+        st = os.stat(path)
+    except OSError:
+        return ("new", os.path.normcase(os.path.realpath(path)))
+    try:
+        if os.path.samestat(st, os.fstat(1)):
+            return ("stdout",)
+    except OSError:
+        pass
+    if stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode):
+        return ("file", st.st_dev, st.st_ino)
+    return None
+
+
+def _folder_names(args: argparse.Namespace) -> Optional[list[str]]:
+    """The files a folder command writes (an existing folder may hold only these)."""
+    if args.command == "reproduce":
+        from .reproduce import FIGURES, output_names
+
+        return output_names(args.scenario) if args.scenario in FIGURES else None
+    if args.command == "compare":
+        from .compare import REPORT_FILES
+
+        return list(REPORT_FILES)
+    return None
+
+
+def check_files(args: argparse.Namespace) -> bool:
+    """Checks every file a command names before any work is done.
+
+    Refused (:class:`CliError`): an output that is the same file as an input or as
+    another output (compared as files: hard and symbolic links too); an input inside an
+    output folder; SYSTEM a folder; an output file that is a folder or whose folder does
+    not exist; a --plot name whose suffix is not .png; an output folder that is a file
+    or holds files the command does not write.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``args.command`` names the command).
+
+    Returns
+    -------
+    bool
+        Whether an output goes to standard output (``-``, ``/dev/stdout``), so that the
+        messages must go to stderr.
+    """
+    from . import io
+
+    ins, outs, folders = FILE_ARGUMENTS.get(args.command, ((), (), ()))
+    named = lambda names: [(n, getattr(args, n)) for n in names if getattr(args, n, None)]  # noqa: E731
+    inputs = named(ins)
+    outputs = named(outs)
+    out_folders = named(folders)
+    inputs = [(n, p) for n, p in inputs if not (n == "system" and _is_scenario_name(p))]
+    for name, path in inputs:
+        if os.path.isdir(path):
+            what = "a scenario name (" + ", ".join(scenarios.NAMES) + ") or a system TOML file" \
+                if name == "system" else "a file"
+            raise CliError(f"{_flag(name)} {path} is a folder; expected {what}")
+    for name, path in outputs:
+        if path == "-":
+            continue
+        if os.path.isdir(path):
+            raise CliError(f"{_flag(name)} {path} is a folder; expected a file name")
+        _check_output_folders(path)
+        if name == "plot" and not io.is_special_output(path) \
+                and os.path.splitext(path)[1].lower() not in PLOT_SUFFIXES:
+            raise CliError(f"--plot {path}: expected a file name ending in {' or '.join(PLOT_SUFFIXES)} (the figure "
+                           f"is written as PNG)")
+    for name, path in out_folders:
+        if path == "-" or io.is_special_output(path):
+            raise CliError(f"{_flag(name)} {path}: expected a folder name")
+        try:
+            io.check_output_folder(path, _folder_names(args))
+        except FileExistsError as exc:
+            raise CliError(exc.strerror) from None
+
+    # pairwise: an output against every input and every earlier output
+    entries = [("input", n, p, _identity(p)) for n, p in inputs] + [("output", n, p, _identity(p)) for n, p in outputs]
+    for i, (role, name, path, key) in enumerate(entries):
+        if role != "output" or key is None:
+            continue
+        for other_role, other_name, other_path, other_key in entries[:i]:
+            if other_key == key:
+                link = "" if os.path.abspath(path) == os.path.abspath(other_path) else " (the same file under " \
+                                                                                     "another name, a link)"
+                if key == ("stdout",):
+                    link = " (both are standard output)"
+                raise CliError(f"{_flag(name)} {path} is the same file as {other_role} {_flag(other_name)} "
+                               f"{other_path}{link}: an output must not overwrite an input or another output; "
+                               f"choose another name")
+    for name, folder in out_folders:
+        root = os.path.normcase(os.path.realpath(folder))
+        for in_name, path in inputs:
+            real = os.path.normcase(os.path.realpath(path))
+            if real == root or real.startswith(root.rstrip(os.sep) + os.sep):
+                raise CliError(f"input {_flag(in_name)} {path} lies in the output folder {_flag(name)} {folder}, "
+                               f"which is replaced whole: move the input or choose another folder")
+    return any(key == ("stdout",) for role, _, _, key in entries if role == "output")
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
@@ -355,10 +591,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="sandlash",
         description="State estimation for sandwich systems with backlash (L1 -> backlash -> L2).",
-        epilog="SYSTEM is a scenario name (" + ", ".join(scenarios.NAMES) + ") or a system TOML file.",
+        epilog="SYSTEM is a scenario name (" + ", ".join(scenarios.NAMES) + ") or a system TOML file. An output "
+               "named - is standard output. No output may be an input or another output (links included). "
+               "Errors: one line, exit status 2; SIGINT exits 130, SIGTERM 143, leaving no temporary file.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
@@ -366,9 +604,10 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Simulate SYSTEM (noisy and clean) and write k, t, u, y, the states, "
                                    "the clean states, o, v and zone as CSV.")
     p.add_argument("system", metavar="SYSTEM")
-    p.add_argument("--steps", type=int, help="number of steps (default: the system's steps, or all of --input)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    p.add_argument("--out", required=True, help="output CSV")
+    p.add_argument("--steps", type=_integer(1), help="number of steps, >= 1 (default: the system's steps, or all of "
+                                                     "--input)")
+    p.add_argument("--seed", type=_integer(0), default=0, help="noise seed, an integer >= 0 (default 0)")
+    p.add_argument("--out", required=True, help="output CSV (- for standard output)")
     p.add_argument("--input", help="CSV with a column u to use instead of the system's input")
     p.set_defaults(func=cmd_simulate)
 
@@ -379,17 +618,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("system", metavar="SYSTEM")
     p.add_argument("--data", required=True, help="CSV with u and y")
     p.add_argument("--method", choices=METHODS, default="mkf", help="filter (default mkf)")
-    p.add_argument("--out", required=True, help="output CSV of the estimates")
-    p.add_argument("--plot", help="also draw the estimates to this PNG")
+    p.add_argument("--out", required=True, help="output CSV of the estimates (- for standard output)")
+    p.add_argument("--plot", help="also draw the estimates to this PNG (a name ending in .png)")
     p.set_defaults(func=cmd_estimate)
 
     p = sub.add_parser("reproduce", help="the paper's figures and a Monte Carlo RMSE table",
                        description="Write the analogues of the paper's figures (PNG) and the RMSE table "
                                    "(Markdown and CSV) over Monte Carlo runs, and print the table.")
     p.add_argument("scenario", metavar="SCENARIO", help=" or ".join(scenarios.NAMES))
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--out", required=True, help="output folder: built beside it and renamed into place when "
+                                                "complete; an existing folder is replaced whole, and only when it "
+                                                "holds nothing but a previous run's output")
+    p.add_argument("--runs", type=_integer(1), default=50, help="Monte Carlo runs (default 50)")
+    p.add_argument("--seed", type=_integer(0), default=0, help="base seed, an integer >= 0 (default 0)")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("compare", help="Monte Carlo comparison of estimators",
@@ -399,12 +640,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("system", metavar="SYSTEM")
     p.add_argument("--methods", default="mkf,skf,kf,ukf,rbpf:200",
                    help="comma-separated, a particle count after a colon (default mkf,skf,kf,ukf,rbpf:200)")
-    p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--runs", type=_integer(1), default=50, help="Monte Carlo runs (default 50)")
+    p.add_argument("--seed", type=_integer(0), default=0, help="base seed, an integer >= 0 (default 0)")
     p.add_argument("--reference", default="pf:20000", help="the method of efficiency 1.0 (default pf:20000)")
-    p.add_argument("--workers", type=int, default=2, help="worker threads (default 2)")
+    p.add_argument("--workers", type=_integer(1), default=2, help="worker threads (default 2)")
     p.add_argument("--input", help="CSV with a column u to simulate with instead of the system's input")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder: built beside it and renamed into place when "
+                                                "complete; an existing folder is replaced whole, and only when it "
+                                                "holds nothing but a previous report")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("info", help="print a system and its switched model",
@@ -423,12 +666,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "gap - SIGMAS gap_std exceeds WIDTH on). See docs/identification.md.")
     p.add_argument("system", metavar="SYSTEM")
     p.add_argument("--data", required=True, help="CSV with u and y")
-    p.add_argument("--out", required=True, help="output CSV of the tracked parameters")
-    p.add_argument("--plot", help="also draw the gap over time to this PNG")
-    p.add_argument("--alarm", type=float, metavar="WIDTH", help="alarm width of the gap (units of o)")
-    p.add_argument("--alarm-sigmas", type=float, default=2.0, metavar="SIGMAS",
+    p.add_argument("--out", required=True, help="output CSV of the tracked parameters (- for standard output)")
+    p.add_argument("--plot", help="also draw the gap over time to this PNG (a name ending in .png)")
+    p.add_argument("--alarm", type=_number(0.0), metavar="WIDTH", help="alarm width of the gap (units of o), >= 0")
+    p.add_argument("--alarm-sigmas", type=_number(0.0), default=2.0, metavar="SIGMAS",
                    help="the alarm's lower bound lies SIGMAS standard deviations below the gap (default 2)")
-    p.add_argument("--drift", type=float, metavar="STD",
+    p.add_argument("--drift", type=_number(0.0), metavar="STD",
                    help="random-walk standard deviation per step of d1, d2 (and m2) "
                         "(default sandlash.track.DEFAULT_DRIFT = 1e-4)")
     p.add_argument("--track-m2", action="store_true", help="also track m2")
@@ -441,41 +684,107 @@ def build_parser() -> argparse.ArgumentParser:
                                    "take, and print every parameter with its standard error.")
     p.add_argument("--data", required=True, help="CSV with u and y (and t)")
     p.add_argument("--orders", required=True, type=_orders, metavar="N1,N2", help="orders of L1 and L2, e.g. 2,2")
-    p.add_argument("--out", required=True, help="output system TOML")
+    p.add_argument("--out", required=True, help="output system TOML (- for standard output)")
     p.add_argument("--validate", help="CSV of another record: print the model's simulation fit on it")
     p.add_argument("--criterion", choices=("prediction", "simulation"), default="prediction",
                    help="last stage: likelihood of the ukf's innovations (default) or simulation error")
-    p.add_argument("--starts", type=int, default=12, help="seeded starting models per round (default 12)")
-    p.add_argument("--rounds", type=int, default=3,
+    p.add_argument("--starts", type=_integer(1), default=12, help="seeded starting models per round (default 12)")
+    p.add_argument("--rounds", type=_integer(1), default=3,
                    help="at most this many rounds of starts, another only while the fit fails its whiteness "
                         "check (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the starting models (default 0)")
-    p.add_argument("--dt", type=float, help="sample time (default: from the column t, else 1)")
+    p.add_argument("--seed", type=_integer(0), default=0, help="seed of the starting models, >= 0 (default 0)")
+    p.add_argument("--dt", type=_number(0.0, strict=True), help="sample time, > 0 (default: from the column t, else 1)")
     p.add_argument("--name", help="name written into the system file (default: the data file's name)")
-    p.add_argument("--plot", help="also draw the fit (and the validation fit) and the identified backlash to this PNG")
+    p.add_argument("--plot", help="also draw the fit (and the validation fit) and the identified backlash to this PNG "
+                                  "(a name ending in .png)")
     p.set_defaults(func=cmd_identify)
     return parser
 
 
+@contextlib.contextmanager
+def _one_line_warnings(held: list[str]) -> Iterator[None]:
+    """Every warning is printed as one line, ``sandlash: warning: ...``. numpy's
+    floating-point RuntimeWarnings are held in ``held`` instead: main prints them after
+    a command that succeeds and drops them when an error (which says what went wrong)
+    follows."""
+    previous = warnings.showwarning
+
+    def show(message: Any, category: type, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
+        text = " ".join(str(message).split())
+        if issubclass(category, RuntimeWarning):
+            if text not in held:
+                held.append(text)
+            return
+        print(f"sandlash: warning: {text}", file=sys.stderr)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
+
+
+def _message(exc: BaseException) -> str:
+    """An exception as one line, naming the file where the exception knows it."""
+    if isinstance(exc, OSError) and exc.strerror:
+        message = exc.strerror
+        if exc.filename and str(exc.filename) not in message:
+            message = f"{exc.filename}: {message}"
+    else:
+        message = str(exc) or type(exc).__name__
+    return " ".join(message.split())
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Runs the ``sandlash`` command.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status: 0, 2 for an error (one line on stderr), 130 after SIGINT, 143
+        after SIGTERM (129 after SIGHUP); a usage error exits 2 from argparse.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    held: list[str] = []
+    data_out = sys.stdout
     try:
-        return args.func(args)
+        with _signals_unwind(), _one_line_warnings(held):
+            if check_files(args):
+                # an output is standard output: the data goes there, the messages to stderr
+                from . import io
+
+                with contextlib.redirect_stdout(sys.stderr), io.data_stdout(data_out):
+                    code = args.func(args)
+            else:
+                code = args.func(args)
+        for text in held:
+            print(f"sandlash: warning: {text}", file=sys.stderr)
+        return code
     except BrokenPipeError:
         # the reader went away (e.g. `sandlash info paper-sim | head`): stop quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
-    except (CliError, ValueError, OSError, ArithmeticError) as exc:
-        message = str(exc) or type(exc).__name__
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
-            message = f"{exc.filename}: {message}"
-        print(f"sandlash: error: {message}", file=sys.stderr)
-        return EXIT_USAGE
+    except Terminated as exc:
+        name = signal.Signals(exc.signum).name
+        print(f"sandlash: terminated by {name}; no output was written", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
-        print("sandlash: interrupted", file=sys.stderr)
-        return 130
+        print("sandlash: interrupted (SIGINT); no output was written", file=sys.stderr)
+        return EXIT_SIGINT
+    except (CliError, ValueError, OSError, ArithmeticError) as exc:
+        print(f"sandlash: error: {_message(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except MemoryError as exc:
+        print(f"sandlash: error: out of memory{': ' + _message(exc) if str(exc) else ''}; the run needs more memory "
+              f"than is available (fewer steps or particles)", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

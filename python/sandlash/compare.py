@@ -31,13 +31,16 @@ from . import plots
 from ._parallel import run_ordered
 from .estimators import PARTICLE_METHODS, Estimate, estimate
 from .evaluate import format_sig, nees, nis, rmse
-from .io import PathLike, make_folder, write_csv, write_text
+from .io import PathLike, atomic_folder, write_csv, write_text
 from .scenarios import Scenario
 from .simulate import Trajectory, simulate
 
-__all__ = ["MethodSpec", "parse_methods", "compare", "CompareResult", "REFERENCE", "write_report"]
+__all__ = ["MethodSpec", "parse_methods", "compare", "CompareResult", "REFERENCE", "REPORT_FILES", "write_report"]
 
 REFERENCE = "pf:20000"
+
+#: The files :func:`write_report` writes into its folder, in the order it returns them.
+REPORT_FILES = ("compare.md", "compare.csv", "efficiency.png", "cost_accuracy.png")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -373,16 +376,25 @@ def write_report(result: CompareResult, out_dir: PathLike) -> list[Path]:
     result : CompareResult
         What :func:`compare` returned.
     out_dir : str or os.PathLike
-        The folder (created if missing).
+        The folder. It is built in a hidden folder beside it and renamed into place
+        when complete (it appears whole or not at all); an existing folder is replaced
+        whole, and only when it holds nothing but the files of :data:`REPORT_FILES` (a
+        previous report); missing parent folders are created.
 
     Returns
     -------
     list of pathlib.Path
         ``compare.md`` (:meth:`CompareResult.to_markdown`), ``compare.csv``,
         ``efficiency.png`` and ``cost_accuracy.png``, in that order.
+
+    Raises
+    ------
+    FileExistsError
+        ``out_dir`` is a file, or a folder holding anything else.
     """
-    out = make_folder(out_dir)
-    paths = [write_text(out / "compare.md", result.to_markdown()), result.to_csv(out / "compare.csv"),
-             plots.save_figure(plots.efficiency_figure(result), out / "efficiency.png", clear=True),
-             plots.save_figure(plots.cost_accuracy_figure(result), out / "cost_accuracy.png", clear=True)]
-    return paths
+    with atomic_folder(out_dir, REPORT_FILES) as building:
+        write_text(building / "compare.md", result.to_markdown())
+        result.to_csv(building / "compare.csv")
+        plots.save_figure(plots.efficiency_figure(result), building / "efficiency.png", clear=True)
+        plots.save_figure(plots.cost_accuracy_figure(result), building / "cost_accuracy.png", clear=True)
+    return [Path(out_dir) / name for name in REPORT_FILES]

@@ -12,6 +12,8 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import room
+
 __all__ = ["InputSpec", "GENERATORS", "sine", "square_plus_sine", "random_steps", "random_binary"]
 
 
@@ -38,7 +40,8 @@ def sine(steps: int, *, amplitude: float = 1.0, omega: float = 0.05, phase: floa
         The input u(k).
     """
     k = np.arange(_steps(steps))
-    return offset + amplitude * np.sin(omega * k + phase)
+    with np.errstate(all="ignore"):  # extreme parameters give non-finite samples, which the caller checks
+        return offset + amplitude * np.sin(omega * k + phase)
 
 
 def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053,
@@ -85,7 +88,8 @@ def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053
         raise ValueError("square_amplitude must be >= 0 and smaller than half the range of u")
     square_period = int(square_period)
     square = np.where((k % square_period) < square_period // 2, 1.0, -1.0)
-    return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
+    with np.errstate(all="ignore"):  # extreme parameters give non-finite samples, which the caller checks
+        return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
 
 
 def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, min_hold: int = 5,
@@ -164,9 +168,19 @@ def random_binary(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, m
 
 
 def _steps(steps: Any) -> int:
-    if int(steps) != steps or steps < 0:
+    """``steps`` as an int, checked: a non-negative integer (not a bool, a string or a
+    float with a fraction) whose samples fit in the memory available (a generator
+    holds about 16 bytes per sample while it works)."""
+    if isinstance(steps, (bool, np.bool_, str, bytes)):
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
-    return int(steps)
+    try:
+        whole = int(steps)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"steps must be a non-negative integer, got {steps!r}") from None
+    if whole != steps or whole < 0:
+        raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    room(whole, 16, f"steps = {whole}")
+    return whole
 
 
 GENERATORS: dict[str, Callable[..., NDArray[np.float64]]] = {"sine": sine, "square-plus-sine": square_plus_sine,

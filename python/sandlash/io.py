@@ -41,14 +41,18 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import errno
 import inspect
 import math
 import numbers
 import os
+import re
+import shutil
+import stat
 import sys
 import tempfile
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any, Callable, Iterator, Optional, Sequence, SupportsFloat, TypeVar, Union
+from typing import IO, TYPE_CHECKING, Any, Callable, Collection, Iterator, Optional, Sequence, SupportsFloat, TypeVar, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,6 +62,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
+from ._checks import TooLargeError, room
 from .estimators import Estimate
 from .inputs import GENERATORS, InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem, covariance
@@ -75,8 +80,14 @@ __all__ = [
     "write_text",
     "write_png",
     "make_folder",
+    "atomic_folder",
+    "check_output_folder",
+    "is_special_output",
+    "data_stdout",
+    "STDOUT",
     "write_csv",
     "read_csv",
+    "parse_number",
     "Data",
     "read_data",
     "read_u",
@@ -137,6 +148,10 @@ class InputError(ValueError):
 # ---------------------------------------------------------------------------------------
 # Atomic writes
 
+#: The output name that means standard output (``--out -``).
+STDOUT = "-"
+
+
 def _current_umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
@@ -145,6 +160,35 @@ def _current_umask() -> int:
 
 # Read once, at import: os.umask can only be read by setting it, which is not thread-safe.
 _UMASK = _current_umask()
+
+# Where STDOUT goes; None means sys.stdout at the time of the write (see data_stdout).
+_data_stdout: Optional[IO[str]] = None
+
+
+@contextlib.contextmanager
+def data_stdout(stream: IO[str]) -> Iterator[None]:
+    """Sends what is written to :data:`STDOUT` (``"-"``) to ``stream`` inside the block.
+
+    The command line uses it to keep its messages off the data when an output is
+    standard output: the messages go to stderr, the data to the original stdout.
+
+    Parameters
+    ----------
+    stream : text file object
+        The stream that ``"-"`` means inside the block (its ``buffer``, where it has
+        one, for binary writes).
+
+    Yields
+    ------
+    None
+        Nothing; the redirection holds while the block runs.
+    """
+    global _data_stdout
+    previous, _data_stdout = _data_stdout, stream
+    try:
+        yield
+    finally:
+        _data_stdout = previous
 
 
 def _new_file_mode(path: str) -> int:
@@ -156,6 +200,72 @@ def _new_file_mode(path: str) -> int:
         return 0o666 & ~_UMASK
 
 
+_SPECIAL_FOLDERS = ("/dev/", "/proc/")
+
+
+def is_special_output(path: PathLike) -> bool:
+    """Whether an output is written straight into rather than replaced: standard output
+    (``"-"``), or an existing target that is not a regular file (a character device such
+    as ``/dev/null`` or ``/dev/full``, a FIFO, a terminal), or a path under ``/dev`` or
+    ``/proc`` (``/dev/stdout``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output as given.
+
+    Returns
+    -------
+    bool
+        True for such an output; False for a regular file or a name that does not exist
+        yet (those are written atomically). A folder is neither: writing a file there
+        fails with :class:`IsADirectoryError`.
+    """
+    target = os.fspath(path)
+    if target == STDOUT:
+        return True
+    if os.path.abspath(target).startswith(_SPECIAL_FOLDERS):
+        return True
+    try:
+        st = os.stat(target)
+    except OSError:
+        return False
+    return not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode))
+
+
+def _os_error(exc: OSError, target: str) -> OSError:
+    """The same error, its message naming the file the user asked for."""
+    err = type(exc)(exc.errno, f"cannot write {target}: {exc.strerror or exc}")
+    err.filename = target
+    return err
+
+
+@contextlib.contextmanager
+def _direct_write(target: str, mode: str, text: dict[str, Any]) -> Iterator[IO]:
+    """Writes straight into standard output, a device or a FIFO (no temporary file, no
+    rename: renaming would replace the device with a regular file)."""
+    if target == STDOUT:
+        stream: Any = _data_stdout if _data_stdout is not None else sys.stdout
+        if mode == "wb":
+            stream = getattr(stream, "buffer", stream)
+        try:
+            yield stream
+            stream.flush()
+        except OSError as exc:
+            raise _os_error(exc, "standard output") from None
+        return
+    try:
+        f = open(target, "wb" if mode == "wb" else "w", **text)
+    except OSError as exc:
+        raise _os_error(exc, target) from None
+    try:
+        with f:
+            yield f
+            f.flush()
+    except OSError as exc:
+        raise _os_error(exc, target) from None
+
+
 @contextlib.contextmanager
 def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
     """Writes a file all at once or not at all.
@@ -164,9 +274,17 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
     UTF-8, ``newline=""`` so that what is written is what lands on disk). When the
     ``with`` block ends normally the file is flushed, fsynced and moved onto ``path``
     with :func:`os.replace` (atomic on POSIX and Windows); the new file keeps the
-    permissions of the file it replaces. When the block raises, the temporary file is
-    deleted and the exception propagates: an existing file at ``path`` is left
+    permissions of the file it replaces. When the block raises (an error, or an
+    interruption: ``KeyboardInterrupt`` and the command line's SIGTERM), the temporary
+    file is deleted and the exception propagates: an existing file at ``path`` is left
     untouched and no file is created.
+
+    A symbolic link is followed: the file it points to is replaced and the link stays.
+    Only a regular file is ever replaced. Standard output (``path`` = ``"-"``), a device
+    (``/dev/null``, ``/dev/full``, ``/dev/stdout``), a FIFO or any other existing
+    non-regular file is written straight into (:func:`is_special_output`); there a
+    failure part way can leave part of the output, and a write error such as ENOSPC of
+    ``/dev/full`` raises :class:`OSError` naming the file.
 
     Parameters
     ----------
@@ -180,6 +298,13 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
     file object
         The open temporary file (text or binary as ``mode`` says) to write into.
 
+    Raises
+    ------
+    IsADirectoryError
+        ``path`` is a folder.
+    OSError
+        The file cannot be created or written (the message names ``path``).
+
     Examples
     --------
     >>> with atomic_write("out.txt") as f:     # doctest: +SKIP
@@ -187,23 +312,33 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
     """
     if mode not in ("w", "wt", "wb"):
         raise ValueError(f"mode must be 'w', 'wt' or 'wb', got {mode!r}")
-    target = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(target))
+    given = os.fspath(path)
     text: dict[str, Any] = {} if mode == "wb" else {"encoding": "utf-8", "newline": ""}
+    if os.path.isdir(given):
+        raise IsADirectoryError(errno.EISDIR, f"cannot write {given}: it is a folder; expected a file name", given)
+    if is_special_output(given):
+        with _direct_write(given, mode, text) as f:
+            yield f
+        return
+    target = os.path.realpath(given)  # through symbolic links: replace the file, keep the link
+    folder = os.path.dirname(target)
     try:
         tmp = tempfile.NamedTemporaryFile(mode="wb" if mode == "wb" else "w", dir=folder,
                                           prefix="." + os.path.basename(target) + ".", suffix=".tmp",
                                           delete=False, **text)
     except OSError as exc:
         # name the file the user asked for, not the temporary one
-        raise type(exc)(exc.errno, f"cannot write {target}: {exc.strerror}", target) from None
+        raise _os_error(exc, given) from None
     try:
-        with tmp:
-            yield tmp
-            tmp.flush()
-            os.fsync(tmp.fileno())
-        os.chmod(tmp.name, _new_file_mode(target))
-        os.replace(tmp.name, target)
+        try:
+            with tmp:
+                yield tmp
+                tmp.flush()
+                os.fsync(tmp.fileno())
+            os.chmod(tmp.name, _new_file_mode(target))
+            os.replace(tmp.name, target)
+        except OSError as exc:
+            raise _os_error(exc, given) from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp.name)
@@ -260,6 +395,98 @@ def write_png(path: PathLike, image: ArrayLike, *, colors: Optional[int] = None)
     with atomic_write(path, "wb") as fh:
         img.save(fh, format="png")
     return Path(path)
+
+
+def check_output_folder(path: PathLike, names: Optional[Collection[str]] = None) -> None:
+    """Refuses an output folder that :func:`atomic_folder` could not put in place
+    without losing something.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The folder to be written.
+    names : collection of str, optional
+        The names of the files the writer puts there. An existing folder holding only
+        such files (a previous run's output) may be replaced; None allows only an empty
+        one.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` is a file (or another non-folder), or an existing folder that holds
+        something not in ``names`` (the message names one such entry).
+    """
+    target = os.fspath(path)
+    if os.path.lexists(target) and not os.path.isdir(target):
+        raise FileExistsError(errno.EEXIST, f"cannot write the folder {target}: it exists and is a file, "
+                                            f"not a folder; give a folder name", target)
+    if os.path.isdir(target):
+        allowed = set(names or ())
+        foreign = sorted(e for e in os.listdir(target) if e not in allowed
+                         or not os.path.isfile(os.path.join(target, e)))
+        if foreign:
+            raise FileExistsError(errno.EEXIST, f"cannot write the folder {target}: it holds {foreign[0]!r}"
+                                                f"{f' and {len(foreign) - 1} more' if len(foreign) > 1 else ''}, "
+                                                f"which this command does not write; an existing folder is replaced "
+                                                f"whole only when it holds nothing but a previous run's output: give "
+                                                f"a new or empty folder", target)
+
+
+@contextlib.contextmanager
+def atomic_folder(path: PathLike, names: Optional[Collection[str]] = None) -> Iterator[Path]:
+    """Builds a folder of outputs all at once or not at all.
+
+    Yields a new hidden folder beside ``path`` (``.NAME.*.tmp``) to write the files
+    into. When the ``with`` block ends normally the folder is renamed to ``path``; an
+    existing folder at ``path`` is replaced whole (moved aside, the new one renamed in,
+    the old one deleted), which :func:`check_output_folder` allows only when it holds
+    nothing but files named in ``names``. When the block raises (an error or an
+    interruption) the hidden folder is deleted and ``path`` is left as it was.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The folder to create or replace; missing parent folders are created.
+    names : collection of str, optional
+        The file names the block writes (see :func:`check_output_folder`).
+
+    Yields
+    ------
+    pathlib.Path
+        The hidden folder to write into.
+
+    Raises
+    ------
+    FileExistsError
+        As :func:`check_output_folder`, before anything is written.
+    """
+    target = os.path.abspath(os.fspath(path))
+    check_output_folder(target, names)
+    parent, base = os.path.split(target)
+    try:
+        os.makedirs(parent, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=f".{base}.", suffix=".tmp", dir=parent)
+    except OSError as exc:
+        raise _os_error(exc, os.fspath(path)) from None
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o777 & ~_UMASK)  # mkdtemp gives 0700; a folder gets what mkdir gives
+        check_output_folder(target, names)  # nothing of the user's appeared meanwhile
+        if os.path.isdir(target):
+            old = tempfile.mkdtemp(prefix=f".{base}.", suffix=".old", dir=parent)
+            os.rename(target, os.path.join(old, base))
+            try:
+                os.rename(tmp, target)
+            except BaseException:
+                os.rename(os.path.join(old, base), target)
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_folder(parent)
 
 
 def make_folder(path: PathLike) -> Path:
@@ -426,12 +653,41 @@ def _read_table(path: PathLike) -> _Table:
     return _Table(header=header, columns=columns, lines=[line for line, _ in rows[1:]])
 
 
+# A number as a CSV cell may write it: decimal digits (ASCII), an optional point and
+# exponent, or nan / inf. Python's float() also takes "1_000", "infinity" spelled in any
+# case, surrounding whitespace and non-ASCII digits ("\u0663" is 3.0); a record must not.
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:nan|inf|infinity)",
+                     re.IGNORECASE)
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
+def parse_number(text: str) -> Optional[float]:
+    """The value of a number as a record's cell (or a command-line option) writes it.
+
+    Decimal digits (ASCII) with an optional sign, point and exponent, or ``nan``,
+    ``inf``, ``infinity`` (any case, with a sign). Unlike :func:`float` it refuses digit
+    separators (``1_000``), surrounding whitespace and non-ASCII digits.
+
+    Parameters
+    ----------
+    text : str
+        The text, already stripped of surrounding spaces.
+
+    Returns
+    -------
+    float or None
+        The value, or None when the text is not such a number.
+    """
+    if not _NUMBER.fullmatch(text):
+        return None
+    return float(text)
+
+
+_number = parse_number
+
+
 def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+    return _number(text.strip()) is not None
 
 
 def read_csv(path: PathLike) -> tuple[list[str], dict[str, list[str]]]:
@@ -474,11 +730,13 @@ def _parse_column(path: PathLike, table: _Table, name: str, *, missing_ok: bool,
                 out[i] = np.nan
                 continue
             raise InputError(f"empty cell; {what} must be {expected}", path, line=table.lines[i], column=name)
-        try:
-            v = float(text)
-        except ValueError:
-            raise InputError(f"{cell!r} is not a number; {what} must be {expected}", path,
-                             line=table.lines[i], column=name) from None
+        number = _number(text)
+        if number is None:
+            hint = " (write it without the digit separator '_')" if "_" in text and _number(text.replace("_", "")) \
+                is not None else ""
+            raise InputError(f"{cell!r} is not a number{hint}; {what} must be {expected}", path,
+                             line=table.lines[i], column=name)
+        v = number
         if math.isnan(v) and missing_ok:
             out[i] = np.nan
             continue
@@ -487,6 +745,54 @@ def _parse_column(path: PathLike, table: _Table, name: str, *, missing_ok: bool,
                              line=table.lines[i], column=name)
         out[i] = v
     return out
+
+
+def _check_k(path: PathLike, table: _Table) -> None:
+    """A column ``k``, where present, numbers the rows: integers >= 0 rising by 1 per row
+    (a row out of place, repeated or missing is an error; a missing measurement is an
+    empty y cell, not a missing row)."""
+    if "k" not in table.columns:
+        return
+    previous: Optional[int] = None
+    for i, cell in enumerate(table.columns["k"]):
+        text = cell.strip()
+        line = table.lines[i]
+        if not _INTEGER.fullmatch(text) or int(text) < 0:
+            raise InputError(f"{cell!r} is not a step number; k must be an integer >= 0", path, line=line, column="k")
+        k = int(text)
+        if previous is not None and k != previous + 1:
+            how = "repeats" if k == previous else "goes backwards" if k < previous else f"skips {k - previous - 1} " \
+                f"step{'s' if k - previous > 2 else ''}"
+            raise InputError(f"k = {k} after k = {previous} on line {table.lines[i - 1]}: k {how}; expected one row "
+                             f"per step, k rising by 1 (a missing measurement is an empty y cell, not a missing row)",
+                             path, line=line, column="k")
+        previous = k
+
+
+def _check_t(path: PathLike, table: _Table, t: NDArray[np.float64], dt: Optional[float]) -> None:
+    """The column ``t``: times >= 0, rising from row to row, and (``dt`` given) stepping
+    by the system's sample time, to 1e-6 of it."""
+    if t.size == 0:
+        return
+    negative = np.flatnonzero(t < 0)
+    if negative.size:
+        i = int(negative[0])
+        raise InputError(f"t = {t[i]!r} is negative; expected times >= 0", path, line=table.lines[i], column="t")
+    steps = np.diff(t)
+    falling = np.flatnonzero(~(steps > 0))
+    if falling.size:
+        i = int(falling[0]) + 1
+        how = "repeats" if t[i] == t[i - 1] else "goes backwards"
+        raise InputError(f"t = {t[i]!r} after t = {t[i - 1]!r} on line {table.lines[i - 1]}: t {how}; expected "
+                         f"t to rise from row to row", path, line=table.lines[i], column="t")
+    if dt is not None:
+        tol = 1e-6 * dt + 8 * np.finfo(float).eps * float(np.max(np.abs(t)))
+        off = np.flatnonzero(np.abs(steps - dt) > tol)
+        if off.size:
+            i = int(off[0]) + 1
+            raise InputError(f"t steps by {steps[i - 1]:.9g} from line {table.lines[i - 1]}, but the system's sample "
+                             f"time dt is {dt!r}; expected t(k) = t(0) + k dt (a record sampled at another rate "
+                             f"needs a system with that dt)", path, line=table.lines[i], column="t")
 
 
 def _found(table: _Table) -> str:
@@ -593,6 +899,9 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
     y = np.column_stack([_parse_column(path, table, n, missing_ok=True, what="a measurement") for n in y_names])
     t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
+    _check_k(path, table)
+    if t is not None:
+        _check_t(path, table, t, system.dt)
     states: list[Optional[NDArray[np.float64]]] = []
     for prefix in ("x", "clean_x"):
         names = _state_columns(prefix, system)
@@ -627,7 +936,9 @@ def read_u(path: PathLike) -> NDArray[np.float64]:
     table = _read_table(path)
     _require(path, table, ["u"], "the input")
     _require_rows(path, table)
-    return _parse_column(path, table, "u", missing_ok=False, what="the input u")
+    u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
+    _check_k(path, table)
+    return u
 
 
 def read_record(path: PathLike) -> Data:
@@ -663,6 +974,9 @@ def read_record(path: PathLike) -> Data:
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
     y = _parse_column(path, table, name, missing_ok=True, what="a measurement")
     t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
+    _check_k(path, table)
+    if t is not None:
+        _check_t(path, table, t, None)
     return Data(u=u, y=np.ascontiguousarray(y[:, None]), t=t, x=None, x_clean=None)
 
 
@@ -976,6 +1290,10 @@ class _Reader:
                              "top-level key, before the first [table]", "steps")
         spec = self.model(InputSpec, kind, params, prefix="input: ")
         try:
+            room(steps, 16, f"steps = {steps} (the samples [input] generates)")
+        except TooLargeError as exc:
+            raise self.error(str(exc), "steps") from None
+        try:
             u = spec.generate(steps)
         except ValueError as exc:
             message = str(exc)
@@ -1022,7 +1340,71 @@ def load_scenario(path: PathLike) -> Scenario:
         raise InputError("is not a text file (expected UTF-8 TOML)", name) from None
     except OSError as exc:
         raise InputError(f"cannot be read: {exc.strerror or exc}", name) from None
+    with open(name, "rb") as f:
+        text = f.read().decode("utf-8")  # tomllib read it as UTF-8 already
+    found = _digit_separator(text)
+    if found is not None:
+        line, token = found
+        raise InputError(f"{token}: digit separators '_' are not accepted in a system file; write "
+                         f"{token.replace('_', '')}", name, line=line)
     return _Reader(name).scenario(doc)
+
+
+_SEPARATED = re.compile(r"(?<![A-Za-z0-9_.+\-])[+-]?[0-9][0-9]*(?:_[0-9]+)+(?:\.[0-9_]*)?(?:[eE][+-]?[0-9_]+)?"
+                        r"|(?<![A-Za-z0-9_.+\-])[+-]?[0-9]+\.[0-9]*_[0-9_]*(?:[eE][+-]?[0-9_]+)?"
+                        r"|(?<![A-Za-z0-9_.+\-])[+-]?[0-9]+(?:\.[0-9]+)?[eE][+-]?[0-9]+_[0-9_]*")
+
+
+def _digit_separator(text: str) -> Optional[tuple[int, str]]:
+    """The line and text of the first number written with a digit separator
+    (``1_000``, valid TOML) in a TOML text, outside strings and comments; None when
+    there is none. The text must be valid TOML (strings closed)."""
+    code = []
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            j = text.find("\n", i)
+            j = n if j < 0 else j
+        elif text.startswith('"""', i) or text.startswith("'''", i):
+            quote = text[i:i + 3]
+            j = i + 3
+            while True:
+                j = text.find(quote, j)
+                if j < 0:
+                    j = n
+                    break
+                if quote == '"""' and _escaped(text, j):
+                    j += 1
+                    continue
+                j += 3
+                while j < n and text[j] == quote[0]:  # up to two quotes may end the content
+                    j += 1
+                break
+        elif c in "\"'":
+            j = i + 1
+            while j < n and text[j] != c and text[j] != "\n":
+                j += 2 if c == '"' and text[j] == "\\" else 1
+            j += 1
+        else:
+            code.append(c)
+            i += 1
+            continue
+        code.append("".join(ch if ch == "\n" else " " for ch in text[i:j]))  # keep the line count
+        i = j
+    stripped = "".join(code)
+    m = _SEPARATED.search(stripped)
+    if m is None:
+        return None
+    return stripped.count("\n", 0, m.start()) + 1, m.group(0)
+
+
+def _escaped(text: str, j: int) -> bool:
+    """Whether the character at j is escaped by an odd number of backslashes."""
+    k = j - 1
+    while k >= 0 and text[k] == "\\":
+        k -= 1
+    return (j - k - 1) % 2 == 1
 
 
 # A small TOML writer: strings, integers, floats, and arrays of them, in flat tables.

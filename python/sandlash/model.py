@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 from typing import Union
 
 import numpy as np
@@ -24,10 +25,45 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _core
 
-__all__ = ["Backlash", "LinearSubsystem", "SandwichSystem", "SwitchedModel"]
+__all__ = ["Backlash", "LinearSubsystem", "SandwichSystem", "SwitchedModel", "UnstableBlockWarning", "FieldTypeError"]
 
 # Relative tolerance for symmetry and semidefiniteness checks of covariance matrices.
 SYMMETRY_RTOL = 1e-12
+
+
+class FieldTypeError(TypeError, ValueError):
+    """A field of a model given a value of the wrong type: a string (``d1='0.1'``), a
+    boolean, a complex number or something that is not a number at all. A TypeError,
+    and a ValueError as every other refusal of a model's fields, so that code catching
+    ValueError for bad parameters catches it too. The message names the field.
+    """
+
+
+class UnstableBlockWarning(UserWarning):
+    """A linear block of a system has a spectral radius above 1: its states grow without
+    bound, so a long simulation overflows and a filter on it diverges.
+
+    Issued by :class:`SandwichSystem` (and so by loading a system file). The message
+    names the block (``l1`` or ``l2``) and the radius; the fields say the same.
+
+    Parameters
+    ----------
+    block : str
+        ``"l1"`` or ``"l2"``.
+    radius : float
+        The largest absolute eigenvalue of the block's A.
+    """
+
+    def __init__(self, block: str, radius: float) -> None:
+        self.block = block
+        self.radius = radius
+        super().__init__(f"{block}.A has spectral radius {radius:.6g} > 1: the block is unstable, its states grow "
+                         f"without bound (a long simulation overflows, a filter diverges)")
+
+
+# The radius above which a block counts as unstable; an integrator (radius exactly 1, to
+# rounding) does not warn.
+UNSTABLE_RADIUS = 1.0 + 1e-9
 
 
 def _frozen(a: ArrayLike) -> NDArray[np.float64]:
@@ -37,10 +73,22 @@ def _frozen(a: ArrayLike) -> NDArray[np.float64]:
 
 
 def _as_float_array(value: ArrayLike, field: str) -> NDArray[np.float64]:
+    if isinstance(value, np.ma.MaskedArray):
+        if np.ma.getmaskarray(value).any():
+            raise ValueError(f"{field} is a masked array with masked entries; expected numbers")
+        value = np.ma.getdata(value)
+    raw = np.asarray(value)
+    # refused rather than converted: numpy would parse '0.1', read True as 1.0 and drop
+    # an imaginary part
+    if raw.dtype.kind in "USb" or isinstance(value, (str, bytes)):
+        got = {"U": "a string", "S": "bytes", "b": "a boolean"}.get(raw.dtype.kind, type(value).__name__)
+        raise FieldTypeError(f"{field} must be numeric (a number or an array of numbers), got {got}: {value!r}")
+    if raw.dtype.kind == "c":
+        raise FieldTypeError(f"{field} must be real, got the complex {value!r}")
     try:
-        a = np.array(value, dtype=np.float64)
+        a = np.array(raw, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{field} must be numeric, got {value!r}") from exc
+        raise FieldTypeError(f"{field} must be numeric (a number or an array of numbers), got {value!r}") from exc
     if not np.all(np.isfinite(a)):
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0]) if a.ndim else ()
         raise ValueError(f"{field} must be finite, but entry {bad} is {a[bad]}")
@@ -88,6 +136,12 @@ def covariance(value: ArrayLike, size: int, field: str, *, definite: bool) -> ND
         lam = float(np.min(np.linalg.eigvalsh(a)))
         if lam < -SYMMETRY_RTOL * scale * size:
             raise ValueError(f"{field} must be positive semidefinite; its smallest eigenvalue is {lam:.6g}")
+        # within the tolerance above, but a variance below zero all the same (the core refuses it)
+        negative = np.flatnonzero(np.diag(a) < 0)
+        if negative.size:
+            i = int(negative[0])
+            raise ValueError(f"{field}[{i}, {i}] is {float(a[i, i])!r}; a covariance's diagonal (a variance) must be "
+                             f">= 0")
     return _frozen(a)
 
 
@@ -354,6 +408,13 @@ class SandwichSystem:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         object.__setattr__(self, "dt", dt)
+        for name, block in (("l1", l1), ("l2", l2)):
+            radius = float(np.max(np.abs(np.linalg.eigvals(block.A))))
+            if radius > UNSTABLE_RADIUS:
+                warnings.warn(UnstableBlockWarning(name, radius), stacklevel=2)
+        # the core's own checks (the backlash's slopes, Q's diagonal, R's Cholesky) run
+        # now, so that a refused system is refused where it is made
+        _ = self.core_model
 
     @staticmethod
     def _subsystem(value: Subsystem, name: str) -> LinearSubsystem:

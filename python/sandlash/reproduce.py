@@ -38,7 +38,7 @@ from . import scenarios as _scenarios
 from ._parallel import run_ordered
 from .estimators import PAPER_METHODS, Estimate, estimate
 from .evaluate import format_sig, rmse
-from .io import PathLike, make_folder, write_text
+from .io import PathLike, atomic_folder, check_output_folder, write_text
 from .scenarios import Scenario
 from .simulate import Trajectory, simulate
 
@@ -46,7 +46,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
 __all__ = ["MonteCarloResult", "ReproduceResult", "monte_carlo", "reproduce", "paper_sim_figures",
-           "paper_xaxis_figures", "REFERENCES", "FIGURES", "XAXIS_UNITS"]
+           "paper_xaxis_figures", "REFERENCES", "FIGURES", "XAXIS_UNITS", "output_names"]
 
 Progress = Optional[Callable[[int, int], None]]
 
@@ -450,8 +450,12 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     name : {"paper-sim", "paper-xaxis"}
         The scenario whose figures are drawn.
     out_dir : path
-        Created if missing. Receives the PNGs listed in :data:`FIGURES` [name],
-        ``table.md`` and ``table.csv``.
+        The folder to write: the PNGs listed in :data:`FIGURES` [name], ``table.md``
+        and ``table.csv`` (:func:`output_names`). It is built in a hidden folder beside
+        it and renamed into place when complete, so it appears whole or not at all (an
+        error or an interruption leaves no trace). An existing folder is replaced
+        whole, and only when it holds nothing but these files (a previous run's
+        output); missing parent folders are created.
     runs : int
         Monte Carlo runs for the table and the MSE-over-time figures.
     seed : int
@@ -468,30 +472,56 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     ReproduceResult
         The paths of the figures and tables written, the text of ``table.md`` and the
         Monte Carlo result.
+
+    Raises
+    ------
+    FileExistsError
+        ``out_dir`` is a file, or a folder holding anything else than the files above
+        (checked before any work is done).
     """
     if name not in FIGURES:
         raise ValueError(f"reproduce knows the scenarios {', '.join(FIGURES)}; got {name!r}")
     sc = _scenarios.get(name)
-    out = make_folder(out_dir)
-    mc = monte_carlo(sc, PAPER_METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
+    names = output_names(name)
+    check_output_folder(out_dir, names)  # before the work, not after it
+    out = Path(out_dir)
+    with atomic_folder(out_dir, names) as building:
+        mc = monte_carlo(sc, PAPER_METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
 
-    traj = simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
-    ests = {m: estimate(sc.system, traj.u, traj.y, m, x0=sc.prior_x0, P0=sc.prior_P0) for m in PAPER_METHODS}
-    draw = paper_sim_figures if name == "paper-sim" else paper_xaxis_figures
-    drawn = draw(sc, traj, ests, mc, seed=seed)
-    if list(drawn) != list(FIGURES[name]):
-        raise RuntimeError(f"the figures drawn ({list(drawn)}) are not the ones listed for {name} "
-                           f"({list(FIGURES[name])})")
-    figures = [plots.save_figure(fig, out / file, clear=True) for file, fig in drawn.items()]
+        traj = simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
+        ests = {m: estimate(sc.system, traj.u, traj.y, m, x0=sc.prior_x0, P0=sc.prior_P0) for m in PAPER_METHODS}
+        draw = paper_sim_figures if name == "paper-sim" else paper_xaxis_figures
+        drawn = draw(sc, traj, ests, mc, seed=seed)
+        if list(drawn) != list(FIGURES[name]):
+            raise RuntimeError(f"the figures drawn ({list(drawn)}) are not the ones listed for {name} "
+                               f"({list(FIGURES[name])})")
+        for file, fig in drawn.items():
+            plots.save_figure(fig, building / file, clear=True)
 
-    single = _single_run_markdown(sc, traj, ests, seed)
-    text = (f"# Monte Carlo table: {name}\n\n"
-            f"Reproduce with `sandlash reproduce {name} --out {out_dir} --runs {runs} --seed {seed}`.\n\n"
-            + mc.to_markdown() + "\n" + mc.mse_summary_markdown() + "\n" + single)
-    table_md = write_text(out / "table.md", text)
-    table_csv = mc.to_csv(out / "table.csv")
-    return ReproduceResult(scenario_name=name, out_dir=out, figures=figures, table_markdown=text,
-                           table_csv=table_csv, table_md=table_md, result=mc)
+        single = _single_run_markdown(sc, traj, ests, seed)
+        text = (f"# Monte Carlo table: {name}\n\n"
+                f"Reproduce with `sandlash reproduce {name} --out {out_dir} --runs {runs} --seed {seed}`.\n\n"
+                + mc.to_markdown() + "\n" + mc.mse_summary_markdown() + "\n" + single)
+        write_text(building / "table.md", text)
+        mc.to_csv(building / "table.csv")
+    return ReproduceResult(scenario_name=name, out_dir=out, figures=[out / file for file in drawn],
+                           table_markdown=text, table_csv=out / "table.csv", table_md=out / "table.md", result=mc)
+
+
+def output_names(name: str) -> list[str]:
+    """The files :func:`reproduce` writes into its folder for a scenario.
+
+    Parameters
+    ----------
+    name : {"paper-sim", "paper-xaxis"}
+        The scenario.
+
+    Returns
+    -------
+    list of str
+        The figures of :data:`FIGURES` [name], then ``table.md`` and ``table.csv``.
+    """
+    return [*FIGURES[name], "table.md", "table.csv"]
 
 
 def _single_run_markdown(sc: Scenario, traj: Trajectory, ests: Mapping[str, Estimate], seed: int) -> str:
