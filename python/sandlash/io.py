@@ -777,13 +777,13 @@ def _check_t(path: PathLike, table: _Table, t: NDArray[np.float64], dt: Optional
     negative = np.flatnonzero(t < 0)
     if negative.size:
         i = int(negative[0])
-        raise InputError(f"t = {t[i]!r} is negative; expected times >= 0", path, line=table.lines[i], column="t")
+        raise InputError(f"t = {float(t[i])!r} is negative; expected times >= 0", path, line=table.lines[i], column="t")
     steps = np.diff(t)
     falling = np.flatnonzero(~(steps > 0))
     if falling.size:
         i = int(falling[0]) + 1
         how = "repeats" if t[i] == t[i - 1] else "goes backwards"
-        raise InputError(f"t = {t[i]!r} after t = {t[i - 1]!r} on line {table.lines[i - 1]}: t {how}; expected "
+        raise InputError(f"t = {float(t[i])!r} after t = {float(t[i - 1])!r} on line {table.lines[i - 1]}: t {how}; expected "
                          f"t to rise from row to row", path, line=table.lines[i], column="t")
     if dt is not None:
         tol = 1e-6 * dt + 8 * np.finfo(float).eps * float(np.max(np.abs(t)))
