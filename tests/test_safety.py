@@ -181,7 +181,8 @@ def test_dev_stdout_in_a_subprocess(tmp_path, record):
     assert "wrote /dev/stdout" in res.stderr
     res = subprocess.run([sys.executable, "-m", "sandlash.cli", "simulate", "paper-sim", "--steps", "5",
                           "--out", "-"], capture_output=True, text=True)
-    assert res.returncode == 0 and res.stdout.splitlines()[0].startswith("k,t,u,y") and len(res.stdout.splitlines()) == 6
+    lines = res.stdout.splitlines()
+    assert res.returncode == 0 and lines[0].startswith("k,t,u,y") and len(lines) == 6
 
 
 def test_two_outputs_to_standard_output_are_refused(tmp_path, capsys, record):

@@ -60,14 +60,10 @@ def _refuse_kind(value: Any, a: NDArray[Any], field: str) -> None:
         raise ValueError(f"{field} must be numeric, got {got}")
 
 
-def _masked(value: Any) -> bool:
-    return isinstance(value, np.ma.MaskedArray)
-
-
 def signal(value: ArrayLike, field: str, *, allow_nan: bool = False) -> NDArray[np.float64]:
     """A 1-D float64 C-contiguous array. A masked array with any masked entry is
     refused: a signal such as u must be complete."""
-    if _masked(value):
+    if isinstance(value, np.ma.MaskedArray):
         mask = np.ma.getmaskarray(value)
         if mask.any():
             k = int(np.argmax(mask.reshape(-1)))
@@ -95,7 +91,7 @@ def outputs(value: ArrayLike, steps: int, p: int, field: str = "y") -> NDArray[n
     """An (N, p) float64 array; a 1-D array is accepted when p = 1. NaN marks a missing
     measurement, and so does a masked entry of a masked array; infinities are refused."""
     mask = None
-    if _masked(value):
+    if isinstance(value, np.ma.MaskedArray):
         mask = np.ma.getmaskarray(value)
         value = np.ma.getdata(value)
     raw = np.asarray(value)
@@ -122,7 +118,7 @@ def state(value: Optional[ArrayLike], n: int, field: str, default: float = 0.0) 
     """A length-n finite state vector (a scalar is broadcast; None gives the default)."""
     if value is None:
         return np.full(n, default)
-    if _masked(value):
+    if isinstance(value, np.ma.MaskedArray):
         if np.ma.getmaskarray(value).any():
             raise ValueError(f"{field} is a masked array with masked entries; expected {n} numbers")
         value = np.ma.getdata(value)

@@ -97,7 +97,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with a usage error in one line: ``sandlash estimate: error: ... (see
     sandlash estimate --help)``, exit status 2."""
 
-    def error(self, message: str) -> Any:  # type: ignore[override]
+    def error(self, message: str) -> Any:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 

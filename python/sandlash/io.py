@@ -33,7 +33,10 @@ Text, images and folders
 Every problem with the content of a file raises :class:`InputError`, whose message names
 the file, the line (1-based, the header is line 1) and column, or the TOML key, and
 what was expected. Every file is written through :func:`atomic_write`: either the whole
-new file is in place, or the old one (or none) is left untouched.
+new file is in place, or the old one (or none) is left untouched; standard output
+(:data:`STDOUT`, ``"-"``), devices and FIFOs are written straight into instead, never
+replaced. A folder of outputs is built with :func:`atomic_folder`: beside its name, and
+renamed into place when complete.
 """
 
 from __future__ import annotations
@@ -52,7 +55,8 @@ import stat
 import sys
 import tempfile
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any, Callable, Collection, Iterator, Optional, Sequence, SupportsFloat, TypeVar, Union
+from typing import (IO, TYPE_CHECKING, Any, Callable, Collection, Iterator, Optional, Sequence, SupportsFloat, TypeVar,
+                    Union)
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -777,14 +781,15 @@ def _check_t(path: PathLike, table: _Table, t: NDArray[np.float64], dt: Optional
     negative = np.flatnonzero(t < 0)
     if negative.size:
         i = int(negative[0])
-        raise InputError(f"t = {float(t[i])!r} is negative; expected times >= 0", path, line=table.lines[i], column="t")
+        raise InputError(f"t = {float(t[i])!r} is negative; expected times >= 0", path, line=table.lines[i],
+                         column="t")
     steps = np.diff(t)
     falling = np.flatnonzero(~(steps > 0))
     if falling.size:
         i = int(falling[0]) + 1
         how = "repeats" if t[i] == t[i - 1] else "goes backwards"
-        raise InputError(f"t = {float(t[i])!r} after t = {float(t[i - 1])!r} on line {table.lines[i - 1]}: t {how}; expected "
-                         f"t to rise from row to row", path, line=table.lines[i], column="t")
+        raise InputError(f"t = {float(t[i])!r} after t = {float(t[i - 1])!r} on line {table.lines[i - 1]}: t {how}; "
+                         f"expected t to rise from row to row", path, line=table.lines[i], column="t")
     if dt is not None:
         tol = 1e-6 * dt + 8 * np.finfo(float).eps * float(np.max(np.abs(t)))
         off = np.flatnonzero(np.abs(steps - dt) > tol)
@@ -881,8 +886,12 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
         a finite number; when the output columns are missing (``y``, or ``y_1``, when
         p = 1; ``y_1 .. y_p`` when p > 1) or a ``y`` cell is neither a finite number nor
         empty/NaN (missing); when ``t`` is present and a cell is not a finite number;
-        when there are no data rows. The message names the file, the line, the column
-        and the text found. The state columns accept empty/NaN cells, like ``y``.
+        when there are no data rows; when a column ``k`` does not number the rows
+        (integers >= 0 rising by 1: a row repeated, out of order or missing); when
+        ``t`` is negative, does not rise, or does not step by ``system.dt`` (to 1e-6 of
+        it). The message names the file, the line, the column and the text found. The
+        state columns accept empty/NaN cells, like ``y``. A number is written in
+        decimal ASCII digits (:func:`parse_number`): ``1_000`` is refused.
     """
     table = _read_table(path)
     _require(path, table, ["u"], "the input")
@@ -931,7 +940,8 @@ def read_u(path: PathLike) -> NDArray[np.float64]:
     ------
     InputError
         As :func:`read_csv`; when ``u`` is missing, a cell is not a finite number, or
-        there are no data rows.
+        there are no data rows; when a column ``k`` does not number the rows (as
+        :func:`read_data`).
     """
     table = _read_table(path)
     _require(path, table, ["u"], "the input")
@@ -958,7 +968,8 @@ def read_record(path: PathLike) -> Data:
     Raises
     ------
     InputError
-        As :func:`read_data`; and when the file has more than one output column
+        As :func:`read_data` (except that ``t`` is not compared with a sample time:
+        it must be >= 0 and rise); and when the file has more than one output column
         (``y_2`` ..), since identification handles one output.
     """
     table = _read_table(path)
