@@ -42,6 +42,32 @@ def listing(folder) -> list[str]:
     return sorted(os.listdir(folder))
 
 
+@pytest.fixture(autouse=True)
+def devices_are_never_renamed_over(monkeypatch):
+    """A regression of item 2 run as root would replace /dev/null or /dev/full with a
+    regular file for every process on the machine: here a rename onto /dev or /proc
+    fails the test instead of happening."""
+    for name in ("replace", "rename"):
+        real = getattr(os, name)
+
+        def guarded(src, dst, *a, _real=real, **kw):
+            if os.path.abspath(os.fspath(dst)).startswith(("/dev/", "/proc/")):
+                raise AssertionError(f"renamed a file onto {dst}")
+            return _real(src, dst, *a, **kw)
+
+        monkeypatch.setattr(os, name, guarded)
+
+
+GUARD = ("import os\n"
+         "for _n in ('replace', 'rename'):\n"
+         "    def _g(s, d, *a, _r=getattr(os, _n), **k):\n"
+         "        assert not os.path.abspath(os.fspath(d)).startswith(('/dev/', '/proc/')), d\n"
+         "        return _r(s, d, *a, **k)\n"
+         "    setattr(os, _n, _g)\n"
+         "import sys, sandlash.cli\n"
+         "sys.exit(sandlash.cli.main(sys.argv[1:]))\n")
+
+
 @pytest.fixture
 def record(tmp_path, capsys):
     """A simulated paper-sim record d.csv of 40 steps, and its bytes."""
@@ -174,12 +200,12 @@ def test_dash_is_standard_output_and_the_messages_go_to_stderr(tmp_path, capsys,
 @pytest.mark.skipif(not os.path.exists("/dev/stdout"), reason="no /dev/stdout")
 def test_dev_stdout_in_a_subprocess(tmp_path, record):
     d, _ = record
-    res = subprocess.run([sys.executable, "-m", "sandlash.cli", "estimate", "paper-sim", "--data", str(d),
+    res = subprocess.run([sys.executable, "-c", GUARD, "estimate", "paper-sim", "--data", str(d),
                           "--out", "/dev/stdout"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("k,t,") and len(res.stdout.splitlines()) == 41
     assert "wrote /dev/stdout" in res.stderr
-    res = subprocess.run([sys.executable, "-m", "sandlash.cli", "simulate", "paper-sim", "--steps", "5",
+    res = subprocess.run([sys.executable, "-c", GUARD, "simulate", "paper-sim", "--steps", "5",
                           "--out", "-"], capture_output=True, text=True)
     lines = res.stdout.splitlines()
     assert res.returncode == 0 and lines[0].startswith("k,t,u,y") and len(lines) == 6
@@ -448,7 +474,9 @@ CLEAR = {
     "--alarm nan": (lambda t, d: ["track", "paper-sim", "--data", d, "--out", t / "t.csv", "--alarm", "nan"],
                     "argument --alarm: expected a finite number >= 0, got 'nan'"),
     "--drift inf": (lambda t, d: ["track", "paper-sim", "--data", d, "--out", t / "t.csv", "--drift", "inf"],
-                    "argument --drift: expected a finite number >= 0"),
+                    "--drift must be a finite number >= 0"),
+    "--drift 1_0": (lambda t, d: ["track", "paper-sim", "--data", d, "--out", t / "t.csv", "--drift", "1_0"],
+                    "argument --drift: expected a number, got '1_0'"),
     "simulate --steps 0": (lambda t, d: ["simulate", "paper-sim", "--steps", 0, "--out", t / "s.csv"],
                            "argument --steps: expected an integer >= 1, got '0'"),
     "steps = 0 in a TOML": (lambda t, d: ["simulate", _toml(t, "steps = 1000", "steps = 0"), "--out", t / "s.csv"],

@@ -134,6 +134,17 @@ def _number(minimum: float, *, strict: bool = False) -> Callable[[str], float]:
     return parse
 
 
+def _real(text: str) -> float:
+    """An argparse type: a number as a record's cell writes it (no '_'); the command
+    checks its range and says what is expected."""
+    from . import io
+
+    value = io.parse_number(text.strip())
+    if value is None:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}")
+    return value
+
+
 def _is_scenario_name(spec: str) -> bool:
     return spec in scenarios.NAMES
 
@@ -669,9 +680,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output CSV of the tracked parameters (- for standard output)")
     p.add_argument("--plot", help="also draw the gap over time to this PNG (a name ending in .png)")
     p.add_argument("--alarm", type=_number(0.0), metavar="WIDTH", help="alarm width of the gap (units of o), >= 0")
-    p.add_argument("--alarm-sigmas", type=_number(0.0), default=2.0, metavar="SIGMAS",
+    p.add_argument("--alarm-sigmas", type=_real, default=2.0, metavar="SIGMAS",
                    help="the alarm's lower bound lies SIGMAS standard deviations below the gap (default 2)")
-    p.add_argument("--drift", type=_number(0.0), metavar="STD",
+    p.add_argument("--drift", type=_real, metavar="STD",
                    help="random-walk standard deviation per step of d1, d2 (and m2) "
                         "(default sandlash.track.DEFAULT_DRIFT = 1e-4)")
     p.add_argument("--track-m2", action="store_true", help="also track m2")
