@@ -497,6 +497,32 @@ CLEAR = {
                         "--data " + "{t} is a folder; expected a file"),
     "output folder missing": (lambda t, d: ["estimate", "paper-sim", "--data", d, "--out", t / "no" / "e.csv"],
                               "the folder"),
+    "--out ''": (lambda t, d: ["estimate", "paper-sim", "--data", d, "--out", ""],
+                 "--out is an empty name; expected a file name"),
+    "--out ending in /": (lambda t, d: ["estimate", "paper-sim", "--data", d, "--out", f"{t}/new/"],
+                          "ends as a folder's name does"),
+    "--out the input with a / appended": (lambda t, d: ["estimate", "paper-sim", "--data", d, "--out", f"{d}/"],
+                                          "ends as a folder's name does"),
+    "--data a binary file": (lambda t, d: ((t / "b.csv").write_bytes(b"\x89PNG\r\n\x1a\n\x00"),
+                                           ["estimate", "paper-sim", "--data", t / "b.csv", "--out", t / "e.csv"])[1],
+                             "is not a text file (expected UTF-8 CSV)"),
+    "--data an empty file": (lambda t, d: ((t / "z.csv").write_bytes(b""),
+                                           ["estimate", "paper-sim", "--data", t / "z.csv", "--out", t / "e.csv"])[1],
+                             "the file is empty"),
+    "SYSTEM a binary file": (lambda t, d: ((t / "b.toml").write_bytes(b"\xff\xfe\x00"),
+                                           ["simulate", t / "b.toml", "--out", t / "s.csv"])[1],
+                             "is not a text file (expected UTF-8 TOML)"),
+    "reproduce --out /dev/null": (lambda t, d: ["reproduce", "paper-sim", "--out", "/dev/null"],
+                                  "--out /dev/null: expected a folder name"),
+    "compare a particle count on a Kalman reference": (lambda t, d: ["compare", "paper-sim", "--reference", "ukf:10",
+                                                                     "--out", t / "c"],
+                                                       "only pf, rbpf take a particle count"),
+    "--alarm 1e400": (lambda t, d: ["track", "paper-sim", "--data", d, "--out", t / "t.csv", "--alarm", "1e400"],
+                      "expected a finite number >= 0, got '1e400'"),
+    "unknown command": (lambda t, d: ["frobnicate"], "invalid choice: 'frobnicate'"),
+    "no command": (lambda t, d: [], "the following arguments are required: COMMAND (see sandlash --help)"),
+    "--steps beyond int64": (lambda t, d: ["simulate", "paper-sim", "--steps", "99999999999999999999999",
+                                           "--out", t / "s.csv"], "needs 1.6e+09 PB of memory"),
 }
 
 
@@ -585,3 +611,34 @@ def test_the_tolerances_of_the_record_checks_accept_what_simulate_writes(tmp_pat
     io.write_trajectory(path, traj, paper_xaxis.system)
     data = io.read_data(path, paper_xaxis.system)
     np.testing.assert_array_equal(data.t, traj.t)
+
+
+def test_none_is_refused_not_read_as_nan(paper_sim):
+    with pytest.raises(ValueError, match="u must be numeric, got None"):
+        sandlash.simulate(paper_sim.system, None, seed=0)
+    with pytest.raises(ValueError, match="u must be numeric, got None"):
+        sandlash.simulate(paper_sim.system, [0.1, None], seed=0)
+    with pytest.raises(FieldTypeError, match="m1 must be numeric .* got None"):
+        sandlash.Backlash(None, 1.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: sandlash.inputs.square_plus_sine(10, square_period=1e308), "square_period must be an integer >= 2"),
+    (lambda: sandlash.inputs.random_steps(10, max_hold=1e300), "max_hold must be an integer >= 1"),
+    (lambda: sandlash.inputs.random_steps(10, seed=2 ** 70), "seed must be a non-negative integer"),
+    (lambda: sandlash.inputs.random_binary(10, min_hold=True), "min_hold must be an integer >= 1"),
+])
+def test_generator_parameters_beyond_int64_name_the_parameter(call, message):
+    """numpy's integers stop at int64: before, these raised OverflowError or numpy's
+    'high is out of bounds for int64' without naming the parameter."""
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_a_system_file_with_a_huge_generator_parameter_names_the_key(tmp_path):
+    text = io.scenario_to_toml(sandlash.scenarios.paper_xaxis())
+    assert "square_period = 400" in text
+    path = tmp_path / "x.toml"
+    path.write_text(text.replace("square_period = 400", "square_period = 4000000000000000000000"))
+    with pytest.raises(io.InputError, match=r"x\.toml: input\.square_period must be an integer >= 2"):
+        io.load_scenario(path)

@@ -52,7 +52,10 @@ def room(count: int, bytes_each: int, what: str) -> None:
 
 def _refuse_kind(value: Any, a: NDArray[Any], field: str) -> None:
     """Complex, boolean and text values are refused rather than converted (numpy would
-    drop an imaginary part, read True as 1 and parse '0.1')."""
+    drop an imaginary part, read True as 1 and parse '0.1'), and so is None (numpy
+    would read it as NaN)."""
+    if value is None or (a.dtype.kind == "O" and any(v is None for v in a.reshape(-1).tolist())):
+        raise ValueError(f"{field} must be numeric, got None")
     if a.dtype.kind == "c":
         raise ValueError(f"{field} must be real, got complex values")
     if a.dtype.kind in "USb":

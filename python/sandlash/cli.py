@@ -241,7 +241,11 @@ def _identity(path: str) -> Optional[tuple[Any, ...]]:
     try:
         st = os.stat(path)
     except OSError:
-        return ("new", os.path.normcase(os.path.realpath(path)))
+        real = os.path.realpath(path)  # 'd.csv/' resolves to d.csv: compare that file
+        try:
+            st = os.stat(real)
+        except OSError:
+            return ("new", os.path.normcase(real))
     try:
         if os.path.samestat(st, os.fstat(1)):
             return ("stdout",)
@@ -288,7 +292,7 @@ def check_files(args: argparse.Namespace) -> bool:
     from . import io
 
     ins, outs, folders = FILE_ARGUMENTS.get(args.command, ((), (), ()))
-    named = lambda names: [(n, getattr(args, n)) for n in names if getattr(args, n, None)]  # noqa: E731
+    named = lambda names: [(n, getattr(args, n)) for n in names if getattr(args, n, None) is not None]  # noqa: E731
     inputs = named(ins)
     outputs = named(outs)
     out_folders = named(folders)
@@ -298,11 +302,16 @@ def check_files(args: argparse.Namespace) -> bool:
             what = "a scenario name (" + ", ".join(scenarios.NAMES) + ") or a system TOML file" \
                 if name == "system" else "a file"
             raise CliError(f"{_flag(name)} {path} is a folder; expected {what}")
+    for name, path in inputs + outputs + out_folders:
+        if not path.strip():
+            raise CliError(f"{_flag(name)} is an empty name; expected a file name")
     for name, path in outputs:
         if path == "-":
             continue
         if os.path.isdir(path):
             raise CliError(f"{_flag(name)} {path} is a folder; expected a file name")
+        if path.endswith(("/", os.sep)) or os.path.basename(path) in (".", ".."):
+            raise CliError(f"{_flag(name)} {path} ends as a folder's name does; expected a file name")
         _check_output_folders(path)
         if name == "plot" and not io.is_special_output(path) \
                 and os.path.splitext(path)[1].lower() not in PLOT_SUFFIXES:

@@ -76,8 +76,8 @@ def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053
     steps = _steps(steps)
     if not u_max > u_min:
         raise ValueError(f"u_max must be > u_min, got {u_min} .. {u_max}")
-    if int(square_period) != square_period or square_period < 2:
-        raise ValueError(f"square_period must be an integer >= 2, got {square_period}")
+    if not _whole(square_period, 2):
+        raise ValueError(f"square_period must be an integer >= 2 (and below 2**62), got {square_period}")
     if not sine_period > 0:
         raise ValueError(f"sine_period must be > 0, got {sine_period}")
     k = np.arange(steps)
@@ -121,12 +121,12 @@ def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, mi
     if not u_max > u_min:
         raise ValueError(f"u_max must be > u_min, got {u_min} .. {u_max}")
     for name, value in (("min_hold", min_hold), ("max_hold", max_hold)):
-        if int(value) != value or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {value}")
+        if not _whole(value, 1):
+            raise ValueError(f"{name} must be an integer >= 1 (and below 2**62), got {value}")
     if max_hold < min_hold:
         raise ValueError(f"max_hold ({max_hold}) must be >= min_hold ({min_hold})")
-    if int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    if not _whole(seed, 0, 2 ** 64):
+        raise ValueError(f"seed must be a non-negative integer (below 2**64), got {seed}")
     rng = np.random.default_rng(int(seed))
     u = np.empty(steps)
     k = 0
@@ -165,6 +165,18 @@ def random_binary(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, m
     """
     u = random_steps(steps, u_min=u_min, u_max=u_max, min_hold=min_hold, max_hold=max_hold, seed=seed)
     return np.where(u >= 0.5 * (u_min + u_max), float(u_max), float(u_min))
+
+
+def _whole(value: Any, minimum: int, limit: int = 2 ** 62) -> bool:
+    """Whether value is an integer (an int, or a float without a fraction, not a bool)
+    in minimum .. limit - 1: numpy's integers stop at int64."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return False
+    try:
+        whole = int(value)
+    except (TypeError, ValueError, OverflowError):
+        return False
+    return whole == value and minimum <= whole < limit
 
 
 def _steps(steps: Any) -> int:

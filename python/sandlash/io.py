@@ -305,7 +305,7 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
     Raises
     ------
     IsADirectoryError
-        ``path`` is a folder.
+        ``path`` is a folder, or a name that ends in a separator (``out/``).
     OSError
         The file cannot be created or written (the message names ``path``).
 
@@ -318,8 +318,14 @@ def atomic_write(path: PathLike, mode: str = "w") -> Iterator[IO]:
         raise ValueError(f"mode must be 'w', 'wt' or 'wb', got {mode!r}")
     given = os.fspath(path)
     text: dict[str, Any] = {} if mode == "wb" else {"encoding": "utf-8", "newline": ""}
+    if not given:
+        raise FileNotFoundError(errno.ENOENT, "cannot write a file with an empty name", given)
     if os.path.isdir(given):
         raise IsADirectoryError(errno.EISDIR, f"cannot write {given}: it is a folder; expected a file name", given)
+    if given.endswith(("/", os.sep)) or os.path.basename(given) in (".", ".."):
+        # the name of a folder: resolving it would strip the '/' and write a file
+        raise IsADirectoryError(errno.EISDIR, f"cannot write {given}: the name ends as a folder's does; expected a "
+                                              f"file name", given)
     if is_special_output(given):
         with _direct_write(given, mode, text) as f:
             yield f

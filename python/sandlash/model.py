@@ -77,6 +77,8 @@ def _as_float_array(value: ArrayLike, field: str) -> NDArray[np.float64]:
         if np.ma.getmaskarray(value).any():
             raise ValueError(f"{field} is a masked array with masked entries; expected numbers")
         value = np.ma.getdata(value)
+    if value is None:
+        raise FieldTypeError(f"{field} must be numeric (a number or an array of numbers), got None")
     raw = np.asarray(value)
     # refused rather than converted: numpy would parse '0.1', read True as 1.0 and drop
     # an imaginary part
