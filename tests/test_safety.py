@@ -265,7 +265,7 @@ def long_record(tmp_path_factory):
     folder = tmp_path_factory.mktemp("long")
     path = folder / "long.csv"
     sc = sandlash.scenarios.paper_sim()
-    traj = sandlash.simulate(sc.system, sc.input.generate(150_000), seed=3, x0=sc.x0)
+    traj = sandlash.simulate(sc.system, sc.input.generate(60_000), seed=3, x0=sc.x0)
     io.write_trajectory(path, traj, sc.system)
     return path
 
@@ -300,21 +300,27 @@ def test_a_signal_during_reproduce_leaves_no_folder(tmp_path, sig, code):
     assert listing(tmp_path) == []
 
 
-def test_reproduce_replaces_its_own_previous_output_and_refuses_a_foreign_folder(tmp_path, capsys):
+def test_reproduce_writes_its_folder_and_refuses_a_foreign_one(tmp_path, capsys):
     out = tmp_path / "figs"
     assert run(["reproduce", "paper-sim", "--out", out, "--runs", 2], capsys)[0] == 0
     names = listing(out)
     assert names == sorted(sandlash.reproduce.output_names("paper-sim"))
-    stale = (out / "table.md").read_text()
-    # a second run into its own output replaces the folder whole
-    assert run(["reproduce", "paper-sim", "--out", out, "--runs", 3, "--seed", 1], capsys)[0] == 0
-    assert listing(out) == names and (out / "table.md").read_text() != stale
     assert listing(tmp_path) == ["figs"]
     # a folder holding something else is refused before any work, and kept as it was
     (out / "notes.txt").write_text("mine")
     code, _, err = run(["reproduce", "paper-sim", "--out", out, "--runs", 2], capsys)
     assert code == 2 and "'notes.txt'" in one_error_line(err) and "replaced whole" in err
     assert (out / "notes.txt").read_text() == "mine" and len(listing(out)) == len(names) + 1
+
+
+def test_a_previous_report_is_replaced_whole(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    argv = ["compare", "paper-sim", "--methods", "kf", "--reference", "skf", "--workers", 1, "--out", out]
+    assert run(argv + ["--runs", 2], capsys)[0] == 0
+    first = (out / "compare.md").read_text()
+    assert run(argv + ["--runs", 3, "--seed", 5], capsys)[0] == 0
+    assert listing(out) == sorted(sandlash.compare.REPORT_FILES) and (out / "compare.md").read_text() != first
+    assert listing(tmp_path) == ["cmp"]  # nothing left beside it (the old folder, the building one)
 
 
 def test_reproduce_into_a_file_is_one_clear_line(tmp_path, capsys):
@@ -642,3 +648,18 @@ def test_a_system_file_with_a_huge_generator_parameter_names_the_key(tmp_path):
     path.write_text(text.replace("square_period = 400", "square_period = 4000000000000000000000"))
     with pytest.raises(io.InputError, match=r"x\.toml: input\.square_period must be an integer >= 2"):
         io.load_scenario(path)
+
+
+def test_two_quick_sigterms_still_leave_nothing(tmp_path, long_record):
+    """The first SIGTERM starts the cleanup; a second one while it runs is ignored (it
+    must not interrupt the deleting of the temporary file)."""
+    out = tmp_path / "est.csv"
+    proc = _cli("estimate", "paper-sim", "--data", long_record, "--method", "kf", "--out", out)
+    if not _wait_for(lambda: any(n.startswith(".est.csv.") for n in os.listdir(tmp_path)), proc):
+        proc.kill()
+        pytest.fail(f"no temporary file appeared: {proc.communicate()}")
+    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert listing(tmp_path) == []

@@ -71,6 +71,8 @@ class Terminated(KeyboardInterrupt):
 
 
 def _raise_terminated(signum: int, frame: Any) -> None:
+    # a second SIGTERM must not interrupt the cleanup the first one started
+    signal.signal(signum, signal.SIG_IGN)
     raise Terminated(signum)
 
 
