@@ -12,6 +12,8 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import room
+
 __all__ = ["InputSpec", "GENERATORS", "sine", "square_plus_sine", "random_steps", "random_binary"]
 
 
@@ -38,7 +40,8 @@ def sine(steps: int, *, amplitude: float = 1.0, omega: float = 0.05, phase: floa
         The input u(k).
     """
     k = np.arange(_steps(steps))
-    return offset + amplitude * np.sin(omega * k + phase)
+    with np.errstate(all="ignore"):  # extreme parameters give non-finite samples, which the caller checks
+        return offset + amplitude * np.sin(omega * k + phase)
 
 
 def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053,
@@ -73,8 +76,8 @@ def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053
     steps = _steps(steps)
     if not u_max > u_min:
         raise ValueError(f"u_max must be > u_min, got {u_min} .. {u_max}")
-    if int(square_period) != square_period or square_period < 2:
-        raise ValueError(f"square_period must be an integer >= 2, got {square_period}")
+    if not _whole(square_period, 2):
+        raise ValueError(f"square_period must be an integer >= 2 (and below 2**62), got {square_period}")
     if not sine_period > 0:
         raise ValueError(f"sine_period must be > 0, got {sine_period}")
     k = np.arange(steps)
@@ -85,7 +88,8 @@ def square_plus_sine(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053
         raise ValueError("square_amplitude must be >= 0 and smaller than half the range of u")
     square_period = int(square_period)
     square = np.where((k % square_period) < square_period // 2, 1.0, -1.0)
-    return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
+    with np.errstate(all="ignore"):  # extreme parameters give non-finite samples, which the caller checks
+        return offset + square_amplitude * square + sine_amplitude * np.sin(2.0 * np.pi * k / sine_period)
 
 
 def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, min_hold: int = 5,
@@ -117,12 +121,12 @@ def random_steps(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, mi
     if not u_max > u_min:
         raise ValueError(f"u_max must be > u_min, got {u_min} .. {u_max}")
     for name, value in (("min_hold", min_hold), ("max_hold", max_hold)):
-        if int(value) != value or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {value}")
+        if not _whole(value, 1):
+            raise ValueError(f"{name} must be an integer >= 1 (and below 2**62), got {value}")
     if max_hold < min_hold:
         raise ValueError(f"max_hold ({max_hold}) must be >= min_hold ({min_hold})")
-    if int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    if not _whole(seed, 0, 2 ** 64):
+        raise ValueError(f"seed must be a non-negative integer (below 2**64), got {seed}")
     rng = np.random.default_rng(int(seed))
     u = np.empty(steps)
     k = 0
@@ -163,10 +167,32 @@ def random_binary(steps: int, *, u_min: float = -1.0931, u_max: float = 1.053, m
     return np.where(u >= 0.5 * (u_min + u_max), float(u_max), float(u_min))
 
 
+def _whole(value: Any, minimum: int, limit: int = 2 ** 62) -> bool:
+    """Whether value is an integer (an int, or a float without a fraction, not a bool)
+    in minimum .. limit - 1: numpy's integers stop at int64."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return False
+    try:
+        whole = int(value)
+    except (TypeError, ValueError, OverflowError):
+        return False
+    return whole == value and minimum <= whole < limit
+
+
 def _steps(steps: Any) -> int:
-    if int(steps) != steps or steps < 0:
+    """``steps`` as an int, checked: a non-negative integer (not a bool, a string or a
+    float with a fraction) whose samples fit in the memory available (a generator
+    holds about 16 bytes per sample while it works)."""
+    if isinstance(steps, (bool, np.bool_, str, bytes)):
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
-    return int(steps)
+    try:
+        whole = int(steps)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"steps must be a non-negative integer, got {steps!r}") from None
+    if whole != steps or whole < 0:
+        raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    room(whole, 16, f"steps = {whole}")
+    return whole
 
 
 GENERATORS: dict[str, Callable[..., NDArray[np.float64]]] = {"sine": sine, "square-plus-sine": square_plus_sine,
