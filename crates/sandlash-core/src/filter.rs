@@ -2,14 +2,20 @@
 //! (13)-(14), notes §5), the same switched model updated at every step (SKF), and the
 //! conventional KF on the cascade with the backlash as identity (notes §6).
 //!
-//! The measurement update is the crate's one Kalman update ([`crate::kalman`]); the
-//! prediction and the gate are this module's. The dispatch over every method, the
+//! The covariance is carried in square-root form, P = L L' with L lower triangular, and
+//! never propagated itself: the time update triangularises [A_i L, L_Q] (L_Q L_Q' = Q)
+//! and the measurement update is the square-root form of the crate's Kalman update
+//! ([`crate::kalman::SqrtUpdate`]), both by orthogonal transformations
+//! ([`crate::linalg::tria`]). P is then positive semidefinite by construction, and
+//! definite whenever the prior is, for every Q >= 0 and R > 0; the reported P(k) is
+//! L L', formed once per step. The prediction and the gate are this module's. The dispatch over every method, the
 //! unscented filter included, is [`crate::estimator`]'s.
 
 use crate::backlash::Zone;
 use crate::error::Error;
-use crate::kalman::{KalmanScratch, Measurement, Observed};
-use crate::linalg::congruence_plus;
+use crate::error::all_finite;
+use crate::kalman::{Measurement, Observed, SqrtUpdate};
+use crate::linalg::{psd_factor, tria};
 use crate::model::Model;
 use crate::step::{at_step, check_prior, check_step, EstimateOut, FilterState};
 use crate::{MAX_OUTPUTS, MAX_STATES};
@@ -30,6 +36,14 @@ pub enum SwitchedMethod {
 }
 
 impl SwitchedMethod {
+    /// The method's name: "mkf", "skf" or "kf".
+    pub fn name(self) -> &'static str {
+        match self {
+            SwitchedMethod::Mkf => "mkf",
+            SwitchedMethod::Skf => "skf",
+            SwitchedMethod::Kf => "kf",
+        }
+    }
     /// Parses "mkf", "skf" or "kf".
     pub fn from_name(name: &str) -> Option<SwitchedMethod> {
         match name {
@@ -55,26 +69,37 @@ pub struct Filter {
     p: usize,
     k: usize,
     x: [f64; MS],
+    // P(k) = L L', and its factor L (lower triangular), both n x n compact
     cov: [f64; MS * MS],
+    root: [f64; MS * MS],
     o: f64,
     v: f64,
     zone: u8,
     updated: bool,
     innovation: [f64; MO],
     s: [f64; MO * MO],
-    // scratch
+    // scratch: the predicted mean, the time update's array [A L, L_Q] (n x 2n, row
+    // stride 2n), the posterior (mean, factor, P) before it is accepted
     xp: [f64; MS],
-    pp: [f64; MS * MS],
-    tmp: [f64; MS * MS],
-    kalman: KalmanScratch,
+    pre: [f64; MS * 2 * MS],
+    pool: [usize; MS],
+    x_new: [f64; MS],
+    root_new: [f64; MS * MS],
+    cov_new: [f64; MS * MS],
+    sqrt: SqrtUpdate,
 }
 
 impl Filter {
-    /// Starts a filter at k = 0 from the prior x̂(0) = `x0`, P(0) = `p0` (n x n).
-    /// y(0) is not used (notes §5); zone(0) and v̂(0) come from the backlash on
-    /// ô(0) = C1 x̂1(0) with ô(-1) = ô(0), v̂(-1) = v0.
+    /// Starts a filter at k = 0 from the prior x̂(0) = `x0`, P(0) = `p0` (n x n,
+    /// positive semidefinite). y(0) is not used (notes §5); zone(0) and v̂(0) come from
+    /// the backlash on ô(0) = C1 x̂1(0) with ô(-1) = ô(0), v̂(-1) = v0.
     pub fn new(m: &Model, method: SwitchedMethod, x0: &[f64], p0: &[f64]) -> Result<Filter, Error> {
         check_prior(m, x0, p0)?;
+        let n = m.n();
+        let mut root = [0.0; MS * MS];
+        if !psd_factor(p0, n, &mut root[..n * n]) {
+            return Err(Error::Invalid { field: "P0", reason: "must be positive semidefinite" });
+        }
         let (n, p) = (m.n(), m.p());
         let mut f = Filter {
             method,
@@ -84,6 +109,7 @@ impl Filter {
             k: 0,
             x: [0.0; MS],
             cov: [0.0; MS * MS],
+            root,
             o: 0.0,
             v: 0.0,
             zone: NO_ZONE,
@@ -91,11 +117,15 @@ impl Filter {
             innovation: [f64::NAN; MO],
             s: [f64::NAN; MO * MO],
             xp: [0.0; MS],
-            pp: [0.0; MS * MS],
-            tmp: [0.0; MS * MS],
-            kalman: KalmanScratch::new(),
+            pre: [0.0; MS * 2 * MS],
+            pool: [0; MS],
+            x_new: [0.0; MS],
+            root_new: [0.0; MS * MS],
+            cov_new: [0.0; MS * MS],
+            sqrt: SqrtUpdate::new(),
         };
         f.x[..n].copy_from_slice(x0);
+        // P(0) is reported as given; the filter runs on its factor
         f.cov[..n * n].copy_from_slice(p0);
         let o = f.output_o(m);
         f.set_backlash(m, o, o, m.backlash().v0);
@@ -128,7 +158,8 @@ impl Filter {
 
     /// One step k -> k+1 with u(k) and y(k+1) (p entries; a NaN entry is a missing
     /// measurement, and a step with none observed only predicts). Returns whether the
-    /// measurement update was applied. On error the filter is left unchanged.
+    /// measurement update was applied. On error the filter is left unchanged; an
+    /// estimate or covariance that would become non-finite is [`Error::Diverged`].
     pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
         with_state_dim!(self.n, |n| self.step_n(m, u, y, n))
     }
@@ -157,22 +188,64 @@ impl Filter {
             }
             self.xp[i] = s + m.b[i] * u + eta_scale * eta[i];
         }
-        // P(k+1|k) = A_i P(k) A_i' + Q
-        congruence_plus(a, &self.cov[..n * n], m.q(), n, &mut self.tmp[..n * n], &mut self.pp[..n * n]);
+        // P(k+1|k) = A_i P(k) A_i' + Q = L- L-' with L- = tria([A_i L, L_Q])
+        let (lq, w) = (m.q_factor(), 2 * n);
+        for i in 0..n {
+            let row = &mut self.pre[i * w..(i + 1) * w];
+            // (A_i L)_ij = sum_{l >= j} A_il L_lj (L lower triangular)
+            for j in 0..n {
+                let mut s = 0.0;
+                for l in j..n {
+                    s += a[i * n + l] * self.root[l * n + j];
+                }
+                row[j] = s;
+            }
+            row[n..w].copy_from_slice(&lq[i * n..(i + 1) * n]);
+        }
+        tria(&mut self.pre[..n * w], n, w, w, n, 0.0, &mut self.pool);
 
         // ---- gate, eq. (14): Phi = 1 only in the memory zone for the MKF ----
         let obs = Observed::of(y);
         let phi = !obs.is_empty() && (self.method != SwitchedMethod::Mkf || self.zone == Zone::Memory as u8);
 
         if phi {
-            // ---- update with the observed components of y = C x (Joseph form) ----
+            // ---- update with the observed components of y = C x (square-root form) ----
+            // (L- is the first n columns of the array, row stride 2n)
             let meas = Measurement { c: m.c(), cols: n, r: m.r(), p };
-            self.kalman.update(&meas, &obs, y, &self.xp[..n], &self.pp[..n * n], &mut self.x[..n],
-                               &mut self.cov[..n * n], n, n, self.k + 1)?;
-            self.kalman.report(&obs, p, &mut self.innovation, &mut self.s);
+            self.sqrt.update(&meas, m.r_factor(), &obs, y, &self.xp[..n], &mut self.pre[..n * w], &mut self.x_new[..n],
+                             n, w, n, 0.0, self.k + 1)?;
         } else {
-            self.x[..n].copy_from_slice(&self.xp[..n]);
-            self.cov[..n * n].copy_from_slice(&self.pp[..n * n]);
+            self.x_new[..n].copy_from_slice(&self.xp[..n]);
+        }
+        // the posterior factor (in the array's first n columns either way), P = L L'
+        for i in 0..n {
+            for j in 0..n {
+                self.root_new[i * n + j] = if j <= i { self.pre[i * w + j] } else { 0.0 };
+            }
+        }
+        for i in 0..n {
+            for j in 0..=i {
+                let mut s = 0.0;
+                for l in 0..=j {
+                    s += self.root_new[i * n + l] * self.root_new[j * n + l];
+                }
+                self.cov_new[i * n + j] = s;
+                self.cov_new[j * n + i] = s;
+            }
+        }
+        let step = self.k + 1;
+        if !all_finite(&self.x_new[..n]) {
+            return Err(Error::diverged(m, self.method.name(), "estimate", step, &self.x_new[..n]));
+        }
+        if !all_finite(&self.cov_new[..n * n]) {
+            return Err(Error::diverged(m, self.method.name(), "covariance", step, &self.cov_new[..n * n]));
+        }
+        self.x[..n].copy_from_slice(&self.x_new[..n]);
+        self.root[..n * n].copy_from_slice(&self.root_new[..n * n]);
+        self.cov[..n * n].copy_from_slice(&self.cov_new[..n * n]);
+        if phi {
+            self.sqrt.report(&obs, p, &mut self.innovation, &mut self.s);
+        } else {
             self.innovation = [f64::NAN; MO];
             self.s = [f64::NAN; MO * MO];
         }

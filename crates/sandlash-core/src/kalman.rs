@@ -29,7 +29,7 @@
 //! [`KalmanScratch`].
 
 use crate::error::Error;
-use crate::linalg::{cholesky, cholesky_solve};
+use crate::linalg::{cholesky, cholesky_solve, tria};
 use crate::{MAX_OUTPUTS, MAX_PARAMS, MAX_STATES};
 
 /// The largest state a measurement update handles: the unscented engine's augmented
@@ -319,6 +319,164 @@ impl KalmanScratch {
             innovation[ia] = self.e[a];
             for (b, &ib) in obs.indices().iter().enumerate() {
                 s[ia * p + ib] = self.s[a * mo + b];
+            }
+        }
+    }
+}
+
+/// The square-root form of the same measurement update, for a Gaussian whose covariance
+/// is carried as a factor, P- = L- L-' (L- lower triangular): one orthogonal
+/// triangularisation of the array
+///
+/// ```text
+/// [ L_R   C_o L- ]        [ L_S   0  ]
+/// [ 0     L-     ]  H  =  [ G     L  ]      (H orthogonal, linalg::tria)
+/// ```
+///
+/// gives L_S L_S' = C_o P- C_o' + R_oo = S, G = P- C_o' L_S^-T (so K = G L_S^-1) and the
+/// posterior factor L with L L' = P- - K S K' = P. P is never formed, so it stays
+/// positive semidefinite (definite where P- is) for every R > 0, however small;
+/// the mean is x = x- + G (L_S^-1 e).
+#[derive(Debug, Clone)]
+pub struct SqrtUpdate {
+    // the array, (mo + dim) x (mo + dim), row stride MO + ML
+    arr: [f64; (MO + ML) * (MO + ML)],
+    pool: [usize; MO + ML],
+    // e = y_o - C_o x-, then L_S^-1 e
+    e: [f64; MO],
+    // the factor of R_oo
+    lr: [f64; MO * MO],
+    mo: usize,
+}
+
+const SA: usize = MO + ML;
+
+impl Default for SqrtUpdate {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl SqrtUpdate {
+    /// Zeroed scratch.
+    pub const fn new() -> SqrtUpdate {
+        SqrtUpdate { arr: [0.0; SA * SA], pool: [0; SA], e: [0.0; MO], lr: [0.0; MO * MO], mo: 0 }
+    }
+
+    /// The update of (x-, L-) = (`xp`, `l`: dim x dim lower triangular, row stride
+    /// `stride`) with the observed components `obs` (not empty) of `y`: the posterior
+    /// mean into `x` and its factor into `l` in place (lower triangular). `r_factor` is the Cholesky factor of the whole R (used when
+    /// every output is observed). Rows `trunc_from..dim` of the posterior factor whose
+    /// remaining squared norm is at most `tol` are taken as dependent (see
+    /// [`crate::linalg::tria`]). Fails with [`Error::NotPositiveDefinite`] (reported at
+    /// `step`) only when R_oo has no Cholesky factor; nothing of the caller's is
+    /// touched then.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub fn update(&mut self, meas: &Measurement<'_>, r_factor: &[f64], obs: &Observed, y: &[f64], xp: &[f64],
+                  l: &mut [f64], x: &mut [f64], dim: usize, stride: usize, trunc_from: usize, tol: f64, step: usize)
+                  -> Result<(), Error> {
+        let (c, r, p, nc) = (meas.c, meas.r, meas.p, meas.cols);
+        let idx = obs.indices();
+        let mo = idx.len();
+        self.mo = mo;
+        // L_R: of R itself when every output is observed, else of R_oo
+        if mo == p {
+            self.lr[..p * p].copy_from_slice(&r_factor[..p * p]);
+        } else {
+            let mut roo = [0.0; MO * MO];
+            for (a, &ia) in idx.iter().enumerate() {
+                for (b, &ib) in idx.iter().enumerate() {
+                    roo[a * mo + b] = r[ia * p + ib];
+                }
+            }
+            if !cholesky(&roo[..mo * mo], mo, &mut self.lr[..mo * mo]) {
+                return Err(Error::NotPositiveDefinite { what: "measurement covariance R_oo", step });
+            }
+        }
+        let d = mo + dim;
+        let arr = &mut self.arr;
+        // the rows of the measurement: [L_R, C_o L-]; L- is lower triangular, so
+        // (C_o L-)_aj sums over l >= j only
+        for (a, &ia) in idx.iter().enumerate() {
+            let row = &mut arr[a * SA..a * SA + d];
+            for b in 0..mo {
+                row[b] = if b <= a { self.lr[a * mo + b] } else { 0.0 };
+            }
+            for j in 0..dim {
+                let mut s = 0.0;
+                for q in j..nc {
+                    s += c[ia * nc + q] * l[q * stride + j];
+                }
+                row[mo + j] = s;
+            }
+        }
+        // the rows of the state: [0, L-]
+        for i in 0..dim {
+            let row = &mut arr[(mo + i) * SA..(mo + i) * SA + d];
+            for b in 0..mo {
+                row[b] = 0.0;
+            }
+            for j in 0..dim {
+                row[mo + j] = if j <= i { l[i * stride + j] } else { 0.0 };
+            }
+        }
+        tria(&mut arr[..], d, d, SA, mo + trunc_from, tol, &mut self.pool);
+        // the innovation, whitened: z = L_S^-1 (y_o - C_o x-)
+        for (a, &ia) in idx.iter().enumerate() {
+            let mut s = 0.0;
+            for q in 0..nc {
+                s += c[ia * nc + q] * xp[q];
+            }
+            self.e[a] = y[ia] - s;
+        }
+        let mut z = [0.0; MO];
+        for a in 0..mo {
+            let mut s = self.e[a];
+            for b in 0..a {
+                s -= arr[a * SA + b] * z[b];
+            }
+            // L_S's diagonal is at least that of L_R: positive
+            z[a] = s / arr[a * SA + a];
+        }
+        // x = x- + G z, and the posterior factor
+        for i in 0..dim {
+            let row = &arr[(mo + i) * SA..(mo + i) * SA + d];
+            let mut s = 0.0;
+            for a in 0..mo {
+                s += row[a] * z[a];
+            }
+            x[i] = xp[i] + s;
+            for j in 0..dim {
+                l[i * stride + j] = row[mo + j];
+            }
+        }
+        Ok(())
+    }
+
+    /// The number of observed components of the last update.
+    #[inline(always)]
+    pub fn observed(&self) -> usize {
+        self.mo
+    }
+
+    /// The innovation e and S = L_S L_S' of the last update on the full output vector
+    /// (p and p x p), NaN where a component was not observed.
+    #[inline(always)]
+    pub fn report(&self, obs: &Observed, p: usize, innovation: &mut [f64; MO], s: &mut [f64; MO * MO]) {
+        let mo = self.mo;
+        *innovation = [f64::NAN; MO];
+        *s = [f64::NAN; MO * MO];
+        let idx = obs.indices();
+        for a in 0..mo {
+            innovation[idx[a]] = self.e[a];
+            for b in 0..=a {
+                let mut v = 0.0;
+                for l in 0..=b {
+                    v += self.arr[a * SA + l] * self.arr[b * SA + l];
+                }
+                s[idx[a] * p + idx[b]] = v;
+                s[idx[b] * p + idx[a]] = v;
             }
         }
     }

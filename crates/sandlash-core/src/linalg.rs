@@ -100,6 +100,64 @@ pub fn cholesky(s: &[f64], m: usize, l: &mut [f64]) -> bool {
     true
 }
 
+/// Relative size (against the largest diagonal entry) below which a pivot of
+/// [`psd_factor`] counts as zero.
+pub const PIVOT_RTOL: f64 = 1e-13;
+
+/// A lower-triangular `s` with s s' = p for a symmetric positive semidefinite `p`
+/// (m x m): Cholesky, with a column set to zero where its pivot is (numerically) zero,
+/// at most [`PIVOT_RTOL`] times the largest diagonal entry. Returns false when `p` is
+/// clearly not positive semidefinite: a pivot below -1e-10 times the largest diagonal
+/// entry (or NaN), or a zero pivot whose column is not zero.
+#[inline(always)]
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(d >= ..)` also rejects NaN
+pub fn psd_factor(p: &[f64], m: usize, s: &mut [f64]) -> bool {
+    let mut scale: f64 = 0.0;
+    for i in 0..m {
+        scale = scale.max(p[i * m + i].abs());
+    }
+    let tol = PIVOT_RTOL * scale;
+    for j in 0..m {
+        let mut d = p[j * m + j];
+        for k in 0..j {
+            d -= s[j * m + k] * s[j * m + k];
+        }
+        if !(d >= -1e-10 * scale) {
+            return false;
+        }
+        if d > tol {
+            let l = sqrt(d);
+            s[j * m + j] = l;
+            for i in j + 1..m {
+                let mut v = p[i * m + j];
+                for k in 0..j {
+                    v -= s[i * m + k] * s[j * m + k];
+                }
+                s[i * m + j] = v / l;
+            }
+        } else {
+            // a zero pivot: for p >= 0 the rest of its column is zero too (|p_ij|^2 <=
+            // p_ii p_jj on the Schur complement), else p is indefinite
+            for i in j + 1..m {
+                let mut v = p[i * m + j];
+                for k in 0..j {
+                    v -= s[i * m + k] * s[j * m + k];
+                }
+                if !(v * v <= 1e-10 * scale * scale) {
+                    return false;
+                }
+            }
+            for i in j..m {
+                s[i * m + j] = 0.0;
+            }
+        }
+        for k in j + 1..m {
+            s[j * m + k] = 0.0;
+        }
+    }
+    true
+}
+
 /// Solves L L' z = b in place (`b` becomes z) for one right-hand side of length m.
 #[inline(always)]
 pub fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
@@ -119,6 +177,176 @@ pub fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
         }
         b[i] = s / l[i * m + i];
     }
+}
+
+/// Lower-triangularises the `rows x cols` matrix `a` (row stride `stride`, cols >= rows)
+/// in place by orthogonal transformations from the right (Householder reflections, one
+/// per row): afterwards its first `rows` columns hold the lower-triangular L with
+/// L L' = A A' and a non-negative diagonal, and the other columns are zero. This is
+/// the square-root form of a sum of covariances: for A = [F1, F2, ...] with
+/// P = F1 F1' + F2 F2' + ..., L is a Cholesky factor of P, computed without forming P,
+/// so it cannot lose positive semidefiniteness to rounding.
+///
+/// A row whose remaining part (after the reflections of the rows above) is exactly
+/// zero, or for rows `i >= trunc_from` has a squared norm at most `tol`, is taken as
+/// linearly dependent on the rows above: its remaining part is set to zero and column
+/// i of L is zero, as in a Cholesky factorisation that skips a zero pivot. No column is
+/// consumed for it, so the rows below keep all their freedom. `pool` is scratch (at
+/// least `rows` entries).
+#[inline(always)]
+pub fn tria(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: usize, tol: f64, pool: &mut [usize]) {
+    // c: the next column that a row's reflection may fold its norm into; pool[i] is
+    // the column that holds L's column i (or usize::MAX where that column is zero)
+    let mut c = 0;
+    let mut moved = false;
+    for i in 0..rows {
+        let ri = i * stride;
+        let mut x0 = if c < cols { a[ri + c] } else { 0.0 };
+        let mut rest2 = 0.0;
+        for j in c + 1..cols {
+            rest2 += a[ri + j] * a[ri + j];
+        }
+        let mut nrm2 = x0 * x0 + rest2;
+        let mut zero = nrm2 == 0.0;
+        // Far from 1 the squares can underflow (a covariance that shrinks for ever, Q = 0)
+        // or overflow: then reflect the row scaled by its largest entry instead (the
+        // reflection depends on the row's direction only), and scale its norm back.
+        let mut unscale = 1.0;
+        if !(nrm2 > 1e-150 && nrm2 < 1e150) && c < cols {
+            let mut smax: f64 = 0.0;
+            for j in c..cols {
+                smax = smax.max(a[ri + j].abs());
+            }
+            zero = smax == 0.0;
+            if smax > 0.0 && smax.is_finite() {
+                for j in c..cols {
+                    a[ri + j] /= smax;
+                }
+                x0 = a[ri + c];
+                rest2 = 0.0;
+                for j in c + 1..cols {
+                    rest2 += a[ri + j] * a[ri + j];
+                }
+                // the true squared norm, for the tests below (it may underflow to 0:
+                // then it is below any positive tolerance, as it should be)
+                nrm2 = (x0 * x0 + rest2) * smax * smax;
+                unscale = smax;
+            }
+        }
+        if zero || (i >= trunc_from && nrm2 <= tol) || c == cols {
+            for j in c..cols {
+                a[ri + j] = 0.0;
+            }
+            pool[i] = usize::MAX;
+            moved = true;
+            continue;
+        }
+        if c != i {
+            moved = true;
+        }
+        pool[i] = c;
+        if rest2 <= 1e-32 * x0 * x0 {
+            // [x0, 0, ..] to rounding: the rest is below x0's last digit, so drop it (a
+            // perturbation the size of rounding) rather than reflect along it; a
+            // negative x0 is a sign change of column c
+            for j in c + 1..cols {
+                a[ri + j] = 0.0;
+            }
+            if x0 < 0.0 {
+                for r in i + 1..rows {
+                    a[r * stride + c] = -a[r * stride + c];
+                }
+            }
+            a[ri + c] = x0.abs() * unscale;
+            c += 1;
+            continue;
+        }
+        let nrm = sqrt(x0 * x0 + rest2);
+        // H = I - 2 v v' / (v'v), v = x - nrm e_c, maps the row's remaining part x to
+        // nrm e_c (a non-negative diagonal). v_c = x0 - nrm is formed without
+        // cancellation: for x0 > 0 as -rest2 / (x0 + nrm) (Parlett).
+        let v0 = if x0 <= 0.0 { x0 - nrm } else { -rest2 / (x0 + nrm) };
+        let beta = 2.0 / (v0 * v0 + rest2);
+        for r in i + 1..rows {
+            let rr = r * stride;
+            let mut s = a[rr + c] * v0;
+            for j in c + 1..cols {
+                s += a[rr + j] * a[ri + j];
+            }
+            let t = s * beta;
+            a[rr + c] -= t * v0;
+            for j in c + 1..cols {
+                a[rr + j] -= t * a[ri + j];
+            }
+        }
+        a[ri + c] = nrm * unscale;
+        for j in c + 1..cols {
+            a[ri + j] = 0.0;
+        }
+        c += 1;
+    }
+    if !moved {
+        return;
+    }
+    // some row was skipped: move column pool[i] to column i (pool[i] <= i; the sources
+    // increase with i, so going down from the last column reads every source before it
+    // is overwritten) and zero the skipped columns. Every row r is zero right of column
+    // pool[r] since its own reflection (or its truncation), and the moves write at and
+    // below the diagonal only, so L is lower triangular and the columns from `rows` on
+    // are zero.
+    for i in (0..rows).rev() {
+        let src = pool[i];
+        if src == usize::MAX {
+            for r in i..rows {
+                a[r * stride + i] = 0.0;
+            }
+        } else if src != i {
+            for r in i..rows {
+                a[r * stride + i] = a[r * stride + src];
+            }
+        }
+    }
+}
+
+/// The spectral radius (largest |eigenvalue|) of the `n x n` matrix `a` by Gelfand's
+/// formula rho = lim ||A^k||^(1/k), with k = 2^40 reached by 40 squarings, each one
+/// normalised (so nothing overflows) and its log-norm accumulated. Accurate to a few
+/// digits for the small matrices of a model (the error decays like (n k)^(1/k)); for
+/// messages, not for numerics. `work` holds 2 n^2 entries.
+pub fn spectral_radius(a: &[f64], n: usize, work: &mut [f64]) -> f64 {
+    let (b, t) = work.split_at_mut(n * n);
+    let frob = |m: &[f64]| sqrt(m.iter().map(|v| v * v).sum::<f64>());
+    let f0 = frob(&a[..n * n]);
+    if !(f0 > 0.0) || !f0.is_finite() {
+        return if f0 == 0.0 { 0.0 } else { f64::NAN };
+    }
+    for i in 0..n * n {
+        b[i] = a[i] / f0;
+    }
+    // A^(2^j) = B_j e^(s_j), ||B_j|| = 1; rho = lim e^(s_j / 2^j)
+    let mut log_rho = libm::log(f0);
+    let mut weight = 1.0;
+    for _ in 0..40 {
+        for i in 0..n {
+            for j in 0..n {
+                let mut s = 0.0;
+                for l in 0..n {
+                    s += b[i * n + l] * b[l * n + j];
+                }
+                t[i * n + j] = s;
+            }
+        }
+        let f = frob(t);
+        if f == 0.0 {
+            return 0.0;
+        }
+        weight *= 0.5;
+        log_rho += weight * libm::log(f);
+        for i in 0..n * n {
+            b[i] = t[i] / f;
+        }
+    }
+    libm::exp(log_rho)
 }
 
 /// Largest absolute asymmetry |S_ij - S_ji| relative to the largest |S_ij| (0 for S = 0).

@@ -63,6 +63,9 @@ pub struct Model {
     pub(crate) eta3: [f64; MS],
     pub(crate) q: [f64; MS * MS],
     pub(crate) r: [f64; MO * MO],
+    // lower-triangular factors L L' of Q (zero columns where Q is singular) and of R
+    pub(crate) lq: [f64; MS * MS],
+    pub(crate) lr: [f64; MO * MO],
 }
 
 fn check_len(field: &'static str, a: &[f64], expected: usize) -> Result<(), Error> {
@@ -119,9 +122,13 @@ impl Model {
         if linalg::relative_asymmetry(spec.r, p) > 1e-12 {
             return Err(Error::Invalid { field: "R", reason: "must be symmetric" });
         }
-        let mut l = [0.0; MO * MO];
-        if !linalg::cholesky(spec.r, p, &mut l) {
+        let mut lr = [0.0; MO * MO];
+        if !linalg::cholesky(spec.r, p, &mut lr) {
             return Err(Error::Invalid { field: "R", reason: "must be positive definite" });
+        }
+        let mut lq = [0.0; MS * MS];
+        if !linalg::psd_factor(spec.q, n, &mut lq) {
+            return Err(Error::Invalid { field: "Q", reason: "must be positive semidefinite" });
         }
 
         let mut m = Model {
@@ -144,6 +151,8 @@ impl Model {
             eta3: [0.0; MS],
             q: [0.0; MS * MS],
             r: [0.0; MO * MO],
+            lq,
+            lr,
         };
         m.a11[..n1 * n1].copy_from_slice(spec.a11);
         m.b11[..n1].copy_from_slice(spec.b11);
@@ -247,6 +256,27 @@ impl Model {
     /// R, p x p.
     pub fn r(&self) -> &[f64] {
         &self.r[..self.p * self.p]
+    }
+    /// A lower-triangular factor L of Q (L L' = Q; a zero column where Q is singular),
+    /// n x n: the process noise of the square-root filters.
+    pub fn q_factor(&self) -> &[f64] {
+        let n = self.n();
+        &self.lq[..n * n]
+    }
+    /// The Cholesky factor of R, p x p.
+    pub fn r_factor(&self) -> &[f64] {
+        &self.lr[..self.p * self.p]
+    }
+    /// The spectral radii of A11 (L1) and A22 (L2): a block is asymptotically stable
+    /// when its radius is below 1. Computed on demand (by repeated squaring, to a few
+    /// digits), for the messages of [`Error::Diverged`].
+    pub fn spectral_radii(&self) -> [f64; 2] {
+        let mut work = [0.0; 2 * MS * MS];
+        let (n1, n2) = (self.n1, self.n2);
+        [
+            linalg::spectral_radius(&self.a11[..n1 * n1], n1, &mut work[..2 * n1 * n1]),
+            linalg::spectral_radius(&self.a22[..n2 * n2], n2, &mut work[..2 * n2 * n2]),
+        ]
     }
 }
 

@@ -146,7 +146,7 @@ impl Tracker {
                 cov[a * np + b] = cfg.theta_cov0[index[a] * mm + index[b]];
             }
         }
-        let mut inner = Augmented::new(m, cfg.x0, cfg.p0, &params[..np], &theta0[..np], &cov[..np * np], &q[..np])?;
+        let mut inner = Augmented::new(m, cfg.x0, cfg.p0, &params[..np], &theta0[..np], &cov[..np * np], &q[..np], "track")?;
         let mb = m.backlash();
         let base = Backlash { m1: mb.m1, d1: cfg.theta0[0], d2: cfg.theta0[1], m2: cfg.theta0[2], v0: mb.v0 };
         inner.prepare(m, &base, m.n(), np);

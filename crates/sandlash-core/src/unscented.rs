@@ -6,11 +6,22 @@
 //! memory and of the zone is part of P: the backlash is applied to each sigma point,
 //! and sigma points on different sides of a switching threshold blend the zones'
 //! models in proportion to how likely each is. The measurement y = C2 x2 is linear in z,
-//! so the update is the exact Kalman update (Joseph form) of the predicted moments: the
-//! crate's one update, [`crate::kalman`], on the augmented state.
+//! so the update is the exact Kalman update of the predicted moments: the crate's one
+//! update in its square-root form, [`crate::kalman::SqrtUpdate`], on the augmented state.
 //!
 //! Sigma points: the 2L points z̄ ± sqrt(L) S e_j (L = n + 2, S S' = P, weights 1/(2L)),
 //! i.e. the unscented transform with alpha = 1, kappa = 0; all weights are positive.
+//!
+//! It is a square-root filter: S, the lower-triangular (Cholesky) factor of P, is the
+//! state, and P is never formed in the recursion. The predicted factor is the
+//! triangularisation ([`crate::linalg::tria`]) of [sqrt(w) (Z - z̄), L_Q], Z the
+//! predicted sigma points and L_Q a factor of the process noise (Q on x, diag(q_theta)
+//! on theta, none on the memory), so P stays positive semidefinite by construction. The
+//! memory can be exactly determined by x (v(k-1) the same for every sigma point, or
+//! v(k-1) = m1 (o(k-1) - d1) when all rise): the rows of the memory and of theta whose
+//! remaining part is at most 1e-13 of the largest variance count as dependent (a zero
+//! column of S, as a Cholesky factorisation that skips a zero pivot), so the sigma points
+//! do not spread along rounding noise.
 //!
 //! The engine behind it (`Augmented`, crate-private) can carry backlash parameters (d1, d2, m2) as
 //! further states with a random walk, z = [x; v(k-1); o(k-1); theta]: every sigma
@@ -19,8 +30,9 @@
 
 use crate::backlash::{Backlash, M2_FLOOR};
 use crate::error::Error;
-use crate::kalman::{KalmanScratch, Measurement, Observed, MAX_UPDATE_STATES};
-use crate::linalg::sqrt;
+use crate::error::all_finite;
+use crate::kalman::{Measurement, Observed, SqrtUpdate, MAX_UPDATE_STATES};
+use crate::linalg::{psd_factor, sqrt, tria, PIVOT_RTOL};
 use crate::model::Model;
 use crate::step::{check_prior, check_step, delegate_filter_state, FilterState};
 use crate::{MAX_OUTPUTS, MAX_PARAMS};
@@ -28,46 +40,8 @@ use crate::{MAX_OUTPUTS, MAX_PARAMS};
 const ML: usize = MAX_UPDATE_STATES;
 const MO: usize = MAX_OUTPUTS;
 const MP: usize = 2 * ML;
-
-/// Relative size below which a pivot of the square root of P counts as zero: P is only
-/// positive semidefinite (the memory starts known exactly, and o(-1) = o(0) exactly).
-const PIVOT_RTOL: f64 = 1e-13;
-
-/// A lower-triangular `s` with s s' = p for a symmetric positive semidefinite `p`
-/// (m x m): Cholesky, with a column set to zero where its pivot is (numerically) zero
-/// or negative.
-#[inline(always)]
-fn psd_sqrt(p: &[f64], m: usize, s: &mut [f64]) {
-    let mut scale: f64 = 0.0;
-    for i in 0..m {
-        scale = scale.max(p[i * m + i].abs());
-    }
-    let tol = PIVOT_RTOL * scale;
-    for j in 0..m {
-        let mut d = p[j * m + j];
-        for k in 0..j {
-            d -= s[j * m + k] * s[j * m + k];
-        }
-        if d > tol {
-            let l = sqrt(d);
-            s[j * m + j] = l;
-            for i in j + 1..m {
-                let mut v = p[i * m + j];
-                for k in 0..j {
-                    v -= s[i * m + k] * s[j * m + k];
-                }
-                s[i * m + j] = v / l;
-            }
-        } else {
-            for i in j..m {
-                s[i * m + j] = 0.0;
-            }
-        }
-        for k in j + 1..m {
-            s[j * m + k] = 0.0;
-        }
-    }
-}
+// row stride of the time update's array [sqrt(w) (Z - z̄), L_Q]: 2L + n + np columns
+const PS: usize = 3 * ML;
 
 /// A backlash parameter that an augmented filter may carry as a state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -120,7 +94,10 @@ pub(crate) struct Augmented {
     params: [Param; MAX_PARAMS],
     q_theta: [f64; MAX_PARAMS],
     mean: [f64; ML],
-    cov: [f64; ML * ML],
+    // S, the lower-triangular factor of P (S S' = P), L x L compact
+    root: [f64; ML * ML],
+    // the run's name in errors ("ukf" or "track")
+    run: &'static str,
     // reported at k
     o: f64,
     v: f64,
@@ -132,19 +109,21 @@ pub(crate) struct Augmented {
     sig: [f64; MP * ML],
     sig_o: [f64; MP],
     sig_v: [f64; MP],
-    // scratch
-    root: [f64; ML * ML],
+    // scratch: the predicted sigma points and mean, the time update's array, the
+    // posterior mean before it is accepted
     pred: [f64; MP * ML],
     pm: [f64; ML],
-    pp: [f64; ML * ML],
-    kalman: KalmanScratch,
+    pre: [f64; ML * PS],
+    pool: [usize; ML],
+    mean_new: [f64; ML],
+    sqrt: SqrtUpdate,
 }
 
 impl UnscentedFilter {
     /// Starts at k = 0 from x̂(0) = `x0`, P(0) = `p0` (n x n), with the memory
     /// v(-1) = v0 known exactly and o(-1) = o(0) (notes §2).
     pub fn new(m: &Model, x0: &[f64], p0: &[f64]) -> Result<UnscentedFilter, Error> {
-        let mut inner = Augmented::new(m, x0, p0, &[], &[], &[], &[])?;
+        let mut inner = Augmented::new(m, x0, p0, &[], &[], &[], &[], "ukf")?;
         inner.prepare(m, m.backlash(), inner.n, 0);
         Ok(UnscentedFilter { inner })
     }
@@ -164,9 +143,11 @@ impl Augmented {
     /// v(-1) = v0 known exactly and o(-1) = o(0) (notes §2), and the parameter states
     /// `params` with prior mean `theta0`, prior covariance `theta_cov0` (np x np,
     /// uncorrelated with x) and random-walk variances `q_theta` (all of length np;
-    /// checked by the caller). Call [`Augmented::prepare`] before the first step.
+    /// checked by the caller). `run` names the filter in errors. Call
+    /// [`Augmented::prepare`] before the first step.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn new(m: &Model, x0: &[f64], p0: &[f64], params: &[Param], theta0: &[f64], theta_cov0: &[f64],
-                      q_theta: &[f64]) -> Result<Augmented, Error> {
+                      q_theta: &[f64], run: &'static str) -> Result<Augmented, Error> {
         // the same checks as the Kalman filters'
         check_prior(m, x0, p0)?;
         let (n, p, n1) = (m.n(), m.p(), m.n1());
@@ -184,7 +165,8 @@ impl Augmented {
             params: [Param::D1; MAX_PARAMS],
             q_theta: [0.0; MAX_PARAMS],
             mean: [0.0; ML],
-            cov: [0.0; ML * ML],
+            root: [0.0; ML * ML],
+            run,
             o: 0.0,
             v: 0.0,
             zone: 0,
@@ -194,16 +176,19 @@ impl Augmented {
             sig: [0.0; MP * ML],
             sig_o: [0.0; MP],
             sig_v: [0.0; MP],
-            root: [0.0; ML * ML],
             pred: [0.0; MP * ML],
             pm: [0.0; ML],
-            pp: [0.0; ML * ML],
-            kalman: KalmanScratch::new(),
+            pre: [0.0; ML * PS],
+            pool: [0; ML],
+            mean_new: [0.0; ML],
+            sqrt: SqrtUpdate::new(),
         };
+        // the prior covariance of z, then its factor
+        let mut cov = [0.0; ML * ML];
         f.mean[..n].copy_from_slice(x0);
         for i in 0..n {
             for j in 0..n {
-                f.cov[i * l + j] = p0[i * n + j];
+                cov[i * l + j] = p0[i * n + j];
             }
         }
         // v(-1) = v0 with no uncertainty
@@ -213,18 +198,22 @@ impl Augmented {
         f.mean[n + 1] = (0..n1).map(|j| c1[j] * x0[j]).sum();
         for i in 0..n {
             let cross: f64 = (0..n1).map(|j| c1[j] * p0[j * n + i]).sum();
-            f.cov[(n + 1) * l + i] = cross;
-            f.cov[i * l + n + 1] = cross;
+            cov[(n + 1) * l + i] = cross;
+            cov[i * l + n + 1] = cross;
         }
-        f.cov[(n + 1) * l + n + 1] = (0..n1).map(|i| c1[i] * (0..n1).map(|j| p0[i * n + j] * c1[j]).sum::<f64>()).sum();
+        cov[(n + 1) * l + n + 1] = (0..n1).map(|i| c1[i] * (0..n1).map(|j| p0[i * n + j] * c1[j]).sum::<f64>()).sum();
         // the parameter states: their own mean and covariance, no correlation with x
         for a in 0..np {
             f.params[a] = params[a];
             f.q_theta[a] = q_theta[a];
             f.mean[n + 2 + a] = theta0[a];
             for b in 0..np {
-                f.cov[(n + 2 + a) * l + n + 2 + b] = theta_cov0[a * np + b];
+                cov[(n + 2 + a) * l + n + 2 + b] = theta_cov0[a * np + b];
             }
+        }
+        if !psd_factor(&cov[..l * l], l, &mut f.root[..l * l]) {
+            let field = if psd_factor(p0, n, &mut f.pre[..n * n]) { "theta_cov0" } else { "P0" };
+            return Err(Error::Invalid { field, reason: "must be positive semidefinite" });
         }
         Ok(f)
     }
@@ -235,7 +224,6 @@ impl Augmented {
     pub(crate) fn prepare(&mut self, m: &Model, base: &Backlash, n: usize, np: usize) {
         let n1 = m.n1();
         let l = n + 2 + np;
-        psd_sqrt(&self.cov[..l * l], l, &mut self.root[..l * l]);
         let gamma = sqrt(l as f64);
         let params = self.params;
         let mut v_sum = 0.0;
@@ -312,45 +300,68 @@ impl Augmented {
                 self.pm[i] += w * out[i];
             }
         }
-        // deviations z_s - z̄, in place
-        for s in 0..ns {
-            for i in 0..l {
-                self.pred[s * ML + i] -= self.pm[i];
-            }
-        }
         // P(k+1|k) = sum w (z - z̄)(z - z̄)' + Q on the x block + diag(q_theta) on theta
+        //          = S- S-', S- = tria([sqrt(w) (Z - z̄), L_Q]) (l x (ns + n + np))
+        let sw = sqrt(w);
+        let cols = ns + n + np;
+        let lq = m.q_factor();
+        let mut scale: f64 = 0.0;
         for i in 0..l {
-            for j in i..l {
-                let mut acc = 0.0;
-                for s in 0..ns {
-                    acc += self.pred[s * ML + i] * self.pred[s * ML + j];
-                }
-                let mut v = w * acc;
-                if i < n && j < n {
-                    v += m.q()[i * n + j];
-                } else if i == j && i >= n + 2 {
-                    v += self.q_theta[i - n - 2];
-                }
-                self.pp[i * l + j] = v;
-                self.pp[j * l + i] = v;
+            let row = &mut self.pre[i * PS..i * PS + cols];
+            let mut d = 0.0;
+            for s in 0..ns {
+                let v = sw * (self.pred[s * ML + i] - self.pm[i]);
+                row[s] = v;
+                d += v * v;
             }
+            for j in 0..n {
+                let v = if i < n { lq[i * n + j] } else { 0.0 };
+                row[ns + j] = v;
+                d += v * v;
+            }
+            for a in 0..np {
+                let v = if i == n + 2 + a { sqrt(self.q_theta[a]) } else { 0.0 };
+                row[ns + n + a] = v;
+                d += v * v;
+            }
+            // d = P(k+1|k)_ii
+            scale = scale.max(d);
         }
+        // the memory and theta rows (from n on) may be dependent on those above
+        let tol = PIVOT_RTOL * scale;
+        tria(&mut self.pre[..l * PS], l, cols, PS, n, tol, &mut self.pool);
 
         // ---- update with the observed components of y = C2 x2 ----
-        // (C acts on the x block of z only; nothing can fail after the gain, so the
-        // update writes the posterior straight into the state)
+        // (C acts on the x block of z only)
         let obs = Observed::of(y);
         if obs.is_empty() {
-            // P(k+1) = P(k+1|k)
-            self.mean = self.pm;
-            self.cov[..l * l].copy_from_slice(&self.pp[..l * l]);
+            self.mean_new = self.pm;
+        } else {
+            let meas = Measurement { c: m.c(), cols: n, r: m.r(), p };
+            self.sqrt.update(&meas, m.r_factor(), &obs, y, &self.pm[..l], &mut self.pre[..l * PS], &mut self.mean_new[..l],
+                             l, PS, n, tol, self.k + 1)?;
+        }
+        let step = self.k + 1;
+        if !all_finite(&self.mean_new[..l]) {
+            return Err(Error::diverged(m, self.run, "estimate", step, &self.mean_new[..l]));
+        }
+        for i in 0..l {
+            if !all_finite(&self.pre[i * PS..i * PS + i + 1]) {
+                return Err(Error::diverged(m, self.run, "covariance", step, &self.pre[i * PS..i * PS + i + 1]));
+            }
+        }
+        // accept: the mean and the factor (the array's first l columns)
+        self.mean = self.mean_new;
+        for i in 0..l {
+            for j in 0..l {
+                self.root[i * l + j] = if j <= i { self.pre[i * PS + j] } else { 0.0 };
+            }
+        }
+        if obs.is_empty() {
             self.innovation = [f64::NAN; MO];
             self.s = [f64::NAN; MO * MO];
         } else {
-            let meas = Measurement { c: m.c(), cols: n, r: m.r(), p };
-            self.kalman.update(&meas, &obs, y, &self.pm[..l], &self.pp[..l * l], &mut self.mean[..l],
-                               &mut self.cov[..l * l], l, l, self.k + 1)?;
-            self.kalman.report(&obs, p, &mut self.innovation, &mut self.s);
+            self.sqrt.report(&obs, p, &mut self.innovation, &mut self.s);
         }
         let mo = obs.len();
         self.updated = mo > 0;
@@ -372,10 +383,15 @@ impl Augmented {
     pub(crate) fn theta(&self, a: usize) -> f64 {
         self.mean[self.n + 2 + a]
     }
-    /// The posterior covariance of parameter states `a` and `b`.
+    /// The posterior covariance of parameter states `a` and `b`: (S S')_ab.
     pub(crate) fn theta_cov(&self, a: usize, b: usize) -> f64 {
         let (n, l) = (self.n, self.n + 2 + self.np);
-        self.cov[(n + 2 + a) * l + n + 2 + b]
+        let (ra, rb) = (n + 2 + a, n + 2 + b);
+        let mut s = 0.0;
+        for j in 0..=ra.min(rb) {
+            s += self.root[ra * l + j] * self.root[rb * l + j];
+        }
+        s
     }
 }
 
@@ -386,11 +402,19 @@ impl FilterState for Augmented {
     fn x(&self) -> &[f64] {
         &self.mean[..self.n]
     }
-    /// P(k) of x: the n x n block of the augmented covariance.
+    /// P(k) of x: the n x n block of the augmented covariance, S_x S_x' with S_x the
+    /// leading n x n block of S (S is lower triangular).
     fn cov_into(&self, out: &mut [f64]) {
         let (n, l) = (self.n, self.n + 2 + self.np);
         for i in 0..n {
-            out[i * n..i * n + n].copy_from_slice(&self.cov[i * l..i * l + n]);
+            for j in 0..=i {
+                let mut s = 0.0;
+                for q in 0..=j {
+                    s += self.root[i * l + q] * self.root[j * l + q];
+                }
+                out[i * n + j] = s;
+                out[j * n + i] = s;
+            }
         }
     }
     fn o(&self) -> f64 {
@@ -412,25 +436,5 @@ impl FilterState for Augmented {
     }
     fn innovation_cov(&self) -> &[f64] {
         &self.s[..self.p * self.p]
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn psd_sqrt_handles_a_known_zero_direction() {
-        // P = [[4, 2, 0], [2, 2, 0], [0, 0, 0]]: rank 2
-        let p = [4.0, 2.0, 0.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0];
-        let mut s = [0.0; 9];
-        psd_sqrt(&p, 3, &mut s);
-        for i in 0..3 {
-            for j in 0..3 {
-                let v: f64 = (0..3).map(|k| s[i * 3 + k] * s[j * 3 + k]).sum();
-                assert!((v - p[i * 3 + j]).abs() < 1e-14);
-            }
-        }
-        assert_eq!(s[8], 0.0);
     }
 }

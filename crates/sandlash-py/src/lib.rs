@@ -15,6 +15,7 @@ create_exception!(sandlash._core, DimensionError, PyValueError, "An array has th
 create_exception!(sandlash._core, NonFiniteError, PyValueError, "A value that must be finite is NaN or infinite.");
 create_exception!(sandlash._core, InvalidParameterError, PyValueError, "A parameter violates its constraint.");
 create_exception!(sandlash._core, NumericalError, PyArithmeticError, "A matrix lost positive definiteness during a run.");
+create_exception!(sandlash._core, DivergenceError, NumericalError, "A run diverged: a value it computes became non-finite at a step.");
 
 /// Maps each core error to its own Python exception.
 fn to_py(e: Error) -> PyErr {
@@ -24,6 +25,7 @@ fn to_py(e: Error) -> PyErr {
         Error::NonFinite { .. } => NonFiniteError::new_err(msg),
         Error::Invalid { .. } => InvalidParameterError::new_err(msg),
         Error::NotPositiveDefinite { .. } => NumericalError::new_err(msg),
+        Error::Diverged { .. } => DivergenceError::new_err(msg),
     }
 }
 
@@ -728,6 +730,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("NonFiniteError", py.get_type::<NonFiniteError>())?;
     m.add("InvalidParameterError", py.get_type::<InvalidParameterError>())?;
     m.add("NumericalError", py.get_type::<NumericalError>())?;
+    m.add("DivergenceError", py.get_type::<DivergenceError>())?;
     m.add("MAX_STATES", core::MAX_STATES)?;
     m.add("MAX_OUTPUTS", core::MAX_OUTPUTS)?;
     m.add("MAX_PARTICLES", core::MAX_PARTICLES)?;
