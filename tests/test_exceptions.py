@@ -16,7 +16,7 @@ import pytest
 import sandlash
 from sandlash import _core, scenarios
 
-EXCEPTIONS = ("DimensionError", "NonFiniteError", "InvalidParameterError", "NumericalError")
+EXCEPTIONS = ("DimensionError", "NonFiniteError", "InvalidParameterError", "NumericalError", "DivergenceError")
 
 
 @pytest.mark.parametrize("name", EXCEPTIONS)

@@ -11,7 +11,7 @@
 """
 
 from . import evaluate, inputs, scenarios
-from ._core import DimensionError, InvalidParameterError, NonFiniteError, NumericalError
+from ._core import DimensionError, DivergenceError, InvalidParameterError, NonFiniteError, NumericalError
 from .estimators import KALMAN_METHODS, METHODS, PAPER_METHODS, PARTICLE_METHODS, Estimate, FilterStep, StreamingFilter, estimate
 from .estimators.smooth import fixed_lag, rts
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
@@ -23,6 +23,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Backlash",
     "DimensionError",
+    "DivergenceError",
     "Estimate",
     "FilterStep",
     "InvalidParameterError",

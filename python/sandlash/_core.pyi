@@ -3,7 +3,7 @@
 what the built module defines, with the same parameter names.
 
 Every array argument must be a C-contiguous float64 numpy array of the shape given;
-results are fresh numpy arrays. Errors of the core arrive as the four exceptions
+results are fresh numpy arrays. Errors of the core arrive as the five exceptions
 below (the binding refuses an argument it cannot convert with a TypeError).
 """
 
@@ -34,6 +34,9 @@ class InvalidParameterError(ValueError):
 
 class NumericalError(ArithmeticError):
     """A matrix lost positive definiteness during a run."""
+
+class DivergenceError(NumericalError):
+    """A run diverged: a value it computes became non-finite at a step."""
 
 @final
 class SwitchedMatrices:

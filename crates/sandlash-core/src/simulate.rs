@@ -4,7 +4,7 @@
 //! below; with constant half-widths the second is the first, bit for bit.
 
 use crate::backlash::Backlash;
-use crate::error::Error;
+use crate::error::{all_finite, Error};
 use crate::linalg::mat_vec;
 use crate::model::Model;
 use crate::{MAX_OUTPUTS, MAX_STATES};
@@ -76,7 +76,8 @@ fn system_step(m: &Model, bl: &Backlash, x: &[f64], u: f64, o_prev: f64, v_prev:
 /// The output of the clean system only (w = r = 0): y(k) for k < N = `u.len()` from
 /// x(0) = `x0`, into `y` (N x p). The same recursion as the clean half of
 /// [`simulate_into`], without storing the states; the identification's simulation-error
-/// fits call it thousands of times.
+/// fits call it thousands of times. A state or output that becomes non-finite is
+/// [`Error::Diverged`] at its step.
 pub fn clean_output_into(m: &Model, u: &[f64], x0: &[f64], y: &mut [f64]) -> Result<(), Error> {
     let (n, p, big_n) = (m.n(), m.p, u.len());
     check("x0", x0.len(), n)?;
@@ -88,7 +89,13 @@ pub fn clean_output_into(m: &Model, u: &[f64], x0: &[f64], y: &mut [f64]) -> Res
     x[..n].copy_from_slice(x0);
     let (mut o_prev, mut v_prev) = (f64::NAN, m.backlash.v0);
     for k in 0..big_n {
+        if !all_finite(&x[..n]) {
+            return Err(Error::diverged(m, "simulate", "state", k, &x[..n]));
+        }
         let (o, v, _) = system_step(m, &m.backlash, &x[..n], u[k], o_prev, v_prev, &mut y[k * p..(k + 1) * p], &mut next[..n]);
+        if !all_finite(&y[k * p..(k + 1) * p]) {
+            return Err(Error::diverged(m, "simulate", "output", k, &y[k * p..(k + 1) * p]));
+        }
         x[..n].copy_from_slice(&next[..n]);
         o_prev = o;
         v_prev = v;
@@ -98,7 +105,9 @@ pub fn clean_output_into(m: &Model, u: &[f64], x0: &[f64], y: &mut [f64]) -> Res
 
 /// Simulates N = `u.len()` steps from x(0) = `x0` with process noise `w` (N x n, row k
 /// is w(k), the last row is never used) and measurement noise `r` (N x p), in the order
-/// of notes §4; the clean trajectory runs the same recursion with w = r = 0.
+/// of notes §4; the clean trajectory runs the same recursion with w = r = 0. A state
+/// or output that becomes non-finite (the system diverged) is [`Error::Diverged`] at
+/// its step; the rows before it are written.
 pub fn simulate_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<'_>) -> Result<(), Error> {
     run(m, u, x0, w, r, out, |_| m.backlash)
 }
@@ -161,11 +170,17 @@ fn run(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<
     let (mut oc_prev, mut vc_prev) = (f64::NAN, m.backlash.v0);
     for k in 0..big_n {
         let bl = backlash_at(k);
-        // the noisy system
+        // the noisy system (a state or output that overflowed is an error at its step)
+        if !all_finite(&x[..n]) {
+            return Err(Error::diverged(m, "simulate", "state", k, &x[..n]));
+        }
         out.x[k * n..(k + 1) * n].copy_from_slice(&x[..n]);
         let (o, v, zone) = system_step(m, &bl, &x[..n], u[k], o_prev, v_prev, &mut yk[..p], &mut next[..n]);
         for i in 0..p {
             out.y[k * p + i] = yk[i] + r[k * p + i];
+        }
+        if !all_finite(&out.y[k * p..(k + 1) * p]) {
+            return Err(Error::diverged(m, "simulate", "output", k, &out.y[k * p..(k + 1) * p]));
         }
         for i in 0..n {
             x[i] = next[i] + w[k * n + i];
@@ -176,8 +191,14 @@ fn run(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<
         o_prev = o;
         v_prev = v;
         // the clean system
+        if !all_finite(&xc[..n]) {
+            return Err(Error::diverged(m, "simulate", "clean state", k, &xc[..n]));
+        }
         out.x_clean[k * n..(k + 1) * n].copy_from_slice(&xc[..n]);
         let (oc, vc, _) = system_step(m, &bl, &xc[..n], u[k], oc_prev, vc_prev, &mut yk[..p], &mut next[..n]);
+        if !all_finite(&yk[..p]) {
+            return Err(Error::diverged(m, "simulate", "clean output", k, &yk[..p]));
+        }
         out.y_clean[k * p..(k + 1) * p].copy_from_slice(&yk[..p]);
         xc[..n].copy_from_slice(&next[..n]);
         oc_prev = oc;

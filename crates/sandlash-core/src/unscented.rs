@@ -345,9 +345,15 @@ impl Augmented {
         if !all_finite(&self.mean_new[..l]) {
             return Err(Error::diverged(m, self.run, "estimate", step, &self.mean_new[..l]));
         }
+        // P_ii = |row i of S|^2 finite bounds every entry of P (|P_ij|^2 <= P_ii P_jj),
+        // and |z̄_i| + sqrt(L) sqrt(P_ii) finite every sigma point
+        let gamma = sqrt(l as f64);
         for i in 0..l {
-            if !all_finite(&self.pre[i * PS..i * PS + i + 1]) {
-                return Err(Error::diverged(m, self.run, "covariance", step, &self.pre[i * PS..i * PS + i + 1]));
+            let row = &self.pre[i * PS..i * PS + i + 1];
+            let d: f64 = row.iter().map(|v| v * v).sum();
+            if !(d.is_finite() && (self.mean_new[i].abs() + gamma * sqrt(d)).is_finite()) {
+                let bad = if all_finite(row) { f64::INFINITY } else { row.iter().copied().find(|v| !v.is_finite()).unwrap_or(f64::NAN) };
+                return Err(Error::diverged(m, self.run, "covariance", step, &[bad]));
             }
         }
         // accept: the mean and the factor (the array's first l columns)

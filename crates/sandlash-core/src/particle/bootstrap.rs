@@ -24,6 +24,10 @@ impl Bootstrap {
 }
 
 impl MethodStep for Bootstrap {
+    fn name(&self) -> &'static str {
+        "pf"
+    }
+
     /// The pf's part of a step: the likelihood's covariance R_oo and its whitening,
     /// then every particle moved to k+1, weighed, and its backlash run.
     #[inline(always)]

@@ -124,9 +124,9 @@ impl ParticleFilter {
     /// component, and with none observed the weights stay as they are). Returns
     /// whether y(k+1) was used.
     ///
-    /// Input errors leave the filter unchanged. A numerical failure (every particle's
-    /// likelihood zero or not a number, which takes states that overflow) is reported
-    /// as [`Error::NotPositiveDefinite`] and leaves the cloud unusable.
+    /// Input errors leave the filter unchanged. A cloud, weight or estimate that
+    /// becomes non-finite (states or innovations that overflow) is [`Error::Diverged`]
+    /// and leaves the cloud unusable.
     pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
         match &mut self.kind {
             Kind::Bootstrap(pf) => self.shared.step(pf, m, u, y),

@@ -55,7 +55,7 @@ pub mod filter;
 pub mod rao_blackwell;
 
 use crate::backlash::Backlash;
-use crate::error::Error;
+use crate::error::{all_finite, Error};
 use crate::kalman::Observed;
 use crate::linalg::mirror_upper;
 use crate::model::Model;
@@ -233,6 +233,9 @@ struct Weighed {
 /// generator), and may add to the reported covariance. The shared step (normalising,
 /// summary, resampling) is [`Shared::step`]'s.
 trait MethodStep {
+    /// The method's name in errors: "pf" or "rbpf".
+    fn name(&self) -> &'static str;
+
     /// Moves the cloud of `s` from k to k+1 with u(k) and weighs it by the observed
     /// components `obs` of y(k+1) (`n1`, `n2` are the model's orders, constants in the
     /// specialised copies of the step).
@@ -388,11 +391,11 @@ impl Shared {
                 match (self.n1, self.n2) {
                     $(($a, $b) => {
                         let weighed = method.weigh(self, m, u, y, &obs, $a, $b)?;
-                        self.finish_step(method, &obs, &weighed, $a, $b)
+                        self.finish_step(method, m, &obs, &weighed, $a, $b)
                     })*
                     (n1, n2) => {
                         let weighed = method.weigh(self, m, u, y, &obs, n1, n2)?;
-                        self.finish_step(method, &obs, &weighed, n1, n2)
+                        self.finish_step(method, m, &obs, &weighed, n1, n2)
                     }
                 }
             };
@@ -404,15 +407,34 @@ impl Shared {
     /// estimate (and the mixture's innovation) from the weighted cloud, resample when
     /// the ESS is low.
     #[inline(always)]
-    fn finish_step<M: MethodStep>(&mut self, method: &M, obs: &Observed, wd: &Weighed, n1: usize, n2: usize) -> Result<bool, Error> {
+    fn finish_step<M: MethodStep>(&mut self, method: &M, m: &Model, obs: &Observed, wd: &Weighed, n1: usize, n2: usize)
+                                  -> Result<bool, Error> {
         let p = self.p;
         let mo = obs.len();
+        let step = self.k + 1;
+        // a cloud that overflowed (the model diverges, or the data are far beyond it)
+        // is an error at its step, not NaN weights
+        let d = n1 + n2;
+        if !all_finite(&self.cloud.xs[..self.cloud.count * d]) {
+            let bad = self.cloud.xs[..self.cloud.count * d].iter().copied().find(|v| !v.is_finite()).unwrap_or(f64::NAN);
+            return Err(Error::diverged(m, method.name(), "particle states", step, &[bad]));
+        }
         if mo > 0 {
-            self.cloud.normalise(wd.lmax, self.k + 1)?;
+            // a log-likelihood is -inf or NaN only when an innovation overflowed
+            if !wd.lmax.is_finite() {
+                return Err(Error::diverged(m, method.name(), "particle weights", step, &[wd.lmax]));
+            }
+            self.cloud.normalise(wd.lmax, step)?;
         }
         self.k += 1;
         self.est.updated = mo > 0;
         self.summarise(method, n1, n2);
+        if !all_finite(&self.est.x[..d]) {
+            return Err(Error::diverged(m, method.name(), "estimate", step, &self.est.x[..d]));
+        }
+        if !all_finite(&self.est.cov[..d * d]) {
+            return Err(Error::diverged(m, method.name(), "covariance", step, &self.est.cov[..d * d]));
+        }
 
         // innovation y - C x(k+1|k) of the mixture and S = C Cov(k+1|k) C' + R
         let est = &mut self.est;

@@ -80,6 +80,10 @@ impl RaoBlackwell {
 }
 
 impl MethodStep for RaoBlackwell {
+    fn name(&self) -> &'static str {
+        "rbpf"
+    }
+
     /// The rbpf's part of a step: P2 predicted and updated once for all particles
     /// (which fixes the gain and the likelihood's covariance C2 P2(k+1|k) C2' + R),
     /// then every particle moved to k+1, weighed by its predictive likelihood, its mean
