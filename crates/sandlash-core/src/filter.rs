@@ -267,6 +267,11 @@ impl Filter {
     pub fn cov(&self) -> &[f64] {
         &self.cov[..self.n * self.n]
     }
+    /// The lower-triangular factor L of P(k) = L L' that the filter carries, n x n
+    /// row-major (at k = 0 the factor of P0).
+    pub fn cov_factor(&self) -> &[f64] {
+        &self.root[..self.n * self.n]
+    }
 }
 
 impl FilterState for Filter {
@@ -447,6 +452,62 @@ mod tests {
             r: &[0.1],
         })
         .unwrap()
+    }
+
+    #[test]
+    fn no_process_noise_and_an_exact_sensor_keep_p_positive_semidefinite() {
+        // paper-xaxis with Q = 0, R = 1e-12 and P0 = 1e6 I: the Joseph form stopped with
+        // a non-positive S at steps 37 (mkf), 6 (skf), 7 (kf). The factor has a
+        // non-negative diagonal at every step (P = L L' >= 0 by construction) and 20 000
+        // steps run without error. Its diagonal is positive (P definite) for the first
+        // 100 steps; later the x1 block's two directions decay like 0.688^k and 0.594^k,
+        // their ratio passes 1e-16 near step 270 and the smaller one is below rounding
+        // (a zero pivot; P's smallest eigenvalue is then below the double format's
+        // resolution of the larger, 0.473^k, and later below its range, near step 900).
+        let m = Model::new(&ModelSpec {
+            n1: 2,
+            n2: 2,
+            p: 1,
+            a11: &[0.0, 1.0, 0.4084, 0.0943],
+            b11: &[0.1589, 0.2581],
+            c1: &[1.0, 0.0],
+            backlash: Backlash { m1: 1.0, m2: 0.9895, d1: 0.1119, d2: 0.1486, v0: 0.0 },
+            a22: &[0.0, 1.0, 0.4981, 0.4771],
+            b22: &[1.0, 0.63],
+            c2: &[1.0, 0.0],
+            q: &[0.0; 16],
+            r: &[1e-12],
+        })
+        .unwrap();
+        let (x0, p0) = prior(4, 0.5, 1e6);
+        for method in [SwitchedMethod::Mkf, SwitchedMethod::Skf, SwitchedMethod::Kf] {
+            let mut f = Filter::new(&m, method, &x0[..4], &p0[..16]).unwrap();
+            // the true system, noise-free (Q = 0), measured exactly
+            let (mut x, mut mem) = ([0.0f64; 4], (f64::NAN, 0.0));
+            for k in 0..20_000usize {
+                let square = if (k % 400) < 200 { 0.5 } else { -0.5 };
+                let u = square + 0.573 * libm::sin(2.0 * core::f64::consts::PI * k as f64 / 40.0);
+                let o = x[0];
+                let o_prev = if mem.0.is_nan() { o } else { mem.0 };
+                let (v, _) = m.backlash().step(o, o_prev, mem.1);
+                x = [x[1] + 0.1589 * u, 0.4084 * x[0] + 0.0943 * x[1] + 0.2581 * u, x[3] + v,
+                     0.4981 * x[2] + 0.4771 * x[3] + 0.63 * v];
+                mem = (o, v);
+                f.step(&m, u, &[x[2]]).unwrap_or_else(|e| panic!("{method:?} step {k}: {e}"));
+                let l = f.cov_factor();
+                for i in 0..4 {
+                    assert!(l[i * 4 + i] >= 0.0, "{method:?} step {k}");
+                    if k < 100 {
+                        assert!(l[i * 4 + i] > 0.0, "{method:?} step {k}: a zero pivot");
+                    }
+                }
+                assert!(f.cov().iter().all(|v| v.is_finite()));
+            }
+            // the exact sensor and no noise: the estimate has converged to the state
+            if method != SwitchedMethod::Kf {
+                assert!((f.x()[2] - x[2]).abs() < 1e-9, "{method:?}: {:?} vs {:?}", f.x(), x);
+            }
+        }
     }
 
     #[test]

@@ -66,6 +66,8 @@ pub mod linalg;
 pub mod model;
 #[cfg(feature = "std")]
 pub mod particle;
+#[cfg(all(test, feature = "std"))]
+mod proptests;
 pub mod recursive;
 pub mod rng;
 pub mod simulate;

@@ -384,6 +384,97 @@ mod tests {
         assert!(!cholesky(&[f64::NAN], 1, &mut l));
     }
 
+    fn product(l: &[f64], rows: usize, stride: usize, cols: usize) -> [f64; 36] {
+        let mut p = [0.0; 36];
+        for i in 0..rows {
+            for j in 0..rows {
+                p[i * rows + j] = (0..cols).map(|k| l[i * stride + k] * l[j * stride + k]).sum();
+            }
+        }
+        p
+    }
+
+    #[test]
+    fn tria_gives_the_cholesky_factor_of_a_a_transposed() {
+        // A (3 x 5): L with L L' = A A', lower triangular with a positive diagonal,
+        // equal to the Cholesky factor of A A'
+        let a0 = [1.0, 2.0, -1.0, 0.5, 3.0, -2.0, 0.0, 1.0, 1.0, 0.25, 4.0, -1.0, 2.0, 0.0, -3.0];
+        let mut a = a0;
+        let mut pool = [0usize; 3];
+        tria(&mut a, 3, 5, 5, 3, 0.0, &mut pool);
+        let want = product(&a0, 3, 5, 5);
+        let mut chol = [0.0; 9];
+        assert!(cholesky(&want[..9], 3, &mut chol));
+        for i in 0..3 {
+            for j in 0..5 {
+                let v = a[i * 5 + j];
+                if j > i {
+                    assert_eq!(v, 0.0);
+                } else {
+                    assert!((v - chol[i * 3 + j]).abs() < 1e-13, "L[{i}][{j}] = {v}, Cholesky {}", chol[i * 3 + j]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn tria_skips_a_dependent_row_as_cholesky_skips_a_zero_pivot() {
+        // row 1 is twice row 0: column 1 of L is zero and row 2 keeps its freedom
+        let a0 = [1.0, 2.0, 0.0, 2.0, 4.0, 0.0, 0.5, -1.0, 3.0];
+        let mut a = a0;
+        let mut pool = [0usize; 3];
+        tria(&mut a, 3, 3, 3, 1, 1e-20, &mut pool);
+        assert_eq!((a[4], a[7]), (0.0, 0.0));
+        assert!(a[8] > 0.0);
+        let got = product(&a, 3, 3, 3);
+        let want = product(&a0, 3, 3, 3);
+        for i in 0..9 {
+            assert!((got[i] - want[i]).abs() < 1e-13);
+        }
+        // an exactly zero row is skipped without a tolerance
+        let mut z = [0.0, 0.0, 1.0, 2.0];
+        tria(&mut z, 2, 2, 2, 2, 0.0, &mut pool);
+        assert_eq!(z, [0.0, 0.0, 0.0, 5.0f64.sqrt()]);
+    }
+
+    #[test]
+    fn tria_does_not_underflow_or_overflow() {
+        // rows of 1e-200 and 1e200: their squares are out of range, the factor is not
+        for scale in [1e-200, 1e200] {
+            let a0 = [3.0, 4.0, 0.0, 1.0, 1.0, 1.0];
+            let mut a = a0.map(|v| v * scale);
+            let mut pool = [0usize; 2];
+            tria(&mut a, 2, 3, 3, 2, 0.0, &mut pool);
+            assert!((a[0] / scale - 5.0).abs() < 1e-14);
+            // row 1: its projection on (3, 4, 0) / 5 is 7/5, the rest sqrt(3 - 49/25)
+            assert!((a[3] / scale - 1.4).abs() < 1e-14);
+            assert!((a[4] / scale - (3.0f64 - 1.96).sqrt()).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn psd_factor_refuses_an_indefinite_matrix() {
+        let mut s = [0.0; 4];
+        assert!(psd_factor(&[4.0, 2.0, 2.0, 1.0], 2, &mut s));
+        assert_eq!(s[3], 0.0);
+        assert!(!psd_factor(&[1.0, 2.0, 2.0, 1.0], 2, &mut s));
+        assert!(!psd_factor(&[0.0, 1.0, 1.0, 1.0], 2, &mut s));
+        assert!(psd_factor(&[0.0; 4], 2, &mut s));
+    }
+
+    #[test]
+    fn spectral_radius_of_known_matrices() {
+        let mut w = [0.0; 8];
+        // lower triangular: the diagonal; a rotation by 0.3 rad scaled by 0.9; a
+        // Jordan block (polynomial growth, radius 0.5); nilpotent
+        let r = spectral_radius(&[0.25, 0.0, 0.1, 2.75], 2, &mut w);
+        assert!((r - 2.75).abs() < 1e-4, "{r}");
+        let (c, s) = (0.9 * libm::cos(0.3), 0.9 * libm::sin(0.3));
+        assert!((spectral_radius(&[c, -s, s, c], 2, &mut w) - 0.9).abs() < 1e-6);
+        assert!((spectral_radius(&[0.5, 1.0, 0.0, 0.5], 2, &mut w) - 0.5).abs() < 1e-4);
+        assert_eq!(spectral_radius(&[0.0, 1.0, 0.0, 0.0], 2, &mut w), 0.0);
+    }
+
     #[test]
     fn congruence_is_symmetric_and_right() {
         let a = [1.0, 2.0, 0.0, 1.0];

@@ -213,6 +213,57 @@ mod tests {
     use crate::model::tests::paper_sim;
 
     #[test]
+    fn an_unstable_l1_is_an_error_at_the_step_it_overflows() {
+        // A11 = [[0.25, 0], [0.1, 2.75]], u = 1, no noise: x1_2 grows like 2.75^k; the
+        // first k with a non-finite x(k), by the plain recursion
+        let mut a11 = [0.0; 4];
+        a11.copy_from_slice(&[0.25, 0.0, 0.1, 2.75]);
+        let m = {
+            let b = paper_sim();
+            let mut spec_q = [0.0; 16];
+            spec_q.copy_from_slice(&b.q[..16]);
+            Model::new(&crate::ModelSpec {
+                n1: 2,
+                n2: 2,
+                p: 1,
+                a11: &a11,
+                b11: &[0.05, 0.0],
+                c1: &[0.4, 0.5],
+                backlash: b.backlash,
+                a22: &[0.5, 0.0, 0.3, 0.4],
+                b22: &[0.9, 0.0],
+                c2: &[0.3, 0.2],
+                q: &spec_q,
+                r: &[0.0002],
+            })
+            .unwrap()
+        };
+        let mut x = [0.0f64; 2];
+        let mut first = None;
+        for k in 0..1000 {
+            if !(x[0].is_finite() && x[1].is_finite()) {
+                first = Some(k);
+                break;
+            }
+            x = [0.25 * x[0] + 0.05, 0.1 * x[0] + 2.75 * x[1]];
+        }
+        let first = first.unwrap();
+        let u = [1.0; 1000];
+        let mut y = [0.0; 1000];
+        let e = clean_output_into(&m, &u, &[0.0; 4], &mut y).unwrap_err();
+        match e {
+            Error::Diverged { run: "simulate", quantity: "state", step, overflow: true, radius } => {
+                assert_eq!(step, first);
+                assert!((radius[0] - 2.75).abs() < 1e-4 && (radius[1] - 0.5).abs() < 1e-4, "{radius:?}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let text = std::format!("{e}");
+        assert_eq!(text, std::format!("simulate: the state became non-finite at step {first} (an entry overflowed to \
+                                       infinity); the system is unstable (L1's spectral radius 2.75)"));
+    }
+
+    #[test]
     fn clean_output_is_the_clean_half_of_simulate() {
         let m = paper_sim();
         let big_n = 500;
