@@ -2,20 +2,21 @@
 //! (13)-(14), notes §5), the same switched model updated at every step (SKF), and the
 //! conventional KF on the cascade with the backlash as identity (notes §6).
 //!
-//! The covariance is carried in square-root form, P = L L' with L lower triangular, and
-//! never propagated itself: the time update triangularises [A_i L, L_Q] (L_Q L_Q' = Q)
-//! and the measurement update is the square-root form of the crate's Kalman update
-//! ([`crate::kalman::SqrtUpdate`]), both by orthogonal transformations
-//! ([`crate::linalg::tria`]). P is then positive semidefinite by construction, and
-//! definite whenever the prior is, for every Q >= 0 and R > 0; the reported P(k) is
-//! L L', formed once per step. The prediction and the gate are this module's. The dispatch over every method, the
+//! The covariance is carried in square-root form, P = L L' with L square, and never
+//! propagated itself: the time update triangularises [A_i L, L_Q] (L_Q L_Q' = Q) by
+//! orthogonal transformations ([`crate::linalg::tria`]); the measurement update of one
+//! observed output is Potter's, L = L- (I - alpha f f'), and of several the array form
+//! of the crate's Kalman update ([`crate::kalman::SqrtUpdate`]). P is then positive
+//! semidefinite by construction, and definite whenever the prior is, for every Q >= 0
+//! and R > 0; the reported P(k) is L L', formed once per step. The prediction and the
+//! gate are this module's. The dispatch over every method, the
 //! unscented filter included, is [`crate::estimator`]'s.
 
 use crate::backlash::Zone;
 use crate::error::Error;
 use crate::error::all_finite;
 use crate::kalman::{Measurement, Observed, SqrtUpdate};
-use crate::linalg::{psd_factor, tria};
+use crate::linalg::{psd_factor, sqrt, tria};
 use crate::model::Model;
 use crate::step::{at_step, check_prior, check_step, EstimateOut, FilterState};
 use crate::{MAX_OUTPUTS, MAX_STATES};
@@ -192,10 +193,10 @@ impl Filter {
         let (lq, w) = (m.q_factor(), 2 * n);
         for i in 0..n {
             let row = &mut self.pre[i * w..(i + 1) * w];
-            // (A_i L)_ij = sum_{l >= j} A_il L_lj (L lower triangular)
+            // (A_i L)_ij (L is square; lower triangular after a prediction only)
             for j in 0..n {
                 let mut s = 0.0;
-                for l in j..n {
+                for l in 0..n {
                     s += a[i * n + l] * self.root[l * n + j];
                 }
                 row[j] = s;
@@ -208,8 +209,53 @@ impl Filter {
         let obs = Observed::of(y);
         let phi = !obs.is_empty() && (self.method != SwitchedMethod::Mkf || self.zone == Zone::Memory as u8);
 
-        if phi {
-            // ---- update with the observed components of y = C x (square-root form) ----
+        let mut potter = None;
+        if phi && obs.len() == 1 {
+            // ---- update with the one observed component a of y (Potter's square-root
+            // form): f = L-' c', sigma = f'f + R_aa = S, g = L- f = P- c', and
+            // L = L- (I - alpha f f') with alpha = 1 / (sigma + sqrt(sigma R_aa)), so
+            // that L L' = P- - g g' / sigma exactly; L is square, not triangular ----
+            let ia = obs.indices()[0];
+            let c = &m.c()[ia * n..(ia + 1) * n];
+            let r = m.r()[ia * p + ia];
+            let mut f = [0.0; MS];
+            for j in 0..n {
+                let mut s = 0.0;
+                for l in j..n {
+                    s += c[l] * self.pre[l * w + j];
+                }
+                f[j] = s;
+            }
+            let mut sigma = r;
+            for j in 0..n {
+                sigma += f[j] * f[j];
+            }
+            let mut g = [0.0; MS];
+            for i in 0..n {
+                let mut s = 0.0;
+                for j in 0..=i {
+                    s += self.pre[i * w + j] * f[j];
+                }
+                g[i] = s;
+            }
+            let alpha = 1.0 / (sigma + sqrt(sigma * r));
+            let mut cx = 0.0;
+            for l in 0..n {
+                cx += c[l] * self.xp[l];
+            }
+            let e = y[ia] - cx;
+            let ke = e / sigma;
+            for i in 0..n {
+                self.x_new[i] = self.xp[i] + g[i] * ke;
+                let ag = alpha * g[i];
+                for j in 0..n {
+                    let lij = if j <= i { self.pre[i * w + j] } else { 0.0 };
+                    self.root_new[i * n + j] = lij - ag * f[j];
+                }
+            }
+            potter = Some((ia, e, sigma));
+        } else if phi {
+            // ---- several observed components: the array form (lower triangular) ----
             // (L- is the first n columns of the array, row stride 2n)
             let meas = Measurement { c: m.c(), cols: n, r: m.r(), p };
             self.sqrt.update(&meas, m.r_factor(), &obs, y, &self.xp[..n], &mut self.pre[..n * w], &mut self.x_new[..n],
@@ -217,16 +263,19 @@ impl Filter {
         } else {
             self.x_new[..n].copy_from_slice(&self.xp[..n]);
         }
-        // the posterior factor (in the array's first n columns either way), P = L L'
-        for i in 0..n {
-            for j in 0..n {
-                self.root_new[i * n + j] = if j <= i { self.pre[i * w + j] } else { 0.0 };
+        if potter.is_none() {
+            // the posterior factor is the array's first n columns, lower triangular
+            for i in 0..n {
+                for j in 0..n {
+                    self.root_new[i * n + j] = if j <= i { self.pre[i * w + j] } else { 0.0 };
+                }
             }
         }
+        // P = L L'
         for i in 0..n {
             for j in 0..=i {
                 let mut s = 0.0;
-                for l in 0..=j {
+                for l in 0..n {
                     s += self.root_new[i * n + l] * self.root_new[j * n + l];
                 }
                 self.cov_new[i * n + j] = s;
@@ -243,7 +292,12 @@ impl Filter {
         self.x[..n].copy_from_slice(&self.x_new[..n]);
         self.root[..n * n].copy_from_slice(&self.root_new[..n * n]);
         self.cov[..n * n].copy_from_slice(&self.cov_new[..n * n]);
-        if phi {
+        if let Some((ia, e, sigma)) = potter {
+            self.innovation = [f64::NAN; MO];
+            self.s = [f64::NAN; MO * MO];
+            self.innovation[ia] = e;
+            self.s[ia * p + ia] = sigma;
+        } else if phi {
             self.sqrt.report(&obs, p, &mut self.innovation, &mut self.s);
         } else {
             self.innovation = [f64::NAN; MO];
@@ -267,8 +321,9 @@ impl Filter {
     pub fn cov(&self) -> &[f64] {
         &self.cov[..self.n * self.n]
     }
-    /// The lower-triangular factor L of P(k) = L L' that the filter carries, n x n
-    /// row-major (at k = 0 the factor of P0).
+    /// The square factor L of P(k) = L L' that the filter carries, n x n row-major:
+    /// lower triangular after a prediction (and at k = 0, the factor of P0), full after
+    /// a measurement update of one output (Potter's form).
     pub fn cov_factor(&self) -> &[f64] {
         &self.root[..self.n * self.n]
     }
@@ -457,10 +512,9 @@ mod tests {
     #[test]
     fn no_process_noise_and_an_exact_sensor_keep_p_positive_semidefinite() {
         // paper-xaxis with Q = 0, R = 1e-12 and P0 = 1e6 I: the Joseph form stopped with
-        // a non-positive S at steps 37 (mkf), 6 (skf), 7 (kf). The factor has a
-        // non-negative diagonal at every step (P = L L' >= 0 by construction) and 20 000
-        // steps run without error. Its diagonal is positive (P definite) for the first
-        // 100 steps; later the x1 block's two directions decay like 0.688^k and 0.594^k,
+        // a non-positive S at steps 37 (mkf), 6 (skf), 7 (kf). P = L L' >= 0 by
+        // construction, and 20 000 steps run without error. The triangular form of L
+        // has a nonzero diagonal (P definite) for the first 100 steps; later the x1 block's two directions decay like 0.688^k and 0.594^k,
         // their ratio passes 1e-16 near step 270 and the smaller one is below rounding
         // (a zero pivot; P's smallest eigenvalue is then below the double format's
         // resolution of the larger, 0.473^k, and later below its range, near step 900).
@@ -494,11 +548,15 @@ mod tests {
                      0.4981 * x[2] + 0.4771 * x[3] + 0.63 * v];
                 mem = (o, v);
                 f.step(&m, u, &[x[2]]).unwrap_or_else(|e| panic!("{method:?} step {k}: {e}"));
-                let l = f.cov_factor();
+                // the factor's own triangular form (P = L L' whatever L is): finite
+                // always, with a nonzero diagonal early on
+                let mut l = [0.0; 16];
+                l.copy_from_slice(f.cov_factor());
+                crate::linalg::tria(&mut l, 4, 4, 4, 4, 0.0, &mut [0usize; 4]);
                 for i in 0..4 {
-                    assert!(l[i * 4 + i] >= 0.0, "{method:?} step {k}");
+                    assert!(l[i * 4 + i].is_finite(), "{method:?} step {k}");
                     if k < 100 {
-                        assert!(l[i * 4 + i] > 0.0, "{method:?} step {k}: a zero pivot");
+                        assert!(l[i * 4 + i] != 0.0, "{method:?} step {k}: a zero pivot");
                     }
                 }
                 assert!(f.cov().iter().all(|v| v.is_finite()));

@@ -182,7 +182,8 @@ pub fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
 /// Lower-triangularises the `rows x cols` matrix `a` (row stride `stride`, cols >= rows)
 /// in place by orthogonal transformations from the right (Householder reflections, one
 /// per row): afterwards its first `rows` columns hold the lower-triangular L with
-/// L L' = A A' and a non-negative diagonal, and the other columns are zero. This is
+/// L L' = A A', and the other columns are zero. The diagonal may have either sign (a
+/// column's sign is invisible in L L'; |L_ii| is the Cholesky factor's diagonal). This is
 /// the square-root form of a sum of covariances: for A = [F1, F2, ...] with
 /// P = F1 F1' + F2 F2' + ..., L is a Cholesky factor of P, computed without forming P,
 /// so it cannot lose positive semidefiniteness to rounding.
@@ -195,11 +196,107 @@ pub fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
 /// least `rows` entries).
 #[inline(always)]
 pub fn tria(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: usize, tol: f64, pool: &mut [usize]) {
+    // The common case first: every row has a remaining part to reflect, so row i folds
+    // its norm into column i (with the dimensions constants at the call site, these
+    // loops unroll). At the first row that is zero or dependent, or whose squares leave
+    // the range of a double, the general loop below takes over from it.
+    let mut i = 0;
+    while i < rows {
+        let ri = i * stride;
+        let row = &a[ri + i..ri + cols];
+        let x0 = row[0];
+        let rest2 = dot(&row[1..], &row[1..]);
+        let nrm2 = x0 * x0 + rest2;
+        if !(nrm2 > 1e-150 && nrm2 < 1e150) || (i >= trunc_from && nrm2 <= tol) {
+            break;
+        }
+        reflect(a, rows, cols, stride, i, i, x0, rest2, 1.0);
+        pool[i] = i;
+        i += 1;
+    }
+    if i == rows {
+        return;
+    }
+    for r in 0..i {
+        pool[r] = r;
+    }
+    tria_general(a, rows, cols, stride, trunc_from, tol, pool, i);
+}
+
+/// The inner product of two slices of equal length, with two partial sums (so that the
+/// additions of a short row do not wait on one another).
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let (mut s0, mut s1) = (0.0, 0.0);
+    let mut pa = a.chunks_exact(2);
+    let mut pb = b.chunks_exact(2);
+    for (x, y) in (&mut pa).zip(&mut pb) {
+        s0 += x[0] * y[0];
+        s1 += x[1] * y[1];
+    }
+    for (x, y) in pa.remainder().iter().zip(pb.remainder()) {
+        s0 += x * y;
+    }
+    s0 + s1
+}
+
+/// Row `i` of `a`, whose remaining part (columns c..cols) is x = [x0, rest] with
+/// |rest|^2 = `rest2` (the row scaled by 1 / `unscale`), folded into column c by a
+/// Householder reflection applied to the rows below; column c of row i becomes
+/// -sign(x0) `unscale` |x| and the rest of the row zero.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn reflect(a: &mut [f64], rows: usize, cols: usize, stride: usize, i: usize, c: usize, x0: f64, rest2: f64,
+           unscale: f64) {
+    let ri = i * stride;
+    if rest2 <= 1e-32 * x0 * x0 {
+        // [x0, 0, ..] to rounding: the rest is below x0's last digit, so drop it (a
+        // perturbation the size of rounding) rather than reflect along it
+        for j in c + 1..cols {
+            a[ri + j] = 0.0;
+        }
+        a[ri + c] = x0 * unscale;
+        return;
+    }
+    let nrm = sqrt(x0 * x0 + rest2);
+    // H = I - beta v v', v = x - alpha e_c with alpha = -sign(x0) nrm, maps x to
+    // alpha e_c; v_c = x0 + sign(x0) nrm adds numbers of one sign (no cancellation),
+    // v'v = 2 nrm (nrm + |x0|). No branch and one division: the step is short, and
+    // what it waits on (a square root, a division) is on its critical path.
+    let alpha = -nrm.copysign(x0);
+    let v0 = x0 - alpha;
+    let beta = 1.0 / (nrm * (nrm + x0.abs()));
+    // row i and the rows below as slices (no bounds checks in the inner loops)
+    let (upper, lower) = a.split_at_mut((i + 1) * stride);
+    let xi = &mut upper[ri + c..ri + cols];
+    {
+        let rest = &xi[1..];
+        for r in 0..rows - i - 1 {
+            let row = &mut lower[r * stride + c..r * stride + cols];
+            let (first, tail) = row.split_first_mut().expect("c < cols");
+            let t = (*first * v0 + dot(tail, rest)) * beta;
+            *first -= t * v0;
+            for (a, b) in tail.iter_mut().zip(rest) {
+                *a -= t * b;
+            }
+        }
+    }
+    xi[0] = alpha * unscale;
+    for v in xi[1..].iter_mut() {
+        *v = 0.0;
+    }
+}
+
+/// [`tria`] from row `start` on (rows above it done, each in its own column), for
+/// rows that may be skipped and squares that may leave the range of a double.
+#[allow(clippy::too_many_arguments)]
+fn tria_general(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: usize, tol: f64,
+                pool: &mut [usize], start: usize) {
     // c: the next column that a row's reflection may fold its norm into; pool[i] is
     // the column that holds L's column i (or usize::MAX where that column is zero)
-    let mut c = 0;
+    let mut c = start;
     let mut moved = false;
-    for i in 0..rows {
+    for i in start..rows {
         let ri = i * stride;
         let mut x0 = if c < cols { a[ri + c] } else { 0.0 };
         let mut rest2 = 0.0;
@@ -227,7 +324,7 @@ pub fn tria(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: 
                 for j in c + 1..cols {
                     rest2 += a[ri + j] * a[ri + j];
                 }
-                // the true squared norm, for the tests below (it may underflow to 0:
+                // the true squared norm, for the test below (it may underflow to 0:
                 // then it is below any positive tolerance, as it should be)
                 nrm2 = (x0 * x0 + rest2) * smax * smax;
                 unscale = smax;
@@ -245,44 +342,7 @@ pub fn tria(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: 
             moved = true;
         }
         pool[i] = c;
-        if rest2 <= 1e-32 * x0 * x0 {
-            // [x0, 0, ..] to rounding: the rest is below x0's last digit, so drop it (a
-            // perturbation the size of rounding) rather than reflect along it; a
-            // negative x0 is a sign change of column c
-            for j in c + 1..cols {
-                a[ri + j] = 0.0;
-            }
-            if x0 < 0.0 {
-                for r in i + 1..rows {
-                    a[r * stride + c] = -a[r * stride + c];
-                }
-            }
-            a[ri + c] = x0.abs() * unscale;
-            c += 1;
-            continue;
-        }
-        let nrm = sqrt(x0 * x0 + rest2);
-        // H = I - 2 v v' / (v'v), v = x - nrm e_c, maps the row's remaining part x to
-        // nrm e_c (a non-negative diagonal). v_c = x0 - nrm is formed without
-        // cancellation: for x0 > 0 as -rest2 / (x0 + nrm) (Parlett).
-        let v0 = if x0 <= 0.0 { x0 - nrm } else { -rest2 / (x0 + nrm) };
-        let beta = 2.0 / (v0 * v0 + rest2);
-        for r in i + 1..rows {
-            let rr = r * stride;
-            let mut s = a[rr + c] * v0;
-            for j in c + 1..cols {
-                s += a[rr + j] * a[ri + j];
-            }
-            let t = s * beta;
-            a[rr + c] -= t * v0;
-            for j in c + 1..cols {
-                a[rr + j] -= t * a[ri + j];
-            }
-        }
-        a[ri + c] = nrm * unscale;
-        for j in c + 1..cols {
-            a[ri + j] = 0.0;
-        }
+        reflect(a, rows, cols, stride, i, c, x0, rest2, unscale);
         c += 1;
     }
     if !moved {
@@ -396,12 +456,19 @@ mod tests {
 
     #[test]
     fn tria_gives_the_cholesky_factor_of_a_a_transposed() {
-        // A (3 x 5): L with L L' = A A', lower triangular with a positive diagonal,
-        // equal to the Cholesky factor of A A'
+        // A (3 x 5): L with L L' = A A', lower triangular, equal to the Cholesky factor
+        // of A A' once each column has the sign that makes its diagonal positive
         let a0 = [1.0, 2.0, -1.0, 0.5, 3.0, -2.0, 0.0, 1.0, 1.0, 0.25, 4.0, -1.0, 2.0, 0.0, -3.0];
         let mut a = a0;
         let mut pool = [0usize; 3];
         tria(&mut a, 3, 5, 5, 3, 0.0, &mut pool);
+        for j in 0..3 {
+            if a[j * 5 + j] < 0.0 {
+                for i in j..3 {
+                    a[i * 5 + j] = -a[i * 5 + j];
+                }
+            }
+        }
         let want = product(&a0, 3, 5, 5);
         let mut chol = [0.0; 9];
         assert!(cholesky(&want[..9], 3, &mut chol));
@@ -425,7 +492,7 @@ mod tests {
         let mut pool = [0usize; 3];
         tria(&mut a, 3, 3, 3, 1, 1e-20, &mut pool);
         assert_eq!((a[4], a[7]), (0.0, 0.0));
-        assert!(a[8] > 0.0);
+        assert!(a[8] != 0.0);
         let got = product(&a, 3, 3, 3);
         let want = product(&a0, 3, 3, 3);
         for i in 0..9 {
@@ -434,7 +501,7 @@ mod tests {
         // an exactly zero row is skipped without a tolerance
         let mut z = [0.0, 0.0, 1.0, 2.0];
         tria(&mut z, 2, 2, 2, 2, 0.0, &mut pool);
-        assert_eq!(z, [0.0, 0.0, 0.0, 5.0f64.sqrt()]);
+        assert_eq!(z.map(f64::abs), [0.0, 0.0, 0.0, 5.0f64.sqrt()]);
     }
 
     #[test]
@@ -445,10 +512,10 @@ mod tests {
             let mut a = a0.map(|v| v * scale);
             let mut pool = [0usize; 2];
             tria(&mut a, 2, 3, 3, 2, 0.0, &mut pool);
-            assert!((a[0] / scale - 5.0).abs() < 1e-14);
+            assert!((a[0].abs() / scale - 5.0).abs() < 1e-14);
             // row 1: its projection on (3, 4, 0) / 5 is 7/5, the rest sqrt(3 - 49/25)
-            assert!((a[3] / scale - 1.4).abs() < 1e-14);
-            assert!((a[4] / scale - (3.0f64 - 1.96).sqrt()).abs() < 1e-14);
+            assert!((a[3].abs() / scale - 1.4).abs() < 1e-14);
+            assert!((a[4].abs() / scale - (3.0f64 - 1.96).sqrt()).abs() < 1e-14);
         }
     }
 

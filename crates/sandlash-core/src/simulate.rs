@@ -258,9 +258,22 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        let text = std::format!("{e}");
-        assert_eq!(text, std::format!("simulate: the state became non-finite at step {first} (an entry overflowed to \
-                                       infinity); the system is unstable (L1's spectral radius 2.75)"));
+        // the message, written into a fixed buffer (no_std has no String)
+        struct Buf([u8; 256], usize);
+        impl core::fmt::Write for Buf {
+            fn write_str(&mut self, s: &str) -> core::fmt::Result {
+                let b = s.as_bytes();
+                self.0[self.1..self.1 + b.len()].copy_from_slice(b);
+                self.1 += b.len();
+                Ok(())
+            }
+        }
+        let (mut got, mut want) = (Buf([0; 256], 0), Buf([0; 256], 0));
+        core::fmt::write(&mut got, format_args!("{e}")).unwrap();
+        core::fmt::write(&mut want, format_args!("simulate: the state became non-finite at step {first} (an entry \
+                                                 overflowed to infinity); the system is unstable (L1's spectral \
+                                                 radius 2.75)")).unwrap();
+        assert_eq!(&got.0[..got.1], &want.0[..want.1]);
     }
 
     #[test]
