@@ -73,6 +73,8 @@ pub struct Filter {
     // P(k) = L L', and its factor L (lower triangular), both n x n compact
     cov: [f64; MS * MS],
     root: [f64; MS * MS],
+    // whether root is lower triangular (it is not after Potter's update)
+    lower: bool,
     o: f64,
     v: f64,
     zone: u8,
@@ -111,6 +113,7 @@ impl Filter {
             x: [0.0; MS],
             cov: [0.0; MS * MS],
             root,
+            lower: true,
             o: 0.0,
             v: 0.0,
             zone: NO_ZONE,
@@ -193,17 +196,24 @@ impl Filter {
         let (lq, w) = (m.q_factor(), 2 * n);
         for i in 0..n {
             let row = &mut self.pre[i * w..(i + 1) * w];
-            // (A_i L)_ij (L is square; lower triangular after a prediction only)
+            // (A_i L)_ij: L is square, lower triangular unless the last step updated
+            // with Potter's form (then sum over every l)
             for j in 0..n {
                 let mut s = 0.0;
-                for l in 0..n {
+                let from = if self.lower { j } else { 0 };
+                for l in from..n {
                     s += a[i * n + l] * self.root[l * n + j];
                 }
                 row[j] = s;
             }
             row[n..w].copy_from_slice(&lq[i * n..(i + 1) * n]);
         }
-        tria(&mut self.pre[..n * w], n, w, w, n, 0.0, &mut self.pool);
+        // the Cholesky factor of the formed P- (it leaves P- in cov_new's lower
+        // triangle and L- in root_new), or the orthogonal triangularisation
+        let formed = self.factor_predicted(m.q(), n, w);
+        if !formed {
+            tria(&mut self.pre[..n * w], n, w, w, n, 0.0, &mut self.pool);
+        }
 
         // ---- gate, eq. (14): Phi = 1 only in the memory zone for the MKF ----
         let obs = Observed::of(y);
@@ -263,23 +273,33 @@ impl Filter {
         } else {
             self.x_new[..n].copy_from_slice(&self.xp[..n]);
         }
-        if potter.is_none() {
-            // the posterior factor is the array's first n columns, lower triangular
+        if !phi && formed {
+            // a prediction only, and P- was formed: P = P-, L = L- (in root_new)
             for i in 0..n {
-                for j in 0..n {
-                    self.root_new[i * n + j] = if j <= i { self.pre[i * w + j] } else { 0.0 };
+                for j in 0..i {
+                    self.cov_new[j * n + i] = self.cov_new[i * n + j];
                 }
             }
-        }
-        // P = L L'
-        for i in 0..n {
-            for j in 0..=i {
-                let mut s = 0.0;
-                for l in 0..n {
-                    s += self.root_new[i * n + l] * self.root_new[j * n + l];
+        } else {
+            if potter.is_none() {
+                // the posterior factor is the array's first n columns, lower triangular
+                for i in 0..n {
+                    for j in 0..n {
+                        self.root_new[i * n + j] = if j <= i { self.pre[i * w + j] } else { 0.0 };
+                    }
                 }
-                self.cov_new[i * n + j] = s;
-                self.cov_new[j * n + i] = s;
+            }
+            // P = L L' (L lower triangular except after Potter's update)
+            for i in 0..n {
+                for j in 0..=i {
+                    let mut s = 0.0;
+                    let to = if potter.is_none() { j + 1 } else { n };
+                    for l in 0..to {
+                        s += self.root_new[i * n + l] * self.root_new[j * n + l];
+                    }
+                    self.cov_new[i * n + j] = s;
+                    self.cov_new[j * n + i] = s;
+                }
             }
         }
         let step = self.k + 1;
@@ -291,6 +311,7 @@ impl Filter {
         }
         self.x[..n].copy_from_slice(&self.x_new[..n]);
         self.root[..n * n].copy_from_slice(&self.root_new[..n * n]);
+        self.lower = potter.is_none();
         self.cov[..n * n].copy_from_slice(&self.cov_new[..n * n]);
         if let Some((ia, e, sigma)) = potter {
             self.innovation = [f64::NAN; MO];
@@ -311,6 +332,56 @@ impl Filter {
         let (o_prev, v_prev) = (self.o, self.v);
         self.set_backlash(m, o, o_prev, v_prev);
         Ok(phi)
+    }
+
+    /// The predicted factor the short way, where that is as accurate as the orthogonal
+    /// one: with M = A_i L in the array's first n columns, the Cholesky factor of
+    /// P- = M M' + Q, formed, into those columns. Refused (false, the array untouched)
+    /// as soon as a pivot falls below 1e-8 of its diagonal entry: then forming P- has
+    /// cost digits that matter (or would make it indefinite), and [`tria`] on [M, L_Q]
+    /// takes over. Where every pivot passes, the two factors agree to rounding (both
+    /// reproduce P- to within a few ulps of its norm), and the Cholesky's chain of n
+    /// square roots and divisions is about half the reflections' (the step is short
+    /// enough for that chain to be its cost).
+    #[inline(always)]
+    fn factor_predicted(&mut self, q: &[f64], n: usize, w: usize) -> bool {
+        // P- (lower triangle) into cov_new
+        for i in 0..n {
+            for j in 0..=i {
+                let mut s = q[i * n + j];
+                for l in 0..n {
+                    s += self.pre[i * w + l] * self.pre[j * w + l];
+                }
+                self.cov_new[i * n + j] = s;
+            }
+        }
+        // Cholesky into root_new
+        for j in 0..n {
+            let mut d = self.cov_new[j * n + j];
+            for k in 0..j {
+                d -= self.root_new[j * n + k] * self.root_new[j * n + k];
+            }
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
+            if !(d > 1e-8 * self.cov_new[j * n + j]) {
+                return false;
+            }
+            let ljj = sqrt(d);
+            let inv = 1.0 / ljj;
+            self.root_new[j * n + j] = ljj;
+            for i in j + 1..n {
+                let mut v = self.cov_new[i * n + j];
+                for k in 0..j {
+                    v -= self.root_new[i * n + k] * self.root_new[j * n + k];
+                }
+                self.root_new[i * n + j] = v * inv;
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                self.pre[i * w + j] = if j <= i { self.root_new[i * n + j] } else { 0.0 };
+            }
+        }
+        true
     }
 
     /// The method.
