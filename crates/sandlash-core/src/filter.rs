@@ -2,14 +2,21 @@
 //! (13)-(14), notes §5), the same switched model updated at every step (SKF), and the
 //! conventional KF on the cascade with the backlash as identity (notes §6).
 //!
-//! The measurement update is the crate's one Kalman update ([`crate::kalman`]); the
-//! prediction and the gate are this module's. The dispatch over every method, the
+//! The covariance is carried in square-root form, P = L L' with L square, and never
+//! propagated itself: the time update triangularises [A_i L, L_Q] (L_Q L_Q' = Q) by
+//! orthogonal transformations ([`crate::linalg::tria`]); the measurement update of one
+//! observed output is Potter's, L = L- (I - alpha f f'), and of several the array form
+//! of the crate's Kalman update ([`crate::kalman::SqrtUpdate`]). P is then positive
+//! semidefinite by construction, and definite whenever the prior is, for every Q >= 0
+//! and R > 0; the reported P(k) is L L', formed once per step. The prediction and the
+//! gate are this module's. The dispatch over every method, the
 //! unscented filter included, is [`crate::estimator`]'s.
 
 use crate::backlash::Zone;
 use crate::error::Error;
-use crate::kalman::{KalmanScratch, Measurement, Observed};
-use crate::linalg::congruence_plus;
+use crate::error::all_finite;
+use crate::kalman::{Measurement, Observed, SqrtUpdate};
+use crate::linalg::{psd_factor, sqrt, tria};
 use crate::model::Model;
 use crate::step::{at_step, check_prior, check_step, EstimateOut, FilterState};
 use crate::{MAX_OUTPUTS, MAX_STATES};
@@ -30,6 +37,14 @@ pub enum SwitchedMethod {
 }
 
 impl SwitchedMethod {
+    /// The method's name: "mkf", "skf" or "kf".
+    pub fn name(self) -> &'static str {
+        match self {
+            SwitchedMethod::Mkf => "mkf",
+            SwitchedMethod::Skf => "skf",
+            SwitchedMethod::Kf => "kf",
+        }
+    }
     /// Parses "mkf", "skf" or "kf".
     pub fn from_name(name: &str) -> Option<SwitchedMethod> {
         match name {
@@ -55,26 +70,39 @@ pub struct Filter {
     p: usize,
     k: usize,
     x: [f64; MS],
+    // P(k) = L L', and its factor L (lower triangular), both n x n compact
     cov: [f64; MS * MS],
+    root: [f64; MS * MS],
+    // whether root is lower triangular (it is not after Potter's update)
+    lower: bool,
     o: f64,
     v: f64,
     zone: u8,
     updated: bool,
     innovation: [f64; MO],
     s: [f64; MO * MO],
-    // scratch
+    // scratch: the predicted mean, the time update's array [A L, L_Q] (n x 2n, row
+    // stride 2n), the posterior (mean, factor, P) before it is accepted
     xp: [f64; MS],
-    pp: [f64; MS * MS],
-    tmp: [f64; MS * MS],
-    kalman: KalmanScratch,
+    pre: [f64; MS * 2 * MS],
+    pool: [usize; MS],
+    x_new: [f64; MS],
+    root_new: [f64; MS * MS],
+    cov_new: [f64; MS * MS],
+    sqrt: SqrtUpdate,
 }
 
 impl Filter {
-    /// Starts a filter at k = 0 from the prior x̂(0) = `x0`, P(0) = `p0` (n x n).
-    /// y(0) is not used (notes §5); zone(0) and v̂(0) come from the backlash on
-    /// ô(0) = C1 x̂1(0) with ô(-1) = ô(0), v̂(-1) = v0.
+    /// Starts a filter at k = 0 from the prior x̂(0) = `x0`, P(0) = `p0` (n x n,
+    /// positive semidefinite). y(0) is not used (notes §5); zone(0) and v̂(0) come from
+    /// the backlash on ô(0) = C1 x̂1(0) with ô(-1) = ô(0), v̂(-1) = v0.
     pub fn new(m: &Model, method: SwitchedMethod, x0: &[f64], p0: &[f64]) -> Result<Filter, Error> {
         check_prior(m, x0, p0)?;
+        let n = m.n();
+        let mut root = [0.0; MS * MS];
+        if !psd_factor(p0, n, &mut root[..n * n]) {
+            return Err(Error::Invalid { field: "P0", reason: "must be positive semidefinite" });
+        }
         let (n, p) = (m.n(), m.p());
         let mut f = Filter {
             method,
@@ -84,6 +112,8 @@ impl Filter {
             k: 0,
             x: [0.0; MS],
             cov: [0.0; MS * MS],
+            root,
+            lower: true,
             o: 0.0,
             v: 0.0,
             zone: NO_ZONE,
@@ -91,11 +121,15 @@ impl Filter {
             innovation: [f64::NAN; MO],
             s: [f64::NAN; MO * MO],
             xp: [0.0; MS],
-            pp: [0.0; MS * MS],
-            tmp: [0.0; MS * MS],
-            kalman: KalmanScratch::new(),
+            pre: [0.0; MS * 2 * MS],
+            pool: [0; MS],
+            x_new: [0.0; MS],
+            root_new: [0.0; MS * MS],
+            cov_new: [0.0; MS * MS],
+            sqrt: SqrtUpdate::new(),
         };
         f.x[..n].copy_from_slice(x0);
+        // P(0) is reported as given; the filter runs on its factor
         f.cov[..n * n].copy_from_slice(p0);
         let o = f.output_o(m);
         f.set_backlash(m, o, o, m.backlash().v0);
@@ -128,7 +162,8 @@ impl Filter {
 
     /// One step k -> k+1 with u(k) and y(k+1) (p entries; a NaN entry is a missing
     /// measurement, and a step with none observed only predicts). Returns whether the
-    /// measurement update was applied. On error the filter is left unchanged.
+    /// measurement update was applied. On error the filter is left unchanged; an
+    /// estimate or covariance that would become non-finite is [`Error::Diverged`].
     pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
         with_state_dim!(self.n, |n| self.step_n(m, u, y, n))
     }
@@ -157,22 +192,135 @@ impl Filter {
             }
             self.xp[i] = s + m.b[i] * u + eta_scale * eta[i];
         }
-        // P(k+1|k) = A_i P(k) A_i' + Q
-        congruence_plus(a, &self.cov[..n * n], m.q(), n, &mut self.tmp[..n * n], &mut self.pp[..n * n]);
+        // P(k+1|k) = A_i P(k) A_i' + Q = L- L-' with L- = tria([A_i L, L_Q])
+        let (lq, w) = (m.q_factor(), 2 * n);
+        for i in 0..n {
+            let row = &mut self.pre[i * w..(i + 1) * w];
+            // (A_i L)_ij: L is square, lower triangular unless the last step updated
+            // with Potter's form (then sum over every l)
+            for j in 0..n {
+                let mut s = 0.0;
+                let from = if self.lower { j } else { 0 };
+                for l in from..n {
+                    s += a[i * n + l] * self.root[l * n + j];
+                }
+                row[j] = s;
+            }
+            row[n..w].copy_from_slice(&lq[i * n..(i + 1) * n]);
+        }
+        // the Cholesky factor of the formed P- (it leaves P- in cov_new's lower
+        // triangle and L- in root_new), or the orthogonal triangularisation
+        let formed = self.factor_predicted(m.q(), n, w);
+        if !formed {
+            tria(&mut self.pre[..n * w], n, w, w, n, 0.0, &mut self.pool);
+        }
 
         // ---- gate, eq. (14): Phi = 1 only in the memory zone for the MKF ----
         let obs = Observed::of(y);
         let phi = !obs.is_empty() && (self.method != SwitchedMethod::Mkf || self.zone == Zone::Memory as u8);
 
-        if phi {
-            // ---- update with the observed components of y = C x (Joseph form) ----
+        let mut potter = None;
+        if phi && obs.len() == 1 {
+            // ---- update with the one observed component a of y (Potter's square-root
+            // form): f = L-' c', sigma = f'f + R_aa = S, g = L- f = P- c', and
+            // L = L- (I - alpha f f') with alpha = 1 / (sigma + sqrt(sigma R_aa)), so
+            // that L L' = P- - g g' / sigma exactly; L is square, not triangular ----
+            let ia = obs.indices()[0];
+            let c = &m.c()[ia * n..(ia + 1) * n];
+            let r = m.r()[ia * p + ia];
+            let mut f = [0.0; MS];
+            for j in 0..n {
+                let mut s = 0.0;
+                for l in j..n {
+                    s += c[l] * self.pre[l * w + j];
+                }
+                f[j] = s;
+            }
+            let mut sigma = r;
+            for j in 0..n {
+                sigma += f[j] * f[j];
+            }
+            let mut g = [0.0; MS];
+            for i in 0..n {
+                let mut s = 0.0;
+                for j in 0..=i {
+                    s += self.pre[i * w + j] * f[j];
+                }
+                g[i] = s;
+            }
+            let alpha = 1.0 / (sigma + sqrt(sigma * r));
+            let mut cx = 0.0;
+            for l in 0..n {
+                cx += c[l] * self.xp[l];
+            }
+            let e = y[ia] - cx;
+            let ke = e / sigma;
+            for i in 0..n {
+                self.x_new[i] = self.xp[i] + g[i] * ke;
+                let ag = alpha * g[i];
+                for j in 0..n {
+                    let lij = if j <= i { self.pre[i * w + j] } else { 0.0 };
+                    self.root_new[i * n + j] = lij - ag * f[j];
+                }
+            }
+            potter = Some((ia, e, sigma));
+        } else if phi {
+            // ---- several observed components: the array form (lower triangular) ----
+            // (L- is the first n columns of the array, row stride 2n)
             let meas = Measurement { c: m.c(), cols: n, r: m.r(), p };
-            self.kalman.update(&meas, &obs, y, &self.xp[..n], &self.pp[..n * n], &mut self.x[..n],
-                               &mut self.cov[..n * n], n, n, self.k + 1)?;
-            self.kalman.report(&obs, p, &mut self.innovation, &mut self.s);
+            self.sqrt.update(&meas, m.r_factor(), &obs, y, &self.xp[..n], &mut self.pre[..n * w], &mut self.x_new[..n],
+                             n, w, n, 0.0, self.k + 1)?;
         } else {
-            self.x[..n].copy_from_slice(&self.xp[..n]);
-            self.cov[..n * n].copy_from_slice(&self.pp[..n * n]);
+            self.x_new[..n].copy_from_slice(&self.xp[..n]);
+        }
+        if !phi && formed {
+            // a prediction only, and P- was formed: P = P-, L = L- (in root_new)
+            for i in 0..n {
+                for j in 0..i {
+                    self.cov_new[j * n + i] = self.cov_new[i * n + j];
+                }
+            }
+        } else {
+            if potter.is_none() {
+                // the posterior factor is the array's first n columns, lower triangular
+                for i in 0..n {
+                    for j in 0..n {
+                        self.root_new[i * n + j] = if j <= i { self.pre[i * w + j] } else { 0.0 };
+                    }
+                }
+            }
+            // P = L L' (L lower triangular except after Potter's update)
+            for i in 0..n {
+                for j in 0..=i {
+                    let mut s = 0.0;
+                    let to = if potter.is_none() { j + 1 } else { n };
+                    for l in 0..to {
+                        s += self.root_new[i * n + l] * self.root_new[j * n + l];
+                    }
+                    self.cov_new[i * n + j] = s;
+                    self.cov_new[j * n + i] = s;
+                }
+            }
+        }
+        let step = self.k + 1;
+        if !all_finite(&self.x_new[..n]) {
+            return Err(Error::diverged(m, self.method.name(), "estimate", step, &self.x_new[..n]));
+        }
+        if !all_finite(&self.cov_new[..n * n]) {
+            return Err(Error::diverged(m, self.method.name(), "covariance", step, &self.cov_new[..n * n]));
+        }
+        self.x[..n].copy_from_slice(&self.x_new[..n]);
+        self.root[..n * n].copy_from_slice(&self.root_new[..n * n]);
+        self.lower = potter.is_none();
+        self.cov[..n * n].copy_from_slice(&self.cov_new[..n * n]);
+        if let Some((ia, e, sigma)) = potter {
+            self.innovation = [f64::NAN; MO];
+            self.s = [f64::NAN; MO * MO];
+            self.innovation[ia] = e;
+            self.s[ia * p + ia] = sigma;
+        } else if phi {
+            self.sqrt.report(&obs, p, &mut self.innovation, &mut self.s);
+        } else {
             self.innovation = [f64::NAN; MO];
             self.s = [f64::NAN; MO * MO];
         }
@@ -186,6 +334,56 @@ impl Filter {
         Ok(phi)
     }
 
+    /// The predicted factor the short way, where that is as accurate as the orthogonal
+    /// one: with M = A_i L in the array's first n columns, the Cholesky factor of
+    /// P- = M M' + Q, formed, into those columns. Refused (false, the array untouched)
+    /// as soon as a pivot falls below 1e-8 of its diagonal entry: then forming P- has
+    /// cost digits that matter (or would make it indefinite), and [`tria`] on [M, L_Q]
+    /// takes over. Where every pivot passes, the two factors agree to rounding (both
+    /// reproduce P- to within a few ulps of its norm), and the Cholesky's chain of n
+    /// square roots and divisions is about half the reflections' (the step is short
+    /// enough for that chain to be its cost).
+    #[inline(always)]
+    fn factor_predicted(&mut self, q: &[f64], n: usize, w: usize) -> bool {
+        // P- (lower triangle) into cov_new
+        for i in 0..n {
+            for j in 0..=i {
+                let mut s = q[i * n + j];
+                for l in 0..n {
+                    s += self.pre[i * w + l] * self.pre[j * w + l];
+                }
+                self.cov_new[i * n + j] = s;
+            }
+        }
+        // Cholesky into root_new
+        for j in 0..n {
+            let mut d = self.cov_new[j * n + j];
+            for k in 0..j {
+                d -= self.root_new[j * n + k] * self.root_new[j * n + k];
+            }
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
+            if !(d > 1e-8 * self.cov_new[j * n + j]) {
+                return false;
+            }
+            let ljj = sqrt(d);
+            let inv = 1.0 / ljj;
+            self.root_new[j * n + j] = ljj;
+            for i in j + 1..n {
+                let mut v = self.cov_new[i * n + j];
+                for k in 0..j {
+                    v -= self.root_new[i * n + k] * self.root_new[j * n + k];
+                }
+                self.root_new[i * n + j] = v * inv;
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                self.pre[i * w + j] = if j <= i { self.root_new[i * n + j] } else { 0.0 };
+            }
+        }
+        true
+    }
+
     /// The method.
     pub fn method(&self) -> SwitchedMethod {
         self.method
@@ -193,6 +391,12 @@ impl Filter {
     /// P(k), n x n row-major, borrowed (what [`FilterState::cov_into`] copies).
     pub fn cov(&self) -> &[f64] {
         &self.cov[..self.n * self.n]
+    }
+    /// The square factor L of P(k) = L L' that the filter carries, n x n row-major:
+    /// lower triangular after a prediction (and at k = 0, the factor of P0), full after
+    /// a measurement update of one output (Potter's form).
+    pub fn cov_factor(&self) -> &[f64] {
+        &self.root[..self.n * self.n]
     }
 }
 
@@ -374,6 +578,65 @@ mod tests {
             r: &[0.1],
         })
         .unwrap()
+    }
+
+    #[test]
+    fn no_process_noise_and_an_exact_sensor_keep_p_positive_semidefinite() {
+        // paper-xaxis with Q = 0, R = 1e-12 and P0 = 1e6 I: the Joseph form stopped with
+        // a non-positive S at steps 37 (mkf), 6 (skf), 7 (kf). P = L L' >= 0 by
+        // construction, and 20 000 steps run without error. The triangular form of L
+        // has a nonzero diagonal (P definite) for the first 100 steps; later the x1 block's two directions decay like 0.688^k and 0.594^k,
+        // their ratio passes 1e-16 near step 270 and the smaller one is below rounding
+        // (a zero pivot; P's smallest eigenvalue is then below the double format's
+        // resolution of the larger, 0.473^k, and later below its range, near step 900).
+        let m = Model::new(&ModelSpec {
+            n1: 2,
+            n2: 2,
+            p: 1,
+            a11: &[0.0, 1.0, 0.4084, 0.0943],
+            b11: &[0.1589, 0.2581],
+            c1: &[1.0, 0.0],
+            backlash: Backlash { m1: 1.0, m2: 0.9895, d1: 0.1119, d2: 0.1486, v0: 0.0 },
+            a22: &[0.0, 1.0, 0.4981, 0.4771],
+            b22: &[1.0, 0.63],
+            c2: &[1.0, 0.0],
+            q: &[0.0; 16],
+            r: &[1e-12],
+        })
+        .unwrap();
+        let (x0, p0) = prior(4, 0.5, 1e6);
+        for method in [SwitchedMethod::Mkf, SwitchedMethod::Skf, SwitchedMethod::Kf] {
+            let mut f = Filter::new(&m, method, &x0[..4], &p0[..16]).unwrap();
+            // the true system, noise-free (Q = 0), measured exactly
+            let (mut x, mut mem) = ([0.0f64; 4], (f64::NAN, 0.0));
+            for k in 0..20_000usize {
+                let square = if (k % 400) < 200 { 0.5 } else { -0.5 };
+                let u = square + 0.573 * libm::sin(2.0 * core::f64::consts::PI * k as f64 / 40.0);
+                let o = x[0];
+                let o_prev = if mem.0.is_nan() { o } else { mem.0 };
+                let (v, _) = m.backlash().step(o, o_prev, mem.1);
+                x = [x[1] + 0.1589 * u, 0.4084 * x[0] + 0.0943 * x[1] + 0.2581 * u, x[3] + v,
+                     0.4981 * x[2] + 0.4771 * x[3] + 0.63 * v];
+                mem = (o, v);
+                f.step(&m, u, &[x[2]]).unwrap_or_else(|e| panic!("{method:?} step {k}: {e}"));
+                // the factor's own triangular form (P = L L' whatever L is): finite
+                // always, with a nonzero diagonal early on
+                let mut l = [0.0; 16];
+                l.copy_from_slice(f.cov_factor());
+                crate::linalg::tria(&mut l, 4, 4, 4, 4, 0.0, &mut [0usize; 4]);
+                for i in 0..4 {
+                    assert!(l[i * 4 + i].is_finite(), "{method:?} step {k}");
+                    if k < 100 {
+                        assert!(l[i * 4 + i] != 0.0, "{method:?} step {k}: a zero pivot");
+                    }
+                }
+                assert!(f.cov().iter().all(|v| v.is_finite()));
+            }
+            // the exact sensor and no noise: the estimate has converged to the state
+            if method != SwitchedMethod::Kf {
+                assert!((f.x()[2] - x[2]).abs() < 1e-9, "{method:?}: {:?} vs {:?}", f.x(), x);
+            }
+        }
     }
 
     #[test]
