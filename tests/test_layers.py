@@ -1,6 +1,6 @@
 """The package's two layers, checked on its source with ``ast``.
 
-    application:  cli -> fleet, compare, reproduce, report -> plots, io, scenarios
+    application:  cli -> fleet, compare, reproduce, report, stream -> plots, io, scenarios
     domain:       identify, track -> estimators, simulate -> model, inputs, evaluate -> _core
 
 * A domain module never imports an application module, not even inside a function or
@@ -30,7 +30,7 @@ PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "python" / "sandlash"
 
 # Each layer in tiers, from the top (the architecture's arrows): a module imports its
 # own tier and the tiers below it, never one above.
-APPLICATION_TIERS = ({"cli"}, {"fleet", "compare", "reproduce", "report"}, {"plots", "io", "scenarios"})
+APPLICATION_TIERS = ({"cli"}, {"fleet", "compare", "reproduce", "report", "stream"}, {"plots", "io", "scenarios"})
 DOMAIN_TIERS = ({"identify", "track"}, {"estimators", "simulate"}, {"model", "inputs", "evaluate"},
                 {"_core", "_checks", "_parallel"})
 TIERS = APPLICATION_TIERS + DOMAIN_TIERS

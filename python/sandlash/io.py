@@ -1229,3 +1229,372 @@ def write_identified(path: PathLike, result: Identification, name: str = "identi
         ``path``.
     """
     return write_text(path, identification_to_toml(result, name, description))
+
+
+# ---------------------------------------------------------------------------------------
+# Long records: CSV read and written in chunks of rows (sandlash.stream)
+#
+# The readers above hold the whole file as text; these read the same files (the same
+# dialect, the same checks, the same messages) a chunk of rows at a time, so a record of
+# any length is read in bounded memory. read_column_chunks is the one place that turns a
+# file into number columns: a faster parser replaces its body and nothing else.
+
+CHUNK_ROWS = 65536
+
+
+@dataclasses.dataclass(frozen=True)
+class ColumnSpec:
+    """A column :func:`read_column_chunks` parses, and how.
+
+    Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    name : str
+        The column's name in the header.
+    missing_ok : bool
+        Whether an empty or NaN cell is accepted (as NaN, a missing value), as for
+        ``y`` and the states; otherwise every cell must be a finite number.
+    what : str
+        What the column holds, for the error message ("the input u", "a measurement").
+    """
+
+    name: str
+    missing_ok: bool
+    what: str
+
+
+@dataclasses.dataclass(frozen=True)
+class ColumnChunk:
+    """Consecutive data rows of a CSV file as number columns.
+
+    Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    start : int
+        The 0-based index of the chunk's first data row in the file (its time step k).
+    columns : dict of str to ndarray
+        Each requested column's values for these rows, float64, NaN for a missing
+        cell where that is allowed.
+    """
+
+    start: int
+    columns: dict[str, NDArray[np.float64]]
+
+    @property
+    def rows(self) -> int:
+        """The number of rows in the chunk."""
+        return next(iter(self.columns.values())).shape[0] if self.columns else 0
+
+
+def _open_error(exc: BaseException, name: str, line: Optional[int]) -> InputError:
+    """The InputError of :func:`_read_table` for an exception met while reading."""
+    if isinstance(exc, FileNotFoundError):
+        return InputError("no such file", name)
+    if isinstance(exc, IsADirectoryError):
+        return InputError("is a folder, expected a CSV file", name)
+    if isinstance(exc, UnicodeDecodeError):
+        return InputError("is not a text file (expected UTF-8 CSV)", name)
+    if isinstance(exc, csv.Error):
+        return InputError(f"not readable as CSV: {exc}", name, line=line)
+    assert isinstance(exc, OSError)
+    return InputError(f"cannot be read: {exc.strerror or exc}", name)
+
+
+def _check_header(name: str, line: int, header: list[str]) -> list[str]:
+    """The header checks of :func:`_read_table` (same order, same messages)."""
+    if line != 1 or not header:
+        raise InputError("expected the header naming the columns (e.g. 't,u,y') on line 1, got an empty line",
+                         name, line=1)
+    header = [h.strip() for h in header]
+    if all(_is_number(h) for h in header):
+        raise InputError(f"no header: line 1 holds numbers ({', '.join(header)}); the first line must name "
+                         f"the columns, e.g. 't,u,y'", name, line=1)
+    first: dict[str, int] = {}
+    for j, h in enumerate(header):
+        if not h:
+            raise InputError(f"column {j + 1} of the header has no name", name, line=1)
+        if h in first:
+            raise InputError(f"column name {h!r} appears twice (columns {first[h] + 1} and {j + 1})", name, line=1)
+        first[h] = j
+    return header
+
+
+def csv_row_chunks(path: PathLike, chunk_rows: int = CHUNK_ROWS) -> Iterator[_Table]:
+    """Reads a CSV file as :func:`read_csv` does, a chunk of rows at a time.
+
+    The dialect and the checks are :func:`read_csv`'s: UTF-8 (a byte-order mark
+    allowed), the header on line 1 (not empty, not all numbers, every column named
+    once), every row as wide as the header, blank lines at the end ignored and a blank
+    line between rows an error; the messages are the same. A file with several faults
+    may be reported by another of them: this reader reports the first it meets (the
+    header, then the selected columns, then row by row: the CSV syntax, the width, the
+    cells), where :func:`read_data` reads the whole file first and reports any fault of
+    the CSV syntax, then of the header, of any row's width, then a missing column, then
+    the cells column by column.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+    chunk_rows : int, default CHUNK_ROWS
+        The most data rows in one chunk (>= 1).
+
+    Yields
+    ------
+    _Table
+        First the header alone (no rows), then chunks of at most ``chunk_rows`` data
+        rows, each with the raw cell text of every column and each row's 1-based line.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_csv`, when the fault is met.
+    """
+    if isinstance(chunk_rows, bool) or int(chunk_rows) != chunk_rows or chunk_rows < 1:
+        raise ValueError(f"chunk_rows must be an integer >= 1, got {chunk_rows!r}")
+    chunk_rows = int(chunk_rows)
+    name = os.fspath(path)
+    reader = None
+    try:
+        with open(name, encoding="utf-8-sig", newline="") as f:
+            reader = csv.reader(f, strict=True)
+            header: Optional[list[str]] = None
+            for cells in reader:  # blank lines before the first row: an error unless nothing follows
+                if cells:
+                    header = cells
+                    break
+            if header is None:
+                raise InputError("the file is empty; expected a header line naming the columns, e.g. 't,u,y'", name)
+            # blank lines before it, or a header spanning lines (a quoted line break): an error
+            header = _check_header(name, reader.line_num, header)
+            width = len(header)
+            yield _Table(header=header, columns={h: [] for h in header}, lines=[])
+            rows: list[list[str]] = []
+            lines: list[int] = []
+            blank: Optional[int] = None  # the first blank line not yet followed by a row
+            for cells in reader:
+                if len(cells) != width:
+                    if not cells:
+                        if blank is None:
+                            blank = reader.line_num
+                        continue
+                    if blank is None:
+                        raise InputError(f"the row has {_count(len(cells), 'cell', 'cells')} but the header "
+                                         f"(line 1) has {_count(width, 'column', 'columns')} ({', '.join(header)})",
+                                         name, line=reader.line_num)
+                if blank is not None:
+                    raise InputError(f"the row is empty but the header (line 1) has "
+                                     f"{_count(width, 'column', 'columns')} ({', '.join(header)})", name, line=blank)
+                rows.append(cells)
+                lines.append(reader.line_num)
+                if len(rows) == chunk_rows:
+                    yield _chunk_table(header, rows, lines)
+                    rows, lines = [], []
+            if rows:
+                yield _chunk_table(header, rows, lines)
+    except InputError:
+        raise
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        line = reader.line_num if reader is not None else None
+        raise _open_error(exc, name, line) from None
+
+
+def _chunk_table(header: list[str], rows: list[list[str]], lines: list[int]) -> _Table:
+    return _Table(header=header, columns={h: [r[j] for r in rows] for j, h in enumerate(header)}, lines=lines)
+
+
+def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[ColumnSpec]],
+                       chunk_rows: int = CHUNK_ROWS) -> Iterator[ColumnChunk]:
+    """Reads number columns of a CSV file a chunk of rows at a time, with the checks
+    and messages of :func:`read_data`.
+
+    The one function that turns a file into numbers for the streaming commands: a
+    faster parser takes its place by yielding the same chunks and raising the same
+    errors.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file (as :func:`read_csv` reads it).
+    select : callable
+        Called once with the header (a table without rows: ``.header``, and
+        ``.columns`` keyed by name); returns the columns to parse. It raises
+        :class:`InputError` for a missing column.
+    chunk_rows : int, default CHUNK_ROWS
+        The most rows in one chunk.
+
+    Yields
+    ------
+    ColumnChunk
+        Consecutive chunks of the selected columns, at least one.
+
+    Raises
+    ------
+    InputError
+        As :func:`csv_row_chunks`, as ``select``, when a cell is not what its
+        :class:`ColumnSpec` accepts (naming the file, the line and the column, as
+        :func:`read_data` does), and when the file has no data rows.
+    """
+    chunks = csv_row_chunks(path, chunk_rows)
+    specs = list(select(next(chunks)))
+    start = 0
+    for table in chunks:
+        columns = {s.name: _parse_column(path, table, s.name, missing_ok=s.missing_ok, what=s.what) for s in specs}
+        yield ColumnChunk(start=start, columns=columns)
+        start += len(table.lines)
+    if start == 0:
+        _require_rows(path, _Table(header=[], columns={}, lines=[]))
+
+
+def data_columns(table: _Table, system: SandwichSystem, path: PathLike) -> tuple[list[ColumnSpec], list[str], bool,
+                                                                                  list[str], list[str]]:
+    """The columns :func:`read_data` reads, from a header, with its checks.
+
+    Parameters
+    ----------
+    table : _Table
+        The header (as the first item of :func:`csv_row_chunks`).
+    system : SandwichSystem
+        Says how many outputs and states to look for.
+    path : str or os.PathLike
+        The file, for the messages.
+
+    Returns
+    -------
+    specs : list of ColumnSpec
+        ``u``, the outputs, ``t`` and the states where present, in :func:`read_data`'s
+        order.
+    y_names : list of str
+        The output columns.
+    has_t : bool
+        Whether there is a column ``t``.
+    x_names, clean_names : list of str
+        The true and the clean state columns when all of them are present, else empty.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_data` for a missing ``u`` or output column.
+    """
+    _require(path, table, ["u"], "the input")
+    if system.p == 1:
+        if "y" in table.columns and "y_1" in table.columns:
+            raise InputError("both 'y' and 'y_1' are present; the system has one output, keep one of them",
+                             path, line=1)
+        y_names = ["y_1"] if "y_1" in table.columns else ["y"]
+        _require(path, table, y_names, "the measured output; 'y_1' is accepted too")
+    else:
+        y_names = [f"y_{i + 1}" for i in range(system.p)]
+        _require(path, table, y_names, f"the system has p = {system.p} outputs, y_1 .. y_{system.p}")
+    specs = [ColumnSpec("u", False, "the input u")] + [ColumnSpec(n, True, "a measurement") for n in y_names]
+    has_t = "t" in table.columns
+    if has_t:
+        specs.append(ColumnSpec("t", False, "the time t"))
+    found: list[list[str]] = []
+    for prefix in ("x", "clean_x"):
+        names = _state_columns(prefix, system)
+        present = all(n in table.columns for n in names)
+        found.append(names if present else [])
+        if present:
+            specs += [ColumnSpec(n, True, "a state") for n in names]
+    return specs, y_names, has_t, found[0], found[1]
+
+
+def u_columns(table: _Table, path: PathLike) -> list[ColumnSpec]:
+    """The column :func:`read_u` reads, from a header, with its check.
+
+    Parameters
+    ----------
+    table : _Table
+        The header (as the first item of :func:`csv_row_chunks`).
+    path : str or os.PathLike
+        The file, for the message.
+
+    Returns
+    -------
+    list of ColumnSpec
+        The column ``u`` alone.
+
+    Raises
+    ------
+    InputError
+        When there is no column ``u``.
+    """
+    _require(path, table, ["u"], "the input")
+    return [ColumnSpec("u", False, "the input u")]
+
+
+class CsvChunkWriter:
+    """Writes the rows of a CSV file chunk by chunk (made by :func:`write_csv_chunks`).
+
+    Parameters
+    ----------
+    handle : file object
+        The open text file (inside :func:`atomic_write`).
+    header : list of str
+        The checked column names (already written).
+    """
+
+    def __init__(self, handle: IO, header: list[str]) -> None:
+        self._writer = csv.writer(handle, lineterminator="\n")
+        self._header = header
+        self.rows = 0
+
+    def write(self, columns: Sequence[ArrayLike]) -> None:
+        """Writes the next rows: one array per column, as :func:`write_csv` formats them.
+
+        Parameters
+        ----------
+        columns : list of array_like, each (m,)
+            One per column name, of equal length.
+        """
+        header = self._header
+        if len(columns) != len(header):
+            raise ValueError(f"{len(header)} column names but {len(columns)} columns")
+        cells = [_format_column(c, h) for h, c in zip(header, columns)]
+        lengths = {len(c) for c in cells}
+        if len(lengths) > 1:
+            detail = ", ".join(f"{h}: {len(c)}" for h, c in zip(header, cells))
+            raise ValueError(f"columns have different lengths ({detail})")
+        self._writer.writerows(zip(*cells))
+        self.rows += lengths.pop() if lengths else 0
+
+
+@contextlib.contextmanager
+def write_csv_chunks(path: PathLike, header: Sequence[str]) -> Iterator[CsvChunkWriter]:
+    """Writes a CSV file chunk by chunk, atomically: the bytes :func:`write_csv` writes
+    for the same columns, whatever the chunks.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file to write; its folder must exist. The file appears when the ``with``
+        block ends normally; when it raises, no file is left (an existing one is left
+        untouched), as with :func:`atomic_write`.
+    header : list of str
+        Column names, distinct and non-empty; written as line 1.
+
+    Yields
+    ------
+    CsvChunkWriter
+        Its :meth:`~CsvChunkWriter.write` takes the next rows, one array per column.
+
+    Raises
+    ------
+    ValueError
+        If a name is empty or repeated (nothing is written then).
+    """
+    names = [str(h) for h in header]
+    seen: set[str] = set()
+    for h in names:
+        if not h.strip():
+            raise ValueError("column names must not be empty")
+        if h in seen:
+            raise ValueError(f"column name {h!r} appears twice")
+        seen.add(h)
+    with atomic_write(path) as f:
+        writer = CsvChunkWriter(f, names)
+        csv.writer(f, lineterminator="\n").writerow(names)
+        yield writer
