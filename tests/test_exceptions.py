@@ -2,9 +2,10 @@
 process (multiprocessing, Dask) sends back is pickled, and an exception is pickled by
 reference to its class, ``<__module__>.<__qualname__>``. The exceptions must therefore
 name the module they can be imported from, ``sandlash._core``, and come back as the same
-class with the same message. The result objects of ``sandlash._core`` either pickle to
-equal fields or refuse with a TypeError that names them (they do not pickle at present:
-the domain layer copies their arrays into its own frozen dataclasses)."""
+class with the same message. The objects of ``sandlash._core`` either pickle to equal
+fields or refuse with a TypeError that names them (the model and the streaming filters
+and tracker pickle; the result objects do not: the domain layer copies their arrays into
+its own frozen dataclasses)."""
 
 from __future__ import annotations
 
@@ -96,6 +97,9 @@ def _results():
                                    np.diag([1e-4, 1e-4, 0.0]), (1e-6, 1e-6, 0.0), False),
         "CoreFilter": _core.CoreFilter(cm, "mkf", x0, p0),
         "CoreParticleFilter": _core.CoreParticleFilter(cm, "pf", x0, p0, lq, 10, 1, 0.5),
+        "CoreTracker": _core.CoreTracker(cm, x0, p0, (sysm.backlash.d1, sysm.backlash.d2, sysm.backlash.m2),
+                                         np.diag([1e-4, 1e-4, 0.0]), (1e-6, 1e-6, 0.0), False),
+        "SimulationState": _core.SimulationState(x0, x0, float("nan"), 0.0, float("nan"), 0.0),
         # n1 = n2 = 1: 2 n1 + 2 n2 + 2 regression parameters
         "RecursivePlsResult": _core.recursive_pls(1, 1, u, np.sin(u), np.full(6, 0.1), 1, 100.0, 1.0, 0.01),
     }

@@ -15,8 +15,8 @@ from ._core import DimensionError, InvalidParameterError, NonFiniteError, Numeri
 from .estimators import KALMAN_METHODS, METHODS, PAPER_METHODS, PARTICLE_METHODS, Estimate, FilterStep, StreamingFilter, estimate
 from .estimators.smooth import fixed_lag, rts
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
-from .simulate import Trajectory, simulate
-from .track import Track, first_alarm, simulate_wear, track
+from .simulate import SimulationState, Trajectory, simulate, simulate_chunk
+from .track import StreamingTracker, Track, first_alarm, simulate_wear, track
 
 __version__ = "0.1.0"
 
@@ -34,7 +34,9 @@ __all__ = [
     "NonFiniteError",
     "NumericalError",
     "SandwichSystem",
+    "SimulationState",
     "StreamingFilter",
+    "StreamingTracker",
     "SwitchedModel",
     "Track",
     "Trajectory",
@@ -46,6 +48,7 @@ __all__ = [
     "rts",
     "scenarios",
     "simulate",
+    "simulate_chunk",
     "simulate_wear",
     "track",
 ]

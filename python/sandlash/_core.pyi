@@ -5,9 +5,18 @@ what the built module defines, with the same parameter names.
 Every array argument must be a C-contiguous float64 numpy array of the shape given;
 results are fresh numpy arrays. Errors of the core arrive as the four exceptions
 below (the binding refuses an argument it cannot convert with a TypeError).
+
+The streaming classes (CoreFilter, CoreParticleFilter, CoreTracker) hold their state
+behind a lock: a call while another thread uses the same object raises RuntimeError
+saying so. Each has ``run(u, y)``: row i of the result is the state after the step with
+u[i] and y[i], bit for bit what ``step`` row by row and rows 1.. of the batch function
+over the whole record give. ``checkpoint()`` is the whole state as bytes (the model's
+description and the running filter's every field, a format version and a checksum);
+:func:`restore` makes it an object again; pickling, ``copy.copy`` and
+``copy.deepcopy`` go through the same state and give independent copies.
 """
 
-from typing import Callable, Optional, final
+from typing import Callable, Optional, Union, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,6 +88,33 @@ class CoreModel:
         B22 (n2,), C2 (p, n2), Q (n, n), R (p, p)."""
     def switched(self) -> SwitchedMatrices:
         """The A_i, A_kf, B, C and eta_i of the switched model."""
+    def __reduce__(self) -> tuple[type[CoreModel], tuple[F64, F64, F64, tuple[float, float, float, float, float], F64, F64, F64, F64, F64]]:
+        """Pickles as the constructor's arguments (rebuilt bit for bit)."""
+
+@final
+class SimulationState:
+    """Where a simulation stands between two steps (o NaN before the first step)."""
+
+    def __init__(self, x: F64, x_clean: F64, o_prev: float, v_prev: float, o_prev_clean: float,
+                 v_prev_clean: float) -> None: ...
+    @property
+    def x(self) -> F64:
+        """(n,) x(k) of the noisy system."""
+    @property
+    def x_clean(self) -> F64:
+        """(n,) x(k) of the clean twin."""
+    @property
+    def o_prev(self) -> float:
+        """o(k-1) of the noisy system (NaN at k = 0)."""
+    @property
+    def v_prev(self) -> float:
+        """v(k-1) of the noisy system."""
+    @property
+    def o_prev_clean(self) -> float:
+        """o(k-1) of the clean twin."""
+    @property
+    def v_prev_clean(self) -> float:
+        """v(k-1) of the clean twin."""
 
 @final
 class BacklashResult:
@@ -116,6 +152,9 @@ class SimulateResult:
     @property
     def zone(self) -> NDArray[np.uint8]:
         """(N,) its backlash zone (1, 2, 3)."""
+    @property
+    def end(self) -> SimulationState:
+        """The state after the last step, to continue from (:func:`simulate_from`)."""
 
 @final
 class EstimateResult:
@@ -195,6 +234,15 @@ class CoreFilter:
     def __init__(self, model: CoreModel, method: str, x0: F64, p0: F64) -> None: ...
     def step(self, u: float, y: F64) -> bool:
         """One step with u(k) and y(k+1) (p,); whether the update was applied."""
+    def run(self, u: F64, y: F64) -> EstimateResult:
+        """N steps, u (N,), y (N, p), with the GIL released; row i after step i."""
+    @property
+    def method(self) -> str: ...
+    def checkpoint(self) -> bytes:
+        """The whole state as bytes (for :func:`restore`)."""
+    def __reduce__(self) -> tuple[Callable[..., object], tuple[bytes]]: ...
+    def __copy__(self) -> CoreFilter: ...
+    def __deepcopy__(self, _memo: object) -> CoreFilter: ...
     @property
     def k(self) -> int: ...
     @property
@@ -231,6 +279,15 @@ class CoreParticleFilter:
     ) -> None: ...
     def step(self, u: float, y: F64) -> bool:
         """One step with u(k) and y(k+1) (p,), with the GIL released; whether y(k+1) was used."""
+    def run(self, u: F64, y: F64) -> EstimateResult:
+        """N steps, u (N,), y (N, p), with the GIL released; row i after step i (``ess`` set)."""
+    @property
+    def method(self) -> str: ...
+    def checkpoint(self) -> bytes:
+        """The whole state as bytes (for :func:`restore`)."""
+    def __reduce__(self) -> tuple[Callable[..., object], tuple[bytes]]: ...
+    def __copy__(self) -> CoreParticleFilter: ...
+    def __deepcopy__(self, _memo: object) -> CoreParticleFilter: ...
     @property
     def k(self) -> int: ...
     @property
@@ -267,6 +324,72 @@ class CoreParticleFilter:
     @property
     def conditional_cov(self) -> F64:
         """rbpf: P2 (n2 * n2,), flattened; empty for pf."""
+
+@final
+class CoreTracker:
+    """A running backlash tracker (the arguments of :func:`track` without the record)."""
+
+    def __init__(
+        self,
+        model: CoreModel,
+        x0: F64,
+        p0: F64,
+        theta0: tuple[float, float, float],
+        theta_cov0: F64,
+        q_theta: tuple[float, float, float],
+        track_m2: bool,
+    ) -> None: ...
+    def step(self, u: float, y: F64) -> bool:
+        """One step with u(k) and y(k+1) (p,); whether the update was applied."""
+    def run(self, u: F64, y: F64) -> TrackResult:
+        """N steps, u (N,), y (N, p), with the GIL released; row i after step i."""
+    def checkpoint(self) -> bytes:
+        """The whole state as bytes (for :func:`restore`)."""
+    def __reduce__(self) -> tuple[Callable[..., object], tuple[bytes]]: ...
+    def __copy__(self) -> CoreTracker: ...
+    def __deepcopy__(self, _memo: object) -> CoreTracker: ...
+    @property
+    def k(self) -> int: ...
+    @property
+    def x(self) -> F64: ...
+    @property
+    def P(self) -> F64: ...
+    @property
+    def zone(self) -> int: ...
+    @property
+    def v(self) -> float: ...
+    @property
+    def o(self) -> float: ...
+    @property
+    def updated(self) -> bool: ...
+    @property
+    def innovation(self) -> F64: ...
+    @property
+    def innovation_cov(self) -> F64: ...
+    @property
+    def theta(self) -> F64:
+        """(3,) the mean of (d1, d2, m2)."""
+    @property
+    def theta_cov(self) -> F64:
+        """(3, 3) its covariance."""
+    @property
+    def tracked(self) -> tuple[bool, bool, bool]:
+        """Which of (d1, d2, m2) are states."""
+    @property
+    def q_theta(self) -> tuple[float, float, float]:
+        """The random-walk variance per step of (d1, d2, m2)."""
+
+def restore(data: bytes, model: Optional[CoreModel] = None) -> Union[CoreFilter, CoreParticleFilter, CoreTracker]:
+    """The object a ``checkpoint()`` was taken of; with ``model``, checked to be made for it.
+    A ValueError names what is wrong: not a checkpoint, another format version, a bad
+    checksum, a state that does not decode, or another model (the first field differing)."""
+
+def simulate_from(model: CoreModel, u: F64, start: SimulationState, w: F64, r: F64) -> SimulateResult:
+    """:func:`simulate` from ``start`` (a previous result's ``end``) instead of from x0."""
+
+def simulate_wear_from(model: CoreModel, u: F64, start: SimulationState, w: F64, r: F64, d1: F64,
+                       d2: F64) -> SimulateResult:
+    """:func:`simulate_wear` from ``start``."""
 
 def backlash_apply(params: tuple[float, float, float, float, float], o: F64) -> BacklashResult:
     """The backlash (m1, m2, d1, d2, v0) on a whole sequence o (N,)."""

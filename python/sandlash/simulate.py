@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _checks, _core
 from .model import SandwichSystem
 
-__all__ = ["Trajectory", "simulate", "noise_factor", "draw_noise", "trajectory"]
+__all__ = ["Trajectory", "SimulationState", "simulate", "simulate_chunk", "noise_factor", "draw_noise", "trajectory"]
 
 Seed = Union[int, np.random.Generator]
 
@@ -147,6 +147,149 @@ def simulate(
     return trajectory(system, u, out, w, r)
 
 
+@dataclasses.dataclass(frozen=True)
+class SimulationState:
+    """Where a simulation stands between two steps: what the next step starts from.
+
+    A record simulated chunk after chunk with :func:`simulate_chunk`, each chunk
+    starting from the state the one before it ended in and given its own rows of u, w
+    and r, is bit for bit the record :func:`simulate` makes in one call with the
+    whole u, w and r. Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    k : int
+        The time step the state is at (the number of steps taken; 0 at the start).
+    x : ndarray, shape (n,)
+        x(k) of the noisy system.
+    x_clean : ndarray, shape (n,)
+        x(k) of the clean twin.
+    o_prev, v_prev : float
+        The noisy system's backlash memory, o(k-1) and v(k-1); at k = 0 o_prev is NaN
+        (unknown: the first step takes o(-1) = o(0)) and v_prev the backlash's v0.
+    o_prev_clean, v_prev_clean : float
+        The same for the clean twin.
+    """
+
+    k: int
+    x: NDArray[np.float64]
+    x_clean: NDArray[np.float64]
+    o_prev: float
+    v_prev: float
+    o_prev_clean: float
+    v_prev_clean: float
+
+    def __post_init__(self) -> None:
+        self.x.setflags(write=False)
+        self.x_clean.setflags(write=False)
+
+    @classmethod
+    def start(cls, system: SandwichSystem, x0: Optional[ArrayLike] = None) -> SimulationState:
+        """The state at k = 0 that :func:`simulate` starts from.
+
+        Parameters
+        ----------
+        system : SandwichSystem
+            The system to simulate (its backlash gives v(-1) = v0).
+        x0 : array_like, (n,), optional
+            x(0) of both the noisy and the clean system; default zeros.
+
+        Returns
+        -------
+        SimulationState
+            k = 0, x = x_clean = x0, o_prev unknown (NaN), v_prev = v0.
+        """
+        if not isinstance(system, SandwichSystem):
+            raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+        x = _checks.state(x0, system.n, "x0")
+        v0 = float(system.backlash.v0)
+        return cls(k=0, x=x, x_clean=x.copy(), o_prev=float("nan"), v_prev=v0, o_prev_clean=float("nan"),
+                   v_prev_clean=v0)
+
+    def core(self, n: int) -> _core.SimulationState:
+        """This state as the binding takes it.
+
+        Parameters
+        ----------
+        n : int
+            The number of states of the system it is for (checked).
+
+        Returns
+        -------
+        sandlash._core.SimulationState
+            The same numbers.
+        """
+        if self.x.shape != (n,) or self.x_clean.shape != (n,):
+            raise ValueError(f"start.x and start.x_clean must have {n} entries (n1 + n2), got shapes "
+                             f"{self.x.shape} and {self.x_clean.shape}")
+        return _core.SimulationState(np.ascontiguousarray(self.x), np.ascontiguousarray(self.x_clean), self.o_prev,
+                                     self.v_prev, self.o_prev_clean, self.v_prev_clean)
+
+    @classmethod
+    def after(cls, k: int, end: _core.SimulationState) -> SimulationState:
+        """The state a core simulation ended in, at time step ``k``.
+
+        Parameters
+        ----------
+        k : int
+            The time step after the simulation's last step.
+        end : sandlash._core.SimulationState
+            The simulation's ``end``.
+
+        Returns
+        -------
+        SimulationState
+            The state to continue from.
+        """
+        return cls(k=k, x=np.array(end.x), x_clean=np.array(end.x_clean), o_prev=float(end.o_prev),
+                   v_prev=float(end.v_prev), o_prev_clean=float(end.o_prev_clean), v_prev_clean=float(end.v_prev_clean))
+
+
+def simulate_chunk(system: SandwichSystem, u: ArrayLike, w: ArrayLike, r: ArrayLike, *,
+                   start: SimulationState) -> tuple[Trajectory, SimulationState]:
+    """Simulates the next N = len(u) steps from where ``start`` stands, with given noise.
+
+    The recursion of :func:`simulate` (paper-notes §4) from the state ``start`` instead
+    of from x0 at k = 0: the chunks of a record, each from the state the one before it
+    ended in, with the record's rows of u, w and r split the same way, give bit for bit
+    the rows :func:`simulate` gives in one call (the caller draws the noise, for
+    example with :func:`draw_noise` from one Generator chunk after chunk).
+
+    Parameters
+    ----------
+    system : SandwichSystem
+        The system to simulate.
+    u : array_like, (N,)
+        The input of the chunk's steps, finite.
+    w : array_like, (N, n)
+        The process noise: row i drives the step from row i to row i + 1 (the last row
+        drives the first step of the next chunk).
+    r : array_like, (N, p)
+        The measurement noise, added to y of each row.
+    start : SimulationState
+        Where the simulation stands: :meth:`SimulationState.start` for the first chunk,
+        the returned state for each next one.
+
+    Returns
+    -------
+    trajectory : Trajectory
+        N rows, at the times (start.k + i) dt.
+    next_start : SimulationState
+        The state after the chunk's last step, to start the next chunk from.
+    """
+    if not isinstance(system, SandwichSystem):
+        raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+    if not isinstance(start, SimulationState):
+        raise ValueError(f"start must be a sandlash.SimulationState, got {type(start).__name__}")
+    u = _checks.signal(u, "u")
+    N = u.shape[0]
+    w = _noise(w, N, system.n, "w")
+    r = _noise(r, N, system.p, "r")
+    out = _core.simulate_from(system.core_model, u, start.core(system.n), w, r)
+    traj = trajectory(system, u, out, w, r, k0=start.k)
+    return traj, SimulationState.after(start.k + N, out.end)
+
+
 def draw_noise(system: SandwichSystem, steps: int,
                seed: Seed = 0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The noise :func:`simulate` draws: ``w = Z_w L_Q'`` and then ``r = Z_r L_R'``, Z
@@ -175,7 +318,7 @@ def draw_noise(system: SandwichSystem, steps: int,
 
 
 def trajectory(system: SandwichSystem, u: NDArray[np.float64], out: _core.SimulateResult, w: NDArray[np.float64],
-               r: NDArray[np.float64]) -> Trajectory:
+               r: NDArray[np.float64], k0: int = 0) -> Trajectory:
     """The :class:`Trajectory` of a core simulation (``sandlash._core.simulate`` or
     ``simulate_wear``) of ``system`` with the input ``u`` and the noise ``w``, ``r``.
 
@@ -189,15 +332,17 @@ def trajectory(system: SandwichSystem, u: NDArray[np.float64], out: _core.Simula
         What the core returned.
     w, r : (N, n) and (N, p) ndarrays
         The noise the core was given.
+    k0 : int, default 0
+        The time step of the first row (for a chunk of a longer record).
 
     Returns
     -------
     Trajectory
-        The core's arrays with the time axis k * dt, a copy of ``u`` and the given
-        ``w``, ``r`` (zone as int8).
+        The core's arrays with the time axis k * dt (k from ``k0``), a copy of ``u``
+        and the given ``w``, ``r`` (zone as int8).
     """
     N = u.shape[0]
-    return Trajectory(t=np.arange(N, dtype=np.float64) * system.dt, u=u.copy(), y=out.y, x=out.x, x_clean=out.x_clean,
+    return Trajectory(t=np.arange(k0, k0 + N, dtype=np.float64) * system.dt, u=u.copy(), y=out.y, x=out.x, x_clean=out.x_clean,
                       y_clean=out.y_clean, o=out.o, v=out.v, zone=out.zone.astype(np.int8), w=w, r=r)
 
 

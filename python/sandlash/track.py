@@ -34,6 +34,7 @@ loop to check it against).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from typing import Any, Optional, Sequence, Union
@@ -46,7 +47,7 @@ from .estimators import particle as _particle
 from .model import SandwichSystem, covariance
 from .simulate import Seed, Trajectory, draw_noise, trajectory
 
-__all__ = ["Track", "track", "first_alarm", "simulate_wear", "DEFAULT_DRIFT", "DEFAULT_D_STD0", "M2_FLOOR"]
+__all__ = ["Track", "track", "StreamingTracker", "first_alarm", "simulate_wear", "DEFAULT_DRIFT", "DEFAULT_D_STD0", "M2_FLOOR"]
 
 # The random-walk standard deviation per step of d1 and d2 (units of o) used when none
 # is given: measured on paper-xaxis with d1 growing 0.11 -> 0.20 over 20000 steps
@@ -226,13 +227,39 @@ def track(
     ValueError
         For a bad argument, naming it.
     """
+    start = _start(system, drift=drift, track_m2=track_m2, x0=x0, P0=P0, d0=d0, m2_0=m2_0, d_std0=d_std0,
+                   prior_var_cap=prior_var_cap)
+    u = _checks.signal(u, "u")
+    y = _checks.outputs(y, u.shape[0], system.p)
+    out = _core.track(system.core_model, u, y, start.x0, start.P0, start.theta0, start.theta_cov0, start.q_theta,
+                      start.track_m2)
+    return _result(np.arange(u.shape[0], dtype=np.float64) * system.dt, out, start.tracked, start.drift)
+
+
+@dataclasses.dataclass(frozen=True)
+class _TrackStart:
+    """The checked arguments of a tracker as the core takes them, and what the result
+    reports of them."""
+
+    x0: NDArray[np.float64]
+    P0: NDArray[np.float64]
+    theta0: tuple[float, float, float]
+    theta_cov0: NDArray[np.float64]
+    q_theta: tuple[float, float, float]
+    track_m2: bool
+    tracked: tuple[str, ...]
+    drift: NDArray[np.float64]
+
+
+def _start(system: SandwichSystem, *, drift: Union[float, Sequence[float]], track_m2: bool,
+           x0: Optional[ArrayLike], P0: Optional[ArrayLike], d0: Optional[Sequence[float]], m2_0: Optional[float],
+           d_std0: Union[float, Sequence[float]], prior_var_cap: Optional[float]) -> _TrackStart:
+    """The one start-up path of :func:`track` and :class:`StreamingTracker`."""
     if not isinstance(system, SandwichSystem):
         raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
     if not isinstance(track_m2, (bool, np.bool_)):
         raise ValueError(f"track_m2 must be True or False, got {track_m2!r}")
     count = 3 if track_m2 else 2
-    u = _checks.signal(u, "u")
-    y = _checks.outputs(y, u.shape[0], system.p)
     x0 = _checks.state(x0, system.n, "x0")
     P0 = covariance(1.0 if P0 is None else P0, system.n, "P0", definite=False)
     P0 = _particle.sampling_prior(np.ascontiguousarray(P0), _particle.check_cap(prior_var_cap))
@@ -256,24 +283,224 @@ def track(
     sd[:count] = _per_parameter(d_std0, count, "d_std0")
     dr = np.zeros(3)
     dr[:count] = _per_parameter(drift, count, "drift")
-    theta0 = (float(d[0]), float(d[1]), float(m2))
     q0, q1, q2 = (float(q) for q in dr ** 2)
-    out = _core.track(
-        system.core_model, u, y, x0, np.ascontiguousarray(P0), theta0, np.ascontiguousarray(np.diag(sd ** 2)),
-        (q0, q1, q2), bool(track_m2))
+    tracked = tuple(name for i, name in enumerate(_NAMES) if i < count and (sd[i] > 0 or dr[i] > 0))
+    return _TrackStart(x0=x0, P0=np.ascontiguousarray(P0), theta0=(float(d[0]), float(d[1]), float(m2)),
+                       theta_cov0=np.ascontiguousarray(np.diag(sd ** 2)), q_theta=(q0, q1, q2),
+                       track_m2=bool(track_m2), tracked=tracked, drift=dr)
+
+
+def _result(t: NDArray[np.float64], out: _core.TrackResult, tracked: tuple[str, ...], drift: NDArray[np.float64]) -> Track:
+    """The :class:`Track` of the core's rows ``out`` at the times ``t``."""
     th, thc = out.theta, out.theta_cov
     std = np.sqrt(np.clip(np.diagonal(thc, axis1=1, axis2=2), 0.0, None))
     gap_var = thc[:, 0, 0] + thc[:, 1, 1] + 2.0 * thc[:, 0, 1]
-    tracked = tuple(name for i, name in enumerate(_NAMES) if i < count and (sd[i] > 0 or dr[i] > 0))
     return Track(
-        t=np.arange(u.shape[0], dtype=np.float64) * system.dt,
+        t=t,
         d1=np.ascontiguousarray(th[:, 0]), d2=np.ascontiguousarray(th[:, 1]), m2=np.ascontiguousarray(th[:, 2]),
         d1_std=np.ascontiguousarray(std[:, 0]), d2_std=np.ascontiguousarray(std[:, 1]),
         m2_std=np.ascontiguousarray(std[:, 2]),
         gap=th[:, 0] + th[:, 1], gap_std=np.sqrt(np.clip(gap_var, 0.0, None)), theta_cov=thc,
         x=out.x, P=out.P, zone=out.zone.astype(np.int8), v=out.v, updated=out.updated,
-        innovation=out.innovation, innovation_cov=out.innovation_cov, tracked=tracked, drift=dr,
+        innovation=out.innovation, innovation_cov=out.innovation_cov, tracked=tracked, drift=drift,
     )
+
+
+class StreamingTracker:
+    """The backlash tracker of :func:`track` run one sample at a time or chunk by chunk.
+
+    Holds the tracker's state (x̂, P, the backlash memory, the parameters and their
+    covariance) in the Rust core. Fed the same data it reproduces :func:`track` bit for
+    bit: :meth:`step` row by row, :meth:`run` chunk after chunk and rows 1.. of
+    ``track()`` over the whole record are the same numbers (row 0 of ``track()`` is
+    :meth:`current` before the first step). Like :class:`sandlash.StreamingFilter` it
+    pickles, copies (``copy.copy`` and ``copy.deepcopy`` are real copies) and resumes
+    from a :meth:`checkpoint` bit for bit, and a call while another thread uses the same
+    tracker raises RuntimeError.
+
+    Parameters
+    ----------
+    system : SandwichSystem
+        The model, as for :func:`track`.
+    drift : float or sequence, default DEFAULT_DRIFT
+        As for :func:`track`.
+    track_m2 : bool, default False
+        As for :func:`track`.
+    x0, P0 : optional
+        As for :func:`track`.
+    d0 : (2,) sequence, optional
+        As for :func:`track`.
+    m2_0 : float, optional
+        As for :func:`track`.
+    d_std0 : float or sequence, default DEFAULT_D_STD0
+        As for :func:`track`.
+    prior_var_cap : float, optional
+        As for :func:`track`.
+    """
+
+    __slots__ = ("_system", "_f", "_tracked", "_drift")
+
+    def __init__(self, system: SandwichSystem, *, drift: Union[float, Sequence[float]] = DEFAULT_DRIFT,
+                 track_m2: bool = False, x0: Optional[ArrayLike] = None, P0: Optional[ArrayLike] = None,
+                 d0: Optional[Sequence[float]] = None, m2_0: Optional[float] = None,
+                 d_std0: Union[float, Sequence[float]] = DEFAULT_D_STD0,
+                 prior_var_cap: Optional[float] = None) -> None:
+        start = _start(system, drift=drift, track_m2=track_m2, x0=x0, P0=P0, d0=d0, m2_0=m2_0, d_std0=d_std0,
+                       prior_var_cap=prior_var_cap)
+        self._f = _core.CoreTracker(system.core_model, start.x0, start.P0, start.theta0, start.theta_cov0,
+                                    start.q_theta, start.track_m2)
+        self._system = system
+        self._tracked, self._drift = start.tracked, start.drift
+
+    @property
+    def system(self) -> SandwichSystem:
+        """The model the tracker runs with."""
+        return self._system
+
+    @property
+    def k(self) -> int:
+        """The time step of the current estimate (0 before the first step)."""
+        return int(self._f.k)
+
+    def current(self) -> Track:
+        """The estimate now, as a one-row :class:`Track`.
+
+        Returns
+        -------
+        Track
+            One row at the tracker's current time k (before any step: row 0 of
+            :func:`track`).
+        """
+        f = self._f
+        p = self._system.p
+        out = _OneRow(x=f.x[None, :], P=f.P[None, :, :], zone=np.array([f.zone], dtype=np.uint8), v=np.array([f.v]),
+                      updated=np.array([f.updated]), innovation=f.innovation.reshape(1, p),
+                      innovation_cov=f.innovation_cov.reshape(1, p, p), theta=f.theta[None, :],
+                      theta_cov=f.theta_cov[None, :, :])
+        return _result(np.array([f.k * self._system.dt]), out, self._tracked, self._drift)  # type: ignore[arg-type]
+
+    def step(self, u_k: float, y_next: ArrayLike) -> Track:
+        """Advances from k to k+1 with the input u(k) and the measurement y(k+1).
+
+        Parameters
+        ----------
+        u_k : float
+            The input u(k), finite.
+        y_next : float or array_like, (p,)
+            The measurement y(k+1); NaN marks a missing component.
+
+        Returns
+        -------
+        Track
+            One row: the estimate at k + 1.
+        """
+        return self.run([u_k], np.reshape(np.asarray(y_next, dtype=np.float64), (1, self._system.p)))
+
+    def run(self, u_prev: ArrayLike, y: ArrayLike) -> Track:
+        """Advances N steps, one per row: row i steps with u_prev[i] and y[i].
+
+        Parameters
+        ----------
+        u_prev : array_like, (N,)
+            Row i is the input u(k) of the step to k+1 (finite).
+        y : array_like, (N, p) or (N,) when p = 1
+            Row i is the measurement y(k+1); NaN marks a missing component.
+
+        Returns
+        -------
+        Track
+            N rows; row i is the estimate after step i, at time (k + 1 + i) dt for the
+            k before the call. Chunk after chunk, rows 1.. of :func:`track` over the
+            whole record, bit for bit.
+        """
+        u = _checks.signal(u_prev, "u_prev")
+        y_ = _checks.outputs(y, u.shape[0], self._system.p)
+        k = int(self._f.k)
+        out = self._f.run(u, y_)
+        t = np.arange(k + 1, k + 1 + u.shape[0], dtype=np.float64) * self._system.dt
+        return _result(t, out, self._tracked, self._drift)
+
+    def checkpoint(self) -> bytes:
+        """The tracker's whole state as bytes (see :meth:`sandlash.StreamingFilter.checkpoint`).
+
+        Returns
+        -------
+        bytes
+            A checkpoint that :meth:`from_checkpoint` makes a tracker of again.
+        """
+        return bytes(self._f.checkpoint())
+
+    @classmethod
+    def from_checkpoint(cls, data: bytes, system: SandwichSystem) -> StreamingTracker:
+        """The tracker a :meth:`checkpoint` was taken of, ready to continue.
+
+        Parameters
+        ----------
+        data : bytes
+            What :meth:`checkpoint` returned.
+        system : SandwichSystem
+            The system the tracker was made for (the checkpoint must hold the same
+            core model, bit for bit).
+
+        Returns
+        -------
+        StreamingTracker
+            A tracker in the state of the checkpoint; stepped with the same data it
+            gives the numbers the original would have given.
+
+        Raises
+        ------
+        ValueError
+            When ``data`` is not a checkpoint, has another format version, is
+            corrupted, holds a filter, or was made for another model.
+        """
+        if not isinstance(system, SandwichSystem):
+            raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+        core = _core.restore(bytes(data), system.core_model)
+        if not isinstance(core, _core.CoreTracker):
+            raise ValueError("checkpoint holds a filter, not a backlash tracker: use sandlash.StreamingFilter.from_checkpoint")
+        return cls._wrap(system, core)
+
+    @classmethod
+    def _wrap(cls, system: SandwichSystem, core: _core.CoreTracker) -> StreamingTracker:
+        t = cls.__new__(cls)
+        t._system = system
+        t._f = core
+        # what the rows report: the tracked parameters and their drift, as the core holds them
+        t._tracked = tuple(name for name, on in zip(_NAMES, core.tracked) if on)
+        t._drift = np.sqrt(np.array(core.q_theta, dtype=np.float64))
+        return t
+
+    def __getstate__(self) -> dict[str, object]:
+        return {"system": self._system, "checkpoint": self.checkpoint()}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        system, data = state["system"], state["checkpoint"]
+        if not (isinstance(system, SandwichSystem) and isinstance(data, bytes)):
+            raise ValueError("a pickled StreamingTracker holds its system and its checkpoint bytes")
+        other = StreamingTracker.from_checkpoint(data, system)
+        self._system, self._f, self._tracked, self._drift = system, other._f, other._tracked, other._drift
+
+    def __copy__(self) -> StreamingTracker:
+        return type(self)._wrap(self._system, copy.copy(self._f))
+
+    def __deepcopy__(self, memo: dict[int, object]) -> StreamingTracker:
+        return type(self)._wrap(copy.deepcopy(self._system, memo), copy.copy(self._f))
+
+
+@dataclasses.dataclass(frozen=True)
+class _OneRow:
+    """The fields of a core TrackResult, for the one row of :meth:`StreamingTracker.current`."""
+
+    x: NDArray[np.float64]
+    P: NDArray[np.float64]
+    zone: NDArray[np.uint8]
+    v: NDArray[np.float64]
+    updated: NDArray[np.bool_]
+    innovation: NDArray[np.float64]
+    innovation_cov: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    theta_cov: NDArray[np.float64]
 
 
 def first_alarm(result: Track, width: float, sigmas: float = 2.0) -> Optional[int]:

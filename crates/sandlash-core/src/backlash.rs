@@ -24,6 +24,7 @@ pub enum Zone {
 /// Backlash parameters: slopes `m1`, `m2` > 0, half-widths `d1`, `d2` >= 0 (the paper's
 /// D1, D2) and the initial memory `v0` = v(-1).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Backlash {
     /// Slope of the rising line.
     pub m1: f64,

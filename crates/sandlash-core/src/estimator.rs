@@ -7,11 +7,12 @@
 use crate::error::Error;
 use crate::filter::{self, Filter, SwitchedMethod};
 use crate::model::Model;
-use crate::step::{delegate_filter_state, run_rows, EstimateOut, FilterState};
+use crate::step::{delegate_filter_state, run_chunk, run_rows, EstimateOut, FilterState};
 use crate::unscented::UnscentedFilter;
 
 /// Which deterministic filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Method {
     /// The paper's MKF ([`SwitchedMethod::Mkf`]).
     Mkf,
@@ -57,6 +58,7 @@ impl From<SwitchedMethod> for Method {
 /// Kalman filters ([`Filter`]) or the augmented unscented filter. Read its state
 /// through [`FilterState`].
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[allow(clippy::large_enum_variant)] // both are fixed-size buffers; no_std has no Box
 pub enum Estimator {
     /// mkf, skf or kf.
@@ -78,6 +80,26 @@ impl Estimator {
         match self {
             Estimator::Switched(f) => f.step(m, u, y),
             Estimator::Unscented(f) => f.step(m, u, y),
+        }
+    }
+    /// Runs the filter over a chunk of N = `u.len()` steps: row i of `out` is the state
+    /// after the step with u[i] and y[i] (`y` is N x p, NaN entries missing). Chunk
+    /// after chunk, the rows are, bit for bit, rows 1.. of [`estimate_into`] over the
+    /// whole record (whose row 0 is the prior), and equal to calling [`Self::step`] row
+    /// by row. On a step error the filter holds the state after the rows before it.
+    pub fn run_into(&mut self, m: &Model, u: &[f64], y: &[f64], mut out: EstimateOut<'_>) -> Result<(), Error> {
+        let (n, p) = (m.n(), m.p());
+        out.check(y.len(), u.len(), n, p)?;
+        match self {
+            Estimator::Switched(f) => run_chunk(f, u, y, p, &mut out, |f, u, y| f.step(m, u, y), |_, _| {}),
+            Estimator::Unscented(f) => run_chunk(f, u, y, p, &mut out, |f, u, y| f.step(m, u, y), |_, _| {}),
+        }
+    }
+    /// The method.
+    pub fn method(&self) -> Method {
+        match self {
+            Estimator::Switched(f) => f.method().into(),
+            Estimator::Unscented(_) => Method::Ukf,
         }
     }
     /// The filter inside, for reading its state (the one dispatch of every accessor).
@@ -107,5 +129,77 @@ pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64]
             let mut f = UnscentedFilter::new(m, x0, p0)?;
             run_rows(&mut f, u, y, p, &mut out, |f, u, y| f.step(m, u, y), |_, _| {})
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::tests::paper_sim;
+
+    const N: usize = 60;
+
+    /// The rows of one batch run of `method` over N samples, and the same record run
+    /// in chunks of `chunk` steps after the prior: equal bit for bit.
+    fn compare(method: Method, chunk: usize) {
+        let m = paper_sim();
+        let u: [f64; N] = core::array::from_fn(|k| 5.0 * (0.07 * k as f64).sin());
+        let y: [f64; N] = core::array::from_fn(|k| if k % 9 == 4 { f64::NAN } else { 0.2 * (0.07 * k as f64 - 0.4).sin() });
+        let x0 = [0.5; 4];
+        let mut p0 = [0.0; 16];
+        for i in 0..4 {
+            p0[i * 4 + i] = 1.0;
+        }
+        let (mut x, mut p, mut zone, mut v, mut upd, mut e, mut s) =
+            ([0.0; N * 4], [0.0; N * 16], [0u8; N], [0.0; N], [0u8; N], [0.0; N], [0.0; N]);
+        let out = EstimateOut { x: &mut x, p: &mut p, zone: &mut zone, v: &mut v, updated: &mut upd, innovation: &mut e, innovation_cov: &mut s };
+        estimate_into(&m, method, &u, &y, &x0, &p0, out).unwrap();
+
+        let mut f = Estimator::new(&m, method, &x0, &p0).unwrap();
+        assert_eq!(f.method(), method);
+        let mut start = 1;
+        while start < N {
+            let end = (start + chunk).min(N);
+            let c = end - start;
+            let (mut cx, mut cp, mut cz, mut cv, mut cu, mut ce, mut cs) =
+                ([0.0; N * 4], [0.0; N * 16], [0u8; N], [0.0; N], [0u8; N], [0.0; N], [0.0; N]);
+            let out = EstimateOut { x: &mut cx[..c * 4], p: &mut cp[..c * 16], zone: &mut cz[..c], v: &mut cv[..c], updated: &mut cu[..c],
+                                    innovation: &mut ce[..c], innovation_cov: &mut cs[..c] };
+            f.run_into(&m, &u[start - 1..end - 1], &y[start..end], out).unwrap();
+            let bits = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(bits(&cx[..c * 4], &x[start * 4..end * 4]), "{method:?} chunk {chunk} x at {start}");
+            assert!(bits(&cp[..c * 16], &p[start * 16..end * 16]));
+            assert!(bits(&cv[..c], &v[start..end]));
+            assert!(bits(&ce[..c], &e[start..end]) && bits(&cs[..c], &s[start..end]));
+            assert_eq!(&cz[..c], &zone[start..end]);
+            assert_eq!(&cu[..c], &upd[start..end]);
+            start = end;
+        }
+        assert_eq!(f.k(), N - 1);
+    }
+
+    #[test]
+    fn chunked_runs_are_the_batch_run_bit_for_bit() {
+        for method in [Method::Mkf, Method::Skf, Method::Kf, Method::Ukf] {
+            for chunk in [1, 7, N - 1] {
+                compare(method, chunk);
+            }
+        }
+    }
+
+    #[test]
+    fn a_chunk_error_names_its_row_and_keeps_the_rows_before() {
+        let m = paper_sim();
+        let mut p0 = [0.0; 16];
+        for i in 0..4 {
+            p0[i * 4 + i] = 1.0;
+        }
+        let mut f = Estimator::new(&m, Method::Skf, &[0.0; 4], &p0).unwrap();
+        let u = [0.1, 0.2, f64::NAN, 0.4];
+        let y = [0.0; 4];
+        let (mut x, mut p, mut zone, mut v, mut upd, mut e, mut s) = ([0.0; 16], [0.0; 64], [0u8; 4], [0.0; 4], [0u8; 4], [0.0; 4], [0.0; 4]);
+        let out = EstimateOut { x: &mut x, p: &mut p, zone: &mut zone, v: &mut v, updated: &mut upd, innovation: &mut e, innovation_cov: &mut s };
+        assert_eq!(f.run_into(&m, &u, &y, out).unwrap_err(), Error::NonFinite { field: "u", index: 2 });
+        assert_eq!(f.k(), 2);
     }
 }

@@ -19,6 +19,7 @@ const MO: usize = MAX_OUTPUTS;
 
 /// Which switched Kalman filter: the methods a [`Filter`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum SwitchedMethod {
     /// The paper's MKF: switched model, update gated by Phi = 1 only in the memory zone,
     /// exactly as eq. (14) is printed.
@@ -48,6 +49,7 @@ pub const NO_ZONE: u8 = 0;
 /// backlash memory (ô(k), v̂(k), zone(k)) and the last step's innovation, plus scratch
 /// space so that [`Filter::step`] allocates nothing. Read it through [`FilterState`].
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Filter {
     method: SwitchedMethod,
     n1: usize,
@@ -55,6 +57,7 @@ pub struct Filter {
     p: usize,
     k: usize,
     x: [f64; MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     cov: [f64; MS * MS],
     o: f64,
     v: f64,
@@ -64,7 +67,9 @@ pub struct Filter {
     s: [f64; MO * MO],
     // scratch
     xp: [f64; MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pp: [f64; MS * MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     tmp: [f64; MS * MS],
     kalman: KalmanScratch,
 }

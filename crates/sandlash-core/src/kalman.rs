@@ -103,17 +103,22 @@ pub struct Measurement<'a> {
 /// its caller to read: the innovation covariance S_oo, its Cholesky factor, the gain K
 /// and the innovation e.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct KalmanScratch {
     // C_o P-, mo x dim (row stride ML)
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     cp: [f64; MO * ML],
     // S_oo, mo x mo (compact)
     s: [f64; MO * MO],
     // its lower Cholesky factor, mo x mo
     chol: [f64; MO * MO],
     // K, dim x mo (row stride MO)
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     gain: [f64; ML * MO],
     // T C_o' and K R_oo, dim x mo (row stride MO)
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     tc: [f64; ML * MO],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     kr: [f64; ML * MO],
     // e = y_o - C_o x-
     e: [f64; MO],

@@ -85,7 +85,8 @@ pub use particle::filter::{particle_estimate_into, ParticleConfig, ParticleFilte
 pub use particle::MAX_PARTICLES;
 pub use recursive::{RecursiveConfig, RecursivePls, MAX_REGRESSORS};
 pub use rng::{Rng, Ziggurat};
-pub use simulate::{clean_output_into, simulate_into, simulate_wear_into, SimulateOut, Wear};
+pub use simulate::{clean_output_into, simulate_from_into, simulate_into, simulate_wear_from_into, simulate_wear_into, SimState,
+                   SimulateOut, Wear};
 pub use step::{EstimateOut, FilterState};
 pub use track::{track_into, TrackConfig, TrackOut, Tracker};
 pub use unscented::{Param, UnscentedFilter};

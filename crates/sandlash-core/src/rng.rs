@@ -34,6 +34,7 @@ fn splitmix64(state: &mut u64) -> u64 {
 ///
 /// Cloning an `Rng` clones its stream: both copies then produce the same numbers.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Rng {
     s: [u64; 4],
     // The polar method makes normal numbers in pairs; the second waits here.

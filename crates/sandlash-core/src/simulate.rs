@@ -100,7 +100,77 @@ pub fn clean_output_into(m: &Model, u: &[f64], x0: &[f64], y: &mut [f64]) -> Res
 /// is w(k), the last row is never used) and measurement noise `r` (N x p), in the order
 /// of notes §4; the clean trajectory runs the same recursion with w = r = 0.
 pub fn simulate_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<'_>) -> Result<(), Error> {
-    run(m, u, x0, w, r, out, |_| m.backlash)
+    let mut state = SimState::start(m, x0)?;
+    run(m, u, &mut state, w, r, out, |_| m.backlash)
+}
+
+/// Where a simulation stands between two steps: the noisy system's state x(k) and the
+/// backlash memory it steps from (o(k-1), v(k-1)), and the same for the clean twin.
+/// [`SimState::start`] is the state at k = 0 (o(-1) unknown, marked NaN, so that
+/// o(-1) = o(0); v(-1) = v0, notes §2); [`simulate_from_into`] advances it, so that a
+/// record simulated chunk after chunk, with the rows of `u`, `w` and `r` split the same
+/// way, is bit for bit the one [`simulate_into`] makes in one call.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct SimState {
+    /// x(k) of the noisy system (the first n entries are used).
+    pub x: [f64; MAX_STATES],
+    /// x(k) of the clean twin.
+    pub x_clean: [f64; MAX_STATES],
+    /// o(k-1) of the noisy system; NaN before the first step (then o(-1) = o(0)).
+    pub o_prev: f64,
+    /// v(k-1) of the noisy system.
+    pub v_prev: f64,
+    /// o(k-1) of the clean twin; NaN before its first step.
+    pub o_prev_clean: f64,
+    /// v(k-1) of the clean twin.
+    pub v_prev_clean: f64,
+}
+
+impl SimState {
+    /// The state at k = 0: x(0) = `x0` (n entries, finite) for both systems, o(-1)
+    /// unknown (NaN), v(-1) = v0.
+    pub fn start(m: &Model, x0: &[f64]) -> Result<SimState, Error> {
+        let n = m.n();
+        check("x0", x0.len(), n)?;
+        check_finite("x0", x0)?;
+        let mut s = SimState { x: [0.0; MAX_STATES], x_clean: [0.0; MAX_STATES], o_prev: f64::NAN,
+                               v_prev: m.backlash.v0, o_prev_clean: f64::NAN, v_prev_clean: m.backlash.v0 };
+        s.x[..n].copy_from_slice(x0);
+        s.x_clean[..n].copy_from_slice(x0);
+        Ok(s)
+    }
+
+    /// A state given in full (for resuming a simulation): `x`, `x_clean` n entries
+    /// each, finite; the v's finite; the o's finite or NaN (not yet known).
+    pub fn new(m: &Model, x: &[f64], x_clean: &[f64], o_prev: f64, v_prev: f64, o_prev_clean: f64,
+               v_prev_clean: f64) -> Result<SimState, Error> {
+        let mut s = SimState::start(m, x)?;
+        check("x_clean", x_clean.len(), m.n())?;
+        check_finite("x_clean", x_clean)?;
+        s.x_clean[..m.n()].copy_from_slice(x_clean);
+        for (field, v, nan_ok) in [("o_prev", o_prev, true), ("v_prev", v_prev, false),
+                                   ("o_prev_clean", o_prev_clean, true), ("v_prev_clean", v_prev_clean, false)] {
+            if v.is_infinite() || (v.is_nan() && !nan_ok) {
+                return Err(Error::NonFinite { field, index: 0 });
+            }
+        }
+        s.o_prev = o_prev;
+        s.v_prev = v_prev;
+        s.o_prev_clean = o_prev_clean;
+        s.v_prev_clean = v_prev_clean;
+        Ok(s)
+    }
+}
+
+/// [`simulate_into`] from where `state` stands (instead of from x0 at k = 0), for
+/// N = `u.len()` steps; on return `state` holds x(N), the clean x(N) and the memory
+/// o(N-1), v(N-1) of both, the state to continue from. Row i of `w` drives the step
+/// from row i to row i+1 (so the last row of one chunk carries into the next). On an
+/// input error `state` is unchanged.
+pub fn simulate_from_into(m: &Model, u: &[f64], state: &mut SimState, w: &[f64], r: &[f64],
+                          out: SimulateOut<'_>) -> Result<(), Error> {
+    run(m, u, state, w, r, out, |_| m.backlash)
 }
 
 /// The backlash half-widths of each step of [`simulate_wear_into`]: step k runs the
@@ -120,6 +190,14 @@ pub struct Wear<'a> {
 /// to the model's it is [`simulate_into`], bit for bit.
 pub fn simulate_wear_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], wear: Wear<'_>,
                           out: SimulateOut<'_>) -> Result<(), Error> {
+    let mut state = SimState::start(m, x0)?;
+    simulate_wear_from_into(m, u, &mut state, w, r, wear, out)
+}
+
+/// [`simulate_wear_into`] from where `state` stands, advancing it as
+/// [`simulate_from_into`] does (row i of `wear` is the chunk's step i).
+pub fn simulate_wear_from_into(m: &Model, u: &[f64], state: &mut SimState, w: &[f64], r: &[f64], wear: Wear<'_>,
+                               out: SimulateOut<'_>) -> Result<(), Error> {
     let big_n = u.len();
     for (field, d) in [("d1", wear.d1), ("d2", wear.d2)] {
         check(field, d.len(), big_n)?;
@@ -128,14 +206,13 @@ pub fn simulate_wear_into(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64]
             return Err(Error::Invalid { field, reason: "must be >= 0 at every step" });
         }
     }
-    run(m, u, x0, w, r, out, |k| Backlash { d1: wear.d1[k], d2: wear.d2[k], ..m.backlash })
+    run(m, u, state, w, r, out, |k| Backlash { d1: wear.d1[k], d2: wear.d2[k], ..m.backlash })
 }
 
 /// The recursion of [`simulate_into`] with the backlash of step k from `backlash_at`.
-fn run(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<'_>,
+fn run(m: &Model, u: &[f64], state: &mut SimState, w: &[f64], r: &[f64], out: SimulateOut<'_>,
        backlash_at: impl Fn(usize) -> Backlash) -> Result<(), Error> {
     let (n, p, big_n) = (m.n(), m.p, u.len());
-    check("x0", x0.len(), n)?;
     check("w", w.len(), big_n * n)?;
     check("r", r.len(), big_n * p)?;
     check("x", out.x.len(), big_n * n)?;
@@ -146,19 +223,16 @@ fn run(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<
     check("v", out.v.len(), big_n)?;
     check("zone", out.zone.len(), big_n)?;
     check_finite("u", u)?;
-    check_finite("x0", x0)?;
     check_finite("w", w)?;
     check_finite("r", r)?;
 
-    let mut x = [0.0; MAX_STATES];
-    let mut xc = [0.0; MAX_STATES];
+    let mut x = state.x;
+    let mut xc = state.x_clean;
     let mut next = [0.0; MAX_STATES];
     let mut yk = [0.0; MAX_OUTPUTS];
-    x[..n].copy_from_slice(x0);
-    xc[..n].copy_from_slice(x0);
-    // o(-1) = o(0) (NaN marks "not yet known"), v(-1) = v0, notes §2
-    let (mut o_prev, mut v_prev) = (f64::NAN, m.backlash.v0);
-    let (mut oc_prev, mut vc_prev) = (f64::NAN, m.backlash.v0);
+    // at k = 0: o(-1) = o(0) (NaN marks "not yet known"), v(-1) = v0, notes §2
+    let (mut o_prev, mut v_prev) = (state.o_prev, state.v_prev);
+    let (mut oc_prev, mut vc_prev) = (state.o_prev_clean, state.v_prev_clean);
     for k in 0..big_n {
         let bl = backlash_at(k);
         // the noisy system
@@ -183,6 +257,7 @@ fn run(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<
         oc_prev = oc;
         vc_prev = vc;
     }
+    *state = SimState { x, x_clean: xc, o_prev, v_prev, o_prev_clean: oc_prev, v_prev_clean: vc_prev };
     Ok(())
 }
 
@@ -190,6 +265,39 @@ fn run(m: &Model, u: &[f64], x0: &[f64], w: &[f64], r: &[f64], out: SimulateOut<
 mod tests {
     use super::*;
     use crate::model::tests::paper_sim;
+
+    #[test]
+    fn a_simulation_in_chunks_is_the_one_shot_run() {
+        // the same u, w, r split into chunks of 1, 7 and the whole: the same rows, bit for bit
+        let m = paper_sim();
+        const N: usize = 50;
+        let u: [f64; N] = core::array::from_fn(|k| ((k * 37) % 23) as f64 / 2.0 - 5.0);
+        let w: [f64; N * 4] = core::array::from_fn(|i| 0.01 * (((i * 13) % 17) as f64 - 8.0));
+        let r: [f64; N] = core::array::from_fn(|i| 0.02 * (((i * 7) % 11) as f64 - 5.0));
+        let x0 = [0.1, 0.2, -0.05, 0.3];
+        let mut a = ([0.0; N * 4], [0.0; N], [0.0; N * 4], [0.0; N], [0.0; N], [0.0; N], [0u8; N]);
+        simulate_into(&m, &u, &x0, &w, &r, SimulateOut { x: &mut a.0, y: &mut a.1, x_clean: &mut a.2, y_clean: &mut a.3, o: &mut a.4,
+                                                         v: &mut a.5, zone: &mut a.6 }).unwrap();
+        for chunk in [1, 7, N] {
+            let mut b = ([0.0; N * 4], [0.0; N], [0.0; N * 4], [0.0; N], [0.0; N], [0.0; N], [0u8; N]);
+            let mut state = SimState::start(&m, &x0).unwrap();
+            let mut s = 0;
+            while s < N {
+                let e = (s + chunk).min(N);
+                let out = SimulateOut { x: &mut b.0[s * 4..e * 4], y: &mut b.1[s..e], x_clean: &mut b.2[s * 4..e * 4], y_clean: &mut b.3[s..e],
+                                        o: &mut b.4[s..e], v: &mut b.5[s..e], zone: &mut b.6[s..e] };
+                simulate_from_into(&m, &u[s..e], &mut state, &w[s * 4..e * 4], &r[s..e], out).unwrap();
+                // the state to continue from: the memory of the chunk's last step
+                assert_eq!(state.o_prev.to_bits(), b.4[e - 1].to_bits());
+                assert_eq!(state.v_prev.to_bits(), b.5[e - 1].to_bits());
+                s = e;
+            }
+            let bits = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
+            assert!(bits(&a.0, &b.0) && bits(&a.1, &b.1) && bits(&a.2, &b.2) && bits(&a.3, &b.3), "chunk {chunk}");
+            assert!(bits(&a.4, &b.4) && bits(&a.5, &b.5) && a.6 == b.6);
+        }
+        assert!(matches!(SimState::new(&m, &x0, &x0, 0.0, f64::NAN, 0.0, 0.0), Err(Error::NonFinite { field: "v_prev", .. })));
+    }
 
     #[test]
     fn clean_output_is_the_clean_half_of_simulate() {

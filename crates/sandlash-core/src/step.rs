@@ -143,7 +143,37 @@ pub(crate) fn at_step(e: Error, k: usize, p: usize) -> Error {
     }
 }
 
-/// Caller-owned output buffers of the batch runs ([`crate::estimate_into`],
+/// A step error from a chunk run ([`run_chunk`]), with the flat index into the
+/// chunk's `u` or `y`: row i is the step taken with u[i] and y[i].
+pub(crate) fn at_row(e: Error, i: usize, p: usize) -> Error {
+    match e {
+        Error::NonFinite { field: "u", .. } => Error::NonFinite { field: "u", index: i },
+        Error::NonFinite { field: "y", index } => Error::NonFinite { field: "y", index: i * p + index },
+        other => other,
+    }
+}
+
+/// The chunk loop of a running filter (the streaming counterpart of [`run_rows`]):
+/// row i is the state after one step with u[i] and y[i] (`y` is N x p), written from
+/// the filter's [`FilterState`]; `extra` writes whatever else a caller records per row.
+/// The rows of consecutive chunks are, bit for bit, rows 1.. of one batch run over the
+/// whole record, since both call the same step in the same order. On a step error
+/// (reported at its flat index in the chunk, [`at_row`]) the filter holds the state
+/// after the rows before it, and those rows are written.
+#[inline(always)]
+pub(crate) fn run_chunk<F: FilterState>(f: &mut F, u: &[f64], y: &[f64], p: usize, out: &mut EstimateOut<'_>,
+                                        mut step: impl FnMut(&mut F, f64, &[f64]) -> Result<bool, Error>,
+                                        mut extra: impl FnMut(usize, &F)) -> Result<(), Error> {
+    for i in 0..u.len() {
+        step(f, u[i], &y[i * p..(i + 1) * p]).map_err(|e| at_row(e, i, p))?;
+        out.write(i, f);
+        extra(i, f);
+    }
+    Ok(())
+}
+
+/// Caller-owned output buffers of the batch and chunk runs ([`crate::estimate_into`],
+/// [`crate::Estimator::run_into`],
 // (a link only where the particle filters are built, with `std`)
 #[cfg_attr(feature = "std", doc = " [`crate::particle_estimate_into`],")]
 #[cfg_attr(not(feature = "std"), doc = " `particle_estimate_into` (with `std`),")]

@@ -23,7 +23,7 @@ use crate::backlash::Backlash;
 use crate::error::Error;
 use crate::linalg::relative_asymmetry;
 use crate::model::Model;
-use crate::step::{delegate_filter_state, run_rows, EstimateOut};
+use crate::step::{delegate_filter_state, run_chunk, run_rows, EstimateOut};
 use crate::unscented::{Augmented, Param};
 use crate::MAX_PARAMS;
 
@@ -54,6 +54,7 @@ pub struct TrackConfig<'a> {
 /// Read its state through [`crate::FilterState`] (zone(k) there is the zone of the
 /// backlash with the mean parameters, at the mean).
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Tracker {
     inner: Augmented,
     /// The backlash with the fixed parameters (m1, v0 from the model, d1, d2, m2 from
@@ -160,9 +161,33 @@ impl Tracker {
         self.inner.step_n(m, &self.base, u, y, n, np)
     }
 
+    /// Runs the tracker over a chunk of N = `u.len()` steps: row i of `out` is the state
+    /// (and the parameters) after the step with u[i] and y[i] (`y` is N x p). Chunk after
+    /// chunk, the rows are, bit for bit, rows 1.. of [`track_into`] over the whole
+    /// record. On a step error the tracker holds the state after the rows before it.
+    pub fn run_into(&mut self, m: &Model, u: &[f64], y: &[f64], out: TrackOut<'_>) -> Result<(), Error> {
+        let TrackOut { mut est, theta, theta_cov } = out;
+        check_track_out(&est, theta, theta_cov, y.len(), u.len(), m.n(), m.p())?;
+        let mm = MAX_PARAMS;
+        run_chunk(self, u, y, m.p(), &mut est, |f, u, y| f.step(m, u, y), |i, f| {
+            theta[i * mm..(i + 1) * mm].copy_from_slice(&f.theta());
+            theta_cov[i * mm * mm..(i + 1) * mm * mm].copy_from_slice(&f.theta_cov());
+        })
+    }
+
     /// Which of (d1, d2, m2) are states (the others are held at their prior mean).
     pub fn tracked(&self) -> [bool; MAX_PARAMS] {
         [self.slot[0].is_some(), self.slot[1].is_some(), self.slot[2].is_some()]
+    }
+    /// The random-walk variance per step of (d1, d2, m2) (zero for a fixed one).
+    pub fn q_theta(&self) -> [f64; MAX_PARAMS] {
+        let mut out = [0.0; MAX_PARAMS];
+        for i in 0..MAX_PARAMS {
+            if let Some(a) = self.slot[i] {
+                out[i] = self.inner.q_theta(a);
+            }
+        }
+        out
     }
     /// The posterior mean of (d1, d2, m2) at k (the prior mean for a fixed one). Not
     /// clipped: a mean below the valid range is reported as it is.
@@ -202,13 +227,10 @@ pub struct TrackOut<'a> {
     pub theta_cov: &'a mut [f64],
 }
 
-/// Runs a [`Tracker`] over N = `u.len()` steps: row 0 is the prior, row k+1 follows from
-/// u(k) and y(k+1) (`y` is N x p, row 0 unused). Equal, step for step, to driving a
-/// [`Tracker`] by hand.
-pub fn track_into(m: &Model, cfg: &TrackConfig<'_>, u: &[f64], y: &[f64], out: TrackOut<'_>) -> Result<(), Error> {
-    let (n, p, big_n) = (m.n(), m.p(), u.len());
-    let TrackOut { mut est, theta, theta_cov } = out;
-    est.check(y.len(), big_n, n, p)?;
+/// Checks the buffers of a [`TrackOut`] (and `y`, `y_len` entries) against N steps.
+fn check_track_out(est: &EstimateOut<'_>, theta: &[f64], theta_cov: &[f64], y_len: usize, big_n: usize, n: usize,
+                   p: usize) -> Result<(), Error> {
+    est.check(y_len, big_n, n, p)?;
     let mm = MAX_PARAMS;
     if theta.len() != big_n * mm {
         return Err(Error::Dimension { field: "out.theta", expected: big_n * mm, got: theta.len() });
@@ -216,6 +238,17 @@ pub fn track_into(m: &Model, cfg: &TrackConfig<'_>, u: &[f64], y: &[f64], out: T
     if theta_cov.len() != big_n * mm * mm {
         return Err(Error::Dimension { field: "out.theta_cov", expected: big_n * mm * mm, got: theta_cov.len() });
     }
+    Ok(())
+}
+
+/// Runs a [`Tracker`] over N = `u.len()` steps: row 0 is the prior, row k+1 follows from
+/// u(k) and y(k+1) (`y` is N x p, row 0 unused). Equal, step for step, to driving a
+/// [`Tracker`] by hand.
+pub fn track_into(m: &Model, cfg: &TrackConfig<'_>, u: &[f64], y: &[f64], out: TrackOut<'_>) -> Result<(), Error> {
+    let (n, p, big_n) = (m.n(), m.p(), u.len());
+    let TrackOut { mut est, theta, theta_cov } = out;
+    check_track_out(&est, theta, theta_cov, y.len(), big_n, n, p)?;
+    let mm = MAX_PARAMS;
     let mut f = Tracker::new(m, cfg)?;
     run_rows(&mut f, u, y, p, &mut est, |f, u, y| f.step(m, u, y), |k, f| {
         theta[k * mm..(k + 1) * mm].copy_from_slice(&f.theta());

@@ -71,6 +71,7 @@ fn psd_sqrt(p: &[f64], m: usize, s: &mut [f64]) {
 
 /// A backlash parameter that an augmented filter may carry as a state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Param {
     /// d1, the half-width of the dead band on the rising side.
     D1,
@@ -101,6 +102,7 @@ fn sigma_backlash(params: &[Param; MAX_PARAMS], base: &Backlash, pt: &[f64], n: 
 /// The augmented unscented filter: state, memory and scratch, allocation-free. Read
 /// its state through [`FilterState`].
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct UnscentedFilter {
     inner: Augmented,
 }
@@ -111,6 +113,7 @@ pub struct UnscentedFilter {
 /// (clipped: d >= 0, m2 >= M2_FLOOR m1); theta(k+1) = theta(k) + w_theta,
 /// w_theta ~ N(0, diag(q_theta)).
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub(crate) struct Augmented {
     n: usize,
     p: usize,
@@ -120,6 +123,7 @@ pub(crate) struct Augmented {
     params: [Param; MAX_PARAMS],
     q_theta: [f64; MAX_PARAMS],
     mean: [f64; ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     cov: [f64; ML * ML],
     // reported at k
     o: f64,
@@ -129,13 +133,19 @@ pub(crate) struct Augmented {
     innovation: [f64; MO],
     s: [f64; MO * MO],
     // sigma points of the posterior at k, their backlash input and output
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     sig: [f64; MP * ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     sig_o: [f64; MP],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     sig_v: [f64; MP],
     // scratch
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     root: [f64; ML * ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pred: [f64; MP * ML],
     pm: [f64; ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pp: [f64; ML * ML],
     kalman: KalmanScratch,
 }
@@ -367,6 +377,10 @@ impl Augmented {
     /// The number of parameter states.
     pub(crate) fn np(&self) -> usize {
         self.np
+    }
+    /// The random-walk variance per step of parameter state `a` (0 .. np).
+    pub(crate) fn q_theta(&self, a: usize) -> f64 {
+        self.q_theta[a]
     }
     /// The posterior mean of parameter state `a` (0 .. np).
     pub(crate) fn theta(&self, a: usize) -> f64 {

@@ -5,11 +5,14 @@
 //! keeps the two in step).
 
 use numpy::ndarray::{Array1, Array2, Array3};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyArithmeticError, PyValueError};
+use pyo3::exceptions::{PyArithmeticError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyTuple};
 use sandlash_core::{self as core, Backlash, Error, Estimator, FilterState, Method, Model, ModelSpec, Zone};
+use serde::{Deserialize, Serialize};
+use std::sync::{Mutex, MutexGuard, TryLockError};
 
 create_exception!(sandlash._core, DimensionError, PyValueError, "An array has the wrong shape or exceeds the core's capacity.");
 create_exception!(sandlash._core, NonFiniteError, PyValueError, "A value that must be finite is NaN or infinite.");
@@ -60,10 +63,74 @@ fn own3(py: Python<'_>, data: Vec<f64>, a: usize, b: usize, c: usize) -> F3 {
     Array3::from_shape_vec((a, b, c), data).expect("shape").into_pyarray(py).unbind()
 }
 
-/// A checked sandwich system with its switched model (core `Model`).
+/// The description a core `Model` was built from, owned: what a checkpoint stores to
+/// rebuild the model (bit for bit: `Model::new` is deterministic) and to compare it
+/// with the model a checkpoint is loaded for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct OwnedSpec {
+    n1: usize,
+    n2: usize,
+    p: usize,
+    a11: Vec<f64>,
+    b11: Vec<f64>,
+    c1: Vec<f64>,
+    backlash: (f64, f64, f64, f64, f64),
+    a22: Vec<f64>,
+    b22: Vec<f64>,
+    c2: Vec<f64>,
+    q: Vec<f64>,
+    r: Vec<f64>,
+}
+
+impl OwnedSpec {
+    fn build(&self) -> Result<Model, Error> {
+        let (m1, m2, d1, d2, v0) = self.backlash;
+        Model::new(&ModelSpec {
+            n1: self.n1,
+            n2: self.n2,
+            p: self.p,
+            a11: &self.a11,
+            b11: &self.b11,
+            c1: &self.c1,
+            backlash: Backlash { m1, m2, d1, d2, v0 },
+            a22: &self.a22,
+            b22: &self.b22,
+            c2: &self.c2,
+            q: &self.q,
+            r: &self.r,
+        })
+    }
+
+    /// The first field in which `other` differs (bit for bit), or None.
+    fn differs(&self, other: &OwnedSpec) -> Option<&'static str> {
+        let same = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        let bl = |b: (f64, f64, f64, f64, f64)| [b.0, b.1, b.2, b.3, b.4];
+        if (self.n1, self.n2, self.p) != (other.n1, other.n2, other.p) {
+            return Some("the dimensions (n1, n2, p)");
+        }
+        let (bs, bo) = (bl(self.backlash), bl(other.backlash));
+        let fields: [(&'static str, &[f64], &[f64]); 9] = [
+            ("A11", &self.a11, &other.a11),
+            ("B11", &self.b11, &other.b11),
+            ("C1", &self.c1, &other.c1),
+            ("A22", &self.a22, &other.a22),
+            ("B22", &self.b22, &other.b22),
+            ("C2", &self.c2, &other.c2),
+            ("Q", &self.q, &other.q),
+            ("R", &self.r, &other.r),
+            ("the backlash (m1, m2, d1, d2, v0)", &bs, &bo),
+        ];
+        let first = fields.iter().find(|(_, a, b)| !same(a, b)).map(|(name, _, _)| *name);
+        first
+    }
+}
+
+/// A checked sandwich system with its switched model (core `Model`), and the
+/// description it was built from (for pickling and checkpoints).
 #[pyclass(frozen, module = "sandlash._core")]
 struct CoreModel {
     inner: Model,
+    spec: OwnedSpec,
 }
 
 /// The switched pseudo-linear model of a [`CoreModel`] (eqs. (8)-(11)): A_i of the
@@ -98,6 +165,20 @@ impl CoreModel {
         r: PyReadonlyArray2<'_, f64>,
     ) -> PyResult<Self> {
         let (m1, m2, d1, d2, v0) = backlash;
+        let owned = OwnedSpec {
+            n1: a11.shape()[0],
+            n2: a22.shape()[0],
+            p: c2.shape()[0],
+            a11: slice(&a11, "A11")?.to_vec(),
+            b11: slice(&b11, "B11")?.to_vec(),
+            c1: slice(&c1, "C1")?.to_vec(),
+            backlash,
+            a22: slice(&a22, "A22")?.to_vec(),
+            b22: slice(&b22, "B22")?.to_vec(),
+            c2: slice(&c2, "C2")?.to_vec(),
+            q: slice(&q, "Q")?.to_vec(),
+            r: slice(&r, "R")?.to_vec(),
+        };
         let spec = ModelSpec {
             n1: a11.shape()[0],
             n2: a22.shape()[0],
@@ -112,7 +193,28 @@ impl CoreModel {
             q: slice(&q, "Q")?,
             r: slice(&r, "R")?,
         };
-        Ok(CoreModel { inner: Model::new(&spec).map_err(to_py)? })
+        let inner = Model::new(&spec).map_err(to_py)?;
+        Ok(CoreModel { inner, spec: owned })
+    }
+
+    /// Pickles as the constructor's arguments (the model is rebuilt from them, bit for
+    /// bit).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let s = &slf.get().spec;
+        let (n1, n2, p) = (s.n1, s.n2, s.p);
+        let args = (
+            mat(py, &s.a11, n1, n1),
+            vec1(py, &s.b11),
+            vec1(py, &s.c1),
+            s.backlash,
+            mat(py, &s.a22, n2, n2),
+            vec1(py, &s.b22),
+            mat(py, &s.c2, p, n2),
+            mat(py, &s.q, n1 + n2, n1 + n2),
+            mat(py, &s.r, p, p),
+        );
+        (slf.get_type(), args).into_pyobject(py)
     }
 
     /// The A_i, A_kf, B, C and eta_i of the switched model.
@@ -168,6 +270,58 @@ struct SimulateResult {
     o: F1,
     v: F1,
     zone: U1,
+    end: Py<SimulationState>,
+}
+
+/// Where a simulation stands between two steps (core `SimState`): x(k) of the noisy
+/// system and of its clean twin, and the backlash memory each steps from, o(k-1) and
+/// v(k-1) (o NaN before the first step: then o(-1) = o(0)). A simulation's `end` is the
+/// state to continue from; `simulate_from` continues it.
+#[pyclass(frozen, get_all, module = "sandlash._core")]
+struct SimulationState {
+    x: F1,
+    x_clean: F1,
+    o_prev: f64,
+    v_prev: f64,
+    o_prev_clean: f64,
+    v_prev_clean: f64,
+}
+
+#[pymethods]
+impl SimulationState {
+    #[new]
+    fn new(py: Python<'_>, x: PyReadonlyArray1<'_, f64>, x_clean: PyReadonlyArray1<'_, f64>, o_prev: f64, v_prev: f64,
+           o_prev_clean: f64, v_prev_clean: f64) -> PyResult<Self> {
+        Ok(SimulationState {
+            x: vec1(py, slice(&x, "x")?).unbind(),
+            x_clean: vec1(py, slice(&x_clean, "x_clean")?).unbind(),
+            o_prev,
+            v_prev,
+            o_prev_clean,
+            v_prev_clean,
+        })
+    }
+}
+
+impl SimulationState {
+    fn from_core(py: Python<'_>, s: &core::SimState, n: usize) -> SimulationState {
+        SimulationState {
+            x: vec1(py, &s.x[..n]).unbind(),
+            x_clean: vec1(py, &s.x_clean[..n]).unbind(),
+            o_prev: s.o_prev,
+            v_prev: s.v_prev,
+            o_prev_clean: s.o_prev_clean,
+            v_prev_clean: s.v_prev_clean,
+        }
+    }
+
+    fn to_core(&self, py: Python<'_>, m: &Model) -> PyResult<core::SimState> {
+        let x = self.x.bind(py).readonly();
+        let xc = self.x_clean.bind(py).readonly();
+        core::SimState::new(m, slice(&x, "start.x")?, slice(&xc, "start.x_clean")?, self.o_prev, self.v_prev, self.o_prev_clean,
+                            self.v_prev_clean)
+            .map_err(to_py)
+    }
 }
 
 /// The buffers of a simulation, owned: lent to the core, then moved into numpy arrays.
@@ -204,9 +358,10 @@ impl SimBuffers {
         core::SimulateOut { x: &mut self.x, y: &mut self.y, x_clean: &mut self.xc, y_clean: &mut self.yc, o: &mut self.o, v: &mut self.v, zone: &mut self.zone }
     }
 
-    fn into_py(self, py: Python<'_>) -> SimulateResult {
+    fn into_py(self, py: Python<'_>, end: &core::SimState) -> PyResult<SimulateResult> {
         let (n, p, big_n) = (self.n, self.p, self.big_n);
-        SimulateResult {
+        Ok(SimulateResult {
+            end: Py::new(py, SimulationState::from_core(py, end, n))?,
             x: own2(py, self.x, big_n, n),
             y: own2(py, self.y, big_n, p),
             x_clean: own2(py, self.xc, big_n, n),
@@ -214,7 +369,7 @@ impl SimBuffers {
             o: self.o.into_pyarray(py).unbind(),
             v: self.v.into_pyarray(py).unbind(),
             zone: self.zone.into_pyarray(py).unbind(),
-        }
+        })
     }
 }
 
@@ -230,13 +385,64 @@ fn simulate(
 ) -> PyResult<SimulateResult> {
     let m = &model.inner;
     let (u, x0, w, r) = (slice(&u, "u")?, slice(&x0, "x0")?, slice(&w, "w")?, slice(&r, "r")?);
+    let mut state = core::SimState::start(m, x0).map_err(to_py)?;
     let buf = py
         .detach(|| {
             let mut buf = SimBuffers::new(m.n(), m.p(), u.len());
-            core::simulate_into(m, u, x0, w, r, buf.out()).map(|_| buf)
+            core::simulate_from_into(m, u, &mut state, w, r, buf.out()).map(|_| buf)
         })
         .map_err(to_py)?;
-    Ok(buf.into_py(py))
+    buf.into_py(py, &state)
+}
+
+/// [`simulate`] from where `start` stands (a previous result's `end`) instead of from
+/// x0 at k = 0; the result's `end` is the state to continue from.
+#[pyfunction]
+fn simulate_from(
+    py: Python<'_>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'_, f64>,
+    start: &SimulationState,
+    w: PyReadonlyArray2<'_, f64>,
+    r: PyReadonlyArray2<'_, f64>,
+) -> PyResult<SimulateResult> {
+    let m = &model.inner;
+    let (u, w, r) = (slice(&u, "u")?, slice(&w, "w")?, slice(&r, "r")?);
+    let mut state = start.to_core(py, m)?;
+    let buf = py
+        .detach(|| {
+            let mut buf = SimBuffers::new(m.n(), m.p(), u.len());
+            core::simulate_from_into(m, u, &mut state, w, r, buf.out()).map(|_| buf)
+        })
+        .map_err(to_py)?;
+    buf.into_py(py, &state)
+}
+
+/// [`simulate_wear`] from where `start` stands; the result's `end` is the state to
+/// continue from.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn simulate_wear_from(
+    py: Python<'_>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'_, f64>,
+    start: &SimulationState,
+    w: PyReadonlyArray2<'_, f64>,
+    r: PyReadonlyArray2<'_, f64>,
+    d1: PyReadonlyArray1<'_, f64>,
+    d2: PyReadonlyArray1<'_, f64>,
+) -> PyResult<SimulateResult> {
+    let m = &model.inner;
+    let (u, w, r) = (slice(&u, "u")?, slice(&w, "w")?, slice(&r, "r")?);
+    let wear = core::Wear { d1: slice(&d1, "d1")?, d2: slice(&d2, "d2")? };
+    let mut state = start.to_core(py, m)?;
+    let buf = py
+        .detach(|| {
+            let mut buf = SimBuffers::new(m.n(), m.p(), u.len());
+            core::simulate_wear_from_into(m, u, &mut state, w, r, wear, buf.out()).map(|_| buf)
+        })
+        .map_err(to_py)?;
+    buf.into_py(py, &state)
 }
 
 /// Simulation with given noise and the backlash half-widths d1[k], d2[k] of each step
@@ -256,13 +462,14 @@ fn simulate_wear(
     let m = &model.inner;
     let (u, x0, w, r) = (slice(&u, "u")?, slice(&x0, "x0")?, slice(&w, "w")?, slice(&r, "r")?);
     let wear = core::Wear { d1: slice(&d1, "d1")?, d2: slice(&d2, "d2")? };
+    let mut state = core::SimState::start(m, x0).map_err(to_py)?;
     let buf = py
         .detach(|| {
             let mut buf = SimBuffers::new(m.n(), m.p(), u.len());
-            core::simulate_wear_into(m, u, x0, w, r, wear, buf.out()).map(|_| buf)
+            core::simulate_wear_from_into(m, u, &mut state, w, r, wear, buf.out()).map(|_| buf)
         })
         .map_err(to_py)?;
-    Ok(buf.into_py(py))
+    buf.into_py(py, &state)
 }
 
 /// The clean system's output only (w = r = 0) from x0: (N, p).
@@ -396,81 +603,299 @@ fn estimate(
     Ok(rec.into_py(py, None))
 }
 
-/// The `#[pymethods]` of a streaming filter class (a struct with `model: Model` and a
-/// `filter` implementing the core's `FilterState`): the class's own methods as given,
-/// plus the getters every running filter has, written once for both classes.
-macro_rules! streaming_filter_methods {
-    ($ty:ident, $($own:tt)*) => {
+// ---- streaming filters: state behind a lock, chunk runs, checkpoints ----
+
+/// The marker every checkpoint starts with.
+const MAGIC: &[u8; 20] = b"sandlash checkpoint\n";
+/// The checkpoint format this build writes and reads: bump it whenever a running
+/// filter's fields (of any method) change, since the payload is their serde encoding.
+const FORMAT_VERSION: u32 = 1;
+const KIND_KALMAN: u8 = 1;
+const KIND_PARTICLE: u8 = 2;
+const KIND_TRACKER: u8 = 3;
+
+fn kind_name(kind: u8) -> &'static str {
+    match kind {
+        KIND_KALMAN => "a Kalman-type filter (mkf, skf, kf, ukf)",
+        KIND_PARTICLE => "a particle filter (pf, rbpf)",
+        KIND_TRACKER => "a backlash tracker",
+        _ => "an unknown kind of state",
+    }
+}
+
+/// FNV-1a, 64 bits: the checksum of a checkpoint (it catches corruption, not tampering).
+fn fnv1a(data: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in data {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// A checkpoint: the marker, the format version (u32 LE), the kind (u8), the length of
+/// the payload (u64 LE), the payload (postcard encoding of the model's description and
+/// the running filter's whole state, scratch included), then the FNV-1a checksum of
+/// everything before it (u64 LE).
+fn encode<T: Serialize>(kind: u8, spec: &OwnedSpec, state: &T) -> PyResult<Vec<u8>> {
+    let payload = postcard::to_stdvec(&(spec, state)).map_err(|e| PyRuntimeError::new_err(format!("could not encode the state: {e}")))?;
+    let mut out = Vec::with_capacity(MAGIC.len() + 21 + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.push(kind);
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&payload);
+    let sum = fnv1a(&out);
+    out.extend_from_slice(&sum.to_le_bytes());
+    Ok(out)
+}
+
+/// The kind and the payload of a checkpoint, or why it is not a valid one.
+fn open_envelope(data: &[u8]) -> Result<(u8, &[u8]), String> {
+    let head = MAGIC.len() + 4 + 1 + 8;
+    if data.len() < MAGIC.len() || &data[..MAGIC.len()] != MAGIC {
+        return Err("is not a sandlash checkpoint (it does not start with the checkpoint marker)".into());
+    }
+    if data.len() < head + 8 {
+        return Err(format!("is truncated ({} bytes, shorter than a checkpoint's header)", data.len()));
+    }
+    let version = u32::from_le_bytes(data[MAGIC.len()..MAGIC.len() + 4].try_into().expect("4 bytes"));
+    if version != FORMAT_VERSION {
+        return Err(format!("has format version {version}; this sandlash reads version {FORMAT_VERSION}"));
+    }
+    let kind = data[MAGIC.len() + 4];
+    let len = u64::from_le_bytes(data[MAGIC.len() + 5..head].try_into().expect("8 bytes"));
+    let want = (head as u64).checked_add(len).and_then(|v| v.checked_add(8));
+    if want != Some(data.len() as u64) {
+        return Err(format!("is truncated or has trailing bytes ({} bytes, its header says {})", data.len(),
+                           want.map_or("more than can be addressed".to_string(), |w| w.to_string())));
+    }
+    let body = data.len() - 8;
+    let sum = u64::from_le_bytes(data[body..].try_into().expect("8 bytes"));
+    if sum != fnv1a(&data[..body]) {
+        return Err("is corrupted (its checksum does not match its contents)".into());
+    }
+    Ok((kind, &data[head..body]))
+}
+
+/// The model description and the state of a checkpoint of `kind`, the model rebuilt,
+/// and (when `expect` is given) checked to be that model.
+fn decode<T: for<'de> Deserialize<'de>>(data: &[u8], kind: u8, expect: Option<&CoreModel>) -> PyResult<(Model, OwnedSpec, T)> {
+    let bad = |msg: String| PyValueError::new_err(format!("checkpoint {msg}"));
+    let (got, payload) = open_envelope(data).map_err(bad)?;
+    if got != kind {
+        return Err(bad(format!("holds {}, not {}", kind_name(got), kind_name(kind))));
+    }
+    let (spec, state): (OwnedSpec, T) = postcard::from_bytes(payload).map_err(|e| bad(format!("is corrupted (its state does not decode: {e})")))?;
+    let model = spec.build().map_err(|e| bad(format!("holds an invalid model ({e})")))?;
+    if let Some(m) = expect {
+        if let Some(field) = spec.differs(&m.spec) {
+            return Err(bad(format!("was made for another model: {field} differs")));
+        }
+    }
+    Ok((model, spec, state))
+}
+
+/// Locks a streaming object's state for one call; another thread holding it is an
+/// error that says so (never a wait, never a race).
+fn lock<'a, T>(m: &'a Mutex<T>, what: &str) -> PyResult<MutexGuard<'a, T>> {
+    m.try_lock().map_err(|e| match e {
+        TryLockError::WouldBlock => PyRuntimeError::new_err(format!(
+            "{what} is in use by another thread: one filter is stepped, run, read and copied by one thread at a time \
+             (give each thread its own copy, copy.deepcopy)")),
+        TryLockError::Poisoned(_) => PyRuntimeError::new_err(format!("{what} is unusable: a call on it panicked")),
+    })
+}
+
+/// What a streaming object holds behind its lock: the model (and its description) and
+/// the running filter.
+#[derive(Clone)]
+struct Running<F> {
+    model: Model,
+    spec: OwnedSpec,
+    filter: F,
+}
+
+/// The `#[pymethods]` of a streaming class (a struct with `state: Mutex<Running<F>>`,
+/// `what: String` naming it in errors, and the checkpoint kind `$kind`): the class's
+/// own methods as given, plus what every running filter has, written once for the
+/// three classes: the getters, the checkpoint bytes, pickling and copying.
+macro_rules! streaming_methods {
+    ($ty:ident, $kind:expr, $($own:tt)*) => {
+        impl $ty {
+            fn lock(&self) -> PyResult<MutexGuard<'_, Running<<$ty as HasFilter>::F>>> {
+                lock(&self.state, &self.what)
+            }
+            fn wrap(r: Running<<$ty as HasFilter>::F>, what: String) -> $ty {
+                $ty { state: Mutex::new(r), what }
+            }
+        }
+
         #[pymethods]
         impl $ty {
             $($own)*
 
             #[getter]
-            fn k(&self) -> usize {
-                self.filter.k()
+            fn k(&self) -> PyResult<usize> {
+                Ok(self.lock()?.filter.k())
             }
             #[getter]
-            fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-                vec1(py, self.filter.x())
+            fn x<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+                Ok(vec1(py, self.lock()?.filter.x()))
             }
             #[getter]
             #[allow(non_snake_case)]
-            fn P<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-                let n = self.model.n();
+            fn P<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+                let g = self.lock()?;
+                let n = g.model.n();
                 let mut cov = vec![0.0; n * n];
-                self.filter.cov_into(&mut cov);
-                mat(py, &cov, n, n)
+                g.filter.cov_into(&mut cov);
+                Ok(mat(py, &cov, n, n))
             }
             #[getter]
-            fn zone(&self) -> u8 {
-                self.filter.zone()
+            fn zone(&self) -> PyResult<u8> {
+                Ok(self.lock()?.filter.zone())
             }
             #[getter]
-            fn v(&self) -> f64 {
-                self.filter.v()
+            fn v(&self) -> PyResult<f64> {
+                Ok(self.lock()?.filter.v())
             }
             #[getter]
-            fn o(&self) -> f64 {
-                self.filter.o()
+            fn o(&self) -> PyResult<f64> {
+                Ok(self.lock()?.filter.o())
             }
             #[getter]
-            fn updated(&self) -> bool {
-                self.filter.updated()
+            fn updated(&self) -> PyResult<bool> {
+                Ok(self.lock()?.filter.updated())
             }
             #[getter]
-            fn innovation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-                vec1(py, self.filter.innovation())
+            fn innovation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+                Ok(vec1(py, self.lock()?.filter.innovation()))
             }
             #[getter]
-            fn innovation_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-                let p = self.model.p();
-                mat(py, self.filter.innovation_cov(), p, p)
+            fn innovation_cov<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+                let g = self.lock()?;
+                let p = g.model.p();
+                Ok(mat(py, g.filter.innovation_cov(), p, p))
+            }
+            /// The whole state as a checkpoint (bytes): the model's description and the
+            /// running filter's every field; `restore` makes it a filter again.
+            fn checkpoint<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+                let g = self.lock()?;
+                let data = encode($kind, &g.spec, &g.filter)?;
+                Ok(PyBytes::new(py, &data))
+            }
+            /// Pickles as its checkpoint.
+            fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+                let restore = PyModule::import(py, "sandlash._core")?.getattr("restore")?;
+                Ok((restore, (self.checkpoint(py)?,)))
+            }
+            /// A copy with its own state (stepping it leaves this one as it is).
+            fn __copy__(&self) -> PyResult<$ty> {
+                let g = self.lock()?;
+                Ok($ty::wrap((*g).clone(), self.what.clone()))
+            }
+            /// The same as `__copy__`: the state holds no Python objects.
+            fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> PyResult<$ty> {
+                self.__copy__()
             }
         }
     };
 }
 
-/// A running filter for one-sample-at-a-time use: the model and the filter state.
-#[pyclass(module = "sandlash._core")]
-struct CoreFilter {
-    model: Model,
-    filter: Estimator,
+/// The running filter type of a streaming class.
+trait HasFilter {
+    type F;
 }
 
-streaming_filter_methods! {
-CoreFilter,
+/// A running filter for one-sample-at-a-time or chunked use: the model and the filter
+/// state, behind a lock.
+#[pyclass(frozen, module = "sandlash._core")]
+struct CoreFilter {
+    state: Mutex<Running<Estimator>>,
+    what: String,
+}
+
+impl HasFilter for CoreFilter {
+    type F = Estimator;
+}
+
+fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::Mkf => "mkf",
+        Method::Skf => "skf",
+        Method::Kf => "kf",
+        Method::Ukf => "ukf",
+    }
+}
+
+fn filter_what(method: &str) -> String {
+    format!("this StreamingFilter (method {method:?})")
+}
+
+streaming_methods! {
+CoreFilter, KIND_KALMAN,
     #[new]
     fn new(model: &CoreModel, method: &str, x0: PyReadonlyArray1<'_, f64>, p0: PyReadonlyArray2<'_, f64>) -> PyResult<Self> {
         let method = method_from(method)?;
         let filter = Estimator::new(&model.inner, method, slice(&x0, "x0")?, slice(&p0, "P0")?).map_err(to_py)?;
-        Ok(CoreFilter { model: model.inner.clone(), filter })
+        let r = Running { model: model.inner.clone(), spec: model.spec.clone(), filter };
+        Ok(CoreFilter::wrap(r, filter_what(method_name(method))))
     }
 
     /// One step with u(k) and y(k+1); returns whether the update was applied.
-    fn step(&mut self, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<bool> {
-        self.filter.step(&self.model, u, slice(&y, "y")?).map_err(to_py)
+    fn step(&self, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<bool> {
+        let y = slice(&y, "y")?;
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        r.filter.step(&r.model, u, y).map_err(to_py)
     }
 
+    /// A chunk of N steps (u: N, y: N x p): row i of the result is the state after the
+    /// step with u[i] and y[i]. Runs with the GIL released.
+    fn run(&self, py: Python<'_>, u: PyReadonlyArray1<'_, f64>, y: PyReadonlyArray2<'_, f64>) -> PyResult<EstimateResult> {
+        let (u, y) = (slice(&u, "u")?, slice(&y, "y")?);
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        let rec = py
+            .detach(|| {
+                let mut rec = Records::new(r.model.n(), r.model.p(), u.len());
+                r.filter.run_into(&r.model, u, y, rec.out()).map(|_| rec)
+            })
+            .map_err(to_py)?;
+        Ok(rec.into_py(py, None))
+    }
+
+    /// The method's name.
+    #[getter]
+    fn method(&self) -> PyResult<&'static str> {
+        Ok(method_name(self.lock()?.filter.method()))
+    }
+}
+
+/// A filter, particle filter or tracker from its checkpoint (what `checkpoint()`
+/// returned); with `model` given, checked to have been made for that model.
+#[pyfunction]
+#[pyo3(signature = (data, model=None))]
+fn restore<'py>(py: Python<'py>, data: &[u8], model: Option<&CoreModel>) -> PyResult<Bound<'py, PyAny>> {
+    let (kind, _) = open_envelope(data).map_err(|m| PyValueError::new_err(format!("checkpoint {m}")))?;
+    match kind {
+        KIND_KALMAN => {
+            let (model, spec, filter): (Model, OwnedSpec, Estimator) = decode(data, kind, model)?;
+            let what = filter_what(method_name(filter.method()));
+            Ok(Bound::new(py, CoreFilter::wrap(Running { model, spec, filter }, what))?.into_any())
+        }
+        KIND_PARTICLE => {
+            let (model, spec, filter): (Model, OwnedSpec, core::ParticleFilter) = decode(data, kind, model)?;
+            let what = filter_what(particle_method_name(filter.method()));
+            Ok(Bound::new(py, CoreParticleFilter::wrap(Running { model, spec, filter }, what))?.into_any())
+        }
+        KIND_TRACKER => {
+            let (model, spec, filter): (Model, OwnedSpec, core::Tracker) = decode(data, kind, model)?;
+            Ok(Bound::new(py, CoreTracker::wrap(Running { model, spec, filter }, TRACKER_WHAT.to_string()))?.into_any())
+        }
+        other => Err(PyValueError::new_err(format!("checkpoint holds {} (kind {other})", kind_name(other)))),
+    }
 }
 
 // ---- online backlash tracking ----
@@ -495,12 +920,7 @@ fn track(
 ) -> PyResult<TrackResult> {
     let m = &model.inner;
     let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
-    let tc = slice(&theta_cov0, "theta_cov0")?;
-    if tc.len() != 9 {
-        return Err(DimensionError::new_err(format!("theta_cov0 has {} entries, expected 9 (3 x 3)", tc.len())));
-    }
-    let mut theta_cov = [0.0; 9];
-    theta_cov.copy_from_slice(tc);
+    let theta_cov = theta_cov_from(&theta_cov0)?;
     let cfg = core::TrackConfig { x0, p0, theta0, theta_cov0: theta_cov, q_theta, track_m2 };
     let big_n = u.len();
     let (rec, th, thc) = py
@@ -512,8 +932,107 @@ fn track(
             core::track_into(m, &cfg, u, y, out).map(|_| (rec, th, thc))
         })
         .map_err(to_py)?;
+    Ok(track_result(py, rec, th, thc, big_n))
+}
+
+fn theta_cov_from(theta_cov0: &PyReadonlyArray2<'_, f64>) -> PyResult<[f64; 9]> {
+    let tc = slice(theta_cov0, "theta_cov0")?;
+    if tc.len() != 9 {
+        return Err(DimensionError::new_err(format!("theta_cov0 has {} entries, expected 9 (3 x 3)", tc.len())));
+    }
+    let mut theta_cov = [0.0; 9];
+    theta_cov.copy_from_slice(tc);
+    Ok(theta_cov)
+}
+
+const TRACKER_WHAT: &str = "this StreamingTracker";
+
+/// A running backlash tracker for one-sample-at-a-time or chunked use (the arguments
+/// of [`track`] without the record), behind a lock.
+#[pyclass(frozen, module = "sandlash._core")]
+struct CoreTracker {
+    state: Mutex<Running<core::Tracker>>,
+    what: String,
+}
+
+impl HasFilter for CoreTracker {
+    type F = core::Tracker;
+}
+
+streaming_methods! {
+CoreTracker, KIND_TRACKER,
+    #[new]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: &CoreModel,
+        x0: PyReadonlyArray1<'_, f64>,
+        p0: PyReadonlyArray2<'_, f64>,
+        theta0: [f64; 3],
+        theta_cov0: PyReadonlyArray2<'_, f64>,
+        q_theta: [f64; 3],
+        track_m2: bool,
+    ) -> PyResult<Self> {
+        let theta_cov = theta_cov_from(&theta_cov0)?;
+        let cfg = core::TrackConfig { x0: slice(&x0, "x0")?, p0: slice(&p0, "P0")?, theta0, theta_cov0: theta_cov, q_theta, track_m2 };
+        let filter = core::Tracker::new(&model.inner, &cfg).map_err(to_py)?;
+        let r = Running { model: model.inner.clone(), spec: model.spec.clone(), filter };
+        Ok(CoreTracker::wrap(r, TRACKER_WHAT.to_string()))
+    }
+
+    /// One step with u(k) and y(k+1); returns whether the update was applied.
+    fn step(&self, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<bool> {
+        let y = slice(&y, "y")?;
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        r.filter.step(&r.model, u, y).map_err(to_py)
+    }
+
+    /// A chunk of N steps (u: N, y: N x p): row i of the result is the state after the
+    /// step with u[i] and y[i]. Runs with the GIL released.
+    fn run(&self, py: Python<'_>, u: PyReadonlyArray1<'_, f64>, y: PyReadonlyArray2<'_, f64>) -> PyResult<TrackResult> {
+        let (u, y) = (slice(&u, "u")?, slice(&y, "y")?);
+        let big_n = u.len();
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        let (rec, th, thc) = py
+            .detach(|| {
+                let mut rec = Records::new(r.model.n(), r.model.p(), big_n);
+                let mut th = vec![0.0; big_n * 3];
+                let mut thc = vec![0.0; big_n * 9];
+                let out = core::TrackOut { est: rec.out(), theta: &mut th, theta_cov: &mut thc };
+                r.filter.run_into(&r.model, u, y, out).map(|_| (rec, th, thc))
+            })
+            .map_err(to_py)?;
+        Ok(track_result(py, rec, th, thc, big_n))
+    }
+
+    /// The mean of (d1, d2, m2) at k.
+    #[getter]
+    fn theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(vec1(py, &self.lock()?.filter.theta()))
+    }
+    /// Which of (d1, d2, m2) are states.
+    #[getter]
+    fn tracked(&self) -> PyResult<(bool, bool, bool)> {
+        let t = self.lock()?.filter.tracked();
+        Ok((t[0], t[1], t[2]))
+    }
+    /// The random-walk variance per step of (d1, d2, m2).
+    #[getter]
+    fn q_theta(&self) -> PyResult<(f64, f64, f64)> {
+        let q = self.lock()?.filter.q_theta();
+        Ok((q[0], q[1], q[2]))
+    }
+    /// Its covariance, 3 x 3.
+    #[getter]
+    fn theta_cov<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(mat(py, &self.lock()?.filter.theta_cov(), 3, 3))
+    }
+}
+
+fn track_result(py: Python<'_>, rec: Records, th: Vec<f64>, thc: Vec<f64>, big_n: usize) -> TrackResult {
     let e = rec.into_py(py, None);
-    Ok(TrackResult {
+    TrackResult {
         x: e.x,
         cov: e.cov,
         zone: e.zone,
@@ -523,7 +1042,7 @@ fn track(
         innovation_cov: e.innovation_cov,
         theta: own2(py, th, big_n, 3),
         theta_cov: own3(py, thc, big_n, 3, 3),
-    })
+    }
 }
 
 // ---- particle filters (pf, rbpf) ----
@@ -564,16 +1083,28 @@ fn particle_estimate(
     Ok(rec.into_py(py, Some(ess)))
 }
 
-/// A running particle filter for one-sample-at-a-time use: the model and the cloud.
-/// Its getters have the names of `CoreFilter`'s, plus `ess` and the cloud's.
-#[pyclass(module = "sandlash._core")]
+/// A running particle filter for one-sample-at-a-time or chunked use: the model and
+/// the cloud, behind a lock. Its getters have the names of `CoreFilter`'s, plus `ess`
+/// and the cloud's.
+#[pyclass(frozen, module = "sandlash._core")]
 struct CoreParticleFilter {
-    model: Model,
-    filter: core::ParticleFilter,
+    state: Mutex<Running<core::ParticleFilter>>,
+    what: String,
 }
 
-streaming_filter_methods! {
-CoreParticleFilter,
+impl HasFilter for CoreParticleFilter {
+    type F = core::ParticleFilter;
+}
+
+fn particle_method_name(m: core::ParticleMethod) -> &'static str {
+    match m {
+        core::ParticleMethod::Pf => "pf",
+        core::ParticleMethod::Rbpf => "rbpf",
+    }
+}
+
+streaming_methods! {
+CoreParticleFilter, KIND_PARTICLE,
     #[new]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -597,50 +1128,74 @@ CoreParticleFilter,
             lq: slice(&lq, "LQ")?,
         };
         let filter = core::ParticleFilter::new(&model.inner, &cfg).map_err(to_py)?;
-        Ok(CoreParticleFilter { model: model.inner.clone(), filter })
+        let r = Running { model: model.inner.clone(), spec: model.spec.clone(), filter };
+        Ok(CoreParticleFilter::wrap(r, filter_what(particle_method_name(method))))
     }
 
     /// One step with u(k) and y(k+1); returns whether y(k+1) was used. Runs with the
     /// GIL released (a step over many particles takes a while).
-    fn step(&mut self, py: Python<'_>, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<bool> {
+    fn step(&self, py: Python<'_>, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<bool> {
         let y = slice(&y, "y")?;
-        let (model, filter) = (&self.model, &mut self.filter);
-        py.detach(|| filter.step(model, u, y)).map_err(to_py)
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        py.detach(|| r.filter.step(&r.model, u, y)).map_err(to_py)
     }
 
+    /// A chunk of N steps (u: N, y: N x p): row i of the result (its `ess` set) is the
+    /// estimate after the step with u[i] and y[i]. Runs with the GIL released.
+    fn run(&self, py: Python<'_>, u: PyReadonlyArray1<'_, f64>, y: PyReadonlyArray2<'_, f64>) -> PyResult<EstimateResult> {
+        let (u, y) = (slice(&u, "u")?, slice(&y, "y")?);
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        let (rec, ess) = py
+            .detach(|| {
+                let mut rec = Records::new(r.model.n(), r.model.p(), u.len());
+                let mut ess = vec![0.0; u.len()];
+                r.filter.run_into(&r.model, u, y, rec.out(), &mut ess).map(|_| (rec, ess))
+            })
+            .map_err(to_py)?;
+        Ok(rec.into_py(py, Some(ess)))
+    }
+
+    /// The method's name.
     #[getter]
-    fn particles(&self) -> usize {
-        self.filter.particles()
+    fn method(&self) -> PyResult<&'static str> {
+        Ok(particle_method_name(self.lock()?.filter.method()))
     }
     #[getter]
-    fn ess(&self) -> f64 {
-        self.filter.ess()
+    fn particles(&self) -> PyResult<usize> {
+        Ok(self.lock()?.filter.particles())
     }
     #[getter]
-    fn resampled(&self) -> bool {
-        self.filter.resampled()
+    fn ess(&self) -> PyResult<f64> {
+        Ok(self.lock()?.filter.ess())
+    }
+    #[getter]
+    fn resampled(&self) -> PyResult<bool> {
+        Ok(self.lock()?.filter.resampled())
     }
     /// The particles' states, (particles, n): [x1; x2] for pf, [x1; m2] for rbpf.
     #[getter]
-    fn particle_states<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        mat(py, self.filter.particle_states(), self.filter.particles(), self.model.n())
+    fn particle_states<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let g = self.lock()?;
+        Ok(mat(py, g.filter.particle_states(), g.filter.particles(), g.model.n()))
     }
     /// The particles' normalised weights, (particles,).
     #[getter]
-    fn weights<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vec1(py, self.filter.weights())
+    fn weights<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(vec1(py, self.lock()?.filter.weights()))
     }
     /// Indices of the particles the current ones were copied from at the last
     /// resampling (valid when `resampled`).
     #[getter]
-    fn ancestors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u32>> {
-        PyArray1::from_slice(py, self.filter.ancestors())
+    fn ancestors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<u32>>> {
+        Ok(PyArray1::from_slice(py, self.lock()?.filter.ancestors()))
     }
     /// For rbpf the shared covariance P2 of x2 given a particle (n2 x n2, flattened);
     /// empty for pf.
     #[getter]
-    fn conditional_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        vec1(py, self.filter.conditional_cov())
+    fn conditional_cov<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(vec1(py, self.lock()?.filter.conditional_cov()))
     }
 }
 
@@ -711,6 +1266,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SwitchedMatrices>()?;
     m.add_class::<CoreFilter>()?;
     m.add_class::<CoreParticleFilter>()?;
+    m.add_class::<CoreTracker>()?;
+    m.add_class::<SimulationState>()?;
     m.add_class::<BacklashResult>()?;
     m.add_class::<SimulateResult>()?;
     m.add_class::<EstimateResult>()?;
@@ -723,6 +1280,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(estimate, m)?)?;
     m.add_function(wrap_pyfunction!(particle_estimate, m)?)?;
     m.add_function(wrap_pyfunction!(track, m)?)?;
+    m.add_function(wrap_pyfunction!(restore, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_from, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_wear_from, m)?)?;
     m.add_function(wrap_pyfunction!(recursive_pls, m)?)?;
     m.add("DimensionError", py.get_type::<DimensionError>())?;
     m.add("NonFiniteError", py.get_type::<NonFiniteError>())?;

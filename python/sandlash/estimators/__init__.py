@@ -72,6 +72,7 @@ the particles' v(k), ``updated`` whether y(k) was used, ``innovation`` y(k) - C 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Any, Optional, Union
 
@@ -360,10 +361,27 @@ class FilterStep:
 
 
 class StreamingFilter:
-    """A filter run one sample at a time, for real-time use.
+    """A filter run one sample at a time or chunk by chunk, for real-time use and for
+    records too long to hold in memory.
 
-    Holds exactly the filter state (x̂, P, the backlash memory) in the Rust core. Fed the
-    same data, it reproduces :func:`estimate` exactly.
+    Holds exactly the filter state (x̂, P, the backlash memory; for pf and rbpf the
+    cloud and its random number generator) in the Rust core. Fed the same data, it
+    reproduces :func:`estimate` exactly, bit for bit: :meth:`step` row by row,
+    :meth:`run` chunk after chunk, and rows 1.. of ``estimate()`` over the whole record
+    are the same numbers (row 0 of ``estimate()`` is :meth:`current` before the first
+    step).
+
+    *Saving, copying, resuming.* A filter pickles and deep-copies with its whole state
+    (particles and random state included), and ``copy.copy`` is a real copy too: the
+    copy and the original then step on independently, and each continues exactly as
+    the original would have. :meth:`checkpoint` gives the state as bytes and
+    :meth:`from_checkpoint` makes a filter of them again, checking the format version,
+    the checksum and that the checkpoint was made for the given system
+    (``sandlash.io.save_checkpoint`` / ``load_checkpoint`` put it in a file).
+
+    *Threads.* One filter is used by one thread at a time: a call while another
+    thread steps or runs the same filter raises RuntimeError saying so (nothing is
+    changed); give each thread its own copy.
 
     Parameters
     ----------
@@ -395,6 +413,13 @@ class StreamingFilter:
     >>> f = StreamingFilter(system, "mkf", x0=x0, P0=P0)  # doctest: +SKIP
     >>> for k in range(N - 1):                           # doctest: +SKIP
     ...     est = f.step(u[k], y[k + 1])
+
+    A long record in chunks (``u_prev`` row i is u(k) for y(k+1) in row i of ``y``):
+
+    >>> f = StreamingFilter(system, "kf", x0=x0, P0=P0)   # doctest: +SKIP
+    >>> rows = [f.current()]                             # doctest: +SKIP
+    >>> for a in range(1, N, 10000):                     # doctest: +SKIP
+    ...     rows.append(f.run(u[a - 1:a + 9999], y[a:a + 10000]))
     """
 
     __slots__ = ("_system", "_method", "_f")
@@ -479,6 +504,135 @@ class StreamingFilter:
         ess = f.ess if isinstance(f, _core.CoreParticleFilter) else float("nan")
         return FilterStep(k=f.k, x=f.x, P=f.P, zone=int(f.zone), v=f.v, updated=f.updated,
                           innovation=f.innovation, innovation_cov=f.innovation_cov, ess=ess)
+
+    def current(self) -> Estimate:
+        """The estimate now, as a one-row :class:`Estimate`.
+
+        Returns
+        -------
+        Estimate
+            One row: the state at the filter's current time k (before any step, the
+            prior: row 0 of :func:`estimate`), so that ``current()`` followed by
+            :meth:`run` chunk after chunk gives the rows of ``estimate()``.
+        """
+        st = self.state()
+        return Estimate(method=self._method, x=st.x[None, :], P=st.P[None, :, :], zone=np.array([st.zone], dtype=np.int8),
+                        v=np.array([st.v]), updated=np.array([st.updated]), innovation=st.innovation[None, :],
+                        innovation_cov=st.innovation_cov[None, :, :], ess=np.array([st.ess]))
+
+    def run(self, u_prev: ArrayLike, y: ArrayLike) -> Estimate:
+        """Advances N steps, one per row: row i steps with u_prev[i] and y[i].
+
+        The loop runs in the Rust core, with the GIL released. The rows are bit for bit
+        those that :meth:`step` gives called row by row, and, chunk after chunk, rows
+        1.. of :func:`estimate` over the whole record (where ``u_prev`` is u shifted by
+        one: the chunk of rows a..b of y goes with u[a-1..b-1]).
+
+        Parameters
+        ----------
+        u_prev : array_like, (N,)
+            Row i is the input u(k) of the step to k+1 (finite).
+        y : array_like, (N, p) or (N,) when p = 1
+            Row i is the measurement y(k+1); NaN marks a missing component, and a row
+            with none observed only predicts.
+
+        Returns
+        -------
+        Estimate
+            N rows; row i is the estimate after step i (``ess`` is NaN for the Kalman
+            methods). An empty chunk gives an empty Estimate.
+
+        Raises
+        ------
+        ValueError
+            For a bad ``u_prev`` or ``y`` (naming the row), before any step. A step
+            that fails in the core (a numerical failure) raises after the rows before
+            it were taken: the filter then stands at the last good row (see ``k``).
+        """
+        u = _checks.signal(u_prev, "u_prev")
+        y_ = _checks.outputs(y, u.shape[0], self._system.p)
+        out = self._f.run(u, y_)
+        ess = out.ess if out.ess is not None else None
+        return Estimate(method=self._method, x=out.x, P=out.P, zone=out.zone.astype(np.int8), v=out.v,
+                        updated=out.updated, innovation=out.innovation, innovation_cov=out.innovation_cov, ess=ess)
+
+    @property
+    def k(self) -> int:
+        """The time step of the current estimate (0 before the first step)."""
+        return int(self._f.k)
+
+    def checkpoint(self) -> bytes:
+        """The filter's whole state as bytes, to resume it later or elsewhere.
+
+        Returns
+        -------
+        bytes
+            A checkpoint: a marker, the format version, the system's core model and the
+            running filter's every field (for pf and rbpf the particles, their weights
+            and the generator's state), and a checksum. :meth:`from_checkpoint` makes
+            it a filter again that continues bit for bit.
+        """
+        return bytes(self._f.checkpoint())
+
+    @classmethod
+    def from_checkpoint(cls, data: bytes, system: SandwichSystem) -> StreamingFilter:
+        """The filter a :meth:`checkpoint` was taken of, ready to continue.
+
+        Parameters
+        ----------
+        data : bytes
+            What :meth:`checkpoint` returned.
+        system : SandwichSystem
+            The system the filter was made for: the checkpoint must hold the same core
+            model, bit for bit.
+
+        Returns
+        -------
+        StreamingFilter
+            A filter in the state of the checkpoint; stepped with the same data it gives
+            the numbers the original would have given.
+
+        Raises
+        ------
+        ValueError
+            When ``data`` is not a checkpoint, has another format version, is corrupted
+            (its checksum), holds a tracker, or was made for another model (naming the
+            first field that differs).
+        """
+        system = _check_system(system)
+        core = _core.restore(bytes(data), system.core_model)
+        if not isinstance(core, (_core.CoreFilter, _core.CoreParticleFilter)):
+            raise ValueError("checkpoint holds a backlash tracker, not a filter: use sandlash.StreamingTracker.from_checkpoint")
+        return cls._wrap(system, core)
+
+    @classmethod
+    def _wrap(cls, system: SandwichSystem, core: Union[_core.CoreFilter, _core.CoreParticleFilter]) -> StreamingFilter:
+        f = cls.__new__(cls)
+        f._system = system
+        f._method = str(core.method)
+        f._f = core
+        return f
+
+    def __getstate__(self) -> dict[str, object]:
+        return {"system": self._system, "checkpoint": self.checkpoint()}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        system = state["system"]
+        data = state["checkpoint"]
+        if not isinstance(system, SandwichSystem) or not isinstance(data, bytes):
+            raise ValueError("a pickled StreamingFilter holds its system and its checkpoint bytes")
+        core = _core.restore(data, system.core_model)
+        if not isinstance(core, (_core.CoreFilter, _core.CoreParticleFilter)):
+            raise ValueError("the pickled StreamingFilter holds a tracker's checkpoint")
+        self._system = system
+        self._method = str(core.method)
+        self._f = core
+
+    def __copy__(self) -> StreamingFilter:
+        return type(self)._wrap(self._system, copy.copy(self._f))
+
+    def __deepcopy__(self, memo: dict[int, object]) -> StreamingFilter:
+        return type(self)._wrap(copy.deepcopy(self._system, memo), copy.copy(self._f))
 
     def step(self, u_k: float, y_next: ArrayLike) -> FilterStep:
         """Advances from k to k+1 with the input u(k) and the measurement y(k+1).

@@ -13,6 +13,7 @@ use crate::model::Model;
 
 /// The pf's own part of the filter: nothing (the cloud carries x = [x1; x2]).
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub(super) struct Bootstrap;
 
 impl Bootstrap {

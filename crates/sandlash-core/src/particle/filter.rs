@@ -12,10 +12,11 @@ use super::rao_blackwell::RaoBlackwell;
 use super::{Setup, Shared};
 use crate::error::Error;
 use crate::model::Model;
-use crate::step::{delegate_filter_state, run_rows, EstimateOut};
+use crate::step::{delegate_filter_state, run_chunk, run_rows, EstimateOut};
 
 /// Which particle filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum ParticleMethod {
     /// Bootstrap particle filter over the whole state x = [x1; x2].
     Pf,
@@ -61,6 +62,7 @@ pub struct ParticleConfig<'a> {
 /// A method's own part of a running filter. The rbpf's (the Kalman filter of x2 its
 /// particles share) is boxed, so that a pf neither computes nor carries it.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 enum Kind {
     Bootstrap(Bootstrap),
     RaoBlackwell(Box<RaoBlackwell>),
@@ -78,6 +80,7 @@ enum Kind {
 /// y - C x(k|k-1) of the cloud with its covariance S = C Cov(k|k-1) C' + R (NaN where
 /// not observed).
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct ParticleFilter {
     shared: Shared,
     kind: Kind,
@@ -132,6 +135,22 @@ impl ParticleFilter {
             Kind::Bootstrap(pf) => self.shared.step(pf, m, u, y),
             Kind::RaoBlackwell(rb) => self.shared.step(&mut **rb, m, u, y),
         }
+    }
+
+    /// Runs the filter over a chunk of N = `u.len()` steps: row i of `out` (and of
+    /// `ess`, N) is the estimate after the step with u[i] and y[i] (`y` is N x p). Chunk
+    /// after chunk, the rows are, bit for bit, rows 1.. of [`particle_estimate_into`]
+    /// over the whole record with the same configuration (the generator's stream goes
+    /// on across chunks). On a step error the filter holds the state after the rows
+    /// before it (an input error), or is unusable (a numerical failure, see
+    /// [`Self::step`]).
+    pub fn run_into(&mut self, m: &Model, u: &[f64], y: &[f64], mut out: EstimateOut<'_>, ess: &mut [f64]) -> Result<(), Error> {
+        let (n, p, big_n) = (m.n(), m.p(), u.len());
+        out.check(y.len(), big_n, n, p)?;
+        if ess.len() != big_n {
+            return Err(Error::Dimension { field: "ess", expected: big_n, got: ess.len() });
+        }
+        run_chunk(self, u, y, p, &mut out, |f, u, y| f.step(m, u, y), |i, f| ess[i] = f.ess())
     }
 
     /// The method.

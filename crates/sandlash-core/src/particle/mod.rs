@@ -89,9 +89,11 @@ struct Setup<'a> {
 /// carries), its backlash o(k), v(k), zone(k), its weight, the generator,
 /// and the second set of buffers resampling copies the survivors into.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 struct Cloud {
     count: usize,
     rng: Rng,
+    #[cfg_attr(feature = "serde", serde(skip))]
     zig: Ziggurat,
     xs: Vec<f64>,
     os: Vec<f64>,
@@ -198,16 +200,22 @@ impl Cloud {
 /// The blocks [[L11, 0], [L21, L22]] of the lower-triangular noise factor L (L L' = Q),
 /// compact row-major.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 struct NoiseBlocks {
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     l11: [f64; MS * MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     l21: [f64; MS * MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     l22: [f64; MS * MS],
 }
 
 /// What the filter reports at k, from the weighted cloud before resampling.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 struct Reported {
     x: [f64; MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     cov: [f64; MS * MS],
     zone: u8,
     v: f64,
@@ -253,6 +261,7 @@ trait MethodStep {
 /// dimensions, the time index, the cloud, the blocks of the noise factor, the reported
 /// estimate and C1.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 struct Shared {
     n1: usize,
     n2: usize,

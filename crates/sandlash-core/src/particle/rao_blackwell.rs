@@ -17,13 +17,18 @@ use crate::model::Model;
 /// known, and the update's scratch (whose gain K and innovation covariance the
 /// particles read).
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub(super) struct RaoBlackwell {
     // L22 L22', the x2 noise left once z1 is known
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     g22: [f64; MS * MS],
     // the covariance of x2 given a particle, the same for every particle
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     p2: [f64; MS * MS],
     // scratch for the shared matrices of one step
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     p2_pred: [f64; MS * MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     tmp: [f64; MS * MS],
     kalman: KalmanScratch,
 }
