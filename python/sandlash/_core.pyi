@@ -384,6 +384,10 @@ def restore(data: bytes, model: Optional[CoreModel] = None) -> Union[CoreFilter,
     A ValueError names what is wrong: not a checkpoint, another format version, a bad
     checksum, a state that does not decode, or another model (the first field differing)."""
 
+def checkpoint_kind(data: bytes) -> str:
+    """"filter" or "tracker", after checking the checkpoint's marker, version and checksum
+    (a ValueError says what is wrong)."""
+
 def simulate_from(model: CoreModel, u: F64, start: SimulationState, w: F64, r: F64) -> SimulateResult:
     """:func:`simulate` from ``start`` (a previous result's ``end``) instead of from x0."""
 

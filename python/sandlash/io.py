@@ -58,11 +58,13 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-from .estimators import Estimate
+from . import _core
+from .estimators import Estimate, StreamingFilter
 from .inputs import GENERATORS, InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem, covariance
 from .scenarios import Scenario, from_identification
 from .simulate import Trajectory
+from .track import StreamingTracker
 
 if TYPE_CHECKING:
     from .identify import Identification
@@ -1598,3 +1600,73 @@ def write_csv_chunks(path: PathLike, header: Sequence[str]) -> Iterator[CsvChunk
         writer = CsvChunkWriter(f, names)
         csv.writer(f, lineterminator="\n").writerow(names)
         yield writer
+
+# ---------------------------------------------------------------------------------------
+# Checkpoints of streaming filters and trackers
+
+__all__ += ["save_checkpoint", "load_checkpoint"]
+
+
+def save_checkpoint(path: PathLike, obj: Union[StreamingFilter, StreamingTracker]) -> Path:
+    """Writes the checkpoint of a streaming filter or tracker to a file, atomically.
+
+    The file holds the bytes of ``obj.checkpoint()``: a marker, the format version, the
+    system's core model, the running filter's whole state (for pf and rbpf the
+    particles, their weights and the generator's state) and a checksum.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist. It appears whole or not at all (an
+        existing file is replaced only when the new one is complete).
+    obj : StreamingFilter or StreamingTracker
+        What to save; it is not changed.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    if not isinstance(obj, (StreamingFilter, StreamingTracker)):
+        raise ValueError(f"obj must be a sandlash.StreamingFilter or StreamingTracker, got {type(obj).__name__}")
+    data = obj.checkpoint()
+    with atomic_write(path, "wb") as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def load_checkpoint(path: PathLike, system: SandwichSystem) -> Union[StreamingFilter, StreamingTracker]:
+    """Reads a checkpoint file written by :func:`save_checkpoint`: the filter or tracker,
+    ready to continue bit for bit where it was saved.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The checkpoint file.
+    system : SandwichSystem
+        The system the filter or tracker was made for: the file must hold the same
+        core model, bit for bit.
+
+    Returns
+    -------
+    StreamingFilter or StreamingTracker
+        Whichever the file holds.
+
+    Raises
+    ------
+    InputError
+        Naming the file: when it cannot be read, is not a checkpoint, has another format
+        version, is truncated or corrupted (its checksum), or was made for another model
+        (the first field that differs).
+    """
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise InputError(f"cannot read the checkpoint: {exc.strerror}", path) from None
+    try:
+        if _core.checkpoint_kind(data) == "tracker":
+            return StreamingTracker.from_checkpoint(data, system)
+        return StreamingFilter.from_checkpoint(data, system)
+    except ValueError as exc:
+        raise InputError(str(exc), path) from None

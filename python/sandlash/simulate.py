@@ -246,14 +246,17 @@ class SimulationState:
 
 
 def simulate_chunk(system: SandwichSystem, u: ArrayLike, w: ArrayLike, r: ArrayLike, *,
-                   start: SimulationState) -> tuple[Trajectory, SimulationState]:
+                   start: SimulationState, d1: Optional[ArrayLike] = None,
+                   d2: Optional[ArrayLike] = None) -> tuple[Trajectory, SimulationState]:
     """Simulates the next N = len(u) steps from where ``start`` stands, with given noise.
 
     The recursion of :func:`simulate` (paper-notes §4) from the state ``start`` instead
     of from x0 at k = 0: the chunks of a record, each from the state the one before it
     ended in, with the record's rows of u, w and r split the same way, give bit for bit
     the rows :func:`simulate` gives in one call (the caller draws the noise, for
-    example with :func:`draw_noise` from one Generator chunk after chunk).
+    example with :func:`draw_noise` from one Generator chunk after chunk). With ``d1``
+    or ``d2`` given it is the recursion of :func:`sandlash.simulate_wear`, with the
+    half-widths of each step of the chunk.
 
     Parameters
     ----------
@@ -269,6 +272,9 @@ def simulate_chunk(system: SandwichSystem, u: ArrayLike, w: ArrayLike, r: ArrayL
     start : SimulationState
         Where the simulation stands: :meth:`SimulationState.start` for the first chunk,
         the returned state for each next one.
+    d1, d2 : float or array_like (N,), optional
+        The backlash half-widths of each step of the chunk (a wearing gear), finite and
+        >= 0; default the system's. m1, m2 and v0 are the system's.
 
     Returns
     -------
@@ -285,7 +291,12 @@ def simulate_chunk(system: SandwichSystem, u: ArrayLike, w: ArrayLike, r: ArrayL
     N = u.shape[0]
     w = _noise(w, N, system.n, "w")
     r = _noise(r, N, system.p, "r")
-    out = _core.simulate_from(system.core_model, u, start.core(system.n), w, r)
+    if d1 is None and d2 is None:
+        out = _core.simulate_from(system.core_model, u, start.core(system.n), w, r)
+    else:
+        b = system.backlash
+        out = _core.simulate_wear_from(system.core_model, u, start.core(system.n), w, r,
+                                       _half_widths(d1, b.d1, N, "d1"), _half_widths(d2, b.d2, N, "d2"))
     traj = trajectory(system, u, out, w, r, k0=start.k)
     return traj, SimulationState.after(start.k + N, out.end)
 
@@ -354,4 +365,23 @@ def _noise(value: ArrayLike, N: int, size: int, field: str) -> NDArray[np.float6
         raise ValueError(f"{field} must have shape ({N}, {size}), got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{field} must be finite")
+    return np.ascontiguousarray(a)
+
+
+def _half_widths(value: Optional[ArrayLike], default: float, N: int, field: str) -> NDArray[np.float64]:
+    """A half-width per step: a number or N numbers, finite and >= 0 (None: the default)."""
+    if value is None:
+        return np.full(N, float(default))
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a number or an array of {N} numbers, got {value!r}") from None
+    if a.ndim == 0:
+        a = np.full(N, float(a))
+    if a.shape != (N,):
+        raise ValueError(f"{field} must be a number or an array of length N = {N} (one per step), got shape {a.shape}")
+    bad = ~np.isfinite(a) | (a < 0)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"{field}[{k}] is {a[k]}, expected a finite number >= 0")
     return np.ascontiguousarray(a)

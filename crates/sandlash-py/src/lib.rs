@@ -873,6 +873,18 @@ CoreFilter, KIND_KALMAN,
     }
 }
 
+/// What a checkpoint holds, after checking its marker, format version and checksum:
+/// "filter" (any of the six methods) or "tracker".
+#[pyfunction]
+fn checkpoint_kind(data: &[u8]) -> PyResult<&'static str> {
+    let (kind, _) = open_envelope(data).map_err(|m| PyValueError::new_err(format!("checkpoint {m}")))?;
+    match kind {
+        KIND_KALMAN | KIND_PARTICLE => Ok("filter"),
+        KIND_TRACKER => Ok("tracker"),
+        other => Err(PyValueError::new_err(format!("checkpoint holds {} (kind {other})", kind_name(other)))),
+    }
+}
+
 /// A filter, particle filter or tracker from its checkpoint (what `checkpoint()`
 /// returned); with `model` given, checked to have been made for that model.
 #[pyfunction]
@@ -1281,6 +1293,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(particle_estimate, m)?)?;
     m.add_function(wrap_pyfunction!(track, m)?)?;
     m.add_function(wrap_pyfunction!(restore, m)?)?;
+    m.add_function(wrap_pyfunction!(checkpoint_kind, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_from, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_wear_from, m)?)?;
     m.add_function(wrap_pyfunction!(recursive_pls, m)?)?;
