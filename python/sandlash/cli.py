@@ -23,8 +23,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import scenarios
-from .estimators import METHODS, estimate
-from .evaluate import rmse, rmse_table
+from .estimators import METHODS
+from .evaluate import rmse_table
 from .simulate import simulate
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -62,25 +62,26 @@ def _progress(label: str) -> Callable[[int, int], None]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from . import io
+    from . import stream
 
     _check_output_folders(args.out)
     sc = _load_system(args.system)
     if args.steps is not None and args.steps < 0:
         raise CliError(f"--steps must be >= 0, got {args.steps}")
+    # simulated and written a chunk at a time (sandlash.stream): any length in bounded memory
     if args.input:
-        u = io.read_u(args.input)
-        if args.steps is not None:
-            if args.steps > u.shape[0]:
-                raise CliError(f"--steps {args.steps} but {args.input} holds only {u.shape[0]} rows of u")
-            u = u[: args.steps]
+        rows = sum(piece.shape[0] for piece in stream.u_chunks(args.input))  # checks every row, as read_u does
+        if args.steps is not None and args.steps > rows:
+            raise CliError(f"--steps {args.steps} but {args.input} holds only {rows} rows of u")
+        steps = rows if args.steps is None else args.steps
+        u = stream.u_chunks(args.input)
     else:
         if sc.input is None:
             raise CliError(f"{args.system} defines no [input]; give --input u.csv")
-        u = sc.input.generate(sc.steps if args.steps is None else args.steps)
-    traj = simulate(sc.system, u, seed=args.seed, x0=sc.x0)
-    io.write_trajectory(args.out, traj, sc.system)
-    print(f"wrote {args.out}: {traj.steps} steps of {sc.name}, noise seed {args.seed}")
+        steps = sc.steps if args.steps is None else args.steps
+        u = stream.input_chunks(sc.input, steps)
+    run = stream.simulate_file(sc.system, args.out, u, steps, seed=args.seed, x0=sc.x0)
+    print(f"wrote {args.out}: {run.steps} steps of {sc.name}, noise seed {args.seed}")
     return 0
 
 
@@ -94,32 +95,21 @@ def _check_output_folders(*paths: Optional[str]) -> None:
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
-    from . import io
+    from . import stream
 
     _check_output_folders(args.out, args.plot)
     sc = _load_system(args.system)
-    data = io.read_data(args.data, sc.system)
-    est = estimate(sc.system, data.u, data.y, args.method, x0=sc.prior_x0, P0=sc.prior_P0)
-    t = data.t if data.t is not None else np.arange(data.u.shape[0], dtype=np.float64) * sc.system.dt
-    if args.plot:
-        # the figure first: a failure leaves no output at all
-        from . import plots
-
-        fig = plots.estimate_figure(t, est, sc.system, truth=data.x, clean=data.x_clean,
-                                    title=f"{sc.name}: {args.method}")
-        plots.save_figure(fig, args.plot, clear=True)
-    io.write_estimate(args.out, est, sc.system, t)
-    updated = int(est.updated.sum())
-    print(f"wrote {args.out}: {args.method} on {data.u.shape[0]} steps, measurement update at {updated} of them")
+    # read, run and written a chunk at a time (sandlash.stream): any length in bounded memory
+    run = stream.estimate_file(sc.system, args.data, args.out, args.method, x0=sc.prior_x0, P0=sc.prior_P0,
+                               plot=args.plot, title=f"{sc.name}: {args.method}")
+    print(f"wrote {args.out}: {args.method} on {run.steps} steps, measurement update at {run.updated} of them")
     names = sc.system.state_names
-    if data.u.shape[0] > 1:
-        for label, truth in (("actual", data.x), ("clean", data.x_clean)):
-            if truth is not None:
-                err = rmse(est.x, truth, skip=1)
-                print()
-                print(rmse_table({args.method: err}, names, f"RMSE against the {label} states (k = 1 .. N-1)"))
+    for label, err in (("actual", run.rmse_actual), ("clean", run.rmse_clean)):
+        if err is not None:
+            print()
+            print(rmse_table({args.method: err}, names, f"RMSE against the {label} states (k = 1 .. N-1)"))
     if args.plot:
-        print(f"wrote {args.plot}")
+        print(f"wrote {args.plot}" + (f" (from every {run.plot_stride}th sample)" if run.plot_stride > 1 else ""))
     return 0
 
 
@@ -146,9 +136,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.input:
         import dataclasses
 
-        from . import io
+        from . import stream
 
-        u = io.read_u(args.input)
+        u = stream.read_u(args.input)  # the column alone in memory, not the file's text
         sc = dataclasses.replace(sc, u=u, steps=u.shape[0], input=None)
     if sc.u.shape[0] < 2:
         raise CliError(f"{args.system} defines no input to simulate (an [input] and steps); give --input u.csv "
@@ -164,8 +154,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_track(args: argparse.Namespace) -> int:
     import math
 
-    from . import io
-    from .track import DEFAULT_DRIFT, first_alarm, track
+    from . import stream
+    from .track import DEFAULT_DRIFT
 
     _check_output_folders(args.out, args.plot)
     drift = DEFAULT_DRIFT if args.drift is None else args.drift
@@ -176,43 +166,25 @@ def cmd_track(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.alarm_sigmas) and args.alarm_sigmas >= 0):
         raise CliError(f"--alarm-sigmas must be a finite number >= 0, got {args.alarm_sigmas}")
     sc = _load_system(args.system)
-    data = io.read_data(args.data, sc.system)
-    res = track(sc.system, data.u, data.y, drift=drift, track_m2=args.track_m2, x0=sc.prior_x0, P0=sc.prior_P0)
-    t = data.t if data.t is not None else res.t
-    alarm = first_alarm(res, args.alarm, args.alarm_sigmas) if args.alarm is not None else None
     bound = f"gap - {args.alarm_sigmas:g} std"
-    if args.plot:
-        # the figure first: a failure leaves no output at all
-        from . import plots
-
-        fig = plots.track_figure(res, width=args.alarm, alarm=alarm, t=t,
-                                 title=f"{sc.name}: tracked backlash gap d1 + d2, drift {drift:g} per step"
-                                       + (f", alarm when {bound} > {args.alarm:g}" if args.alarm is not None else ""))
-        plots.save_figure(fig, args.plot, clear=True)
-    N = res.steps
-    header = ["k", "t", "d1", "d1_std", "d2", "d2_std"]
-    columns: list[NDArray[np.generic]] = [np.arange(N), t, res.d1, res.d1_std, res.d2, res.d2_std]
-    if args.track_m2:
-        header += ["m2", "m2_std"]
-        columns += [res.m2, res.m2_std]
-    header += ["gap", "gap_std"]
-    columns += [res.gap, res.gap_std]
+    # read, run and written a chunk at a time (sandlash.stream): any length in bounded memory
+    run = stream.track_file(sc.system, args.data, args.out, drift=drift, track_m2=args.track_m2, x0=sc.prior_x0,
+                            P0=sc.prior_P0, alarm=args.alarm, alarm_sigmas=args.alarm_sigmas, plot=args.plot,
+                            title=f"{sc.name}: tracked backlash gap d1 + d2, drift {drift:g} per step"
+                                  + (f", alarm when {bound} > {args.alarm:g}" if args.alarm is not None else ""))
+    print(f"wrote {args.out}: backlash tracked over {run.steps} steps ({', '.join(run.tracked) or 'nothing'} as "
+          f"states, drift {drift:g} per step)")
+    last = run.last
+    line = f"final gap d1 + d2 = {last['gap']:.5f} ± {last['gap_std']:.5f} (d1 = {last['d1']:.5f} ± " \
+           f"{last['d1_std']:.5f}, d2 = {last['d2']:.5f} ± {last['d2_std']:.5f})"
     if args.alarm is not None:
-        header.append("alarm")
-        columns.append((np.arange(N) >= alarm) if alarm is not None else np.zeros(N, dtype=bool))
-    io.write_csv(args.out, header, columns)
-    print(f"wrote {args.out}: backlash tracked over {N} steps ({', '.join(res.tracked) or 'nothing'} as states, "
-          f"drift {drift:g} per step)")
-    line = f"final gap d1 + d2 = {res.gap[-1]:.5f} ± {res.gap_std[-1]:.5f} (d1 = {res.d1[-1]:.5f} ± " \
-           f"{res.d1_std[-1]:.5f}, d2 = {res.d2[-1]:.5f} ± {res.d2_std[-1]:.5f})"
-    if args.alarm is not None:
-        if alarm is None:
+        if run.alarm is None:
             line += f"; {bound} never exceeded the alarm width {args.alarm:g}"
         else:
-            line += f"; {bound} exceeded the alarm width {args.alarm:g} at step {alarm}, t = {t[alarm]:g} s"
+            line += f"; {bound} exceeded the alarm width {args.alarm:g} at step {run.alarm}, t = {run.alarm_time:g} s"
     print(line)
     if args.plot:
-        print(f"wrote {args.plot}")
+        print(f"wrote {args.plot}" + (f" (from every {run.plot_stride}th sample)" if run.plot_stride > 1 else ""))
     return 0
 
 

@@ -1392,8 +1392,10 @@ def csv_row_chunks(path: PathLike, chunk_rows: int = CHUNK_ROWS) -> Iterator[_Ta
                 rows.append(cells)
                 lines.append(reader.line_num)
                 if len(rows) == chunk_rows:
-                    yield _chunk_table(header, rows, lines)
-                    rows, lines = [], []
+                    table = _chunk_table(header, rows, lines)
+                    rows, lines = [], []  # the text of one chunk is held at a time
+                    yield table
+                    del table
             if rows:
                 yield _chunk_table(header, rows, lines)
     except InputError:
@@ -1444,8 +1446,10 @@ def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[Colum
     start = 0
     for table in chunks:
         columns = {s.name: _parse_column(path, table, s.name, missing_ok=s.missing_ok, what=s.what) for s in specs}
+        rows = len(table.lines)
+        del table  # the chunk's text, before the numbers are used
         yield ColumnChunk(start=start, columns=columns)
-        start += len(table.lines)
+        start += rows
     if start == 0:
         _require_rows(path, _Table(header=[], columns={}, lines=[]))
 
@@ -1600,6 +1604,7 @@ def write_csv_chunks(path: PathLike, header: Sequence[str]) -> Iterator[CsvChunk
         writer = CsvChunkWriter(f, names)
         csv.writer(f, lineterminator="\n").writerow(names)
         yield writer
+
 
 # ---------------------------------------------------------------------------------------
 # Checkpoints of streaming filters and trackers
