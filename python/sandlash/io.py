@@ -1241,7 +1241,7 @@ def write_identified(path: PathLike, result: Identification, name: str = "identi
 # any length is read in bounded memory. read_column_chunks is the one place that turns a
 # file into number columns: a faster parser replaces its body and nothing else.
 
-CHUNK_ROWS = 65536
+CHUNK_ROWS = 8192  # about 1.2 MB of text per column of the file held at a time
 
 
 @dataclasses.dataclass(frozen=True)
