@@ -510,3 +510,28 @@ def test_cli_track_error_in_the_record_leaves_no_file(tmp_path, capsys):
     assert cli.main(["track", "paper-sim", "--data", str(data), "--out", str(tmp_path / "t.csv")]) == 2
     assert capsys.readouterr().err.strip() == f"sandlash: error: {expected}"
     assert sorted(os.listdir(tmp_path)) == ["d.csv"]
+
+
+def test_cli_simulate_with_an_input_from_a_pipe(tmp_path, paper_sim, capsys):
+    # a pipe can be read once: its column is held (8 bytes a row) rather than read twice
+    import threading
+
+    u = InputSpec("sine", {"omega": 0.2}).generate(500)
+    io.write_csv(tmp_path / "u.csv", ["u"], [u])
+    _one_shot_simulation(paper_sim.system, u, 1, paper_sim.x0, tmp_path / "a.csv")
+    fifo = tmp_path / "u.fifo"
+    os.mkfifo(fifo)
+    text = _bytes(tmp_path / "u.csv")
+
+    def feed():
+        with open(fifo, "wb") as f:
+            f.write(text)
+
+    writer = threading.Thread(target=feed)
+    writer.start()
+    try:
+        assert cli.main(["simulate", "paper-sim", "--input", str(fifo), "--seed", "1", "--out",
+                         str(tmp_path / "b.csv")]) == 0
+    finally:
+        writer.join(timeout=10)
+    assert _bytes(tmp_path / "b.csv") == _bytes(tmp_path / "a.csv")

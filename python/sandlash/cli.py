@@ -70,11 +70,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise CliError(f"--steps must be >= 0, got {args.steps}")
     # simulated and written a chunk at a time (sandlash.stream): any length in bounded memory
     if args.input:
-        rows = sum(piece.shape[0] for piece in stream.u_chunks(args.input))  # checks every row, as read_u does
+        rows, u = stream.u_file(args.input)  # every row checked, as read_u checks them
         if args.steps is not None and args.steps > rows:
             raise CliError(f"--steps {args.steps} but {args.input} holds only {rows} rows of u")
         steps = rows if args.steps is None else args.steps
-        u = stream.u_chunks(args.input)
     else:
         if sc.input is None:
             raise CliError(f"{args.system} defines no [input]; give --input u.csv")

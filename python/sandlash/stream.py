@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import os
+import stat
 from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Union
 
 import numpy as np
@@ -48,7 +50,7 @@ from .model import SandwichSystem
 from .simulate import SimulationState, noise_factor, simulate_chunk
 from .track import DEFAULT_DRIFT, StreamingTracker, Track
 
-__all__ = ["PLOT_ROWS", "NOISE_BLOCK", "PlotBuffer", "NoiseStream", "input_chunks", "u_chunks", "read_u",
+__all__ = ["PLOT_ROWS", "NOISE_BLOCK", "PlotBuffer", "NoiseStream", "input_chunks", "u_chunks", "u_file", "read_u",
            "EstimateRun", "estimate_file", "SimulateRun", "simulate_file", "TrackRun", "track_file"]
 
 # Rows a plot is drawn from at most (every row of a record up to this length).
@@ -266,6 +268,45 @@ def read_u(path: PathLike, chunk_rows: int = io.CHUNK_ROWS) -> NDArray[np.float6
         The column ``u``, equal to :func:`sandlash.io.read_u`'s.
     """
     return np.concatenate(list(u_chunks(path, chunk_rows)))
+
+
+def u_file(path: PathLike, chunk_rows: int = io.CHUNK_ROWS) -> tuple[int, Iterable[NDArray[np.float64]]]:
+    """The column ``u`` of a CSV file as :func:`simulate_file` takes it: its length
+    first (the noise draw depends on it), then the column in chunks.
+
+    A regular file is read twice, in chunks: once to check every row and count them
+    (as :func:`sandlash.io.read_u` checks them), once to simulate. Anything else (a
+    pipe, ``/dev/stdin``) can be read once only, so its column is held in memory, 8
+    bytes a row.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+    chunk_rows : int, default CHUNK_ROWS
+        Rows read at a time.
+
+    Returns
+    -------
+    rows : int
+        The number of data rows.
+    chunks : iterable of (m,) ndarray
+        The column, to be read once.
+
+    Raises
+    ------
+    sandlash.io.InputError
+        As :func:`sandlash.io.read_u`.
+    """
+    try:
+        regular = stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        regular = True  # u_chunks names the problem
+    if not regular:
+        u = read_u(path, chunk_rows)
+        return u.shape[0], [u]
+    rows = sum(piece.shape[0] for piece in u_chunks(path, chunk_rows))
+    return rows, u_chunks(path, chunk_rows)
 
 
 def _finite_input(u: NDArray[np.float64], k0: int) -> NDArray[np.float64]:
