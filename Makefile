@@ -27,9 +27,12 @@ demo: build
 	$(VENV)/bin/sandlash reproduce paper-sim --out out/paper-sim
 
 test-rust:
-	cargo test -p sandlash-core --quiet
-	# the core must also build, and pass its tests, as no_std (no default features)
+	# std, with the serde derives the binding's checkpoints use (their round trips)
+	cargo test -p sandlash-core --features serde --quiet
+	# the core must also build, and pass its tests, as no_std (no default features),
+	# and build as no_std with serde
 	cargo test -p sandlash-core --no-default-features --quiet
+	cargo check -p sandlash-core --no-default-features --features serde --quiet
 
 # the package's types, checked against the extension's stub python/sandlash/_core.pyi
 typecheck: build

@@ -348,3 +348,35 @@ def test_a_checkpoint_with_a_valid_checksum_but_a_broken_state_is_refused(record
         sandlash.StreamingFilter.from_checkpoint(forged, sc.system)
     # the envelope of a good one is what the test computes (its checksum is FNV-1a)
     assert int.from_bytes(data[-8:], "little") == _fnv1a(data[:-8])
+
+
+def _spec_length(system) -> int:
+    # the postcard encoding of the model's description that opens a payload: n1, n2, p
+    # as one-byte varints, then A11, B11, C1, (the backlash: 5 floats), A22, B22, C2, Q,
+    # R, each vector a one-byte length and its floats
+    n1, n2, p = system.n1, system.n2, system.p
+    vectors = [n1 * n1, n1, n1, n2 * n2, n2, p * n2, (n1 + n2) ** 2, p * p]
+    return 3 + 5 * 8 + sum(1 + 8 * v for v in vectors)
+
+
+def test_a_state_that_does_not_fit_its_model_is_refused(record):
+    # a forged checkpoint with a valid checksum: the state of a filter for n1 = 2, n2 = 2
+    # behind the description of a model with n1 = 1, n2 = 3 (the same n)
+    sc, _, _ = record
+    other = sandlash.SandwichSystem(([[0.5]], [1.0], [[1.0]]), sc.system.backlash,
+                                    (np.diag([0.5, 0.4, 0.3]), [1.0, 0.0, 0.0], [[1.0, 0.0, 0.0]]), Q=1e-3, R=1e-2)
+    head = 20 + 4 + 1 + 8
+    mine, theirs = _filter(sc, "mkf").checkpoint(), sandlash.StreamingFilter(other, "mkf").checkpoint()
+    state = mine[head:-8][_spec_length(sc.system):]
+    payload = theirs[head:-8][:_spec_length(other)] + state
+    body = mine[:25] + len(payload).to_bytes(8, "little") + payload
+    forged = body + _fnv1a(body).to_bytes(8, "little")
+    with pytest.raises(ValueError, match="its state does not fit its model"):
+        sandlash.StreamingFilter.from_checkpoint(forged, other)
+    # the layout the forgery assumes is the real one: the description cut from another
+    # filter's checkpoint of the same system, put before this state, restores it
+    same = _filter(sc, "kf").checkpoint()[head:-8][:_spec_length(sc.system)]
+    payload = same + state
+    body = mine[:25] + len(payload).to_bytes(8, "little") + payload
+    back = sandlash.StreamingFilter.from_checkpoint(body + _fnv1a(body).to_bytes(8, "little"), sc.system)
+    assert back.method == "mkf" and np.array_equal(back.state().P, _filter(sc, "mkf").state().P)

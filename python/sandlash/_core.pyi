@@ -236,6 +236,10 @@ class CoreFilter:
         """One step with u(k) and y(k+1) (p,); whether the update was applied."""
     def run(self, u: F64, y: F64) -> EstimateResult:
         """N steps, u (N,), y (N, p), with the GIL released; row i after step i."""
+    def current(self) -> tuple[int, EstimateResult]:
+        """k and the estimate at k as one row, read under one lock."""
+    def step_state(self, u: float, y: F64) -> tuple[int, EstimateResult]:
+        """One step, then the new k and its estimate as one row, under one lock."""
     @property
     def method(self) -> str: ...
     def checkpoint(self) -> bytes:
@@ -281,6 +285,10 @@ class CoreParticleFilter:
         """One step with u(k) and y(k+1) (p,), with the GIL released; whether y(k+1) was used."""
     def run(self, u: F64, y: F64) -> EstimateResult:
         """N steps, u (N,), y (N, p), with the GIL released; row i after step i (``ess`` set)."""
+    def current(self) -> tuple[int, EstimateResult]:
+        """k and the estimate at k as one row (``ess`` set), read under one lock."""
+    def step_state(self, u: float, y: F64) -> tuple[int, EstimateResult]:
+        """One step (the GIL released), then the new k and its estimate as one row, under one lock."""
     @property
     def method(self) -> str: ...
     def checkpoint(self) -> bytes:
@@ -343,6 +351,8 @@ class CoreTracker:
         """One step with u(k) and y(k+1) (p,); whether the update was applied."""
     def run(self, u: F64, y: F64) -> TrackResult:
         """N steps, u (N,), y (N, p), with the GIL released; row i after step i."""
+    def current(self) -> tuple[int, TrackResult]:
+        """k and the estimate at k (with the parameters) as one row, read under one lock."""
     def checkpoint(self) -> bytes:
         """The whole state as bytes (for :func:`restore`)."""
     def __reduce__(self) -> tuple[Callable[..., object], tuple[bytes]]: ...

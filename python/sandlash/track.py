@@ -371,13 +371,8 @@ class StreamingTracker:
             One row at the tracker's current time k (before any step: row 0 of
             :func:`track`).
         """
-        f = self._f
-        p = self._system.p
-        out = _OneRow(x=f.x[None, :], P=f.P[None, :, :], zone=np.array([f.zone], dtype=np.uint8), v=np.array([f.v]),
-                      updated=np.array([f.updated]), innovation=f.innovation.reshape(1, p),
-                      innovation_cov=f.innovation_cov.reshape(1, p, p), theta=f.theta[None, :],
-                      theta_cov=f.theta_cov[None, :, :])
-        return _result(np.array([f.k * self._system.dt]), out, self._tracked, self._drift)  # type: ignore[arg-type]
+        k, out = self._f.current()
+        return _result(np.array([k * self._system.dt]), out, self._tracked, self._drift)
 
     def step(self, u_k: float, y_next: ArrayLike) -> Track:
         """Advances from k to k+1 with the input u(k) and the measurement y(k+1).
@@ -486,21 +481,6 @@ class StreamingTracker:
 
     def __deepcopy__(self, memo: dict[int, object]) -> StreamingTracker:
         return type(self)._wrap(copy.deepcopy(self._system, memo), copy.copy(self._f))
-
-
-@dataclasses.dataclass(frozen=True)
-class _OneRow:
-    """The fields of a core TrackResult, for the one row of :meth:`StreamingTracker.current`."""
-
-    x: NDArray[np.float64]
-    P: NDArray[np.float64]
-    zone: NDArray[np.uint8]
-    v: NDArray[np.float64]
-    updated: NDArray[np.bool_]
-    innovation: NDArray[np.float64]
-    innovation_cov: NDArray[np.float64]
-    theta: NDArray[np.float64]
-    theta_cov: NDArray[np.float64]
 
 
 def first_alarm(result: Track, width: float, sigmas: float = 2.0) -> Optional[int]:

@@ -95,6 +95,15 @@ impl Estimator {
             Estimator::Unscented(f) => run_chunk(f, u, y, p, &mut out, |f, u, y| f.step(m, u, y), |_, _| {}),
         }
     }
+    /// Whether the filter's dimensions are those of the model `m` (a check for a state
+    /// that was stored and read back: with other dimensions it cannot be stepped or
+    /// read).
+    pub fn fits(&self, m: &Model) -> bool {
+        match self {
+            Estimator::Switched(f) => f.dims() == (m.n1(), m.n(), m.p()),
+            Estimator::Unscented(f) => f.dims() == (m.n(), m.p()),
+        }
+    }
     /// The method.
     pub fn method(&self) -> Method {
         match self {
@@ -201,5 +210,29 @@ mod tests {
         let out = EstimateOut { x: &mut x, p: &mut p, zone: &mut zone, v: &mut v, updated: &mut upd, innovation: &mut e, innovation_cov: &mut s };
         assert_eq!(f.run_into(&m, &u, &y, out).unwrap_err(), Error::NonFinite { field: "u", index: 2 });
         assert_eq!(f.k(), 2);
+    }
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn a_filter_read_back_from_its_encoding_continues_bit_for_bit() {
+        let m = paper_sim();
+        let mut p0 = [0.0; 16];
+        for i in 0..4 {
+            p0[i * 4 + i] = 1.0;
+        }
+        for method in [Method::Mkf, Method::Skf, Method::Kf, Method::Ukf] {
+            let mut f = Estimator::new(&m, method, &[0.3; 4], &p0).unwrap();
+            for k in 0..25 {
+                f.step(&m, (0.2 * k as f64).sin(), &[0.05 * k as f64]).unwrap();
+            }
+            let bytes = postcard::to_allocvec(&f).unwrap();
+            let mut g: Estimator = postcard::from_bytes(&bytes).unwrap();
+            assert!(g.fits(&m) && g.method() == method && g.k() == 25);
+            for k in 25..60 {
+                let (u, y) = ((0.2 * k as f64).sin(), [if k % 5 == 0 { f64::NAN } else { 0.05 * k as f64 }]);
+                assert_eq!(f.step(&m, u, &y).unwrap(), g.step(&m, u, &y).unwrap());
+                assert!(f.x().iter().zip(g.x()).all(|(a, b)| a.to_bits() == b.to_bits()), "{method:?} at {k}");
+            }
+        }
     }
 }

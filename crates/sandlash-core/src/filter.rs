@@ -195,6 +195,10 @@ impl Filter {
     pub fn method(&self) -> SwitchedMethod {
         self.method
     }
+    /// The dimensions (n1, n, p) the filter was made for.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        (self.n1, self.n, self.p)
+    }
     /// P(k), n x n row-major, borrowed (what [`FilterState::cov_into`] copies).
     pub fn cov(&self) -> &[f64] {
         &self.cov[..self.n * self.n]

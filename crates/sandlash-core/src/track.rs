@@ -175,6 +175,22 @@ impl Tracker {
         })
     }
 
+    /// Whether the tracker's dimensions are those of the model `m` and its parameter
+    /// slots are consistent (a check for a state that was stored and read back).
+    pub fn fits(&self, m: &Model) -> bool {
+        let (n, p, np) = self.inner.dims();
+        let mut seen = [false; MAX_PARAMS];
+        let mut count = 0;
+        for s in self.slot.iter().flatten() {
+            if *s >= np || seen[*s] {
+                return false;
+            }
+            seen[*s] = true;
+            count += 1;
+        }
+        n == m.n() && p == m.p() && np <= MAX_PARAMS && count == np
+    }
+
     /// Which of (d1, d2, m2) are states (the others are held at their prior mean).
     pub fn tracked(&self) -> [bool; MAX_PARAMS] {
         [self.slot[0].is_some(), self.slot[1].is_some(), self.slot[2].is_some()]

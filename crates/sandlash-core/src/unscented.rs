@@ -167,6 +167,14 @@ impl UnscentedFilter {
     }
 }
 
+impl UnscentedFilter {
+    /// The dimensions (n, p) the filter was made for.
+    pub fn dims(&self) -> (usize, usize) {
+        let (n, p, _) = self.inner.dims();
+        (n, p)
+    }
+}
+
 delegate_filter_state!(UnscentedFilter, |s| s.inner);
 
 impl Augmented {
@@ -377,6 +385,10 @@ impl Augmented {
     /// The number of parameter states.
     pub(crate) fn np(&self) -> usize {
         self.np
+    }
+    /// The dimensions (n, p, np): states, outputs and parameter states.
+    pub(crate) fn dims(&self) -> (usize, usize, usize) {
+        (self.n, self.p, self.np)
     }
     /// The random-walk variance per step of parameter state `a` (0 .. np).
     pub(crate) fn q_theta(&self, a: usize) -> f64 {

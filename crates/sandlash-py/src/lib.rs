@@ -563,6 +563,19 @@ impl Records {
         }
     }
 
+    /// One row: the current state of a running filter.
+    fn of(f: &dyn FilterState, n: usize, p: usize) -> Records {
+        let mut rec = Records::new(n, p, 1);
+        rec.x.copy_from_slice(f.x());
+        f.cov_into(&mut rec.cov);
+        rec.zone[0] = f.zone();
+        rec.v[0] = f.v();
+        rec.updated[0] = f.updated() as u8;
+        rec.innov.copy_from_slice(f.innovation());
+        rec.s.copy_from_slice(f.innovation_cov());
+        rec
+    }
+
     fn into_py(self, py: Python<'_>, ess: Option<Vec<f64>>) -> EstimateResult {
         let (n, p, big_n) = (self.n, self.p, self.big_n);
         let updated: Vec<bool> = self.updated.into_iter().map(|b| b != 0).collect();
@@ -678,9 +691,33 @@ fn open_envelope(data: &[u8]) -> Result<(u8, &[u8]), String> {
     Ok((kind, &data[head..body]))
 }
 
+/// A running filter that can say whether a decoded state fits its model.
+trait Fits {
+    fn fits(&self, m: &Model) -> bool;
+}
+
+impl Fits for Estimator {
+    fn fits(&self, m: &Model) -> bool {
+        Estimator::fits(self, m)
+    }
+}
+
+impl Fits for core::ParticleFilter {
+    fn fits(&self, m: &Model) -> bool {
+        core::ParticleFilter::fits(self, m)
+    }
+}
+
+impl Fits for core::Tracker {
+    fn fits(&self, m: &Model) -> bool {
+        core::Tracker::fits(self, m)
+    }
+}
+
 /// The model description and the state of a checkpoint of `kind`, the model rebuilt,
-/// and (when `expect` is given) checked to be that model.
-fn decode<T: for<'de> Deserialize<'de>>(data: &[u8], kind: u8, expect: Option<&CoreModel>) -> PyResult<(Model, OwnedSpec, T)> {
+/// the state checked to fit it, and (when `expect` is given) the model checked to be
+/// that one.
+fn decode<T: for<'de> Deserialize<'de> + Fits>(data: &[u8], kind: u8, expect: Option<&CoreModel>) -> PyResult<(Model, OwnedSpec, T)> {
     let bad = |msg: String| PyValueError::new_err(format!("checkpoint {msg}"));
     let (got, payload) = open_envelope(data).map_err(bad)?;
     if got != kind {
@@ -688,6 +725,9 @@ fn decode<T: for<'de> Deserialize<'de>>(data: &[u8], kind: u8, expect: Option<&C
     }
     let (spec, state): (OwnedSpec, T) = postcard::from_bytes(payload).map_err(|e| bad(format!("is corrupted (its state does not decode: {e})")))?;
     let model = spec.build().map_err(|e| bad(format!("holds an invalid model ({e})")))?;
+    if !state.fits(&model) {
+        return Err(bad("is corrupted (its state does not fit its model: the dimensions or the buffer sizes disagree)".into()));
+    }
     if let Some(m) = expect {
         if let Some(field) = spec.differs(&m.spec) {
             return Err(bad(format!("was made for another model: {field} differs")));
@@ -851,6 +891,22 @@ CoreFilter, KIND_KALMAN,
         r.filter.step(&r.model, u, y).map_err(to_py)
     }
 
+    /// The current time k and the estimate at k as one row, read under one lock.
+    fn current(&self, py: Python<'_>) -> PyResult<(usize, EstimateResult)> {
+        let g = self.lock()?;
+        Ok((g.filter.k(), Records::of(&g.filter, g.model.n(), g.model.p()).into_py(py, None)))
+    }
+
+    /// One step with u(k) and y(k+1), then the new k and the estimate at k as one row,
+    /// all under one lock (no other thread's call comes between).
+    fn step_state(&self, py: Python<'_>, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<(usize, EstimateResult)> {
+        let y = slice(&y, "y")?;
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        r.filter.step(&r.model, u, y).map_err(to_py)?;
+        Ok((r.filter.k(), Records::of(&r.filter, r.model.n(), r.model.p()).into_py(py, None)))
+    }
+
     /// A chunk of N steps (u: N, y: N x p): row i of the result is the state after the
     /// step with u[i] and y[i]. Runs with the GIL released.
     fn run(&self, py: Python<'_>, u: PyReadonlyArray1<'_, f64>, y: PyReadonlyArray2<'_, f64>) -> PyResult<EstimateResult> {
@@ -997,6 +1053,14 @@ CoreTracker, KIND_TRACKER,
         let mut g = self.lock()?;
         let r = &mut *g;
         r.filter.step(&r.model, u, y).map_err(to_py)
+    }
+
+    /// The current time k and the estimate at k (with the parameters) as one row, read
+    /// under one lock.
+    fn current(&self, py: Python<'_>) -> PyResult<(usize, TrackResult)> {
+        let g = self.lock()?;
+        let rec = Records::of(&g.filter, g.model.n(), g.model.p());
+        Ok((g.filter.k(), track_result(py, rec, g.filter.theta().to_vec(), g.filter.theta_cov().to_vec(), 1)))
     }
 
     /// A chunk of N steps (u: N, y: N x p): row i of the result is the state after the
@@ -1151,6 +1215,25 @@ CoreParticleFilter, KIND_PARTICLE,
         let mut g = self.lock()?;
         let r = &mut *g;
         py.detach(|| r.filter.step(&r.model, u, y)).map_err(to_py)
+    }
+
+    /// The current time k and the estimate at k as one row (`ess` set), read under one
+    /// lock.
+    fn current(&self, py: Python<'_>) -> PyResult<(usize, EstimateResult)> {
+        let g = self.lock()?;
+        let rec = Records::of(&g.filter, g.model.n(), g.model.p());
+        Ok((g.filter.k(), rec.into_py(py, Some(vec![g.filter.ess()]))))
+    }
+
+    /// One step with u(k) and y(k+1) (the GIL released), then the new k and the
+    /// estimate at k as one row, all under one lock.
+    fn step_state(&self, py: Python<'_>, u: f64, y: PyReadonlyArray1<'_, f64>) -> PyResult<(usize, EstimateResult)> {
+        let y = slice(&y, "y")?;
+        let mut g = self.lock()?;
+        let r = &mut *g;
+        py.detach(|| r.filter.step(&r.model, u, y)).map_err(to_py)?;
+        let rec = Records::of(&r.filter, r.model.n(), r.model.p());
+        Ok((r.filter.k(), rec.into_py(py, Some(vec![r.filter.ess()]))))
     }
 
     /// A chunk of N steps (u: N, y: N x p): row i of the result (its `ess` set) is the

@@ -379,9 +379,11 @@ class StreamingFilter:
     the checksum and that the checkpoint was made for the given system
     (``sandlash.io.save_checkpoint`` / ``load_checkpoint`` put it in a file).
 
-    *Threads.* One filter is used by one thread at a time: a call while another
-    thread steps or runs the same filter raises RuntimeError saying so (nothing is
-    changed); give each thread its own copy.
+    *Threads.* Every call (a step with the state it reaches, a chunk, a read, a copy)
+    is one call into the core under the filter's lock, so it is never torn; a call
+    while another thread is inside one on the same filter (a chunk, or a particle
+    filter's step, which release the GIL) raises RuntimeError saying so and changes
+    nothing. Give each thread its own copy.
 
     Parameters
     ----------
@@ -500,10 +502,7 @@ class StreamingFilter:
         FilterStep
             The estimate at the filter's current time k.
         """
-        f = self._f
-        ess = f.ess if isinstance(f, _core.CoreParticleFilter) else float("nan")
-        return FilterStep(k=f.k, x=f.x, P=f.P, zone=int(f.zone), v=f.v, updated=f.updated,
-                          innovation=f.innovation, innovation_cov=f.innovation_cov, ess=ess)
+        return _row(*self._f.current())
 
     def current(self) -> Estimate:
         """The estimate now, as a one-row :class:`Estimate`.
@@ -515,10 +514,7 @@ class StreamingFilter:
             prior: row 0 of :func:`estimate`), so that ``current()`` followed by
             :meth:`run` chunk after chunk gives the rows of ``estimate()``.
         """
-        st = self.state()
-        return Estimate(method=self._method, x=st.x[None, :], P=st.P[None, :, :], zone=np.array([st.zone], dtype=np.int8),
-                        v=np.array([st.v]), updated=np.array([st.updated]), innovation=st.innovation[None, :],
-                        innovation_cov=st.innovation_cov[None, :, :], ess=np.array([st.ess]))
+        return self._estimate(self._f.current()[1])
 
     def run(self, u_prev: ArrayLike, y: ArrayLike) -> Estimate:
         """Advances N steps, one per row: row i steps with u_prev[i] and y[i].
@@ -551,10 +547,11 @@ class StreamingFilter:
         """
         u = _checks.signal(u_prev, "u_prev")
         y_ = _checks.outputs(y, u.shape[0], self._system.p)
-        out = self._f.run(u, y_)
-        ess = out.ess if out.ess is not None else None
+        return self._estimate(self._f.run(u, y_))
+
+    def _estimate(self, out: _core.EstimateResult) -> Estimate:
         return Estimate(method=self._method, x=out.x, P=out.P, zone=out.zone.astype(np.int8), v=out.v,
-                        updated=out.updated, innovation=out.innovation, innovation_cov=out.innovation_cov, ess=ess)
+                        updated=out.updated, innovation=out.innovation, innovation_cov=out.innovation_cov, ess=out.ess)
 
     @property
     def k(self) -> int:
@@ -661,5 +658,13 @@ class StreamingFilter:
             raise ValueError(f"y_next must have {self._system.p} value(s), got {y.shape[0]}")
         if np.isinf(y).any():
             raise ValueError("y_next must be finite or NaN (missing)")
-        self._f.step(u_k, np.ascontiguousarray(y))
-        return self.state()
+        # the step and the state it reaches in one call: no other thread's step comes between
+        return _row(*self._f.step_state(u_k, np.ascontiguousarray(y)))
+
+
+def _row(k: int, out: _core.EstimateResult) -> FilterStep:
+    """The :class:`FilterStep` of a one-row core result at time ``k``."""
+    ess = float("nan") if out.ess is None else float(out.ess[0])
+    return FilterStep(k=int(k), x=out.x[0], P=out.P[0], zone=int(out.zone[0]), v=float(out.v[0]),
+                      updated=bool(out.updated[0]), innovation=out.innovation[0], innovation_cov=out.innovation_cov[0],
+                      ess=ess)

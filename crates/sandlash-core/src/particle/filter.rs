@@ -153,6 +153,13 @@ impl ParticleFilter {
         run_chunk(self, u, y, p, &mut out, |f, u, y| f.step(m, u, y), |i, f| ess[i] = f.ess())
     }
 
+    /// Whether the filter's dimensions are those of the model `m` and its particle
+    /// buffers have the lengths its number of particles implies (a check for a state
+    /// that was stored and read back).
+    pub fn fits(&self, m: &Model) -> bool {
+        self.shared.fits(m)
+    }
+
     /// The method.
     pub fn method(&self) -> ParticleMethod {
         match self.kind {
@@ -375,5 +382,35 @@ mod tests {
         assert!(matches!(f.step(&m, 0.0, &[0.0, 0.0]), Err(Error::Dimension { field: "y", .. })));
         assert_eq!(f.particle_states(), before.particle_states());
         assert_eq!(f.k(), 0);
+    }
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn a_cloud_read_back_from_its_encoding_continues_bit_for_bit() {
+        let m = paper_sim();
+        let q = diag(4, 0.005f64.sqrt());
+        let l0 = diag(4, 1.0);
+        for method in [ParticleMethod::Pf, ParticleMethod::Rbpf] {
+            let cfg = ParticleConfig { method, particles: 80, seed: 4, ess_threshold: 0.5, x0: &[0.5; 4], l0: &l0[..16], lq: &q[..16] };
+            let mut f = ParticleFilter::new(&m, &cfg).unwrap();
+            for k in 0..30 {
+                f.step(&m, (0.1 * k as f64).sin(), &[0.1]).unwrap();
+            }
+            let bytes = postcard::to_allocvec(&f).unwrap();
+            let mut g: ParticleFilter = postcard::from_bytes(&bytes).unwrap();
+            assert!(g.fits(&m) && g.method() == method);
+            for k in 30..70 {
+                let u = (0.1 * k as f64).sin();
+                f.step(&m, u, &[0.1]).unwrap();
+                g.step(&m, u, &[0.1]).unwrap();
+                assert!(f.x().iter().zip(g.x()).all(|(a, b)| a.to_bits() == b.to_bits()), "{method:?} at {k}");
+                assert_eq!(f.resampled(), g.resampled());
+            }
+            assert_eq!(f.particle_states(), g.particle_states());
+            // a cloud whose buffers disagree with its size does not fit
+            let mut bad = g.clone();
+            bad.shared.cloud.w.pop();
+            assert!(!bad.fits(&m));
+        }
     }
 }

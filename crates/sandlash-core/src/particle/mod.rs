@@ -512,6 +512,19 @@ impl Shared {
     fn particles(&self) -> usize {
         self.cloud.count
     }
+    /// See [`filter::ParticleFilter::fits`].
+    fn fits(&self, m: &Model) -> bool {
+        let cl = &self.cloud;
+        let (c, d) = (cl.count, self.n1 + self.n2);
+        let per_particle = [cl.os.len(), cl.vs.len(), cl.zs.len(), cl.w.len(), cl.logw.len(), cl.os_next.len(),
+                            cl.vs_next.len(), cl.zs_next.len(), cl.anc.len()];
+        (self.n1, self.n2, self.p) == (m.n1(), m.n2(), m.p())
+            && (1..=MAX_PARTICLES).contains(&c)
+            && cl.xs.len() == c * d
+            && cl.xs_next.len() == c * d
+            && per_particle.iter().all(|&l| l == c)
+            && cl.anc.iter().all(|&a| (a as usize) < c)
+    }
     /// The reported covariance at k, n x n row-major.
     fn cov(&self) -> &[f64] {
         let n = self.n1 + self.n2;
