@@ -12,7 +12,7 @@ the scratch folder (default ``$TMPDIR/sandlash-bench-stream``, never the reposit
 and read by the others; a later run reuses it (and times simulate into a second file,
 deleted after). A length whose slowest command would, at the rate measured on the
 shorter ones, take longer than ``--max-seconds`` is not run: its predicted time is
-printed instead. ``--baseline-rows`` also times the one-shot path the command used
+printed instead (``--commands`` runs only some). ``--baseline-rows`` also times the one-shot path the command used
 before it streamed (read_data, estimate, write_estimate in one process) at that length,
 for the ratio.
 """
@@ -40,6 +40,9 @@ io.write_estimate(sys.argv[2], est, sc.system, t)
 """
 
 
+JOBS = [("simulate", None), ("estimate --method kf", "kf"), ("estimate --method mkf", "mkf"), ("track", None)]
+
+
 def measure(argv: list[str]) -> tuple[float, float]:
     """Runs a child process; returns (wall seconds, peak RSS in MB)."""
     t0 = time.perf_counter()
@@ -59,7 +62,9 @@ def main() -> None:
     ap.add_argument("--scratch", default=os.path.join(tempfile.gettempdir(), "sandlash-bench-stream"))
     ap.add_argument("--max-seconds", type=float, default=900.0, help="skip a command predicted to take longer")
     ap.add_argument("--baseline-rows", type=float, default=1e6, help="one-shot baseline length (0: none)")
+    ap.add_argument("--commands", default="simulate,kf,mkf,track", help="which of simulate, kf, mkf, track")
     args = ap.parse_args()
+    commands = set(args.commands.split(","))
     scratch = Path(args.scratch)
     scratch.mkdir(parents=True, exist_ok=True)
     cli = [sys.executable, "-m", "sandlash.cli"]
@@ -72,21 +77,27 @@ def main() -> None:
 
     for N in (int(float(r)) for r in args.rows.split(",")):
         record = scratch / f"paper-sim-{N}.csv"
-        jobs = [("simulate", None), ("estimate --method kf", "kf"), ("estimate --method mkf", "mkf"), ("track", None)]
-        predicted = {what: rates[what] * N for what, _ in jobs if what in rates}
-        if predicted and max(predicted.values()) > args.max_seconds:
-            for what, seconds in predicted.items():
+        jobs = [(what, method) for what, method in JOBS if what.split()[-1] in commands]
+
+        def skip(what: str) -> bool:
+            if what in rates and rates[what] * N > args.max_seconds:
+                seconds = rates[what] * N
                 table.append((N, what, f"~{seconds:.0f} (predicted, not run)", "-", f"{1 / rates[what] / 1e3:.0f}"))
                 print(f"{N:>10}  {what:<28} not run: about {seconds:.0f} s at the rate of the shorter record", flush=True)
-            continue
-        target = record if not record.exists() else scratch / "simulate-out.csv"
-        wall, rss = measure(cli + ["simulate", "paper-sim", "--steps", str(N), "--seed", "1", "--out", str(target)])
-        row(N, "simulate", wall, rss)
-        rates["simulate"] = wall / N
-        if target != record:
-            target.unlink()
+                return True
+            return False
+
+        if not record.exists() or ("simulate" in commands and not skip("simulate")):
+            target = record if not record.exists() else scratch / "simulate-out.csv"
+            wall, rss = measure(cli + ["simulate", "paper-sim", "--steps", str(N), "--seed", "1", "--out", str(target)])
+            row(N, "simulate", wall, rss)
+            rates["simulate"] = wall / N
+            if target != record:
+                target.unlink()
         out = scratch / "out.csv"
-        for what, method in jobs[1:]:
+        for what, method in jobs:
+            if what == "simulate" or skip(what):
+                continue
             if method is not None:
                 argv = cli + ["estimate", "paper-sim", "--data", str(record), "--method", method, "--out", str(out)]
             else:
@@ -94,7 +105,7 @@ def main() -> None:
             wall, rss = measure(argv)
             row(N, what, wall, rss)
             rates[what] = wall / N
-        out.unlink()
+        out.unlink(missing_ok=True)
         if args.baseline_rows and N == int(args.baseline_rows):
             wall, rss = measure([sys.executable, "-c", ONE_SHOT, str(record), str(out), "kf"])
             row(N, "one-shot estimate kf (before)", wall, rss)
