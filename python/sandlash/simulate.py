@@ -206,19 +206,8 @@ class SimulationState:
         return cls(k=0, x=x, x_clean=x.copy(), o_prev=float("nan"), v_prev=v0, o_prev_clean=float("nan"),
                    v_prev_clean=v0)
 
-    def core(self, n: int) -> _core.SimulationState:
-        """This state as the binding takes it.
-
-        Parameters
-        ----------
-        n : int
-            The number of states of the system it is for (checked).
-
-        Returns
-        -------
-        sandlash._core.SimulationState
-            The same numbers.
-        """
+    def _to_core(self, n: int) -> _core.SimulationState:
+        """This state as the binding takes it, checked to be for n states."""
         if self.x.shape != (n,) or self.x_clean.shape != (n,):
             raise ValueError(f"start.x and start.x_clean must have {n} entries (n1 + n2), got shapes "
                              f"{self.x.shape} and {self.x_clean.shape}")
@@ -226,21 +215,8 @@ class SimulationState:
                                      self.v_prev, self.o_prev_clean, self.v_prev_clean)
 
     @classmethod
-    def after(cls, k: int, end: _core.SimulationState) -> SimulationState:
-        """The state a core simulation ended in, at time step ``k``.
-
-        Parameters
-        ----------
-        k : int
-            The time step after the simulation's last step.
-        end : sandlash._core.SimulationState
-            The simulation's ``end``.
-
-        Returns
-        -------
-        SimulationState
-            The state to continue from.
-        """
+    def _after(cls, k: int, end: _core.SimulationState) -> SimulationState:
+        """The state a core simulation ended in (its ``end``), at time step ``k``."""
         return cls(k=k, x=np.array(end.x), x_clean=np.array(end.x_clean), o_prev=float(end.o_prev),
                    v_prev=float(end.v_prev), o_prev_clean=float(end.o_prev_clean), v_prev_clean=float(end.v_prev_clean))
 
@@ -292,13 +268,13 @@ def simulate_chunk(system: SandwichSystem, u: ArrayLike, w: ArrayLike, r: ArrayL
     w = _noise(w, N, system.n, "w")
     r = _noise(r, N, system.p, "r")
     if d1 is None and d2 is None:
-        out = _core.simulate_from(system.core_model, u, start.core(system.n), w, r)
+        out = _core.simulate_from(system.core_model, u, start._to_core(system.n), w, r)
     else:
         b = system.backlash
-        out = _core.simulate_wear_from(system.core_model, u, start.core(system.n), w, r,
+        out = _core.simulate_wear_from(system.core_model, u, start._to_core(system.n), w, r,
                                        _half_widths(d1, b.d1, N, "d1"), _half_widths(d2, b.d2, N, "d2"))
     traj = trajectory(system, u, out, w, r, k0=start.k)
-    return traj, SimulationState.after(start.k + N, out.end)
+    return traj, SimulationState._after(start.k + N, out.end)
 
 
 def draw_noise(system: SandwichSystem, steps: int,
