@@ -226,20 +226,51 @@ def test_write_csv_chunks_leaves_nothing_on_an_error(tmp_path):
 # The plot buffer
 
 
-@pytest.mark.parametrize("chunk", [1, 7, 64, 1000])
-def test_plot_buffer_keeps_every_stride_th_row(chunk):
-    N, cap = 5000, 300
-    buf = stream.PlotBuffer(cap)
-    k = np.arange(N)
+def test_plot_buffer_keeps_every_row_of_a_short_stream():
+    buf = stream.PlotBuffer(50, {"x": ("var", True)})
+    rng = np.random.default_rng(1)
+    x, var = rng.normal(size=(50, 2)), rng.uniform(size=(50, 2))
+    for k0 in range(0, 50, 7):
+        buf.add({"t": np.arange(k0, min(50, k0 + 7)) * 0.5, "x": x[k0:k0 + 7], "var": var[k0:k0 + 7]})
+    kept = buf.arrays()
+    assert buf.stride == 1 and buf.note() == ""
+    assert np.array_equal(kept["x"], x) and np.array_equal(kept["var"], var)
+    assert np.array_equal(kept["t"], np.arange(50) * 0.5)
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 64, 1000, 5000])
+def test_plot_buffer_keeps_the_range_of_each_group_of_rows(chunk):
+    # min/max decimation, checked against groups formed here from the whole stream
+    N, cap = 5000, 301
+    rng = np.random.default_rng(2)
+    t = np.arange(N) * 0.1
+    x = np.cumsum(rng.normal(size=(N, 2)), axis=0)
+    x[1234, 1] = 1e6  # a single peak is kept whatever the grouping
+    sd = rng.uniform(0.1, 1.0, size=(N, 2))
+    y = np.sin(0.5 * np.arange(N))  # period 12.6: every s-th sample would alias
+    y[700] = np.nan  # a missing value does not blank its group
+    buf = stream.PlotBuffer(cap, {"x": ("sd", False)})
     for k0 in range(0, N, chunk):
-        buf.add({"k": k[k0:k0 + chunk], "sq": (k[k0:k0 + chunk] ** 2).astype(float)})
+        buf.add({"t": t[k0:k0 + chunk], "x": x[k0:k0 + chunk], "sd": sd[k0:k0 + chunk], "y": y[k0:k0 + chunk]})
     kept = buf.arrays()
     s = buf.stride
-    assert s & (s - 1) == 0 and s > 1  # a power of two
-    assert np.array_equal(kept["k"], np.arange(0, N, s))
-    assert np.array_equal(kept["sq"], np.arange(0, N, s) ** 2.0)
-    assert cap // 2 <= kept["k"].shape[0] <= cap
-    assert buf.note() == f" (every {s}th of {N} samples drawn)"
+    assert s & (s - 1) == 0 and s > 1
+    groups = [np.arange(a, min(N, a + s)) for a in range(1, N, s)]  # row 0 alone, then s rows each
+    assert (cap - 1) // 4 < len(groups) <= (cap - 1) // 2  # as many groups as fit
+    assert kept["t"].shape[0] == 1 + 2 * len(groups) <= cap
+    assert kept["t"][0] == 0.0 and np.array_equal(kept["x"][0], x[0]) and np.array_equal(kept["sd"][0], sd[0])
+    lo, hi = kept["x"][1::2], kept["x"][2::2]
+    for g, rows in enumerate(groups):
+        assert kept["t"][1 + 2 * g] == t[rows[0]] and kept["t"][2 + 2 * g] == t[rows[-1]]
+        assert np.array_equal(lo[g], x[rows].min(axis=0)) and np.array_equal(hi[g], x[rows].max(axis=0))
+        assert kept["y"][1 + 2 * g] == np.nanmin(y[rows]) and kept["y"][2 + 2 * g] == np.nanmax(y[rows])
+        # the band's lower edge of the low row and upper edge of the high row are the group's extremes
+        edge_lo = (x[rows] - 2 * sd[rows]).min(axis=0)
+        edge_hi = (x[rows] + 2 * sd[rows]).max(axis=0)
+        np.testing.assert_allclose(lo[g] - 2 * kept["sd"][1 + 2 * g], edge_lo, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(hi[g] + 2 * kept["sd"][2 + 2 * g], edge_hi, rtol=0, atol=1e-12)
+    assert kept["x"][:, 1].max() == 1e6
+    assert buf.note() == f" (min and max of every {s} of {N} samples)"
 
 
 def test_plot_of_a_short_record_is_the_one_shot_figure(tmp_path, record, paper_sim):
@@ -256,7 +287,7 @@ def test_plot_of_a_short_record_is_the_one_shot_figure(tmp_path, record, paper_s
 def test_plot_of_a_long_record_is_drawn_from_a_bounded_buffer(tmp_path, record, paper_sim):
     run = stream.estimate_file(paper_sim.system, record, tmp_path / "b.csv", "kf", plot=tmp_path / "b.png",
                                chunk_rows=10, plot_rows=64)
-    assert run.plot_stride == 4  # 250 rows, room for 64: every 4th (63 rows; every 2nd would be 125)
+    assert run.plot_stride == 16  # room for 31 groups of rows 1..249: 16 of 16 rows (32 of 8 would not fit)
     assert _bytes(tmp_path / "b.png")[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -500,7 +531,7 @@ def test_track_plot_of_a_short_record_is_the_one_shot_figure(tmp_path, record, p
     assert _bytes(tmp_path / "b.png") == _bytes(tmp_path / "a.png")
     run = stream.track_file(paper_sim.system, record, tmp_path / "c.csv", alarm=0.05, plot=tmp_path / "c.png",
                             title="gap", chunk_rows=9, plot_rows=100, **kw)
-    assert run.plot_stride == 4 and _bytes(tmp_path / "c.csv") == _bytes(tmp_path / "a.csv")
+    assert run.plot_stride == 8 and _bytes(tmp_path / "c.csv") == _bytes(tmp_path / "a.csv")
 
 
 def test_cli_track_error_in_the_record_leaves_no_file(tmp_path, capsys):

@@ -108,7 +108,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
             print()
             print(rmse_table({args.method: err}, names, f"RMSE against the {label} states (k = 1 .. N-1)"))
     if args.plot:
-        print(f"wrote {args.plot}" + (f" (from every {run.plot_stride}th sample)" if run.plot_stride > 1 else ""))
+        print(f"wrote {args.plot}" + (f" (min and max of every {run.plot_stride} samples)" if run.plot_stride > 1 else ""))
     return 0
 
 
@@ -183,7 +183,7 @@ def cmd_track(args: argparse.Namespace) -> int:
             line += f"; {bound} exceeded the alarm width {args.alarm:g} at step {run.alarm}, t = {run.alarm_time:g} s"
     print(line)
     if args.plot:
-        print(f"wrote {args.plot}" + (f" (from every {run.plot_stride}th sample)" if run.plot_stride > 1 else ""))
+        print(f"wrote {args.plot}" + (f" (min and max of every {run.plot_stride} samples)" if run.plot_stride > 1 else ""))
     return 0
 
 

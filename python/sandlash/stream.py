@@ -23,13 +23,15 @@ size:
 Every output goes through :func:`sandlash.io.write_csv_chunks` (atomic: an error in
 the middle of a file, such as a bad cell on line 3 000 000, leaves no output file).
 
-**Plots.** A figure needs the whole series, so a pipeline keeps a bounded buffer of
-rows for it (:class:`PlotBuffer`): every row while the record has at most
+**Plots.** A figure needs the whole series, so a pipeline keeps what it draws in a
+bounded buffer (:class:`PlotBuffer`): every row while the record has at most
 ``plot_rows`` (:data:`PLOT_ROWS`) rows, and the figure is then the one-shot
-command's; past that, every s-th row (s a power of two, doubled whenever the buffer
-fills, so between ``plot_rows / 2`` and ``plot_rows`` rows are drawn), and the title
-says so. The memory of a pipeline with a plot is that of the buffer and matplotlib
-(about 100 MB), whatever the record's length.
+command's; past that, the smallest and largest value of each group of s consecutive
+rows (s a power of two, doubled as the record grows; min/max decimation, which keeps
+every peak and shows no aliasing), and the title says so. A pipeline with a plot
+holds the buffer and matplotlib on top of its chunk: about 110 MB for a smooth
+record, up to about 200 MB for one whose signals swing across the whole axis at
+every row (Agg's memory grows with the length of the lines drawn).
 """
 
 from __future__ import annotations
@@ -53,8 +55,10 @@ from .track import DEFAULT_DRIFT, StreamingTracker, Track
 __all__ = ["PLOT_ROWS", "NOISE_BLOCK", "PlotBuffer", "NoiseStream", "input_chunks", "u_chunks", "u_file", "read_u",
            "EstimateRun", "estimate_file", "SimulateRun", "simulate_file", "TrackRun", "track_file"]
 
-# Rows a plot is drawn from at most (every row of a record up to this length).
-PLOT_ROWS = 100_000
+# Rows a figure is drawn from at most (every row of a record up to this length). Agg's
+# memory grows with the drawn lines' length: 5000 rows of a signal that swings over the
+# whole axis at every row take about 140 MB to draw, 10000 rows 240 MB.
+PLOT_ROWS = 5000
 # The noise of a system whose Q or R is not diagonal is multiplied by its factor in
 # blocks of this many rows, at multiples of it from k = 0, whatever the chunk size
 # (see NoiseStream).
@@ -68,73 +72,177 @@ PathLike = io.PathLike
 
 
 class PlotBuffer:
-    """Keeps every s-th row of a stream for a figure, in bounded memory.
+    """What a figure of a long stream is drawn from, in bounded memory.
 
-    Rows k with k % s == 0 are kept; s starts at 1 and doubles (dropping every other
-    kept row) whenever more than ``capacity`` rows are kept, so at the end between
-    ``capacity / 2`` and ``capacity`` rows are kept, evenly spaced, or all of them for
-    a stream of at most ``capacity`` rows.
+    While at most ``capacity`` rows have been offered, every row is kept as it is, and
+    the figure drawn from them is the one-shot one. Past that, the rows k >= 1 are put
+    into buckets of s consecutive rows (s a power of two, doubled, by merging
+    neighbouring buckets, whenever there would be more than ``(capacity - 1) // 2`` of
+    them), and a bucket keeps, column by column, the smallest and the largest value,
+    and for a band (a centre with its spread) the lowest and highest edge, centre
+    -/+ 2 spread; row 0 (the prior) is kept alone. :meth:`arrays` then gives two rows
+    per bucket, its low and its high one, so that a line through them covers the range
+    the signal took in the bucket and the band its whole extent: the usual min/max
+    decimation of long signals, which loses no peak and shows no aliasing (every s-th
+    sample of a signal with a period near s would show a slow wave that is not there).
 
     Parameters
     ----------
     capacity : int
-        The most rows kept (>= 2).
+        The most rows :meth:`arrays` gives (>= 3).
+    bands : dict of str to (str, bool)
+        For each band's centre column (e.g. ``"x"``), the column of its spread and
+        whether the spread is a variance (True: the edges are centre -/+ 2 sqrt(it))
+        or a standard deviation (False). Every other column but ``"t"`` is a line;
+        ``"t"`` is the time (a bucket's low row gets its first time, its high row its
+        last).
     """
 
-    def __init__(self, capacity: int) -> None:
-        if isinstance(capacity, bool) or int(capacity) != capacity or capacity < 2:
-            raise ValueError(f"plot_rows must be an integer >= 2, got {capacity!r}")
+    def __init__(self, capacity: int, bands: dict[str, tuple[str, bool]]) -> None:
+        if isinstance(capacity, bool) or int(capacity) != capacity or capacity < 3:
+            raise ValueError(f"plot_rows must be an integer >= 3, got {capacity!r}")
         self.capacity = int(capacity)
+        self.bands = dict(bands)
         self.stride = 1
         self.seen = 0
-        self._parts: list[dict[str, NDArray[Any]]] = []
-        self._kept = 0
+        self._parts: list[dict[str, NDArray[Any]]] = []  # every row, while seen <= capacity
+        self._row0: dict[str, NDArray[Any]] = {}
+        self._lo: dict[str, NDArray[Any]] = {}  # per bucket (1, 2, ...): the smallest values; "t": the first time
+        self._hi: dict[str, NDArray[Any]] = {}  # the largest values; "t": the last time
 
-    def add(self, arrays: dict[str, NDArray[Any]]) -> None:
+    def _sd(self, centre: str, rows: dict[str, NDArray[Any]]) -> NDArray[Any]:
+        name, variance = self.bands[centre]
+        spread = np.asarray(rows[name], dtype=np.float64)
+        return np.sqrt(np.clip(spread, 0.0, None)) if variance else spread
+
+    def _bucket_values(self, rows: dict[str, NDArray[Any]],
+                       starts: NDArray[np.intp]) -> tuple[dict[str, NDArray[Any]], dict[str, NDArray[Any]]]:
+        """The low and high values of consecutive groups of ``rows`` that begin at
+        ``starts``."""
+        lo: dict[str, NDArray[Any]] = {}
+        hi: dict[str, NDArray[Any]] = {}
+        ends = np.append(starts[1:], next(iter(rows.values())).shape[0]) - 1
+        for name, a in rows.items():
+            a = np.asarray(a, dtype=np.float64)
+            if name == "t":
+                lo[name], hi[name] = a[starts], a[ends]
+                continue
+            lo[name], hi[name] = np.fmin.reduceat(a, starts, axis=0), np.fmax.reduceat(a, starts, axis=0)
+        for centre in self.bands:
+            sd = self._sd(centre, rows)
+            c = np.asarray(rows[centre], dtype=np.float64)
+            lo["edge:" + centre] = np.fmin.reduceat(c - 2.0 * sd, starts, axis=0)
+            hi["edge:" + centre] = np.fmax.reduceat(c + 2.0 * sd, starts, axis=0)
+        return lo, hi
+
+    def _to_buckets(self, rows: dict[str, NDArray[Any]], k0: int) -> None:
+        """Adds rows k0.. (k0 >= 1) to the buckets of the current stride."""
+        m = next(iter(rows.values())).shape[0]
+        b = 1 + (np.arange(k0, k0 + m) - 1) // self.stride  # the bucket of each row
+        starts = np.flatnonzero(np.diff(b, prepend=-1))
+        lo, hi = self._bucket_values(rows, starts)
+        have = next(iter(self._lo.values())).shape[0] if self._lo else 0  # buckets 1 .. have
+        if have and b[0] == have:  # the chunk continues the last bucket
+            for key in lo:
+                if key == "t":
+                    self._hi[key][-1] = hi[key][0]
+                else:
+                    self._lo[key][-1] = np.fmin(self._lo[key][-1], lo[key][0])
+                    self._hi[key][-1] = np.fmax(self._hi[key][-1], hi[key][0])
+            lo = {key: v[1:] for key, v in lo.items()}
+            hi = {key: v[1:] for key, v in hi.items()}
+        for key in lo:
+            self._lo[key] = np.concatenate([self._lo[key], lo[key]]) if key in self._lo else lo[key]
+            self._hi[key] = np.concatenate([self._hi[key], hi[key]]) if key in self._hi else hi[key]
+        while next(iter(self._lo.values())).shape[0] > (self.capacity - 1) // 2:
+            self._merge_pairs()
+
+    def _merge_pairs(self) -> None:
+        """Doubles the stride: buckets 1 and 2, 3 and 4, ... become one each."""
+        self.stride *= 2
+        for key in self._lo:
+            lo, hi = self._lo[key], self._hi[key]
+            starts = np.arange(0, lo.shape[0], 2)
+            if key == "t":
+                ends = np.minimum(starts + 1, lo.shape[0] - 1)
+                self._lo[key], self._hi[key] = lo[starts], hi[ends]
+            else:
+                self._lo[key] = np.fmin.reduceat(lo, starts, axis=0)
+                self._hi[key] = np.fmax.reduceat(hi, starts, axis=0)
+
+    def add(self, rows: dict[str, NDArray[Any]]) -> None:
         """Offers the next rows (consecutive, after those offered before).
 
         Parameters
         ----------
-        arrays : dict of str to ndarray
-            The same names at every call, each with the chunk's rows along axis 0.
+        rows : dict of str to ndarray
+            The same columns at every call, each with the chunk's rows along axis 0.
         """
-        m = next(iter(arrays.values())).shape[0]
-        first = (-self.seen) % self.stride  # the first row of the chunk with k % stride == 0
+        m = next(iter(rows.values())).shape[0]
+        k0 = self.seen
         self.seen += m
-        if first >= m:
+        if self.stride == 1 and self.seen <= self.capacity:
+            self._parts.append({name: np.array(a) for name, a in rows.items()})
             return
-        part = {name: np.array(a[first::self.stride]) for name, a in arrays.items()}
-        self._parts.append(part)
-        self._kept += next(iter(part.values())).shape[0]
-        while self._kept > self.capacity:
-            whole = self.arrays()
-            self.stride *= 2
-            self._parts = [{name: np.array(a[::2]) for name, a in whole.items()}]
-            self._kept = next(iter(self._parts[0].values())).shape[0]
+        if self.stride == 1:  # the first overflow: the rows kept so far go into buckets
+            kept = self._whole()
+            self._parts = []
+            self.stride = 2
+            if kept:
+                self._row0 = {name: a[:1] for name, a in kept.items()}
+                if kept["t"].shape[0] > 1:
+                    self._to_buckets({name: a[1:] for name, a in kept.items()}, 1)
+        if k0 == 0:  # a first chunk longer than the capacity
+            self._row0 = {name: np.array(a[:1]) for name, a in rows.items()}
+            rows, k0 = {name: a[1:] for name, a in rows.items()}, 1
+        if next(iter(rows.values())).shape[0]:
+            self._to_buckets(rows, k0)
 
-    def arrays(self) -> dict[str, NDArray[Any]]:
-        """The kept rows.
-
-        Returns
-        -------
-        dict of str to ndarray
-            Each name's kept rows, in order (rows k = 0, s, 2s, ...).
-        """
+    def _whole(self) -> dict[str, NDArray[Any]]:
         if len(self._parts) > 1:
             self._parts = [{name: np.concatenate([p[name] for p in self._parts]) for name in self._parts[0]}]
         return self._parts[0] if self._parts else {}
 
+    def arrays(self) -> dict[str, NDArray[Any]]:
+        """The rows to draw.
+
+        Returns
+        -------
+        dict of str to ndarray
+            Every row offered (stride 1); or row 0, then each bucket's low row and its
+            high row: lines at their smallest and largest values, a band's centre at
+            its smallest (largest) value with the spread that puts its lower (upper)
+            edge at the bucket's lowest (highest) edge.
+        """
+        if self.stride == 1:
+            return self._whole()
+        nb = next(iter(self._lo.values())).shape[0]
+        out: dict[str, NDArray[Any]] = {}
+        for name, first in self._row0.items():
+            lo, hi = self._lo[name], self._hi[name]
+            both = np.empty((2 * nb,) + lo.shape[1:])
+            both[0::2], both[1::2] = lo, hi
+            out[name] = np.concatenate([np.asarray(first, dtype=np.float64), both])
+        for centre, (name, variance) in self.bands.items():
+            sd = np.empty((2 * nb,) + self._lo[centre].shape[1:])
+            sd[0::2] = (self._lo[centre] - self._lo["edge:" + centre]) / 2.0
+            sd[1::2] = (self._hi["edge:" + centre] - self._hi[centre]) / 2.0
+            spread = sd * sd if variance else sd
+            out[name] = np.concatenate([np.asarray(self._row0[name], dtype=np.float64), spread])
+        return out
+
     def note(self) -> str:
-        """What the figure's title adds: nothing when every row was kept, else which.
+        """What the figure's title adds: nothing when every row was kept, else how
+        the rows were drawn.
 
         Returns
         -------
         str
-            ``""``, or e.g. ``" (every 64th of 5000000 samples drawn)"``.
+            ``""``, or e.g. ``" (min and max of every 1024 of 5000000 samples)"``.
         """
         if self.stride == 1:
             return ""
-        return f" (every {self.stride}th of {self.seen} samples drawn)"
+        return f" (min and max of every {self.stride} of {self.seen} samples)"
 
 
 # ---------------------------------------------------------------------------------------
@@ -466,7 +574,8 @@ class EstimateRun:
         :func:`sandlash.evaluate.rmse` gives it; None when the record lacks them or
         has a single row.
     plot_stride : int
-        Every how many-th row the figure was drawn from (1: every row; 0: no figure).
+        How many consecutive rows each pair of drawn points (their min and max) stands
+        for: 1 when every row was drawn, 0 without a figure.
     """
 
     steps: int
@@ -538,7 +647,7 @@ def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method:
     chunks = io.read_column_chunks(data, select, chunk_rows)
     header, _ = io.estimate_columns(_estimate_of(method, _empty_rows(system)), system, np.zeros(0))
     errors = {"x": _SquaredErrors(n), "clean": _SquaredErrors(n)}
-    buffer = PlotBuffer(plot_rows) if plot is not None else None
+    buffer = PlotBuffer(plot_rows, {"x": ("var", True)}) if plot is not None else None
     updated = 0
     u_last = 0.0
     steps = 0
@@ -569,25 +678,38 @@ def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method:
                     skip = 1 if k0 == 0 else 0
                     errors[key].add(est.x[skip:], truths[key][skip:])
             if buffer is not None:
-                buffer.add({"t": t, **rows, **{f"truth_{key}": a for key, a in truths.items()}})
+                buffer.add({"t": t, "x": est.x, "var": np.diagonal(est.P, axis1=1, axis2=2),
+                            **{f"truth_{key}": a for key, a in truths.items()}})
             steps = k0 + m
         if buffer is not None and plot is not None:
             from . import plots
 
             kept = buffer.arrays()
-            fig = plots.estimate_figure(kept["t"], _estimate_of(method, kept), system, truth=kept.get("truth_x"),
-                                        clean=kept.get("truth_clean"), title=title + buffer.note())
+            fig = plots.estimate_figure(kept["t"], _drawn_estimate(method, system, kept), system,
+                                        truth=kept.get("truth_x"), clean=kept.get("truth_clean"),
+                                        title=title + buffer.note())
             plots.save_figure(fig, plot, clear=True)
     result = {key: (errors[key].rmse() if found[key] and steps > 1 else None) for key in ("x", "clean")}
     return EstimateRun(steps=steps, updated=updated, rmse_actual=result["x"], rmse_clean=result["clean"],
                        plot_stride=buffer.stride if buffer is not None else 0)
 
 
-def _empty_rows(system: SandwichSystem) -> dict[str, NDArray[Any]]:
+def _drawn_estimate(method: str, system: SandwichSystem, kept: dict[str, NDArray[Any]]) -> Estimate:
+    """What :func:`sandlash.plots.estimate_figure` draws (x and the variances, as P's
+    diagonal, which gives the one-shot std exactly), the rest empty."""
+    N, n, p = kept["x"].shape[0], system.n, system.p
+    P = np.zeros((N, n, n))
+    P[:, np.arange(n), np.arange(n)] = kept["var"]
+    rows = _empty_rows(system, N)
+    rows.update(x=kept["x"], P=P)
+    return _estimate_of(method, rows)
+
+
+def _empty_rows(system: SandwichSystem, N: int = 0) -> dict[str, NDArray[Any]]:
     n, p = system.n, system.p
-    return {"x": np.zeros((0, n)), "P": np.zeros((0, n, n)), "zone": np.zeros(0, dtype=np.int8), "v": np.zeros(0),
-            "updated": np.zeros(0, dtype=bool), "innovation": np.zeros((0, p)), "innovation_cov": np.zeros((0, p, p)),
-            "ess": np.zeros(0)}
+    return {"x": np.zeros((N, n)), "P": np.zeros((N, n, n)), "zone": np.zeros(N, dtype=np.int8), "v": np.zeros(N),
+            "updated": np.zeros(N, dtype=bool), "innovation": np.zeros((N, p)), "innovation_cov": np.zeros((N, p, p)),
+            "ess": np.zeros(N)}
 
 
 # ---------------------------------------------------------------------------------------
@@ -709,7 +831,8 @@ class TrackRun:
     alarm_time : float or None
         The time of that row (the column ``t``, else k dt).
     plot_stride : int
-        Every how many-th row the figure was drawn from (1: every row; 0: no figure).
+        How many consecutive rows each pair of drawn points (their min and max) stands
+        for: 1 when every row was drawn, 0 without a figure.
     """
 
     steps: int
@@ -761,8 +884,8 @@ def track_file(system: SandwichSystem, data: PathLike, out: PathLike, *, drift: 
         How many standard deviations below the gap the alarm's bound lies.
     plot : str or os.PathLike, optional
         Also draw :func:`sandlash.plots.track_figure` to this PNG (from a
-        :class:`PlotBuffer`); when rows were left out, the alarm is named in the title
-        instead of drawn.
+        :class:`PlotBuffer`); when the record was decimated, the alarm is named in the
+        title instead of drawn.
     title : str, optional
         The figure's title.
     chunk_rows : int, default CHUNK_ROWS
@@ -794,7 +917,7 @@ def track_file(system: SandwichSystem, data: PathLike, out: PathLike, *, drift: 
     chunks = io.read_column_chunks(data, select, chunk_rows)
     header = ["k", "t", "d1", "d1_std", "d2", "d2_std"] + (["m2", "m2_std"] if track_m2 else []) + ["gap", "gap_std"] \
         + (["alarm"] if alarm is not None else [])
-    buffer = PlotBuffer(plot_rows) if plot is not None else None
+    buffer = PlotBuffer(plot_rows, {"gap": ("gap_std", False)}) if plot is not None else None
     first: Optional[int] = None
     first_t: Optional[float] = None
     last: dict[str, float] = {}
@@ -834,14 +957,14 @@ def track_file(system: SandwichSystem, data: PathLike, out: PathLike, *, drift: 
             last = {name: float(rows[name][-1]) for name in ("d1", "d1_std", "d2", "d2_std", "m2", "m2_std", "gap",
                                                              "gap_std")}
             if buffer is not None:
-                buffer.add({"t": t, **rows})
+                buffer.add({"t": t, "gap": rows["gap"], "gap_std": rows["gap_std"]})
             steps = k0 + m
         if buffer is not None and plot is not None:
             from . import plots
 
             kept = buffer.arrays()
             whole = buffer.stride == 1
-            res = _track_of(kept, tracked, drift_used)
+            res = _drawn_track(system, kept, tracked, drift_used)
             note = buffer.note()
             if first is not None and not whole:
                 note += f"; alarm at k = {first} (t = {first_t:g} s)"
@@ -851,5 +974,12 @@ def track_file(system: SandwichSystem, data: PathLike, out: PathLike, *, drift: 
                     plot_stride=buffer.stride if buffer is not None else 0)
 
 
-def _track_of(rows: dict[str, NDArray[Any]], tracked: tuple[str, ...], drift: NDArray[np.float64]) -> Track:
-    return Track(t=rows["t"], tracked=tracked, drift=drift, **{name: rows[name] for name in _TRACK_FIELDS})
+def _drawn_track(system: SandwichSystem, kept: dict[str, NDArray[Any]], tracked: tuple[str, ...],
+                 drift: NDArray[np.float64]) -> Track:
+    """What :func:`sandlash.plots.track_figure` draws (t, gap, gap_std), the rest zeros."""
+    N, n, p = kept["t"].shape[0], system.n, system.p
+    z = np.zeros(N)
+    return Track(t=kept["t"], d1=z, d2=z, m2=z, d1_std=z, d2_std=z, m2_std=z, gap=kept["gap"], gap_std=kept["gap_std"],
+                 theta_cov=np.zeros((N, 3, 3)), x=np.zeros((N, n)), P=np.zeros((N, n, n)), zone=np.zeros(N, dtype=np.int8),
+                 v=z, updated=np.zeros(N, dtype=bool), innovation=np.zeros((N, p)), innovation_cov=np.zeros((N, p, p)),
+                 tracked=tracked, drift=drift)
