@@ -417,14 +417,16 @@ def test_simulate_file_is_the_one_shot_file_for_every_chunk_size(tmp_path, paper
         assert _bytes(tmp_path / "b.csv") == _bytes(tmp_path / "a.csv"), chunk
 
 
-def test_simulate_file_with_full_noise_covariances_and_two_outputs(tmp_path):
-    # Q and R not diagonal: the noise goes through the matrix product in blocks; the
-    # record is longer than a block, so the blocks' products must match the one-shot one
+@pytest.mark.parametrize("N", [1024 * 4 + 1, 1024 * 5 - 1, 1024 * 2])
+def test_simulate_file_with_full_noise_covariances_and_two_outputs(tmp_path, monkeypatch, N):
+    # Q and R not diagonal: the noise goes through the matrix product in blocks (of
+    # 1024 rows here); the record spans several, so the blocks' products must be the
+    # one-shot product's rows
+    monkeypatch.setattr(stream, "NOISE_BLOCK", 1024)
     system = random_system(np.random.default_rng(8), 2, 2, 2)
-    N = stream.NOISE_BLOCK + 4000
     u = np.sin(0.01 * np.arange(N))
     _one_shot_simulation(system, u, 3, None, tmp_path / "a.csv")
-    stream.simulate_file(system, tmp_path / "b.csv", [u[:10], u[10:50001], u[50001:]], N, seed=3, chunk_rows=4096)
+    stream.simulate_file(system, tmp_path / "b.csv", [u[:10], u[10:3001], u[3001:]], N, seed=3, chunk_rows=700)
     assert _bytes(tmp_path / "b.csv") == _bytes(tmp_path / "a.csv")
 
 

@@ -439,7 +439,11 @@ class NoiseStream:
     applied element by element, which is exactly what the one-shot matrix product
     gives (every other term of its sums is a zero); a full factor is applied by the
     same matrix product to blocks of :data:`NOISE_BLOCK` rows that start at multiples
-    of it, so that a row's product does not depend on the caller's chunk size.
+    of it (the last one longer, up to twice as long, rather than short), so that a
+    row's product does not depend on the caller's chunk size. (That a row of a long
+    product is computed as in a shorter one that starts at a multiple of NOISE_BLOCK
+    rows is how BLAS works on this machine, checked by tests/test_stream.py; a record
+    of fewer than 2 NOISE_BLOCK rows is drawn in one product, exactly the one-shot one.)
 
     Parameters
     ----------
@@ -494,7 +498,11 @@ class NoiseStream:
         ws, rs = [], []
         while rows > 0:
             if self._w.shape[0] == 0:
-                m = min(self._block, self._steps - self._drawn)
+                left = self._steps - self._drawn
+                # the last block takes the rest too (block to 2 block - 1 rows): no short
+                # product, which BLAS may compute another way (a record of fewer than two
+                # blocks is one product, the one-shot one)
+                m = self._block if left >= 2 * self._block else left
                 if m <= 0:
                     raise ValueError(f"NoiseStream: more rows asked for than the {self._steps} drawn for")
                 self._w = self._apply(self._gw.standard_normal((m, self._n)), self._LQ)
@@ -773,7 +781,7 @@ def simulate_file(system: SandwichSystem, out: PathLike, u: Iterable[NDArray[np.
         raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
     steps = int(steps)
     state = SimulationState.start(system, x0)
-    noise = NoiseStream(system, steps, seed)
+    noise = NoiseStream(system, steps, seed, block=NOISE_BLOCK)
     header, _ = io.trajectory_columns(simulate_chunk(system, np.zeros(0), *noise.take(0), start=state)[0], system)
     done = 0
     with io.write_csv_chunks(out, header) as writer:
