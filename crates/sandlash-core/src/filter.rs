@@ -26,6 +26,7 @@ const MO: usize = MAX_OUTPUTS;
 
 /// Which switched Kalman filter: the methods a [`Filter`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum SwitchedMethod {
     /// The paper's MKF: switched model, update gated by Phi = 1 only in the memory zone,
     /// exactly as eq. (14) is printed.
@@ -63,6 +64,7 @@ pub const NO_ZONE: u8 = 0;
 /// backlash memory (ô(k), v̂(k), zone(k)) and the last step's innovation, plus scratch
 /// space so that [`Filter::step`] allocates nothing. Read it through [`FilterState`].
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Filter {
     method: SwitchedMethod,
     n1: usize,
@@ -71,7 +73,9 @@ pub struct Filter {
     k: usize,
     x: [f64; MS],
     // P(k) = L L', and its factor L (lower triangular), both n x n compact
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     cov: [f64; MS * MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     root: [f64; MS * MS],
     // whether root is lower triangular (it is not after Potter's update)
     lower: bool,
@@ -84,11 +88,16 @@ pub struct Filter {
     // scratch: the predicted mean, the time update's array [A L, L_Q] (n x 2n, row
     // stride 2n), the posterior (mean, factor, P) before it is accepted
     xp: [f64; MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pre: [f64; MS * 2 * MS],
     pool: [usize; MS],
     x_new: [f64; MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     root_new: [f64; MS * MS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     cov_new: [f64; MS * MS],
+    // scratch only: not part of a checkpoint
+    #[cfg_attr(feature = "serde", serde(skip))]
     sqrt: SqrtUpdate,
 }
 
@@ -387,6 +396,10 @@ impl Filter {
     /// The method.
     pub fn method(&self) -> SwitchedMethod {
         self.method
+    }
+    /// The dimensions (n1, n, p) the filter was made for.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        (self.n1, self.n, self.p)
     }
     /// P(k), n x n row-major, borrowed (what [`FilterState::cov_into`] copies).
     pub fn cov(&self) -> &[f64] {

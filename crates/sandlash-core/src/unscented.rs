@@ -45,6 +45,7 @@ const PS: usize = 3 * ML;
 
 /// A backlash parameter that an augmented filter may carry as a state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Param {
     /// d1, the half-width of the dead band on the rising side.
     D1,
@@ -75,6 +76,7 @@ fn sigma_backlash(params: &[Param; MAX_PARAMS], base: &Backlash, pt: &[f64], n: 
 /// The augmented unscented filter: state, memory and scratch, allocation-free. Read
 /// its state through [`FilterState`].
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct UnscentedFilter {
     inner: Augmented,
 }
@@ -85,6 +87,7 @@ pub struct UnscentedFilter {
 /// (clipped: d >= 0, m2 >= M2_FLOOR m1); theta(k+1) = theta(k) + w_theta,
 /// w_theta ~ N(0, diag(q_theta)).
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub(crate) struct Augmented {
     n: usize,
     p: usize,
@@ -95,9 +98,10 @@ pub(crate) struct Augmented {
     q_theta: [f64; MAX_PARAMS],
     mean: [f64; ML],
     // S, the lower-triangular factor of P (S S' = P), L x L compact
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     root: [f64; ML * ML],
-    // the run's name in errors ("ukf" or "track")
-    run: &'static str,
+    // whether this is the tracker's engine (errors name "track", else "ukf")
+    tracker: bool,
     // reported at k
     o: f64,
     v: f64,
@@ -106,16 +110,25 @@ pub(crate) struct Augmented {
     innovation: [f64; MO],
     s: [f64; MO * MO],
     // sigma points of the posterior at k, their backlash input and output
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     sig: [f64; MP * ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     sig_o: [f64; MP],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     sig_v: [f64; MP],
     // scratch: the predicted sigma points and mean, the time update's array, the
     // posterior mean before it is accepted
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pred: [f64; MP * ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pm: [f64; ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pre: [f64; ML * PS],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pool: [usize; ML],
+    #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     mean_new: [f64; ML],
+    #[cfg_attr(feature = "serde", serde(skip))]
     sqrt: SqrtUpdate,
 }
 
@@ -136,9 +149,22 @@ impl UnscentedFilter {
     }
 }
 
+impl UnscentedFilter {
+    /// The dimensions (n, p) the filter was made for.
+    pub fn dims(&self) -> (usize, usize) {
+        let (n, p, _) = self.inner.dims();
+        (n, p)
+    }
+}
+
 delegate_filter_state!(UnscentedFilter, |s| s.inner);
 
 impl Augmented {
+    /// The run's name in errors: "track" for the tracker's engine, else "ukf".
+    fn run_name(&self) -> &'static str {
+        if self.tracker { "track" } else { "ukf" }
+    }
+
     /// Starts at k = 0 from x̂(0) = `x0`, P(0) = `p0` (n x n), with the memory
     /// v(-1) = v0 known exactly and o(-1) = o(0) (notes §2), and the parameter states
     /// `params` with prior mean `theta0`, prior covariance `theta_cov0` (np x np,
@@ -166,7 +192,7 @@ impl Augmented {
             q_theta: [0.0; MAX_PARAMS],
             mean: [0.0; ML],
             root: [0.0; ML * ML],
-            run,
+            tracker: run == "track",
             o: 0.0,
             v: 0.0,
             zone: 0,
@@ -343,7 +369,7 @@ impl Augmented {
         }
         let step = self.k + 1;
         if !all_finite(&self.mean_new[..l]) {
-            return Err(Error::diverged(m, self.run, "estimate", step, &self.mean_new[..l]));
+            return Err(Error::diverged(m, self.run_name(), "estimate", step, &self.mean_new[..l]));
         }
         // P_ii = |row i of S|^2 finite bounds every entry of P (|P_ij|^2 <= P_ii P_jj),
         // and |z̄_i| + sqrt(L) sqrt(P_ii) finite every sigma point
@@ -353,7 +379,7 @@ impl Augmented {
             let d: f64 = row.iter().map(|v| v * v).sum();
             if !(d.is_finite() && (self.mean_new[i].abs() + gamma * sqrt(d)).is_finite()) {
                 let bad = if all_finite(row) { f64::INFINITY } else { row.iter().copied().find(|v| !v.is_finite()).unwrap_or(f64::NAN) };
-                return Err(Error::diverged(m, self.run, "covariance", step, &[bad]));
+                return Err(Error::diverged(m, self.run_name(), "covariance", step, &[bad]));
             }
         }
         // accept: the mean and the factor (the array's first l columns)
@@ -384,6 +410,14 @@ impl Augmented {
     /// The number of parameter states.
     pub(crate) fn np(&self) -> usize {
         self.np
+    }
+    /// The dimensions (n, p, np): states, outputs and parameter states.
+    pub(crate) fn dims(&self) -> (usize, usize, usize) {
+        (self.n, self.p, self.np)
+    }
+    /// The random-walk variance per step of parameter state `a` (0 .. np).
+    pub(crate) fn q_theta(&self, a: usize) -> f64 {
+        self.q_theta[a]
     }
     /// The posterior mean of parameter state `a` (0 .. np).
     pub(crate) fn theta(&self, a: usize) -> f64 {
