@@ -395,7 +395,10 @@ def test_loading_an_unstable_system_file_warns_in_one_line(tmp_path):
 
 def test_a_huge_steps_is_one_line_before_allocating(tmp_path, capsys):
     code, _, err = run(["simulate", "paper-sim", "--steps", 10 ** 11, "--out", tmp_path / "s.csv"], capsys)
-    assert code == 2 and "steps = 100000000000 needs 1.6 TB of memory" in one_error_line(err)
+    # simulate streams, so memory is no limit; the output's file system is, checked first
+    line = one_error_line(err)
+    assert code == 2 and "--steps 100000000000 (100000000000 rows of 8 columns" in line, line
+    assert "would write at least 1.6 TB, more than the" in line
     text = io.scenario_to_toml(sandlash.scenarios.paper_sim()).replace("steps = 1000", "steps = 100000000000")
     toml = tmp_path / "big.toml"
     toml.write_text(text)

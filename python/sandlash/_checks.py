@@ -41,6 +41,19 @@ def _bytes(n: float) -> str:
     return f"{n:.3g} PB"  # pragma: no cover
 
 
+def disk_room(folder: str, need: float, what: str) -> None:
+    """Refuses (:class:`TooLargeError`) an output of at least ``need`` bytes that exceeds
+    the space free now in ``folder``'s file system; ``what`` names it."""
+    import shutil
+
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return
+    if need > free:
+        raise TooLargeError(f"{what} would write at least {_bytes(need)}, more than the {_bytes(free)} free in {folder}")
+
+
 def room(count: int, bytes_each: int, what: str) -> None:
     """Refuses (:class:`TooLargeError`) an allocation of ``count * bytes_each`` bytes
     that exceeds the memory available now; ``what`` names it (``"steps = 10**11"``)."""

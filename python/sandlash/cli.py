@@ -179,7 +179,7 @@ def _progress(label: str) -> Callable[[int, int], None]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from . import stream
+    from . import io, stream
 
     _check_output_folders(args.out)
     sc = _load_system(args.system)
@@ -198,6 +198,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         u = stream.input_chunks(sc.input, steps)
     if steps == 0:
         raise CliError(f"nothing to simulate: {args.system} gives 0 steps; give --steps N (N >= 1)")
+    # streamed, so memory does not limit the length; the output's file system does
+    what = f"--steps {steps}" if args.steps is not None else f"{args.system}: steps = {steps}"
+    io.check_output_room(args.out, steps, 3 + sc.system.n + sc.system.p, what)
     run = stream.simulate_file(sc.system, args.out, u, steps, seed=args.seed, x0=sc.x0)
     print(f"wrote {args.out}: {run.steps} steps of {sc.name}, noise seed {args.seed}")
     return 0

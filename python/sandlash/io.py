@@ -67,7 +67,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 from . import _core
-from ._checks import TooLargeError, room
+from ._checks import TooLargeError, disk_room, room
 from .estimators import Estimate, StreamingFilter
 from .inputs import GENERATORS, InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem, covariance
@@ -207,6 +207,32 @@ def _new_file_mode(path: str) -> int:
 
 
 _SPECIAL_FOLDERS = ("/dev/", "/proc/")
+
+
+def check_output_room(path: PathLike, rows: int, columns: int, what: str) -> None:
+    """Refuses, before any work, a CSV output of ``rows`` rows of ``columns`` cells that
+    cannot fit where it is to be written: each cell takes at least 2 bytes (a digit and
+    a separator), so a file system with less free space cannot hold it. Standard output
+    and devices are not checked (they take any length).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output as given.
+    rows, columns : int
+        Its size in cells.
+    what : str
+        What asks for it, for the message (``"--steps 100000000000"``).
+
+    Raises
+    ------
+    TooLargeError
+        When the file system holding ``path`` has less free space than the lower bound.
+    """
+    if is_special_output(path):
+        return
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    disk_room(folder, 2.0 * float(rows) * float(columns), f"{what} ({rows} rows of {columns} columns to {path})")
 
 
 def is_special_output(path: PathLike) -> bool:
