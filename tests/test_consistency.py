@@ -138,3 +138,19 @@ def test_exact_linear_model_passes_and_wrong_noise_is_caught():
     # ... and 100 times larger
     told = sandlash.SandwichSystem(l1=s.l1, backlash=lin.backlash, l2=s.l2, Q=s.Q * 100.0, R=s.R * 100.0, dt=s.dt)
     assert sandlash.estimate(told, traj.u, traj.y, "kf").consistency.verdict == "underconfident"
+
+
+@pytest.mark.parametrize("steps", [150, 999, 1001, 4321])
+def test_the_default_monitor_in_chunks_is_consistency_of_the_whole(steps):
+    # the streaming pipelines feed the default monitor chunk by chunk without knowing
+    # the record's length; it must reach the window consistency() picks for the whole
+    values = np.random.default_rng(steps).chisquare(1, size=steps) * 1.4
+    values[::5] = np.nan
+    est = _fake(np.nan_to_num(values, nan=1.0))
+    est.updated = ~np.isnan(values)
+    whole = ev.consistency(est)
+    monitor = ev.NisMonitor()
+    nis, dof = ev.nis(est), ev.nis_dof(est)
+    for a in range(0, steps, 64):
+        monitor.update(nis[a:a + 64], dof[a:a + 64])
+    assert monitor.result() == whole

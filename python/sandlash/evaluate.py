@@ -294,8 +294,9 @@ class NisMonitor:
     Parameters
     ----------
     window : int, optional
-        Updates per window. Default: :data:`MAX_WINDOW` (a short record given whole
-        to :func:`consistency` gets a smaller one).
+        Updates per window. Default: as :func:`consistency` picks it for the whole
+        record, ``min(MAX_WINDOW, max(MIN_WINDOW, updates // 10))``; to know it, the
+        monitor holds at most the first ``10 * MAX_WINDOW`` updates.
     """
 
     def __init__(self, window: Optional[int] = None) -> None:
@@ -303,13 +304,21 @@ class NisMonitor:
         if isinstance(w, bool) or int(w) != w or w < 1:
             raise ValueError(f"window must be an integer >= 1, got {window!r}")
         self._window = int(w)
+        # window None: the first 10 * MAX_WINDOW updates are held (bounded) until the
+        # record is known to be long enough for MAX_WINDOW; a shorter one gets the
+        # window consistency() picks for it
+        self._pending: Optional[list[tuple[float, int, int]]] = [] if window is None else None
         self._updates = 0
         self._nis_total = 0.0
         self._dof_total = 0
         self._in_window = 0
         self._nis_window = 0.0
         self._dof_window = 0
-        self._sums: list[tuple[float, int, int]] = []  # (NIS sum, dof sum, last step) per complete window
+        # the complete windows so far: how many, above and below their interval, the
+        # worst (its last step, NIS sum / dof); the interval of each dof sum, cached
+        self._windows = self._high = self._low = 0
+        self._worst: Optional[tuple[int, float]] = None
+        self._bounds: dict[int, tuple[float, float]] = {}
         self._step = 0
 
     def update(self, nis_values: ArrayLike, dof: ArrayLike) -> None:
@@ -330,16 +339,41 @@ class NisMonitor:
         base = self._step
         self._step += values.size
         for i in use:
-            v, d = float(values[i]), int(dofs[i])
-            self._updates += 1
-            self._nis_total += v
-            self._dof_total += d
-            self._nis_window += v
-            self._dof_window += d
-            self._in_window += 1
-            if self._in_window == self._window:
-                self._sums.append((self._nis_window, self._dof_window, base + int(i)))
-                self._in_window, self._nis_window, self._dof_window = 0, 0.0, 0
+            self._add(float(values[i]), int(dofs[i]), base + int(i))
+
+    def _add(self, v: float, d: int, step: int) -> None:
+        if self._pending is not None:
+            self._pending.append((v, d, step))
+            if len(self._pending) < 10 * MAX_WINDOW:
+                return
+            held, self._pending = self._pending, None
+            for item in held:
+                self._add(*item)
+            return
+        self._updates += 1
+        self._nis_total += v
+        self._dof_total += d
+        self._nis_window += v
+        self._dof_window += d
+        self._in_window += 1
+        if self._in_window == self._window:
+            self._close(step)
+
+    def _close(self, step: int) -> None:
+        """Tests the window just completed (ending at ``step``) and forgets its values."""
+        total, dof = self._nis_window, self._dof_window
+        if dof not in self._bounds:
+            from scipy import stats
+
+            tail = (1.0 - NIS_LEVEL) / 2.0
+            self._bounds[dof] = (float(stats.chi2.ppf(tail, dof)), float(stats.chi2.ppf(1.0 - tail, dof)))
+        low, high = self._bounds[dof]
+        self._windows += 1
+        self._high += total > high
+        self._low += total < low
+        if self._worst is None or total / dof > self._worst[1]:
+            self._worst = (step, total / dof)
+        self._in_window, self._nis_window, self._dof_window = 0, 0.0, 0
 
     def result(self) -> Consistency:
         """The test on everything added so far.
@@ -351,15 +385,17 @@ class NisMonitor:
         """
         from scipy import stats
 
+        if self._pending is not None:
+            # a record of fewer than 10 * MAX_WINDOW updates: the window its length gives
+            short = NisMonitor(min(MAX_WINDOW, max(MIN_WINDOW, len(self._pending) // 10)))
+            for item in self._pending:
+                short._add(*item)
+            return short.result()
         ratio = self._nis_total / self._dof_total if self._dof_total else math.nan
-        if self._updates < 2 * MIN_WINDOW or not self._sums:
+        if self._updates < 2 * MIN_WINDOW or self._worst is None:
             return Consistency("too short", self._updates, ratio, 0, 0, 0, 0, 1.0, 1.0, -1, math.nan)
-        sums = np.array([s for s, _, _ in self._sums])
-        dofs = np.array([d for _, d, _ in self._sums], dtype=float)
         tail = (1.0 - NIS_LEVEL) / 2.0
-        high = int(np.sum(sums > stats.chi2.ppf(1.0 - tail, dofs)))
-        low = int(np.sum(sums < stats.chi2.ppf(tail, dofs)))
-        m = len(self._sums)
+        m, high, low = self._windows, int(self._high), int(self._low)
         p_high = float(stats.binom.sf(high - 1, m, tail)) if high else 1.0
         p_low = float(stats.binom.sf(low - 1, m, tail)) if low else 1.0
         if p_high < NIS_ALARM and p_high <= p_low:
@@ -368,9 +404,8 @@ class NisMonitor:
             verdict = "underconfident"
         else:
             verdict = "consistent"
-        worst = int(np.argmax(sums / dofs))
         return Consistency(verdict, self._updates, ratio, self._window, m, high, low, p_high, p_low,
-                           self._sums[worst][2], float(sums[worst] / dofs[worst]))
+                           self._worst[0], self._worst[1])
 
 
 def consistency(estimate: _Innovations, window: Optional[int] = None) -> Consistency:
@@ -388,12 +423,8 @@ def consistency(estimate: _Innovations, window: Optional[int] = None) -> Consist
     Consistency
         The verdict and its figures.
     """
-    values, dof = nis(estimate), nis_dof(estimate)
-    if window is None:
-        used = int(np.sum(np.isfinite(values) & (dof > 0)))
-        window = min(MAX_WINDOW, max(MIN_WINDOW, used // 10))
     monitor = NisMonitor(window)
-    monitor.update(values, dof)
+    monitor.update(nis(estimate), nis_dof(estimate))
     return monitor.result()
 
 
