@@ -13,6 +13,17 @@ plus sine, 5000 samples, fresh noise).
     python examples/identification_study.py --out docs/identification           # 20 sets, both levels
     python examples/identification_study.py --sets 4 --levels 1e-5:1e-4 --out /tmp/quick
     python examples/identification_study.py --information      # input design, see below
+    python examples/identification_study.py --coverage 50 --out docs/identification/coverage
+
+``--coverage M`` is the coverage study of the nominal 95 % intervals: M records of
+each of two kinds, paper-xaxis with its own noise (Q = 1e-4 I, R = 1e-3), 2000
+samples: the paper's square plus sine input with a fresh noise seed, and a random
+binary input (a fresh input and noise seed). Each record is identified as ``sandlash
+identify`` does (``--starts``, ``--rounds``); a record that identify refuses
+(IdentificationError, status 3 on the command line) is counted by its kind of
+refusal; for the others, the fraction of records whose true value lies within
+estimate +/- 1.96 SE, per parameter. Writes ``coverage.csv`` (one row per record, as
+the records finish) and ``coverage.md``.
 
 ``--information`` prints, for several inputs of the same range, the standard error of
 every parameter that the Fisher information of the prediction-error criterion gives at
@@ -144,6 +155,81 @@ def information(N: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def coverage_one(args: tuple) -> dict:
+    kind, index, starts, rounds = args
+    from sandlash.identify import IdentificationError
+
+    sc = scenarios.paper_xaxis()
+    system = sc.system
+    truth = ST.theta(system)
+    u = sc.u if kind == "square-plus-sine" else random_binary(sc.steps, seed=5000 + index)
+    y = sandlash.simulate(system, u, seed=6000 + index).y[:, 0]
+    t0 = time.perf_counter()
+    status, theta, se, why = "ok", np.full(ST.size, np.nan), np.full(ST.size, np.nan), ""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            res = identify(u, y, (2, 2), dt=system.dt, seed=index, starts=starts, rounds=rounds)
+            theta, se = res.theta, res.se
+        except IdentificationError as exc:
+            status, why = exc.kind, str(exc)
+            if exc.result is not None:
+                theta = exc.result.theta
+        except ValueError as exc:
+            status, why = "refused", str(exc)
+    return dict(kind=kind, index=index, status=status, theta=theta, se=se, truth=truth,
+                seconds=time.perf_counter() - t0, why=why)
+
+
+def coverage(records: int, starts: int, rounds: int, workers: int, out: str) -> str:
+    os.makedirs(out, exist_ok=True)
+    jobs = [(kind, i, starts, rounds) for i in range(records) for kind in ("square-plus-sine", "random-binary")]
+    rows: list[dict] = []
+    names = [n.replace("backlash.", "") for n in ST.names]
+    path = os.path.join(out, "coverage.csv")
+    with open(path + ".partial", "w") as f:
+        f.write(",".join(["input", "record", "status", "seconds", *names, *[f"se_{n}" for n in names]]) + "\n")
+        with cf.ProcessPoolExecutor(max_workers=workers) as pool:
+            for row in pool.map(coverage_one, jobs):
+                rows.append(row)
+                f.write(",".join([row["kind"], str(row["index"]), row["status"], f"{row['seconds']:.1f}",
+                                  *[f"{x:.6g}" for x in row["theta"]], *[f"{x:.3g}" for x in row["se"]]]) + "\n")
+                f.flush()
+                print(f"\r{len(rows)}/{len(jobs)} identifications", end="", file=sys.stderr, flush=True)
+    os.replace(path + ".partial", path)
+    print(file=sys.stderr)
+    lines = [f"# Coverage of the nominal 95 % intervals\n\n`python examples/identification_study.py --coverage "
+             f"{records} --starts {starts} --rounds {rounds} --out {out}`: paper-xaxis (Q = 1e-4 I, R = 1e-3), "
+             f"{scenarios.paper_xaxis().steps} samples per record\n"]
+    for kind in ("square-plus-sine", "random-binary"):
+        rs = [r for r in rows if r["kind"] == kind]
+        ok = [r for r in rs if r["status"] == "ok"]
+        counts = {s: sum(r["status"] == s for r in rs) for s in ("ok", "not-identifiable", "not-converged",
+                                                                 "diverged", "refused")}
+        secs = np.array([r["seconds"] for r in rs])
+        lines.append(f"## {kind} input, {len(rs)} records\n")
+        lines.append(f"* returned a model: {counts['ok']}; refused as not identifiable: {counts['not-identifiable']}; "
+                     f"not converged: {counts['not-converged']}; diverged: {counts['diverged']}; bad record: "
+                     f"{counts['refused']}")
+        lines.append(f"* time per identification: median {np.median(secs):.0f} s, max {secs.max():.0f} s\n")
+        if ok:
+            th = np.array([r["theta"] for r in ok])
+            se = np.array([r["se"] for r in ok])
+            truth = ok[0]["truth"]
+            inside = np.abs(th - truth) <= 1.96 * se
+            lines.append("| parameter | true | covered (of the returned) | median rel. SE |")
+            lines.append("|---|---|---|---|")
+            for i, n in enumerate(ST.names):
+                lines.append(f"| {n} | {truth[i]:g} | {inside[:, i].sum()}/{len(ok)} = {inside[:, i].mean():.0%} | "
+                             f"{np.median(se[:, i] / abs(truth[i])):.1%} |")
+            lines.append(f"\nall parameters of a record covered at once: {np.all(inside, axis=1).sum()}/{len(ok)}; "
+                         f"all estimates: {inside.sum()}/{inside.size} = {inside.mean():.1%}\n")
+    text = "\n".join(lines) + "\n"
+    with io.atomic_write(os.path.join(out, "coverage.md")) as f:
+        f.write(text)
+    return text
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sets", type=int, default=20)
@@ -154,7 +240,14 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=3, help="identify's rounds of starts (default 3)")
     parser.add_argument("--out")
     parser.add_argument("--information", action="store_true", help="only the input-design table")
+    parser.add_argument("--coverage", type=int, metavar="M", help="the coverage study, M records of each input")
+    parser.add_argument("--starts", type=int, default=12, help="identify's starts per round (default 12)")
     args = parser.parse_args(argv)
+    if args.coverage:
+        if not args.out:
+            parser.error("--out is required")
+        print(coverage(args.coverage, args.starts, args.rounds, args.workers, args.out))
+        return 0
     if args.information:
         print(information(args.steps))
         return 0

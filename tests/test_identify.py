@@ -20,7 +20,7 @@ import sandlash
 from conftest import TOL, assert_rows_close
 from sandlash import io, scenarios
 from sandlash.cli import main
-from sandlash.identify import (IdentificationWarning, Structure, check_record, difference_equation,
+from sandlash.identify import (IdentificationError, IdentificationWarning, Structure, check_record, difference_equation,
                                from_difference_equation, identify, normalise, prediction_fit, recursive_pls,
                                simulate_output, simulation_fit)
 from sandlash.identify.batch import Record
@@ -378,12 +378,104 @@ def test_missing_samples_are_left_out_of_the_fit():
     np.testing.assert_allclose(res.theta, TRUTH, rtol=1e-7)
 
 
-def test_a_record_that_never_reverses_warns_about_the_backlash():
+def _ramp_record() -> tuple[np.ndarray, np.ndarray]:
     # a slow ramp up: the backlash is on its rising side only
     u = np.linspace(0, 1, 1200) + 0.02 * random_binary(1200, u_min=-1, u_max=1, seed=1)
-    y = clean_output(XAXIS, u)
-    with pytest.warns(IdentificationWarning, match="falling side"):
+    return u, clean_output(XAXIS, u)
+
+
+def test_a_record_that_never_reverses_does_not_determine_the_falling_side():
+    u, y = _ramp_record()
+    with pytest.raises(IdentificationError, match=r"backlash.m2, backlash.d2 are not determined by this record: the "
+                                                  r"input never engages the falling side") as exc:
         identify(u, y, (2, 2), criterion="simulation", theta0=TRUTH * 1.02)
+    err = exc.value
+    assert err.kind == "not-identifiable" and err.parameters == ("backlash.m2", "backlash.d2")
+    # the best fit travels with the error, its standard errors withheld everywhere
+    res = err.result
+    assert res is not None and not res.reliable and res.undetermined == err.parameters
+    assert np.all(np.isnan(res.se)) and np.all(np.isnan(res.noise_se))
+    table = res.table()
+    assert "withheld" in table and "never engages the falling side" in table.splitlines()[-1]
+    assert not any(ch.isdigit() for line in table.splitlines()[1:-1] for ch in line.split()[-1])
+
+
+def test_identify_command_exits_3_with_one_line_when_the_record_does_not_determine_the_model(tmp_path, capsys):
+    u, y = _ramp_record()
+    data = tmp_path / "ramp.csv"
+    io.write_csv(data, ["u", "y"], [u, y])
+    out = tmp_path / "id.toml"
+    assert main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--criterion", "simulation",
+                 "--starts", "4", "--rounds", "1"]) == 3
+    err = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("sandlash: warning")]
+    assert len(err) == 1, err
+    assert err[0].startswith(f"sandlash: identify: {data}: ") and "not determined by this record" in err[0]
+    assert "backlash.d2" in err[0]
+    assert not out.exists()
+
+
+def test_non_finite_data_names_the_record_and_the_sample():
+    u = random_binary(1000, seed=0)
+    y = clean_output(XAXIS, u)
+    uu = u.copy()
+    uu[12] = np.inf
+    with pytest.raises(ValueError, match=r"rig.csv: u\[12\] is inf"):
+        check_record(uu, y, ST, source="rig.csv")
+    yy = y.copy()
+    yy[40] = -np.inf
+    with pytest.raises(ValueError, match=r"rig.csv: y\[40, 0\] is -inf"):
+        identify(u, yy, (2, 2), source="rig.csv")
+
+
+def test_an_unstable_or_diverging_model_is_named():
+    from sandlash.identify import _divergence
+
+    unstable = TRUTH.copy()
+    unstable[7:9] = [0.6, 0.6]  # L2 poles 1.13 and -0.53
+    assert "identified L2 is unstable (a pole of modulus 1.1" in _divergence(ST, unstable, np.zeros(5))
+    y = np.array([0.0, 1.0, np.inf, np.nan])
+    assert _divergence(ST, TRUTH, y) == "the identified model's simulation of the record is not finite from step 2 on"
+    assert _divergence(ST, TRUTH, np.zeros(4)) == ""
+
+
+def _informative_fit():
+    u = random_binary(2000, seed=11)
+    y = sandlash.simulate(noisy(1e-4, 1e-3), u, seed=12).y[:, 0]
+    rec = Record(u, y)
+    return rec, prediction_fit(ST, rec, TRUTH, (1e-4, 1e-4, 1e-3))
+
+
+def test_standard_errors_are_checked_against_the_likelihood(monkeypatch):
+    """On an informative record the converged fit's intervals stand (-log L rises by
+    about 2 at two standard errors); the same fit with standard errors 30 times too
+    small is caught (and replaced by the information with another finite-difference
+    step, which the likelihood supports), as is a second optimum within 1.92 of -log L
+    but more than two standard errors away, while one 3 higher is not a rival."""
+    import sandlash.identify as ident
+    from sandlash.identify import _undetermined
+
+    rec, best = _informative_fit()
+    assert best.converged
+    x0, P0 = np.zeros(4), 1e-4 * np.nanvar(rec.y) * np.eye(4)
+    names, reason, cov = _undetermined(ST, rec, best, [best], x0, P0)
+    assert names == [] and reason == ""
+    np.testing.assert_array_equal(cov, best.cov)
+    shrunk = dataclasses.replace(best, cov=best.cov / 900.0)
+    names, reason, cov = _undetermined(ST, rec, shrunk, [shrunk], x0, P0)
+    assert names == []
+    np.testing.assert_allclose(np.sqrt(np.diag(cov)), np.sqrt(np.diag(best.cov)), rtol=0.2)
+    monkeypatch.setattr(ident, "FD_STEPS", (1e-6,))  # no other step to try
+    names, reason, _ = _undetermined(ST, rec, shrunk, [shrunk], x0, P0)
+    assert set(names) == set(ST.names) and "rises by only" in reason
+    monkeypatch.undo()
+    i = ST.names.index("l2.B[1]")
+    away = best.theta.copy()
+    away[i] += 3 * best.theta_se[i]
+    near = dataclasses.replace(best, theta=away, nll=best.nll + 0.5)
+    names, reason, _ = _undetermined(ST, rec, best, [best, near], x0, P0)
+    assert names == ["l2.B[1]"] and "another optimum, -log L only 0.5 higher, has l2.B[1]" in reason
+    far = dataclasses.replace(near, nll=best.nll + 3.0)
+    assert _undetermined(ST, rec, best, [best, far], x0, P0)[0] == []
 
 
 # --- inputs for identification ----------------------------------------------------------

@@ -287,7 +287,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     import warnings
 
     from . import io
-    from .identify import fit_ratio, identify, simulate_output, white_limit
+    from .identify import IdentificationError, fit_ratio, identify, simulate_output, white_limit
 
     _check_output_folders(args.out, args.plot)
     data = io.read_record(args.data)
@@ -310,6 +310,14 @@ def cmd_identify(args: argparse.Namespace) -> int:
         try:
             result = identify(data.u, data.y, args.orders, dt=dt, criterion=args.criterion, starts=args.starts,
                               rounds=args.rounds, seed=args.seed, source=args.data, progress=report)
+        except IdentificationError as exc:
+            # the record does not determine the model (or the fit did not converge):
+            # no file, one line, status 3 (bad input is status 2)
+            for w in caught:
+                print(f"sandlash: warning: {w.message}", file=sys.stderr)
+            caught.clear()
+            print(f"sandlash: identify: {exc}", file=sys.stderr)
+            return 3  # the record does not determine the model: not a usage error (2)
         finally:
             for w in caught:
                 print(f"sandlash: warning: {w.message}", file=sys.stderr)
@@ -319,7 +327,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
                                                  f"{os.path.basename(args.data)} ({data.u.shape[0]} samples)")
     fit_val = None
     if validation is not None:
-        fit_val = fit_ratio(validation.y[:, 0], simulate_output(result.structure, result.theta, validation.u))
+        y_val = simulate_output(result.structure, result.theta, validation.u)
+        bad = np.flatnonzero(~np.isfinite(y_val))
+        if bad.size:
+            raise CliError(f"{args.validate}: the identified model's simulation is not finite from row {int(bad[0])} "
+                           "on; it cannot be validated on this record")
+        fit_val = fit_ratio(validation.y[:, 0], y_val)
     if args.plot:
         # the figure first: a failure leaves no output at all
         from . import plots
@@ -438,7 +451,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Identify the sandwich model (L1 of order N1, backlash, L2 of order N2; "
                                    "normalised m1 = 1, B22[0] = 1, observer form) from the columns u and y of a "
                                    "CSV that starts at rest, write it as a system TOML that estimate and compare "
-                                   "take, and print every parameter with its standard error.")
+                                   "take, and print every parameter with its standard error. Exits with status 3, "
+                                   "writing nothing, when the record does not determine some parameters or the "
+                                   "fit does not converge (the line says which and why).")
     p.add_argument("--data", required=True, help="CSV with u and y (and t)")
     p.add_argument("--orders", required=True, type=_orders, metavar="N1,N2", help="orders of L1 and L2, e.g. 2,2")
     p.add_argument("--out", required=True, help="output system TOML")

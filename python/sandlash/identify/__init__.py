@@ -36,14 +36,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import _checks
 from ..model import Backlash, SandwichSystem, covariance
-from .batch import (PredictionResult, Record, SimulationResult, default_P0, inverse_information, prediction_fit,
-                    simulate_output, simulation_fit)
+from .batch import (FD_STEPS, MAX_CONDITION, Likelihood, PredictionResult, Record, SimulationResult, default_P0,
+                    inverse_information, parameter_bounds, prediction_fit, simulate_output, simulation_fit)
 from .checks import IdentificationWarning, check_record
 from .recursive import RecursiveResult, recursive_pls
 from .structure import Normalised, Structure, difference_equation, from_difference_equation, normalise
 
 __all__ = [
     "Identification",
+    "IdentificationError",
     "IdentificationWarning",
     "Normalised",
     "PredictionResult",
@@ -70,6 +71,25 @@ MIN_SIDE_SAMPLES = 20
 # 6 / sqrt(N) leaves room for the small misfit of an approximate (unscented) predictor.
 WHITE_LAGS = 20
 WHITE_FACTOR = 6.0
+# The likelihood-ratio threshold of a nominal 95 % interval for one parameter:
+# -log L within chi2(1, 0.95) / 2 = 1.92 of its least value. A second fit of the record
+# within that of the best one, but more than two standard errors away from it in some
+# parameter, shows that parameter's two-SE interval to be too narrow.
+LR_HALF_CHI2 = 1.92
+# The check that the likelihood is quadratic over each two-SE interval: along the
+# direction that the quadratic model says is the profile of parameter i, -log L at
+# theta +/- 2 SE_i must rise by 2 (the quadratic model's value); below QUADRATIC_LEAST the
+# likelihood is far flatter than the information says (its interval at least ~1.4 times
+# wider), and the standard error is withheld.
+QUADRATIC_LEAST = 1.0
+# A fit counts as converged when the gain in -log L still to be had is below this:
+# scoring's predicted gain (half the Newton decrement), or, where the finite-difference
+# scoring stalls, what a derivative-free search from the point still finds. 0.1 is a
+# twentieth of the rise of -log L over a two-SE interval.
+CONVERGED_GAIN = 0.1
+# How far along the least determined direction the ridge search restarts the fit, in
+# standard deviations of that direction.
+RIDGE_STEPS = (-3.0, 3.0)
 
 
 def white_limit(steps: int) -> float:
@@ -109,6 +129,40 @@ def fit_ratio(y: ArrayLike, y_model: ArrayLike) -> float:
     ok = np.isfinite(y)
     yy = y[ok]
     return 1.0 - float(np.linalg.norm(yy - y_model[ok]) / np.linalg.norm(yy - yy.mean()))
+
+
+class IdentificationError(RuntimeError):
+    """:func:`identify` found no model that the record determines.
+
+    The message is one line naming the record and the parameters or the reason; the
+    command line prints it and exits with status 3. Each parameter is also the
+    attribute of that name.
+
+    Parameters
+    ----------
+    message : str
+        The one-line message.
+    kind : {"not-identifiable", "not-converged", "diverged"}
+        What failed: some parameters are not determined by the record; the likelihood
+        maximisation did not converge; or the identified model's simulation is not
+        finite (or the model is unstable).
+    parameters : tuple of str
+        The names of the parameters concerned (empty when the whole fit failed).
+    reason : str
+        Why, in words (the message without the record and the names).
+    result : Identification or None
+        The best fit found, for inspection: its ``se`` are withheld (NaN), and its
+        ``converged``, ``undetermined`` and ``reason`` say what was wrong; None when no
+        fit was made.
+    """
+
+    def __init__(self, message: str, kind: str, parameters: Sequence[str] = (), reason: str = "",
+                 result: Optional["Identification"] = None) -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.parameters = tuple(parameters)
+        self.reason = reason
+        self.result = result
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,6 +213,17 @@ class Identification:
         coordinates of ``system``.
     prior_P0 : ndarray, shape (n, n)
         The filter prior's covariance used there.
+    converged : bool, default True
+        Whether the last stage converged (``identify`` raises
+        :class:`IdentificationError` otherwise, with this result attached).
+    undetermined : tuple of str, default ()
+        The parameters the record does not determine (empty for a result that
+        ``identify`` returns).
+    reason : str, default ""
+        Why the standard errors are withheld ("" when they are not).
+    evaluations : int, default 0
+        Runs of the filter (or of the noise-free simulation, with the simulation
+        criterion) spent by the last stage, finite differences included.
     """
 
     structure: Structure
@@ -179,6 +244,16 @@ class Identification:
     steps: int
     prior_x0: NDArray[np.float64]
     prior_P0: NDArray[np.float64]
+    converged: bool = True
+    undetermined: tuple[str, ...] = ()
+    reason: str = ""
+    evaluations: int = 0
+
+    @property
+    def reliable(self) -> bool:
+        """Whether the standard errors stand: the fit converged and the record determines
+        every parameter."""
+        return self.converged and not self.undetermined and not self.reason
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -197,22 +272,29 @@ class Identification:
         Returns
         -------
         str
-            One parameter a line (then the noise variances), columns aligned.
+            One parameter a line (then the noise variances), columns aligned. For a
+            result whose standard errors are withheld (not :attr:`reliable`), the
+            std err column reads "withheld" and a last line gives the reason.
         """
+        ok = self.reliable
         rows: list[tuple[str, ...]] = [("parameter", "estimate", "std err")
                                        + (("true", "rel err") if truth is not None else ())]
         for i, name in enumerate(self.names):
-            row: tuple[str, ...] = (name, f"{self.theta[i]:.6g}", f"{self.se[i]:.2g}")
+            row: tuple[str, ...] = (name, f"{self.theta[i]:.6g}", f"{self.se[i]:.2g}" if ok else "withheld")
             if truth is not None:
                 row += (f"{truth[i]:.6g}", f"{(self.theta[i] - truth[i]) / abs(truth[i]):+.2%}")
             rows.append(row)
         for name, value, se in (("noise.q1", self.q1, self.noise_se[0]), ("noise.q2", self.q2, self.noise_se[1]),
                                 ("noise.R", self.r, self.noise_se[2])):
-            row = (name, f"{value:.4g}", f"{se:.2g}")
+            row = (name, f"{value:.4g}", f"{se:.2g}" if ok else "withheld")
             rows.append(row + (("", "") if truth is not None else ()))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-        return "\n".join("  ".join(c.ljust(w) if j == 0 else c.rjust(w) for j, (c, w) in enumerate(zip(r, widths)))
-                         for r in rows)
+        text = "\n".join("  ".join(c.ljust(w) if j == 0 else c.rjust(w) for j, (c, w) in enumerate(zip(r, widths)))
+                          for r in rows)
+        if not ok:
+            why = self.reason or ("the fit did not converge" if not self.converged else "")
+            text += f"\nstandard errors withheld: {why}"
+        return text
 
 
 def _lfilter(alpha: NDArray[np.float64], beta: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -410,36 +492,56 @@ def identify(
     limit = white_limit(rec.steps)
     sim: Optional[SimulationResult] = None
     pe: Optional[PredictionResult] = None
+    fits: list[PredictionResult] = []  # every likelihood fit made: rivals of the best
     tried = 0
     failure = ""
+    verdict: tuple[list[str], str, Optional[NDArray[np.float64]]] = ([], "", None)
     for round_ in range(1 if theta0 is not None else int(rounds)):
         start_list = [theta0] if theta0 is not None else _starts(st, rec, int(starts), rng)
         tried += len(start_list)
         label = f"round {round_ + 1}: " if round_ else ""
         try:
-            sim_r, pe_r = _one_round(st, rec, start_list, keep, criterion, label, progress, x0, P0)
+            sim_r, pe_all = _one_round(st, rec, start_list, keep, criterion, label, progress, x0, P0)
         except ValueError as exc:
             failure = str(exc)
             continue
         if sim is None or sim_r.cost < sim.cost:
             sim = sim_r
-        if pe_r is not None and (pe is None or pe_r.nll < pe.nll):
-            pe = pe_r
         if criterion == "simulation":
             break
-        if pe is not None and np.all(np.isfinite(pe.theta_se)) and \
+        fits += pe_all
+        best = min(pe_all, key=lambda p: p.nll)
+        if pe is None or best.nll < pe.nll:
+            # make the best converge, then look along its least determined direction
+            # for a better optimum (where the other optima of a flat record lie)
+            pe, more = _settle(st, rec, best, x0, P0, label, progress)
+            fits += more
+        assert pe is not None
+        verdict = _undetermined(st, rec, pe, fits, x0, P0)
+        # another round only for a fit that may not be the best the record holds: one
+        # that did not converge, has a singular information or innovations that are
+        # not white (a flat likelihood is a property of the record, not of the starts)
+        if pe.converged and np.all(np.isfinite(pe.theta_se)) and \
                 _whiteness(pe.innovation, pe.innovation_var) <= limit:
             break
     if sim is None or (criterion == "prediction" and pe is None):
         raise ValueError(f"{source}: {failure}")
+    evaluations = 0
+    converged = True
     if criterion == "prediction":
         assert pe is not None  # checked just above
+        names, reason, supported = verdict
+        # the covariance the likelihood supports (another finite-difference step's
+        # where the first one straddled a jump of the filter's innovations)
+        pe = dataclasses.replace(pe, cov=pe.cov if supported is None else supported)
         theta, se, cov = pe.theta, pe.theta_se, pe.cov
         q1, q2, r_ = pe.q1, pe.q2, pe.r
         noise_se = pe.noise_se
         nll, white = pe.nll, _whiteness(pe.innovation, pe.innovation_var)
+        converged, evaluations = pe.converged, sum(f.evaluations for f in fits)
     else:
         theta = sim.theta
+        converged, evaluations = sim.converged, sim.evaluations
         se, cov = _simulation_se(st, rec, theta)
         # the noise, for the filters that will use the model: the likelihood of the
         # ukf's innovations over (q1, q2, r) alone, theta held at the simulation fit
@@ -447,37 +549,229 @@ def identify(
         q1, q2, r_ = noise.q1, noise.q2, noise.r
         noise_se = noise.noise_se
         nll, white = noise.nll, _whiteness(noise.innovation, noise.innovation_var)
+        names, reason = ([], "") if np.all(np.isfinite(se)) else (
+            list(st.names), "the information matrix is singular: the record does not tell the parameters apart")
+    rising, falling = _sides(st, theta, rec.u)
+    side_names: list[str] = []
+    side_reasons: list[str] = []
+    for count, side, which in ((rising, "rising", ["backlash.d1"]), (falling, "falling", ["backlash.m2", "backlash.d2"])):
+        if count == 0:
+            side_names += which
+            side_reasons.append(f"the input never engages the {side} side of the identified backlash")
+        elif count < MIN_SIDE_SAMPLES:
+            warnings.warn(f"{source}: the identified backlash is on its {side} side at only {count} samples; its "
+                          f"{'d1' if side == 'rising' else 'd2, m2'} are poorly determined: use an input that "
+                          "reverses the motion more often", IdentificationWarning, stacklevel=2)
+    if side_names:
+        # a side never engaged leaves its parameters without information: that
+        # explains a singular information, and is the reason to give
+        singular = reason.startswith("the information matrix is singular")
+        names = side_names + ([] if singular else [n for n in names if n not in side_names])
+        reason = "; ".join(side_reasons + ([reason] if reason and not singular else []))
     system = st.system(theta, np.diag(np.concatenate([np.full(n1, q1), np.full(n2, q2)])), r_, dt=dt)
-    fit = fit_ratio(rec.y, simulate_output(st, theta, rec.u))
-    if not np.all(np.isfinite(se)):
-        warnings.warn(f"{source}: the information matrix is singular, so some standard errors are infinite: the "
-                      "record does not determine every parameter (or the fit stopped at a degenerate point; try "
-                      "more starts)", IdentificationWarning, stacklevel=2)
+    y_sim = simulate_output(st, theta, rec.u)
+    divergence = _divergence(st, theta, y_sim)
+    ok = converged and not names and not divergence
+    result = Identification(structure=st, theta=theta, se=se if ok else np.full_like(se, np.nan), q1=q1, q2=q2,
+                            r=r_, noise_se=noise_se if ok else np.full(3, np.nan), system=system,
+                            fit=fit_ratio(rec.y, y_sim) if not divergence else float("nan"), nll=nll,
+                            whiteness=white, criterion=criterion, simulation=sim, starts=tried, cov=cov,
+                            steps=rec.steps, prior_x0=x0, prior_P0=P0, converged=converged,
+                            undetermined=tuple(names), evaluations=evaluations,
+                            reason=divergence or ("" if converged else f"the fit did not converge after "
+                                                  f"{evaluations} evaluations") if not names else reason)
+    if divergence:
+        raise IdentificationError(f"{source}: {divergence}", "diverged", (), divergence, result)
+    if not converged:
+        what = "the likelihood maximisation" if criterion == "prediction" else "the simulation-error fit"
+        raise IdentificationError(f"{source}: {what} did not converge after {evaluations} evaluations (from "
+                                  f"{tried} starts; more --rounds or --starts, or a richer record, may help)",
+                                  "not-converged", (), result.reason, result)
+    if names:
+        raise IdentificationError(f"{source}: {', '.join(names)} {'is' if len(names) == 1 else 'are'} not determined "
+                                  f"by this record: {reason}", "not-identifiable", names, reason, result)
     if np.isfinite(white) and white > limit:
         warnings.warn(f"{source}: the filter's innovations are not white (largest autocorrelation {white:.3f} at "
                       f"lags 1..{WHITE_LAGS}, the check wants below 6 / sqrt(N) = {limit:.3f}): the orders may be too "
                       "low, or the fit found a local optimum (try more starts)", IdentificationWarning, stacklevel=2)
-    if pe is not None and criterion == "prediction" and not pe.converged:
-        warnings.warn(f"{source}: the likelihood maximisation stopped after {pe.iterations} iterations without "
-                      "meeting its convergence test; the estimates and standard errors are those of the last "
-                      "iterate", IdentificationWarning, stacklevel=2)
-    rising, falling = _sides(st, theta, rec.u)
-    for count, side in ((rising, "rising"), (falling, "falling")):
-        if count < MIN_SIDE_SAMPLES:
-            warnings.warn(f"{source}: the identified backlash is on its {side} side at only {count} samples; its "
-                          f"{'d1' if side == 'rising' else 'd2, m2'} are poorly determined: use an input that "
-                          "reverses the motion more often", IdentificationWarning, stacklevel=2)
-    return Identification(structure=st, theta=theta, se=se, q1=q1, q2=q2, r=r_, noise_se=noise_se, system=system,
-                          fit=fit, nll=nll, whiteness=white, criterion=criterion, simulation=sim,
-                          starts=tried, cov=cov, steps=rec.steps, prior_x0=x0, prior_P0=P0)
+    return result
+
+
+def _divergence(st: Structure, theta: NDArray[np.float64], y_sim: NDArray[np.float64]) -> str:
+    """Why the identified model cannot be used ("" when it can): a block with a pole on
+    or outside the unit circle, or a noise-free simulation on the record that is not
+    finite (naming the first such step)."""
+    A11, _, _, A22, _ = st.split(theta)
+    for name, A in (("L1", A11), ("L2", A22)):
+        radius = float(np.max(np.abs(np.linalg.eigvals(A))))
+        if not radius < 1.0:
+            return (f"the identified {name} is unstable (a pole of modulus {radius:.6g}): its simulation grows "
+                    "without bound")
+    bad = np.flatnonzero(~np.isfinite(y_sim))
+    if bad.size:
+        return f"the identified model's simulation of the record is not finite from step {int(bad[0])} on"
+    return ""
+
+
+def _z(p: PredictionResult) -> NDArray[np.float64]:
+    return np.concatenate([p.theta, np.log([p.q1, p.q2, p.r])])
+
+
+def _refit(st: Structure, rec: Record, z: NDArray[np.float64], x0: NDArray[np.float64],
+           P0: NDArray[np.float64], **kw: object) -> Optional[PredictionResult]:
+    try:
+        return prediction_fit(st, rec, z[:st.size], tuple(float(v) for v in np.exp(z[st.size:])), x0=x0, P0=P0,
+                              **kw)  # type: ignore[arg-type]
+    except ValueError:
+        return None
+
+
+def _converge(st: Structure, rec: Record, p: PredictionResult, x0: NDArray[np.float64],
+              P0: NDArray[np.float64]) -> PredictionResult:
+    """A fit whose scoring stalled: a derivative-free search (Powell, within the
+    bounds) from where it stopped, then scoring again from there. Converged when
+    either converges or the search gains less than CONVERGED_GAIN (scoring stalls where
+    the unscented filter's -log L has small jumps that spoil its finite differences)."""
+    from scipy.optimize import minimize
+
+    if p.converged:
+        return p
+    f = pred = Likelihood(st, rec, x0, P0)
+    lb, ub = parameter_bounds(st)
+    bounds = list(zip(np.concatenate([lb, np.full(3, -60.0)]), np.concatenate([ub, np.full(3, 20.0)])))
+    z0 = _z(p)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = minimize(f, z0, method="Powell", bounds=bounds,
+                       options=dict(xtol=1e-4, ftol=1e-7, maxfev=60 * z0.size))
+    gain = p.nll - float(res.fun)
+    again = _refit(st, rec, res.x, x0, P0) if gain > 0 else None
+    if again is None or again.nll > p.nll:
+        again = p
+    done = again.converged or gain < CONVERGED_GAIN
+    return dataclasses.replace(again, converged=bool(done), evaluations=p.evaluations + pred.calls + again.evaluations
+                               * (again is not p))
+
+
+def _settle(st: Structure, rec: Record, best: PredictionResult, x0: NDArray[np.float64], P0: NDArray[np.float64],
+            label: str, progress: Optional[Callable[[str, int, int], None]]
+            ) -> tuple[PredictionResult, list[PredictionResult]]:
+    """The best fit made to converge, then fits restarted along its least determined
+    direction (the eigenvector of the largest variance of the scaled covariance) at
+    RIDGE_STEPS standard deviations; a better one found there replaces it (twice at
+    most). Returns the best and every fit made."""
+    best = _converge(st, rec, best, x0, P0)
+    made = [best]
+    for _ in range(2):
+        cov = best.cov
+        if not np.all(np.isfinite(cov)):
+            break
+        sd = np.sqrt(np.diag(cov))
+        lam, vec = np.linalg.eigh(cov / np.outer(sd, sd))
+        direction = sd * vec[:, -1] * np.sqrt(max(lam[-1], 0.0))
+        lb, ub = parameter_bounds(st)
+        lb = np.concatenate([lb, np.full(3, -60.0)])
+        ub = np.concatenate([ub, np.full(3, 20.0)])
+        found: list[PredictionResult] = []
+        for i, t in enumerate(RIDGE_STEPS):
+            z = np.clip(_z(best) + t * direction, lb + 1e-12, ub)
+            p = _refit(st, rec, z, x0, P0)
+            if p is not None:
+                found.append(p)
+            if progress is not None:
+                progress(f"{label}along the least determined direction", i + 1, len(RIDGE_STEPS))
+        made += found
+        better = [p for p in found if p.nll < best.nll - CONVERGED_GAIN]
+        if not better:
+            break
+        best = _converge(st, rec, min(better, key=lambda p: p.nll), x0, P0)
+        made.append(best)
+    return best, made
+
+
+def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequence[PredictionResult],
+                  x0: NDArray[np.float64], P0: NDArray[np.float64]
+                  ) -> tuple[list[str], str, NDArray[np.float64]]:
+    """The parameters whose two-SE intervals the likelihood does not support, and why:
+    a singular information; -log L at theta +/- 2 SE_i (along the quadratic model's
+    profile direction of parameter i) rising by less than QUADRATIC_LEAST; or another
+    fit within LR_HALF_CHI2 of the best that lies more than two standard errors away
+    in that parameter. Returns the names, the reason ([] and "" when every interval
+    stands) and the covariance the likelihood supports (the best fit's, or the
+    information's inverse with another finite-difference step of FD_STEPS where only
+    that one passes)."""
+    names = list(st.names) + ["noise.q1", "noise.q2", "noise.R"]
+    k = st.size
+    cov = best.cov
+    if not np.all(np.isfinite(cov[:k, :k])):
+        info = best.information
+        weak: list[str] = []
+        if info is not None and np.all(np.isfinite(info)) and np.all(np.diag(info) > 0):
+            scale = 1.0 / np.sqrt(np.diag(info))
+            lam, vec = np.linalg.eigh(info * np.outer(scale, scale))
+            null = vec[:, lam <= lam[-1] / MAX_CONDITION]
+            weak = [names[i] for i in range(min(k, null.shape[0])) if np.max(np.abs(null[i]), initial=0.0) > 0.3]
+        return (weak or list(st.names)), ("the information matrix is singular: the record does not tell these "
+                                          "parameters apart"), cov
+    f = Likelihood(st, rec, x0, P0)
+    z = _z(best)
+
+    def flat_in(c: NDArray[np.float64]) -> list[tuple[str, float]]:
+        sd = np.sqrt(np.diag(c))
+        out = []
+        for i in range(k):
+            path = 2.0 * c[:, i] / sd[i]  # theta_i moves by 2 SE_i, the rest as the quadratic profile says
+            rise = min(f(z + path), f(z - path)) - best.nll
+            if not rise >= QUADRATIC_LEAST:
+                out.append((names[i], rise))
+        return out
+
+    flat = flat_in(cov)
+    if flat:
+        # the finite differences may have straddled a jump of the filter's e(k): the
+        # information with other steps, kept if the likelihood supports it
+        for h in FD_STEPS[1:]:
+            other = _refit(st, rec, z, x0, P0, max_iterations=0, fd_step=h)
+            if other is None or not np.all(np.isfinite(other.cov[:k, :k])):
+                continue
+            if not flat_in(other.cov):
+                cov, flat = other.cov, []
+                break
+    sd = np.sqrt(np.diag(cov))
+    rivals: dict[str, tuple[float, float]] = {}
+    for p in fits:
+        gap = p.nll - best.nll
+        if p is best or gap > LR_HALF_CHI2:
+            continue
+        far = np.abs(p.theta - best.theta) > 2.0 * sd[:k]
+        for i in np.flatnonzero(far):
+            if names[i] not in rivals or gap < rivals[names[i]][0]:
+                rivals[names[i]] = (gap, float(p.theta[i]))
+    found = [n for n, _ in flat] + [n for n in rivals if n not in dict(flat)]
+    if not found:
+        return [], "", cov
+    found.sort(key=names.index)
+    parts = []
+    if flat:
+        n, rise = min(flat, key=lambda t: t[1])
+        parts.append(f"-log L rises by only {rise:.2g} at two standard errors from the optimum in {n} (a quadratic "
+                     "likelihood, for which the standard errors would hold, rises by 2)")
+    if rivals:
+        n, (gap, value) = min(rivals.items(), key=lambda t: t[1][0])
+        i = names.index(n)
+        parts.append(f"another optimum, -log L only {gap:.2g} higher, has {n} = {value:.4g} (the best {best.theta[i]:.4g}"
+                     f" +/- {sd[i]:.2g})")
+    return found, "; ".join(parts) + (": an input that switches faster (random binary) or a longer record would "
+                                      "determine them"), cov
 
 
 def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep: int, criterion: str, label: str,
                progress: Optional[Callable[[str, int, int], None]], x0: NDArray[np.float64], P0: NDArray[np.float64]
-               ) -> tuple[SimulationResult, Optional[PredictionResult]]:
+               ) -> tuple[SimulationResult, list[PredictionResult]]:
     """One round of the pipeline: every start briefly by simulation error, the best
     ``keep`` to convergence, then (prediction criterion) the likelihood from each
-    distinct one; returns the best simulation fit and the best likelihood fit."""
+    distinct one; returns the best simulation fit and every likelihood fit (none with
+    the simulation criterion)."""
     first: list[SimulationResult] = []
     for i, th in enumerate(start_list):
         first.append(simulation_fit(st, rec, th, max_evaluations=40 if len(start_list) > 1 else 400))
@@ -494,7 +788,7 @@ def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep
         if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
             distinct.append(r)
     if criterion != "prediction":
-        return distinct[0], None
+        return distinct[0], []
     ok = np.isfinite(rec.y)
     results: list[PredictionResult] = []
     failures: list[str] = []
@@ -510,7 +804,7 @@ def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep
             progress(f"{label}prediction error", i + 1, len(distinct))
     if not results:
         raise ValueError(f"the prediction-error stage failed from every start ({failures[-1]})")
-    return distinct[0], min(results, key=lambda p: p.nll)
+    return distinct[0], results
 
 
 def _noise_only(st: Structure, rec: Record, theta: NDArray[np.float64], x0: NDArray[np.float64],

@@ -35,7 +35,8 @@ from .. import _checks, _core
 from ..model import covariance
 from .structure import Structure
 
-__all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "SimulationResult", "PredictionResult", "simulation_fit", "prediction_fit", "simulate_output"]
+__all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "SimulationResult", "PredictionResult",
+           "Likelihood", "simulation_fit", "prediction_fit", "simulate_output"]
 
 
 
@@ -136,12 +137,16 @@ class SimulationResult:
     evaluations : int
         Evaluations of the residual, not counting those of the finite-difference
         Jacobian.
+    converged : bool, default True
+        Whether the least-squares iteration met one of its convergence tests (False:
+        it stopped at ``max_evaluations``).
     """
 
     theta: NDArray[np.float64]
     cost: float
     fit: float
     evaluations: int
+    converged: bool = True
 
 
 def check_stable(st: Structure, theta: ArrayLike, what: str = "the start") -> None:
@@ -213,7 +218,8 @@ def simulation_fit(st: Structure, rec: Record, theta0: ArrayLike, *, max_evaluat
                             max_nfev=max_evaluations)
     e = residual(res.x)
     fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(y - y.mean()))
-    return SimulationResult(theta=res.x, cost=float(e @ e), fit=fit, evaluations=int(res.nfev))
+    return SimulationResult(theta=res.x, cost=float(e @ e), fit=fit, evaluations=int(res.nfev),
+                            converged=bool(res.status > 0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -243,6 +249,11 @@ class PredictionResult:
         Whether the Newton decrement fell below the tolerance (False: stopped at
         ``max_iterations`` or where no damped step lowered -log L any more while the
         gradient was still large).
+    evaluations : int, default 0
+        Runs of the filter, finite differences included.
+    information : ndarray, optional
+        The Fisher information over the free entries of [theta, log q1, log q2,
+        log r] at the optimum (the matrix ``cov`` inverts); None when not computed.
     """
 
     theta: NDArray[np.float64]
@@ -255,6 +266,8 @@ class PredictionResult:
     innovation_var: NDArray[np.float64]
     iterations: int
     converged: bool
+    evaluations: int = 0
+    information: Optional[NDArray[np.float64]] = None
 
     @property
     def theta_se(self) -> NDArray[np.float64]:
@@ -291,6 +304,17 @@ class _Predictor:
         updated = out.updated
         return out.innovation[updated, 0], out.innovation_cov[updated, 0, 0]
 
+
+# Relative step of the central differences of e(k) and S(k) (absolute for the log noise
+# variances, times 10). The unscented filter's e(k) has small jumps where a sigma
+# point's backlash changes zone (-log L moves by up to 0.03 at each; several per 1e-4 of
+# l2.A[1,0] on the paper-xaxis record): a difference that straddles one gives a huge
+# slope, which inflates the information and can stall the scoring. No step avoids them
+# everywhere (1e-8 straddles as often, in other places), so ``identify`` checks the
+# standard errors against the likelihood itself and tries other steps
+# (``FD_STEPS``).
+FD_STEP = 1e-6
+FD_STEPS = (1e-6, 1e-7, 1e-5)
 
 # Largest condition number of the (diagonally scaled) information matrix that is
 # inverted; beyond it the standard errors are reported as infinite.
@@ -330,6 +354,55 @@ def _nll(e: NDArray[np.float64], S: NDArray[np.float64]) -> float:
     return 0.5 * float(np.sum(np.log(S) + e * e / S))
 
 
+class Likelihood:
+    """-log L of the ukf's innovations as a function of z = [theta, log q1, log q2,
+    log r], for searches that need no derivatives; counts its filter runs.
+
+    Parameters
+    ----------
+    st : Structure
+        The orders n1, n2 of the model.
+    rec : Record
+        The record; the filter skips the update where y is missing.
+    x0 : (n,) ndarray
+        The filter's prior mean.
+    P0 : (n, n) ndarray
+        The filter's prior covariance.
+    """
+
+    def __init__(self, st: Structure, rec: Record, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
+        self._pred = _Predictor(st, rec, x0, np.ascontiguousarray(P0))
+        self._st = st
+
+    @property
+    def calls(self) -> int:
+        """The number of filter runs so far."""
+        return self._pred.calls
+
+    def __call__(self, z: NDArray[np.float64]) -> float:
+        """-log L at z (without the constant).
+
+        Parameters
+        ----------
+        z : (size + 3,) ndarray
+            [theta, log q1, log q2, log r].
+
+        Returns
+        -------
+        float
+            -log L, or inf where a block is unstable or the filter fails or gives a
+            non-finite innovation.
+        """
+        try:
+            check_stable(self._st, z[:self._st.size])
+            e, S = self._pred(z)
+        except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
+            return float("inf")
+        if not (np.all(np.isfinite(e)) and np.all(S > 0)):
+            return float("inf")
+        return _nll(e, S)
+
+
 def prediction_fit(
     st: Structure,
     rec: Record,
@@ -342,6 +415,7 @@ def prediction_fit(
     tol: float = 1e-7,
     free: Optional[ArrayLike] = None,
     progress: Optional[Callable[[int, float], None]] = None,
+    fd_step: float = FD_STEP,
 ) -> PredictionResult:
     """Maximum likelihood of the ukf's innovations over theta and (q1, q2, r).
 
@@ -375,6 +449,9 @@ def prediction_fit(
     progress : callable(iteration, nll), optional
         Called after each iteration with its number (from 1) and the current -log L;
         None reports nothing.
+    fd_step : float, default FD_STEP (1e-6)
+        Relative step of the central differences (times 10, absolute, for the log
+        noise variances). ``max_iterations=0`` gives the information at the start.
 
     Returns
     -------
@@ -413,7 +490,7 @@ def prediction_fit(
         Je = np.empty((e.shape[0], free_idx.size))
         JS = np.empty((e.shape[0], free_idx.size))
         for col, i in enumerate(free_idx):
-            h = 1e-6 * max(abs(zz[i]), 1e-2) if i < st.size else 1e-5
+            h = fd_step * max(abs(zz[i]), 1e-2) if i < st.size else 10.0 * fd_step
             zp, zm = zz.copy(), zz.copy()
             zp[i] = min(zz[i] + h, ub[i])
             zm[i] = max(zz[i] - h, lb[i])  # one-sided at a bound
@@ -476,4 +553,5 @@ def prediction_fit(
     cov[np.ix_(free_idx, free_idx)] = inverse_information(info)
     q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
     return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
-                            innovation_var=S, iterations=it, converged=converged)
+                            innovation_var=S, iterations=it, converged=converged, evaluations=pred.calls,
+                            information=info)

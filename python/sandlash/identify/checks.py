@@ -53,13 +53,17 @@ def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: st
     IdentificationWarning
         When some samples of y are missing.
     """
-    u = _checks.signal(u, "u")
-    y = np.asarray(y, dtype=np.float64)
-    if y.ndim == 2:
-        if y.shape[1] != 1:
-            raise ValueError(f"{source}: identification handles one output, y has {y.shape[1]} columns")
-        y = y[:, 0]
-    y = _checks.outputs(y, u.shape[0], 1)[:, 0]
+    try:
+        u = _checks.signal(u, "u")
+        y = np.asarray(y, dtype=np.float64)
+        if y.ndim == 2:
+            if y.shape[1] != 1:
+                raise ValueError(f"identification handles one output, y has {y.shape[1]} columns")
+            y = y[:, 0]
+        y = _checks.outputs(y, u.shape[0], 1)[:, 0]
+    except ValueError as exc:
+        # a non-finite u (or an infinite y) names its sample; the record names itself
+        raise ValueError(f"{source}: {exc}") from None
     N = u.shape[0]
     need = max(200, 20 * structure.size)
     if N < need:
