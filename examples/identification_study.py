@@ -185,7 +185,7 @@ def coverage(records: int, starts: int, rounds: int, workers: int, out: str) -> 
     os.makedirs(out, exist_ok=True)
     jobs = [(kind, i, starts, rounds) for i in range(records) for kind in ("square-plus-sine", "random-binary")]
     rows: list[dict] = []
-    names = [n.replace("backlash.", "") for n in ST.names]
+    names = [n.replace("backlash.", "").replace(",", "") for n in ST.names]  # l1.A[10]: no comma in a CSV name
     path = os.path.join(out, "coverage.csv")
     with open(path + ".partial", "w") as f:
         f.write(",".join(["input", "record", "status", "seconds", *names, *[f"se_{n}" for n in names]]) + "\n")
@@ -198,18 +198,39 @@ def coverage(records: int, starts: int, rounds: int, workers: int, out: str) -> 
                 print(f"\r{len(rows)}/{len(jobs)} identifications", end="", file=sys.stderr, flush=True)
     os.replace(path + ".partial", path)
     print(file=sys.stderr)
-    lines = [f"# Coverage of the nominal 95 % intervals\n\n`python examples/identification_study.py --coverage "
-             f"{records} --starts {starts} --rounds {rounds} --out {out}`: paper-xaxis (Q = 1e-4 I, R = 1e-3), "
-             f"{scenarios.paper_xaxis().steps} samples per record\n"]
+    command = f"python examples/identification_study.py --coverage {records} --starts {starts} --rounds {rounds} --out {out}"
+    return coverage_summary(rows, command, out)
+
+
+def read_coverage(path: str) -> list[dict]:
+    """The rows of a coverage.csv (or of the .partial file of a study still running)."""
+    truth = ST.theta(scenarios.paper_xaxis().system)
+    k = ST.size
+    rows = []
+    with open(path) as f:
+        next(f)  # the header: input, record, status, seconds, the k parameters, their k SEs
+        for line in f:
+            c = line.strip().split(",")
+            if len(c) != 4 + 2 * k:
+                continue  # a line still being written
+            rows.append(dict(kind=c[0], index=int(c[1]), status=c[2], seconds=float(c[3]), truth=truth,
+                             theta=np.array([float(x) for x in c[4:4 + k]]),
+                             se=np.array([float(x) for x in c[4 + k:]])))
+    return rows
+
+
+def coverage_summary(rows: list[dict], command: str, out: str) -> str:
+    lines = [f"# Coverage of the nominal 95 % intervals\n\n`{command}`: paper-xaxis (Q = 1e-4 I, R = 1e-3), "
+             f"{scenarios.paper_xaxis().steps} samples per record, {len(rows)} records\n"]
     for kind in ("square-plus-sine", "random-binary"):
         rs = [r for r in rows if r["kind"] == kind]
         ok = [r for r in rs if r["status"] == "ok"]
         counts = {s: sum(r["status"] == s for r in rs) for s in ("ok", "not-identifiable", "not-converged",
-                                                                 "diverged", "refused")}
+                                                                 "misfit", "diverged", "refused")}
         secs = np.array([r["seconds"] for r in rs])
         lines.append(f"## {kind} input, {len(rs)} records\n")
         lines.append(f"* returned a model: {counts['ok']}; refused as not identifiable: {counts['not-identifiable']}; "
-                     f"not converged: {counts['not-converged']}; diverged: {counts['diverged']}; bad record: "
+                     f"not converged: {counts['not-converged']}; no adequate fit (innovations not white): {counts['misfit']}; diverged: {counts['diverged']}; bad record: "
                      f"{counts['refused']}")
         lines.append(f"* time per identification: median {np.median(secs):.0f} s, max {secs.max():.0f} s\n")
         if ok:
@@ -224,9 +245,15 @@ def coverage(records: int, starts: int, rounds: int, workers: int, out: str) -> 
                              f"{np.median(se[:, i] / abs(truth[i])):.1%} |")
             lines.append(f"\nall parameters of a record covered at once: {np.all(inside, axis=1).sum()}/{len(ok)}; "
                          f"all estimates: {inside.sum()}/{inside.size} = {inside.mean():.1%}\n")
+            worst = max(ok, key=lambda r: float(np.max(np.abs(r["theta"] - truth) / r["se"])))
+            zw = np.abs(worst["theta"] - truth) / worst["se"]
+            lines.append(f"the worst returned record: {kind} {worst['index']}, {ST.names[int(np.argmax(zw))]} "
+                         f"{zw.max():.1f} standard errors from the truth\n")
     text = "\n".join(lines) + "\n"
-    with io.atomic_write(os.path.join(out, "coverage.md")) as f:
-        f.write(text)
+    if out:
+        os.makedirs(out, exist_ok=True)
+        with io.atomic_write(os.path.join(out, "coverage.md")) as f:
+            f.write(text)
     return text
 
 
@@ -242,7 +269,13 @@ def main(argv=None) -> int:
     parser.add_argument("--information", action="store_true", help="only the input-design table")
     parser.add_argument("--coverage", type=int, metavar="M", help="the coverage study, M records of each input")
     parser.add_argument("--starts", type=int, default=12, help="identify's starts per round (default 12)")
+    parser.add_argument("--summarise", metavar="CSV", help="the coverage tables of a coverage.csv (or .partial)")
     args = parser.parse_args(argv)
+    if args.summarise:
+        rows = read_coverage(args.summarise)
+        print(coverage_summary(rows, f"python examples/identification_study.py --summarise {args.summarise} "
+                                     f"--out {args.out}", args.out))
+        return 0
     if args.coverage:
         if not args.out:
             parser.error("--out is required")

@@ -473,9 +473,14 @@ def test_standard_errors_are_checked_against_the_likelihood(monkeypatch):
     away[i] += 3 * best.theta_se[i]
     near = dataclasses.replace(best, theta=away, nll=best.nll + 0.5)
     names, reason, _ = _undetermined(ST, rec, best, [best, near], x0, P0)
-    assert names == ["l2.B[1]"] and "another optimum, -log L only 0.5 higher, has l2.B[1]" in reason
-    far = dataclasses.replace(near, nll=best.nll + 3.0)
-    assert _undetermined(ST, rec, best, [best, far], x0, P0)[0] == []
+    assert names == ["l2.B[1]"] and "another optimum, -log L only 0.5 higher (inside this parameter's 95 % likelihood interval), has l2.B[1]" in reason
+    # a converged optimum within the 95 % region of all 13 parameters (11.2) is a
+    # rival too; one beyond it, or a point that is not an optimum beyond 1.92, is not
+    joint = dataclasses.replace(near, nll=best.nll + 5.0, converged=True)
+    names, reason, _ = _undetermined(ST, rec, best, [best, joint], x0, P0)
+    assert names == ["l2.B[1]"] and "region of all the parameters" in reason
+    for other in (dataclasses.replace(joint, nll=best.nll + 12.0), dataclasses.replace(joint, converged=False)):
+        assert _undetermined(ST, rec, best, [best, other], x0, P0)[0] == []
 
 
 # --- inputs for identification ----------------------------------------------------------

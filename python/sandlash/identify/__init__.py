@@ -76,6 +76,12 @@ WHITE_FACTOR = 6.0
 # within that of the best one, but more than two standard errors away from it in some
 # parameter, shows that parameter's two-SE interval to be too narrow.
 LR_HALF_CHI2 = 1.92
+# Half the chi2(13, 0.95) quantile: a second converged optimum within this of the best
+# lies inside the 95 % likelihood region of all parameters at once. The likelihood then
+# has several optima within the sampling noise, and which of them is the deepest
+# changes from record to record: intervals around one of them do not cover (measured:
+# docs/identification.md), so such a record is refused too.
+JOINT_HALF_CHI2 = 11.2
 # The check that the likelihood is quadratic over each two-SE interval: along the
 # direction that the quadratic model says is the profile of parameter i, -log L at
 # theta +/- 2 SE_i must rise by 2 (the quadratic model's value); below QUADRATIC_LEAST the
@@ -142,10 +148,11 @@ class IdentificationError(RuntimeError):
     ----------
     message : str
         The one-line message.
-    kind : {"not-identifiable", "not-converged", "diverged"}
+    kind : {"not-identifiable", "not-converged", "misfit", "diverged"}
         What failed: some parameters are not determined by the record; the likelihood
-        maximisation did not converge; or the identified model's simulation is not
-        finite (or the model is unstable).
+        maximisation did not converge; the best fit's innovations are not white (a
+        local optimum, or orders too low); or the identified model is unstable or its
+        simulation not finite.
     parameters : tuple of str
         The names of the parameters concerned (empty when the whole fit failed).
     reason : str
@@ -453,21 +460,32 @@ def identify(
     -------
     Identification
         The identified normalised model with its parameters, standard errors, noise
-        variances, simulation fit, whiteness and the filter prior used.
+        variances, simulation fit, whiteness and the filter prior used. Only a fit
+        that passed every check below is returned, so its standard errors stand.
 
     Raises
     ------
     ValueError
-        For a bad argument, a record :func:`check_record` refuses, or when no start
-        gives a usable fit (naming ``source``).
+        For a bad argument, a record :func:`check_record` refuses (a non-finite u
+        or an infinite y names its sample), or when no start gives a usable fit
+        (naming ``source``).
+    IdentificationError
+        When the record does not determine the model (``kind`` "not-identifiable",
+        ``parameters`` naming which: a side of the backlash never engaged; a singular
+        information; -log L rising by less than 1 at two standard errors, where a
+        quadratic likelihood rises by 2; or another optimum within 1.92 of -log L,
+        or a converged one within 11.2, more than two standard errors away), when the
+        fit did not converge ("not-converged"), when the best fit's innovations are
+        not white ("misfit", prediction criterion), or when the identified model is
+        unstable or its simulation not finite ("diverged"). The best fit is attached
+        as ``result``, its standard errors withheld.
 
     Warns
     -----
     IdentificationWarning
-        When the record limits the result: missing samples, no start at rest,
-        infinite standard errors, innovations that are not white, a likelihood
-        maximisation that did not converge, or a side of the backlash reached at
-        fewer than 20 samples.
+        When the record limits the result: missing samples, no start at rest, a
+        side of the backlash reached at fewer than 20 samples, innovations that are
+        not white (simulation criterion).
     """
     if criterion not in ("prediction", "simulation"):
         raise ValueError(f"criterion must be 'prediction' or 'simulation', got {criterion!r}")
@@ -591,9 +609,18 @@ def identify(
         raise IdentificationError(f"{source}: {', '.join(names)} {'is' if len(names) == 1 else 'are'} not determined "
                                   f"by this record: {reason}", "not-identifiable", names, reason, result)
     if np.isfinite(white) and white > limit:
-        warnings.warn(f"{source}: the filter's innovations are not white (largest autocorrelation {white:.3f} at "
-                      f"lags 1..{WHITE_LAGS}, the check wants below 6 / sqrt(N) = {limit:.3f}): the orders may be too "
-                      "low, or the fit found a local optimum (try more starts)", IdentificationWarning, stacklevel=2)
+        why = (f"the filter's innovations are not white (largest autocorrelation {white:.3f} at lags 1..{WHITE_LAGS}, "
+               f"the check wants below 6 / sqrt(N) = {limit:.3f})")
+        if criterion == "prediction":
+            # the best likelihood fit is not an adequate model: a local optimum, or
+            # orders too low; its standard errors mean nothing
+            result = dataclasses.replace(result, se=np.full_like(se, np.nan), noise_se=np.full(3, np.nan),
+                                         reason=why)
+            raise IdentificationError(f"{source}: no adequate model found: {why}; the fit is a local optimum or the "
+                                      "orders are too low (more --starts or --rounds, or other orders)", "misfit", (),
+                                      why, result)
+        warnings.warn(f"{source}: {why}: the orders may be too low, or the fit found a local optimum (try more "
+                      "starts)", IdentificationWarning, stacklevel=2)
     return result
 
 
@@ -618,10 +645,12 @@ def _z(p: PredictionResult) -> NDArray[np.float64]:
 
 
 def _refit(st: Structure, rec: Record, z: NDArray[np.float64], x0: NDArray[np.float64],
-           P0: NDArray[np.float64], **kw: object) -> Optional[PredictionResult]:
+           P0: NDArray[np.float64], max_iterations: int = 60, fd_step: float = FD_STEPS[0]
+           ) -> Optional[PredictionResult]:
+    q1, q2, r = (float(v) for v in np.exp(z[st.size:]))
     try:
-        return prediction_fit(st, rec, z[:st.size], tuple(float(v) for v in np.exp(z[st.size:])), x0=x0, P0=P0,
-                              **kw)  # type: ignore[arg-type]
+        return prediction_fit(st, rec, z[:st.size], (q1, q2, r), x0=x0, P0=P0, max_iterations=max_iterations,
+                              fd_step=fd_step)
     except ValueError:
         return None
 
@@ -741,7 +770,7 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
     rivals: dict[str, tuple[float, float]] = {}
     for p in fits:
         gap = p.nll - best.nll
-        if p is best or gap > LR_HALF_CHI2:
+        if p is best or not (gap <= LR_HALF_CHI2 or (p.converged and gap <= JOINT_HALF_CHI2)):
             continue
         far = np.abs(p.theta - best.theta) > 2.0 * sd[:k]
         for i in np.flatnonzero(far):
@@ -758,9 +787,11 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
                      "likelihood, for which the standard errors would hold, rises by 2)")
     if rivals:
         n, (gap, value) = min(rivals.items(), key=lambda t: t[1][0])
-        i = names.index(n)
-        parts.append(f"another optimum, -log L only {gap:.2g} higher, has {n} = {value:.4g} (the best {best.theta[i]:.4g}"
-                     f" +/- {sd[i]:.2g})")
+        j = names.index(n)
+        where = ("inside this parameter's 95 % likelihood interval" if gap <= LR_HALF_CHI2
+                 else "inside the 95 % likelihood region of all the parameters")
+        parts.append(f"another optimum, -log L only {gap:.2g} higher ({where}), has {n} = {value:.4g} (the best "
+                     f"{best.theta[j]:.4g} +/- {sd[j]:.2g})")
     return found, "; ".join(parts) + (": an input that switches faster (random binary) or a longer record would "
                                       "determine them"), cov
 
