@@ -154,3 +154,30 @@ def test_the_default_monitor_in_chunks_is_consistency_of_the_whole(steps):
     for a in range(0, steps, 64):
         monitor.update(nis[a:a + 64], dof[a:a + 64])
     assert monitor.result() == whole
+
+
+def test_the_command_warns_when_the_filter_is_overconfident(tmp_path, constant_input):
+    import subprocess
+    import sys
+
+    from sandlash import io, stream
+
+    sc, traj = constant_input
+    data = tmp_path / "held.csv"
+    io.write_trajectory(data, traj, sc.system)
+    for method, warned in [("skf", True), ("ukf", True), ("rbpf", False)]:
+        # the chunked pipeline's check is the one-shot Estimate's
+        run = stream.estimate_file(sc.system, data, tmp_path / f"{method}.csv", method, x0=sc.prior_x0,
+                                   P0=sc.prior_P0, chunk_rows=777)
+        one = sandlash.estimate(sc.system, traj.u, traj.y, method, x0=sc.prior_x0, P0=sc.prior_P0).consistency
+        assert run.consistency == one
+        if method == "ukf":
+            continue
+        res = subprocess.run([sys.executable, "-m", "sandlash.cli", "estimate", "paper-xaxis", "--data", str(data),
+                              "--method", method, "--out", str(tmp_path / "e.csv")], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+        lines = [line for line in res.stderr.splitlines() if "warning" in line]
+        if warned:
+            assert len(lines) == 1 and f"{method} is overconfident" in lines[0] and "understates" in lines[0]
+        else:
+            assert lines == [], res.stderr

@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import io
+from .evaluate import Consistency, NisMonitor, nis, nis_dof
 from .estimators import Estimate, StreamingFilter
 from .inputs import GENERATORS, InputSpec
 from .model import SandwichSystem
@@ -584,6 +585,9 @@ class EstimateRun:
     plot_stride : int
         How many consecutive rows each pair of drawn points (their min and max) stands
         for: 1 when every row was drawn, 0 without a figure.
+    consistency : sandlash.evaluate.Consistency
+        The filter's windowed NIS check over the whole record, the same as the one-shot
+        ``Estimate.consistency``.
     """
 
     steps: int
@@ -591,6 +595,7 @@ class EstimateRun:
     rmse_actual: Optional[NDArray[np.float64]]
     rmse_clean: Optional[NDArray[np.float64]]
     plot_stride: int
+    consistency: Consistency
 
 
 def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method: str = "mkf", *,
@@ -659,6 +664,7 @@ def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method:
     updated = 0
     u_last = 0.0
     steps = 0
+    monitor = NisMonitor()
     with io.write_csv_chunks(out, header) as writer:
         for chunk in chunks:
             c = chunk.columns
@@ -679,6 +685,7 @@ def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method:
             columns[0] = np.arange(k0, k0 + m)
             writer.write(columns)
             updated += int(est.updated.sum())
+            monitor.update(nis(est), nis_dof(est))
             truths = {}
             for key in ("x", "clean"):
                 if found[key]:
@@ -699,7 +706,7 @@ def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method:
             plots.save_figure(fig, plot, clear=True)
     result = {key: (errors[key].rmse() if found[key] and steps > 1 else None) for key in ("x", "clean")}
     return EstimateRun(steps=steps, updated=updated, rmse_actual=result["x"], rmse_clean=result["clean"],
-                       plot_stride=buffer.stride if buffer is not None else 0)
+                       plot_stride=buffer.stride if buffer is not None else 0, consistency=monitor.result())
 
 
 def _drawn_estimate(method: str, system: SandwichSystem, kept: dict[str, NDArray[Any]]) -> Estimate:
