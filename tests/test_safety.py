@@ -531,7 +531,7 @@ CLEAR = {
     "unknown command": (lambda t, d: ["frobnicate"], "invalid choice: 'frobnicate'"),
     "no command": (lambda t, d: [], "the following arguments are required: COMMAND (see sandlash --help)"),
     "--steps beyond int64": (lambda t, d: ["simulate", "paper-sim", "--steps", "99999999999999999999999",
-                                           "--out", t / "s.csv"], "needs 1.6e+09 PB of memory"),
+                                           "--out", t / "s.csv"], "would write at least 1.6e+09 PB"),
 }
 
 

@@ -568,3 +568,33 @@ def test_cli_simulate_with_an_input_from_a_pipe(tmp_path, paper_sim, capsys):
     finally:
         writer.join(timeout=10)
     assert _bytes(tmp_path / "b.csv") == _bytes(tmp_path / "a.csv")
+
+
+@pytest.mark.parametrize("fault, column, expected", [
+    ("k repeats", "k", "k repeats"),
+    ("k goes backwards", "k", "k goes backwards"),
+    ("t goes backwards", "t", "t goes backwards"),
+])
+def test_the_order_checks_see_across_chunk_boundaries(tmp_path, fault, column, expected):
+    # the fault sits exactly on the boundary between chunks of 3 rows (rows 3 and 4,
+    # lines 4 and 5): each chunk alone is in order
+    sc = sandlash.scenarios.paper_sim()
+    dt = sc.system.dt
+    k = list(range(8))
+    t = [i * dt for i in range(8)]
+    if fault == "k repeats":
+        k[3:] = [2, 3, 4, 5, 6]
+    elif fault == "k goes backwards":
+        k[3:] = [1, 2, 3, 4, 5]
+    else:
+        t[3:] = [t[1], t[2], t[3], t[4], t[5]]
+    text = "k,t,u,y\n" + "".join(f"{a},{b!r},0.5,0.1\n" for a, b in zip(k, t))
+    data = tmp_path / "d.csv"
+    data.write_text(text)
+    with pytest.raises(InputError, match=expected) as info:
+        stream.estimate_file(sc.system, data, tmp_path / "e.csv", "kf", chunk_rows=3)
+    assert f"line 5, column '{column}'" in str(info.value) and "on line 4" in str(info.value)
+    assert sorted(os.listdir(tmp_path)) == ["d.csv"]
+    # the one-shot reader says the same
+    with pytest.raises(InputError, match=expected):
+        io.read_data(data, sc.system)

@@ -450,11 +450,6 @@ def cmd_track(args: argparse.Namespace) -> int:
     print(line)
     if args.plot:
         print(f"wrote {args.plot}" + (f" (min and max of every {run.plot_stride} samples)" if run.plot_stride > 1 else ""))
-    if not run.consistency.ok:
-        # the filter's own innovation check (no truth needed), docs/estimators.md
-        advice = "; its reported std understates its error (see docs/estimators.md: ukf or rbpf stay honest)" \
-            if run.consistency.verdict == "overconfident" else ""
-        print(f"sandlash: warning: {args.method} is {run.consistency.message()}{advice}", file=sys.stderr)
     return 0
 
 

@@ -1835,7 +1835,8 @@ def _chunk_table(header: list[str], rows: list[list[str]], lines: list[int]) -> 
 
 
 def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[ColumnSpec]],
-                       chunk_rows: int = CHUNK_ROWS) -> Iterator[ColumnChunk]:
+                       chunk_rows: int = CHUNK_ROWS, *, check_t: bool = False,
+                       dt: Optional[float] = None) -> Iterator[ColumnChunk]:
     """Reads number columns of a CSV file a chunk of rows at a time, with the checks
     and messages of :func:`read_data`.
 
@@ -1853,6 +1854,12 @@ def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[Colum
         :class:`InputError` for a missing column.
     chunk_rows : int, default CHUNK_ROWS
         The most rows in one chunk.
+    check_t : bool, default False
+        Also check a parsed column ``t`` as the one-shot readers do (times >= 0,
+        rising, and stepping by ``dt`` when given), across chunk boundaries too. A
+        column ``k``, where present, is always checked (rising by 1 per row).
+    dt : float, optional
+        The sample time ``t`` must step by (``read_data``'s check).
 
     Yields
     ------
@@ -1869,8 +1876,24 @@ def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[Colum
     chunks = csv_row_chunks(path, chunk_rows)
     specs = list(select(next(chunks)))
     start = 0
+    # the last row of the previous chunk (its line, k cell and t), so that the order
+    # checks see across chunk boundaries
+    last: Optional[tuple[int, Optional[str], Optional[float]]] = None
     for table in chunks:
+        if "k" in table.columns:
+            ks, lines = table.columns["k"], table.lines
+            if last is not None and last[1] is not None:
+                ks, lines = [last[1]] + ks, [last[0]] + lines
+            _check_k(path, _Table(header=["k"], columns={"k": ks}, lines=lines))
         columns = {s.name: _parse_column(path, table, s.name, missing_ok=s.missing_ok, what=s.what) for s in specs}
+        if check_t and "t" in columns:
+            t, lines = columns["t"], table.lines
+            if last is not None and last[2] is not None:
+                t, lines = np.concatenate([[last[2]], t]), [last[0]] + lines
+            _check_t(path, _Table(header=["t"], columns={}, lines=lines), t, dt)
+        if table.lines:
+            last = (table.lines[-1], table.columns["k"][-1] if "k" in table.columns else None,
+                    float(columns["t"][-1]) if "t" in columns else None)
         rows = len(table.lines)
         del table  # the chunk's text, before the numbers are used
         yield ColumnChunk(start=start, columns=columns)

@@ -657,7 +657,7 @@ def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method:
         found.update(y=y_names, t=has_t, x=x_names, clean=clean_names)
         return specs
 
-    chunks = io.read_column_chunks(data, select, chunk_rows)
+    chunks = io.read_column_chunks(data, select, chunk_rows, check_t=True, dt=system.dt)
     header, _ = io.estimate_columns(_estimate_of(method, _empty_rows(system)), system, np.zeros(0))
     errors = {"x": _SquaredErrors(n), "clean": _SquaredErrors(n)}
     buffer = PlotBuffer(plot_rows, {"x": ("var", True)}) if plot is not None else None
@@ -929,7 +929,7 @@ def track_file(system: SandwichSystem, data: PathLike, out: PathLike, *, drift: 
         found.update(y=y_names, t=has_t)
         return [s for s in specs if s.name in ("u", "t", *y_names)]
 
-    chunks = io.read_column_chunks(data, select, chunk_rows)
+    chunks = io.read_column_chunks(data, select, chunk_rows, check_t=True, dt=system.dt)
     header = ["k", "t", "d1", "d1_std", "d2", "d2_std"] + (["m2", "m2_std"] if track_m2 else []) + ["gap", "gap_std"] \
         + (["alarm"] if alarm is not None else [])
     buffer = PlotBuffer(plot_rows, {"gap": ("gap_std", False)}) if plot is not None else None
