@@ -317,7 +317,7 @@ def test_track_refuses_bad_data(paper_xaxis):
 
 @pytest.mark.parametrize("kwargs, match", [
     ({"d1": np.zeros(10)}, r"d1 must be a number or an array of length N = 50 \(one per step\), got shape \(10,\)"),
-    ({"d2": -0.1}, r"d2\[0\] is -0.1, expected >= 0"),
+    ({"d2": -0.1}, r"d2\[0\] is -0.1, expected a finite number >= 0"),
     ({"d1": np.r_[np.zeros(20), np.nan, np.zeros(29)]}, r"d1\[20\] is nan, expected a finite number"),
     ({"d1": "wide"}, "d1 must be a number or an array of 50 numbers"),
     ({"x0": np.zeros(3)}, "x0 must have 4 entries"),

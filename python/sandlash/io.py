@@ -667,20 +667,7 @@ def _read_table(path: PathLike) -> _Table:
     if not rows:
         raise InputError("the file is empty; expected a header line naming the columns, e.g. 't,u,y'", name)
     line, header = rows[0]
-    if line != 1 or not header:
-        raise InputError("expected the header naming the columns (e.g. 't,u,y') on line 1, got an empty line",
-                         name, line=1)
-    header = [h.strip() for h in header]
-    if all(_is_number(h) for h in header):
-        raise InputError(f"no header: line 1 holds numbers ({', '.join(header)}); the first line must name "
-                         f"the columns, e.g. 't,u,y'", name, line=1)
-    first: dict[str, int] = {}
-    for j, h in enumerate(header):
-        if not h:
-            raise InputError(f"column {j + 1} of the header has no name", name, line=1)
-        if h in first:
-            raise InputError(f"column name {h!r} appears twice (columns {first[h] + 1} and {j + 1})", name, line=1)
-        first[h] = j
+    header = _check_header(name, line, header)
     width = len(header)
     for line, cells in rows[1:]:
         if len(cells) != width:
@@ -1730,7 +1717,8 @@ def _open_error(exc: BaseException, name: str, line: Optional[int]) -> InputErro
 
 
 def _check_header(name: str, line: int, header: list[str]) -> list[str]:
-    """The header checks of :func:`_read_table` (same order, same messages)."""
+    """The header checks of :func:`_read_table` and :func:`csv_row_chunks`: the header
+    on line 1, not numbers, every column named once; the stripped names."""
     if line != 1 or not header:
         raise InputError("expected the header naming the columns (e.g. 't,u,y') on line 1, got an empty line",
                          name, line=1)

@@ -272,7 +272,7 @@ def simulate_chunk(system: SandwichSystem, u: ArrayLike, w: ArrayLike, r: ArrayL
     else:
         b = system.backlash
         out = _core.simulate_wear_from(system.core_model, u, start._to_core(system.n), w, r,
-                                       _half_widths(d1, b.d1, N, "d1"), _half_widths(d2, b.d2, N, "d2"), k0=start.k)
+                                       half_widths(d1, b.d1, N, "d1"), half_widths(d2, b.d2, N, "d2"), k0=start.k)
     traj = trajectory(system, u, out, w, r, k0=start.k)
     return traj, SimulationState._after(start.k + N, out.end)
 
@@ -344,8 +344,32 @@ def _noise(value: ArrayLike, N: int, size: int, field: str) -> NDArray[np.float6
     return np.ascontiguousarray(a)
 
 
-def _half_widths(value: Optional[ArrayLike], default: float, N: int, field: str) -> NDArray[np.float64]:
-    """A half-width per step: a number or N numbers, finite and >= 0 (None: the default)."""
+def half_widths(value: Optional[ArrayLike], default: float, N: int, field: str) -> NDArray[np.float64]:
+    """A backlash half-width per step (``simulate_chunk``'s and ``simulate_wear``'s d1,
+    d2): a number or N numbers, each finite and >= 0.
+
+    Parameters
+    ----------
+    value : float or (N,) array_like or None
+        The half-widths; None gives ``default`` at every step.
+    default : float
+        The value for None.
+    N : int
+        The number of steps.
+    field : str
+        The argument's name, for the messages.
+
+    Returns
+    -------
+    (N,) ndarray
+        One half-width per step, C-contiguous.
+
+    Raises
+    ------
+    ValueError
+        For a value that is not a number or N numbers, or one that is not finite or is
+        negative (naming the first such step).
+    """
     if value is None:
         return np.full(N, float(default))
     try:

@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _checks, _core
 from .estimators import particle as _particle
 from .model import SandwichSystem, covariance
-from .simulate import Seed, Trajectory, draw_noise, trajectory
+from .simulate import Seed, Trajectory, draw_noise, half_widths, trajectory
 
 __all__ = ["Track", "track", "StreamingTracker", "first_alarm", "simulate_wear", "DEFAULT_DRIFT", "DEFAULT_D_STD0", "M2_FLOOR"]
 
@@ -516,28 +516,6 @@ def first_alarm(result: Track, width: float, sigmas: float = 2.0) -> Optional[in
     return int(above[0]) if above.size else None
 
 
-def _schedule(value: Optional[ArrayLike], default: float, N: int, field: str) -> NDArray[np.float64]:
-    if value is None:
-        return np.full(N, float(default))
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field} must be a number or an array of {N} numbers, got {value!r}") from None
-    if a.ndim == 0:
-        a = np.full(N, float(a))
-    if a.shape != (N,):
-        raise ValueError(f"{field} must be a number or an array of length N = {N} (one per step), "
-                         f"got shape {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise ValueError(f"{field}[{k}] is {a[k]}, expected a finite number")
-    if (a < 0).any():
-        k = int(np.argmax(a < 0))
-        raise ValueError(f"{field}[{k}] is {a[k]}, expected >= 0")
-    return a
-
-
 def simulate_wear(
     system: SandwichSystem,
     u: ArrayLike,
@@ -587,8 +565,8 @@ def simulate_wear(
     N = u.shape[0]
     x0 = _checks.state(x0, system.n, "x0")
     b = system.backlash
-    d1 = _schedule(d1, b.d1, N, "d1")
-    d2 = _schedule(d2, b.d2, N, "d2")
+    d1 = half_widths(d1, b.d1, N, "d1")
+    d2 = half_widths(d2, b.d2, N, "d2")
     w, r = draw_noise(system, N, seed)
     # the recursion of sandlash.simulate with the half-widths of each step, in the core
     out = _core.simulate_wear(system.core_model, u, x0, w, r, d1, d2)
