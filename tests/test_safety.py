@@ -254,10 +254,17 @@ def _wait_for(predicate, proc, seconds=120.0):
     return False
 
 
+def _default_sigint():
+    # a job started in the background (`make test &`, some CI runners) inherits SIGINT
+    # ignored, and a Python started so never turns Ctrl-C into KeyboardInterrupt (as
+    # the shell intends); the command is tested as a terminal runs it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*argv):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen([sys.executable, "-m", "sandlash.cli", *map(str, argv)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+                            stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_default_sigint)
 
 
 @pytest.fixture(scope="module")
