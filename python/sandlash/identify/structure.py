@@ -352,9 +352,9 @@ def normalise(system: SandwichSystem) -> Normalised:
     y(k+2), and B22[0] = 1 cannot be reached by scaling). When h < 0, the scaling c2 = h
     would make the slopes negative; instead the directions of o and v are both reversed,
     which swaps the rising and the falling side of the backlash (m1 <-> m2, d1 <-> d2).
-    That is exact except where the backlash starts outside its dead band (o(0) above the
-    rising or below the falling line with the first step at rest), because a step with
-    o(k) = o(k-1) counts as rising (paper-notes §2).
+    That is exact, since a step with o(k) = o(k-1) may engage either side alike
+    (paper-notes §2), except where at such a step both sides' conditions hold at once
+    (unequal slopes allow it far from the band): rising is tested first.
 
     Parameters
     ----------
