@@ -883,6 +883,22 @@ class Data:
                 value.setflags(write=False)
 
 
+def _input_and_output_columns(path: PathLike, table: _Table, system: SandwichSystem) -> list[str]:
+    """Checks that the header has ``u`` and the system's outputs (``y`` or ``y_1`` for
+    one, ``y_1 .. y_p`` for several) and returns the output columns' names."""
+    _require(path, table, ["u"], "the input")
+    if system.p == 1:
+        if "y" in table.columns and "y_1" in table.columns:
+            raise InputError("both 'y' and 'y_1' are present; the system has one output, keep one of them",
+                             path, line=1)
+        y_names = ["y_1"] if "y_1" in table.columns else ["y"]
+        _require(path, table, y_names, "the measured output; 'y_1' is accepted too")
+    else:
+        y_names = [f"y_{i + 1}" for i in range(system.p)]
+        _require(path, table, y_names, f"the system has p = {system.p} outputs, y_1 .. y_{system.p}")
+    return y_names
+
+
 def read_data(path: PathLike, system: SandwichSystem) -> Data:
     """Reads a record of inputs and measurements (and, when present, time and states).
 
@@ -915,16 +931,7 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
         decimal ASCII digits (:func:`parse_number`): ``1_000`` is refused.
     """
     table = _read_table(path)
-    _require(path, table, ["u"], "the input")
-    if system.p == 1:
-        if "y" in table.columns and "y_1" in table.columns:
-            raise InputError("both 'y' and 'y_1' are present; the system has one output, keep one of them",
-                             path, line=1)
-        y_names = ["y_1"] if "y_1" in table.columns else ["y"]
-        _require(path, table, y_names, "the measured output; 'y_1' is accepted too")
-    else:
-        y_names = [f"y_{i + 1}" for i in range(system.p)]
-        _require(path, table, y_names, f"the system has p = {system.p} outputs, y_1 .. y_{system.p}")
+    y_names = _input_and_output_columns(path, table, system)
     _require_rows(path, table)
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
     y = np.column_stack([_parse_column(path, table, n, missing_ok=True, what="a measurement") for n in y_names])
@@ -1920,16 +1927,7 @@ def data_columns(table: _Table, system: SandwichSystem, path: PathLike) -> tuple
     InputError
         As :func:`read_data` for a missing ``u`` or output column.
     """
-    _require(path, table, ["u"], "the input")
-    if system.p == 1:
-        if "y" in table.columns and "y_1" in table.columns:
-            raise InputError("both 'y' and 'y_1' are present; the system has one output, keep one of them",
-                             path, line=1)
-        y_names = ["y_1"] if "y_1" in table.columns else ["y"]
-        _require(path, table, y_names, "the measured output; 'y_1' is accepted too")
-    else:
-        y_names = [f"y_{i + 1}" for i in range(system.p)]
-        _require(path, table, y_names, f"the system has p = {system.p} outputs, y_1 .. y_{system.p}")
+    y_names = _input_and_output_columns(path, table, system)
     specs = [ColumnSpec("u", False, "the input u")] + [ColumnSpec(n, True, "a measurement") for n in y_names]
     has_t = "t" in table.columns
     if has_t:
