@@ -165,13 +165,14 @@ def test_the_command_warns_when_the_filter_is_overconfident(tmp_path, constant_i
     sc, traj = constant_input
     data = tmp_path / "held.csv"
     io.write_trajectory(data, traj, sc.system)
-    for method, warned in [("skf", True), ("ukf", True), ("rbpf", False)]:
+    # warned: whether the command must print the warning (None: only the check compared)
+    for method, warned in [("skf", True), ("ukf", None), ("rbpf", False)]:
         # the chunked pipeline's check is the one-shot Estimate's
         run = stream.estimate_file(sc.system, data, tmp_path / f"{method}.csv", method, x0=sc.prior_x0,
                                    P0=sc.prior_P0, chunk_rows=777)
         one = sandlash.estimate(sc.system, traj.u, traj.y, method, x0=sc.prior_x0, P0=sc.prior_P0).consistency
         assert run.consistency == one
-        if method == "ukf":
+        if warned is None:
             continue
         res = subprocess.run([sys.executable, "-m", "sandlash.cli", "estimate", "paper-xaxis", "--data", str(data),
                               "--method", method, "--out", str(tmp_path / "e.csv")], capture_output=True, text=True)

@@ -623,16 +623,11 @@ class StreamingFilter:
         return {"system": self._system, "checkpoint": self.checkpoint()}
 
     def __setstate__(self, state: dict[str, object]) -> None:
-        system = state["system"]
-        data = state["checkpoint"]
-        if not isinstance(system, SandwichSystem) or not isinstance(data, bytes):
+        system, data = state["system"], state["checkpoint"]
+        if not (isinstance(system, SandwichSystem) and isinstance(data, bytes)):
             raise ValueError("a pickled StreamingFilter holds its system and its checkpoint bytes")
-        core = _core.restore(data, system.core_model)
-        if not isinstance(core, (_core.CoreFilter, _core.CoreParticleFilter)):
-            raise ValueError("the pickled StreamingFilter holds a tracker's checkpoint")
-        self._system = system
-        self._method = str(core.method)
-        self._f = core
+        other = StreamingFilter.from_checkpoint(data, system)
+        self._system, self._method, self._f = other._system, other._method, other._f
 
     def __copy__(self) -> StreamingFilter:
         return type(self)._wrap(self._system, copy.copy(self._f))
