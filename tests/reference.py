@@ -53,6 +53,13 @@ def backlash_step(o, o_prev, v_prev, m1, m2, d1, d2):
     return v_prev, MEMORY
 
 
+def backlash_play(o, v_prev, m1, m2, d1, d2):
+    """The play operator: v_prev clamped to the band [m1 (o - d1), m2 (o + d2)],
+    the lower line winning where the lines cross.  No direction of motion: what the
+    unscented filter's sigma points run (continuous in o and v_prev)."""
+    return max(m1 * (o - d1), min(m2 * (o + d2), v_prev))
+
+
 def backlash(o, m1, m2, d1, d2, v0=0.0):
     """Run the backlash over a 1-D input sequence o.
 

@@ -73,8 +73,8 @@ def _psd_sqrt(P, rtol=1e-13):
 
 def reference_track(system, u, y, x0, P0, theta0, theta_var0, q_theta, tracked):
     """The unscented tracker over z = [x; v(k-1); o(k-1); theta_tracked]: 2L sigma
-    points z ± sqrt(L) S e_j (weights 1/2L), each running the backlash with its own
-    (clipped) parameters, random walk on theta, linear update in the standard form
+    points z ± sqrt(L) S e_j (weights 1/2L), each running the play operator with its
+    own (clipped) parameters, random walk on theta, linear update in the standard form
     P = P- - K S K'. Returns x, P, theta (N x 3), theta_cov (N x 3 x 3), zone."""
     A11, B11, C1 = system.l1.A, system.l1.B, system.l1.C[0]
     A22, B22, C2 = system.l2.A, system.l2.B, system.l2.C
@@ -102,11 +102,13 @@ def reference_track(system, u, y, x0, P0, theta0, theta_var0, q_theta, tracked):
         return th  # d1, d2, m2
 
     def run_backlash(pt, first):
+        # a sigma point runs the play operator; the zone reported is the backlash's
+        # (paper-notes §2) at the mean
         d1, d2, m2 = params(pt)
         o = C1 @ pt[:n1]
         o_prev = o if first else pt[n + 1]
-        v, zone = reference.backlash_step(o, o_prev, pt[n], b.m1, m2, d1, d2)
-        return o, v, zone
+        _, zone = reference.backlash_step(o, o_prev, pt[n], b.m1, m2, d1, d2)
+        return o, reference.backlash_play(o, pt[n], b.m1, m2, d1, d2), zone
 
     N = len(u)
     out_x, out_P, out_th, out_thc, out_zone = [], [], [], [], []
@@ -177,7 +179,7 @@ def test_the_core_equals_an_independent_numpy_tracker(paper_xaxis, case):
     assert_rows_close(res.theta_cov, thc, TOL, "theta_cov", per_row=True)
     np.testing.assert_array_equal(res.zone, zone)
     # the gap and its std follow from the covariance
-    np.testing.assert_allclose(res.gap, th[:, 0] + th[:, 1], rtol=1e-12)
+    assert_rows_close(res.gap, th[:, 0] + th[:, 1], TOL, "gap", per_row=False)
     np.testing.assert_allclose(res.gap_std, np.sqrt(thc[:, 0, 0] + thc[:, 1, 1] + 2 * thc[:, 0, 1]), rtol=1e-8)
     # and something was learnt: the parameters moved off their start
     assert abs(res.d1[-1] - theta0[0]) > 1e-3

@@ -81,6 +81,27 @@ impl Backlash {
         }
     }
 
+    /// The play operator: v(k) = max(m1 (o - d1), min(m2 (o + d2), v(k-1))), the
+    /// output pushed onto the band [m1 (o - d1), m2 (o + d2)] from v(k-1), rising tested
+    /// first. For a memory that lies within the band at o(k-1) (every memory the
+    /// backlash itself produces) it is [`Backlash::step`]'s output, without the
+    /// direction of motion; unlike `step` it is continuous in (o, v_prev) everywhere,
+    /// which the unscented filter's sigma points need: they combine o(k), o(k-1) and
+    /// v(k-1) freely, and `step` jumps where delta changes sign at a memory outside
+    /// the band.
+    #[inline]
+    pub fn play(&self, o: f64, v_prev: f64) -> f64 {
+        let rising = self.m1 * (o - self.d1);
+        let falling = self.m2 * (o + self.d2);
+        if rising > v_prev {
+            rising
+        } else if falling < v_prev {
+            falling.max(rising)
+        } else {
+            v_prev
+        }
+    }
+
     /// The backlash on a whole sequence, with v(-1) = v0 and o(-1) = o(0).
     /// Writes v(k) into `v` and the zone code (1, 2, 3) into `zone`.
     pub fn apply_into(&self, o: &[f64], v: &mut [f64], zone: &mut [u8]) -> Result<(), Error> {
@@ -160,6 +181,25 @@ mod tests {
         assert_eq!(v[0], 1.0);
         assert!((v[2] - 0.8 * (1.3 - 0.01)).abs() < 1e-15);
         assert!((v[4] - 1.25 * (0.7 + 0.03)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn play_is_the_band_clamp_and_continuous() {
+        let b = Backlash::new(1.0, 0.9, 0.5, 0.4, 0.0).unwrap();
+        // above the band: the rising line; below: the falling line; inside: held
+        assert_eq!(b.play(2.0, 0.0), 1.5);
+        assert!((b.play(-2.0, 0.0) - 0.9 * (-2.0 + 0.4)).abs() < 1e-15);
+        assert_eq!(b.play(0.1, 0.2), 0.2);
+        // a memory outside the band at o (which a sigma point may combine): `step`
+        // holds it when o is falling and jumps to the rising line when o is rising,
+        // the play operator takes the line in both cases
+        let (o, v_prev) = (2.0, 0.0);
+        assert_eq!(b.step(o, o + 1e-12, v_prev).0, 0.0);
+        assert_eq!(b.step(o, o - 1e-12, v_prev).0, 1.5);
+        assert_eq!(b.play(o, v_prev), 1.5);
+        // where the lines cross (far out, unequal slopes) the rising line wins
+        let c = Backlash::new(1.0, 0.5, 0.1, 0.1, 0.0).unwrap();
+        assert_eq!(c.play(10.0, 20.0), 9.9);
     }
 
     #[test]

@@ -178,6 +178,29 @@ proptest! {
     }
 
     #[test]
+    fn the_play_operator_is_the_backlash_on_its_own_paths_and_continuous(
+        bl in (0.1f64..3.0, 0.1f64..3.0, 0.0f64..1.0, 0.0f64..1.0), path in prop::collection::vec(-5.0f64..5.0, 1..30),
+        dv in -1e-9f64..1e-9, do_ in -1e-9f64..1e-9,
+    ) {
+        let (m1, m2, d1, d2) = bl;
+        let b = Backlash::new(m1, m2, d1, d2, 0.0).unwrap();
+        let (mut o_prev, mut v_prev) = (path[0], 0.0);
+        for &o in &path {
+            let (v, _) = b.step(o, o_prev, v_prev);
+            // along a path the backlash produced (its memory inside the band), where the
+            // lines do not cross, the play operator gives the backlash's output
+            if m1 * (o - d1) <= m2 * (o + d2) && m1 * (o_prev - d1) <= m2 * (o_prev + d2) {
+                prop_assert!((b.play(o, v_prev) - v).abs() <= 1e-12 * (1.0 + v.abs()));
+            }
+            // and it is continuous: a change of 1e-9 moves it by at most (1 + m) 1e-9
+            let moved = b.play(o + do_, v_prev + dv);
+            prop_assert!((moved - b.play(o, v_prev)).abs() <= (m1.max(m2) + 1.0) * 1e-9 * 1.000001);
+            o_prev = o;
+            v_prev = v;
+        }
+    }
+
+    #[test]
     fn simulate_never_panics((rc, x0, _p0, u, r) in scenario(), w in vec_of(0..40)) {
         let Some(m) = rc.model() else { return Ok(()) };
         let (n, p, big_n) = (m.n(), m.p(), u.len());

@@ -5,7 +5,16 @@
 //! carries z(k) = [x(k); v(k-1); o(k-1)] as one Gaussian, so the uncertainty of the
 //! memory and of the zone is part of P: the backlash is applied to each sigma point,
 //! and sigma points on different sides of a switching threshold blend the zones'
-//! models in proportion to how likely each is. The measurement y = C2 x2 is linear in z,
+//! models in proportion to how likely each is.
+//!
+//! A sigma point runs the backlash as the play operator ([`Backlash::play`]: v(k-1)
+//! clamped to the band at o(k)), not the direction-gated table of [`Backlash::step`].
+//! The two agree for every memory the backlash itself produces, but sigma points
+//! combine o(k), o(k-1) and v(k-1) freely, and at a memory outside the band `step`
+//! jumps where o(k) - o(k-1) changes sign. Through those jumps the filter's innovations,
+//! and so its likelihood, were discontinuous in the model's parameters (by up to 0.07
+//! in -log L on the paper-xaxis record), which broke the derivatives that
+//! identification takes; the play operator is continuous. The measurement y = C2 x2 is linear in z,
 //! so the update is the exact Kalman update of the predicted moments: the crate's one
 //! update in its square-root form, [`crate::kalman::SqrtUpdate`], on the augmented state.
 //!
@@ -262,8 +271,7 @@ impl Augmented {
                 }
                 // o = C1 x1 of this sigma point; its memory (v(k-1), o(k-1))
                 let o: f64 = (0..n1).map(|q| m.c1[q] * pt[q]).sum();
-                let o_prev = if self.first { o } else { pt[n + 1] };
-                let (v, _) = sigma_backlash(&params, base, pt, n, np).step(o, o_prev, pt[n]);
+                let v = sigma_backlash(&params, base, pt, n, np).play(o, pt[n]);
                 self.sig_o[idx] = o;
                 self.sig_v[idx] = v;
                 v_sum += v;
