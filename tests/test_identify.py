@@ -533,3 +533,30 @@ def test_identify_takes_the_filter_prior_as_estimate_does():
         identify(u, y, (2, 2), P0=np.eye(3), **kw)
     with pytest.raises(ValueError, match="x0"):
         identify(u, y, (2, 2), x0=[0.0, 1.0], **kw)
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_the_issues_paper_xaxis_record_is_covered_or_refused(tmp_path, capsys, seed):
+    # issue 10 item 9: `sandlash simulate paper-xaxis --seed 1` (the paper's X axis, its
+    # square-plus-sine input, 2000 samples) used to give l2.A[1,0] = -0.16 +/- 0.054
+    # (true 0.4981) with exit status 0. identify must now either return intervals that
+    # hold the paper's true parameters or exit with status 3 and one line
+    data = tmp_path / "d.csv"
+    assert main(["simulate", "paper-xaxis", "--seed", "1", "--out", str(data)]) == 0
+    out = tmp_path / "a.toml"
+    status = main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--seed", str(seed)])
+    err = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("sandlash: warning")]
+    if status == 3:
+        assert len(err) == 1 and "not determined by this record" in err[0], err
+        assert not out.exists()
+        return
+    assert status == 0
+    system = io.load_scenario(str(out)).system
+    theta = ST.theta(system)
+    se = {}
+    for line in out.read_text().splitlines():  # the table as comments: "#   name  estimate  std err"
+        cells = line[1:].split() if line.startswith("#") else []
+        if len(cells) == 3 and cells[0] in ST.names:
+            se[cells[0]] = float(cells[2])
+    sd = np.array([se[n] for n in ST.names])
+    assert np.all(np.abs(theta - TRUTH) <= 1.96 * sd), (theta, sd)

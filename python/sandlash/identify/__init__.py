@@ -96,6 +96,9 @@ CONVERGED_GAIN = 0.1
 # How far along the least determined direction the ridge search restarts the fit, in
 # standard deviations of that direction.
 RIDGE_STEPS = (-3.0, 3.0)
+# Scoring iterations each candidate of a round gets before the likelihood ranks them
+# (the best ``keep`` then go on to convergence).
+SHORT_ITERATIONS = 6
 
 
 def white_limit(steps: int) -> float:
@@ -550,7 +553,7 @@ def identify(
         assert pe is not None  # checked just above
         names, reason, supported = verdict
         # the covariance the likelihood supports (another finite-difference step's
-        # where the first one straddled a jump of the filter's innovations)
+        # where the first one straddled a kink of the filter's innovations)
         pe = dataclasses.replace(pe, cov=pe.cov if supported is None else supported)
         theta, se, cov = pe.theta, pe.theta_se, pe.cov
         q1, q2, r_ = pe.q1, pe.q2, pe.r
@@ -660,7 +663,7 @@ def _converge(st: Structure, rec: Record, p: PredictionResult, x0: NDArray[np.fl
     """A fit whose scoring stalled: a derivative-free search (Powell, within the
     bounds) from where it stopped, then scoring again from there. Converged when
     either converges or the search gains less than CONVERGED_GAIN (scoring stalls where
-    the unscented filter's -log L has small jumps that spoil its finite differences)."""
+    the finite differences of the unscented filter's -log L straddle kinks)."""
     from scipy.optimize import minimize
 
     if p.converged:
@@ -757,7 +760,7 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
 
     flat = flat_in(cov)
     if flat:
-        # the finite differences may have straddled a jump of the filter's e(k): the
+        # the finite differences may have straddled a kink of the filter's e(k): the
         # information with other steps, kept if the likelihood supports it
         for h in FD_STEPS[1:]:
             other = _refit(st, rec, z, x0, P0, max_iterations=0, fd_step=h)
@@ -820,22 +823,41 @@ def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep
             distinct.append(r)
     if criterion != "prediction":
         return distinct[0], []
+    # the prediction stage's candidates: the refined fits and every brief one. On a
+    # weakly exciting record the simulation error ranks the starts badly (its optimum
+    # is not the likelihood's, and the weak direction hardly moves it), so each
+    # candidate gets a few scoring iterations and the likelihood ranks them
+    for r in first:
+        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
+            distinct.append(r)
     ok = np.isfinite(rec.y)
-    results: list[PredictionResult] = []
+    short: list[PredictionResult] = []
     failures: list[str] = []
     for i, r in enumerate(distinct):
         e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
         s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
         try:
-            results.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2),
-                                          x0=x0, P0=P0))
+            short.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0, P0=P0,
+                                        max_iterations=SHORT_ITERATIONS))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
-            progress(f"{label}prediction error", i + 1, len(distinct))
-    if not results:
+            progress(f"{label}prediction error, candidates", i + 1, len(distinct))
+    if not short:
         raise ValueError(f"the prediction-error stage failed from every start ({failures[-1]})")
-    return distinct[0], results
+    short.sort(key=lambda p: p.nll)
+    results: list[PredictionResult] = []
+    for i, p in enumerate(short[:keep]):
+        if p.converged:
+            results.append(p)
+        else:
+            again = _refit(st, rec, _z(p), x0, P0)
+            results.append(p if again is None or again.nll > p.nll else again)
+        if progress is not None:
+            progress(f"{label}prediction error", i + 1, min(keep, len(short)))
+    # every short fit is returned too: one within 1.92 of the best but far from it in
+    # some parameter shows that parameter's interval too narrow, converged or not
+    return distinct[0], results + [p for p in short[keep:]]
 
 
 def _noise_only(st: Structure, rec: Record, theta: NDArray[np.float64], x0: NDArray[np.float64],

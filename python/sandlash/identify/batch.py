@@ -306,15 +306,23 @@ class _Predictor:
 
 
 # Relative step of the central differences of e(k) and S(k) (absolute for the log noise
-# variances, times 10). The unscented filter's e(k) has small jumps where a sigma
-# point's backlash changes zone (-log L moves by up to 0.03 at each; several per 1e-4 of
-# l2.A[1,0] on the paper-xaxis record): a difference that straddles one gives a huge
-# slope, which inflates the information and can stall the scoring. No step avoids them
-# everywhere (1e-8 straddles as often, in other places), so ``identify`` checks the
-# standard errors against the likelihood itself and tries other steps
-# (``FD_STEPS``).
+# variances, times 10). The unscented filter's sigma points run the play operator
+# (Backlash::play in the core), which is continuous, so e(k) and S(k) are continuous
+# in the parameters with kinks where a sigma point meets a line of the band: along
+# l2.A[1,0] on the paper-xaxis record the second differences of -log L at steps of
+# 1e-6 deviate from their trend by at most 7e-5 (docs/identification.md). (When the
+# sigma points ran the direction-gated backlash, -log L jumped by up to 0.07 there,
+# and a difference straddling a jump inflated the information by orders of
+# magnitude.) A difference across a kink is still a mixture of two slopes, so
+# ``identify`` checks the standard errors against the likelihood itself and tries
+# the other steps of ``FD_STEPS``.
 FD_STEP = 1e-6
 FD_STEPS = (1e-6, 1e-7, 1e-5)
+
+# The gain in -log L still predicted by scoring below which a fit has converged
+# (prediction_fit's ``tol``): a two-hundredth of the rise, 1.92, that bounds a nominal
+# 95 % interval.
+GAIN_TOL = 0.01
 
 # Largest condition number of the (diagonally scaled) information matrix that is
 # inverted; beyond it the standard errors are reported as infinite.
@@ -412,7 +420,7 @@ def prediction_fit(
     x0: Optional[ArrayLike] = None,
     P0: Optional[ArrayLike] = None,
     max_iterations: int = 60,
-    tol: float = 1e-7,
+    tol: float = GAIN_TOL,
     free: Optional[ArrayLike] = None,
     progress: Optional[Callable[[int, float], None]] = None,
     fd_step: float = FD_STEP,
@@ -440,9 +448,13 @@ def prediction_fit(
         1e-4 var(y) I (at least 1e-12 I).
     max_iterations : int, default 60
         The most Fisher-scoring iterations.
-    tol : float, default 1e-7
-        Converged when the Newton decrement g' I^-1 g (about twice the decrease of
-        -log L still to be had) is below ``tol`` times the number M of innovations.
+    tol : float, default GAIN_TOL (0.01)
+        Converged when the gain in -log L that scoring still predicts, half the
+        Newton decrement g' I^-1 g, is below ``tol``. The scale is absolute, the
+        likelihood's own: a nominal 95 % interval spans a rise of 1.92, so 0.01 leaves
+        the optimum's place and its standard errors unchanged at the resolution that
+        matters, while the kinks of the filter's -log L (where a sigma point meets a
+        line of the band) keep the finite-difference gradient from falling much lower.
     free : bool mask over [theta, log q1, log q2, log r], optional
         Which of them to fit (default all); the others stay at their start. Their rows
         and columns of ``cov`` are NaN.
@@ -521,7 +533,7 @@ def prediction_fit(
             decrement = float(grad @ np.linalg.solve(info, grad))
         except np.linalg.LinAlgError:
             decrement = np.inf
-        if decrement < tol * e.shape[0]:
+        if 0.5 * decrement < tol:
             converged = True
             break
         improved = False
@@ -546,7 +558,7 @@ def prediction_fit(
         if not improved:
             # no step along the damped scoring direction lowers -log L: a minimum at
             # the resolution of the finite differences, or stuck at a bound
-            converged = decrement < 1e3 * tol * e.shape[0]
+            converged = 0.5 * decrement < 10.0 * tol
             break
     info, _ = scoring(z, e, S)
     cov = np.full((z.shape[0], z.shape[0]), np.nan)
