@@ -146,11 +146,20 @@ def main(argv=None) -> int:
     i = ST.names.index("l2.A[1,0]")
     steps = np.arange(-200, 201) * 1e-6
     f = np.array([_nll(*pred(np.where(np.arange(zopt.size) == i, zopt + s, zopt))) for s in steps])
-    second = np.abs(np.diff(f, 2))
-    typical = np.median(second)
-    jumps = int(np.sum(second > 100 * typical))
-    print(f"401 points 1e-6 apart: {jumps} second differences above 100 x their median ({typical:.2g}); the "
-          f"largest {second.max():.3g} (a jump of -log L of about that size)")
+    # a smooth -log L has second differences that follow its curvature (about
+    # constant over 4e-4); a jump of size J shows as a deviation of about J
+    second = np.diff(f, 2)
+    trend = np.median(second)
+    dev = np.abs(second - trend)
+    print(f"401 points 1e-6 apart: second differences {trend:.3g} (the curvature); their largest deviation from "
+          f"that {dev.max():.3g}, {int(np.sum(dev > 1e-3))} deviations above 1e-3 (each a jump of -log L of "
+          "about that size)")
+    ses = []
+    for h in (1e-7, 1e-6, 1e-5):
+        other = prediction_fit(ST, rec, pe.theta, (pe.q1, pe.q2, pe.r), max_iterations=0, fd_step=h)
+        ses.append(f"{other.theta_se[i]:.3g} (step {h:g})")
+    print("the standard error of l2.A[1,0] there from central differences of relative step 1e-7, 1e-6, 1e-5: "
+          + ", ".join(ses))
     print()
 
     if not args.no_profile:

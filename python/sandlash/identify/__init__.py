@@ -429,15 +429,15 @@ def identify(
         ``theta0``). Each is first refined briefly by simulation error (40
         evaluations of the residual when there are several starts, 400 for one).
     rounds : int, default 3
-        At most this many rounds of ``starts`` starts: another round runs (with new
-        starts from the same seeded stream) only while the best likelihood fit so far
-        fails its check (innovations not white: largest autocorrelation at lags 1..20
-        above 6 / sqrt(N); or a singular information matrix). Prediction criterion
-        only; the best likelihood over all rounds wins. One round with ``theta0``.
+        Rounds of ``starts`` starts, all run (new starts from the same seeded
+        stream each round; prediction criterion only): the best likelihood over all
+        rounds wins, and every fit of every round is a rival that the checks hold
+        it against. One round with ``theta0``.
     keep : int, default 2
         How many of the best brief simulation-error fits of a round are refined to
-        convergence (400 evaluations) and, those that differ, go on to the
-        prediction stage.
+        convergence (400 evaluations); those and every other distinct brief fit get
+        six scoring iterations of the likelihood, and the ``keep`` best by
+        likelihood go on to convergence.
     seed : int, default 0
         Seed of ``numpy.random.default_rng``, which draws the starting models; the
         same seed draws the same starts.
@@ -538,13 +538,12 @@ def identify(
             pe, more = _settle(st, rec, best, x0, P0, label, progress)
             fits += more
         assert pe is not None
+        # every round runs: on a weakly exciting record the likelihood has several
+        # optima, and a round whose best fit passes every check may still have missed a
+        # deeper one, or a rival that shows its intervals too narrow (measured on the
+        # coverage study's square-plus-sine records: docs/identification.md)
+    if pe is not None:
         verdict = _undetermined(st, rec, pe, fits, x0, P0)
-        # another round only for a fit that may not be the best the record holds: one
-        # that did not converge, has a singular information or innovations that are
-        # not white (a flat likelihood is a property of the record, not of the starts)
-        if pe.converged and np.all(np.isfinite(pe.theta_se)) and \
-                _whiteness(pe.innovation, pe.innovation_var) <= limit:
-            break
     if sim is None or (criterion == "prediction" and pe is None):
         raise ValueError(f"{source}: {failure}")
     evaluations = 0
