@@ -398,18 +398,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare, write_report
 
     sc = _load_system(args.system)
-    if args.input:
-        import dataclasses
-
-        from . import stream
-
-        u = stream.read_u(args.input)  # the column alone in memory, not the file's text
-        sc = dataclasses.replace(sc, u=u, steps=u.shape[0], input=None)
-    if sc.u.shape[0] < 2:
+    if not args.input and sc.u.shape[0] < 2:
         raise CliError(f"{args.system} defines no input to simulate (an [input] and steps); give --input u.csv "
                        "(a CSV with a column u, such as the record a model was identified from)")
+    # with --input, the column is checked and parsed once into an unnamed temporary file
+    # that every run reads in chunks: memory does not grow with the record
     res = compare(sc, args.methods, runs=args.runs, seed=args.seed, reference=args.reference,
-                  progress=_progress(f"{sc.name} Monte Carlo runs"), workers=args.workers)
+                  progress=_progress(f"{sc.name} Monte Carlo runs"), workers=args.workers,
+                  input_file=args.input or None)
     paths = write_report(res, args.out)
     print(res.to_markdown())
     print(f"wrote {', '.join(p.name for p in paths)} to {args.out}")

@@ -9,11 +9,27 @@ noise realisations and runs every method on each. Per method and state it report
   the Bayes-optimal estimate for the exact model, so 1.0 means as good as the data allow;
 * mean NEES (x̂ - x)' P^-1 (x̂ - x) against the actual states (n for an honest P) and
   mean NIS (p for honest innovations);
-* time per step, wall clock of the whole ``estimate`` call divided by N (median over runs).
+* time per step: the wall clock of the method's filter over the record (made, then
+  run chunk by chunk) divided by N (median over runs).
 
 A method is written ``name`` or ``name:particles`` (``pf:1000``, ``rbpf:200``). Particle
 methods get a seed derived from the run's SeedSequence and the method's label, so
 everything repeats, whatever else is compared alongside.
+
+**Bounded memory.** A run never holds its whole record: it is simulated
+:data:`sandlash.io.CHUNK_ROWS` rows at a time (:func:`sandlash.simulate_chunk`, with the
+noise of the one-shot draw from :class:`sandlash.stream.NoiseStream`), every method's
+:class:`sandlash.StreamingFilter` steps over the same chunk, and the figures are
+accumulated across chunks (:class:`sandlash.evaluate.RunningRmse`, and
+:class:`sandlash.evaluate.RunningNanMean` for the NEES and NIS means, which reproduce
+numpy's summation order). Every figure is therefore, to the bit, what ``rmse``,
+``nees`` and ``nis`` of :mod:`sandlash.evaluate` give on the whole trajectory of
+``simulate(system, u, seed=default_rng(child), x0=x0)`` and the whole ``estimate`` of
+each method (tests/test_compare_stream.py), whatever the chunk size and the number of
+workers. The input is the scenario's ``u`` or, with ``input_file``, a CSV column, which
+is parsed once into an unnamed temporary file (8 bytes a row) that each run reads in
+chunks: a run holds about one chunk of every array, so memory grows with the workers
+and particles, not with N or the runs.
 """
 
 from __future__ import annotations
@@ -27,13 +43,13 @@ from typing import Callable, Optional, Sequence, Union
 import numpy as np
 from numpy.typing import NDArray
 
-from . import plots
+from . import io, plots, stream
 from ._parallel import run_ordered
-from .estimators import PARTICLE_METHODS, Estimate, estimate
-from .evaluate import format_sig, nees, nis, rmse
+from .estimators import PARTICLE_METHODS, Estimate, StreamingFilter, estimate
+from .evaluate import RunningNanMean, RunningRmse, format_sig, nees, nis
 from .io import PathLike, atomic_folder, write_csv, write_text
 from .scenarios import Scenario
-from .simulate import Trajectory, simulate
+from .simulate import SimulationState, Trajectory, simulate_chunk
 
 __all__ = ["MethodSpec", "parse_methods", "compare", "CompareResult", "REFERENCE", "REPORT_FILES", "write_report"]
 
@@ -86,10 +102,32 @@ class MethodSpec:
             The method's estimate over the whole record, from the scenario's
             ``prior_x0`` and ``prior_P0``.
         """
-        kw = {}
-        if self.method in PARTICLE_METHODS:
-            kw = {"particles": self.particles, "seed": seed} if self.particles else {"seed": seed}
-        return estimate(scenario.system, traj.u, traj.y, self.method, x0=scenario.prior_x0, P0=scenario.prior_P0, **kw)
+        return estimate(scenario.system, traj.u, traj.y, self.method, x0=scenario.prior_x0, P0=scenario.prior_P0,
+                        **self._options(seed))
+
+    def filter(self, scenario: Scenario, seed: int) -> StreamingFilter:
+        """The method as a streaming filter from the scenario's prior.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The system and its prior.
+        seed : int
+            The seed of a particle method (ignored by the others).
+
+        Returns
+        -------
+        StreamingFilter
+            Standing at k = 0 (``prior_x0``, ``prior_P0``); stepped over a record it
+            gives rows 1.. of :meth:`run` on it, bit for bit.
+        """
+        return StreamingFilter(scenario.system, self.method, x0=scenario.prior_x0, P0=scenario.prior_P0,
+                               **self._options(seed))
+
+    def _options(self, seed: int) -> dict:
+        if self.method not in PARTICLE_METHODS:
+            return {}
+        return {"particles": self.particles, "seed": seed} if self.particles else {"seed": seed}
 
 
 def parse_methods(text: Union[str, Sequence[str]]) -> list[MethodSpec]:
@@ -170,7 +208,8 @@ class CompareResult:
     nis : ndarray, shape (R, M)
         Mean NIS over k = 1 .. N-1; NaN for a run without any update.
     seconds : ndarray, shape (R, M)
-        Wall-clock time of each run's ``estimate`` call, in seconds.
+        Wall-clock time of each run's filter, made and run over the record, in
+        seconds.
     """
 
     scenario_name: str
@@ -304,10 +343,73 @@ def _particle_seed(child: np.random.SeedSequence, label: str) -> int:
                .generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
+class _Figures:
+    """One method's figures of one run, accumulated chunk by chunk over k = 1 .. N-1."""
+
+    def __init__(self, n: int, steps: int) -> None:
+        self.actual = RunningRmse(n)
+        self.clean = RunningRmse(n)
+        self.nees = RunningNanMean(steps - 1)
+        self.nis = RunningNanMean(steps - 1)
+        self.updated = False
+        self.seconds = 0.0
+
+    def add(self, est: Estimate, x: NDArray[np.float64], x_clean: NDArray[np.float64]) -> None:
+        if est.steps == 0:
+            return
+        self.actual.add(est.x, x)
+        self.clean.add(est.x, x_clean)
+        self.nees.add(nees(est, x))
+        self.nis.add(nis(est))
+        self.updated = self.updated or bool(np.any(est.updated))
+
+    def result(self) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float, float]:
+        return (self.actual.rmse(), self.clean.rmse(), self.nees.mean(),
+                self.nis.mean() if self.updated else float("nan"), self.seconds)
+
+
+def _run(scenario: Scenario, specs: Sequence[MethodSpec], u: Union[NDArray[np.float64], io.SpooledColumn],
+         steps: int, child: np.random.SeedSequence, chunk_rows: int) -> list[tuple]:
+    """One Monte Carlo run, streamed: the record of ``default_rng(child)``'s noise,
+    simulated, filtered and measured a chunk at a time."""
+    system = scenario.system
+    state = SimulationState.start(system, scenario.x0)
+    noise = stream.NoiseStream(system, steps, child)
+    figures = [_Figures(system.n, steps) for _ in specs]
+    filters = []
+    for spec, fig in zip(specs, figures):
+        t0 = time.perf_counter()
+        filters.append(spec.filter(scenario, _particle_seed(child, spec.label)))
+        fig.seconds += time.perf_counter() - t0
+    pieces = u.chunks(chunk_rows) if isinstance(u, io.SpooledColumn) else \
+        (u[k0:k0 + chunk_rows] for k0 in range(0, steps, chunk_rows))
+    u_last = np.zeros(0)
+    for piece in pieces:
+        w, r = noise.take(piece.shape[0])
+        traj, state = simulate_chunk(system, piece, w, r, start=state)
+        # row 0 of the record is the prior, which no figure counts: the first chunk's
+        # steps give rows 1 .. m-1, a later chunk's every row
+        skip = 1 if u_last.shape[0] == 0 else 0
+        u_prev = np.concatenate([u_last, piece[:-1]])
+        y, x, x_clean = traj.y[skip:], traj.x[skip:], traj.x_clean[skip:]
+        for f, fig in zip(filters, figures):
+            t0 = time.perf_counter()
+            est = f.run(u_prev, y)
+            fig.seconds += time.perf_counter() - t0
+            fig.add(est, x, x_clean)
+        u_last = piece[-1:]
+    return [fig.result() for fig in figures]
+
+
 def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 50, seed: int = 0,
             reference: str = REFERENCE, progress: Optional[Callable[[int, int], None]] = None,
-            workers: int = 2) -> CompareResult:
+            workers: int = 2, *, input_file: Optional[PathLike] = None,
+            chunk_rows: int = io.CHUNK_ROWS) -> CompareResult:
     """Runs every method (and the reference) on ``runs`` simulated records.
+
+    Each run is streamed (see the module's docstring): its memory does not grow with
+    the record, and its figures are, to the bit, those of the whole-array
+    computation, whatever ``chunk_rows`` and ``workers``.
 
     Parameters
     ----------
@@ -328,12 +430,27 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
     workers : int
         Threads (2 by default); the results do not depend on it, the timings a
         little.
+    input_file : str or os.PathLike, optional
+        A CSV file whose column ``u`` is simulated with instead of the scenario's
+        ``u`` (checked and parsed once, as :func:`sandlash.io.read_u` checks it, into
+        an unnamed temporary file that the runs read in chunks).
+    chunk_rows : int, default CHUNK_ROWS
+        Rows simulated, filtered and measured at a time (the figures do not depend on
+        it).
 
     Returns
     -------
     CompareResult
         Per run and method: RMSE against the actual and the clean states, mean NEES
         and NIS, and the time taken; the reference is the last method.
+
+    Raises
+    ------
+    sandlash.io.InputError
+        For a fault of ``input_file`` (before any run).
+    ValueError
+        For a bad argument, an input of fewer than 2 samples or a non-finite one, or a
+        method that stops.
     """
     specs = parse_methods(methods)
     ref = parse_methods(reference)[0]
@@ -343,29 +460,36 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if isinstance(workers, bool) or int(workers) != workers or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if isinstance(chunk_rows, bool) or int(chunk_rows) != chunk_rows or chunk_rows < 1:
+        raise ValueError(f"chunk_rows must be an integer >= 1, got {chunk_rows!r}")
     all_specs = [s for s in specs if s.label != ref.label] + [ref]
     system = scenario.system
     system.switched_model()  # build the cached core model before threads share it
-
-    def one(child):
-        traj = simulate(system, scenario.u, seed=np.random.default_rng(child), x0=scenario.x0)
-        out = []
-        for spec in all_specs:
-            t0 = time.perf_counter()
-            est = spec.run(scenario, traj, _particle_seed(child, spec.label))
-            dt = time.perf_counter() - t0
-            out.append((rmse(est.x, traj.x, skip=1), rmse(est.x, traj.x_clean, skip=1),
-                        float(np.nanmean(nees(est, traj.x)[1:])), float(np.nanmean(nis(est)[1:]))
-                        if np.asarray(est.updated)[1:].any() else float("nan"), dt))
-        return out
-
     children = np.random.SeedSequence(int(seed)).spawn(int(runs))
-    results = run_ordered(one, children, workers, progress)
-    stack = lambda i: np.array([[res[m][i] for m in range(len(all_specs))] for res in results])  # noqa: E731
-    names = system.state_names
-    return CompareResult(scenario_name=scenario.name, labels=tuple(s.label for s in all_specs), reference=ref.label,
-                         state_names=names, runs=int(runs), seed=int(seed), steps=int(scenario.u.shape[0]),
-                         rmse_actual=stack(0), rmse_clean=stack(1), nees=stack(2), nis=stack(3), seconds=stack(4))
+
+    def monte_carlo(u: Union[NDArray[np.float64], io.SpooledColumn], steps: int, where: str) -> CompareResult:
+        if steps < 2:
+            raise ValueError(f"{where} holds {steps} sample{'s' if steps != 1 else ''}; a comparison needs at least 2 "
+                             "(the figures count the steps k = 1 .. N-1)")
+        results = run_ordered(lambda child: _run(scenario, all_specs, u, steps, child, int(chunk_rows)), children,
+                              workers, progress)
+        stack = lambda i: np.array([[res[m][i] for m in range(len(all_specs))] for res in results])  # noqa: E731
+        return CompareResult(scenario_name=scenario.name, labels=tuple(s.label for s in all_specs),
+                             reference=ref.label, state_names=system.state_names, runs=int(runs), seed=int(seed),
+                             steps=steps, rmse_actual=stack(0), rmse_clean=stack(1), nees=stack(2), nis=stack(3),
+                             seconds=stack(4))
+
+    if input_file is not None:
+        with io.spool_column(stream.u_chunks(input_file, io.CHUNK_ROWS)) as column:
+            return monte_carlo(column, column.rows, f"{input_file}: the column u")
+    u = np.asarray(scenario.u, dtype=np.float64)
+    if u.ndim != 1:
+        raise ValueError(f"the scenario's u must be one-dimensional, got shape {u.shape}")
+    bad = ~np.isfinite(u)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"the scenario's u[{k}] is {u[k]}, expected a finite number")
+    return monte_carlo(u, u.shape[0], f"the scenario {scenario.name!r}'s input u")
 
 
 def write_report(result: CompareResult, out_dir: PathLike) -> list[Path]:

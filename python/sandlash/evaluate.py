@@ -2,19 +2,22 @@
 trajectory, and the normalised estimation error squared (NEES, needs the truth) and
 innovation squared (NIS) that tell whether an estimator's P is honest; the windowed
 NIS test every :class:`~sandlash.Estimate` carries (:class:`Consistency`, which needs
-no truth, computed chunk by chunk by :class:`NisMonitor`); and the text forms of such
-figures (:func:`rmse_table`, :func:`format_sig`)."""
+no truth, computed chunk by chunk by :class:`NisMonitor`); the RMSE and a NaN-mean of
+a record given in chunks, equal to the bit to the whole-array figures
+(:class:`RunningRmse`, :class:`RunningNanMean`); and the text forms of such figures
+(:func:`rmse_table`, :func:`format_sig`)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Mapping, Optional, Protocol, Sequence
+from typing import Iterator, Mapping, Optional, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["rmse", "rmse_table", "nees", "nis", "nis_dof", "Consistency", "NisMonitor", "consistency", "format_sig"]
+__all__ = ["rmse", "rmse_table", "nees", "nis", "nis_dof", "Consistency", "NisMonitor", "consistency", "RunningRmse",
+           "RunningNanMean", "format_sig"]
 
 
 class _States(Protocol):
@@ -114,17 +117,28 @@ def nees(estimate: _States, truth: ArrayLike) -> NDArray[np.float64]:
     truth = np.asarray(truth, dtype=float)
     if truth.shape != x.shape:
         raise ValueError(f"truth has shape {truth.shape}, the estimate {x.shape}")
-    e = x - truth
-    out = np.full(x.shape[0], np.nan)
-    P = np.asarray(estimate.P, dtype=float)
+    return _quadratic_forms(np.asarray(estimate.P, dtype=float), x - truth)
+
+
+def _quadratic_forms(M: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """v(k)' M(k)^-1 v(k) per row, NaN where M(k) is singular: one batched solve, and
+    where a row is singular, the same batched solve of the others (so that a row's
+    value, computed the same way whatever the other rows hold, is the same in a chunk
+    of a record as in the whole record)."""
+    out = np.full(v.shape[0], np.nan)
     try:
-        out[:] = np.einsum("ki,ki->k", e, np.linalg.solve(P, e[..., None])[..., 0])
+        out[:] = np.einsum("ki,ki->k", v, np.linalg.solve(M, v[..., None])[..., 0])
+        return out
     except np.linalg.LinAlgError:
-        for k in range(x.shape[0]):
-            try:
-                out[k] = e[k] @ np.linalg.solve(P[k], e[k])
-            except np.linalg.LinAlgError:
-                pass
+        pass
+    ok = np.zeros(v.shape[0], dtype=bool)
+    for k in range(v.shape[0]):
+        try:
+            np.linalg.solve(M[k], v[k])
+            ok[k] = True
+        except np.linalg.LinAlgError:
+            pass
+    out[ok] = np.einsum("ki,ki->k", v[ok], np.linalg.solve(M[ok], v[ok][..., None])[..., 0])
     return out
 
 
@@ -173,11 +187,7 @@ def _nis(updated: NDArray[np.bool_], nu: NDArray[np.float64], S: NDArray[np.floa
     obs = ~np.isnan(nu)
     full = np.flatnonzero(updated & obs.all(axis=1))
     if full.size:
-        try:
-            out[full] = np.einsum("ki,ki->k", nu[full], np.linalg.solve(S[full], nu[full][..., None])[..., 0])
-        except np.linalg.LinAlgError:
-            for k in full:
-                out[k] = _solve_quad(S[k], nu[k])
+        out[full] = _quadratic_forms(S[full], nu[full])
     for k in np.flatnonzero(updated & obs.any(axis=1) & ~obs.all(axis=1)):
         o = obs[k]
         out[k] = _solve_quad(S[k][np.ix_(o, o)], nu[k, o])
@@ -426,6 +436,197 @@ def consistency(estimate: _Innovations, window: Optional[int] = None) -> Consist
     monitor = NisMonitor(window)
     monitor.update(nis(estimate), nis_dof(estimate))
     return monitor.result()
+
+
+class RunningRmse:
+    """:func:`rmse` of rows given a chunk at a time, equal to the bit to ``rmse`` of
+    all the rows in one array.
+
+    ``rmse`` averages with ``np.mean(e * e, axis=0)``, which, for an array of at least
+    two columns, adds the rows one after another into a row of sums (numpy sums
+    pairwise only along the contiguous axis); :meth:`add` adds each chunk's rows in
+    the same order onto the sums so far, so where the chunks are cut changes nothing.
+
+    Parameters
+    ----------
+    n : int >= 2
+        The number of columns (the states; a sandwich system has at least two). A
+        single column is summed pairwise by numpy, not row after row, and is refused.
+    """
+
+    def __init__(self, n: int) -> None:
+        if isinstance(n, bool) or int(n) != n or n < 2:
+            raise ValueError(f"n must be an integer >= 2 (numpy sums a single column pairwise), got {n!r}")
+        self.sum = np.zeros(int(n))
+        self.rows = 0
+
+    def add(self, estimate: ArrayLike, reference: ArrayLike) -> None:
+        """Adds the squared errors of the next rows.
+
+        Parameters
+        ----------
+        estimate, reference : (m, n) array_like
+            The rows' estimates and what they are measured against (m may be 0).
+        """
+        e = np.asarray(estimate, dtype=float) - np.asarray(reference, dtype=float)
+        if e.ndim != 2 or e.shape[1] != self.sum.shape[0]:
+            raise ValueError(f"expected rows of {self.sum.shape[0]} columns, got shape {e.shape}")
+        if e.shape[0]:
+            self.sum = np.cumsum(np.vstack([self.sum[None, :], e * e]), axis=0)[-1]
+            self.rows += e.shape[0]
+
+    def rmse(self) -> NDArray[np.float64]:
+        """The RMSE of every row added so far.
+
+        Returns
+        -------
+        (n,) ndarray
+            Per column, the square root of the mean squared error, as :func:`rmse`
+            gives it for the same rows.
+        """
+        if self.rows == 0:
+            raise ValueError("no rows left to average")
+        return np.sqrt(self.sum / self.rows)
+
+
+# numpy's pairwise summation (pairwise_sum in its loops_utils): a run of at most
+# _PAIRWISE_BLOCK values is summed in 8 interleaved accumulators (then combined as
+# ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), the rest added one by one), a
+# longer one is split at half its length rounded down to a multiple of 8.
+_PAIRWISE_BLOCK = 128
+_LANES = 8
+
+
+def _pairwise_leaves(n: int) -> Iterator[tuple[int, int]]:
+    """The runs numpy's pairwise sum of n values adds directly, in order: (length, how
+    many pending sums are combined after it, because it ends that many subtrees)."""
+    stack = [(n, 0)]
+    while stack:
+        m, ends = stack.pop()
+        if m <= _PAIRWISE_BLOCK:
+            yield m, ends
+            continue
+        half = m // 2
+        half -= half % _LANES
+        stack.append((m - half, ends + 1))  # the right half ends its parent
+        stack.append((half, 0))
+
+
+def _leaf_sums(values: NDArray[np.float64], lengths: NDArray[np.intp]) -> NDArray[np.float64]:
+    """numpy's sum of each run of ``values`` of the given lengths (each at most
+    _PAIRWISE_BLOCK), all runs at once: every run is laid out in _PAIRWISE_BLOCK / 8
+    rows of 8 accumulator slots and 7 tail slots, padded with zeros, which change no
+    sum."""
+    k = lengths.shape[0]
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.intp)
+    lanes = lengths - lengths % _LANES
+    padded = np.append(values, 0.0)  # the slot every padding index points at
+    zero = values.shape[0]
+    j = np.arange(_PAIRWISE_BLOCK)
+    body = np.where(j[None, :] < lanes[:, None], starts[:, None] + j[None, :], zero)
+    r = padded[body].reshape(k, _PAIRWISE_BLOCK // _LANES, _LANES)
+    acc = r[:, 0, :].copy()
+    for row in range(1, _PAIRWISE_BLOCK // _LANES):
+        acc += r[:, row, :]
+    res = ((acc[:, 0] + acc[:, 1]) + (acc[:, 2] + acc[:, 3])) + ((acc[:, 4] + acc[:, 5]) + (acc[:, 6] + acc[:, 7]))
+    t = np.arange(_LANES - 1)
+    tail = np.where(t[None, :] < (lengths - lanes)[:, None], (starts + lanes)[:, None] + t[None, :], zero)
+    for i in range(_LANES - 1):
+        res = res + padded[tail[:, i]]
+    return res
+
+
+class RunningNanMean:
+    """``np.nanmean`` of ``count`` values given a chunk at a time, equal to the bit to
+    ``np.nanmean`` of all of them in one array.
+
+    ``np.nanmean`` replaces NaN by 0, sums with numpy's pairwise summation and divides
+    by the number of values that are not NaN. The pairwise tree depends on the count
+    alone, so, the count known in advance, the sum is built as the values arrive:
+    each run of at most 128 values that numpy adds directly is summed as soon as it is
+    complete (fewer than 128 values are held), and the partial sums are combined as
+    the tree combines them (a stack of at most log2(count) of them). Where the chunks
+    are cut changes nothing. (tests/test_compare_stream.py checks the equality with
+    ``np.nanmean`` on the numpy installed.)
+
+    Parameters
+    ----------
+    count : int >= 0
+        How many values will be given in all.
+    """
+
+    def __init__(self, count: int) -> None:
+        if isinstance(count, bool) or int(count) != count or count < 0:
+            raise ValueError(f"count must be an integer >= 0, got {count!r}")
+        self.count = int(count)
+        self.given = 0
+        self.finite = 0  # the values that are not NaN
+        self._leaves = _pairwise_leaves(self.count) if self.count else iter(())
+        self._next: Optional[tuple[int, int]] = None
+        self._held = np.zeros(0)
+        self._stack: list[float] = []
+
+    def add(self, values: ArrayLike) -> None:
+        """Adds the next values.
+
+        Parameters
+        ----------
+        values : (m,) array_like
+            The next m values, NaN for a missing one (no more than ``count`` in all).
+        """
+        v = np.asarray(values, dtype=float).reshape(-1)
+        if self.given + v.shape[0] > self.count:
+            raise ValueError(f"more than the {self.count} values announced")
+        self.given += v.shape[0]
+        nan = np.isnan(v)
+        self.finite += int(v.shape[0] - np.count_nonzero(nan))
+        v = np.where(nan, 0.0, v)
+        held = np.concatenate([self._held, v]) if self._held.shape[0] else v
+        lengths: list[int] = []
+        ends: list[int] = []
+        used = 0
+        while True:
+            if self._next is None:
+                self._next = next(self._leaves, None)
+                if self._next is None:
+                    break
+            length, end = self._next
+            if used + length > held.shape[0]:
+                break
+            lengths.append(length)
+            ends.append(end)
+            used += length
+            self._next = None
+        if lengths:
+            sums = _leaf_sums(held[:used], np.array(lengths, dtype=np.intp)).tolist()
+            stack = self._stack
+            for s, end in zip(sums, ends):
+                stack.append(s)
+                for _ in range(end):
+                    right = stack.pop()
+                    stack.append(stack.pop() + right)
+        self._held = held[used:].copy()
+
+    def mean(self) -> float:
+        """The mean of the values that are not NaN.
+
+        Returns
+        -------
+        float
+            ``np.nanmean`` of all ``count`` values; NaN when every one was NaN (or
+            there were none), without numpy's warning.
+
+        Raises
+        ------
+        ValueError
+            When fewer than ``count`` values were given.
+        """
+        if self.given != self.count:
+            raise ValueError(f"{self.given} values given of the {self.count} announced")
+        if self.finite == 0:
+            return math.nan
+        total = 0.0 + self._stack[0]  # numpy's sum starts from its identity, 0.0
+        return total / self.finite
 
 
 def format_sig(x: float, digits: int = 4) -> str:

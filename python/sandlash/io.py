@@ -55,8 +55,8 @@ import stat
 import sys
 import tempfile
 from pathlib import Path
-from typing import (IO, TYPE_CHECKING, Any, Callable, Collection, Iterator, Optional, Sequence, SupportsFloat, TypeVar,
-                    Union)
+from typing import (IO, TYPE_CHECKING, Any, Callable, Collection, Iterable, Iterator, Optional, Sequence, SupportsFloat,
+                    TypeVar, Union)
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -2038,6 +2038,115 @@ def write_csv_chunks(path: PathLike, header: Sequence[str]) -> Iterator[CsvChunk
         writer = CsvChunkWriter(f, names)
         csv.writer(f, lineterminator="\n").writerow(names)
         yield writer
+
+
+__all__ += ["SpooledColumn", "spool_column"]
+
+
+class SpooledColumn:
+    """A column of float64 numbers in a temporary file, to be read back in chunks any
+    number of times, by any number of threads at once (made by :func:`spool_column`).
+
+    Parameters
+    ----------
+    fd : int
+        The open file holding the numbers (8 bytes each, native order).
+    rows : int
+        How many it holds.
+    """
+
+    def __init__(self, fd: int, rows: int) -> None:
+        self._fd = fd
+        self.rows = int(rows)
+
+    def read(self, start: int, rows: int) -> NDArray[np.float64]:
+        """Rows ``start .. start + rows - 1`` (fewer at the end).
+
+        Parameters
+        ----------
+        start : int
+            The first row.
+        rows : int
+            How many.
+
+        Returns
+        -------
+        (m,) ndarray
+            The numbers, a new array (m = ``rows``, or what is left).
+        """
+        rows = max(0, min(int(rows), self.rows - int(start)))
+        out = np.empty(rows)
+        view = memoryview(out).cast("B")
+        done = 0
+        while done < view.nbytes:  # pread at an offset: no shared file position between threads
+            got = os.preadv(self._fd, [view[done:]], 8 * int(start) + done)
+            if got <= 0:
+                raise OSError(errno.EIO, f"the spooled column ended after {(done + got) // 8} of {rows} rows")
+            done += got
+        return out
+
+    def chunks(self, chunk_rows: int = CHUNK_ROWS) -> Iterator[NDArray[np.float64]]:
+        """The whole column, from its first row, in chunks.
+
+        Parameters
+        ----------
+        chunk_rows : int, default CHUNK_ROWS
+            Rows per chunk (the last may be shorter).
+
+        Yields
+        ------
+        (m,) ndarray
+            Consecutive pieces of the column.
+        """
+        for start in range(0, self.rows, int(chunk_rows)):
+            yield self.read(start, chunk_rows)
+
+
+@contextlib.contextmanager
+def spool_column(pieces: Iterable[ArrayLike]) -> Iterator[SpooledColumn]:
+    """Holds a column given in pieces (such as a CSV column read in chunks) in a
+    temporary file instead of memory, 8 bytes a row, for as long as the ``with`` block
+    runs.
+
+    The file is made with ``tempfile.TemporaryFile`` in ``tempfile.gettempdir()``: it
+    has no name (it is unlinked as it is made), so nothing is left after the block,
+    whatever ends it, a signal or a crash included.
+
+    Parameters
+    ----------
+    pieces : iterable of (m,) array_like
+        The column, in consecutive pieces; consumed before the block starts (an error
+        it raises, such as the :class:`InputError` of a bad cell, propagates, and
+        nothing remains).
+
+    Yields
+    ------
+    SpooledColumn
+        The column, to be read in chunks.
+
+    Raises
+    ------
+    OSError
+        When the temporary folder cannot hold the column (naming the folder).
+    """
+    folder = tempfile.gettempdir()
+    try:
+        handle = tempfile.TemporaryFile(dir=folder)
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot make a temporary file in {folder} to hold the input column: "
+                                 f"{exc.strerror or exc}") from None
+    with handle:
+        rows = 0
+        for piece in pieces:
+            a = np.ascontiguousarray(piece, dtype=np.float64).reshape(-1)
+            try:
+                handle.write(a.tobytes())
+            except OSError as exc:
+                raise OSError(exc.errno, f"cannot hold the input column ({rows + a.shape[0]} rows, 8 bytes each) in "
+                                         f"a temporary file in {folder}: {exc.strerror or exc}") from None
+            rows += a.shape[0]
+        handle.flush()
+        yield SpooledColumn(handle.fileno(), rows)
 
 
 # ---------------------------------------------------------------------------------------

@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import io
-from .evaluate import Consistency, NisMonitor, nis, nis_dof
+from .evaluate import Consistency, NisMonitor, RunningRmse, nis, nis_dof
 from .estimators import Estimate, StreamingFilter
 from .inputs import GENERATORS, InputSpec
 from .model import SandwichSystem
@@ -452,15 +452,17 @@ class NoiseStream:
         Its Q and R are the noise's covariances.
     steps : int
         The number of samples N of the whole record.
-    seed : int
-        The seed of ``numpy.random.default_rng``, as given to :func:`sandlash.simulate`.
+    seed : int or numpy.random.SeedSequence
+        The seed of ``numpy.random.default_rng``, as given to :func:`sandlash.simulate`
+        (``simulate(..., seed=default_rng(s))`` for a SeedSequence s, as the Monte
+        Carlo runs of :func:`sandlash.compare.compare` draw theirs).
     block : int, default NOISE_BLOCK
         Rows drawn at a time.
     """
 
     def __init__(self, system: SandwichSystem, steps: int, seed: int, block: int = NOISE_BLOCK) -> None:
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-            raise ValueError(f"seed must be an integer, got {seed!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer, np.random.SeedSequence)):
+            raise ValueError(f"seed must be an integer or a numpy SeedSequence, got {seed!r}")
         self._n, self._p, self._steps, self._block = system.n, system.p, int(steps), int(block)
         self._LQ = noise_factor(system.Q)
         self._LR = noise_factor(system.R)
@@ -521,24 +523,6 @@ class NoiseStream:
 
 # ---------------------------------------------------------------------------------------
 # Estimate
-
-
-class _SquaredErrors:
-    """The sum over rows k >= 1 of (x̂ - x)^2 per state, in the order np.mean(axis=0)
-    adds them in :func:`sandlash.evaluate.rmse` (row after row), so the RMSE is the
-    one-shot's to the bit."""
-
-    def __init__(self, n: int) -> None:
-        self.sum = np.zeros(n)
-        self.rows = 0
-
-    def add(self, x_hat: NDArray[np.float64], truth: NDArray[np.float64]) -> None:
-        e = x_hat - truth
-        self.sum = np.cumsum(np.vstack([self.sum[None, :], e * e]), axis=0)[-1]
-        self.rows += e.shape[0]
-
-    def rmse(self) -> NDArray[np.float64]:
-        return np.sqrt(self.sum / self.rows)
 
 
 def _rows_of(est: Estimate, rows: slice) -> dict[str, NDArray[Any]]:
@@ -659,7 +643,7 @@ def estimate_file(system: SandwichSystem, data: PathLike, out: PathLike, method:
 
     chunks = io.read_column_chunks(data, select, chunk_rows, check_t=True, dt=system.dt)
     header, _ = io.estimate_columns(_estimate_of(method, _empty_rows(system)), system, np.zeros(0))
-    errors = {"x": _SquaredErrors(n), "clean": _SquaredErrors(n)}
+    errors = {"x": RunningRmse(n), "clean": RunningRmse(n)}
     buffer = PlotBuffer(plot_rows, {"x": ("var", True)}) if plot is not None else None
     updated = 0
     u_last = 0.0
