@@ -2076,7 +2076,7 @@ class SpooledColumn:
         """
         rows = max(0, min(int(rows), self.rows - int(start)))
         out = np.empty(rows)
-        view = memoryview(out).cast("B")
+        view = out.data.cast("B")
         done = 0
         while done < view.nbytes:  # pread at an offset: no shared file position between threads
             got = os.preadv(self._fd, [view[done:]], 8 * int(start) + done)

@@ -460,7 +460,8 @@ class NoiseStream:
         Rows drawn at a time.
     """
 
-    def __init__(self, system: SandwichSystem, steps: int, seed: int, block: int = NOISE_BLOCK) -> None:
+    def __init__(self, system: SandwichSystem, steps: int, seed: Union[int, np.random.SeedSequence],
+                 block: int = NOISE_BLOCK) -> None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer, np.random.SeedSequence)):
             raise ValueError(f"seed must be an integer or a numpy SeedSequence, got {seed!r}")
         self._n, self._p, self._steps, self._block = system.n, system.p, int(steps), int(block)
