@@ -19,6 +19,14 @@ size:
   the input generated chunk by chunk (:func:`input_chunks`) or read from a CSV file.
 * :func:`track_file`: :class:`sandlash.StreamingTracker`, and the alarm column, which
   is causal (0 before the first step whose lower bound exceeds the width, 1 from it on).
+* ``compare`` (:func:`sandlash.compare.compare`, ``sandlash compare --input``) streams
+  its Monte Carlo runs with the pieces here: :class:`NoiseStream` (seeded with the
+  run's SeedSequence) and :func:`u_chunks` (the CSV column, parsed once into
+  :func:`sandlash.io.spool_column`'s unnamed temporary file, which every run reads in
+  chunks), with the figures accumulated by :class:`sandlash.evaluate.RunningRmse` (as
+  :func:`estimate_file` does) and :class:`sandlash.evaluate.RunningNanMean` (the mean
+  NEES and NIS in numpy's pairwise order), so they are the whole-array figures to the
+  bit.
 
 Every output goes through :func:`sandlash.io.write_csv_chunks` (atomic: an error in
 the middle of a file, such as a bad cell on line 3 000 000, leaves no output file).
