@@ -29,7 +29,10 @@ each method (tests/test_compare_stream.py), whatever the chunk size and the numb
 workers. The input is the scenario's ``u`` or, with ``input_file``, a CSV column, which
 is parsed once into an unnamed temporary file (8 bytes a row) that each run reads in
 chunks: a run holds about one chunk of every array, so memory grows with the workers
-and particles, not with N or the runs.
+and particles, not with N or the runs. (Parsing the CSV costs about 1.2 µs a row, more
+than simulating and running a Kalman filter over it, so it is not repeated per run;
+advancing all runs together over one reading instead would hold every run's noise
+block and particle clouds at once, and report no run done until the end.)
 """
 
 from __future__ import annotations
