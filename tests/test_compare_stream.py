@@ -287,3 +287,23 @@ def test_cli_compare_input_writes_the_report_of_the_streamed_runs(tmp_path, caps
     got = np.array([float(v) for v in cols["rmse_actual_mean"]]).reshape(2, 4)
     np.testing.assert_array_equal(got, want["rmse_actual"].mean(axis=0))
     assert [float(v) for v in cols["nees_mean"][::4]] == [float(np.nanmean(want["nees"][:, m])) for m in range(2)]
+
+
+def test_compare_input_from_a_fifo_is_read_once(tmp_path, paper_sim):
+    # a pipe can be read once only: the column is spooled from that one reading
+    u = np.round(np.linspace(-4, 4, 500), 6)
+    fifo = tmp_path / "u.fifo"
+    os.mkfifo(fifo)
+
+    def feed() -> None:
+        with open(fifo, "w") as f:
+            f.write("u\n" + "".join(f"{v!r}\n" for v in u.tolist()))
+
+    writer = threading.Thread(target=feed)
+    writer.start()
+    try:
+        res = compare(paper_sim, "kf", runs=2, seed=4, reference="mkf", input_file=fifo)
+    finally:
+        writer.join()
+    labels, want = _one_shot(dataclasses.replace(paper_sim, u=u, steps=500), "kf", runs=2, seed=4, reference="mkf")
+    _assert_same_figures(res, labels, want)
