@@ -702,8 +702,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="last stage: likelihood of the ukf's innovations (default) or simulation error")
     p.add_argument("--starts", type=_integer(1), default=12, help="seeded starting models per round (default 12)")
     p.add_argument("--rounds", type=_integer(1), default=3,
-                   help="at most this many rounds of starts, another only while the fit fails its whiteness "
-                        "check (default 3)")
+                   help="rounds of starts, all run; every fit is a rival the best is checked against (default 3)")
     p.add_argument("--seed", type=_integer(0), default=0, help="seed of the starting models, >= 0 (default 0)")
     p.add_argument("--dt", type=_number(0.0, strict=True), help="sample time, > 0 (default: from the column t, else 1)")
     p.add_argument("--name", help="name written into the system file (default: the data file's name)")
