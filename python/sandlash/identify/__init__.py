@@ -82,12 +82,18 @@ LR_HALF_CHI2 = 1.92
 # changes from record to record: intervals around one of them do not cover (measured:
 # docs/identification.md), so such a record is refused too.
 JOINT_HALF_CHI2 = 11.2
-# The check that the likelihood is quadratic over each two-SE interval: along the
-# direction that the quadratic model says is the profile of parameter i, -log L at
-# theta +/- 2 SE_i must rise by 2 (the quadratic model's value); below QUADRATIC_LEAST the
-# likelihood is far flatter than the information says (its interval at least ~1.4 times
-# wider), and the standard error is withheld.
-QUADRATIC_LEAST = 1.0
+# The check that the likelihood is quadratic over each two-SE interval: the profile
+# likelihood of parameter i (every other parameter and the noise refitted, started
+# where the quadratic model says the profile runs) must rise by 2 at theta_i +/- 2 SE_i,
+# the quadratic model's value. A rise r there makes the likelihood-ratio interval
+# about sqrt(2 / r) times the Wald one; below QUADRATIC_LEAST = 1.5 (an interval more
+# than ~15 % too narrow) the standard error is withheld. Measured on the coverage
+# study's records (docs/identification.md): random binary records rise by 1.7 to 2.5,
+# while a returned square-plus-sine record whose estimates lay 4.3 standard errors from
+# the truth rose by only 1.2 toward it.
+QUADRATIC_LEAST = 1.5
+# Scoring iterations of each profile refit of that check.
+PROFILE_ITERATIONS = 20
 # A fit counts as converged when the gain in -log L still to be had is below this:
 # scoring's predicted gain (half the Newton decrement), or, where the finite-difference
 # scoring stalls, what a derivative-free search from the point still finds. 0.1 is a
@@ -475,7 +481,7 @@ def identify(
     IdentificationError
         When the record does not determine the model (``kind`` "not-identifiable",
         ``parameters`` naming which: a side of the backlash never engaged; a singular
-        information; -log L rising by less than 1 at two standard errors, where a
+        information; the profile -log L rising by less than 1.5 at two standard errors, where a
         quadratic likelihood rises by 2; or another optimum within 1.92 of -log L,
         or a converged one within 11.2, more than two standard errors away), when the
         fit did not converge ("not-converged"), when the best fit's innovations are
@@ -724,8 +730,9 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
                   x0: NDArray[np.float64], P0: NDArray[np.float64]
                   ) -> tuple[list[str], str, NDArray[np.float64]]:
     """The parameters whose two-SE intervals the likelihood does not support, and why:
-    a singular information; -log L at theta +/- 2 SE_i (along the quadratic model's
-    profile direction of parameter i) rising by less than QUADRATIC_LEAST; or another
+    a singular information; the profile -log L at theta_i +/- 2 SE_i (the others
+    refitted from the quadratic model's profile direction) rising by less than
+    QUADRATIC_LEAST; or another
     fit within LR_HALF_CHI2 of the best that lies more than two standard errors away
     in that parameter. Returns the names, the reason ([] and "" when every interval
     stands) and the covariance the likelihood supports (the best fit's, or the
@@ -747,12 +754,27 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
     f = Likelihood(st, rec, x0, P0)
     z = _z(best)
 
+    def profile_rise(i: int, zz: NDArray[np.float64]) -> float:
+        """-log L at zz, then with every parameter but i refitted from there (the
+        profile likelihood at zz[i]), less the best's; the refit only lowers it."""
+        start = f(zz)
+        if not np.isfinite(start) or start - best.nll < QUADRATIC_LEAST:
+            return start - best.nll  # already too flat (or not a usable model)
+        free = np.ones(zz.shape[0], dtype=bool)
+        free[i] = False
+        try:
+            p = prediction_fit(st, rec, zz[:k], tuple(float(v) for v in np.exp(zz[k:])), x0=x0, P0=P0, free=free,
+                               max_iterations=PROFILE_ITERATIONS)
+        except ValueError:
+            return start - best.nll
+        return min(start, p.nll) - best.nll
+
     def flat_in(c: NDArray[np.float64]) -> list[tuple[str, float]]:
         sd = np.sqrt(np.diag(c))
         out = []
         for i in range(k):
             path = 2.0 * c[:, i] / sd[i]  # theta_i moves by 2 SE_i, the rest as the quadratic profile says
-            rise = min(f(z + path), f(z - path)) - best.nll
+            rise = min(profile_rise(i, z + path), profile_rise(i, z - path))
             if not rise >= QUADRATIC_LEAST:
                 out.append((names[i], rise))
         return out
@@ -785,8 +807,9 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
     parts = []
     if flat:
         n, rise = min(flat, key=lambda t: t[1])
-        parts.append(f"-log L rises by only {rise:.2g} at two standard errors from the optimum in {n} (a quadratic "
-                     "likelihood, for which the standard errors would hold, rises by 2)")
+        parts.append(f"-log L rises by only {rise:.2g} at two standard errors from the optimum in {n}, the other "
+                     "parameters refitted (a quadratic likelihood, for which the standard errors would hold, rises "
+                     "by 2)")
     if rivals:
         n, (gap, value) = min(rivals.items(), key=lambda t: t[1][0])
         j = names.index(n)
