@@ -763,8 +763,8 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
         free = np.ones(zz.shape[0], dtype=bool)
         free[i] = False
         try:
-            p = prediction_fit(st, rec, zz[:k], tuple(float(v) for v in np.exp(zz[k:])), x0=x0, P0=P0, free=free,
-                               max_iterations=PROFILE_ITERATIONS)
+            q1, q2, r = (float(v) for v in np.exp(zz[k:]))
+            p = prediction_fit(st, rec, zz[:k], (q1, q2, r), x0=x0, P0=P0, free=free, max_iterations=PROFILE_ITERATIONS)
         except ValueError:
             return start - best.nll
         return min(start, p.nll) - best.nll
