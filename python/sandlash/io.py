@@ -1136,14 +1136,23 @@ def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Opt
 
 _TOP_KEYS = ("name", "description", "dt", "steps", "l1", "backlash", "l2", "noise", "prior", "initial", "input")
 _TABLE_KEYS = {
-    "l1": (("A", "B", "C"), ("A", "B", "C")),
+    "l1": (("A", "B", "C", "continuous"), ("A", "B", "C")),
     "backlash": (("m1", "m2", "d1", "d2", "v0"), ("m1", "m2", "d1", "d2")),
-    "l2": (("A", "B", "C"), ("A", "B", "C")),
+    "l2": (("A", "B", "C", "continuous"), ("A", "B", "C")),
     "noise": (("Q", "R"), ("Q", "R")),
     "prior": (("x0", "P0"), ()),
     "initial": (("x0",), ()),
 }
 _SCALARS = ("name", "description", "dt", "steps")
+
+
+def _discretised(block: LinearSubsystem, dt: float, name: str) -> LinearSubsystem:
+    """The block's A, B read as dx/dt = A x + B s, discretised with dt by zero-order
+    hold (``LinearSubsystem.from_statespace``); C as given."""
+    from scipy.signal import StateSpace
+
+    cont = StateSpace(block.A, block.B[:, None], block.C, np.zeros((block.p, 1)))
+    return LinearSubsystem.from_statespace(cont, dt, name=name)
 
 
 def _input_params(kind: str) -> list[str]:
@@ -1274,11 +1283,22 @@ class _Reader:
             tables[name] = self.table(doc, name, required=bool(required))
             self.keys(tables[name], name + ".", allowed, required)
 
+        dt = self.number(doc["dt"], "dt")
         subsystems = {}
         for name in ("l1", "l2"):
             t = tables[name]
             A, B, C = (self.array(t[k], f"{name}.{k}") for k in ("A", "B", "C"))
-            subsystems[name] = self.model(LinearSubsystem, A, B, C, name=name)
+            block = self.model(LinearSubsystem, A, B, C, name=name)
+            continuous = t.get("continuous", False)
+            if not isinstance(continuous, bool):
+                raise self.error(f"{name}.continuous must be true or false, got {_describe(continuous)}",
+                                 f"{name}.continuous")
+            if continuous:
+                # dx/dt = A x + B s, discretised with dt by zero-order hold
+                if not dt > 0:
+                    raise self.error(f"dt must be > 0 to discretise the continuous {name}, got {dt:g}", "dt")
+                block = self.model(_discretised, block, dt, name)
+            subsystems[name] = block
         l1, l2 = subsystems["l1"], subsystems["l2"]
         b = tables["backlash"]
         params = {k: self.number(b[k], f"backlash.{k}") for k in _TABLE_KEYS["backlash"][0] if k in b}
@@ -1287,7 +1307,6 @@ class _Reader:
         noise = tables["noise"]
         Q = self.model(covariance, self.array(noise["Q"], "noise.Q"), n, "noise.Q", definite=False)
         R = self.model(covariance, self.array(noise["R"], "noise.R"), l2.p, "noise.R", definite=True)
-        dt = self.number(doc["dt"], "dt")
         system = self.model(SandwichSystem, l1=l1, backlash=backlash, l2=l2, Q=Q, R=R, dt=dt)
 
         prior = tables["prior"]

@@ -264,6 +264,98 @@ class LinearSubsystem:
         object.__setattr__(self, "B", _frozen(B))
         object.__setattr__(self, "C", _frozen(C))
 
+    @classmethod
+    def from_statespace(cls, sys: object, dt: Union[float, None] = None, method: str = "zoh",
+                        name: str = "") -> "LinearSubsystem":
+        """A block from a state-space model of scipy.signal or python-control.
+
+        Parameters
+        ----------
+        sys : scipy.signal.StateSpace or lti, or control.StateSpace
+            One input, no direct feedthrough (D = 0: the block's output is C x).
+            Continuous (scipy: ``sys.dt`` None; python-control: ``dt == 0``) or
+            discrete. A scipy ``TransferFunction`` or ``ZerosPolesGain`` is converted
+            with ``to_ss()``.
+        dt : float > 0, optional
+            The sample time. Required for a continuous ``sys``, which is discretised
+            with it; for a discrete one it must equal ``sys.dt`` when given (a
+            python-control system with ``dt=True``, sample time unspecified, is taken
+            as it is).
+        method : {"zoh"}, default "zoh"
+            The discretisation: zero-order hold (the input held over each sample,
+            exact for a drive that updates its command once a sample), through
+            ``scipy.signal.cont2discrete``.
+        name : str, optional
+            Prefix for error messages, as for the constructor.
+
+        Returns
+        -------
+        LinearSubsystem
+            x(k+1) = Ad x(k) + Bd s(k), z(k) = C x(k) with Ad = exp(A dt) and
+            Bd = integral_0^dt exp(A t) dt B for a continuous ``sys``; its own
+            matrices for a discrete one.
+
+        Raises
+        ------
+        TypeError
+            ``sys`` is not a state-space model of either library.
+        ValueError
+            More than one input, a non-zero D, a continuous ``sys`` without ``dt``,
+            a ``dt`` that disagrees with a discrete ``sys``, or another ``method``.
+        """
+        from scipy.signal import cont2discrete, lti, dlti
+
+        pre = f"{name}: " if name else ""
+        if method != "zoh":
+            raise ValueError(f"{pre}method must be 'zoh' (zero-order hold), got {method!r}")
+        if dt is not None:
+            dt = float(dt)
+            if not (np.isfinite(dt) and dt > 0):
+                raise ValueError(f"{pre}dt must be a finite number > 0, got {dt!r}")
+        if isinstance(sys, (lti, dlti)):
+            ss = sys.to_ss()
+            A, B, C, D = ss.A, ss.B, ss.C, ss.D
+            sys_dt = None if isinstance(sys, lti) else float(ss.dt)
+        elif type(sys).__module__.split(".")[0] == "control" and all(hasattr(sys, k) for k in "ABCD"):
+            A, B, C, D = (np.asarray(getattr(sys, k), dtype=np.float64) for k in "ABCD")
+            raw = getattr(sys, "dt", 0)
+            sys_dt = None if raw is None or raw is False or raw == 0 else (float("nan") if raw is True else float(raw))
+        else:
+            raise TypeError(f"{pre}sys must be a scipy.signal StateSpace or lti, or a python-control StateSpace, got "
+                            f"{type(sys).__name__}")
+        A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in (A, B, C, D))
+        if B.shape[1] != 1:
+            raise ValueError(f"{pre}sys has {B.shape[1]} inputs; a block of the sandwich has one")
+        if D.size and np.any(D != 0):
+            raise ValueError(f"{pre}sys has a direct feedthrough D = {D.tolist()}; a block's output is C x (D = 0)")
+        if sys_dt is None:
+            if dt is None:
+                raise ValueError(f"{pre}sys is continuous: give dt to discretise it")
+            A, B, C, _, _ = cont2discrete((A, B, C, np.zeros((C.shape[0], 1))), dt, method=method)
+        elif dt is not None and np.isfinite(sys_dt) and abs(sys_dt - dt) > 1e-12 * dt:
+            raise ValueError(f"{pre}sys is discrete with dt = {sys_dt:g}, not the dt = {dt:g} given")
+        return cls(A, B[:, 0], C, name=name)
+
+    def to_statespace(self, dt: float) -> object:
+        """The block as a discrete scipy.signal ``StateSpace`` with sample time ``dt``.
+
+        Parameters
+        ----------
+        dt : float > 0
+            The sample time (a block does not carry one; ``SandwichSystem.dt`` does).
+
+        Returns
+        -------
+        scipy.signal.StateSpace
+            A, B as a column, C, D = 0; :meth:`from_statespace` gives this block back.
+        """
+        from scipy.signal import StateSpace
+
+        dt = float(dt)
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        return StateSpace(self.A, self.B[:, None], self.C, np.zeros((self.p, 1)), dt=dt)
+
     @property
     def n(self) -> int:
         """Number of states."""
