@@ -88,9 +88,9 @@ JOINT_HALF_CHI2 = 11.2
 # the quadratic model's value. A rise r there makes the likelihood-ratio interval
 # about sqrt(2 / r) times the Wald one; below QUADRATIC_LEAST = 1.5 (an interval more
 # than ~15 % too narrow) the standard error is withheld. Measured on the coverage
-# study's records (docs/identification.md): random binary records rise by 1.7 to 2.5,
-# while a returned square-plus-sine record whose estimates lay 4.3 standard errors from
-# the truth rose by only 1.2 toward it.
+# study's records (examples/identification_profile.py): random binary records rise by
+# 1.7 to 2.5, while a returned square-plus-sine record whose estimates lay 4.3 standard
+# errors from the truth rose by only 1.2 toward it.
 QUADRATIC_LEAST = 1.5
 # Scoring iterations of each profile refit of that check.
 PROFILE_ITERATIONS = 20
@@ -461,8 +461,9 @@ def identify(
         How error messages and warnings name the record (e.g. its file name).
     progress : callable(stage, done, total), optional
         Called after each start's brief simulation-error fit and after each fit of
-        the prediction-error stage, with the stage's name ("simulation error, starts"
-        or "prediction error", prefixed "round k: " from the second round on), the
+        the prediction-error stage, with the stage's name ("simulation error, starts",
+        "prediction error, candidates" or "prediction error", prefixed "round k: "
+        from the second round on), the
         fits done and their number; None reports nothing.
 
     Returns
@@ -825,9 +826,10 @@ def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep
                progress: Optional[Callable[[str, int, int], None]], x0: NDArray[np.float64], P0: NDArray[np.float64]
                ) -> tuple[SimulationResult, list[PredictionResult]]:
     """One round of the pipeline: every start briefly by simulation error, the best
-    ``keep`` to convergence, then (prediction criterion) the likelihood from each
-    distinct one; returns the best simulation fit and every likelihood fit (none with
-    the simulation criterion)."""
+    ``keep`` of those to convergence; then (prediction criterion) SHORT_ITERATIONS of
+    the likelihood from every distinct fit, and the ``keep`` best by likelihood to
+    convergence. Returns the best simulation fit and every likelihood fit, short ones
+    included (none with the simulation criterion)."""
     first: list[SimulationResult] = []
     for i, th in enumerate(start_list):
         first.append(simulation_fit(st, rec, th, max_evaluations=40 if len(start_list) > 1 else 400))
