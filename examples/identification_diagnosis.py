@@ -15,6 +15,8 @@ determine the model", quotes them):
   started at the truth;
 * smoothness: the unscented filter's -log L along l2.A[1,0] at fine steps (jumps
   stop a derivative-based optimiser and spoil finite-difference information);
+* the starts: how the simulation error ranks seed 0's twelve starts, and which
+  likelihood optimum each reaches;
 * starts: ``identify`` with several seeds, what it returns or why it refuses.
 
     python examples/identification_diagnosis.py                  # record seed 1
@@ -176,6 +178,22 @@ def main(argv=None) -> int:
               f"{pe.theta[i] - 2 * pe.theta_se[i]:+.2f} .. {pe.theta[i] + 2 * pe.theta_se[i]:+.2f} "
               f"({time.perf_counter() - t0:.0f} s)")
         print()
+
+    print("## the starts of seed 0: their simulation-error rank and the likelihood each reaches")
+    from sandlash.identify import _starts, simulate_output
+
+    fits = []
+    for th in _starts(ST, rec, 12, np.random.default_rng(0)):
+        brief = simulation_fit(ST, rec, th, max_evaluations=40)
+        s2 = float(np.var(simulate_output(ST, brief.theta, u) - y))
+        try:
+            p = prediction_fit(ST, rec, brief.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2))
+        except ValueError:
+            continue
+        fits.append((brief.cost, p.nll, p.theta[i]))
+    for rank, (cost, nll, a10) in enumerate(sorted(fits), start=1):
+        print(f"   simulation-error rank {rank:2d} (cost {cost:.3f}): -log L {nll:9.2f}, l2.A[1,0] {a10:+.3f}")
+    print()
 
     print("## identify from seeded starts")
     for s in (int(x) for x in args.identify_seeds.split(",")):
