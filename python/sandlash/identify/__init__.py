@@ -19,10 +19,12 @@ estimators:
   innovations (prediction error) over the parameters and the noise variances; the
   best likelihood wins, and the inverse Fisher information gives the standard errors.
 
-What the data must hold: a record that starts at rest (x(0) = 0, v(-1) = 0; the
-filter's prior allows a small initial state), an input that excites the system
-(persistently exciting of order n1 + n2 + 1 at least) and moves the backlash through
-both of its sides many times.
+What the data must hold: an input that excites the system (persistently exciting of
+order n1 + n2 + 1 at least) and moves the backlash through both of its sides many
+times (a record whose input never reverses is refused). A record may start anywhere:
+each record's initial state, its backlash memory v(-1) and an offset of its output are
+estimated with the model (:mod:`.records`); several records of one system give one
+model (``identify([u1, u2], [y1, y2], ...)``).
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ from numpy.typing import ArrayLike, NDArray
 from .. import _checks
 from ..model import Backlash, SandwichSystem, covariance
 from .batch import (FD_STEPS, MAX_CONDITION, Likelihood, PredictionResult, Record, SimulationResult, default_P0,
-                    inverse_information, parameter_bounds, prediction_fit, simulate_output, simulation_fit)
+                    inverse_information, parameter_bounds, parts, prediction_fit, simulate_output, simulation_fit)
+from .records import Start, centred, fit_records, play, play_std, rest_start, simulate_record
 from .checks import IdentificationWarning, check_record
 from .recursive import RecursiveResult, recursive_pls
 from .structure import Normalised, Structure, difference_equation, from_difference_equation, normalise
@@ -45,6 +48,7 @@ from .structure import Normalised, Structure, difference_equation, from_differen
 __all__ = [
     "Identification",
     "IdentificationError",
+    "Start",
     "IdentificationWarning",
     "Normalised",
     "PredictionResult",
@@ -202,8 +206,9 @@ class Identification:
         The identified model, normalised (m1 = 1, B22[0] = 1, observer form), with its
         noise and ``dt``.
     fit : float
-        The simulation fit 1 - ||y - y_sim|| / ||y - mean y|| on the record (the
-        noise-free model started at rest).
+        The simulation fit 1 - ||y - y_sim|| / ||y - mean y|| over the records (the
+        noise-free model from each record's estimated start, with its offset; each
+        record about its own mean).
     nll : float
         -log L of the innovations at the optimum (with the simulation criterion, of
         the noise-only fit).
@@ -223,10 +228,11 @@ class Identification:
         [theta, log q1, log q2, log r]; with the simulation criterion the
         (size, size) Newey-West covariance of theta.
     steps : int
-        N, the record's length.
+        N, the records' length (summed over the records).
     prior_x0 : ndarray, shape (n,)
-        The filter prior's mean used in the prediction-error stage, in the
-        coordinates of ``system``.
+        The filter prior's mean used in the prediction-error stage for the first
+        record (its estimated x(0) unless one was given), in the coordinates of
+        ``system``.
     prior_P0 : ndarray, shape (n, n)
         The filter prior's covariance used there.
     converged : bool, default True
@@ -240,6 +246,14 @@ class Identification:
     evaluations : int, default 0
         Runs of the filter (or of the noise-free simulation, with the simulation
         criterion) spent by the last stage, finite differences included.
+    initial : tuple of Start, default ()
+        Each record's start as estimated: x(0), v(-1) and the output offset (in the
+        centred split when ``offsets_estimated``).
+    offsets_estimated : bool, default False
+        Whether the records' output offsets were estimated (then d1 = d2, the
+        centred split: only d1 + m2 d2 is determined).
+    sources : tuple of str, default ()
+        The records' names.
     """
 
     structure: Structure
@@ -264,6 +278,39 @@ class Identification:
     undetermined: tuple[str, ...] = ()
     reason: str = ""
     evaluations: int = 0
+    initial: tuple[Start, ...] = ()
+    offsets_estimated: bool = False
+    sources: tuple[str, ...] = ()
+
+    @property
+    def offsets(self) -> tuple[float, ...]:
+        """Each record's output offset (0 where offsets were not estimated)."""
+        return tuple(s.offset for s in self.initial)
+
+    @property
+    def play_u(self) -> float:
+        """The play referred to the input, 2 (d1 + m2 d2) / ((1 + m2) G1(1)), in units
+        of u: (d1 + d2) / G1(1) when m2 = 1, G1(1) = C1 (I - A11)^-1 B11 the DC gain
+        from u to o (:func:`sandlash.identify.records.play`)."""
+        return play(self.structure, self.theta)[0]
+
+    @property
+    def play_u_std(self) -> float:
+        """The standard error of :attr:`play_u` (delta method; NaN where the standard
+        errors are withheld)."""
+        return play_std(self.structure, self.theta, self.cov)[0] if self.reliable else float("nan")
+
+    @property
+    def play_y(self) -> NDArray[np.float64]:
+        """The lost motion at each output, G2(1) (d1 + m2 d2) in units of y: the gap
+        between the steady outputs at the input u = 0 approached from below and from
+        above (one entry per output)."""
+        return np.array([play(self.structure, self.theta)[1]])
+
+    @property
+    def play_y_std(self) -> NDArray[np.float64]:
+        """The standard errors of :attr:`play_y` (delta method; NaN where withheld)."""
+        return np.array([play_std(self.structure, self.theta, self.cov)[1] if self.reliable else float("nan")])
 
     @property
     def reliable(self) -> bool:
@@ -345,31 +392,62 @@ def _arx_l2(v: NDArray[np.float64], y: NDArray[np.float64],
     return alpha, c[n2:] / gain, float(gain)
 
 
-def _starts(st: Structure, rec: Record, count: int, rng: np.random.Generator) -> list[NDArray[np.float64]]:
+def _arx_records(vs: Sequence[NDArray[np.float64]], ys: Sequence[NDArray[np.float64]], n2: int, offsets: bool,
+                 skip: int = 10) -> Optional[tuple[NDArray[np.float64], NDArray[np.float64], float, list[float]]]:
+    """The ARX fit of :func:`_arx_l2` over several records at once (the first ``skip``
+    samples of each left out: the trial v starts at rest, the record may not), with a
+    constant term per record when ``offsets``; returns (alpha, beta / c_1, c_1, the
+    records' output offsets) or None."""
+    rows, targets = [], []
+    R = len(ys)
+    for r, (v, y) in enumerate(zip(vs, ys)):
+        N = y.shape[0]
+        K = np.arange(max(n2, skip), N)
+        cols = [y[K - i] for i in range(1, n2 + 1)] + [v[K - i] for i in range(1, n2 + 1)]
+        if offsets:
+            cols += [np.full(K.shape[0], float(j == r)) for j in range(R)]
+        rows.append(np.column_stack(cols))
+        targets.append(y[K])
+    Phi, target = np.vstack(rows), np.concatenate(targets)
+    ok = np.isfinite(target) & np.all(np.isfinite(Phi), axis=1)
+    if ok.sum() < 4 * n2 + R:
+        return None
+    c, *_ = np.linalg.lstsq(Phi[ok], target[ok], rcond=None)
+    alpha, gain = c[:n2], c[n2]
+    if not np.isfinite(gain) or abs(gain) < 1e-12:
+        return None
+    if np.max(np.abs(np.roots(np.concatenate([[1.0], -alpha])))) >= 1.0:
+        return None
+    level = c[2 * n2:] / (1.0 - np.sum(alpha)) if offsets else np.zeros(R)
+    return alpha, c[n2:2 * n2] / gain, float(gain), [float(x) for x in level]
+
+
+def _starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Generator, offsets: bool = True
+            ) -> list[tuple[NDArray[np.float64], list[float]]]:
     """Seeded starting points: trial L1 (random stable real poles, random real zeros,
     first Markov parameter 1), trial backlash on its output, L2 by linear ARX from the
-    trial v to y; the gain of that fit moves into L1 so that B22[0] = 1."""
-    out: list[NDArray[np.float64]] = []
-    y = rec.y
+    trial v to y over all records (with an offset per record when ``offsets``); the gain
+    of that fit moves into L1 so that B22[0] = 1. Returns (theta, the records' offsets)."""
+    out: list[tuple[NDArray[np.float64], list[float]]] = []
     tries = 0
     while len(out) < count and tries < 20 * count:
         tries += 1
         alpha1 = _poly_from_roots(rng.uniform(-0.9, 0.95, st.n1))
         beta1 = np.concatenate([[1.0], -_poly_from_roots(rng.uniform(-2.0, 0.9, st.n1 - 1))]) if st.n1 > 1 else np.ones(1)
-        o = _lfilter(alpha1, beta1, rec.u)
-        so = float(np.std(o))
+        os_ = [_lfilter(alpha1, beta1, rec.u) for rec in recs]
+        so = float(np.std(np.concatenate(os_)))
         if not np.isfinite(so) or so == 0:
             continue
         d1, d2 = rng.uniform(0.0, 0.3, 2) * so
         m2 = float(rng.uniform(0.7, 1.3))
-        v, _ = Backlash(m1=1.0, m2=m2, d1=d1, d2=d2).apply(o)
-        arx = _arx_l2(v, y, st.n2)
+        vs = [Backlash(m1=1.0, m2=m2, d1=d1, d2=d2).apply(o)[0] for o in os_]
+        arx = _arx_records(vs, [rec.y for rec in recs], st.n2, offsets)
         if arx is None or arx[2] <= 0:
             continue
-        alpha2, beta2, g = arx
+        alpha2, beta2, g, level = arx
         A11, B11 = from_difference_equation(alpha1, beta1 * g)
         A22, B22 = from_difference_equation(alpha2, beta2)
-        out.append(np.concatenate([A11[-1], B11, [d1 * g, m2, d2 * g], A22[-1], B22[1:]]))
+        out.append((np.concatenate([A11[-1], B11, [d1 * g, m2, d2 * g], A22[-1], B22[1:]]), level))
     if not out:
         raise ValueError("no usable starting model: every linear fit of L2 was unstable or had no gain "
                          "(is y related to u at all?)")
@@ -383,20 +461,25 @@ def _whiteness(e: NDArray[np.float64], S: NDArray[np.float64], lags: int = 20) -
     return max(abs(float(z[:-k] @ z[k:]) / denom) for k in range(1, lags + 1))
 
 
-def _sides(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64]) -> tuple[int, int]:
+def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record]) -> tuple[int, int]:
     A11, B11, (d1, m2, d2), _, _ = st.split(theta)
     alpha, beta = difference_equation(A11, B11)
-    o = _lfilter(alpha, beta, u)
-    _, zone = Backlash(1.0, m2, d1, d2).apply(o)
-    return int(np.sum(zone == 1)), int(np.sum(zone == 3))
+    rising = falling = 0
+    for rec in recs:
+        o = _lfilter(alpha, beta, rec.u)
+        _, zone = Backlash(1.0, m2, d1, d2).apply(o)
+        rising += int(np.sum(zone == 1))
+        falling += int(np.sum(zone == 3))
+    return rising, falling
 
 
 def identify(
-    u: ArrayLike,
-    y: ArrayLike,
+    u: Union[ArrayLike, Sequence[ArrayLike]],
+    y: Union[ArrayLike, Sequence[ArrayLike]],
     orders: Sequence[int],
     *,
     dt: float = 1.0,
+    offsets: bool = True,
     criterion: str = "prediction",
     starts: int = 12,
     rounds: int = 3,
@@ -405,25 +488,37 @@ def identify(
     theta0: Optional[ArrayLike] = None,
     x0: Optional[ArrayLike] = None,
     P0: Optional[ArrayLike] = None,
-    source: str = "the record",
+    source: Union[str, Sequence[str]] = "the record",
     progress: Optional[Callable[[str, int, int], None]] = None,
 ) -> Identification:
     """Identifies a sandwich system with backlash of the given orders from u and y.
 
     Parameters
     ----------
-    u : array_like, (N,)
-        The input, finite; persistently exciting of order n1 + n2 + 1 at least. The
-        record must have at least max(200, 20 (2 n1 + 2 n2 + 2)) samples
-        (:func:`check_record`).
-    y : array_like, (N,) or (N, 1)
-        The single measured output; NaN marks a missing sample (at most half of
-        them). The record should start at rest (x(0) = 0).
+    u : array_like, (N,), or a list of them
+        The input, finite; persistently exciting of order n1 + n2 + 1 at least, and
+        reversing at least once. Each record must have at least
+        max(200, 20 (2 n1 + 2 n2 + 2)) samples (:func:`check_record`). A list (or
+        tuple) of arrays is several records of one system: one model is fitted to
+        all of them (the likelihood is the sum of the records' likelihoods), each
+        record with its own start and offset.
+    y : array_like, (N,) or (N, 1), or a list of them
+        The single measured output (one array per record of ``u``); NaN marks a
+        missing sample (at most half of them). A record may start anywhere: each
+        record's initial state x(0), its backlash memory v(-1) and (with
+        ``offsets``) a constant offset of y are estimated with the model.
     orders : sequence of two int
         (n1, n2), the orders of L1 and L2, each >= 1.
     dt : float, default 1.0
         The sample time (> 0) written into the identified model; it does not enter
         the fit.
+    offsets : bool, default True
+        Whether each record's y has an unknown constant offset (an encoder's zero),
+        estimated with the model. The record then determines d1 + m2 d2 but not how
+        the band splits into d1 and d2 (a shift of the band is an offset:
+        :mod:`sandlash.identify.records`), and the result gives the centred split
+        d1 = d2. False takes y's zero as the model's (no offset), which determines
+        d1 and d2 apart.
     criterion : {"prediction", "simulation"}, default "prediction"
         The last stage: maximum likelihood of the unscented filter's innovations, or
         the simulation error alone (its standard errors come from the simulation-error
@@ -452,13 +547,16 @@ def identify(
         instead of the seeded starts; None (default) uses the seeded starts.
     x0 : array_like, (n1 + n2,), optional
         Prior mean of the initial state of the prediction-error stage's filter, in the
-        coordinates of the identified structure (observer form); default zeros, a
-        record that starts at rest. Passed as for :func:`sandlash.estimate`.
+        coordinates of the identified structure (observer form), for every record;
+        default each record's x(0) as the simulation-error stage estimated it. Passed
+        as for :func:`sandlash.estimate`.
     P0 : float, (n,) or (n, n), optional
         Its prior covariance (scalar times I, diagonal, or matrix); default
-        ``1e-4 var(y) I``. Used as given (no ``prior_var_cap``: the start is near rest).
-    source : str, default "the record"
-        How error messages and warnings name the record (e.g. its file name).
+        ``1e-4 var(y) I`` of each record (about the estimated x(0)). Used as given
+        (no ``prior_var_cap``).
+    source : str or sequence of str, default "the record"
+        How error messages and warnings name the record (e.g. its file name), or
+        each record.
     progress : callable(stage, done, total), optional
         Called after each start's brief simulation-error fit and after each fit of
         the prediction-error stage, with the stage's name ("simulation error, starts",
@@ -470,15 +568,17 @@ def identify(
     -------
     Identification
         The identified normalised model with its parameters, standard errors, noise
-        variances, simulation fit, whiteness and the filter prior used. Only a fit
-        that passed every check below is returned, so its standard errors stand.
+        variances, simulation fit, whiteness, the filter prior used, each record's
+        start and offset (``initial``), and the play in the input's and the output's
+        units (``play_u``, ``play_y`` with their standard errors). Only a fit that
+        passed every check below is returned, so its standard errors stand.
 
     Raises
     ------
     ValueError
         For a bad argument, a record :func:`check_record` refuses (a non-finite u
-        or an infinite y names its sample), or when no start gives a usable fit
-        (naming ``source``).
+        or an infinite y names its sample; an input that never reverses), or when no
+        start gives a usable fit (naming ``source``).
     IdentificationError
         When the record does not determine the model (``kind`` "not-identifiable",
         ``parameters`` naming which: a side of the backlash never engaged; a singular
@@ -493,9 +593,9 @@ def identify(
     Warns
     -----
     IdentificationWarning
-        When the record limits the result: missing samples, no start at rest, a
-        side of the backlash reached at fewer than 20 samples, innovations that are
-        not white (simulation criterion).
+        When the record limits the result: missing samples, an input that reverses
+        only a few times, a side of the backlash reached at fewer than 20 samples,
+        innovations that are not white (simulation criterion).
     """
     if criterion not in ("prediction", "simulation"):
         raise ValueError(f"criterion must be 'prediction' or 'simulation', got {criterion!r}")
@@ -504,9 +604,17 @@ def identify(
     except (TypeError, ValueError):
         raise ValueError(f"orders must be two integers (n1, n2), got {orders!r}") from None
     st = Structure(n1, n2)
-    rec = check_record(u, y, st, source=source)
-    x0 = _checks.state(x0, n1 + n2, "x0")
-    P0 = default_P0(st, rec) if P0 is None else covariance(P0, n1 + n2, "P0", definite=False)
+    us, ys = _split_records(u, y)
+    names = [source] * len(us) if isinstance(source, str) else [str(x) for x in source]
+    if len(names) != len(us):
+        raise ValueError(f"source names {len(names)} records, u and y hold {len(us)}")
+    if len(us) > 1 and isinstance(source, str):
+        names = [f"{source} (record {i + 1})" for i in range(len(us))]
+    recs = [check_record(uu, yy, st, source=nm) for uu, yy, nm in zip(us, ys, names)]
+    label_all = names[0] if len(names) == 1 else ", ".join(names)
+    source = label_all
+    x0_given = None if x0 is None else _checks.state(x0, n1 + n2, "x0")
+    P0_given = None if P0 is None else covariance(P0, n1 + n2, "P0", definite=False)
     if theta0 is not None:
         theta0 = np.asarray(theta0, dtype=np.float64)
         st.split(theta0)
@@ -517,32 +625,42 @@ def identify(
     if not (isinstance(keep, (int, np.integer)) and keep >= 1):
         raise ValueError(f"keep must be an integer >= 1, got {keep!r}")
     rng = np.random.default_rng(seed)
-    limit = white_limit(rec.steps)
+    steps = sum(rec.steps for rec in recs)
+    limit = white_limit(steps)
     sim: Optional[SimulationResult] = None
+    sim_starts: tuple[Start, ...] = ()
     pe: Optional[PredictionResult] = None
     fits: list[PredictionResult] = []  # every likelihood fit made: rivals of the best
+    lik: dict[str, tuple] = {}  # the likelihood's records, made once (see _one_round)
     tried = 0
     failure = ""
     verdict: tuple[list[str], str, Optional[NDArray[np.float64]]] = ([], "", None)
     for round_ in range(1 if theta0 is not None else int(rounds)):
-        start_list = [theta0] if theta0 is not None else _starts(st, rec, int(starts), rng)
+        if theta0 is not None:
+            start_list = [(theta0, [float(np.nanmean(rec.y - simulate_output(st, theta0, rec.u))) if offsets else 0.0
+                                    for rec in recs])]
+        else:
+            start_list = _starts(st, recs, int(starts), rng, offsets)
         tried += len(start_list)
         label = f"round {round_ + 1}: " if round_ else ""
         try:
-            sim_r, pe_all = _one_round(st, rec, start_list, keep, criterion, label, progress, x0, P0)
+            sim_r, starts_r, pe_all = _one_round(st, recs, start_list, keep, criterion, label, progress, x0_given,
+                                                 P0_given, offsets, lik)
         except ValueError as exc:
             failure = str(exc)
             continue
         if sim is None or sim_r.cost < sim.cost:
-            sim = sim_r
+            sim, sim_starts = sim_r, starts_r
         if criterion == "simulation":
             break
+        records = lik["records"]
+        xf, Pf = _fallback_prior(st, records)
         fits += pe_all
         best = min(pe_all, key=lambda p: p.nll)
         if pe is None or best.nll < pe.nll:
             # make the best converge, then look along its least determined direction
             # for a better optimum (where the other optima of a flat record lie)
-            pe, more = _settle(st, rec, best, x0, P0, label, progress)
+            pe, more = _settle(st, records, best, xf, Pf, label, progress)
             fits += more
         assert pe is not None
         # every round runs: on a weakly exciting record the likelihood has several
@@ -550,14 +668,15 @@ def identify(
         # deeper one, or a rival that shows its intervals too narrow (measured on the
         # coverage study's square-plus-sine records: docs/identification.md)
     if pe is not None:
-        verdict = _undetermined(st, rec, pe, fits, x0, P0)
+        xf, Pf = _fallback_prior(st, lik["records"])
+        verdict = _undetermined(st, lik["records"], pe, fits, xf, Pf)
     if sim is None or (criterion == "prediction" and pe is None):
         raise ValueError(f"{source}: {failure}")
     evaluations = 0
     converged = True
     if criterion == "prediction":
         assert pe is not None  # checked just above
-        names, reason, supported = verdict
+        bad_names, reason, supported = verdict
         # the covariance the likelihood supports (another finite-difference step's
         # where the first one straddled a kink of the filter's innovations)
         pe = dataclasses.replace(pe, cov=pe.cov if supported is None else supported)
@@ -566,19 +685,22 @@ def identify(
         noise_se = pe.noise_se
         nll, white = pe.nll, _whiteness(pe.innovation, pe.innovation_var)
         converged, evaluations = pe.converged, sum(f.evaluations for f in fits)
+        initial = tuple(lik["starts"])
     else:
         theta = sim.theta
+        initial = sim_starts
         converged, evaluations = sim.converged, sim.evaluations
-        se, cov = _simulation_se(st, rec, theta)
+        se, cov = _simulation_se(st, recs, theta, starts=initial)
         # the noise, for the filters that will use the model: the likelihood of the
         # ukf's innovations over (q1, q2, r) alone, theta held at the simulation fit
-        noise = _noise_only(st, rec, theta, x0, P0)
+        records = _likelihood_records(recs, initial, x0_given, P0_given, n1 + n2)
+        noise = _noise_only(st, records, theta, sim)
         q1, q2, r_ = noise.q1, noise.q2, noise.r
         noise_se = noise.noise_se
         nll, white = noise.nll, _whiteness(noise.innovation, noise.innovation_var)
-        names, reason = ([], "") if np.all(np.isfinite(se)) else (
+        bad_names, reason = ([], "") if np.all(np.isfinite(se)) else (
             list(st.names), "the information matrix is singular: the record does not tell the parameters apart")
-    rising, falling = _sides(st, theta, rec.u)
+    rising, falling = _sides(st, theta, recs)
     side_names: list[str] = []
     side_reasons: list[str] = []
     for count, side, which in ((rising, "rising", ["backlash.d1"]), (falling, "falling", ["backlash.m2", "backlash.d2"])):
@@ -593,20 +715,29 @@ def identify(
         # a side never engaged leaves its parameters without information: that
         # explains a singular information, and is the reason to give
         singular = reason.startswith("the information matrix is singular")
-        names = side_names + ([] if singular else [n for n in names if n not in side_names])
+        bad_names = side_names + ([] if singular else [n for n in bad_names if n not in side_names])
         reason = "; ".join(side_reasons + ([reason] if reason and not singular else []))
+    y_sims = [simulate_record(st, theta, rec.u, s0) for rec, s0 in zip(recs, initial)]
+    divergence = _divergence(st, theta, np.concatenate(y_sims))
+    if offsets and not divergence:
+        # the record sees d1 + m2 d2, not how it splits (module records): the centred split
+        theta, cov, initial = centred(st, theta, cov, initial)
+        se = np.sqrt(np.diag(cov)[:st.size]) if np.all(np.isfinite(cov[:st.size, :st.size])) else se
     system = st.system(theta, np.diag(np.concatenate([np.full(n1, q1), np.full(n2, q2)])), r_, dt=dt)
-    y_sim = simulate_output(st, theta, rec.u)
-    divergence = _divergence(st, theta, y_sim)
-    ok = converged and not names and not divergence
+    ok = converged and not bad_names and not divergence
+    fit = _pooled_fit(recs, y_sims) if not divergence else float("nan")
+    prior_x0 = np.array(initial[0].x0 if x0_given is None else x0_given, dtype=np.float64)
+    prior_P0 = lik["records"][0].P0 if "records" in lik else _likelihood_records(recs, initial, x0_given, P0_given,
+                                                                                  n1 + n2)[0].P0
     result = Identification(structure=st, theta=theta, se=se if ok else np.full_like(se, np.nan), q1=q1, q2=q2,
                             r=r_, noise_se=noise_se if ok else np.full(3, np.nan), system=system,
-                            fit=fit_ratio(rec.y, y_sim) if not divergence else float("nan"), nll=nll,
+                            fit=fit, nll=nll,
                             whiteness=white, criterion=criterion, simulation=sim, starts=tried, cov=cov,
-                            steps=rec.steps, prior_x0=x0, prior_P0=P0, converged=converged,
-                            undetermined=tuple(names), evaluations=evaluations,
+                            steps=steps, prior_x0=prior_x0, prior_P0=np.array(prior_P0), converged=converged,
+                            undetermined=tuple(bad_names), evaluations=evaluations,
                             reason=divergence or ("" if converged else f"the fit did not converge after "
-                                                  f"{evaluations} evaluations") if not names else reason)
+                                                  f"{evaluations} evaluations") if not bad_names else reason,
+                            initial=tuple(initial), offsets_estimated=bool(offsets), sources=tuple(names))
     if divergence:
         raise IdentificationError(f"{source}: {divergence}", "diverged", (), divergence, result)
     if not converged:
@@ -614,9 +745,9 @@ def identify(
         raise IdentificationError(f"{source}: {what} did not converge after {evaluations} evaluations (from "
                                   f"{tried} starts; more --rounds or --starts, or a richer record, may help)",
                                   "not-converged", (), result.reason, result)
-    if names:
-        raise IdentificationError(f"{source}: {', '.join(names)} {'is' if len(names) == 1 else 'are'} not determined "
-                                  f"by this record: {reason}", "not-identifiable", names, reason, result)
+    if bad_names:
+        raise IdentificationError(f"{source}: {', '.join(bad_names)} {'is' if len(bad_names) == 1 else 'are'} not "
+                                  f"determined by this record: {reason}", "not-identifiable", bad_names, reason, result)
     if np.isfinite(white) and white > limit:
         why = (f"the filter's innovations are not white (largest autocorrelation {white:.3f} at lags 1..{WHITE_LAGS}, "
                f"the check wants below 6 / sqrt(N) = {limit:.3f})")
@@ -631,6 +762,35 @@ def identify(
         warnings.warn(f"{source}: {why}: the orders may be too low, or the fit found a local optimum (try more "
                       "starts)", IdentificationWarning, stacklevel=2)
     return result
+
+
+def _split_records(u: Union[ArrayLike, Sequence[ArrayLike]], y: Union[ArrayLike, Sequence[ArrayLike]]
+                   ) -> tuple[list[ArrayLike], list[ArrayLike]]:
+    """u and y as lists of records: a list or tuple of arrays is several records, one
+    array (or a list of numbers) is one."""
+    def many(a: object) -> bool:
+        return isinstance(a, (list, tuple)) and len(a) > 0 and all(np.ndim(x) >= 1 for x in a)
+
+    mu, my = many(u), many(y)
+    if mu != my:
+        raise ValueError("u and y must both be one record (arrays) or both a list of records (a list of arrays each)")
+    if not mu:
+        return [u], [y]
+    us, ys = list(u), list(y)  # type: ignore[arg-type]
+    if len(us) != len(ys):
+        raise ValueError(f"u holds {len(us)} records and y {len(ys)}; give one y for each u")
+    return us, ys
+
+
+def _pooled_fit(recs: Sequence[Record], y_sims: Sequence[NDArray[np.float64]]) -> float:
+    """1 - ||y - y_sim|| / ||y - mean y|| over all records, each about its own mean."""
+    err, spread = 0.0, 0.0
+    for rec, ys in zip(recs, y_sims):
+        ok = np.isfinite(rec.y)
+        yy = rec.y[ok]
+        err += float(np.sum((yy - ys[ok]) ** 2))
+        spread += float(np.sum((yy - yy.mean()) ** 2))
+    return 1.0 - float(np.sqrt(err / spread))
 
 
 def _divergence(st: Structure, theta: NDArray[np.float64], y_sim: NDArray[np.float64]) -> str:
@@ -822,46 +982,76 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
                                       "determine them"), cov
 
 
-def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep: int, criterion: str, label: str,
-               progress: Optional[Callable[[str, int, int], None]], x0: NDArray[np.float64], P0: NDArray[np.float64]
-               ) -> tuple[SimulationResult, list[PredictionResult]]:
-    """One round of the pipeline: every start briefly by simulation error, the best
-    ``keep`` of those to convergence; then (prediction criterion) SHORT_ITERATIONS of
-    the likelihood from every distinct fit, and the ``keep`` best by likelihood to
-    convergence. Returns the best simulation fit and every likelihood fit, short ones
-    included (none with the simulation criterion)."""
-    first: list[SimulationResult] = []
-    for i, th in enumerate(start_list):
-        first.append(simulation_fit(st, rec, th, max_evaluations=40 if len(start_list) > 1 else 400))
+def _rest_starts(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record],
+                 levels: Sequence[float]) -> list[Start]:
+    return [rest_start(st, theta, rec.u, rec.y, c) for rec, c in zip(recs, levels)]
+
+
+def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Optional[NDArray[np.float64]],
+                        P0: Optional[NDArray[np.float64]], n: int) -> tuple[Record, ...]:
+    """The records as the prediction-error stage filters them: y less the record's
+    offset, the prior mean its estimated x(0) (or the given ``x0``), the covariance
+    ``P0`` or 1e-4 var(y) I of that record, the memory its estimated v(-1)."""
+    out = []
+    for rec, s in zip(recs, starts):
+        ok = np.isfinite(rec.y)
+        P = P0 if P0 is not None else max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(n)
+        out.append(Record(rec.u, rec.y - s.offset, x0=np.array(s.x0 if x0 is None else x0, dtype=np.float64),
+                          P0=np.array(P, dtype=np.float64), v0=float(s.v0)))
+    return tuple(out)
+
+
+def _one_round(st: Structure, recs: Sequence[Record], start_list: Sequence[tuple[NDArray[np.float64], list[float]]],
+               keep: int, criterion: str, label: str, progress: Optional[Callable[[str, int, int], None]],
+               x0: Optional[NDArray[np.float64]], P0: Optional[NDArray[np.float64]], offsets: bool,
+               lik: dict[str, tuple]
+               ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult]]:
+    """One round of the pipeline: every start briefly by simulation error (the
+    parameters with each record's start), the best ``keep`` of those to convergence;
+    then (prediction criterion) SHORT_ITERATIONS of the likelihood from every distinct
+    fit, and the ``keep`` best by likelihood to convergence. The likelihood's records
+    (offsets removed, each filtered from its start) are made once, from the first
+    round's best simulation fit, and kept in ``lik`` for every later fit, so that all
+    likelihoods compare. Returns the best simulation fit, its starts and every
+    likelihood fit, short ones included (none with the simulation criterion)."""
+    first: list[tuple[SimulationResult, tuple[Start, ...]]] = []
+    for i, (th, level) in enumerate(start_list):
+        first.append(fit_records(st, recs, th, _rest_starts(st, th, recs, level), offsets=offsets,
+                                 max_evaluations=40 if len(start_list) > 1 else 400))
         if progress is not None:
             progress(f"{label}simulation error, starts", i + 1, len(start_list))
-    first.sort(key=lambda r: r.cost)
+    first.sort(key=lambda r: r[0].cost)
     if len(start_list) == 1:
         best = first
     else:
-        best = sorted((simulation_fit(st, rec, r.theta, max_evaluations=400) for r in first[:keep]),
-                      key=lambda r: r.cost)
-    distinct: list[SimulationResult] = []
-    for r in best:
-        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
-            distinct.append(r)
+        best = sorted((fit_records(st, recs, r.theta, sts, offsets=offsets, max_evaluations=400)
+                       for r, sts in first[:keep]), key=lambda r: r[0].cost)
+    distinct: list[tuple[SimulationResult, tuple[Start, ...]]] = []
+    for r, sts in best:
+        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d, _ in distinct):
+            distinct.append((r, sts))
     if criterion != "prediction":
-        return distinct[0], []
+        return distinct[0][0], distinct[0][1], []
+    if "records" not in lik:
+        lik["starts"] = distinct[0][1]
+        lik["records"] = _likelihood_records(recs, distinct[0][1], x0, P0, st.n1 + st.n2)
+    records = lik["records"]
     # the prediction stage's candidates: the refined fits and every brief one. On a
     # weakly exciting record the simulation error ranks the starts badly (its optimum
     # is not the likelihood's, and the weak direction hardly moves it), so each
     # candidate gets a few scoring iterations and the likelihood ranks them
-    for r in first:
-        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d in distinct):
-            distinct.append(r)
-    ok = np.isfinite(rec.y)
+    for r, sts in first:
+        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d, _ in distinct):
+            distinct.append((r, sts))
+    spread = float(np.var(np.concatenate([rec.y[np.isfinite(rec.y)] for rec in recs])))
+    total = sum(int(np.isfinite(rec.y).sum()) for rec in recs)
+    x0_, P0_ = _fallback_prior(st, records)
     short: list[PredictionResult] = []
     failures: list[str] = []
-    for i, r in enumerate(distinct):
-        e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
-        s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
+    for i, (r, _) in enumerate(distinct):
+        s2 = max(r.cost / total, 1e-12 * spread)
         try:
-            short.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0, P0=P0,
+            short.append(prediction_fit(st, records, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0_, P0=P0_,
                                         max_iterations=SHORT_ITERATIONS))
         except ValueError as exc:
             failures.append(str(exc))
@@ -875,23 +1065,33 @@ def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep
         if p.converged:
             results.append(p)
         else:
-            again = _refit(st, rec, _z(p), x0, P0)
+            again = _refit(st, records, _z(p), x0_, P0_)
             results.append(p if again is None or again.nll > p.nll else again)
         if progress is not None:
             progress(f"{label}prediction error", i + 1, min(keep, len(short)))
     # every short fit is returned too: one within 1.92 of the best but far from it in
     # some parameter shows that parameter's interval too narrow, converged or not
-    return distinct[0], results + [p for p in short[keep:]]
+    return distinct[0][0], distinct[0][1], results + [p for p in short[keep:]]
 
 
-def _noise_only(st: Structure, rec: Record, theta: NDArray[np.float64], x0: NDArray[np.float64],
-                P0: NDArray[np.float64]) -> PredictionResult:
-    ok = np.isfinite(rec.y)
-    e = simulate_output(st, theta, rec.u)[ok] - rec.y[ok]
-    s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
+def _fallback_prior(st: Structure, records: Sequence[Record]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The x0, P0 arguments for the fits on ``records`` (each record has its own prior,
+    so they are only the shapes' placeholders): the first record's."""
+    r = records[0]
+    n = st.n1 + st.n2
+    x0 = np.zeros(n) if r.x0 is None else r.x0
+    return x0, (np.eye(n) if r.P0 is None else r.P0)
+
+
+def _noise_only(st: Structure, records: Sequence[Record], theta: NDArray[np.float64],
+                sim: SimulationResult) -> PredictionResult:
+    total = sum(int(np.isfinite(rec.y).sum()) for rec in records)
+    spread = float(np.var(np.concatenate([rec.y[np.isfinite(rec.y)] for rec in records])))
+    s2 = max(sim.cost / total, 1e-12 * spread)
     free = np.zeros(st.size + 3, dtype=bool)
     free[st.size:] = True
-    return prediction_fit(st, rec, theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0, P0=P0, free=free)
+    x0, P0 = _fallback_prior(st, records)
+    return prediction_fit(st, records, theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0, P0=P0, free=free)
 
 
 # Bandwidth (lags) of the Newey-West correction of the simulation-error standard
@@ -901,33 +1101,42 @@ def _noise_only(st: Structure, rec: Record, theta: NDArray[np.float64], x0: NDAr
 NEWEY_WEST_LAGS = 200
 
 
-def _simulation_se(st: Structure, rec: Record, theta: NDArray[np.float64], bandwidth: int = NEWEY_WEST_LAGS
+def _simulation_se(st: Structure, recs: Union[Record, Sequence[Record]], theta: NDArray[np.float64],
+                   bandwidth: int = NEWEY_WEST_LAGS, starts: Optional[Sequence[Start]] = None
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Standard errors of a simulation-error fit: the least-squares sandwich
     (J'J)^-1 Omega (J'J)^-1, Omega the Bartlett-weighted sum of the autocovariances of
     g(k) = J(k)' e(k) over ``bandwidth`` lags (on the full time grid: a missing
-    sample contributes g = 0). The Jacobian is by central differences, one-sided at a
-    bound (d = 0)."""
+    sample contributes g = 0), summed over the records. The Jacobian is by central
+    differences, one-sided at a bound (d = 0), over theta with the records' starts
+    held (the offsets' one direction that the data do not see, a shift of the band
+    against the offsets, is thereby fixed)."""
     from .batch import parameter_bounds
 
-    ok = np.isfinite(rec.y)
+    recs = parts(recs)
+    starts = [None] * len(recs) if starts is None else list(starts)
     lb, ub = parameter_bounds(st)
-    yy = np.where(ok, rec.y, 0.0)
-    e = np.where(ok, simulate_output(st, theta, rec.u) - yy, 0.0)
-    J = np.empty((rec.steps, st.size))
-    for i in range(st.size):
-        h = 1e-6 * max(abs(theta[i]), 1e-2)
-        tp, tm = theta.copy(), theta.copy()
-        tp[i] = min(theta[i] + h, ub[i])
-        tm[i] = max(theta[i] - h, lb[i])
-        J[:, i] = (simulate_output(st, tp, rec.u) - simulate_output(st, tm, rec.u)) / (tp[i] - tm[i])
-    J[~ok] = 0.0
-    g = J * e[:, None]
-    meat = g.T @ g
-    for lag in range(1, min(bandwidth, rec.steps - 1) + 1):
-        G = g[lag:].T @ g[:-lag]
-        meat += (1.0 - lag / (bandwidth + 1.0)) * (G + G.T)
-    bread = inverse_information(J.T @ J)
+    meat = np.zeros((st.size, st.size))
+    JJ = np.zeros((st.size, st.size))
+    for rec, s in zip(recs, starts):
+        ok = np.isfinite(rec.y)
+        yy = np.where(ok, rec.y, 0.0)
+        e = np.where(ok, simulate_record(st, theta, rec.u, s) - yy, 0.0)
+        J = np.empty((rec.steps, st.size))
+        for i in range(st.size):
+            h = 1e-6 * max(abs(theta[i]), 1e-2)
+            tp, tm = theta.copy(), theta.copy()
+            tp[i] = min(theta[i] + h, ub[i])
+            tm[i] = max(theta[i] - h, lb[i])
+            J[:, i] = (simulate_record(st, tp, rec.u, s) - simulate_record(st, tm, rec.u, s)) / (tp[i] - tm[i])
+        J[~ok] = 0.0
+        g = J * e[:, None]
+        meat += g.T @ g
+        for lag in range(1, min(bandwidth, rec.steps - 1) + 1):
+            G = g[lag:].T @ g[:-lag]
+            meat += (1.0 - lag / (bandwidth + 1.0)) * (G + G.T)
+        JJ += J.T @ J
+    bread = inverse_information(JJ)
     with np.errstate(invalid="ignore", over="ignore"):
         cov = bread @ meat @ bread
     return np.sqrt(np.diag(cov)), cov

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -35,7 +35,8 @@ from .. import _checks, _core
 from ..model import covariance
 from .structure import Structure
 
-__all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "SimulationResult", "PredictionResult",
+__all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "Records", "parts", "SimulationResult",
+           "PredictionResult",
            "Likelihood", "simulation_fit", "prediction_fit", "simulate_output"]
 
 
@@ -47,21 +48,55 @@ class Record:
     Made by :func:`sandlash.identify.check_record`, which checks it; each parameter
     is also the field of that name.
 
+    A fit takes one Record or a sequence of them (several records of one system): the
+    likelihood is then the sum of the records' likelihoods, each record filtered from its
+    own prior.
+
     Parameters
     ----------
     u : ndarray, shape (N,)
         The input, finite, float64.
     y : ndarray, shape (N,)
-        The single output, float64; NaN marks a missing sample.
+        The single output, float64; NaN marks a missing sample (with any output offset
+        already removed: the filter sees y as it is).
+    x0 : ndarray, shape (n,), optional
+        This record's filter prior mean; None (default) takes the fit's ``x0``.
+    P0 : ndarray, shape (n, n), optional
+        This record's filter prior covariance; None (default) takes the fit's ``P0``.
+    v0 : float, default 0.0
+        This record's backlash memory v(-1), known to the filter.
     """
 
     u: NDArray[np.float64]
     y: NDArray[np.float64]
+    x0: Optional[NDArray[np.float64]] = None
+    P0: Optional[NDArray[np.float64]] = None
+    v0: float = 0.0
 
     @property
     def steps(self) -> int:
         """The number of samples N."""
         return self.u.shape[0]
+
+
+#: One record, or several records of one system (their likelihoods add).
+Records = Union[Record, Sequence[Record]]
+
+
+def parts(rec: Records) -> tuple[Record, ...]:
+    """The records of ``rec``: itself when it is one :class:`Record`.
+
+    Parameters
+    ----------
+    rec : Record or sequence of Record
+        One record or several.
+
+    Returns
+    -------
+    tuple of Record
+        The records, in order.
+    """
+    return (rec,) if isinstance(rec, Record) else tuple(rec)
 
 
 def parameter_bounds(st: Structure) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -89,11 +124,25 @@ def parameter_bounds(st: Structure) -> tuple[NDArray[np.float64], NDArray[np.flo
     return lb, ub
 
 
-def default_P0(st: Structure, rec: Record) -> NDArray[np.float64]:
-    """The filter prior's covariance of the prediction-error fit: small, 1e-4 var(y) I,
-    because the record starts at rest."""
-    ok = np.isfinite(rec.y)
-    return max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
+def default_P0(st: Structure, rec: Records) -> NDArray[np.float64]:
+    """The filter prior's covariance of the prediction-error fit when none is given:
+    1e-4 var(y) I (y of all the records), at least 1e-12 I.
+
+    Parameters
+    ----------
+    st : Structure
+        The orders n1, n2.
+    rec : Record or sequence of Record
+        The record(s).
+
+    Returns
+    -------
+    (n, n) ndarray
+        The prior covariance.
+    """
+    y = np.concatenate([r.y for r in parts(rec)])
+    ok = np.isfinite(y)
+    return max(1e-4 * float(np.var(y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
 
 
 def simulate_output(st: Structure, theta: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
@@ -286,23 +335,29 @@ class PredictionResult:
 class _Predictor:
     """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r]."""
 
-    def __init__(self, st: Structure, rec: Record, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
+    def __init__(self, st: Structure, rec: Records, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
         self.st = st
-        self.u = np.ascontiguousarray(rec.u)
-        self.y = np.ascontiguousarray(rec.y.reshape(-1, 1))
-        self.x0 = x0
-        self.P0 = P0
+        # per record: u, y, the prior and v(-1); a record's own prior overrides the fit's
+        self.records = [(np.ascontiguousarray(r.u), np.ascontiguousarray(r.y.reshape(-1, 1)),
+                         x0 if r.x0 is None else np.ascontiguousarray(r.x0),
+                         P0 if r.P0 is None else np.ascontiguousarray(r.P0), float(r.v0)) for r in parts(rec)]
         self.calls = 0
 
     def __call__(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         st = self.st
         theta, (lq1, lq2, lr) = z[:st.size], z[st.size:]
         q = np.concatenate([np.full(st.n1, np.exp(lq1)), np.full(st.n2, np.exp(lq2))])
-        model = st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]))
         self.calls += 1
-        out = _core.estimate(model, "ukf", self.u, self.y, self.x0, self.P0)
-        updated = out.updated
-        return out.innovation[updated, 0], out.innovation_cov[updated, 0, 0]
+        es, Ss = [], []
+        for u, y, x0, P0, v0 in self.records:  # the records' likelihoods add: their innovations stack
+            model = st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]), v0=v0)
+            out = _core.estimate(model, "ukf", u, y, x0, P0)
+            updated = out.updated
+            es.append(out.innovation[updated, 0])
+            Ss.append(out.innovation_cov[updated, 0, 0])
+        if len(es) == 1:
+            return es[0], Ss[0]
+        return np.concatenate(es), np.concatenate(Ss)
 
 
 # Relative step of the central differences of e(k) and S(k) (absolute for the log noise
@@ -370,15 +425,15 @@ class Likelihood:
     ----------
     st : Structure
         The orders n1, n2 of the model.
-    rec : Record
-        The record; the filter skips the update where y is missing.
+    rec : Record or sequence of Record
+        The record(s); the filter skips the update where y is missing.
     x0 : (n,) ndarray
         The filter's prior mean.
     P0 : (n, n) ndarray
         The filter's prior covariance.
     """
 
-    def __init__(self, st: Structure, rec: Record, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
+    def __init__(self, st: Structure, rec: Records, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
         self._pred = _Predictor(st, rec, x0, np.ascontiguousarray(P0))
         self._st = st
 
@@ -413,7 +468,7 @@ class Likelihood:
 
 def prediction_fit(
     st: Structure,
-    rec: Record,
+    rec: Records,
     theta0: ArrayLike,
     noise0: tuple[float, float, float],
     *,
@@ -431,8 +486,10 @@ def prediction_fit(
     ----------
     st : Structure
         The orders n1, n2 of the model; Q has q1 on L1's n1 states, q2 on L2's n2.
-    rec : Record
-        The record; the filter skips the update where y is missing.
+    rec : Record or sequence of Record
+        The record(s): the likelihood is the sum over the records, each filtered from
+        its own prior (its ``x0``, ``P0``, ``v0``; the arguments where it has none). The
+        filter skips the update where y is missing.
     theta0 : array_like, (size,)
         The starting parameters (order of :attr:`Structure.names`); must be stable,
         and are moved into :func:`parameter_bounds`.

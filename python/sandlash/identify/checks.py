@@ -12,7 +12,11 @@ from numpy.typing import ArrayLike
 
 from .. import _checks
 from .batch import Record
+from .records import reversals
 from .structure import Structure
+
+#: Fewer reversals of the input's direction than this draws a warning (none: refused).
+MIN_REVERSALS = 10
 
 __all__ = ["IdentificationWarning", "check_record"]
 
@@ -45,13 +49,14 @@ def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: st
     ------
     ValueError
         Naming ``source``: a record too short for the number of parameters, an input
-        that is constant or not persistently exciting, an output that is constant or
-        mostly missing, more than one output column.
+        that is constant, not persistently exciting or never reverses its direction,
+        an output that is constant or mostly missing, more than one output column.
 
     Warns
     -----
     IdentificationWarning
-        When some samples of y are missing.
+        When some samples of y are missing, or the input reverses fewer than
+        MIN_REVERSALS (10) times.
     """
     try:
         u = _checks.signal(u, "u")
@@ -92,10 +97,12 @@ def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: st
     yy = y[ok]
     if float(np.ptp(yy)) <= 1e-12 * max(float(np.max(np.abs(yy))), 1.0):
         raise ValueError(f"{source}: the output y is constant ({yy[0]:g}); the input did not move the system")
-    head = y[:10][np.isfinite(y[:10])]
-    if head.size and abs(float(np.median(head))) > 0.1 * float(np.ptp(yy)):
-        warnings.warn(f"{source}: the record does not seem to start at rest (the first samples of y are near "
-                      f"{float(np.median(head)):.4g}, the range of y is {float(np.ptp(yy)):.4g}); the model has no "
-                      "offset and assumes x(0) = 0: remove the operating point from u and y, or start the record "
-                      "at rest", IdentificationWarning, stacklevel=2)
+    turns = reversals(u)
+    if turns == 0:
+        raise ValueError(f"{source}: the input u never reverses its direction, so the backlash is never crossed and "
+                         "its play cannot be identified: use an input that moves the axis back and forth")
+    if turns < MIN_REVERSALS:
+        warnings.warn(f"{source}: the input u reverses its direction only {turns} times; the play is poorly "
+                      f"determined (an input that reverses at least {MIN_REVERSALS} times, such as a random binary "
+                      "signal, determines it)", IdentificationWarning, stacklevel=2)
     return Record(u=u, y=y)

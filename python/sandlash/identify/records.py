@@ -1,0 +1,379 @@
+"""Records that start anywhere, several records of one system, and the play in the
+machine's units.
+
+Each record r has its own start: the initial state x_r(0), the backlash memory
+v_r(-1) and, unless the output's zero is known, a constant offset c_r of y (an encoder
+zero): y_r(k) = C2 x2_r(k) + c_r + e_r(k). :func:`fit_records` estimates them with the
+model parameters by simulation error; the prediction-error stage then filters each
+record from its own start (prior mean x_r(0), the memory v_r(-1), y_r - c_r).
+
+**What an offset hides.** Shifting the backlash's output by a constant, v' = v - s,
+is the same as d1' = d1 + s, d2' = d2 - s / m2 (both lines of the band move by s in v),
+with c' = c + s G2(1) and L2's state moved with it: the output is unchanged. So with an
+unknown offset the record determines d1 + m2 d2 but not how the band splits into d1 and
+d2 (where the load's zero lies against the motor's). :func:`centred` picks the split
+d1 = d2, the band centred on o = 0 at v = 0, and moves the offsets to match.
+
+**The play.** At the input u = 0 (o = 0) the band's lines are v = -d1 and v = m2 d2;
+approaching that input from below and from above leaves the output at steady values
+G2(1) (d1 + m2 d2) apart (:func:`play`'s ``play_y``: the lost motion at the output).
+Referred to the input, the play is the input travel that a reversal loses: in the
+centred split (d1 = d2 = d) it is 2 d / G1(1), i.e. 2 (d1 + m2 d2) / ((1 + m2) G1(1))
+in any split (``play_u``); with m2 = 1 both are the familiar (d1 + d2) / G1(1) and
+G2(1) (d1 + d2). G1(1) = C1 (I - A11)^-1 B11 is the DC gain from u to o and G2(1) =
+C2 (I - A22)^-1 B22 the one from v to y. Both plays depend on the parameters only
+through quantities the record determines, with or without offsets; their standard
+errors come by the delta method from the parameters' covariance (:func:`play_std`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from typing import Optional, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import _core
+from .batch import Record, SimulationResult, check_stable, parameter_bounds
+from .structure import Structure
+
+__all__ = ["Start", "simulate_record", "rest_start", "fit_records", "dc_gains", "play", "play_std", "centred",
+           "reversals"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Start:
+    """Where one record starts: the state, the backlash memory and the output offset.
+
+    Each parameter is also the field of that name.
+
+    Parameters
+    ----------
+    x0 : ndarray, shape (n,)
+        The initial state x(0), in the identified structure's coordinates.
+    v0 : float
+        The backlash memory v(-1).
+    offset : float
+        The constant c added to the model's output (0 when offsets are not estimated).
+    """
+
+    x0: NDArray[np.float64]
+    v0: float
+    offset: float
+
+
+def simulate_record(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64],
+                    start: Optional[Start] = None) -> NDArray[np.float64]:
+    """The noise-free output of the model ``theta`` from a start (at rest and without
+    offset when ``start`` is None).
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    theta : (size,) ndarray
+        The parameters.
+    u : (N,) ndarray
+        The input.
+    start : Start, optional
+        x(0), v(-1) and the offset.
+
+    Returns
+    -------
+    (N,) ndarray
+        y(k) = C2 x2(k) + c of the noise-free model.
+    """
+    n = st.n1 + st.n2
+    x0 = np.zeros(n) if start is None else np.ascontiguousarray(start.x0, dtype=np.float64)
+    v0 = 0.0 if start is None else float(start.v0)
+    model = st.core_model(theta, np.zeros((n, n)), np.eye(1), v0=v0)
+    y = _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), x0)[:, 0]
+    return y if start is None else y + start.offset
+
+
+def dc_gains(st: Structure, theta: NDArray[np.float64]) -> tuple[float, float]:
+    """G1(1) = C1 (I - A11)^-1 B11 and G2(1) = C2 (I - A22)^-1 B22.
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    theta : (size,) ndarray
+        The parameters.
+
+    Returns
+    -------
+    tuple of float
+        The DC gains from u to o and from v to y (inf where a block has a pole at 1).
+    """
+    A11, B11, _, A22, B22 = st.split(theta)
+    out = []
+    for A, B in ((A11, B11), (A22, B22)):
+        try:
+            out.append(float(np.linalg.solve(np.eye(A.shape[0]) - A, B)[0]))  # C = [1, 0, ..]
+        except np.linalg.LinAlgError:
+            out.append(float("inf"))
+    return out[0], out[1]
+
+
+def rest_start(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64], y: NDArray[np.float64],
+               offset: float) -> Start:
+    """A start from the first samples: L1 at rest at u(0), L2 at rest at the output
+    y(0) - offset, the memory the nearest point of the band to that output's v.
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    theta : (size,) ndarray
+        The parameters.
+    u, y : (N,) ndarrays
+        The record (NaN in y for a missing sample).
+    offset : float
+        The output offset.
+
+    Returns
+    -------
+    Start
+        x(0), v(-1) and ``offset``.
+    """
+    A11, B11, (d1, m2, d2), A22, B22 = st.split(theta)
+    head = y[:10][np.isfinite(y[:10])]
+    y0 = float(head[0]) if head.size else offset
+    g1, g2 = dc_gains(st, theta)
+    x1 = np.linalg.solve(np.eye(st.n1) - A11, B11) * u[0]
+    o = x1[0]
+    v = (y0 - offset) / g2 if np.isfinite(g2) and g2 != 0 else 0.0
+    v = float(np.clip(v, o - d1, m2 * (o + d2)))
+    x2 = np.linalg.solve(np.eye(st.n2) - A22, B22) * v
+    x0 = np.concatenate([x1, x2])
+    if not np.all(np.isfinite(x0)):
+        return Start(np.zeros(st.n1 + st.n2), 0.0, offset)
+    return Start(x0, v, offset)
+
+
+def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
+                starts0: Sequence[Start], *, offsets: bool = True, max_evaluations: int = 400
+                ) -> tuple[SimulationResult, tuple[Start, ...]]:
+    """Minimises the simulation error of all records over the parameters and each
+    record's start (x(0), v(-1) and, with ``offsets``, the offset).
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    records : sequence of Record
+        The records (NaN in y where a sample is missing).
+    theta0 : (size,) ndarray
+        The starting parameters, stable (moved just inside the bounds).
+    starts0 : sequence of Start
+        Each record's starting start.
+    offsets : bool, default True
+        Whether the offsets are fitted (otherwise they stay as given).
+    max_evaluations : int, default 400
+        Largest number of evaluations of the residual.
+
+    Returns
+    -------
+    SimulationResult
+        The parameters, the cost (the sum of squared errors over all records), the
+        fit (1 - ||e|| / ||y - mean y||, each record about its own mean) and the
+        evaluations.
+    tuple of Start
+        The fitted starts.
+    """
+    from scipy.optimize import least_squares
+
+    check_stable(st, np.asarray(theta0, dtype=np.float64))
+    k, n = st.size, st.n1 + st.n2
+    b = st.backlash_slice.start
+    # per record: x(0), where v(-1) lies across the band at o(0) (0: on the rising
+    # line, 1: on the falling one; a memory outside the band is not one the backlash
+    # can hold, and the filter's play operator would treat it otherwise), the offset
+    per = n + 1 + int(offsets)
+    lb, ub = parameter_bounds(st)
+    extra_lb = np.tile(np.concatenate([np.full(n, -np.inf), [0.0], [-np.inf] * int(offsets)]), len(records))
+    extra_ub = np.tile(np.concatenate([np.full(n, np.inf), [1.0], [np.inf] * int(offsets)]), len(records))
+    lb = np.concatenate([lb, extra_lb])
+    ub = np.concatenate([ub, extra_ub])
+    oks = [np.isfinite(r.y) for r in records]
+    ys = [r.y[ok] for r, ok in zip(records, oks)]
+    total = sum(y.shape[0] for y in ys)
+    theta0 = np.asarray(theta0, dtype=np.float64)
+
+    def band(theta: NDArray[np.float64], x0: NDArray[np.float64]) -> tuple[float, float]:
+        d1, m2, d2 = (float(x) for x in theta[b:b + 3])
+        o = float(x0[0])
+        return o - d1, m2 * (o + d2)
+
+    p0 = [theta0]
+    for s in starts0:
+        lo, hi = band(theta0, s.x0)
+        lam = float(np.clip((s.v0 - lo) / (hi - lo), 0.0, 1.0)) if hi > lo else 0.0
+        p0 += [s.x0, [lam]] + ([[s.offset]] if offsets else [])
+    p = np.clip(np.concatenate(p0), lb + 1e-12, ub - 1e-12)
+    given = [s.offset for s in starts0]
+
+    def unpack(pp: NDArray[np.float64]) -> tuple[NDArray[np.float64], list[Start]]:
+        out = []
+        theta = pp[:k]
+        for r in range(len(records)):
+            q = pp[k + r * per:k + (r + 1) * per]
+            lo, hi = band(theta, q[:n])
+            out.append(Start(q[:n].copy(), lo + float(q[n]) * max(hi - lo, 0.0),
+                             float(q[n + 1]) if offsets else given[r]))
+        return theta, out
+
+    def residual(pp: NDArray[np.float64]) -> NDArray[np.float64]:
+        theta, starts = unpack(pp)
+        try:
+            e = np.concatenate([simulate_record(st, theta, rec.u, s)[ok] - y
+                                for rec, s, ok, y in zip(records, starts, oks, ys)])
+        except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
+            return np.full(total, 1e150)
+        if not np.all(np.isfinite(e)):
+            return np.full(total, 1e150)
+        return np.clip(e, -1e150, 1e150)
+
+    with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = least_squares(residual, p, bounds=(lb, ub), method="trf", x_scale="jac", max_nfev=max_evaluations)
+    e = residual(res.x)
+    spread = np.concatenate([y - y.mean() for y in ys])
+    fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(spread))
+    theta, starts = unpack(res.x)
+    return (SimulationResult(theta=theta.copy(), cost=float(e @ e), fit=fit, evaluations=int(res.nfev),
+                             converged=bool(res.status > 0)), tuple(starts))
+
+
+def _band(theta: NDArray[np.float64], st: Structure) -> tuple[float, float, float]:
+    d1, m2, d2 = (float(x) for x in theta[st.backlash_slice])
+    return d1, m2, d2
+
+
+def play(st: Structure, theta: NDArray[np.float64]) -> tuple[float, float]:
+    """The play referred to the input and the lost motion at the output (the module
+    docstring defines both).
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    theta : (size,) ndarray
+        The parameters.
+
+    Returns
+    -------
+    play_u : float
+        2 (d1 + m2 d2) / ((1 + m2) G1(1)), in units of u.
+    play_y : float
+        G2(1) (d1 + m2 d2), in units of y.
+    """
+    d1, m2, d2 = _band(theta, st)
+    g1, g2 = dc_gains(st, theta)
+    width = d1 + m2 * d2
+    return 2.0 * width / ((1.0 + m2) * g1), g2 * width
+
+
+def play_std(st: Structure, theta: NDArray[np.float64], cov: NDArray[np.float64]) -> tuple[float, float]:
+    """Standard errors of :func:`play` by the delta method (central differences of the
+    plays, the parameters' covariance ``cov[:size, :size]``).
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    theta : (size,) ndarray
+        The parameters.
+    cov : (m, m) ndarray, m >= size
+        Their covariance first (the noise's rows after it are not used).
+
+    Returns
+    -------
+    tuple of float
+        The standard errors of play_u and play_y (NaN where ``cov`` is not finite).
+    """
+    k = st.size
+    c = np.asarray(cov, dtype=np.float64)[:k, :k]
+    if not np.all(np.isfinite(c)):
+        return float("nan"), float("nan")
+    J = np.zeros((2, k))
+    for i in range(k):
+        h = 1e-6 * max(abs(theta[i]), 1e-2)
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        J[:, i] = (np.array(play(st, tp)) - np.array(play(st, tm))) / (2.0 * h)
+    var = np.einsum("ij,jk,ik->i", J, c, J)
+    return float(np.sqrt(max(var[0], 0.0))), float(np.sqrt(max(var[1], 0.0)))
+
+
+def centred(st: Structure, theta: NDArray[np.float64], cov: NDArray[np.float64],
+            starts: Sequence[Start]) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[Start, ...]]:
+    """The equivalent model whose band is centred (d1 = d2), with the offsets, the
+    memories and L2's initial states moved to match, and the covariance carried over
+    (delta method: the map is linear in d1, d2 for a given m2).
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    theta : (size,) ndarray
+        The parameters.
+    cov : (m, m) ndarray, m >= size
+        Their covariance first (the rows after size are carried over as they are).
+    starts : sequence of Start
+        The records' starts.
+
+    Returns
+    -------
+    theta : (size,) ndarray
+        With d1 = d2 = (d1 + m2 d2) / (1 + m2).
+    cov : (m, m) ndarray
+        J cov J' with J the map's Jacobian (d1 and d2 then perfectly correlated).
+    tuple of Start
+        The starts, v(-1) - s, x2(0) - s (I - A22)^-1 B22 and the offset + s G2(1), s
+        the shift d1' - d1.
+    """
+    b = st.backlash_slice.start
+    d1, m2, d2 = _band(theta, st)
+    d = (d1 + m2 * d2) / (1.0 + m2)
+    s = d - d1
+    out = theta.copy()
+    out[b] = out[b + 2] = d
+    m = cov.shape[0]
+    J = np.eye(m)
+    row = np.zeros(m)
+    row[b] = 1.0 / (1.0 + m2)
+    row[b + 2] = m2 / (1.0 + m2)
+    row[b + 1] = (d2 - d1) / (1.0 + m2) ** 2  # d/dm2 of (d1 + m2 d2) / (1 + m2)
+    J[b] = J[b + 2] = row
+    with np.errstate(invalid="ignore"):
+        new_cov = J @ cov @ J.T if np.all(np.isfinite(cov)) else cov.copy()
+    _, _, _, A22, B22 = st.split(theta)
+    _, g2 = dc_gains(st, theta)
+    rest2 = np.linalg.solve(np.eye(st.n2) - A22, B22)
+    moved = tuple(Start(np.concatenate([x.x0[:st.n1], x.x0[st.n1:] - s * rest2]), x.v0 - s, x.offset + s * g2)
+                  for x in starts)
+    return out, new_cov, moved
+
+
+def reversals(u: NDArray[np.float64]) -> int:
+    """How often the input reverses its direction: sign changes of its nonzero steps.
+
+    Parameters
+    ----------
+    u : (N,) ndarray
+        The input.
+
+    Returns
+    -------
+    int
+        The number of reversals.
+    """
+    du = np.diff(np.asarray(u, dtype=np.float64))
+    scale = float(np.max(np.abs(du), initial=0.0))
+    moves = np.sign(du[np.abs(du) > 1e-9 * scale]) if scale > 0 else np.zeros(0)
+    return int(np.sum(moves[1:] != moves[:-1]))
