@@ -560,3 +560,161 @@ def test_the_issues_paper_xaxis_record_is_covered_or_refused(tmp_path, capsys, s
             se[cells[0]] = float(cells[2])
     sd = np.array([se[n] for n in ST.names])
     assert np.all(np.abs(theta - TRUTH) <= 1.96 * sd), (theta, sd)
+
+
+# --- records that start anywhere, several records, the play (issue 11, items 3-5) -----
+
+def _in_motion(seed: int, steps: int, offset: float, cut: int = 500, system=None):
+    """A record of the X axis cut out of a longer one (so it starts in motion, L2 far
+    from rest, the backlash somewhere in its band), with ``offset`` added to y."""
+    u = random_binary(steps + cut, seed=seed)
+    system = XAXIS if system is None else system
+    if system is XAXIS:
+        y = clean_output(XAXIS, u)
+    else:
+        y = sandlash.simulate(system, u, seed=seed + 1).y[:, 0]
+    return u[cut:], y[cut:] + offset
+
+
+def _gain(theta_block_row, B) -> float:
+    """DC gain of an observer-form block by summing its impulse response (plain loop)."""
+    alpha, beta = difference_equation(np.array([[0.0, 1.0], theta_block_row]), np.asarray(B))
+    impulse = np.zeros(5000)
+    impulse[0] = 1.0
+    return float(lfilter(np.concatenate([[0.0], beta]), np.concatenate([[1.0], -alpha]), impulse).sum())
+
+
+def test_the_play_is_the_band_width_referred_to_the_input_and_the_output_lost_motion():
+    from sandlash.identify.records import play
+
+    g1 = _gain(TRUTH[0:2], TRUTH[2:4])
+    theta = TRUTH.copy()
+    theta[5] = 1.0  # m2 = 1: the play referred to the input is (d1 + d2) / G1(1)
+    play_u, play_y = play(ST, theta)
+    assert play_u == pytest.approx((theta[4] + theta[6]) / g1, rel=1e-9)
+    # the lost motion at the output: the steady outputs at u = 0 reached from below and
+    # from above differ by it (the model's own simulation, held long enough to settle)
+    for th in (theta, TRUTH):
+        system = ST.system(th, 0.0, 1e-4)
+        ramp = np.concatenate([np.linspace(0.0, 2.0, 200), np.linspace(2.0, 0.0, 400), np.full(3000, 0.0),
+                               np.linspace(0.0, -2.0, 400), np.linspace(-2.0, 0.0, 400), np.full(3000, 0.0)])
+        y = clean_output(system, ramp)
+        from_above, from_below = y[3599], y[-1]
+        assert from_above - from_below == pytest.approx(play(ST, th)[1], rel=1e-6)
+    # with m2 != 1 play_u is the width of the centred band, 2 (d1 + m2 d2) / (1 + m2), over G1
+    d1, m2, d2 = TRUTH[4:7]
+    assert play(ST, TRUTH)[0] == pytest.approx(2 * (d1 + m2 * d2) / ((1 + m2) * g1), rel=1e-9)
+
+
+def test_the_centred_split_is_the_same_model():
+    """Moving the band by s in v (d1 + s, d2 - s / m2), the offsets by s G2(1), v(-1)
+    and L2's state with it changes no output: the split is not in the data once an
+    offset is estimated. The covariance is carried over by the map's Jacobian."""
+    from sandlash.identify.records import Start, centred, dc_gains, play, simulate_record
+
+    u, _ = _in_motion(7, 600, 0.0)
+    start = Start(np.array([0.2, -0.1, 1.5, 1.2]), 0.3, 1.7)
+    theta, cov, (moved,) = centred(ST, TRUTH, np.eye(ST.size), [start])
+    assert theta[4] == theta[6] == pytest.approx((TRUTH[4] + TRUTH[5] * TRUTH[6]) / (1 + TRUTH[5]), rel=1e-12)
+    assert np.allclose(simulate_record(ST, theta, u, moved), simulate_record(ST, TRUTH, u, start), atol=1e-9)
+    assert moved.offset - start.offset == pytest.approx((theta[4] - TRUTH[4]) * dc_gains(ST, TRUTH)[1], rel=1e-12)
+    np.testing.assert_allclose(play(ST, theta), play(ST, TRUTH), rtol=1e-12)  # the plays do not move
+    assert cov[4, 4] == pytest.approx(cov[6, 6]) and cov[4, 6] == pytest.approx(cov[4, 4])
+
+
+def test_a_record_in_motion_with_an_offset_gives_back_its_start():
+    """Noise-free: a record cut from a longer one (L2 far from rest), 1.7 added to y,
+    fitted from a start 5 % off. Without an offset the whole model comes back; with
+    one, all but the band's split, and d1 + m2 d2. (To 0.2 %, not to rounding: the
+    simulation error has kinks in the start, where the first samples change zone, and
+    the fit may stop on one; the error left is far below any noise's.)"""
+    from sandlash.identify.records import fit_records, rest_start, simulate_record
+
+    start = TRUTH * (1 + 0.05 * np.random.default_rng(3).uniform(-1, 1, TRUTH.shape))
+    u, y = _in_motion(4, 1500, 0.0)
+    from_rest = np.sum((simulate_output(ST, TRUTH, u) - y) ** 2)  # the at-rest model misses the start
+    res, (s,) = fit_records(ST, [Record(u, y)], start, [rest_start(ST, start, u, y, 0.0)], offsets=False)
+    np.testing.assert_allclose(res.theta, TRUTH, rtol=2e-3)
+    assert s.offset == 0.0 and res.cost < 1e-3 * from_rest
+    y_off = y + 1.7
+    res, (s,) = fit_records(ST, [Record(u, y_off)], start, [rest_start(ST, start, u, y_off, 1.0)])
+    keep = [i for i in range(ST.size) if i not in (4, 6)]
+    np.testing.assert_allclose(res.theta[keep], TRUTH[keep], rtol=2e-3)
+    d1, m2, d2 = res.theta[4:7]
+    assert d1 + m2 * d2 == pytest.approx(TRUTH[4] + TRUTH[5] * TRUTH[6], rel=2e-3)
+    assert np.sqrt(np.mean((simulate_record(ST, res.theta, u, s) - y_off) ** 2)) < 2e-3
+
+
+def test_the_likelihood_of_several_records_is_the_sum_of_theirs():
+    from sandlash.identify.batch import Likelihood
+
+    sysn = noisy(1e-5, 1e-4)
+    a = Record(*_in_motion(1, 400, 0.0, system=sysn), x0=np.array([0.1, 0.0, 1.0, 1.0]), P0=1e-3 * np.eye(4), v0=0.05)
+    b = Record(*_in_motion(2, 300, 0.0, system=sysn))
+    z = np.concatenate([TRUTH, np.log([1e-5, 1e-5, 1e-4])])
+    x0, P0 = np.zeros(4), 1e-4 * np.eye(4)
+    both = Likelihood(ST, [a, b], x0, P0)(z)
+    assert both == pytest.approx(Likelihood(ST, a, x0, P0)(z) + Likelihood(ST, b, x0, P0)(z), rel=1e-12)
+    # a record's own prior is the one used: a's, given in the record, not the argument
+    assert Likelihood(ST, a, x0, P0)(z) != Likelihood(ST, Record(a.u, a.y), x0, P0)(z)
+
+
+def test_identify_from_two_records_in_motion_with_offsets():
+    """Two short noisy records cut from longer ones, offsets 1.7 and -0.4: one model,
+    each record's offset, the play referred to the input within its interval."""
+    from sandlash.identify.records import play
+
+    sysn = noisy(1e-5, 1e-4)
+    (u1, y1), (u2, y2) = _in_motion(21, 1000, 1.7, system=sysn), _in_motion(22, 800, -0.4, system=sysn)
+    res = identify([u1, u2], [y1, y2], (2, 2), dt=0.02, theta0=TRUTH * 1.02, rounds=1, keep=1,
+                   source=["a.csv", "b.csv"])
+    assert res.sources == ("a.csv", "b.csv") and len(res.initial) == 2 and res.steps == 1800
+    true_u = play(ST, TRUTH)[0]
+    assert abs(res.play_u - true_u) < 3 * res.play_u_std and res.play_u_std < 0.02 * true_u
+    assert res.theta[4] == res.theta[6]  # the centred split
+    # the offsets, in the centred split: 1.7 and -0.4 moved by s G2(1)
+    from sandlash.identify.records import dc_gains
+    s = (TRUTH[4] + TRUTH[5] * TRUTH[6]) / (1 + TRUTH[5]) - TRUTH[4]
+    shift = s * dc_gains(ST, TRUTH)[1]
+    np.testing.assert_allclose(res.offsets, [1.7 + shift, -0.4 + shift], atol=0.1)
+    with pytest.raises(ValueError, match="u holds 2 records and y 1"):
+        identify([u1, u2], [y1], (2, 2))
+
+
+def test_a_record_that_never_reverses_is_refused():
+    u = np.cumsum(np.random.default_rng(0).uniform(0.0, 0.01, 1000))  # rising all the way, persistently exciting
+    with pytest.raises(ValueError, match="rig.csv: the input u never reverses its direction"):
+        check_record(u, clean_output(XAXIS, u), ST, source="rig.csv")
+    few = np.concatenate([np.linspace(0, 1, 300), np.linspace(1, 0, 300), np.linspace(0, 1, 400)])
+    few = few + 0.001 * np.sin(0.37 * np.arange(1000) ** 1.5)
+    with pytest.warns(IdentificationWarning, match="reverses its direction only"):
+        check_record(np.round(np.linspace(0, 1, 1000) ** 0.5 * 40) / 40 * np.sign(np.sin(np.arange(1000) / 150)),
+                     clean_output(XAXIS, few), ST)
+
+
+def test_identify_command_sample_time_and_records_errors(tmp_path, capsys):
+    u, y = _in_motion(3, 400, 0.0)
+    out = tmp_path / "m.toml"
+    plain = tmp_path / "rig.csv"
+    io.write_csv(plain, ["u", "y"], [u, y])
+    assert main(["identify", "--data", str(plain), "--orders", "2,2", "--out", str(out)]) == 2
+    assert "rig.csv has no column t: give the sample time with --dt" in capsys.readouterr().err
+    t = np.arange(400) * 0.02
+    t[250] += 0.004
+    uneven = tmp_path / "uneven.csv"
+    io.write_csv(uneven, ["t", "u", "y"], [t, u, y])
+    assert main(["identify", "--data", str(uneven), "--orders", "2,2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "uneven.csv, line 252: the column t is not evenly spaced" in err[0]
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    io.write_csv(a, ["t", "u", "y"], [np.arange(400) * 0.02, u, y])
+    io.write_csv(b, ["t", "u", "y"], [np.arange(400) * 0.01, u, y])
+    assert main(["identify", "--data", str(a), "--data", str(b), "--orders", "2,2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "b.csv has the sample time 0.01" in err and "a.csv has 0.02" in err
+    ramp = tmp_path / "ramp.csv"
+    io.write_csv(ramp, ["t", "u", "y"], [np.arange(400) * 0.02, np.cumsum(np.random.default_rng(1).uniform(0, 1, 400)),
+                                         y])
+    assert main(["identify", "--data", str(ramp), "--orders", "2,2", "--out", str(out)]) == 2
+    assert "ramp.csv: the input u never reverses its direction" in capsys.readouterr().err
+    assert not out.exists()

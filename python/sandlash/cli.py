@@ -4,7 +4,7 @@
     sandlash estimate SYSTEM --data data.csv --method mkf|skf|kf|ukf|pf|rbpf --out est.csv [--plot est.png]
     sandlash reproduce paper-sim|paper-xaxis --out DIR [--runs M] [--seed S]
     sandlash info SYSTEM [--toml]
-    sandlash identify --data data.csv --orders N1,N2 --out system.toml [--validate other.csv]
+    sandlash identify --data data.csv [--data more.csv ..] --orders N1,N2 --out system.toml [--validate other.csv]
     sandlash compare SYSTEM --methods mkf,skf,ukf,pf,rbpf:200 --runs M --seed S --out DIR [--input u.csv]
     sandlash track SYSTEM --data data.csv --out track.csv [--plot gap.png] [--alarm WIDTH]
 
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
 import os
 import re
@@ -297,7 +298,9 @@ def check_files(args: argparse.Namespace) -> bool:
     from . import io
 
     ins, outs, folders = FILE_ARGUMENTS.get(args.command, ((), (), ()))
-    named = lambda names: [(n, getattr(args, n)) for n in names if getattr(args, n, None) is not None]  # noqa: E731
+    # an argument given several times (identify --data a.csv --data b.csv) names each file
+    named = lambda names: [(n, p) for n in names if getattr(args, n, None) is not None  # noqa: E731
+                           for p in (getattr(args, n) if isinstance(getattr(args, n), list) else [getattr(args, n)])]
     inputs = named(ins)
     outputs = named(outs)
     out_folders = named(folders)
@@ -500,36 +503,63 @@ def _orders(text: str) -> tuple[int, int]:
     return n1, n2
 
 
-def _sample_time(data: Data, path: str, given: Optional[float]) -> float:
-    if given is not None:
-        if not given > 0:
-            raise CliError(f"--dt must be > 0, got {given}")
-        return float(given)
+def _sample_time(data: Data, path: str) -> Optional[float]:
+    """The sample time from a record's column t (None when it has none, or one row);
+    a t that does not step evenly is refused naming the file and the first row whose
+    step differs."""
     if data.t is None or data.t.shape[0] < 2:
-        return 1.0
+        return None
     steps = np.diff(data.t)
     # the mean step, to 12 significant digits (the file's times carry rounding)
     dt = float(f"{(data.t[-1] - data.t[0]) / (data.t.shape[0] - 1):.12g}")
-    if not dt > 0 or np.max(np.abs(steps - dt)) > 1e-6 * dt:
-        raise CliError(f"{path}: the column t is not evenly spaced (steps {steps.min():g} .. {steps.max():g}); "
-                       "give the sample time with --dt")
+    bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * abs(dt))
+    if not dt > 0 or bad.size:
+        i = int(bad[0]) if bad.size else 0
+        # rows of the file: the header is line 1, sample k is line k + 2
+        raise CliError(f"{path}, line {i + 3}: the column t is not evenly spaced (t steps by {steps[i]:.12g} "
+                       f"there, by {dt:.12g} on average): identification needs a uniform sample time")
     return dt
+
+
+def _identify_sample_time(records: Sequence[Data], paths: Sequence[str], given: Optional[float]
+                          ) -> tuple[float, str]:
+    """The sample time of the records and where it came from: their column t (all
+    alike), else --dt; neither is an error (exit 2)."""
+    found = [(path, _sample_time(rec, path)) for rec, path in zip(records, paths)]
+    timed = [(path, dt) for path, dt in found if dt is not None]
+    for path, dt in timed[1:]:
+        if abs(dt - timed[0][1]) > 1e-6 * timed[0][1]:
+            raise CliError(f"{path} has the sample time {dt:g} (its column t), {timed[0][0]} has {timed[0][1]:g}: "
+                           "records of one model must share the sample time")
+    if timed:
+        path, dt = timed[0]
+        if given is not None and abs(given - dt) > 1e-6 * dt:
+            raise CliError(f"--dt {given:g} disagrees with the column t of {path}, which steps by {dt:g}")
+        where = ", ".join(os.path.basename(p) for p, _ in timed)
+        return dt, f"t column of {where}"
+    if given is not None:
+        return float(given), "--dt"
+    raise CliError(f"{paths[0]} has no column t: give the sample time with --dt (identification does not assume "
+                   "one)")
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
     import warnings
 
     from . import io
-    from .identify import IdentificationError, fit_ratio, identify, simulate_output, white_limit
+    from .identify import IdentificationError, identify, white_limit
+    from .identify.batch import Record
+    from .identify.records import fit_records, rest_start, simulate_record
 
     _check_output_folders(args.out, args.plot)
-    data = io.read_record(args.data)
-    dt = _sample_time(data, args.data, args.dt)
+    paths: list[str] = list(args.data)
+    records = [io.read_record(path) for path in paths]
+    dt, dt_source = _identify_sample_time(records, paths, args.dt)
     validation = io.read_record(args.validate) if args.validate else None
-    if validation is not None and validation.t is not None and validation.t.shape[0] > 1:
-        dt_val = _sample_time(validation, args.validate, None)
-        if abs(dt_val - dt) > 1e-6 * dt:
-            raise CliError(f"{args.validate} has the sample time {dt_val:g}, {args.data} has {dt:g}: the model "
+    if validation is not None:
+        dt_val = _sample_time(validation, args.validate)
+        if dt_val is not None and abs(dt_val - dt) > 1e-6 * dt:
+            raise CliError(f"{args.validate} has the sample time {dt_val:g}, {paths[0]} has {dt:g}: the model "
                            "cannot be validated on a record sampled differently")
     show = sys.stderr.isatty() or os.environ.get("SANDLASH_PROGRESS") == "1"
 
@@ -538,11 +568,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
             end = "\n" if done == total else ""
             print(f"\ridentify, {stage}: {done}/{total}", end=end, file=sys.stderr, flush=True)
 
+    offsets = not args.no_offset
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            result = identify(data.u, data.y, args.orders, dt=dt, criterion=args.criterion, starts=args.starts,
-                              rounds=args.rounds, seed=args.seed, source=args.data, progress=report)
+            result = identify([r.u for r in records], [r.y for r in records], args.orders, dt=dt, offsets=offsets,
+                              criterion=args.criterion, starts=args.starts, rounds=args.rounds, seed=args.seed,
+                              source=paths, progress=report)
         except IdentificationError as exc:
             # the record does not determine the model (or the fit did not converge):
             # no file, one line, status 3 (bad input is status 2)
@@ -551,49 +583,69 @@ def cmd_identify(args: argparse.Namespace) -> int:
             caught.clear()
             print(f"sandlash: identify: {exc}", file=sys.stderr)
             return 3  # the record does not determine the model: not a usage error (2)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
         finally:
             for w in caught:
                 print(f"sandlash: warning: {w.message}", file=sys.stderr)
-    name = args.name or os.path.splitext(os.path.basename(args.data))[0]
-    text = io.identification_to_toml(result, name=name,
-                                     description=f"identified by sandlash identify from "
-                                                 f"{os.path.basename(args.data)} ({data.u.shape[0]} samples)")
+    st, theta = result.structure, result.theta
+    name = args.name or os.path.splitext(os.path.basename(paths[0]))[0]
+    samples = sum(r.u.shape[0] for r in records)
+    files = ", ".join(os.path.basename(p) for p in paths)
+    text = io.identification_to_toml(result, name=name, dt_source=dt_source,
+                                     description=f"identified by sandlash identify from {files} ({samples} samples)")
     fit_val = None
+    val_start = None
     if validation is not None:
-        y_val = simulate_output(result.structure, result.theta, validation.u)
+        vrec = Record(validation.u, validation.y[:, 0])
+        level = float(np.nanmean(validation.y[:, 0] - simulate_record(st, theta, validation.u))) if offsets else 0.0
+        sim_val, (val_start,) = fit_records(st, [vrec], theta, [rest_start(st, theta, vrec.u, vrec.y, level)],
+                                            offsets=offsets, fixed=True)
+        y_val = simulate_record(st, theta, validation.u, val_start)
         bad = np.flatnonzero(~np.isfinite(y_val))
         if bad.size:
             raise CliError(f"{args.validate}: the identified model's simulation is not finite from row {int(bad[0])} "
                            "on; it cannot be validated on this record")
-        fit_val = fit_ratio(validation.y[:, 0], y_val)
+        fit_val = sim_val.fit
     if args.plot:
         # the figure first: a failure leaves no output at all
         from . import plots
 
-        records = []
-        for path, rec, fit in ((args.data, data, result.fit), (args.validate, validation, fit_val)):
-            if rec is None:
+        shown = []
+        for path, rec, start, fit in [(p, r, s, result.fit) for p, r, s in zip(paths, records, result.initial)] + \
+                [(args.validate, validation, val_start, fit_val)]:
+            if rec is None or start is None:
                 continue
-            traj = simulate(result.system, rec.u, w=np.zeros((rec.u.shape[0], result.system.n)),
+            system = dataclasses.replace(result.system,
+                                         backlash=dataclasses.replace(result.system.backlash, v0=start.v0))
+            traj = simulate(system, rec.u, x0=start.x0, w=np.zeros((rec.u.shape[0], system.n)),
                             r=np.zeros((rec.u.shape[0], 1)))
             t = rec.t if rec.t is not None else np.arange(rec.u.shape[0]) * dt
-            records.append(dict(name=os.path.basename(path), t=t, y=rec.y[:, 0], y_sim=traj.y_clean[:, 0], fit=fit,
-                                o=traj.o, v=traj.v))
-        fig = plots.identification_figure(records, result.system.backlash,
-                                          title=f"identified from {os.path.basename(args.data)}: orders "
+            shown.append(dict(name=os.path.basename(path), t=t, y=rec.y[:, 0] - start.offset,
+                              y_sim=traj.y_clean[:, 0], fit=fit, o=traj.o, v=traj.v))
+        fig = plots.identification_figure(shown, result.system.backlash,
+                                          title=f"identified from {files}: orders "
                                                 f"{args.orders[0]},{args.orders[1]}, criterion {result.criterion}")
         plots.save_figure(fig, args.plot, clear=True)
     io.write_text(args.out, text)
-    print(f"identified orders {args.orders[0]},{args.orders[1]} from {args.data} ({data.u.shape[0]} samples, "
+    print(f"identified orders {args.orders[0]},{args.orders[1]} from {', '.join(paths)} ({samples} samples, "
           f"{result.starts} starts, criterion {result.criterion})")
     print()
     print(result.table())
     print()
-    print(f"simulation fit on {args.data}: {result.fit:.4f}")
+    print(f"dt = {dt:.12g} ({dt_source})")
+    print(f"play referred to the input: play_u = {result.play_u:.6g} +/- {result.play_u_std:.2g} (units of u)")
+    for j, (value, std) in enumerate(zip(result.play_y, result.play_y_std)):
+        print(f"lost motion at output {j + 1}: play_y_{j + 1} = {value:.6g} +/- {std:.2g} (units of y_{j + 1})")
+    for path, start in zip(paths, result.initial):
+        what = "estimated" if result.offsets_estimated else "taken as 0 (--no-offset)"
+        print(f"output offset of {path}: {start.offset:.6g} ({what})")
+    print(f"converged: {'yes' if result.converged else 'no'}")
+    print(f"simulation fit on {', '.join(paths)}: {result.fit:.4f}")
     print(f"innovations of the ukf on the model: largest |autocorrelation| at lags 1..20 {result.whiteness:.3f} "
           f"(the check: below 6 / sqrt(N) = {white_limit(result.steps):.3f})")
     if fit_val is not None:
-        print(f"simulation fit on {args.validate}: {fit_val:.4f}")
+        print(f"simulation fit on {args.validate}: {fit_val:.4f} (its start and offset fitted, the model held)")
     print(f"wrote {args.out}")
     if args.plot:
         print(f"wrote {args.plot}")
@@ -689,12 +741,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("identify", help="identify a system from a CSV of u and y",
                        description="Identify the sandwich model (L1 of order N1, backlash, L2 of order N2; "
-                                   "normalised m1 = 1, B22[0] = 1, observer form) from the columns u and y of a "
-                                   "CSV that starts at rest, write it as a system TOML that estimate and compare "
-                                   "take, and print every parameter with its standard error. Exits with status 3, "
+                                   "normalised m1 = 1, B22[0] = 1, observer form) from the columns u and y of one "
+                                   "or more CSV records (each may start anywhere: its initial state, backlash memory "
+                                   "and output offset are estimated), write it as a system TOML that estimate and "
+                                   "compare take, and print every parameter with its standard error and the play in "
+                                   "the input's and the output's units. Exits with status 3, "
                                    "writing nothing, when the record does not determine some parameters or the "
                                    "fit does not converge (the line says which and why).")
-    p.add_argument("--data", required=True, help="CSV with u and y (and t)")
+    p.add_argument("--data", required=True, action="append",
+                   help="CSV with u and y (and t); give --data several times for several records of one system")
     p.add_argument("--orders", required=True, type=_orders, metavar="N1,N2", help="orders of L1 and L2, e.g. 2,2")
     p.add_argument("--out", required=True, help="output system TOML (- for standard output)")
     p.add_argument("--validate", help="CSV of another record: print the model's simulation fit on it")
@@ -704,7 +759,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=_integer(1), default=3,
                    help="rounds of starts, all run; every fit is a rival the best is checked against (default 3)")
     p.add_argument("--seed", type=_integer(0), default=0, help="seed of the starting models, >= 0 (default 0)")
-    p.add_argument("--dt", type=_number(0.0, strict=True), help="sample time, > 0 (default: from the column t, else 1)")
+    p.add_argument("--dt", type=_number(0.0, strict=True),
+                   help="sample time, > 0, for records without a column t (a record's t gives it otherwise)")
+    p.add_argument("--no-offset", action="store_true",
+                   help="y has no offset: its zero is the model's (then d1 and d2 are determined apart; by default "
+                        "each record's output offset is estimated and the band is given centred, d1 = d2)")
     p.add_argument("--name", help="name written into the system file (default: the data file's name)")
     p.add_argument("--plot", help="also draw the fit (and the validation fit) and the identified backlash to this PNG "
                                   "(a name ending in .png)")

@@ -1134,7 +1134,14 @@ def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Opt
 # ---------------------------------------------------------------------------------------
 # System files (TOML)
 
-_TOP_KEYS = ("name", "description", "dt", "steps", "l1", "backlash", "l2", "noise", "prior", "initial", "input")
+_TOP_KEYS = ("name", "description", "dt", "steps", "l1", "backlash", "l2", "noise", "prior", "initial", "input",
+             "identified")
+# The [identified] table that `sandlash identify` writes: what the identification found,
+# for the reader (the model does not use it). Key -> the kind of its value; play_y_<j>
+# and play_y_<j>_std (one per output) come besides.
+_IDENTIFIED_KEYS = {"play_u": "number", "play_u_std": "number", "fit": "number", "converged": "boolean",
+                    "criterion": "string", "dt_source": "string", "offsets_estimated": "boolean",
+                    "records": "strings", "offsets": "numbers", "steps": "integer"}
 _TABLE_KEYS = {
     "l1": (("A", "B", "C", "continuous"), ("A", "B", "C")),
     "backlash": (("m1", "m2", "d1", "d2", "v0"), ("m1", "m2", "d1", "d2")),
@@ -1275,8 +1282,38 @@ class _Reader:
         except ValueError as exc:
             raise self.error(prefix + str(exc)) from None
 
+    def identified(self, doc: dict) -> None:
+        """Checks the [identified] table (read for the reader, not used by the model)."""
+        if "identified" not in doc:
+            return
+        t = doc["identified"]
+        if not isinstance(t, dict):
+            raise self.error(f"identified must be a table, got {_describe(t)}", "identified")
+        for key, value in t.items():
+            full = f"identified.{key}"
+            kind = _IDENTIFIED_KEYS.get(key) or ("number" if re.fullmatch(r"play_y_[1-9][0-9]*(_std)?", key) else None)
+            if kind is None:
+                raise self.error(f"unknown key {full!r} (expected one of {', '.join(_IDENTIFIED_KEYS)}, "
+                                 "play_y_<j>, play_y_<j>_std)", full)
+            if kind == "number":
+                self.number(value, full)
+            elif kind == "integer":
+                self.integer(value, full, 0)
+            elif kind == "boolean" and not isinstance(value, bool):
+                raise self.error(f"{full} must be true or false, got {_describe(value)}", full)
+            elif kind == "string":
+                self.string(value, full)
+            elif kind == "strings" and not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+                raise self.error(f"{full} must be an array of strings, got {_describe(value)}", full)
+            elif kind == "numbers":
+                if not isinstance(value, list):
+                    raise self.error(f"{full} must be an array of numbers, got {_describe(value)}", full)
+                for i, v in enumerate(value):
+                    self.number(v, full, f", entry {i + 1}")
+
     def scenario(self, doc: dict) -> Scenario:
         self.keys(doc, "", _TOP_KEYS, ("dt",))
+        self.identified(doc)
         tables = {}
         for name in _TABLE_KEYS:
             allowed, required = _TABLE_KEYS[name]
@@ -1616,13 +1653,21 @@ def write_scenario(path: PathLike, scenario: Scenario) -> None:
     write_text(path, scenario_to_toml(scenario))
 
 
-def identification_to_toml(result: Identification, name: str = "identified", description: str = "") -> str:
-    """The system file text of an identified model, with its standard errors.
+def identification_to_toml(result: Identification, name: str = "identified", description: str = "",
+                           dt_source: str = "") -> str:
+    """The system file text of an identified model, with its standard errors and an
+    ``[identified]`` table.
 
     The scenario of :func:`sandlash.scenarios.from_identification` as
     :func:`scenario_to_toml` writes it, with comment lines after the first one: the
     orders, the criterion, the simulation fit and ``result.table()`` (every parameter
-    with its standard error). :func:`load_scenario` reads it back like any system file.
+    with its standard error); then the table ``[identified]``: ``play_u`` and
+    ``play_u_std`` (the play referred to the input), ``play_y_1`` and ``play_y_1_std``
+    (the lost motion at the output), ``fit``, ``converged``, ``criterion``,
+    ``dt_source``, ``records`` (their names), ``offsets`` (each record's output offset),
+    ``offsets_estimated`` and ``steps`` (docs/identification.md defines them; a
+    standard error that is withheld is left out). :func:`load_scenario` reads it back
+    like any system file.
 
     Parameters
     ----------
@@ -1632,12 +1677,16 @@ def identification_to_toml(result: Identification, name: str = "identified", des
         The system's name in the file.
     description : str, optional
         Its description.
+    dt_source : str, optional
+        Where the sample time came from (e.g. "t column of rig.csv" or "--dt");
+        left out of the table when empty.
 
     Returns
     -------
     str
         The TOML text of :func:`scenario_to_toml` with the comment lines on the
-        identification inserted after its first line.
+        identification inserted after its first line and the ``[identified]`` table
+        at the end.
     """
 
     text = scenario_to_toml(from_identification(result, name, description))
@@ -1646,7 +1695,29 @@ def identification_to_toml(result: Identification, name: str = "identified", des
              f"{result.criterion}, normalised m1 = 1, B22[0] = 1 (docs/identification.md)",
              f"# simulation fit on the record {result.fit:.4f}; standard errors:"]
     notes += ["#   " + line for line in result.table().splitlines()]
-    return "\n".join([head, *notes, rest])
+    items: list[tuple[str, Any]] = [("play_u", result.play_u), ("play_u_std", result.play_u_std)]
+    for j, (value, std) in enumerate(zip(result.play_y, result.play_y_std)):
+        items += [(f"play_y_{j + 1}", value), (f"play_y_{j + 1}_std", std)]
+    items += [("fit", result.fit), ("converged", bool(result.converged)), ("criterion", result.criterion)]
+    if dt_source:
+        items.append(("dt_source", dt_source))
+    if result.sources:
+        items.append(("records", list(result.sources)))
+    if result.initial:
+        items.append(("offsets", [s.offset for s in result.initial]))
+    items += [("offsets_estimated", bool(result.offsets_estimated)), ("steps", int(result.steps))]
+    table = ["", "# what the identification found (docs/identification.md); the model does not use it",
+             "[identified]"]
+    for key, value in items:
+        if isinstance(value, bool):
+            table.append(f"{key} = {'true' if value else 'false'}")
+        elif isinstance(value, list) and value and isinstance(value[0], str):
+            table.append(f"{key} = [" + ", ".join(_toml_string(v) for v in value) + "]")
+        elif isinstance(value, (float, np.floating)) and not math.isfinite(float(value)):
+            continue  # a withheld standard error
+        else:
+            table.append(f"{key} = {_toml_value(value, 'identified.' + key)}")
+    return "\n".join([head, *notes, rest]) + "\n".join(table) + "\n"
 
 
 def write_identified(path: PathLike, result: Identification, name: str = "identified", description: str = "") -> Path:

@@ -155,8 +155,8 @@ def rest_start(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64]
 
 
 def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
-                starts0: Sequence[Start], *, offsets: bool = True, max_evaluations: int = 400
-                ) -> tuple[SimulationResult, tuple[Start, ...]]:
+                starts0: Sequence[Start], *, offsets: bool = True, max_evaluations: int = 400,
+                fixed: bool = False) -> tuple[SimulationResult, tuple[Start, ...]]:
     """Minimises the simulation error of all records over the parameters and each
     record's start (x(0), v(-1) and, with ``offsets``, the offset).
 
@@ -174,6 +174,9 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         Whether the offsets are fitted (otherwise they stay as given).
     max_evaluations : int, default 400
         Largest number of evaluations of the residual.
+    fixed : bool, default False
+        Hold the parameters at ``theta0`` and fit the starts alone (e.g. of a
+        validation record).
 
     Returns
     -------
@@ -215,9 +218,13 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         p0 += [s.x0, [lam]] + ([[s.offset]] if offsets else [])
     p = np.clip(np.concatenate(p0), lb + 1e-12, ub - 1e-12)
     given = [s.offset for s in starts0]
+    if fixed:
+        p, lb, ub = p[k:], lb[k:], ub[k:]
 
     def unpack(pp: NDArray[np.float64]) -> tuple[NDArray[np.float64], list[Start]]:
         out = []
+        if fixed:
+            pp = np.concatenate([theta0, pp])
         theta = pp[:k]
         for r in range(len(records)):
             q = pp[k + r * per:k + (r + 1) * per]
