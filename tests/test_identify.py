@@ -182,7 +182,7 @@ def test_identify_from_seeded_starts_recovers_a_noise_free_system():
     # white noise, so the whiteness warning is expected here)
     u = random_binary(3000, seed=3)
     y = clean_output(XAXIS, u)
-    res = identify(u, y, (2, 2), criterion="simulation", starts=8, keep=2, dt=0.02)
+    res = identify(u, y, (2, 2), criterion="simulation", starts=8, keep=2, dt=0.02, offsets=False)
     np.testing.assert_allclose(res.theta, TRUTH, rtol=1e-6)
     assert res.system.dt == 0.02
 
@@ -300,7 +300,20 @@ def test_identify_command_round_trips_through_estimate(tmp_path, capsys):
     assert model.system.dt == pytest.approx(sc.system.dt, rel=1e-12)
     assert model.system.backlash.m1 == 1.0 and model.system.l2.B[0] == 1.0
     theta = ST.theta(model.system)
-    np.testing.assert_allclose(theta, TRUTH, rtol=0.05)
+    keep = [i for i in range(ST.size) if i not in (4, 6)]  # the offset hides the band's split: it is centred
+    np.testing.assert_allclose(theta[keep], TRUTH[keep], rtol=0.05)
+    assert theta[4] == theta[6]
+    # the [identified] table and the printout agree, one line each
+    import tomllib
+    table = tomllib.loads(out.read_text())["identified"]
+    from sandlash.identify.records import play
+    assert table["play_u"] == pytest.approx(play(ST, theta)[0], rel=1e-9)
+    assert abs(table["play_u"] - play(ST, TRUTH)[0]) < 3 * table["play_u_std"]
+    assert table["converged"] is True and table["dt_source"] == "t column of data.csv"
+    assert table["records"] == [str(data)] and len(table["offsets"]) == 1
+    assert f"play referred to the input: play_u = {table['play_u']:.6g} +/- " in text
+    assert f"lost motion at output 1: play_y_1 = {table['play_y_1']:.6g} +/- " in text
+    assert "dt = 0.02 (t column of data.csv)" in text and "converged: yes" in text
     # compare takes it as it is, with the record's input
     capsys.readouterr()
     assert main(["compare", str(out), "--input", str(val), "--methods", "skf,ukf", "--reference", "rbpf:100",
@@ -503,18 +516,18 @@ def test_random_inputs_are_repeatable_and_in_range():
 
 
 def test_identify_takes_the_filter_prior_as_estimate_does():
-    """x0 and P0 reach the prediction-error stage: the documented default, given
-    explicitly, gives the same fit bit for bit; another P0 is the one used; a bad one
-    is refused by name."""
+    """x0 and P0 reach the prediction-error stage: the documented default (the
+    record's estimated start, 1e-4 var(y) I about it), given explicitly, gives the same
+    fit bit for bit; another P0 is the one used; a bad one is refused by name."""
     u = random_binary(1000, seed=6)
     y = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=61).y[:, 0]
-    kw = dict(theta0=TRUTH, rounds=1, keep=1)
+    kw = dict(theta0=TRUTH, rounds=1, keep=1, offsets=False)
     default = identify(u, y, (2, 2), **kw)
     expect_P0 = 1e-4 * np.nanvar(y) * np.eye(4)  # the documented default, 1e-4 var(y) I
     np.testing.assert_allclose(default.prior_P0, expect_P0, rtol=1e-12)
-    same = identify(u, y, (2, 2), x0=np.zeros(4), P0=default.prior_P0, **kw)
+    np.testing.assert_array_equal(default.prior_x0, default.initial[0].x0)
+    same = identify(u, y, (2, 2), x0=default.prior_x0, P0=default.prior_P0, **kw)
     np.testing.assert_array_equal(same.theta, default.theta)
-    np.testing.assert_array_equal(default.prior_x0, np.zeros(4))
     other = identify(u, y, (2, 2), x0=[0.01, 0.0, 0.0, 0.0], P0=0.5, **kw)
     np.testing.assert_array_equal(other.prior_P0, 0.5 * np.eye(4))
     np.testing.assert_array_equal(other.prior_x0, [0.01, 0.0, 0.0, 0.0])
@@ -559,7 +572,12 @@ def test_the_issues_paper_xaxis_record_is_covered_or_refused(tmp_path, capsys, s
         if len(cells) == 3 and cells[0] in ST.names:
             se[cells[0]] = float(cells[2])
     sd = np.array([se[n] for n in ST.names])
-    assert np.all(np.abs(theta - TRUTH) <= 1.96 * sd), (theta, sd)
+    keep = [i for i in range(ST.size) if i not in (4, 6)]  # the band's split is centred (an offset hides it)
+    assert np.all(np.abs(theta - TRUTH)[keep] <= 1.96 * sd[keep]), (theta, sd)
+    import tomllib
+    from sandlash.identify.records import play
+    table = tomllib.loads(out.read_text())["identified"]
+    assert abs(table["play_u"] - play(ST, TRUTH)[0]) <= 1.96 * table["play_u_std"]
 
 
 # --- records that start anywhere, several records, the play (issue 11, items 3-5) -----

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Callable, Optional, Sequence, Union
+from typing import Callable, Optional, Sequence, Union, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from .. import _checks
 from ..model import Backlash, SandwichSystem, covariance
 from .batch import (FD_STEPS, MAX_CONDITION, Likelihood, PredictionResult, Record, SimulationResult, default_P0,
-                    inverse_information, parameter_bounds, parts, prediction_fit, simulate_output, simulation_fit)
+                    inverse_information, parameter_bounds, parts, prediction_fit, Records, simulate_output, simulation_fit)
 from .records import Start, centred, fit_records, play, play_std, rest_start, simulate_record
 from .checks import IdentificationWarning, check_record
 from .recursive import RecursiveResult, recursive_pls
@@ -775,7 +775,7 @@ def _split_records(u: Union[ArrayLike, Sequence[ArrayLike]], y: Union[ArrayLike,
     if mu != my:
         raise ValueError("u and y must both be one record (arrays) or both a list of records (a list of arrays each)")
     if not mu:
-        return [u], [y]
+        return [cast(ArrayLike, u)], [cast(ArrayLike, y)]
     us, ys = list(u), list(y)  # type: ignore[arg-type]
     if len(us) != len(ys):
         raise ValueError(f"u holds {len(us)} records and y {len(ys)}; give one y for each u")
@@ -813,7 +813,7 @@ def _z(p: PredictionResult) -> NDArray[np.float64]:
     return np.concatenate([p.theta, np.log([p.q1, p.q2, p.r])])
 
 
-def _refit(st: Structure, rec: Record, z: NDArray[np.float64], x0: NDArray[np.float64],
+def _refit(st: Structure, rec: Records, z: NDArray[np.float64], x0: NDArray[np.float64],
            P0: NDArray[np.float64], max_iterations: int = 60, fd_step: float = FD_STEPS[0]
            ) -> Optional[PredictionResult]:
     q1, q2, r = (float(v) for v in np.exp(z[st.size:]))
@@ -824,7 +824,7 @@ def _refit(st: Structure, rec: Record, z: NDArray[np.float64], x0: NDArray[np.fl
         return None
 
 
-def _converge(st: Structure, rec: Record, p: PredictionResult, x0: NDArray[np.float64],
+def _converge(st: Structure, rec: Records, p: PredictionResult, x0: NDArray[np.float64],
               P0: NDArray[np.float64]) -> PredictionResult:
     """A fit whose scoring stalled: a derivative-free search (Powell, within the
     bounds) from where it stopped, then scoring again from there. Converged when
@@ -851,7 +851,7 @@ def _converge(st: Structure, rec: Record, p: PredictionResult, x0: NDArray[np.fl
                                * (again is not p))
 
 
-def _settle(st: Structure, rec: Record, best: PredictionResult, x0: NDArray[np.float64], P0: NDArray[np.float64],
+def _settle(st: Structure, rec: Records, best: PredictionResult, x0: NDArray[np.float64], P0: NDArray[np.float64],
             label: str, progress: Optional[Callable[[str, int, int], None]]
             ) -> tuple[PredictionResult, list[PredictionResult]]:
     """The best fit made to converge, then fits restarted along its least determined
@@ -887,7 +887,7 @@ def _settle(st: Structure, rec: Record, best: PredictionResult, x0: NDArray[np.f
     return best, made
 
 
-def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequence[PredictionResult],
+def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Sequence[PredictionResult],
                   x0: NDArray[np.float64], P0: NDArray[np.float64]
                   ) -> tuple[list[str], str, NDArray[np.float64]]:
     """The parameters whose two-SE intervals the likelihood does not support, and why:
@@ -1114,11 +1114,11 @@ def _simulation_se(st: Structure, recs: Union[Record, Sequence[Record]], theta: 
     from .batch import parameter_bounds
 
     recs = parts(recs)
-    starts = [None] * len(recs) if starts is None else list(starts)
+    held: list[Optional[Start]] = [None] * len(recs) if starts is None else list(starts)
     lb, ub = parameter_bounds(st)
     meat = np.zeros((st.size, st.size))
     JJ = np.zeros((st.size, st.size))
-    for rec, s in zip(recs, starts):
+    for rec, s in zip(recs, held):
         ok = np.isfinite(rec.y)
         yy = np.where(ok, rec.y, 0.0)
         e = np.where(ok, simulate_record(st, theta, rec.u, s) - yy, 0.0)

@@ -211,11 +211,11 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         o = float(x0[0])
         return o - d1, m2 * (o + d2)
 
-    p0 = [theta0]
+    p0: list[NDArray[np.float64]] = [theta0]
     for s in starts0:
         lo, hi = band(theta0, s.x0)
         lam = float(np.clip((s.v0 - lo) / (hi - lo), 0.0, 1.0)) if hi > lo else 0.0
-        p0 += [s.x0, [lam]] + ([[s.offset]] if offsets else [])
+        p0 += [np.asarray(s.x0, dtype=np.float64), np.array([lam])] + ([np.array([s.offset])] if offsets else [])
     p = np.clip(np.concatenate(p0), lb + 1e-12, ub - 1e-12)
     given = [s.offset for s in starts0]
     if fixed:
