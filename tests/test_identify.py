@@ -9,6 +9,7 @@ equations, or from the equivalence of two models' outputs.
 from __future__ import annotations
 
 import dataclasses
+import re
 import os
 
 import numpy as np
@@ -736,3 +737,20 @@ def test_identify_command_sample_time_and_records_errors(tmp_path, capsys):
     assert main(["identify", "--data", str(ramp), "--orders", "2,2", "--out", str(out)]) == 2
     assert "ramp.csv: the input u never reverses its direction" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_identified_table_is_read_back_and_checked(tmp_path):
+    base = io.scenario_to_toml(scenarios.paper_xaxis())
+    good = tmp_path / "good.toml"
+    good.write_text(base + '\n[identified]\nplay_u = 0.32\nplay_u_std = 0.0015\nplay_y_1 = 12.1\nplay_y_1_std = 0.1\n'
+                           'fit = 0.99\nconverged = true\ncriterion = "prediction"\ndt_source = "--dt"\n'
+                           'records = ["a.csv"]\noffsets = [1.7]\noffsets_estimated = true\nsteps = 2000\n')
+    assert io.load_scenario(good).system.backlash.d1 == scenarios.paper_xaxis().system.backlash.d1
+    for line, message in (("play_q = 1", "unknown key 'identified.play_q'"),
+                          ("converged = 1", "identified.converged must be true or false"),
+                          ("offsets = [1.7, \"x\"]", "identified.offsets, entry 2 must be a number"),
+                          ("play_y_1 = \"wide\"", "identified.play_y_1 must be a number")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(base + f"\n[identified]\n{line}\n")
+        with pytest.raises(io.InputError, match=re.escape(message)):
+            io.load_scenario(bad)

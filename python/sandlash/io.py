@@ -1720,7 +1720,8 @@ def identification_to_toml(result: Identification, name: str = "identified", des
     return "\n".join([head, *notes, rest]) + "\n".join(table) + "\n"
 
 
-def write_identified(path: PathLike, result: Identification, name: str = "identified", description: str = "") -> Path:
+def write_identified(path: PathLike, result: Identification, name: str = "identified", description: str = "",
+                     dt_source: str = "") -> Path:
     """Writes :func:`identification_to_toml` to ``path``, atomically.
 
     Parameters
@@ -1733,13 +1734,15 @@ def write_identified(path: PathLike, result: Identification, name: str = "identi
         The system's name in the file.
     description : str, optional
         Its description.
+    dt_source : str, optional
+        Where the sample time came from, for the ``[identified]`` table.
 
     Returns
     -------
     pathlib.Path
         ``path``.
     """
-    return write_text(path, identification_to_toml(result, name, description))
+    return write_text(path, identification_to_toml(result, name, description, dt_source))
 
 
 # ---------------------------------------------------------------------------------------
