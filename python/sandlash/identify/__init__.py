@@ -740,6 +740,12 @@ def identify(
                             initial=tuple(initial), offsets_estimated=bool(offsets), sources=tuple(names))
     if divergence:
         raise IdentificationError(f"{source}: {divergence}", "diverged", (), divergence, result)
+    if side_names:
+        # a side never engaged: the cause, too, of a fit that wanders along the
+        # parameters it leaves free (and so does not converge)
+        result = dataclasses.replace(result, reason=reason)
+        raise IdentificationError(f"{source}: {', '.join(bad_names)} {'is' if len(bad_names) == 1 else 'are'} not "
+                                  f"determined by this record: {reason}", "not-identifiable", bad_names, reason, result)
     if not converged:
         what = "the likelihood maximisation" if criterion == "prediction" else "the simulation-error fit"
         raise IdentificationError(f"{source}: {what} did not converge after {evaluations} evaluations (from "
@@ -984,7 +990,25 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
 
 def _rest_starts(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record],
                  levels: Sequence[float]) -> list[Start]:
-    return [rest_start(st, theta, rec.u, rec.y, c) for rec, c in zip(recs, levels)]
+    """Each record's first guess of its start, the better (by simulation error) of two:
+    at rest (x(0) = 0, v(-1) on the band nearest 0) and settled at its first samples
+    (:func:`records.rest_start`)."""
+    out = []
+    n = st.n1 + st.n2
+    for rec, c in zip(recs, levels):
+        settled = rest_start(st, theta, rec.u, rec.y, c)
+        d1, m2, d2 = (float(x) for x in theta[st.backlash_slice])
+        rest = Start(np.zeros(n), float(np.clip(0.0, -d1, m2 * d2)), c)
+        ok = np.isfinite(rec.y)
+        costs = []
+        for cand in (rest, settled):
+            try:
+                e = simulate_record(st, theta, rec.u, cand)[ok] - rec.y[ok]
+                costs.append(float(e @ e) if np.all(np.isfinite(e)) else np.inf)
+            except (ValueError, ArithmeticError):
+                costs.append(np.inf)
+        out.append(rest if costs[0] <= costs[1] else settled)
+    return out
 
 
 def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Optional[NDArray[np.float64]],
