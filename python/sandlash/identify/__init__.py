@@ -106,11 +106,6 @@ CONVERGED_GAIN = 0.1
 # How far along the least determined direction the ridge search restarts the fit, in
 # standard deviations of that direction.
 RIDGE_STEPS = (-3.0, 3.0)
-# The first updates of each record that the likelihood leaves out when the record's
-# start is estimated (the filter still updates there): the estimated memory v(-1) is
-# known to the filter, and until the motion has pushed both lines of the band the
-# innovations carry the start's error and kinks where the band meets it.
-BURN_IN = 20
 # Scoring iterations each candidate of a round gets before the likelihood ranks them
 # (the best ``keep`` then go on to convergence).
 SHORT_ITERATIONS = 6
@@ -1026,7 +1021,7 @@ def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Opt
         ok = np.isfinite(rec.y)
         P = P0 if P0 is not None else max(1e-4 * float(np.var(rec.y[ok])), 1e-12) * np.eye(n)
         out.append(Record(rec.u, rec.y - s.offset, x0=np.array(s.x0 if x0 is None else x0, dtype=np.float64),
-                          P0=np.array(P, dtype=np.float64), v0=float(s.v0), skip=BURN_IN))
+                          P0=np.array(P, dtype=np.float64), v0=float(s.v0)))
     return tuple(out)
 
 

@@ -65,10 +65,6 @@ class Record:
         This record's filter prior covariance; None (default) takes the fit's ``P0``.
     v0 : float, default 0.0
         This record's backlash memory v(-1), known to the filter.
-    skip : int, default 0
-        How many of the record's first updates the likelihood leaves out (the filter
-        still updates there): where a start that was estimated, not known, would
-        dominate the innovations.
     """
 
     u: NDArray[np.float64]
@@ -76,7 +72,6 @@ class Record:
     x0: Optional[NDArray[np.float64]] = None
     P0: Optional[NDArray[np.float64]] = None
     v0: float = 0.0
-    skip: int = 0
 
     @property
     def steps(self) -> int:
@@ -345,8 +340,7 @@ class _Predictor:
         # per record: u, y, the prior and v(-1); a record's own prior overrides the fit's
         self.records = [(np.ascontiguousarray(r.u), np.ascontiguousarray(r.y.reshape(-1, 1)),
                          x0 if r.x0 is None else np.ascontiguousarray(r.x0),
-                         P0 if r.P0 is None else np.ascontiguousarray(r.P0), float(r.v0), int(r.skip))
-                        for r in parts(rec)]
+                         P0 if r.P0 is None else np.ascontiguousarray(r.P0), float(r.v0)) for r in parts(rec)]
         self.calls = 0
 
     def __call__(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -355,13 +349,10 @@ class _Predictor:
         q = np.concatenate([np.full(st.n1, np.exp(lq1)), np.full(st.n2, np.exp(lq2))])
         self.calls += 1
         es, Ss = [], []
-        for u, y, x0, P0, v0, skip in self.records:  # the records' likelihoods add: their innovations stack
+        for u, y, x0, P0, v0 in self.records:  # the records' likelihoods add: their innovations stack
             model = st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]), v0=v0)
             out = _core.estimate(model, "ukf", u, y, x0, P0)
             updated = out.updated
-            if skip:
-                updated = updated.copy()
-                updated[:skip] = False
             es.append(out.innovation[updated, 0])
             Ss.append(out.innovation_cov[updated, 0, 0])
         if len(es) == 1:
