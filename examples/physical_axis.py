@@ -118,7 +118,6 @@ from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 from scipy.signal import lfilter
 
 __all__ = ["AxisParams", "AxisState", "AxisRecord", "DEFAULT", "continuous_model", "simulate_axis",
@@ -420,12 +419,30 @@ def continuous_model(params: AxisParams, engaged: bool) -> Tuple[FloatArray, Flo
     return A, G
 
 
+def _expm(M: FloatArray) -> FloatArray:
+    """The matrix exponential of a small matrix: Taylor series to order 18 of M / 2^s,
+    ||M / 2^s||_1 <= 1/2 (truncation below 1e-23 relative), squared s times. (Here rather
+    than scipy.linalg.expm, whose threaded LAPACK calls take milliseconds each on a
+    busy machine; tests/test_physical_axis.py checks the result against scipy's ZOH.)"""
+    norm = float(np.max(np.sum(np.abs(M), axis=0)))
+    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    X = M / (2.0 ** s)
+    E = np.eye(M.shape[0])
+    term = np.eye(M.shape[0])
+    for k in range(1, 19):
+        term = term @ X / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
 def _discrete(A: FloatArray, G: FloatArray, h: float) -> Tuple[FloatArray, FloatArray]:
     """Exact discretisation over h with the inputs held: (expm(A h), int_0^h expm(A s) ds G)."""
     M = np.zeros((_NZ + 2, _NZ + 2))
     M[:_NZ, :_NZ] = A
     M[:_NZ, _NZ:] = G
-    E = expm(M * h)
+    E = _expm(M * h)
     return E[:_NZ, :_NZ], E[:_NZ, _NZ:]
 
 
@@ -588,6 +605,7 @@ def simulate_axis(u: Any, params: AxisParams = DEFAULT, *, seed: int = 0, initia
             mode = modes[side != 0]
             traj = mode.run(z, tau[base + j:base + S])
             if side == 0:
+                traj[:, _P] = z[_P]  # inside the gap the gear does not move (p' = 0 exactly)
                 gg = traj[:, _TH] / n - traj[:, _P]
                 bad = np.flatnonzero(np.abs(gg) > dlt + 1e-12 * (1.0 + np.abs(traj[:, _TH] / n)))
             elif dlt > 0.0:
