@@ -98,10 +98,12 @@ degrees at the output, 0.2 rad at the motor and referred to u); J_l = 0.02 kg m^
 k = 120 N m/rad, c = 0.3 N m s/rad, b_l = 0.02 N m s/rad (load resonance 77.5 rad/s =
 12.3 Hz, damping 0.10); r = 0; T_d = 0.02 s, sigma_l = 0.05 N m, sigma_m = 0; encoders of
 2**14 (motor) and 2**16 (load) counts per revolution; dt = 0.005 s (200 Hz), 50
-sub-steps. At this dt the loop's poles (-40 +- 30j rad/s) and the load's (-7.9 +- 77j
-rad/s) map to two pairs inside the unit circle, well away from 1 and from each other, so
-the sampled axis is close to a second-order L1 (exactly: the ZOH discretisation of the
-loop) and a second-order L2 (nearly: the play's output is not held over the sample).
+sub-steps. At this dt the loop's poles (-40 +- 30j rad/s) map to 0.810 +- 0.122j (modulus
+0.819) and the load's (-8.0 +- 77.0j rad/s) to 0.890 +- 0.361j (modulus 0.961): two
+pairs well inside the unit circle and apart, so the sampled axis is close to a
+second-order L1 (exactly the ZOH discretisation of the loop, as u is held) and a
+second-order L2 (nearly: the play's output is not held over the sample, it moves with
+the motor while the teeth are in contact).
 """
 
 from __future__ import annotations
