@@ -63,7 +63,9 @@ friction ``b_l`` [N m s/rad] and takes a disturbance torque ``tau_l`` [N m]::
 shaft's torque T_g goes back through the gear onto the motor, scaled by ``reaction`` =
 r (r = 1 is the physical coupling; the default r = 0 leaves the motor loop unloaded, the
 sandwich model's assumption that L1 does not see the load). Inside the gap the stiction
-takes T_g.
+takes T_g. In contact the gear is a rigid link whatever the sign of T_g (the teeth part
+only when the motor reverses, as the play operator says), so a shaft that pulls the gear
+ahead pulls the motor too.
 
 **Disturbance.** ``tau_l`` (and ``tau_m``) is white noise through a first-order filter:
 an Ornstein-Uhlenbeck process of time constant ``T_d`` [s] and stationary standard
@@ -480,17 +482,33 @@ class _Mode:
         return Phi @ z + Gam @ tau
 
 
-def _ou(rng: np.random.Generator, count: int, sigma: float, T_d: float, h: float) -> FloatArray:
-    """``count`` values of a stationary Ornstein-Uhlenbeck process at spacing h."""
-    w = rng.standard_normal(count)
-    if sigma == 0.0 or count == 0:
-        return np.zeros(count)
-    a = math.exp(-h / T_d)
-    out = np.empty(count)
-    out[0] = sigma * w[0]
-    if count > 1:
-        out[1:] = lfilter([sigma * math.sqrt(1.0 - a * a)], [1.0, -a], w[1:], zi=[a * out[0]])[0]
-    return out
+class _OU:
+    """A stationary Ornstein-Uhlenbeck process at spacing h, drawn block by block (the
+    same values whatever the blocks: one normal per value, in order)."""
+
+    def __init__(self, rng: np.random.Generator, sigma: float, T_d: float, h: float) -> None:
+        self.rng, self.sigma = rng, sigma
+        self.a = math.exp(-h / T_d)
+        self.last: Optional[float] = None
+
+    def draw(self, count: int) -> FloatArray:
+        w = self.rng.standard_normal(count)
+        if self.sigma == 0.0 or count == 0:
+            return np.zeros(count)
+        a, sig = self.a, self.sigma
+        out = np.empty(count)
+        if self.last is None:  # the first value from the stationary law
+            out[0] = sig * w[0]
+            rest, w, prev = out[1:], w[1:], out[0]
+        else:
+            rest, prev = out, self.last
+        if rest.size:
+            rest[:] = lfilter([sig * math.sqrt(1.0 - a * a)], [1.0, -a], w, zi=[a * prev])[0]
+        self.last = float(out[-1])
+        return out
+
+
+_BLOCK = 1024  # samples of disturbance drawn at a time (memory bounded for long records)
 
 
 def _as_delta(delta: Any, N: int, default: float) -> FloatArray:
@@ -566,9 +584,10 @@ def simulate_axis(u: Any, params: AxisParams = DEFAULT, *, seed: int = 0, initia
         raise ValueError(f"initial.gap = {init.gap!r} is outside the play's band [-{d_all[0]!r}, {d_all[0]!r}]")
 
     streams = np.random.SeedSequence([int(seed), 0x5E2F0]).spawn(2)
-    tau = np.empty((total * S, 2))
-    tau[:, 0] = _ou(np.random.default_rng(streams[0]), total * S, float(pa.sigma_l), pa.T_d, h)
-    tau[:, 1] = _ou(np.random.default_rng(streams[1]), total * S, float(pa.sigma_m), pa.T_d, h)
+    noise = [_OU(np.random.default_rng(streams[0]), float(pa.sigma_l), pa.T_d, h),
+             _OU(np.random.default_rng(streams[1]), float(pa.sigma_m), pa.T_d, h)]
+    tau_at = np.empty((total, 2))  # the torques at the sample instants
+    tau = np.empty((0, 2))
 
     modes = {True: _Mode(*continuous_model(pa, True), h, S), False: _Mode(*continuous_model(pa, False), h, S)}
     n = pa.n
@@ -601,8 +620,12 @@ def simulate_axis(u: Any, params: AxisParams = DEFAULT, *, seed: int = 0, initia
         elif side != 0 and abs(g) < dlt - tol:  # the band grew: the teeth part
             side = 0
         Z[kk] = z
+        if kk % _BLOCK == 0:
+            count = min(_BLOCK, total - kk) * S
+            tau = np.column_stack([noise[0].draw(count), noise[1].draw(count)])
+        base = (kk % _BLOCK) * S
+        tau_at[kk] = tau[base]
         j = 0
-        base = kk * S
         while j < S:
             mode = modes[side != 0]
             traj = mode.run(z, tau[base + j:base + S])
@@ -647,12 +670,11 @@ def simulate_axis(u: Any, params: AxisParams = DEFAULT, *, seed: int = 0, initia
     first = R[0]
     start = AxisState(theta=float(first[_TH]), omega=float(first[_OM]),
                       gap=float(first[_TH] / n - first[_P]), x=float(first[_X]), xdot=float(first[_XD]))
-    idx = (N0 + np.arange(N)) * S
     off = (float(offsets[0]), float(offsets[1]))
     return AxisRecord(
         t=np.arange(N) * pa.dt, u=u.copy(),
         y_motor=_quantise(theta, pa.res_m, off[0]), y_load=_quantise(x, pa.res_l, off[1]),
-        theta=theta, omega=om, p=p, x=x, xdot=xd, tau_l=tau[idx, 0].copy(), tau_m=tau[idx, 1].copy(),
+        theta=theta, omega=om, p=p, x=x, xdot=xd, tau_l=tau_at[N0:, 0].copy(), tau_m=tau_at[N0:, 1].copy(),
         delta=d_rec.copy(), play_physical=2.0 * d_rec, play_u=2.0 * pa.n * d_rec / pa.g1,
         offsets=off, params=pa, initial=start, seed=int(seed))
 

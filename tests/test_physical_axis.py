@@ -200,6 +200,12 @@ def test_the_seed_fixes_the_disturbance():
     assert np.max(np.abs(a.x - c.x)) > 1e-5
     # the motor sees no disturbance by default (reaction 0, sigma_m 0): the same motor
     assert np.array_equal(a.theta, c.theta)
+    # causal and one stream: a shorter record is the start of a longer one (across the
+    # blocks in which the disturbance is drawn)
+    longer = _steps(1500, 6)
+    full, part = pa.simulate_axis(longer, pr, seed=7), pa.simulate_axis(longer[:1100], pr, seed=7)
+    for name in ("y_load", "x", "tau_l"):
+        assert np.array_equal(getattr(full, name)[:1100], getattr(part, name)), name
 
 
 def test_the_disturbance_is_first_order_filtered_noise_and_drives_the_load_as_stated():
