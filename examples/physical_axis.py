@@ -125,7 +125,8 @@ from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 __all__ = ["AxisParams", "AxisState", "AxisRecord", "DEFAULT", "continuous_model", "simulate_axis",
-           "wear_law", "make_input", "motion_preroll", "write_record", "truth_path", "main", "INPUTS"]
+           "wear_law", "make_input", "motion_preroll", "write_record", "truth_path", "sampled_order_fits", "main",
+           "INPUTS"]
 
 FloatArray = NDArray[np.float64]
 
@@ -788,6 +789,42 @@ def motion_preroll(params: AxisParams = DEFAULT, amplitude: float = 1.0, frequen
     return amplitude * np.sin(2.0 * math.pi * frequency * t)
 
 
+def sampled_order_fits(params: AxisParams = DEFAULT, samples: int = 5000, seed: int = 0) -> dict:
+    """How close the sampled axis is to second-order blocks: for each input, the best
+    discrete second-order model (ARX(2, 2) by least squares) of u(k) -> theta(k) and of
+    the gear's angle p(k) -> x(k), simulated from its input alone, and its fit
+    100 (1 - ||y - y_sim|| / ||y - mean(y)||) %, on a record without disturbance and
+    quantisation.
+
+    Parameters
+    ----------
+    params : AxisParams, default DEFAULT
+        The axis (its disturbance and quantisation are switched off).
+    samples : int, default 5000
+        Record length.
+    seed : int, default 0
+        Seed of the inputs.
+
+    Returns
+    -------
+    dict
+        ``{input: {"L1": (fit %, poles), "L2": (fit %, poles)}}``.
+    """
+    pr = dataclasses.replace(params, sigma_l=0.0, sigma_m=0.0, counts_m=0, counts_l=0)
+    out: dict = {}
+    for name in INPUTS:
+        u = make_input(name, samples, seed=seed)
+        rec = simulate_axis(u, pr)
+        out[name] = {}
+        for block, inp, y in (("L1", rec.u, rec.theta), ("L2", rec.p, rec.x)):
+            X = np.column_stack([-y[1:-1], -y[:-2], inp[1:-1], inp[:-2]])
+            th = np.linalg.lstsq(X, y[2:], rcond=None)[0]
+            sim = lfilter([0.0, th[2], th[3]], [1.0, th[0], th[1]], inp)
+            fit = 100.0 * (1.0 - np.linalg.norm(y - sim) / np.linalg.norm(y - y.mean()))
+            out[name][block] = (float(fit), np.roots([1.0, th[0], th[1]]))
+    return out
+
+
 def _atomic_text(path: str, text: str) -> str:
     """Writes text to a temporary file beside path; returns the temporary name."""
     folder = os.path.dirname(os.path.abspath(path))
@@ -939,7 +976,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     ap = _Parser(prog="physical_axis.py", description=__doc__.split("\n\n")[0],
                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", required=True, help="the CSV to write (its truth goes to NAME.truth.json)")
+    ap.add_argument("--out", help="the CSV to write (its truth goes to NAME.truth.json); required")
+    ap.add_argument("--sampled-orders", action="store_true",
+                    help="print how well second-order discrete blocks fit the sampled axis (no file written)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the input and the disturbance (default 0)")
     ap.add_argument("--samples", type=int, default=5000, help="number of samples (default 5000)")
     ap.add_argument("--dt", type=float, default=DEFAULT.dt, help=f"sample time in s (default {DEFAULT.dt})")
@@ -956,6 +995,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--truth-csv", help="also write the per-sample truth to this CSV")
     try:
         args = ap.parse_args(argv)
+        if args.sampled_orders:
+            params = dataclasses.replace(DEFAULT, dt=args.dt, substeps=args.substeps, reaction=args.reaction)
+            for name, fits in sampled_order_fits(params, args.samples, args.seed).items():
+                for block, (fit, poles) in fits.items():
+                    print(f"{name:17s} {block}: second-order fit {fit:.4f} %, poles "
+                          + ", ".join(f"{p.real:.4f}{p.imag:+.4f}j" for p in poles))
+            return 0
+        if args.out is None:
+            raise _UsageError("--out is required")
         if args.seed < 0:
             raise _UsageError(f"--seed: expected an integer >= 0, got {args.seed}")
         if args.samples < 2:

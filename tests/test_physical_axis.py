@@ -60,6 +60,19 @@ def test_zero_play_matches_the_zoh_discretisation_of_the_transfer_functions():
     np.testing.assert_allclose(rec.p, rec.theta / pr.n, rtol=0, atol=1e-14)
 
 
+def test_the_sampled_motor_is_exactly_second_order():
+    # u is held over the sample, so u -> theta is the ZOH of a second-order system: an
+    # ARX(2, 2) fits it exactly, with the poles exp(s dt) of the loop's s
+    pr = pa.DEFAULT
+    s = np.roots([pr.J_m, pr.K_d + pr.b_m, pr.K_p])
+    want = np.sort_complex(np.exp(s * pr.dt))
+    for name, fits in pa.sampled_order_fits(pr, samples=600).items():
+        fit, poles = fits["L1"]
+        assert fit > 99.9999, name
+        np.testing.assert_allclose(np.sort_complex(poles), want, atol=1e-7)
+        assert 90.0 < fits["L2"][0] < 100.0            # L2 nearly so (the gear moves inside the sample)
+
+
 def test_zero_play_with_the_reaction_torque_matches_a_state_space_written_here():
     pr = dataclasses.replace(LINEAR, reaction=1.0)
     u = _steps(300, 2)
