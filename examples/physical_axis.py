@@ -4,7 +4,8 @@ tracking against, made without sandlash's sandwich model.
     python examples/physical_axis.py --out rec.csv [--seed 0] [--samples 5000] [--dt 0.005]
         [--start rest|motion] [--offsets 1.7,-0.4] [--wear 0.5 | --wear step:0.5]
         [--input random-steps|random-binary|square-plus-sine|FILE.csv] [--outputs 1,1]
-        [--reaction 0] [--substeps 50] [--truth-csv truth.csv]
+        [--reaction 0] [--disturbance 0.05] [--td 0.02] [--substeps 50] [--truth-csv truth.csv]
+        [--sampled-orders]
 
 It writes ``rec.csv`` with the columns ``t,u,y_1,y_2`` (the motor encoder, then the load
 encoder: the L1-side output first) or ``t,u,y`` (one encoder, ``--outputs 0,1`` or
@@ -992,6 +993,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--outputs", default="1,1", help="encoders as columns, MOTOR,LOAD each 0 or 1 (default 1,1)")
     ap.add_argument("--reaction", type=float, default=DEFAULT.reaction,
                     help="shaft torque fed back onto the motor, 0..1 (default 0)")
+    ap.add_argument("--disturbance", type=float, default=DEFAULT.sigma_l,
+                    help=f"standard deviation of the load's disturbance torque in N m (default {DEFAULT.sigma_l})")
+    ap.add_argument("--td", type=float, default=DEFAULT.T_d,
+                    help=f"time constant of the disturbance's filter in s (default {DEFAULT.T_d})")
     ap.add_argument("--truth-csv", help="also write the per-sample truth to this CSV")
     try:
         args = ap.parse_args(argv)
@@ -1026,9 +1031,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if not (math.isfinite(growth) and growth >= 0):
             raise _UsageError(f"--wear: expected G or step:G with G >= 0, got {args.wear!r}")
         try:
-            params = dataclasses.replace(DEFAULT, dt=args.dt, substeps=args.substeps, reaction=args.reaction)
+            params = dataclasses.replace(DEFAULT, dt=args.dt, substeps=args.substeps, reaction=args.reaction,
+                                         sigma_l=args.disturbance, T_d=args.td)
         except ValueError as e:
-            raise _UsageError(str(e).replace("AxisParams.", "--"))
+            text = str(e).replace("AxisParams.sigma_l", "--disturbance").replace("AxisParams.T_d", "--td")
+            raise _UsageError(text.replace("AxisParams.", "--"))
         folder = os.path.dirname(os.path.abspath(args.out))
         if os.path.isdir(args.out) or not os.path.isdir(folder):
             raise _UsageError(f"--out {args.out}: expected a file in an existing folder")

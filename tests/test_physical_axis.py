@@ -356,6 +356,8 @@ def test_the_cli_reads_u_from_a_file(tmp_path):
     (["--input", "nonesuch"], "--input"),
     (["--reaction", "2"], "--reaction"),
     (["--substeps", "0"], "--substeps"),
+    (["--disturbance", "-1"], "--disturbance"),
+    (["--td", "0"], "--td"),
     (["--samples", "many"], "--samples"),
 ])
 def test_a_bad_argument_is_one_line_exit_2_and_no_file(tmp_path, capsys, args, says):
