@@ -94,13 +94,16 @@ def _blocks(A11, B11, C1, A22, B22, C2):
     return A11, B11, C1, A22, B22, C2
 
 
-def switched_matrices(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2):
+def switched_matrices(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, Cy1=None):
     """The switched pseudo-linear model (section 3) and the KF matrix (section 6).
+
+    Cy1 (p1, n1), optional: measured rows over x1 (a motor encoder), listed before
+    the rows of C2 (beyond the paper, which has none).
 
     Returns a dict with
       A1, A2, A3 : (n, n)  A_i = [[A11, 0], [A21_i, A22]]
       B          : (n,)    [B11; 0]
-      C          : (p, n)  [0, C2]
+      C          : (p, n)  [[Cy1, 0], [0, C2]] ([0, C2] without Cy1)
       eta1       : (n,)    [0; -m1 d1 B22]
       eta2       : (n,)    [0; B22], the vector that multiplies v(k-1)
       eta3       : (n,)    [0; m2 d2 B22]
@@ -110,7 +113,9 @@ def switched_matrices(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2):
     n1 = A11.shape[0]
     n2 = A22.shape[0]
     n = n1 + n2
-    p = C2.shape[0]
+    Cy1 = np.zeros((0, n1)) if Cy1 is None else np.atleast_2d(np.asarray(Cy1, dtype=float))
+    p1 = Cy1.shape[0]
+    p = p1 + C2.shape[0]
 
     B22C1 = np.outer(B22, C1)  # (n2, n1)
 
@@ -130,7 +135,8 @@ def switched_matrices(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2):
     B[:n1] = B11
 
     C = np.zeros((p, n))
-    C[:, n1:] = C2
+    C[:p1, :n1] = Cy1
+    C[p1:, n1:] = C2
 
     eta1 = np.zeros(n)
     eta1[n1:] = -m1 * d1 * B22
@@ -151,12 +157,13 @@ def switched_matrices(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2):
 # Section 4: simulation
 # ---------------------------------------------------------------------------
 
-def _simulate_once(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r):
-    """The recursion of section 4, in the order printed there."""
+def _simulate_once(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r, Cy1, offset):
+    """The recursion of section 4, in the order printed there (with the L1-side rows
+    Cy1 x1 before C2 x2 and the offset added, beyond the paper)."""
     n1 = A11.shape[0]
     n2 = A22.shape[0]
     n = n1 + n2
-    p = C2.shape[0]
+    p = Cy1.shape[0] + C2.shape[0]
     N = len(u)
 
     x = np.zeros((N, n))
@@ -176,7 +183,7 @@ def _simulate_once(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r):
         if o_prev is None:
             o_prev = o[k]  # o(-1) = o(0)
         v[k], zone[k] = backlash_step(o[k], o_prev, v_prev, m1, m2, d1, d2)
-        y[k] = C2 @ x2 + r[k]
+        y[k] = np.concatenate([Cy1 @ x1, C2 @ x2]) + offset + r[k]
         x1_next = A11 @ x1 + B11 * u[k] + w[k, :n1]
         x2_next = A22 @ x2 + B22 * v[k] + w[k, n1:]
         x1, x2 = x1_next, x2_next
@@ -185,17 +192,20 @@ def _simulate_once(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r):
     return x, y, o, v, zone
 
 
-def simulate(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r):
+def simulate(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r, Cy1=None, offset=None):
     """Simulate the noisy sandwich system and its clean twin (section 4).
 
-    u (N,), x0 (n,), w (N, n) process noise, r (N, p) measurement noise.
+    u (N,), x0 (n,), w (N, n) process noise, r (N, p) measurement noise; Cy1 (p1, n1)
+    and offset (p,) optional, as in :func:`kalman`.
     Returns a dict with x (N, n) = x(0..N-1), y (N, p), x_clean, y_clean (same
     recursion with w = r = 0, same u and x0), and o, v, zone (N,) of the noisy
     system.
     """
     A11, B11, C1, A22, B22, C2 = _blocks(A11, B11, C1, A22, B22, C2)
     n = A11.shape[0] + A22.shape[0]
-    p = C2.shape[0]
+    Cy1 = np.zeros((0, A11.shape[0])) if Cy1 is None else np.atleast_2d(np.asarray(Cy1, dtype=float))
+    p = Cy1.shape[0] + C2.shape[0]
+    offset = np.zeros(p) if offset is None else np.asarray(offset, dtype=float).reshape(p)
     u = np.asarray(u, dtype=float).reshape(-1)
     N = len(u)
     x0 = np.asarray(x0, dtype=float).reshape(-1)
@@ -203,10 +213,10 @@ def simulate(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r):
     r = np.asarray(r, dtype=float).reshape(N, p)
 
     x, y, o, v, zone = _simulate_once(
-        A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r)
+        A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r, Cy1, offset)
     x_clean, y_clean, _, _, _ = _simulate_once(
         A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0,
-        np.zeros((N, n)), np.zeros((N, p)))
+        np.zeros((N, n)), np.zeros((N, p)), Cy1, offset)
 
     return {
         "x": x, "y": y,
@@ -220,8 +230,12 @@ def simulate(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, u, x0, w, r):
 # ---------------------------------------------------------------------------
 
 def kalman(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, Q, R, u, y, x0, P0,
-           method):
+           method, Cy1=None, offset=None):
     """Run the "mkf", "skf" or "kf" filter (sections 5 and 6).
+
+    Beyond the paper: Cy1 (p1, n1), measured rows over x1 listed first, and offset
+    (p,), a constant added to each output: y = [Cy1 x1; C2 x2] + offset + r, so the
+    innovation is y - C x̂(k|k-1) - offset.
 
     u (N,), y (N, p) with NaN for missing components, x0 (n,) prior x̂(0),
     P0 (n, n), Q (n, n), R (p, p).  Returns a dict with
@@ -239,7 +253,9 @@ def kalman(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, Q, R, u, y, x0, P0,
     A11, B11, C1, A22, B22, C2 = _blocks(A11, B11, C1, A22, B22, C2)
     n1 = A11.shape[0]
     n = n1 + A22.shape[0]
-    p = C2.shape[0]
+    p1 = 0 if Cy1 is None else np.atleast_2d(Cy1).shape[0]
+    p = p1 + C2.shape[0]
+    offset = np.zeros(p) if offset is None else np.asarray(offset, dtype=float).reshape(p)
     u = np.asarray(u, dtype=float).reshape(-1)
     N = len(u)
     y = np.asarray(y, dtype=float).reshape(N, p)
@@ -248,7 +264,7 @@ def kalman(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, Q, R, u, y, x0, P0,
     x0 = np.asarray(x0, dtype=float).reshape(-1)
     P0 = np.asarray(P0, dtype=float).reshape(n, n)
 
-    mats = switched_matrices(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2)
+    mats = switched_matrices(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, Cy1)
     B = mats["B"]
     C = mats["C"]
     I = np.eye(n)
@@ -311,7 +327,7 @@ def kalman(A11, B11, C1, A22, B22, C2, m1, m2, d1, d2, v0, Q, R, u, y, x0, P0,
             y_o = y[k + 1, observed]
             S = C_o @ P_pred @ C_o.T + R_oo
             K = P_pred @ C_o.T @ np.linalg.inv(S)
-            e = y_o - C_o @ x_pred
+            e = y_o - offset[observed] - C_o @ x_pred
             x_hat = x_pred + K @ e
             IKC = I - K @ C_o
             P = IKC @ P_pred @ IKC.T + K @ R_oo @ K.T

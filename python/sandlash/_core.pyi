@@ -86,12 +86,16 @@ class CoreModel:
         c2: F64,
         q: F64,
         r: F64,
+        cy1: F64 | None = None,
+        offset: F64 | None = None,
     ) -> None:
         """A11 (n1, n1), B11 (n1,), C1 (n1,), backlash (m1, m2, d1, d2, v0), A22 (n2, n2),
-        B22 (n2,), C2 (p, n2), Q (n, n), R (p, p)."""
+        B22 (n2,), C2 (p - p1, n2), Q (n, n), R (p, p); optional Cy1 (p1, n1), the rows
+        of the outputs over x1 (listed first; none by default), and the output offset
+        (p,) (zeros by default). p = p1 + the rows of C2."""
     def switched(self) -> SwitchedMatrices:
         """The A_i, A_kf, B, C and eta_i of the switched model."""
-    def __reduce__(self) -> tuple[type[CoreModel], tuple[F64, F64, F64, tuple[float, float, float, float, float], F64, F64, F64, F64, F64]]:
+    def __reduce__(self) -> tuple[type[CoreModel], tuple[F64, F64, F64, tuple[float, float, float, float, float], F64, F64, F64, F64, F64, F64, F64]]:
         """Pickles as the constructor's arguments (rebuilt bit for bit)."""
 
 @final

@@ -1134,11 +1134,13 @@ def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Opt
 # ---------------------------------------------------------------------------------------
 # System files (TOML)
 
-_TOP_KEYS = ("name", "description", "dt", "steps", "l1", "backlash", "l2", "noise", "prior", "initial", "input")
+_TOP_KEYS = ("name", "description", "dt", "steps", "l1", "backlash", "l2", "output", "noise", "prior", "initial",
+             "input")
 _TABLE_KEYS = {
-    "l1": (("A", "B", "C", "continuous"), ("A", "B", "C")),
+    "l1": (("A", "B", "C", "Cy", "continuous"), ("A", "B", "C")),
     "backlash": (("m1", "m2", "d1", "d2", "v0"), ("m1", "m2", "d1", "d2")),
     "l2": (("A", "B", "C", "continuous"), ("A", "B", "C")),
+    "output": (("offset",), ()),
     "noise": (("Q", "R"), ("Q", "R")),
     "prior": (("x0", "P0"), ()),
     "initial": (("x0",), ()),
@@ -1288,7 +1290,9 @@ class _Reader:
         for name in ("l1", "l2"):
             t = tables[name]
             A, B, C = (self.array(t[k], f"{name}.{k}") for k in ("A", "B", "C"))
-            block = self.model(LinearSubsystem, A, B, C, name=name)
+            # [l1] Cy: the measured rows over x1 (a motor encoder), listed first
+            Cy = self.array(t["Cy"], f"{name}.Cy") if "Cy" in t else None
+            block = self.model(LinearSubsystem, A, B, C, name=name, Cy=Cy)
             continuous = t.get("continuous", False)
             if not isinstance(continuous, bool):
                 raise self.error(f"{name}.continuous must be true or false, got {_describe(continuous)}",
@@ -1298,6 +1302,8 @@ class _Reader:
                 if not dt > 0:
                     raise self.error(f"dt must be > 0 to discretise the continuous {name}, got {dt:g}", "dt")
                 block = self.model(_discretised, block, dt, name)
+                if Cy is not None:
+                    block = self.model(LinearSubsystem, block.A, block.B, block.C, name=name, Cy=Cy)
             subsystems[name] = block
         l1, l2 = subsystems["l1"], subsystems["l2"]
         b = tables["backlash"]
@@ -1306,8 +1312,19 @@ class _Reader:
         n = l1.n + l2.n
         noise = tables["noise"]
         Q = self.model(covariance, self.array(noise["Q"], "noise.Q"), n, "noise.Q", definite=False)
-        R = self.model(covariance, self.array(noise["R"], "noise.R"), l2.p, "noise.R", definite=True)
-        system = self.model(SandwichSystem, l1=l1, backlash=backlash, l2=l2, Q=Q, R=R, dt=dt)
+        p = l1.py + l2.p
+        R = self.model(covariance, self.array(noise["R"], "noise.R"), p, "noise.R", definite=True)
+        offset = None
+        if "offset" in tables["output"]:
+            offset = self.array(tables["output"]["offset"], "output.offset")
+            if offset.ndim == 0:
+                offset = np.full(p, float(offset))
+            if offset.shape != (p,):
+                got = f"has {_count(offset.shape[0], 'entry', 'entries')}" if offset.ndim == 1 \
+                    else f"is a {offset.shape[0]}x{offset.shape[1]} matrix"
+                raise self.error(f"output.offset {got} but the system has p = {p} outputs ({l1.py} over l1.Cy, "
+                                 f"{l2.p} over l2.C); expected a number or a vector of {p}", "output.offset")
+        system = self.model(SandwichSystem, l1=l1, backlash=backlash, l2=l2, Q=Q, R=R, dt=dt, offset=offset)
 
         prior = tables["prior"]
         prior_x0 = self.state(prior.get("x0"), n, "prior.x0")
@@ -1585,9 +1602,10 @@ def scenario_to_toml(scenario: Scenario) -> str:
                                         ("dt", s.dt), ("steps", steps)]
     b = s.backlash
     tables: list[tuple[str, list[tuple[str, ArrayLike]]]] = [
-        ("l1", [("A", s.l1.A), ("B", s.l1.B), ("C", s.l1.C)]),
+        ("l1", [("A", s.l1.A), ("B", s.l1.B), ("C", s.l1.C), *([("Cy", s.l1.Cy)] if s.p1 else [])]),
         ("backlash", [("m1", b.m1), ("m2", b.m2), ("d1", b.d1), ("d2", b.d2), ("v0", b.v0)]),
         ("l2", [("A", s.l2.A), ("B", s.l2.B), ("C", s.l2.C)]),
+        *([("output", [("offset", s.offset)])] if np.any(s.offset != 0) else []),
         ("noise", [("Q", _compact_cov(s.Q)), ("R", _compact_cov(s.R))]),
         ("prior", [("x0", prior_x0), ("P0", _compact_cov(prior_P0))]),
         ("initial", [("x0", x0)]),

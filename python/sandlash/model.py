@@ -226,20 +226,28 @@ class LinearSubsystem:
     B : array_like, (n,) or (n, 1)
         Stored as a vector of length n.
     C : array_like, (p, n) or (n,)
-        Stored as a p x n matrix (a vector means p = 1).
+        Stored as a p x n matrix (a vector means p = 1). On L1 it is the row C1 that
+        gives the backlash input o = C1 x1; on L2 the measured outputs.
     name : str, optional
         Prefix for error messages (``SandwichSystem`` uses ``"l1"`` and ``"l2"`` when
         given plain ``(A, B, C)`` tuples).
+    Cy : array_like, (p1, n) or (n,), optional
+        Measured outputs over this block's state, y = Cy x (a vector means one row):
+        meaningful on L1 only, where it is a motor-side encoder (``Cy = C`` measures
+        o); ``SandwichSystem`` refuses it on L2, whose measured rows are its C. None
+        (the default) is no rows, shape (0, n).
     """
 
     A: NDArray[np.float64]
     B: NDArray[np.float64]
     C: NDArray[np.float64]
     name: str = dataclasses.field(default="", compare=False, repr=False)
+    Cy: NDArray[np.float64] = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
 
     # Written out (init=False) so that the parameters accept array-likes while the
     # fields hold what they are converted to; repr and the fields stay the dataclass's.
-    def __init__(self, A: ArrayLike, B: ArrayLike, C: ArrayLike, name: str = "") -> None:
+    def __init__(self, A: ArrayLike, B: ArrayLike, C: ArrayLike, name: str = "", *,
+                 Cy: Union[ArrayLike, None] = None) -> None:
         object.__setattr__(self, "name", name)
         pre = f"{name}." if name else ""
         A = _as_float_array(A, pre + "A")
@@ -260,9 +268,19 @@ class LinearSubsystem:
             raise ValueError(f"{pre}C must be a row or a matrix, got shape {_shape(C)}")
         if C.shape[1] != n:
             raise ValueError(f"{pre}C has {C.shape[1]} columns but {pre}A is {n}x{n}")
+        if Cy is None:
+            Cy = np.zeros((0, n))
+        else:
+            Cy = _as_float_array(Cy, pre + "Cy")
+            if Cy.ndim == 1:
+                Cy = Cy[None, :]
+            if Cy.ndim != 2 or Cy.shape[1] != n:
+                raise ValueError(f"{pre}Cy must have shape (p1, {n}) (rows over the block's {n} states), got shape "
+                                 f"{_shape(Cy)}")
         object.__setattr__(self, "A", _frozen(A))
         object.__setattr__(self, "B", _frozen(B))
         object.__setattr__(self, "C", _frozen(C))
+        object.__setattr__(self, "Cy", _frozen(Cy))
 
     @classmethod
     def from_statespace(cls, sys: object, dt: Union[float, None] = None, method: str = "zoh",
@@ -366,10 +384,15 @@ class LinearSubsystem:
         """Number of outputs (rows of C)."""
         return self.C.shape[0]
 
+    @property
+    def py(self) -> int:
+        """Number of measured rows over this block's state (rows of Cy)."""
+        return self.Cy.shape[0]
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, LinearSubsystem):
             return NotImplemented
-        return all(np.array_equal(getattr(self, f), getattr(other, f)) for f in "ABC")
+        return all(np.array_equal(getattr(self, f), getattr(other, f)) for f in ("A", "B", "C", "Cy"))
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -392,7 +415,8 @@ class SwitchedModel:
     B : ndarray, shape (n,)
         The input vector [B11; 0] (eq. 10).
     C : ndarray, shape (p, n)
-        The output matrix [0, C2] (eq. 10).
+        The output matrix [[Cy1, 0], [0, C2]], the L1-side rows first ([0, C2] in the
+        paper, eq. 10).
     eta1 : ndarray, shape (n,)
         eta_1 = [0; -m1 d1 B22], the constant term of zone 1.
     eta2 : ndarray, shape (n,)
@@ -459,18 +483,30 @@ class SandwichSystem:
     Parameters
     ----------
     l1 : LinearSubsystem or (A11, B11, C1)
-        The input block; its output o = C1 x1 must be scalar.
+        The input block; its output o = C1 x1 must be scalar. Its optional ``Cy``
+        (p1 rows over x1, e.g. a motor encoder ``Cy = C1``) adds measured outputs on
+        the L1 side.
     backlash : Backlash
         The gear play between L1 and L2 (slopes, half-widths and initial memory v0).
     l2 : LinearSubsystem or (A22, B22, C2)
-        The output block; C2 may have p >= 1 rows (the paper has p = 1).
+        The output block; C2 may have p2 >= 1 rows (the paper has p2 = 1).
     Q : float, (n,) or (n, n)
         Process noise covariance on the whole state x = [x1; x2], n = n1 + n2: a
         scalar means Q I, a vector the diagonal. Symmetric positive semidefinite.
     R : float, (p,) or (p, p)
-        Measurement noise covariance, symmetric positive definite.
+        Measurement noise covariance over all p = p1 + p2 outputs (the L1-side ones
+        first), symmetric positive definite.
     dt : float, default 1.0
         Sample time (> 0), used for the time axis only.
+    offset : float or (p,), optional
+        The constant offset c of each output (an encoder's zero): y = C x + c + e.
+        Zeros by default (the paper's case).
+
+    Notes
+    -----
+    The measurement is ``y = [Cy1 x1; C2 x2] + c + e``, e ~ N(0, R): outputs y_1 ..
+    y_p1 measure L1's state, y_(p1+1) .. y_p L2's. :attr:`C` is the whole p x n
+    output matrix.
     """
 
     l1: LinearSubsystem
@@ -479,11 +515,12 @@ class SandwichSystem:
     Q: NDArray[np.float64]
     R: NDArray[np.float64]
     dt: float = 1.0
+    offset: NDArray[np.float64] = dataclasses.field(default_factory=lambda: np.zeros(0))
 
     # Written out (init=False) so that l1, l2 accept (A, B, C) tuples and Q, R
     # array-likes while the fields hold what they are converted to (see LinearSubsystem).
     def __init__(self, l1: Subsystem, backlash: Backlash, l2: Subsystem, Q: ArrayLike, R: ArrayLike,
-                 dt: float = 1.0) -> None:
+                 dt: float = 1.0, offset: Union[ArrayLike, None] = None) -> None:
         object.__setattr__(self, "backlash", backlash)
         l1 = self._subsystem(l1, "l1")
         l2 = self._subsystem(l2, "l2")
@@ -491,11 +528,15 @@ class SandwichSystem:
             raise ValueError(f"backlash must be a sandlash.Backlash, got {type(backlash).__name__}")
         if l1.p != 1:
             raise ValueError(f"l1.C must have one row (the backlash input o is scalar), got {l1.p}")
-        n, p = l1.n + l2.n, l2.p
+        if l2.py:
+            raise ValueError(f"l2.Cy must be empty: L2's measured rows are its C (Cy is for L1, a motor-side "
+                             f"encoder), got shape {_shape(l2.Cy)}")
+        n, p = l1.n + l2.n, l1.py + l2.p
         if n > _core.MAX_STATES:
             raise ValueError(f"n1 + n2 = {n} states, at most {_core.MAX_STATES} are supported")
         if p > _core.MAX_OUTPUTS:
-            raise ValueError(f"l2.C has {p} rows (outputs), at most {_core.MAX_OUTPUTS} are supported")
+            raise ValueError(f"l1.Cy and l2.C have {p} rows (outputs) together, at most {_core.MAX_OUTPUTS} are "
+                             f"supported")
         object.__setattr__(self, "l1", l1)
         object.__setattr__(self, "l2", l2)
         object.__setattr__(self, "Q", covariance(Q, n, "Q", definite=False))
@@ -504,6 +545,15 @@ class SandwichSystem:
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         object.__setattr__(self, "dt", dt)
+        if offset is None:
+            c = np.zeros(p)
+        else:
+            c = _as_float_array(offset, "offset")
+            if c.ndim == 0:
+                c = np.full(p, float(c))
+            if c.shape != (p,):
+                raise ValueError(f"offset must have shape ({p},) (one value per output), got shape {_shape(c)}")
+        object.__setattr__(self, "offset", _frozen(c))
         for name, block in (("l1", l1), ("l2", l2)):
             radius = float(np.max(np.abs(np.linalg.eigvals(block.A))))
             if radius > UNSTABLE_RADIUS:
@@ -537,8 +587,27 @@ class SandwichSystem:
 
     @property
     def p(self) -> int:
-        """Number of measured outputs."""
+        """Number of measured outputs, p1 + p2."""
+        return self.l1.py + self.l2.p
+
+    @property
+    def p1(self) -> int:
+        """Number of outputs over L1's state (rows of ``l1.Cy``), listed first."""
+        return self.l1.py
+
+    @property
+    def p2(self) -> int:
+        """Number of outputs over L2's state (rows of ``l2.C``)."""
         return self.l2.p
+
+    @property
+    def C(self) -> NDArray[np.float64]:
+        """The whole output matrix ``[[Cy1, 0], [0, C2]]``, p x n (the L1-side rows first):
+        y = C x + offset + e."""
+        C = np.zeros((self.p, self.n))
+        C[: self.p1, : self.n1] = self.l1.Cy
+        C[self.p1:, self.n1:] = self.l2.C
+        return _frozen(C)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -565,6 +634,7 @@ class SandwichSystem:
         return _core.CoreModel(
             self.l1.A, self.l1.B, np.ascontiguousarray(self.l1.C[0]), self.backlash.params,
             self.l2.A, self.l2.B, self.l2.C, self.Q, self.R,
+            cy1=np.ascontiguousarray(self.l1.Cy), offset=np.ascontiguousarray(self.offset),
         )
 
     def switched_model(self) -> SwitchedModel:
@@ -592,6 +662,7 @@ class SandwichSystem:
         return (
             self.l1 == other.l1 and self.l2 == other.l2 and self.backlash == other.backlash
             and np.array_equal(self.Q, other.Q) and np.array_equal(self.R, other.R) and self.dt == other.dt
+            and np.array_equal(self.offset, other.offset)
         )
 
     __hash__ = None  # type: ignore[assignment]

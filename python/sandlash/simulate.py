@@ -30,13 +30,14 @@ class Trajectory:
     u : ndarray, shape (N,)
         The input u(k) (a copy of the one given).
     y : ndarray, shape (N, p)
-        The measured output y(k) = C2 x2(k) + r(k).
+        The measured output y(k) = C x(k) + c + r(k) = [Cy1 x1(k); C2 x2(k)] + c + r(k)
+        (the L1-side rows first; C2 x2(k) + r(k) in the paper).
     x : ndarray, shape (N, n)
         The state [x1; x2] of the noisy system (the "actual" state), x(0) = x0.
     x_clean : ndarray, shape (N, n)
         The state of the same system from the same x0 without noise (w = r = 0).
     y_clean : ndarray, shape (N, p)
-        The clean system's output C2 x2_clean(k), without measurement noise.
+        The clean system's output C x_clean(k) + c, without measurement noise.
     o, v : ndarray, shape (N,)
         The backlash input o(k) = C1 x1(k) and output v(k) of the noisy system.
     zone : ndarray of int8, shape (N,)
@@ -105,7 +106,8 @@ def simulate(
     """Simulates the noisy system and its clean twin for N = len(u) steps.
 
     Order at each k (paper-notes §4): o(k) = C1 x1(k); zone(k), v(k) from the backlash;
-    y(k) = C2 x2(k) + r(k); x1(k+1) = A11 x1(k) + B11 u(k) + w1(k);
+    y(k) = C x(k) + c + r(k) (C = [[Cy1, 0], [0, C2]], c the offset); x1(k+1) =
+    A11 x1(k) + B11 u(k) + w1(k);
     x2(k+1) = A22 x2(k) + B22 v(k) + w2(k). The noise is drawn from ``seed``:
     ``w = Z_w L_Q'`` and then ``r = Z_r L_R'`` with Z standard normal of shapes (N, n)
     and (N, p) from ``numpy.random.default_rng(seed)``, L from :func:`noise_factor`.

@@ -530,7 +530,7 @@ def simulate_wear(
 
     The order at each k is that of paper-notes §4 (and of :func:`sandlash.simulate`):
     o(k) = C1 x1(k); zone(k), v(k) from the backlash with d1[k], d2[k] and the
-    memory (o(k-1), v(k-1)); y(k) = C2 x2(k) + r(k); x1(k+1) = A11 x1(k) + B11 u(k)
+    memory (o(k-1), v(k-1)); y(k) = C x(k) + c + r(k); x1(k+1) = A11 x1(k) + B11 u(k)
     + w1(k); x2(k+1) = A22 x2(k) + B22 v(k) + w2(k). The noise is drawn exactly as
     :func:`sandlash.simulate` draws it (w first, then r, from
     ``numpy.random.default_rng(seed)``), so with constant d1, d2 both give the same

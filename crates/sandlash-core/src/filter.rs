@@ -182,6 +182,9 @@ impl Filter {
         let p = self.p;
         // the model has the filter's n1, n2 = n - n1 and p
         check_step(m, self.n1, n - self.n1, p, self.k, u, y)?;
+        // the update works on y - c: its innovation is y - C x - c
+        let y_debiased = m.debias(y);
+        let y = &y_debiased[..p];
 
         // ---- predict, eq. (13), with i = zone(k) ----
         let (a, eta, eta_scale): (&[f64], &[f64], f64) = match self.method {
@@ -499,13 +502,16 @@ mod tests {
             n1: 1,
             n2: 1,
             p: 1,
+            p1: 0,
             a11: &[0.5],
             b11: &[1.0],
             c1: &[1.0],
             backlash: Backlash { m1: 1.0, m2: 1.0, d1: 0.0, d2: 0.0, v0: 0.0 },
             a22: &[0.5],
             b22: &[1.0],
+            cy1: &[],
             c2: &[1.0],
+            offset: &[0.0],
             q: &[1.0, 0.0, 0.0, 1.0],
             r: &[1.0],
         })
@@ -580,13 +586,16 @@ mod tests {
             n1,
             n2,
             p: 1,
+            p1: 0,
             a11: &a11[..n1 * n1],
             b11: &[1.0; MS][..n1],
             c1: &[1.0; MS][..n1],
             backlash: Backlash { m1: 1.0, m2: 1.0, d1: 0.1, d2: 0.1, v0: 0.0 },
             a22: &a22[..n2 * n2],
             b22: &[1.0; MS][..n2],
+            cy1: &[],
             c2: &[1.0; MS][..n2],
+            offset: &[0.0],
             q: &q[..n * n],
             r: &[0.1],
         })
@@ -606,13 +615,16 @@ mod tests {
             n1: 2,
             n2: 2,
             p: 1,
+            p1: 0,
             a11: &[0.0, 1.0, 0.4084, 0.0943],
             b11: &[0.1589, 0.2581],
             c1: &[1.0, 0.0],
             backlash: Backlash { m1: 1.0, m2: 0.9895, d1: 0.1119, d2: 0.1486, v0: 0.0 },
             a22: &[0.0, 1.0, 0.4981, 0.4771],
             b22: &[1.0, 0.63],
+            cy1: &[],
             c2: &[1.0, 0.0],
+            offset: &[0.0],
             q: &[0.0; 16],
             r: &[1e-12],
         })

@@ -17,8 +17,12 @@ pub struct ModelSpec<'a> {
     pub n1: usize,
     /// Order of L2.
     pub n2: usize,
-    /// Number of measured outputs.
+    /// Number of measured outputs, all of them: the p1 rows over L1's state first,
+    /// then the p - p1 rows over L2's state.
     pub p: usize,
+    /// Number of outputs that measure L1's state (a motor encoder), 0 <= p1 <= p. The
+    /// paper has p1 = 0.
+    pub p1: usize,
     /// L1 state matrix A11, n1 x n1.
     pub a11: &'a [f64],
     /// L1 input vector B11, n1.
@@ -31,8 +35,14 @@ pub struct ModelSpec<'a> {
     pub a22: &'a [f64],
     /// L2 input vector B22, n2.
     pub b22: &'a [f64],
-    /// L2 output matrix C2, p x n2.
+    /// L1 output rows Cy1, p1 x n1: y_i = Cy1_i x1 for i < p1 (a motor encoder has
+    /// Cy1 = C1, it measures o). Empty when p1 = 0.
+    pub cy1: &'a [f64],
+    /// L2 output matrix C2, (p - p1) x n2.
     pub c2: &'a [f64],
+    /// The constant offset c of each output, p values: y = C x + c + e (an encoder's
+    /// zero). Zeros in the paper.
+    pub offset: &'a [f64],
     /// Process noise covariance Q on the whole state, n x n (n = n1 + n2).
     pub q: &'a [f64],
     /// Measurement noise covariance R, p x p.
@@ -45,6 +55,7 @@ pub struct Model {
     pub(crate) n1: usize,
     pub(crate) n2: usize,
     pub(crate) p: usize,
+    pub(crate) p1: usize,
     pub(crate) backlash: Backlash,
     // the blocks, compact row-major
     pub(crate) a11: [f64; MS * MS],
@@ -52,7 +63,15 @@ pub struct Model {
     pub(crate) c1: [f64; MS],
     pub(crate) a22: [f64; MS * MS],
     pub(crate) b22: [f64; MS],
+    // C2, (p - p1) x n2
     pub(crate) c2: [f64; MO * MS],
+    // Cy1, p1 x n1
+    pub(crate) cy1: [f64; MO * MS],
+    // the output offset c, p
+    pub(crate) offset: [f64; MO],
+    // the columns of C over x2, p x n2: zero rows for the L1 outputs, then C2 (what
+    // the rbpf's Kalman part on x2 measures)
+    pub(crate) c_x2: [f64; MO * MS],
     // the switched model on x = [x1; x2], n x n etc.
     pub(crate) a_zone: [[f64; MS * MS]; 3],
     pub(crate) a_kf: [f64; MS * MS],
@@ -97,6 +116,9 @@ impl Model {
         if p == 0 {
             return Err(Error::Invalid { field: "p", reason: "must be at least 1" });
         }
+        if spec.p1 > p {
+            return Err(Error::Invalid { field: "p1", reason: "must be at most p (the L1-side outputs are among the p)" });
+        }
         if n > MS {
             return Err(Error::TooLarge { field: "n1 + n2", max: MS, got: n });
         }
@@ -108,7 +130,10 @@ impl Model {
         check_len("C1", spec.c1, n1)?;
         check_len("A22", spec.a22, n2 * n2)?;
         check_len("B22", spec.b22, n2)?;
-        check_len("C2", spec.c2, p * n2)?;
+        let p1 = spec.p1;
+        check_len("Cy1", spec.cy1, p1 * n1)?;
+        check_len("C2", spec.c2, (p - p1) * n2)?;
+        check_len("offset", spec.offset, p)?;
         check_len("Q", spec.q, n * n)?;
         check_len("R", spec.r, p * p)?;
         let bl = spec.backlash;
@@ -135,6 +160,7 @@ impl Model {
             n1,
             n2,
             p,
+            p1,
             backlash,
             a11: [0.0; MS * MS],
             b11: [0.0; MS],
@@ -142,6 +168,9 @@ impl Model {
             a22: [0.0; MS * MS],
             b22: [0.0; MS],
             c2: [0.0; MO * MS],
+            cy1: [0.0; MO * MS],
+            offset: [0.0; MO],
+            c_x2: [0.0; MO * MS],
             a_zone: [[0.0; MS * MS]; 3],
             a_kf: [0.0; MS * MS],
             b: [0.0; MS],
@@ -159,7 +188,9 @@ impl Model {
         m.c1[..n1].copy_from_slice(spec.c1);
         m.a22[..n2 * n2].copy_from_slice(spec.a22);
         m.b22[..n2].copy_from_slice(spec.b22);
-        m.c2[..p * n2].copy_from_slice(spec.c2);
+        m.c2[..(p - p1) * n2].copy_from_slice(spec.c2);
+        m.cy1[..p1 * n1].copy_from_slice(spec.cy1);
+        m.offset[..p].copy_from_slice(spec.offset);
         m.q[..n * n].copy_from_slice(spec.q);
         m.r[..p * p].copy_from_slice(spec.r);
 
@@ -182,11 +213,18 @@ impl Model {
                 }
             }
         }
-        // B = [B11; 0], C = [0, C2], eq. (10)
+        // B = [B11; 0]; C = [[Cy1, 0], [0, C2]], the L1 rows first (eq. (10) is the
+        // paper's p1 = 0: C = [0, C2])
         m.b[..n1].copy_from_slice(spec.b11);
-        for i in 0..p {
+        for i in 0..p1 {
+            for j in 0..n1 {
+                m.c[i * n + j] = spec.cy1[i * n1 + j];
+            }
+        }
+        for i in p1..p {
             for j in 0..n2 {
-                m.c[i * n + n1 + j] = spec.c2[i * n2 + j];
+                m.c[i * n + n1 + j] = spec.c2[(i - p1) * n2 + j];
+                m.c_x2[i * n2 + j] = spec.c2[(i - p1) * n2 + j];
             }
         }
         // eta_i = [0; theta_i]: theta_1 = -m1 D1 B22, theta_2 = B22 v(k-1), theta_3 = m2 D2 B22
@@ -210,9 +248,37 @@ impl Model {
     pub fn n(&self) -> usize {
         self.n1 + self.n2
     }
-    /// Number of outputs p.
+    /// Number of outputs p (all of them).
     pub fn p(&self) -> usize {
         self.p
+    }
+    /// Number of outputs over L1's state, p1 (the first p1 of the p).
+    pub fn p1(&self) -> usize {
+        self.p1
+    }
+    /// Cy1, p1 x n1: the rows of the L1-side outputs over x1.
+    pub fn cy1(&self) -> &[f64] {
+        &self.cy1[..self.p1 * self.n1]
+    }
+    /// C2, (p - p1) x n2: the rows of the L2-side outputs over x2.
+    pub fn c2(&self) -> &[f64] {
+        &self.c2[..(self.p - self.p1) * self.n2]
+    }
+    /// The output offset c, p values (y = C x + c + e).
+    pub fn offset(&self) -> &[f64] {
+        &self.offset[..self.p]
+    }
+    /// `y - c`, the measurement without its offset, in the first p entries of the
+    /// result (a NaN, a missing component, stays NaN). Every measurement update
+    /// works on it, so that its innovation is y - C x - c. Subtracting a zero offset
+    /// changes no bit of y (x - 0.0 is x for every x, -0.0 included).
+    #[inline(always)]
+    pub(crate) fn debias(&self, y: &[f64]) -> [f64; MO] {
+        let mut out = [0.0; MO];
+        for (i, v) in y.iter().take(MO).enumerate() {
+            out[i] = v - self.offset[i];
+        }
+        out
     }
     /// The backlash.
     pub fn backlash(&self) -> &Backlash {
@@ -232,7 +298,8 @@ impl Model {
     pub fn b(&self) -> &[f64] {
         &self.b[..self.n()]
     }
-    /// C = [0, C2], p x n.
+    /// C = [[Cy1, 0], [0, C2]], p x n: the p1 L1-side rows first ([0, C2] when
+    /// p1 = 0, eq. (10)).
     pub fn c(&self) -> &[f64] {
         &self.c[..self.p * self.n()]
     }
@@ -297,13 +364,16 @@ pub(crate) mod tests {
             n1: 2,
             n2: 2,
             p: 1,
+            p1: 0,
             a11: &[0.25, 0.0, 0.1, 0.75],
             b11: &[0.05, 0.0],
             c1: &[0.4, 0.5],
             backlash: Backlash { m1: 0.8, m2: 1.0, d1: 0.01, d2: 0.03, v0: 0.0 },
             a22: &[0.5, 0.0, 0.3, 0.4],
             b22: &[0.9, 0.0],
+            cy1: &[],
             c2: &[0.3, 0.2],
+            offset: &[0.0],
             q: &q,
             r: &[0.0002],
         })
@@ -335,13 +405,16 @@ pub(crate) mod tests {
             n1: 2,
             n2: 2,
             p: 1,
+            p1: 0,
             a11: &[0.25, 0.0, 0.1, 0.75],
             b11: &[0.05, 0.0],
             c1: &[0.4, 0.5],
             backlash: good.backlash,
             a22: &[0.5, 0.0, 0.3, 0.4],
             b22: &[0.9, 0.0],
+            cy1: &[],
             c2: &[0.3, 0.2],
+            offset: &[0.0],
             q: &q[..16],
             r: &[0.0002],
         };
@@ -354,5 +427,23 @@ pub(crate) mod tests {
         assert!(matches!(e, Error::TooLarge { .. }));
         let e = Model::new(&ModelSpec { b11: &[f64::INFINITY, 0.0], ..spec }).unwrap_err();
         assert_eq!(e, Error::NonFinite { field: "B11", index: 0 });
+        let e = Model::new(&ModelSpec { offset: &[], ..spec }).unwrap_err();
+        assert_eq!(e, Error::Dimension { field: "offset", expected: 1, got: 0 });
+        // a motor-encoder row: p = 2, p1 = 1, Cy1 1 x n1, C2 1 x n2
+        let two = ModelSpec { p: 2, p1: 1, cy1: &[0.4, 0.5], offset: &[1.5, -2.0], r: &[0.0002, 0.0, 0.0, 0.0002], ..spec };
+        let m = Model::new(&two).unwrap();
+        assert!(close(m.c(), &[0.4, 0.5, 0.0, 0.0, 0.0, 0.0, 0.3, 0.2]));
+        assert_eq!((m.p(), m.p1()), (2, 1));
+        assert!(close(m.offset(), &[1.5, -2.0]));
+        assert!(close(&m.debias(&[2.0, 0.0])[..2], &[0.5, 2.0]));
+        let e = Model::new(&ModelSpec { cy1: &[0.4], ..two }).unwrap_err();
+        assert_eq!(e, Error::Dimension { field: "Cy1", expected: 2, got: 1 });
+        let e = Model::new(&ModelSpec { c2: &[0.3, 0.2, 0.1, 0.0], ..two }).unwrap_err();
+        assert_eq!(e, Error::Dimension { field: "C2", expected: 2, got: 4 });
+        let e = Model::new(&ModelSpec { p1: 3, ..two }).unwrap_err();
+        assert!(matches!(e, Error::Invalid { field: "p1", .. }));
+        // only a motor encoder: p = p1 = 1, no L2 rows
+        let motor = ModelSpec { p: 1, p1: 1, cy1: &[0.4, 0.5], c2: &[], ..spec };
+        assert!(close(Model::new(&motor).unwrap().c(), &[0.4, 0.5, 0.0, 0.0]));
     }
 }

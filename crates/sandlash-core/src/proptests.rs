@@ -43,13 +43,14 @@ struct WildSpec {
     n1: usize,
     n2: usize,
     p: usize,
-    arrays: [Vec<f64>; 8],
+    p1: usize,
+    arrays: [Vec<f64>; 10],
     backlash: [f64; 5],
 }
 
 fn wild_spec() -> impl Strategy<Value = WildSpec> {
-    (0usize..4, 0usize..4, 0usize..3, prop::array::uniform8(vec_of(0..17)), prop::array::uniform5(wild()))
-        .prop_map(|(n1, n2, p, arrays, backlash)| WildSpec { n1, n2, p, arrays, backlash })
+    (0usize..4, 0usize..4, 0usize..3, 0usize..4, prop::array::uniform10(vec_of(0..17)), prop::array::uniform5(wild()))
+        .prop_map(|(n1, n2, p, p1, arrays, backlash)| WildSpec { n1, n2, p, p1, arrays, backlash })
 }
 
 impl WildSpec {
@@ -60,26 +61,32 @@ impl WildSpec {
             n1: self.n1,
             n2: self.n2,
             p: self.p,
+            p1: self.p1,
             a11: &a[0],
             b11: &a[1],
             c1: &a[2],
             backlash: Backlash { m1, m2, d1, d2, v0 },
             a22: &a[3],
             b22: &a[4],
+            cy1: &a[8],
             c2: &a[5],
+            offset: &a[9],
             q: &a[6],
             r: &a[7],
         })
     }
 }
 
-/// A valid model of orders (n1, n2), p outputs, whose entries come from `vals` (any
-/// finite numbers, possibly huge or tiny), with a diagonal Q >= 0 and R > 0.
-fn model_from(n1: usize, n2: usize, p: usize, vals: &[f64], q: f64, r: f64, bl: [f64; 4]) -> Option<Model> {
+/// A valid model of orders (n1, n2), p outputs of which p1 over L1, whose entries
+/// (and output offsets) come from `vals` (any finite numbers, possibly huge or tiny),
+/// with a diagonal Q >= 0 and R > 0.
+#[allow(clippy::too_many_arguments)]
+fn model_from(n1: usize, n2: usize, p: usize, p1: usize, vals: &[f64], q: f64, r: f64, bl: [f64; 4]) -> Option<Model> {
     let n = n1 + n2;
     let mut it = vals.iter().copied().cycle();
     let mut take = |k: usize| -> Vec<f64> { (0..k).map(|_| it.next().unwrap_or(0.5)).collect() };
-    let (a11, b11, c1, a22, b22, c2) = (take(n1 * n1), take(n1), take(n1), take(n2 * n2), take(n2), take(p * n2));
+    let (a11, b11, c1, a22, b22, c2) = (take(n1 * n1), take(n1), take(n1), take(n2 * n2), take(n2), take((p - p1) * n2));
+    let (cy1, offset) = (take(p1 * n1), take(p));
     let mut qm = std::vec![0.0; n * n];
     for i in 0..n {
         qm[i * n + i] = q;
@@ -92,13 +99,16 @@ fn model_from(n1: usize, n2: usize, p: usize, vals: &[f64], q: f64, r: f64, bl: 
         n1,
         n2,
         p,
+        p1,
         a11: &a11,
         b11: &b11,
         c1: &c1,
         backlash: Backlash { m1: bl[0], m2: bl[1], d1: bl[2], d2: bl[3], v0: 0.0 },
         a22: &a22,
         b22: &b22,
+        cy1: &cy1,
         c2: &c2,
+        offset: &offset,
         q: &qm,
         r: &rm,
     })
@@ -122,6 +132,7 @@ struct Recipe {
     n1: usize,
     n2: usize,
     p: usize,
+    p1: usize,
     vals: Vec<f64>,
     q: f64,
     r: f64,
@@ -130,7 +141,7 @@ struct Recipe {
 
 impl Recipe {
     fn model(&self) -> Option<Model> {
-        model_from(self.n1, self.n2, self.p, &self.vals, self.q, self.r, self.bl)
+        model_from(self.n1, self.n2, self.p, self.p1, &self.vals, self.q, self.r, self.bl)
     }
 }
 
@@ -140,7 +151,8 @@ impl Recipe {
 fn scenario() -> impl Strategy<Value = (Recipe, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
     (1usize..3, 1usize..3, 1usize..3, vec_of(1..12), wild(), prop_oneof![Just(1e-3), wild()],
      prop::array::uniform4(prop_oneof![Just(0.5), wild()]))
-        .prop_map(|(n1, n2, p, vals, q, r, bl)| Recipe { n1, n2, p, vals, q, r, bl })
+        // p1 (0 ..= p L1-side rows) from the entries' count, so that every split occurs
+        .prop_map(|(n1, n2, p, vals, q, r, bl)| Recipe { n1, n2, p, p1: vals.len() % (p + 1), vals, q, r, bl })
         .prop_flat_map(|rc| {
             let (n, p) = (rc.n1 + rc.n2, rc.p);
             (Just(rc), vec_of(n), vec_of(n * n), vec_of(8), vec_of(8 * p))

@@ -58,8 +58,18 @@ fn system_step(m: &Model, bl: &Backlash, x: &[f64], u: f64, o_prev: f64, v_prev:
     }
     let o_prev = if o_prev.is_nan() { o } else { o_prev };
     let (v, zone) = bl.step(o, o_prev, v_prev);
-    // y(k) = C2 x2(k), eq. (2)
-    mat_vec(&m.c2[..p * n2], p, n2, x2, y);
+    // y(k) = [Cy1 x1(k); C2 x2(k)] + c, the L1-side rows first (eq. (2) is the
+    // paper's p1 = 0, c = 0: y = C2 x2; a zero offset is not added, so that no bit
+    // changes, not even a -0.0)
+    let p1 = m.p1;
+    let (y1, y2) = y.split_at_mut(p1);
+    mat_vec(&m.cy1[..p1 * n1], p1, n1, x1, y1);
+    mat_vec(&m.c2[..(p - p1) * n2], p - p1, n2, x2, y2);
+    for (yi, &c) in y.iter_mut().zip(&m.offset[..p]) {
+        if c != 0.0 {
+            *yi += c;
+        }
+    }
     // x1(k+1) = A11 x1(k) + B11 u(k);  x2(k+1) = A22 x2(k) + B22 v(k)
     let (x1n, x2n) = x_next.split_at_mut(n1);
     mat_vec(&m.a11[..n1 * n1], n1, n1, x1, x1n);
@@ -301,13 +311,16 @@ mod tests {
                 n1: 2,
                 n2: 2,
                 p: 1,
+                p1: 0,
                 a11: &a11,
                 b11: &[0.05, 0.0],
                 c1: &[0.4, 0.5],
                 backlash: b.backlash,
                 a22: &[0.5, 0.0, 0.3, 0.4],
                 b22: &[0.9, 0.0],
+                cy1: &[],
                 c2: &[0.3, 0.2],
+                offset: &[0.0],
                 q: &spec_q,
                 r: &[0.0002],
             })

@@ -300,6 +300,9 @@ impl Augmented {
             return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
         }
         check_step(m, n1, n2, p, self.k, u, y)?;
+        // the update works on y - c: its innovation is y - C x - c
+        let y_debiased = m.debias(y);
+        let y = &y_debiased[..p];
         let ns = 2 * l;
         let w = 1.0 / ns as f64;
         // ---- predict each sigma point through the exact model (notes §4) ----
@@ -365,8 +368,9 @@ impl Augmented {
         let tol = PIVOT_RTOL * scale;
         tria(&mut self.pre[..l * PS], l, cols, PS, n, tol, &mut self.pool);
 
-        // ---- update with the observed components of y = C2 x2 ----
-        // (C acts on the x block of z only)
+        // ---- update with the observed components of y - c = C x = [Cy1 x1; C2 x2] ----
+        // (C acts on the x block of z only: the L1-side rows measure x1(k), which is
+        // linear in z, so the update stays the linear one)
         let obs = Observed::of(y);
         if obs.is_empty() {
             self.mean_new = self.pm;

@@ -84,13 +84,16 @@ struct OwnedSpec {
     n1: usize,
     n2: usize,
     p: usize,
+    p1: usize,
     a11: Vec<f64>,
     b11: Vec<f64>,
     c1: Vec<f64>,
     backlash: (f64, f64, f64, f64, f64),
     a22: Vec<f64>,
     b22: Vec<f64>,
+    cy1: Vec<f64>,
     c2: Vec<f64>,
+    offset: Vec<f64>,
     q: Vec<f64>,
     r: Vec<f64>,
 }
@@ -102,13 +105,16 @@ impl OwnedSpec {
             n1: self.n1,
             n2: self.n2,
             p: self.p,
+            p1: self.p1,
             a11: &self.a11,
             b11: &self.b11,
             c1: &self.c1,
             backlash: Backlash { m1, m2, d1, d2, v0 },
             a22: &self.a22,
             b22: &self.b22,
+            cy1: &self.cy1,
             c2: &self.c2,
+            offset: &self.offset,
             q: &self.q,
             r: &self.r,
         })
@@ -118,17 +124,19 @@ impl OwnedSpec {
     fn differs(&self, other: &OwnedSpec) -> Option<&'static str> {
         let same = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         let bl = |b: (f64, f64, f64, f64, f64)| [b.0, b.1, b.2, b.3, b.4];
-        if (self.n1, self.n2, self.p) != (other.n1, other.n2, other.p) {
-            return Some("the dimensions (n1, n2, p)");
+        if (self.n1, self.n2, self.p, self.p1) != (other.n1, other.n2, other.p, other.p1) {
+            return Some("the dimensions (n1, n2, p, p1)");
         }
         let (bs, bo) = (bl(self.backlash), bl(other.backlash));
-        let fields: [(&'static str, &[f64], &[f64]); 9] = [
+        let fields: [(&'static str, &[f64], &[f64]); 11] = [
             ("A11", &self.a11, &other.a11),
             ("B11", &self.b11, &other.b11),
             ("C1", &self.c1, &other.c1),
             ("A22", &self.a22, &other.a22),
             ("B22", &self.b22, &other.b22),
+            ("Cy1", &self.cy1, &other.cy1),
             ("C2", &self.c2, &other.c2),
+            ("the output offset", &self.offset, &other.offset),
             ("Q", &self.q, &other.q),
             ("R", &self.r, &other.r),
             ("the backlash (m1, m2, d1, d2, v0)", &bs, &bo),
@@ -164,7 +172,11 @@ struct SwitchedMatrices {
 
 #[pymethods]
 impl CoreModel {
+    /// `cy1` (p1 x n1, the rows of the outputs over L1's state, listed first) and
+    /// `offset` (p values, y = C x + c + e) are optional: none and zeros, the paper's
+    /// case. p = p1 + the rows of `c2`.
     #[new]
+    #[pyo3(signature = (a11, b11, c1, backlash, a22, b22, c2, q, r, cy1=None, offset=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         a11: PyReadonlyArray2<'_, f64>,
@@ -176,37 +188,42 @@ impl CoreModel {
         c2: PyReadonlyArray2<'_, f64>,
         q: PyReadonlyArray2<'_, f64>,
         r: PyReadonlyArray2<'_, f64>,
+        cy1: Option<PyReadonlyArray2<'_, f64>>,
+        offset: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Self> {
-        let (m1, m2, d1, d2, v0) = backlash;
+        let n1 = a11.shape()[0];
+        let cy1 = match &cy1 {
+            Some(a) => {
+                if a.shape()[1] != n1 && a.shape()[0] > 0 {
+                    return Err(to_py(Error::Dimension { field: "Cy1", expected: n1, got: a.shape()[1] }));
+                }
+                (a.shape()[0], slice(a, "Cy1")?.to_vec())
+            }
+            None => (0, Vec::new()),
+        };
+        let (p1, p) = (cy1.0, cy1.0 + c2.shape()[0]);
+        let offset = match &offset {
+            Some(a) => slice(a, "offset")?.to_vec(),
+            None => vec![0.0; p],
+        };
         let owned = OwnedSpec {
-            n1: a11.shape()[0],
+            n1,
             n2: a22.shape()[0],
-            p: c2.shape()[0],
+            p,
+            p1,
             a11: slice(&a11, "A11")?.to_vec(),
             b11: slice(&b11, "B11")?.to_vec(),
             c1: slice(&c1, "C1")?.to_vec(),
             backlash,
             a22: slice(&a22, "A22")?.to_vec(),
             b22: slice(&b22, "B22")?.to_vec(),
+            cy1: cy1.1,
             c2: slice(&c2, "C2")?.to_vec(),
+            offset,
             q: slice(&q, "Q")?.to_vec(),
             r: slice(&r, "R")?.to_vec(),
         };
-        let spec = ModelSpec {
-            n1: a11.shape()[0],
-            n2: a22.shape()[0],
-            p: c2.shape()[0],
-            a11: slice(&a11, "A11")?,
-            b11: slice(&b11, "B11")?,
-            c1: slice(&c1, "C1")?,
-            backlash: Backlash { m1, m2, d1, d2, v0 },
-            a22: slice(&a22, "A22")?,
-            b22: slice(&b22, "B22")?,
-            c2: slice(&c2, "C2")?,
-            q: slice(&q, "Q")?,
-            r: slice(&r, "R")?,
-        };
-        let inner = Model::new(&spec).map_err(to_py)?;
+        let inner = owned.build().map_err(to_py)?;
         Ok(CoreModel { inner, spec: owned })
     }
 
@@ -215,7 +232,7 @@ impl CoreModel {
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let s = &slf.get().spec;
-        let (n1, n2, p) = (s.n1, s.n2, s.p);
+        let (n1, n2, p, p1) = (s.n1, s.n2, s.p, s.p1);
         let args = (
             mat(py, &s.a11, n1, n1),
             vec1(py, &s.b11),
@@ -223,9 +240,11 @@ impl CoreModel {
             s.backlash,
             mat(py, &s.a22, n2, n2),
             vec1(py, &s.b22),
-            mat(py, &s.c2, p, n2),
+            mat(py, &s.c2, p - p1, n2),
             mat(py, &s.q, n1 + n2, n1 + n2),
             mat(py, &s.r, p, p),
+            mat(py, &s.cy1, p1, n1),
+            vec1(py, &s.offset),
         );
         (slf.get_type(), args).into_pyobject(py)
     }
@@ -639,7 +658,7 @@ fn estimate(
 const MAGIC: &[u8; 20] = b"sandlash checkpoint\n";
 /// The checkpoint format this build writes and reads: bump it whenever a running
 /// filter's fields (of any method) change, since the payload is their serde encoding.
-const FORMAT_VERSION: u32 = 1;
+const FORMAT_VERSION: u32 = 2;
 const KIND_KALMAN: u8 = 1;
 const KIND_PARTICLE: u8 = 2;
 const KIND_TRACKER: u8 = 3;

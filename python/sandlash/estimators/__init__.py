@@ -29,7 +29,7 @@ Methods
     A bootstrap particle filter over the exact model of paper-notes §2 and §4: every
     particle carries x = [x1; x2] and its backlash memory (o(k-1), v(k-1)) and is run
     through the noisy system in the order of the simulation there; weights are the
-    likelihoods N(y; C2 x2, R).
+    likelihoods N(y; C x + c, R) over the whole state (the L1-side rows over x1).
 ``"rbpf"``
     A Rao-Blackwellised particle filter: particles over x1 and the backlash memory,
     and for x2, which is linear and Gaussian given a particle's v sequence, an exact

@@ -1,6 +1,7 @@
 //! The bootstrap particle filter (`pf`): every particle carries the whole state
 //! x = [x1; x2] and its backlash memory, runs the noisy system of notes §4 with n
-//! normal numbers of its own per step, and is weighted by N(y; C2 x2, R).
+//! normal numbers of its own per step, and is weighted by N(y; C x + c, R) over the whole state (the L1-side rows over x1,
+//! the L2-side rows over x2).
 //!
 //! The method has no state of its own: its part of a step is this module's
 //! `MethodStep` implementation over the shared cloud of the module above.
@@ -76,7 +77,7 @@ fn propagate(s: &mut Shared, m: &Model, u: f64, y: &[f64], obs: &[usize; MO], mo
              n1: usize, n2: usize) -> (f64, [f64; MO], [f64; MO * MO]) {
     let d = n1 + n2;
     let bl = m.backlash;
-    let (a22, b22, c1, c2) = (&m.a22, &m.b22, &m.c1, &m.c2);
+    let (a22, b22, c1) = (&m.a22, &m.b22, &m.c1);
     let (l11, l21, l22) = (&s.noise.l11, &s.noise.l21, &s.noise.l22);
     let cl = &mut s.cloud;
     let count = cl.count;
@@ -117,7 +118,7 @@ fn propagate(s: &mut Shared, m: &Model, u: f64, y: &[f64], obs: &[usize; MO], mo
             x2n[r] = s;
         }
         if mo > 0 {
-            weigh(c2, y, obs, mo, winv, &x2n, n2, &mut logw[i], w[i], &mut lmax, &mut se, &mut see);
+            weigh(m, y, obs, mo, winv, &x1n, &x2n, n1, n2, &mut logw[i], w[i], &mut lmax, &mut se, &mut see);
         }
         xi[..n1].copy_from_slice(&x1n[..n1]);
         xi[n1..].copy_from_slice(&x2n[..n2]);

@@ -391,6 +391,9 @@ impl Shared {
     #[inline(always)]
     fn step<M: MethodStep>(&mut self, method: &mut M, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
         check_step(m, self.n1, self.n2, self.p, self.k, u, y)?;
+        // the weights (and the rbpf's Kalman part) work on y - c
+        let y_debiased = m.debias(y);
+        let y = &y_debiased[..self.p];
         let obs = Observed::of(y);
         // One copy of each method's step per (n1, n2) for the small orders: with the
         // dimensions constant the per-particle loops (and the summary's) unroll, as in
@@ -645,22 +648,33 @@ fn predict_x1(m: &Model, l11: &[f64; MS * MS], x1: &[f64], u: f64, z: &[f64; MS]
     x1n
 }
 
-/// Weighs one particle by the `mo` observed components `obs` of y(k+1), given its
-/// predicted output block `x2n` (C2 x2n is its predicted output) and the whitening `W`
-/// of the likelihood's covariance: returns its innovation e = y_o - C2o x2n, updates
+/// Weighs one particle by the `mo` observed components `obs` of y(k+1) (less its
+/// offset), given its predicted x1 `x1n` and x2 block `x2n` (its predicted output is
+/// [Cy1 x1n; C2 x2n], the p1 L1-side rows first) and the whitening `W` of the
+/// likelihood's covariance: returns its innovation e = y_o - C_o [x1n; x2n], updates
 /// its log-weight, the largest log-weight `lmax`, and the sums of w_i e and w_i e e'
 /// (lower triangle) with its weight `wi` at k.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn weigh(c2: &[f64], y: &[f64], obs: &[usize; MO], mo: usize, winv: &[f64; MO * MO], x2n: &[f64; MS], n2: usize,
-         logw: &mut f64, wi: f64, lmax: &mut f64, se: &mut [f64; MO], see: &mut [f64; MO * MO]) -> [f64; MO] {
-    // e = y_o(k+1) - C2o x2(k+1)
+fn weigh(m: &Model, y: &[f64], obs: &[usize; MO], mo: usize, winv: &[f64; MO * MO], x1n: &[f64; MS], x2n: &[f64; MS],
+         n1: usize, n2: usize, logw: &mut f64, wi: f64, lmax: &mut f64, se: &mut [f64; MO], see: &mut [f64; MO * MO])
+         -> [f64; MO] {
+    // e = y_o(k+1) - C_o x(k+1): an L1-side row over x1, an L2-side row over x2 (only
+    // its own block is summed, so that with p1 = 0 the sums are the paper's C2 x2)
+    let (p1, cy1, c2) = (m.p1, &m.cy1, &m.c2);
     let mut e = [0.0; MO];
     for a in 0..mo {
         let ia = obs[a];
         let mut s = y[ia];
-        for c in 0..n2 {
-            s -= c2[ia * n2 + c] * x2n[c];
+        if ia < p1 {
+            for c in 0..n1 {
+                s -= cy1[ia * n1 + c] * x1n[c];
+            }
+        } else {
+            let row = ia - p1;
+            for c in 0..n2 {
+                s -= c2[row * n2 + c] * x2n[c];
+            }
         }
         e[a] = s;
     }

@@ -5,6 +5,26 @@
 //! nothing else holds; P2's measurement update is the crate's one Kalman update
 //! ([`crate::kalman`]), whose gain then corrects every particle's mean m2 (the cloud
 //! carries [x1; m2]).
+//!
+//! Outputs on both sides. The measurement is y = [Cy1 x1; C2 x2] + c + e, e ~ N(0, R).
+//! Given a particle, x1(k+1) is known, so its L1-side rows are no measurement of x2 but
+//! a known part of the predicted output: y - c - [Cy1 x1; 0] = H x2 + e with
+//! H = [0; C2] (p x n2, zero rows for the p1 L1-side outputs; `Model::c_x2`). The
+//! particle's Kalman part is then the linear update of x2 with H, and its weight the
+//! predictive density of that measurement:
+//!
+//! ```text
+//! e_i = y - c - [Cy1 x1_i; C2 m2_i(k+1|k)],   S = H P2(k+1|k) H' + R,
+//! w_i <- w_i N(e_i; 0, S),   K = P2(k+1|k) H' S^-1,   m2_i += K e_i,
+//! P2(k+1) = (I - K H) P2(k+1|k) (I - K H)' + K R K'
+//! ```
+//!
+//! so the L1 rows enter both: the weights through e_i (their residual Cy1 x1_i differs
+//! from particle to particle) and S (whose L1 block is R_11), and the Kalman part
+//! through S^-1 (with R block-diagonal the gain's L1 columns vanish and the update of
+//! x2 is the L2 rows' alone; a correlated R lets the L1 residual correct x2 too). P2,
+//! S and K stay shared by all particles, as H and R do not depend on the particle.
+//! With p1 = 0, H = C2 and this is the paper's case.
 
 use super::{particle_backlash, predict_x1, weigh, whitening, MethodStep, Shared, Weighed, MO, MS};
 use crate::error::Error;
@@ -100,13 +120,14 @@ impl MethodStep for RaoBlackwell {
         // P2(k+1|k) = A22 P2(k) A22' + L22 L22'
         congruence_plus(&m.a22[..n2 * n2], &self.p2[..n2 * n2], &self.g22[..n2 * n2], n2, &mut self.tmp[..n2 * n2],
                         &mut self.p2_pred[..n2 * n2]);
-        // S_o = C2o P2(k+1|k) C2o' + R_oo, the likelihood's covariance
+        // S_o = Ho P2(k+1|k) Ho' + R_oo, the likelihood's covariance
         let mut s_o = [0.0; MO * MO];
         // W = L^-1 for S_o = L L', so that e' S_o^-1 e = |W e|^2
         let mut winv = [0.0; MO * MO];
         if mo > 0 {
-            // K = P2(k+1|k) C2o' S_o^-1 and P2(k+1) in Joseph form, shared by all
-            let meas = Measurement { c: &m.c2[..p * n2], cols: n2, r: m.r(), p };
+            // K = P2(k+1|k) Ho' S_o^-1 and P2(k+1) in Joseph form, shared by all (H =
+            // [0; C2]: the L1-side rows have no x2 columns, see the module's notes)
+            let meas = Measurement { c: &m.c_x2[..p * n2], cols: n2, r: m.r(), p };
             self.kalman.compute_gain(&meas, obs, &self.p2_pred[..n2 * n2], n2, n2, s.k + 1)?;
             self.kalman.joseph(&meas, obs, &self.p2_pred[..n2 * n2], &mut self.p2[..n2 * n2], n2, n2);
             s_o[..mo * mo].copy_from_slice(self.kalman.innovation_cov());
@@ -148,7 +169,7 @@ fn propagate(s: &mut Shared, gain: &[f64], m: &Model, u: f64, y: &[f64], obs: &[
              winv: &[f64; MO * MO], n1: usize, n2: usize) -> (f64, [f64; MO], [f64; MO * MO]) {
     let d = n1 + n2;
     let bl = m.backlash;
-    let (a22, b22, c1, c2) = (&m.a22, &m.b22, &m.c1, &m.c2);
+    let (a22, b22, c1) = (&m.a22, &m.b22, &m.c1);
     let (l11, l21) = (&s.noise.l11, &s.noise.l21);
     let cl = &mut s.cloud;
     let count = cl.count;
@@ -186,7 +207,7 @@ fn propagate(s: &mut Shared, gain: &[f64], m: &Model, u: f64, y: &[f64], obs: &[
             x2n[r] = s;
         }
         if mo > 0 {
-            let e = weigh(c2, y, obs, mo, winv, &x2n, n2, &mut logw[i], w[i], &mut lmax, &mut se, &mut see);
+            let e = weigh(m, y, obs, mo, winv, &x1n, &x2n, n1, n2, &mut logw[i], w[i], &mut lmax, &mut se, &mut see);
             // m2(k+1) = m2(k+1|k) + K e
             for r in 0..n2 {
                 let mut s = 0.0;
