@@ -5,8 +5,11 @@
   zone is uncertain most of the time;
 * ``systems/two-output.toml``: the X axis with a table position x2_3 added to L2
   (x2_3(k+1) = x2_3(k) + T x2_1(k)) and both the table speed and the position
-  measured. (The model of the paper, y = C2 x2, measures only L2's states, so the
-  motor angle itself, a state of L1, cannot be an output here.)
+  measured (all on the L2 side);
+* ``systems/xaxis-motor-load.toml``: the X axis with a motor encoder as well, an
+  L1-side output row ``[l1] Cy = C1`` (it measures o, the motor angle) before the
+  load's, and encoder zeros ``[output] offset = [1.7, -0.5]``: y_1 = o + 1.7 + r_1,
+  y_2 = x2_1 - 0.5 + r_2;
 
 and the two identification experiments of docs/identification.md:
 
@@ -55,6 +58,17 @@ def two_output() -> Scenario:
                     input=sc.input)
 
 
+def motor_load() -> Scenario:
+    sc = sandlash.scenarios.paper_xaxis()
+    s = sc.system
+    l1 = sandlash.LinearSubsystem(s.l1.A, s.l1.B, s.l1.C, Cy=s.l1.C)
+    system = sandlash.SandwichSystem(l1, s.backlash, s.l2, Q=s.Q, R=[1e-4, 1e-3], dt=s.dt, offset=[1.7, -0.5])
+    return Scenario(name="xaxis-motor-load", system=system, u=sc.u.copy(), x0=sc.x0.copy(),
+                    prior_x0=sc.prior_x0.copy(), prior_P0=sc.prior_P0.copy(), steps=sc.steps,
+                    description="paper-xaxis with a motor encoder (y_1 = o) before the load output (y_2), "
+                                "encoder zeros 1.7 and -0.5", input=sc.input)
+
+
 def validation() -> Scenario:
     sc = sandlash.scenarios.paper_xaxis()
     s = sc.system
@@ -82,7 +96,7 @@ def identification(name: str, Q: float, R: float) -> Scenario:
 
 if __name__ == "__main__":
     HERE.mkdir(exist_ok=True)
-    for sc in (wide_deadband(), two_output(), identification("xaxis-identification", 1e-5, 1e-4),
+    for sc in (wide_deadband(), two_output(), motor_load(), identification("xaxis-identification", 1e-5, 1e-4),
                identification("xaxis-identification-noisy", 1e-4, 1e-3), validation()):
         io.write_scenario(HERE / f"{sc.name}.toml", sc)
         print(f"wrote {HERE / (sc.name + '.toml')}")

@@ -83,6 +83,26 @@ def random_system(rng, n1, n2, p, *, backlash=None, dt=1.0):
     )
 
 
+def with_l1_rows(system, Cy, offset=None, R=None):
+    """``system`` with measured rows ``Cy`` over x1 (a motor encoder) added before its
+    L2 rows, and the output offset ``offset`` (default zeros). R covers all outputs:
+    the one given, or block-diagonal, 0.01 on each new row and the system's R after."""
+    Cy = np.atleast_2d(np.asarray(Cy, dtype=float))
+    p1 = Cy.shape[0]
+    if R is None:
+        R = np.zeros((p1 + system.p, p1 + system.p))
+        R[:p1, :p1] = 0.01 * np.eye(p1)
+        R[p1:, p1:] = system.R
+    l1 = sandlash.LinearSubsystem(system.l1.A, system.l1.B, system.l1.C, Cy=Cy)
+    return sandlash.SandwichSystem(l1, system.backlash, system.l2, system.Q, R, dt=system.dt, offset=offset)
+
+
+def reference_outputs(system):
+    """The keyword arguments of the reference functions for the L1-side rows and the
+    offset of ``system``."""
+    return dict(Cy1=system.l1.Cy, offset=system.offset)
+
+
 @pytest.fixture(scope="session")
 def paper_sim():
     return sandlash.scenarios.paper_sim()

@@ -153,7 +153,7 @@ def toml_case(tmp_path, text):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (("[l1]\n", "[l1]\nD = [[1.0]]\n"), "sys.toml: unknown key 'l1.D' (expected one of A, B, C, continuous)"),
+    (("[l1]\n", "[l1]\nD = [[1.0]]\n"), "sys.toml: unknown key 'l1.D' (expected one of A, B, C, Cy, continuous)"),
     (("dt = 0.1\n", "dt = 0.1\ndtt = 0.1\n"), "sys.toml: unknown key 'dtt' (expected one of name,"),
     (("omega = 0.05\n", "omega = 0.05\nfrequency = 1.0\n"), "sys.toml: unknown key 'input.frequency'"),
     (("d2 = 0.03\n", ""), "sys.toml: missing key 'backlash.d2'"),

@@ -94,10 +94,19 @@ class PlainRng:
 
 
 def plain_particle_filter(system, method, u, y, x0, L0, LQ, P, seed, thr):
-    """pf / rbpf as the estimators' docstring describes them, one particle at a time."""
+    """pf / rbpf as the estimators' docstring describes them, one particle at a time.
+
+    The measurement is y = C x + c + r with the whole output matrix C = [[Cy1, 0],
+    [0, C2]] (the L1-side rows first) and the offset c: the pf weighs a particle by
+    N(y; C x + c, R); the rbpf, whose particle fixes x1, measures x2 through
+    H = C[:, n1:] (zero rows for the L1 side) and weighs it by N(y; C [x1; m2-] + c,
+    H P2- H' + R).
+    """
     n1, n2, n = system.n1, system.n2, system.n
     A11, B11, C1 = system.l1.A, system.l1.B, system.l1.C[0]
-    A22, B22, C2 = system.l2.A, system.l2.B, system.l2.C
+    A22, B22 = system.l2.A, system.l2.B
+    C, c = system.C, system.offset
+    H = C[:, n1:]
     R, b = system.R, system.backlash
     bl = (b.m1, b.m2, b.d1, b.d2)
     rb = method == "rbpf"
@@ -132,14 +141,14 @@ def plain_particle_filter(system, method, u, y, x0, L0, LQ, P, seed, thr):
     record(False, np.full(p, np.nan), np.full((p, p), np.nan))
     for k in range(len(u) - 1):
         obs = ~np.isnan(y[k + 1])
-        Co, Ro, yo = C2[obs], R[np.ix_(obs, obs)], y[k + 1][obs]
+        Co, Ho, Ro, yo = C[obs], H[obs], R[np.ix_(obs, obs)], y[k + 1][obs] - c[obs]
         P2p = A22 @ P2 @ A22.T + L22 @ L22.T
-        S0 = Co @ P2p @ Co.T + Ro if rb else Ro
+        S0 = Ho @ P2p @ Ho.T + Ro if rb else Ro
         if obs.any():
             Sinv = np.linalg.inv(S0)
             if rb:
-                K = P2p @ Co.T @ Sinv
-                IKC = np.eye(n2) - K @ Co
+                K = P2p @ Ho.T @ Sinv
+                IKC = np.eye(n2) - K @ Ho
                 P2 = IKC @ P2p @ IKC.T + K @ Ro @ K.T
         elif rb:
             P2 = P2p
@@ -150,7 +159,7 @@ def plain_particle_filter(system, method, u, y, x0, L0, LQ, P, seed, thr):
             x1 = A11 @ X[i, :n1] + B11 * u[k] + L11 @ z[:n1]
             x2 = A22 @ X[i, n1:] + B22 * V[i] + L21 @ z[:n1] + (0 if rb else L22 @ z[n1:])
             if obs.any():
-                E[i] = yo - Co @ x2
+                E[i] = yo - Co @ np.concatenate([x1, x2])
                 loglik[i] = -0.5 * E[i] @ Sinv @ E[i]
                 if rb:
                     x2 = x2 + K @ E[i]

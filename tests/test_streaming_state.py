@@ -251,7 +251,7 @@ def _data(sc):
     (lambda d: b"x" + d[1:], "not a sandlash checkpoint"),
     (lambda d: d + b"\0", "trailing bytes"),
     (lambda d: d[:100] + bytes([d[100] ^ 0x40]) + d[101:], "corrupted"),
-    (lambda d: d[:20] + (7).to_bytes(4, "little") + d[24:], "format version 7; this sandlash reads version 1"),
+    (lambda d: d[:20] + (7).to_bytes(4, "little") + d[24:], "format version 7; this sandlash reads version 2"),
     (lambda d: b"", "not a sandlash checkpoint"),
 ])
 def test_a_bad_checkpoint_is_one_clear_error(record, damage, message):

@@ -453,6 +453,11 @@ def _fmt(a: ArrayLike) -> str:
     return np.array2string(np.asarray(a), precision=6, suppress_small=False, max_line_width=100)
 
 
+def _span(first: int, last: int) -> str:
+    """The output columns y_first .. y_last, one name when they are one."""
+    return f"y_{first}" if first == last else f"y_{first} .. y_{last}"
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     sc = _load_system(args.system)
     if args.toml:
@@ -470,12 +475,15 @@ def cmd_info(args: argparse.Namespace) -> int:
         "",
         "L1:  x1(k+1) = A11 x1(k) + B11 u(k),  o(k) = C1 x1(k)",
         f"A11 =\n{_fmt(s.l1.A)}", f"B11 = {_fmt(s.l1.B)}", f"C1  = {_fmt(s.l1.C[0])}",
+        *([f"measured on the L1 side: {_span(1, s.p1)}(k) = Cy1 x1(k), Cy1 =\n{_fmt(s.l1.Cy)}"] if s.p1 else []),
         "",
         f"backlash: m1 = {b.m1}, m2 = {b.m2}, d1 = {b.d1}, d2 = {b.d2}, v0 = {b.v0}",
         "",
-        "L2:  x2(k+1) = A22 x2(k) + B22 v(k),  y(k) = C2 x2(k)",
+        "L2:  x2(k+1) = A22 x2(k) + B22 v(k),  "
+        + ("y(k) = C2 x2(k)" if not s.p1 else f"{_span(s.p1 + 1, s.p)}(k) = C2 x2(k)"),
         f"A22 =\n{_fmt(s.l2.A)}", f"B22 = {_fmt(s.l2.B)}", f"C2  =\n{_fmt(s.l2.C)}",
         "",
+        *([f"output offset c = {_fmt(s.offset)}  (y = C x + c + e)"] if np.any(s.offset != 0) else []),
         f"Q =\n{_fmt(s.Q)}", f"R =\n{_fmt(s.R)}",
         f"prior: x0 = {_fmt(sc.prior_x0)}", f"P0 =\n{_fmt(sc.prior_P0)}",
         "",

@@ -275,7 +275,7 @@ class LinearSubsystem:
             if Cy.ndim == 1:
                 Cy = Cy[None, :]
             if Cy.ndim != 2 or Cy.shape[1] != n:
-                raise ValueError(f"{pre}Cy must have shape (p1, {n}) (rows over the block's {n} states), got shape "
+                raise ValueError(f"{pre}Cy must be a p1 x {n} matrix (rows over the block's {n} states), got shape "
                                  f"{_shape(Cy)}")
         object.__setattr__(self, "A", _frozen(A))
         object.__setattr__(self, "B", _frozen(B))
@@ -552,7 +552,8 @@ class SandwichSystem:
             if c.ndim == 0:
                 c = np.full(p, float(c))
             if c.shape != (p,):
-                raise ValueError(f"offset must have shape ({p},) (one value per output), got shape {_shape(c)}")
+                raise ValueError(f"offset must be a number or a vector of {p} (one value per output), got shape "
+                                 f"{_shape(c)}")
         object.__setattr__(self, "offset", _frozen(c))
         for name, block in (("l1", l1), ("l2", l2)):
             radius = float(np.max(np.abs(np.linalg.eigvals(block.A))))
