@@ -371,6 +371,10 @@ def test_cli_simulates_and_estimates_a_motor_and_load_axis(tmp_path, capsys):
     assert header[:5] == ["k", "t", "u", "y_1", "y_2"]
     sc = io.load_scenario(system_file)
     data = io.read_data(sim, sc.system)
+    # the streamed simulation is the one-shot one, bit for bit
+    traj = sandlash.simulate(sc.system, sc.u, seed=2, x0=sc.x0)
+    np.testing.assert_array_equal(data.y, traj.y)
+    np.testing.assert_array_equal(data.x, traj.x)
     # y_1 is the motor encoder: o + 1.7 + r_1 (R_11 = 1e-4: |r_1| < 6 sigma = 0.06)
     o = np.array([float(v) for v in cols["o"]])
     assert np.max(np.abs(data.y[:, 0] - o - 1.7)) < 0.06
@@ -389,3 +393,55 @@ def test_cli_simulates_and_estimates_a_motor_and_load_axis(tmp_path, capsys):
     assert main(["estimate", str(system_file), "--data", str(bad), "--method", "skf", "--out", str(est)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "y_1 .. y_2" in err, err
+
+
+# ---- checkpoints, pickling, compare ----
+
+@pytest.mark.parametrize("method", ("skf", "ukf", "rbpf"))
+def test_a_checkpoint_keeps_the_motor_rows_and_the_offset(paper_xaxis, method):
+    import copy
+    import pickle
+
+    sc = paper_xaxis
+    s = motor_and_load(sc)
+    tr = sandlash.simulate(s, sc.u[:120], seed=6, x0=sc.x0)
+    kw = dict(particles=40, seed=3) if method == "rbpf" else {}
+    f = sandlash.StreamingFilter(s, method, x0=sc.prior_x0, P0=sc.prior_P0, **kw)
+    f.run(tr.u[:59], tr.y[1:60])
+    data = f.checkpoint()
+    g = sandlash.StreamingFilter.from_checkpoint(data, s)
+    a, b = f.run(tr.u[59:119], tr.y[60:120]), g.run(tr.u[59:119], tr.y[60:120])
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.P, b.P)
+    # a checkpoint is for its model: another offset, or no motor rows, is refused by name
+    with pytest.raises(ValueError, match="output offset"):
+        sandlash.StreamingFilter.from_checkpoint(data, motor_and_load(sc, offset=(0.7, -1.0)))
+    with pytest.raises(ValueError, match="Cy1"):
+        sandlash.StreamingFilter.from_checkpoint(data, with_l1_rows(sc.system, [[0.5, 0.0]], offset=(0.7, -1.3)))
+    # the core model pickles with its rows and offset
+    cm = pickle.loads(pickle.dumps(s.core_model))
+    np.testing.assert_array_equal(cm.switched().C, s.C)
+    assert copy.deepcopy(s) == s
+
+
+def test_compare_runs_on_a_motor_and_load_axis(tmp_path, capsys):
+    from sandlash import io
+    from sandlash.cli import main
+
+    path = tmp_path / "axis.toml"
+    # a short record: the paper's x axis input for 300 samples
+    path.write_text(MOTOR_LOAD_TOML.replace("dt = 0.02\n", "dt = 0.02\nsteps = 300\n") + """
+[input]
+kind = "square-plus-sine"
+""")
+    out = tmp_path / "cmp"
+    assert main(["compare", str(path), "--methods", "skf,kf", "--reference", "ukf", "--runs", "2",
+                 "--workers", "1", "--out", str(out)]) == 0
+    capsys.readouterr()
+    header, cols = io.read_csv(out / "compare.csv")
+    assert "skf" in cols[header[0]] and "ukf" in cols[header[0]]
+    # the innovations are two-dimensional: a consistent filter's mean NIS is near p = 2
+    nis = [h for h in header if "nis" in h.lower()]
+    assert nis, header
+    row = cols[header[0]].index("ukf")
+    assert 1.0 < float(cols[nis[0]][row]) < 4.0

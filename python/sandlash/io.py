@@ -1602,14 +1602,19 @@ def scenario_to_toml(scenario: Scenario) -> str:
                                         ("dt", s.dt), ("steps", steps)]
     b = s.backlash
     tables: list[tuple[str, list[tuple[str, ArrayLike]]]] = [
-        ("l1", [("A", s.l1.A), ("B", s.l1.B), ("C", s.l1.C), *([("Cy", s.l1.Cy)] if s.p1 else [])]),
+        ("l1", [("A", s.l1.A), ("B", s.l1.B), ("C", s.l1.C)]),
         ("backlash", [("m1", b.m1), ("m2", b.m2), ("d1", b.d1), ("d2", b.d2), ("v0", b.v0)]),
         ("l2", [("A", s.l2.A), ("B", s.l2.B), ("C", s.l2.C)]),
-        *([("output", [("offset", s.offset)])] if np.any(s.offset != 0) else []),
         ("noise", [("Q", _compact_cov(s.Q)), ("R", _compact_cov(s.R))]),
         ("prior", [("x0", prior_x0), ("P0", _compact_cov(prior_P0))]),
         ("initial", [("x0", x0)]),
     ]
+    # the L1-side rows and the offset only when there are any, so that a file of the
+    # paper's kind is written as it always was
+    if s.p1:
+        tables[0][1].append(("Cy", s.l1.Cy))
+    if np.any(s.offset != 0):
+        tables.insert(3, ("output", [("offset", s.offset)]))
     if scenario.input is not None:
         tables.append(("input", [("kind", scenario.input.kind), *scenario.input.params.items()]))
 
