@@ -1,7 +1,7 @@
 //! The bootstrap particle filter (`pf`): every particle carries the whole state
 //! x = [x1; x2] and its backlash memory, runs the noisy system of notes §4 with n
-//! normal numbers of its own per step, and is weighted by N(y; C x + c, R) over the whole state (the L1-side rows over x1,
-//! the L2-side rows over x2).
+//! normal numbers of its own per step, and is weighted by N(y; C x + c, R) over the
+//! whole state (the L1-side rows over x1, the L2-side rows over x2).
 //!
 //! The method has no state of its own: its part of a step is this module's
 //! `MethodStep` implementation over the shared cloud of the module above.
