@@ -665,6 +665,52 @@ mod tests {
     }
 
     #[test]
+    fn an_offset_is_taken_off_y_and_a_motor_row_measures_x1() {
+        // paper-xaxis with a motor encoder (Cy1 = C1 = [1, 0], y_1 = x1_1 + c_1) before
+        // the load row, offsets c = [2, -1]; R_11 = 1e-12, an exact motor sensor
+        let spec = |offset: &'static [f64]| ModelSpec {
+            n1: 2,
+            n2: 2,
+            p: 2,
+            p1: 1,
+            a11: &[0.0, 1.0, 0.4084, 0.0943],
+            b11: &[0.1589, 0.2581],
+            c1: &[1.0, 0.0],
+            backlash: Backlash { m1: 1.0, m2: 0.9895, d1: 0.1119, d2: 0.1486, v0: 0.0 },
+            a22: &[0.0, 1.0, 0.4981, 0.4771],
+            b22: &[1.0, 0.63],
+            cy1: &[1.0, 0.0],
+            c2: &[1.0, 0.0],
+            offset,
+            q: &[1e-4, 0.0, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 0.0, 1e-4],
+            r: &[1e-12, 0.0, 0.0, 1e-3],
+        };
+        let (with_c, without) = (Model::new(&spec(&[2.0, -1.0])).unwrap(), Model::new(&spec(&[0.0, 0.0])).unwrap());
+        let (x0, p0) = prior(4, 0.0, 1.0);
+        for method in [SwitchedMethod::Mkf, SwitchedMethod::Skf, SwitchedMethod::Kf] {
+            let mut f = Filter::new(&with_c, method, &x0[..4], &p0[..16]).unwrap();
+            let mut g = Filter::new(&without, method, &x0[..4], &p0[..16]).unwrap();
+            for k in 0..50 {
+                let u = libm::sin(0.3 * k as f64);
+                let y = [2.0 + 0.5 * libm::sin(0.2 * k as f64), -1.0 + 0.1 * k as f64];
+                let updated = f.step(&with_c, u, &y).unwrap();
+                g.step(&without, u, &[y[0] - 2.0, y[1] + 1.0]).unwrap();
+                // (with c, y) is (without, y - c), to the bit: y - c is the one subtraction
+                assert_eq!(f.x(), g.x(), "{method:?} step {k}");
+                assert_eq!(f.cov(), g.cov(), "{method:?} step {k}");
+                assert!(f.innovation().iter().zip(g.innovation()).all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "{method:?} step {k}");
+                // the exact motor row pins x1_1 to y_1 - c_1 after every update
+                if updated {
+                    // (to within R_11 / P-_11 <= R_11 / Q_11 = 1e-8 of the innovation,
+                    // which is below 2 here)
+                    assert!((f.x()[0] - (y[0] - 2.0)).abs() < 1e-7, "{method:?} step {k}: {:?}", f.x());
+                }
+            }
+        }
+    }
+
+    #[test]
     fn rejects_a_model_of_other_dimensions() {
         // a filter for n1 = 1, n2 = 2 stepped with a model of another n, or of the same
         // n split otherwise: the same error, and the filter unchanged
