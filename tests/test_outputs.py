@@ -56,8 +56,15 @@ def test_bad_shapes_name_the_field(paper_sim):
         # R covers all p = 2 outputs
         l1 = sandlash.LinearSubsystem(s.l1.A, s.l1.B, s.l1.C, Cy=s.l1.C)
         sandlash.SandwichSystem(l1, s.backlash, s.l2, s.Q, np.eye(3))
-    # a scalar offset is the same on every output
+    # a scalar offset is the same on every output; zeros of any length are no offset,
+    # so that dataclasses.replace with another number of outputs keeps working
     np.testing.assert_array_equal(with_l1_rows(s, s.l1.C, offset=0.5).offset, [0.5, 0.5])
+    np.testing.assert_array_equal(with_l1_rows(s, s.l1.C, offset=[0.0]).offset, [0.0, 0.0])
+    import dataclasses
+    two = dataclasses.replace(s, l1=sandlash.LinearSubsystem(s.l1.A, s.l1.B, s.l1.C, Cy=s.l1.C), R=np.eye(2))
+    assert two.p == 2 and two.offset.shape == (2,)
+    with pytest.raises(ValueError, match=r"^l1\.Cy and l2\.C have 5 rows \(outputs\) together, at most 4"):
+        with_l1_rows(s, np.ones((4, 2)))
 
 
 # ---- simulation ----

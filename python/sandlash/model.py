@@ -500,7 +500,9 @@ class SandwichSystem:
         Sample time (> 0), used for the time axis only.
     offset : float or (p,), optional
         The constant offset c of each output (an encoder's zero): y = C x + c + e.
-        Zeros by default (the paper's case).
+        Zeros by default (the paper's case); a number is the same on every output, and
+        a vector of zeros of any length means no offset (so that
+        ``dataclasses.replace(system, l2=...)`` with another number of outputs works).
 
     Notes
     -----
@@ -535,8 +537,8 @@ class SandwichSystem:
         if n > _core.MAX_STATES:
             raise ValueError(f"n1 + n2 = {n} states, at most {_core.MAX_STATES} are supported")
         if p > _core.MAX_OUTPUTS:
-            raise ValueError(f"l1.Cy and l2.C have {p} rows (outputs) together, at most {_core.MAX_OUTPUTS} are "
-                             f"supported")
+            rows = f"l2.C has {p} rows (outputs)" if not l1.py else f"l1.Cy and l2.C have {p} rows (outputs) together"
+            raise ValueError(f"{rows}, at most {_core.MAX_OUTPUTS} are supported")
         object.__setattr__(self, "l1", l1)
         object.__setattr__(self, "l2", l2)
         object.__setattr__(self, "Q", covariance(Q, n, "Q", definite=False))
@@ -549,8 +551,10 @@ class SandwichSystem:
             c = np.zeros(p)
         else:
             c = _as_float_array(offset, "offset")
-            if c.ndim == 0:
-                c = np.full(p, float(c))
+            if c.ndim == 0 or (c.ndim == 1 and not np.any(c)):
+                # a number is the same on every output; zeros of any length are no
+                # offset (so that dataclasses.replace with another l2 keeps working)
+                c = np.full(p, float(c) if c.ndim == 0 else 0.0)
             if c.shape != (p,):
                 raise ValueError(f"offset must be a number or a vector of {p} (one value per output), got shape "
                                  f"{_shape(c)}")
