@@ -5,7 +5,8 @@ two snapshots, to check that a change of the code changes no number.
     python benchmarks/output_snapshot.py save after.npz      # after it
     python benchmarks/output_snapshot.py diff before.npz after.npz
 
-The snapshot holds 199 arrays: simulate; mkf, skf, kf, ukf, pf, rbpf (batch), their
+The snapshot holds 199 arrays (184 when identify refuses the record, as its honesty
+checks do since issue 10; it then prints why): simulate; mkf, skf, kf, ukf, pf, rbpf (batch), their
 RTS and fixed-lag smoothers, three streaming filters; the tracker (with and without
 m2); simulate_wear (growing and constant half-widths); identify and recursive_pls on
 paper-xaxis. ``diff`` prints every array that is not bit-identical with its largest
@@ -74,7 +75,13 @@ def snapshot() -> dict[str, np.ndarray]:
     tr = sandlash.simulate(sc.system, sc.u[:1500] if len(sc.u) > 1500 else sc.u, seed=11)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = ident.identify(tr.u, tr.y, (2, 2), dt=sc.system.dt, starts=4, rounds=1, seed=0)
+        try:
+            res = ident.identify(tr.u, tr.y, (2, 2), dt=sc.system.dt, starts=4, rounds=1, seed=0)
+        except ident.IdentificationError as exc:
+            # the honesty checks refuse this short record since issue 10: the snapshot
+            # then holds everything but the identification (and says so)
+            print(f"identify skipped: {exc}", file=sys.stderr)
+            return out
     out["xaxis.identify.theta"] = np.asarray(res.theta)
     for f in ("se", "q1", "q2", "r", "noise_se", "fit", "nll", "whiteness", "cov"):
         out[f"xaxis.identify.{f}"] = np.asarray(getattr(res, f))
