@@ -17,6 +17,8 @@
 //! never up):
 //! * [`estimator`]: [`Method`], the streaming [`Estimator`] and [`estimate_into`], the
 //!   dispatch over the deterministic filters;
+//! * [`likelihood`]: what identification needs: the ukf's innovations alone, and
+//!   forward-mode sensitivities of them and of the clean output;
 //! * [`filter`]: the paper's switched Kalman filters ([`Filter`], [`SwitchedMethod`]);
 //! * [`track`] over [`unscented`]: the augmented unscented filter and the backlash
 //!   tracker;
@@ -62,6 +64,7 @@ pub mod error;
 pub mod estimator;
 pub mod filter;
 pub mod kalman;
+pub mod likelihood;
 pub mod linalg;
 pub mod model;
 #[cfg(feature = "std")]
@@ -80,6 +83,7 @@ pub use error::Error;
 pub use estimator::{estimate_into, Estimator, Method};
 pub use filter::{Filter, SwitchedMethod, NO_ZONE};
 pub use kalman::{KalmanScratch, Measurement, Observed};
+pub use likelihood::{clean_output_tangent_into, ukf_innovations_into, ukf_tangent_into, TangentOut, Tangents, MAX_DIRECTIONS};
 pub use model::{Model, ModelSpec};
 #[cfg(feature = "std")]
 pub use particle::filter::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod};

@@ -4,8 +4,9 @@
 //! is the typed description of everything this module defines (tests/test_stub.py
 //! keeps the two in step).
 
-use numpy::ndarray::{Array1, Array2, Array3};
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::ndarray::{Array1, Array2, Array3, Array4};
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn,
+            PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyArithmeticError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -631,6 +632,135 @@ fn estimate(
         })
         .map_err(to_py)?;
     Ok(rec.into_py(py, None))
+}
+
+// ---- identification: the ukf's innovations alone, and forward-mode sensitivities ----
+
+/// e(k) (N, p), S(k) (N, p, p) and whether y(k) was used (N,) of the ukf over a record,
+/// without the states and covariances: the same numbers as `estimate(model, "ukf", ..)`.
+#[pyfunction]
+fn ukf_innovations<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    p0: PyReadonlyArray2<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>, Bound<'py, PyArray1<bool>>)> {
+    let m = &model.inner;
+    let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
+    let (p, big_n) = (m.p(), u.len());
+    let (e, s, upd) = py
+        .detach(|| {
+            let (mut e, mut s, mut upd) = (vec![0.0; big_n * p], vec![0.0; big_n * p * p], vec![0u8; big_n]);
+            core::ukf_innovations_into(m, u, y, x0, p0, &mut e, &mut s, &mut upd).map(|_| (e, s, upd))
+        })
+        .map_err(to_py)?;
+    let updated: Vec<bool> = upd.into_iter().map(|b| b != 0).collect();
+    Ok((Array2::from_shape_vec((big_n, p), e).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
+        Array1::from_vec(updated).into_pyarray(py)))
+}
+
+/// The derivatives of a model's entries along some directions, as the 11 arrays the
+/// stub names (each with the direction as its first axis), borrowed.
+struct TangentArrays<'py> {
+    arrays: Vec<PyReadonlyArrayDyn<'py, f64>>,
+}
+
+const TANGENT_NAMES: [&str; 11] = ["da11", "db11", "dc1", "dbacklash", "da22", "db22", "dc", "dq", "dr", "dx0", "dp0"];
+
+impl<'py> TangentArrays<'py> {
+    fn new(tangents: &Bound<'py, PyTuple>) -> PyResult<Self> {
+        if tangents.len() != TANGENT_NAMES.len() {
+            return Err(DimensionError::new_err(format!("tangents must be a tuple of {} arrays ({}), got {}",
+                                                       TANGENT_NAMES.len(), TANGENT_NAMES.join(", "), tangents.len())));
+        }
+        let mut arrays = Vec::with_capacity(TANGENT_NAMES.len());
+        for (i, item) in tangents.iter().enumerate() {
+            let a: PyReadonlyArrayDyn<'py, f64> = item.extract().map_err(|_| {
+                DimensionError::new_err(format!("tangent {} must be a float64 array", TANGENT_NAMES[i]))
+            })?;
+            arrays.push(a);
+        }
+        Ok(TangentArrays { arrays })
+    }
+
+    fn view(&self, dirs: usize) -> PyResult<core::Tangents<'_>> {
+        let s: Vec<&[f64]> = self.arrays.iter().zip(TANGENT_NAMES).map(|(a, n)| slice(a, n)).collect::<PyResult<_>>()?;
+        Ok(core::Tangents { dirs, a11: s[0], b11: s[1], c1: s[2], backlash: s[3], a22: s[4], b22: s[5], c: s[6], q: s[7],
+                            r: s[8], x0: s[9], p0: s[10] })
+    }
+
+    /// The number of directions: the first axis of dbacklash (dirs x 5).
+    fn dirs(&self) -> usize {
+        self.arrays[3].shape().first().copied().unwrap_or(0)
+    }
+}
+
+/// The ukf's e (N, p), S (N, p, p), their derivatives along the directions of
+/// `tangents` (N, p, dirs) and (N, p, p, dirs), and whether y(k) was used (N,).
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn ukf_tangent<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    p0: PyReadonlyArray2<'py, f64>,
+    tangents: &Bound<'py, PyTuple>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>, Bound<'py, PyArray3<f64>>, Bound<'py, PyArray4<f64>>,
+               Bound<'py, PyArray1<bool>>)> {
+    let m = &model.inner;
+    let ta = TangentArrays::new(tangents)?;
+    let d = ta.dirs();
+    let t = ta.view(d)?;
+    let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
+    let (p, big_n) = (m.p(), u.len());
+    let (e, s, de, ds, upd) = py
+        .detach(|| {
+            let mut e = vec![0.0; big_n * p];
+            let mut s = vec![0.0; big_n * p * p];
+            let mut de = vec![0.0; big_n * p * d];
+            let mut ds = vec![0.0; big_n * p * p * d];
+            let mut upd = vec![0u8; big_n];
+            let out = core::TangentOut { e: &mut e, s: &mut s, de: &mut de, ds: &mut ds, updated: &mut upd };
+            core::ukf_tangent_into(m, &t, u, y, x0, p0, out).map(|_| (e, s, de, ds, upd))
+        })
+        .map_err(to_py)?;
+    let updated: Vec<bool> = upd.into_iter().map(|b| b != 0).collect();
+    Ok((Array2::from_shape_vec((big_n, p), e).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, d), de).expect("shape").into_pyarray(py),
+        Array4::from_shape_vec((big_n, p, p, d), ds).expect("shape").into_pyarray(py),
+        Array1::from_vec(updated).into_pyarray(py)))
+}
+
+/// The clean output (N, p) from x0 and its derivatives (N, p, dirs) along the
+/// directions of `tangents` (their dq, dr, dp0 unused).
+#[pyfunction]
+fn clean_output_tangent<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    tangents: &Bound<'py, PyTuple>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>)> {
+    let m = &model.inner;
+    let ta = TangentArrays::new(tangents)?;
+    let d = ta.dirs();
+    let t = ta.view(d)?;
+    let (u, x0) = (slice(&u, "u")?, slice(&x0, "x0")?);
+    let (p, big_n) = (m.p(), u.len());
+    let (y, dy) = py
+        .detach(|| {
+            let (mut y, mut dy) = (vec![0.0; big_n * p], vec![0.0; big_n * p * d]);
+            core::clean_output_tangent_into(m, &t, u, x0, &mut y, &mut dy).map(|_| (y, dy))
+        })
+        .map_err(to_py)?;
+    Ok((Array2::from_shape_vec((big_n, p), y).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, d), dy).expect("shape").into_pyarray(py)))
 }
 
 // ---- streaming filters: state behind a lock, chunk runs, checkpoints ----
@@ -1390,6 +1520,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_wear, m)?)?;
     m.add_function(wrap_pyfunction!(clean_output, m)?)?;
     m.add_function(wrap_pyfunction!(estimate, m)?)?;
+    m.add_function(wrap_pyfunction!(ukf_innovations, m)?)?;
+    m.add_function(wrap_pyfunction!(ukf_tangent, m)?)?;
+    m.add_function(wrap_pyfunction!(clean_output_tangent, m)?)?;
     m.add_function(wrap_pyfunction!(particle_estimate, m)?)?;
     m.add_function(wrap_pyfunction!(track, m)?)?;
     m.add_function(wrap_pyfunction!(restore, m)?)?;

@@ -654,7 +654,7 @@ def _z(p: PredictionResult) -> NDArray[np.float64]:
 
 
 def _refit(st: Structure, rec: Record, z: NDArray[np.float64], x0: NDArray[np.float64],
-           P0: NDArray[np.float64], max_iterations: int = 60, fd_step: float = FD_STEPS[0]
+           P0: NDArray[np.float64], max_iterations: int = 60, fd_step: Optional[float] = None
            ) -> Optional[PredictionResult]:
     q1, q2, r = (float(v) for v in np.exp(z[st.size:]))
     try:
@@ -782,9 +782,11 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
 
     flat = flat_in(cov)
     if flat:
-        # the finite differences may have straddled a kink of the filter's e(k): the
-        # information with other steps, kept if the likelihood supports it
-        for h in FD_STEPS[1:]:
+        # the forward-mode derivatives are one-sided at a kink of the filter's e(k)
+        # (a sigma point on a line of the band): the information from central
+        # differences at the steps of FD_STEPS instead, kept if the likelihood
+        # supports it
+        for h in FD_STEPS:
             other = _refit(st, rec, z, x0, P0, max_iterations=0, fd_step=h)
             if other is None or not np.all(np.isfinite(other.cov[:k, :k])):
                 continue

@@ -250,7 +250,8 @@ class PredictionResult:
         ``max_iterations`` or where no damped step lowered -log L any more while the
         gradient was still large).
     evaluations : int, default 0
-        Runs of the filter, finite differences included.
+        Runs of the filter, finite differences included (a forward-mode sensitivity
+        run counts as one).
     information : ndarray, optional
         The Fisher information over the free entries of [theta, log q1, log q2,
         log r] at the optimum (the matrix ``cov`` inverts); None when not computed.
@@ -283,8 +284,48 @@ class PredictionResult:
         return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.diag(self.cov)[k:])
 
 
+def _tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: int) -> tuple[NDArray[np.float64], ...]:
+    """The derivatives of the core model's entries along the entries ``idx`` of
+    z = [theta, log q1, log q2, log r] (or of theta alone: no index past st.size), as
+    the 11 arrays ``_core.ukf_tangent`` and ``_core.clean_output_tangent`` take. The
+    blocks are linear in theta (each parameter is one entry of A11, B11, the backlash,
+    A22 or B22), so a parameter's derivative is its block of the unit vector; Q and R
+    are exponentials of the log variances."""
+    n1, n2, m = st.n1, st.n2, idx.shape[0]
+    da11 = np.zeros((m, n1, n1))
+    db11 = np.zeros((m, n1))
+    dbl = np.zeros((m, 5))  # (m1, m2, d1, d2, v0)
+    da22 = np.zeros((m, n2, n2))
+    db22 = np.zeros((m, n2))
+    dq = np.zeros((m, n, n))
+    dr = np.zeros((m, 1, 1))
+    zero = np.zeros(st.size)
+    A11_0, B11_0, _, A22_0, B22_0 = st.split(zero)
+    b = st.backlash_slice.start
+    for a, i in enumerate(idx):
+        if i < st.size:
+            if b <= i < b + 3:
+                dbl[a, (2, 1, 3)[i - b]] = 1.0
+                continue
+            unit = zero.copy()
+            unit[i] = 1.0
+            A11, B11, _, A22, B22 = st.split(unit)
+            da11[a], db11[a], da22[a], db22[a] = A11 - A11_0, B11 - B11_0, A22 - A22_0, B22 - B22_0
+        elif i == st.size:
+            dq[a, :n1, :n1] = np.exp(z[i]) * np.eye(n1)
+        elif i == st.size + 1:
+            dq[a, n1:, n1:] = np.exp(z[i]) * np.eye(n2)
+        else:
+            dr[a, 0, 0] = np.exp(z[i])
+    return (da11, db11, np.zeros((m, n1)), dbl, da22, db22, np.zeros((m, 1, n)), dq, dr, np.zeros((m, n)),
+            np.zeros((m, n, n)))
+
+
 class _Predictor:
-    """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r]."""
+    """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r]
+    (``_core.ukf_innovations``: the numbers of ``_core.estimate(model, "ukf", ...)``
+    without its states and covariances), and their derivatives in z by forward-mode
+    differentiation (:meth:`sensitivities`)."""
 
     def __init__(self, st: Structure, rec: Record, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
         self.st = st
@@ -293,29 +334,60 @@ class _Predictor:
         self.x0 = x0
         self.P0 = P0
         self.calls = 0
+        self.sensitivity_calls = 0
 
-    def __call__(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _model(self, z: NDArray[np.float64]) -> "_core.CoreModel":
         st = self.st
         theta, (lq1, lq2, lr) = z[:st.size], z[st.size:]
         q = np.concatenate([np.full(st.n1, np.exp(lq1)), np.full(st.n2, np.exp(lq2))])
-        model = st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]))
+        return st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]))
+
+    def __call__(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         self.calls += 1
-        out = _core.estimate(model, "ukf", self.u, self.y, self.x0, self.P0)
-        updated = out.updated
-        return out.innovation[updated, 0], out.innovation_cov[updated, 0, 0]
+        e, S, updated = _core.ukf_innovations(self._model(z), self.u, self.y, self.x0, self.P0)
+        return e[updated, 0], S[updated, 0, 0]
+
+    def sensitivities(self, z: NDArray[np.float64], idx: NDArray[np.intp]
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """e, S at z and their derivatives de/dz_i, dS/dz_i (columns in the order of
+        ``idx``) in one forward-mode run of the filter (``_core.ukf_tangent``).
+
+        Parameters
+        ----------
+        z : (size + 3,) ndarray
+            [theta, log q1, log q2, log r].
+        idx : (m,) int ndarray
+            The entries of z to differentiate by (at most 32).
+
+        Returns
+        -------
+        e, S : (M,) ndarrays
+            As :meth:`__call__` (to rounding: the tangent run propagates P, the ukf its
+            factor).
+        Je, JS : (M, m) ndarrays
+            Their derivatives.
+        """
+        self.sensitivity_calls += 1
+        n = self.st.n1 + self.st.n2
+        t = _tangents(self.st, z, idx, n)
+        e, S, de, dS, updated = _core.ukf_tangent(self._model(z), self.u, self.y, self.x0, self.P0, t)
+        return e[updated, 0], S[updated, 0, 0], de[updated, 0, :], dS[updated, 0, 0, :]
 
 
 # Relative step of the central differences of e(k) and S(k) (absolute for the log noise
-# variances, times 10). The unscented filter's sigma points run the play operator
+# variances, times 10), used where prediction_fit is asked for central differences
+# (``fd_step``) instead of its forward-mode derivatives: the fallback of the quadratic
+# check in ``identify`` when the forward-mode information does not pass it. The
+# unscented filter's sigma points run the play operator
 # (Backlash::play in the core), which is continuous, so e(k) and S(k) are continuous
 # in the parameters with kinks where a sigma point meets a line of the band: along
 # l2.A[1,0] on the paper-xaxis record the second differences of -log L at steps of
 # 1e-6 deviate from their trend by at most 7e-5 (docs/identification.md). (When the
 # sigma points ran the direction-gated backlash, -log L jumped by up to 0.07 there,
 # and a difference straddling a jump inflated the information by orders of
-# magnitude.) A difference across a kink is still a mixture of two slopes, so
-# ``identify`` checks the standard errors against the likelihood itself and tries
-# the other steps of ``FD_STEPS``.
+# magnitude.) A difference across a kink is a mixture of two slopes, and a
+# forward-mode derivative there is one of them, so ``identify`` checks the standard
+# errors against the likelihood itself and tries the steps of ``FD_STEPS``.
 FD_STEP = 1e-6
 FD_STEPS = (1e-6, 1e-7, 1e-5)
 
@@ -423,7 +495,7 @@ def prediction_fit(
     tol: float = GAIN_TOL,
     free: Optional[ArrayLike] = None,
     progress: Optional[Callable[[int, float], None]] = None,
-    fd_step: float = FD_STEP,
+    fd_step: Optional[float] = None,
 ) -> PredictionResult:
     """Maximum likelihood of the ukf's innovations over theta and (q1, q2, r).
 
@@ -461,9 +533,13 @@ def prediction_fit(
     progress : callable(iteration, nll), optional
         Called after each iteration with its number (from 1) and the current -log L;
         None reports nothing.
-    fd_step : float, default FD_STEP (1e-6)
-        Relative step of the central differences (times 10, absolute, for the log
-        noise variances). ``max_iterations=0`` gives the information at the start.
+    fd_step : float, optional
+        None (default): de/dz and dS/dz by forward-mode differentiation of the filter
+        (one run carries the derivatives along every free parameter; exact between
+        the kinks of the play operator). A float: by central differences of full
+        filter runs instead, with this relative step (times 10, absolute, for the log
+        noise variances; FD_STEP = 1e-6 was the default before). ``max_iterations=0``
+        gives the information at the start.
 
     Returns
     -------
@@ -499,6 +575,11 @@ def prediction_fit(
 
     def jacobians(zz: NDArray[np.float64], e: NDArray[np.float64],
                   S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if fd_step is None:
+            # one forward-mode run; its e, S are the ukf's to rounding, and the
+            # derivatives are exact where central differences straddle kinks
+            _, _, Je, JS = pred.sensitivities(zz, free_idx)
+            return Je, JS
         Je = np.empty((e.shape[0], free_idx.size))
         JS = np.empty((e.shape[0], free_idx.size))
         for col, i in enumerate(free_idx):
@@ -565,5 +646,6 @@ def prediction_fit(
     cov[np.ix_(free_idx, free_idx)] = inverse_information(info)
     q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
     return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
-                            innovation_var=S, iterations=it, converged=converged, evaluations=pred.calls,
+                            innovation_var=S, iterations=it, converged=converged,
+                            evaluations=pred.calls + pred.sensitivity_calls,
                             information=info)
