@@ -2,7 +2,8 @@
 
 ``simulation_fit`` minimises the simulation error sum_k (y(k) - y_sim(k))^2 of the
 noise-free model started at rest (the trust-region reflective least squares of
-scipy.optimize.least_squares, which keeps d >= 0 and m2 > 0). It needs no noise model and has a wide basin, so it is
+scipy.optimize.least_squares, which keeps d >= 0 and m2 > 0; its Jacobian by
+forward-mode differentiation of the simulation, ``_core.clean_output_tangent``). It needs no noise model and has a wide basin, so it is
 the stage that runs from many starts.
 
 ``prediction_fit`` maximises the Gaussian likelihood of the innovations of the
@@ -13,8 +14,10 @@ issue that comes within a few per cent of a 20000-particle filter):
 
 over the model parameters and the noise variances Q = diag(q1 I_n1, q2 I_n2), R = r,
 i.e. the noise is estimated from the residuals of the filter. The iteration is Fisher
-scoring with Levenberg damping; e(k) and S(k) are differentiated by central
-differences. The inverse of the Fisher information,
+scoring with Levenberg damping; e(k) and S(k) are differentiated in forward mode: one
+run of the filter over dual numbers (``_core.ukf_tangent``) carries the derivatives
+along every parameter, in place of 2 (size + 3) runs of central differences (which
+remain as an option, ``fd_step``). The inverse of the Fisher information,
 
     I = sum_k [ de/dθ' de/dθ / S + 1/2 dS/dθ' dS/dθ / S^2 ],
 
@@ -135,8 +138,8 @@ class SimulationResult:
         The simulation fit 1 - ||e|| / ||y - mean y|| over the observed samples (1 is
         a perfect fit).
     evaluations : int
-        Evaluations of the residual, not counting those of the finite-difference
-        Jacobian.
+        Evaluations of the residual, not counting those of the Jacobian (one
+        forward-mode run of the clean simulation each).
     converged : bool, default True
         Whether the least-squares iteration met one of its convergence tests (False:
         it stopped at ``max_evaluations``).
@@ -212,9 +215,26 @@ def simulation_fit(st: Structure, rec: Record, theta0: ArrayLike, *, max_evaluat
             return np.full(y.shape[0], 1e150)
         return np.clip(r, -1e150, 1e150)
 
+    n = st.n1 + st.n2
+    every = np.arange(st.size)
+    zeros = np.zeros(n)
+    u = np.ascontiguousarray(rec.u, dtype=np.float64)
+
+    def jacobian(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        # dy/dtheta of the clean simulation in one forward-mode run (its branches
+        # taken by the values, as the simulation takes them), instead of 2 size
+        # simulations of central differences
+        try:
+            model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
+            _, dy = _core.clean_output_tangent(model, u, zeros, _tangents(st, theta, every, n))
+        except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
+            return np.zeros((y.shape[0], st.size))
+        J = dy[ok, 0, :]
+        return J if np.all(np.isfinite(J)) else np.zeros((y.shape[0], st.size))
+
     with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
-        res = least_squares(residual, theta0, bounds=(lb, ub), method="trf", x_scale="jac",
+        res = least_squares(residual, theta0, jac=jacobian, bounds=(lb, ub), method="trf", x_scale="jac",
                             max_nfev=max_evaluations)
     e = residual(res.x)
     fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(y - y.mean()))
