@@ -3,10 +3,17 @@ the X axis (5000 samples of the random binary input, Q = 1e-5 I, R = 1e-4):
 
 * the noise-free simulation the simulation-error fits call (``_core.clean_output``),
   against ``sandlash.simulate`` (noisy and clean twin, all signals) in the same run;
-* one likelihood evaluation (a ukf run) of the prediction-error fit;
-* one whole ``identify`` with its defaults.
+* its Jacobian in theta: one forward-mode run (``_core.clean_output_tangent``)
+  against the 2 x 10 simulations of central differences;
+* one likelihood evaluation: the lean ukf run (``_core.ukf_innovations``, what the
+  fit calls) against ``_core.estimate(model, "ukf", ...)`` (every P(k) too);
+* one gradient/information evaluation of the likelihood: one forward-mode run
+  (``_core.ukf_tangent``, 13 directions) against the 2 x 13 ukf runs of central
+  differences;
+* one whole ``identify`` with its defaults, with the count of filter runs.
 
-    python benchmarks/bench_identify.py
+Run it on one core, e.g. ``taskset -c 0 python benchmarks/bench_identify.py``
+(identify runs on one thread; scipy.signal is imported before the clock starts).
 """
 
 from __future__ import annotations
@@ -16,11 +23,12 @@ import time
 import warnings
 
 import numpy as np
+import scipy.signal  # noqa: F401  (imported here, not inside the first identify's clock)
 
 import sandlash
-from sandlash import scenarios
+from sandlash import _core, scenarios
 from sandlash.identify import Structure, identify, simulate_output
-from sandlash.identify.batch import Record, _Predictor, default_P0
+from sandlash.identify.batch import Record, _Predictor, _tangents, default_P0
 from sandlash.inputs import random_binary
 
 
@@ -45,18 +53,32 @@ def main() -> int:
     rec = Record(u, traj.y[:, 0])
     t_clean = best_of(lambda: simulate_output(st, theta, u))
     t_sim = best_of(lambda: sandlash.simulate(system, u, seed=1))
+    model0 = st.core_model(theta, np.zeros((4, 4)), np.eye(1))
+    every = np.arange(st.size)
+    tang0 = _tangents(st, theta, every, 4)
+    t_clean_jac = best_of(lambda: _core.clean_output_tangent(model0, u, np.zeros(4), tang0), number=5)
     pred = _Predictor(st, rec, np.zeros(4), default_P0(st, rec))
     z = np.concatenate([theta, np.log([1e-5, 1e-5, 1e-4])])
+    model = pred._model(z)
     t_ukf = best_of(lambda: pred(z), number=5)
+    t_est = best_of(lambda: _core.estimate(model, "ukf", pred.u, pred.y, pred.x0, pred.P0), number=5)
+    all_z = np.arange(z.size)
+    t_tan = best_of(lambda: pred.sensitivities(z, all_z), repeat=3, number=3)
     print(f"N = {N} samples")
-    print(f"simulate_output (core clean_output)      {t_clean * 1e3:8.3f} ms   {t_clean / N * 1e9:6.0f} ns/sample")
-    print(f"sandlash.simulate (baseline, same run)   {t_sim * 1e3:8.3f} ms   ratio {t_sim / t_clean:.1f}x")
-    print(f"one likelihood evaluation (ukf)          {t_ukf * 1e3:8.3f} ms   {t_ukf / N * 1e9:6.0f} ns/sample")
+    print(f"simulate_output (core clean_output)        {t_clean * 1e3:8.3f} ms   {t_clean / N * 1e9:6.0f} ns/sample")
+    print(f"sandlash.simulate (baseline, same run)     {t_sim * 1e3:8.3f} ms   ratio {t_sim / t_clean:.1f}x")
+    print(f"simulation Jacobian, forward mode (10)     {t_clean_jac * 1e3:8.3f} ms   central differences "
+          f"{2 * st.size * t_clean * 1e3:.3f} ms (ratio {2 * st.size * t_clean / t_clean_jac:.1f}x)")
+    print(f"one likelihood evaluation (ukf_innovations){t_ukf * 1e3:8.3f} ms   {t_ukf / N * 1e9:6.0f} ns/sample")
+    print(f"  the same through estimate (every P(k))   {t_est * 1e3:8.3f} ms   ratio {t_est / t_ukf:.2f}x")
+    print(f"gradient + information, forward mode (13)  {t_tan * 1e3:8.3f} ms   central differences "
+          f"{2 * z.size * t_ukf * 1e3:.1f} ms (ratio {2 * z.size * t_ukf / t_tan:.1f}x)")
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt)
-    print(f"identify (defaults, {res.starts} starts)           {time.perf_counter() - t0:8.1f} s")
+    print(f"identify (defaults, {res.starts} starts)             {time.perf_counter() - t0:8.1f} s   "
+          f"{res.evaluations} filter runs (a forward-mode run counts as one)")
     return 0
 
 

@@ -448,8 +448,9 @@ def _informative_fit():
 def test_standard_errors_are_checked_against_the_likelihood(monkeypatch):
     """On an informative record the converged fit's intervals stand (-log L rises by
     about 2 at two standard errors); the same fit with standard errors 30 times too
-    small is caught (and replaced by the information with another finite-difference
-    step, which the likelihood supports), as is a second optimum within 1.92 of -log L
+    small is caught (and replaced by the information from central differences, which
+    the likelihood supports; caught for good when there is no step to try), as is a
+    second optimum within 1.92 of -log L
     but more than two standard errors away, while one 3 higher is not a rival."""
     import sandlash.identify as ident
     from sandlash.identify import _undetermined
@@ -464,7 +465,7 @@ def test_standard_errors_are_checked_against_the_likelihood(monkeypatch):
     names, reason, cov = _undetermined(ST, rec, shrunk, [shrunk], x0, P0)
     assert names == []
     np.testing.assert_allclose(np.sqrt(np.diag(cov)), np.sqrt(np.diag(best.cov)), rtol=0.2)
-    monkeypatch.setattr(ident, "FD_STEPS", (1e-6,))  # no other step to try
+    monkeypatch.setattr(ident, "FD_STEPS", ())  # no central-difference step to try
     names, reason, _ = _undetermined(ST, rec, shrunk, [shrunk], x0, P0)
     assert set(names) == set(ST.names) and "rises by only" in reason
     monkeypatch.undo()
@@ -481,6 +482,95 @@ def test_standard_errors_are_checked_against_the_likelihood(monkeypatch):
     assert names == ["l2.B[1]"] and "region of all the parameters" in reason
     for other in (dataclasses.replace(joint, nll=best.nll + 12.0), dataclasses.replace(joint, converged=False)):
         assert _undetermined(ST, rec, best, [best, other], x0, P0)[0] == []
+
+
+# --- the likelihood's core entry points and their forward-mode derivatives ----------------
+
+def _short_record(N: int = 600):
+    u = random_binary(N, seed=21)
+    y = sandlash.simulate(noisy(1e-4, 1e-3), u, seed=22).y[:, 0].copy()
+    y[::37] = np.nan  # a few missing samples: the update is skipped there
+    return Record(u, y)
+
+
+def _z_near_truth():
+    z = np.concatenate([TRUTH, np.log([1e-4, 2e-4, 1e-3])])
+    return z * (1.0 + 0.01 * np.random.default_rng(3).standard_normal(z.size))
+
+
+def test_the_lean_ukf_run_gives_the_estimates_innovations_bit_for_bit():
+    from sandlash import _core
+    from sandlash.identify.batch import _Predictor, default_P0
+
+    rec = _short_record()
+    pred = _Predictor(ST, rec, np.zeros(4), default_P0(ST, rec))
+    z = _z_near_truth()
+    out = _core.estimate(pred._model(z), "ukf", pred.u, pred.y, pred.x0, pred.P0)
+    e, S = pred(z)
+    np.testing.assert_array_equal(e, out.innovation[out.updated, 0])
+    np.testing.assert_array_equal(S, out.innovation_cov[out.updated, 0, 0])
+    assert e.shape[0] == int(np.sum(np.isfinite(rec.y[1:])))
+
+
+def test_forward_mode_sensitivities_match_central_differences():
+    """e, S of the tangent run equal the ukf's to rounding, and de/dz, dS/dz and the
+    gradient of -log L equal central differences of the ukf's own runs (a smooth
+    case: 1 % from the truth, Q > 0)."""
+    from sandlash.identify.batch import Likelihood, _Predictor, default_P0
+
+    rec = _short_record()
+    x0, P0 = np.zeros(4), default_P0(ST, rec)
+    pred = _Predictor(ST, rec, x0, P0)
+    z = _z_near_truth()
+    every = np.arange(z.size)
+    e0, S0 = pred(z)
+    e, S, Je, JS = pred.sensitivities(z, every)
+    np.testing.assert_allclose(e, e0, rtol=0, atol=1e-12 * np.max(np.abs(e0)))
+    np.testing.assert_allclose(S, S0, rtol=1e-11)
+    f = Likelihood(ST, rec, x0, P0)
+    grad = Je.T @ (e / S) + 0.5 * JS.T @ (1.0 / S - e * e / S ** 2)
+    for i in every:
+        h = 1e-6 * max(abs(z[i]), 1e-2)
+        zp, zm = z.copy(), z.copy()
+        zp[i] += h
+        zm[i] -= h
+        (ep, Sp), (em, Sm) = pred(zp), pred(zm)
+        np.testing.assert_allclose(Je[:, i], (ep - em) / (2 * h), rtol=1e-4, atol=1e-6 * np.max(np.abs(Je[:, i])))
+        np.testing.assert_allclose(JS[:, i], (Sp - Sm) / (2 * h), rtol=1e-4, atol=1e-6 * np.max(np.abs(JS[:, i])))
+        fd = (f(zp) - f(zm)) / (2 * h)
+        assert abs(grad[i] - fd) <= 1e-4 * abs(fd) + 1e-3, (ST.names + ("q1", "q2", "R"))[min(i, 12)]
+
+
+def test_forward_mode_simulation_jacobian_matches_central_differences():
+    from sandlash import _core
+    from sandlash.identify.batch import _tangents
+
+    u = random_binary(500, seed=4)
+    theta = TRUTH * 1.01
+    every = np.arange(ST.size)
+    model = ST.core_model(theta, np.zeros((4, 4)), np.eye(1))
+    y, dy = _core.clean_output_tangent(model, u, np.zeros(4), _tangents(ST, theta, every, 4))
+    np.testing.assert_allclose(y[:, 0], simulate_output(ST, theta, u), rtol=1e-12, atol=1e-14)
+    for i in every:
+        h = 1e-7 * abs(theta[i])
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        fd = (simulate_output(ST, tp, u) - simulate_output(ST, tm, u)) / (2 * h)
+        np.testing.assert_allclose(dy[:, 0, i], fd, rtol=1e-5, atol=1e-7 * np.max(np.abs(fd)))
+
+
+def test_tangent_entry_points_name_a_bad_argument():
+    from sandlash import _core
+    from sandlash.identify.batch import _tangents
+
+    model = ST.core_model(TRUTH, np.zeros((4, 4)), np.eye(1))
+    t = list(_tangents(ST, TRUTH, np.arange(3), 4))
+    t[5] = np.zeros((3, 3))  # db22 with n2 + 1 entries a direction
+    with pytest.raises(_core.DimensionError, match="db22 has 9 entries, expected 6"):
+        _core.clean_output_tangent(model, np.zeros(10), np.zeros(4), tuple(t))
+    with pytest.raises(_core.DimensionError, match="tangents must be a tuple of 11 arrays"):
+        _core.clean_output_tangent(model, np.zeros(10), np.zeros(4), tuple(t[:3]))
 
 
 # --- inputs for identification ----------------------------------------------------------

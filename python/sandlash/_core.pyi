@@ -425,6 +425,27 @@ def clean_output(model: CoreModel, u: F64, x0: F64) -> F64:
 def estimate(model: CoreModel, method: str, u: F64, y: F64, x0: F64, p0: F64) -> EstimateResult:
     """mkf, skf, kf or ukf over a record: u (N,), y (N, p), x0 (n,), P0 (n, n)."""
 
+def ukf_innovations(model: CoreModel, u: F64, y: F64, x0: F64, p0: F64) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """The ukf's innovations e (N, p), their covariances S (N, p, p) and whether y(k) was
+    used (N,), without the states and covariances: the numbers of
+    ``estimate(model, "ukf", ...)``."""
+
+Tangents = tuple[F64, F64, F64, F64, F64, F64, F64, F64, F64, F64, F64]
+"""The derivatives of a model's entries along m directions, each array with the
+direction first: (da11 (m, n1, n1), db11 (m, n1), dc1 (m, n1), dbacklash (m, 5) of
+(m1, m2, d1, d2, v0), da22 (m, n2, n2), db22 (m, n2), dc (m, p, n) of the whole output
+matrix, dq (m, n, n), dr (m, p, p), dx0 (m, n), dp0 (m, n, n)), m <= 32."""
+
+def ukf_tangent(model: CoreModel, u: F64, y: F64, x0: F64, p0: F64,
+                tangents: Tangents) -> tuple[F64, F64, F64, F64, NDArray[np.bool_]]:
+    """The ukf's e (N, p) and S (N, p, p) with their derivatives (N, p, m) and
+    (N, p, p, m) along the directions of ``tangents`` (forward mode), and whether y(k)
+    was used (N,)."""
+
+def clean_output_tangent(model: CoreModel, u: F64, x0: F64, tangents: Tangents) -> tuple[F64, F64]:
+    """The clean output (N, p) from x0 and its derivatives (N, p, m) along the
+    directions of ``tangents`` (their dq, dr, dp0 unused)."""
+
 def particle_estimate(
     model: CoreModel,
     method: str,

@@ -609,7 +609,11 @@ def identify(
                                                   f"{evaluations} evaluations") if not names else reason)
     if divergence:
         raise IdentificationError(f"{source}: {divergence}", "diverged", (), divergence, result)
-    if not converged:
+    # a side of the backlash that the input never engages leaves its parameters
+    # without any information, which also keeps the fit from converging along them:
+    # that is the reason to give (whether the fit stopped by a convergence test or by
+    # its evaluation limit is then a matter of chance)
+    if not converged and not side_names:
         what = "the likelihood maximisation" if criterion == "prediction" else "the simulation-error fit"
         raise IdentificationError(f"{source}: {what} did not converge after {evaluations} evaluations (from "
                                   f"{tried} starts; more --rounds or --starts, or a richer record, may help)",
@@ -863,8 +867,10 @@ def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep
         e = simulate_output(st, r.theta, rec.u)[ok] - rec.y[ok]
         s2 = max(float(np.var(e)), 1e-12 * float(np.var(rec.y[ok])))
         try:
+            # (information=False: a brief fit's covariance is computed below only
+            # where the fit is kept as it is; a rival needs only its theta and nll)
             short.append(prediction_fit(st, rec, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0, P0=P0,
-                                        max_iterations=SHORT_ITERATIONS))
+                                        max_iterations=SHORT_ITERATIONS, information=False))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
@@ -874,11 +880,17 @@ def _one_round(st: Structure, rec: Record, start_list: Sequence[ArrayLike], keep
     short.sort(key=lambda p: p.nll)
     results: list[PredictionResult] = []
     for i, p in enumerate(short[:keep]):
-        if p.converged:
-            results.append(p)
-        else:
+        if not p.converged:
             again = _refit(st, rec, _z(p), x0, P0)
-            results.append(p if again is None or again.nll > p.nll else again)
+            p = p if again is None or again.nll > p.nll else again
+        if p.information is None:
+            # a brief fit kept as it is: its information at its own point, the
+            # numbers its last scoring step would have given
+            at = _refit(st, rec, _z(p), x0, P0, max_iterations=0)
+            if at is not None:
+                p = dataclasses.replace(p, cov=at.cov, information=at.information,
+                                        evaluations=p.evaluations + at.evaluations)
+        results.append(p)
         if progress is not None:
             progress(f"{label}prediction error", i + 1, min(keep, len(short)))
     # every short fit is returned too: one within 1.92 of the best but far from it in

@@ -516,6 +516,7 @@ def prediction_fit(
     free: Optional[ArrayLike] = None,
     progress: Optional[Callable[[int, float], None]] = None,
     fd_step: Optional[float] = None,
+    information: bool = True,
 ) -> PredictionResult:
     """Maximum likelihood of the ukf's innovations over theta and (q1, q2, r).
 
@@ -560,6 +561,11 @@ def prediction_fit(
         filter runs instead, with this relative step (times 10, absolute, for the log
         noise variances; FD_STEP = 1e-6 was the default before). ``max_iterations=0``
         gives the information at the start.
+    information : bool, default True
+        False: the information (and ``cov``) at the end is returned only when the
+        last iteration computed it there anyway (a converged fit); otherwise
+        ``information`` is None and ``cov`` NaN, which saves one sensitivity run for
+        a brief fit whose covariance is not used.
 
     Returns
     -------
@@ -627,8 +633,11 @@ def prediction_fit(
     lam = 1e-3
     converged = False
     it = 0
+    scored: Optional[NDArray[np.float64]] = None
+    last: tuple[NDArray[np.float64], NDArray[np.float64]] = (np.empty((0, 0)), np.empty(0))
     for it in range(1, max_iterations + 1):
-        info, grad = scoring(z, e, S)
+        info, grad = last = scoring(z, e, S)
+        scored = z
         # the Newton decrement g' I^-1 g: about twice the gain still available
         try:
             decrement = float(grad @ np.linalg.solve(info, grad))
@@ -661,9 +670,12 @@ def prediction_fit(
             # the resolution of the finite differences, or stuck at a bound
             converged = 0.5 * decrement < 10.0 * tol
             break
-    info, _ = scoring(z, e, S)
+    # the information at the optimum: the last iteration's when it was computed there
+    # (a convergence at the top of an iteration, or no step accepted), else anew
+    info: Optional[NDArray[np.float64]] = last[0] if scored is z else (scoring(z, e, S)[0] if information else None)
     cov = np.full((z.shape[0], z.shape[0]), np.nan)
-    cov[np.ix_(free_idx, free_idx)] = inverse_information(info)
+    if info is not None:
+        cov[np.ix_(free_idx, free_idx)] = inverse_information(info)
     q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
     return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
                             innovation_var=S, iterations=it, converged=converged,
