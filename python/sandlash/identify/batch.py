@@ -304,7 +304,7 @@ class PredictionResult:
         return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.diag(self.cov)[k:])
 
 
-def _tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: int) -> tuple[NDArray[np.float64], ...]:
+def _tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: int) -> "_core.Tangents":
     """The derivatives of the core model's entries along the entries ``idx`` of
     z = [theta, log q1, log q2, log r] (or of theta alone: no index past st.size), as
     the 11 arrays ``_core.ukf_tangent`` and ``_core.clean_output_tangent`` take. The
@@ -672,12 +672,12 @@ def prediction_fit(
             break
     # the information at the optimum: the last iteration's when it was computed there
     # (a convergence at the top of an iteration, or no step accepted), else anew
-    info: Optional[NDArray[np.float64]] = last[0] if scored is z else (scoring(z, e, S)[0] if information else None)
+    final: Optional[NDArray[np.float64]] = last[0] if scored is z else (scoring(z, e, S)[0] if information else None)
     cov = np.full((z.shape[0], z.shape[0]), np.nan)
-    if info is not None:
-        cov[np.ix_(free_idx, free_idx)] = inverse_information(info)
+    if final is not None:
+        cov[np.ix_(free_idx, free_idx)] = inverse_information(final)
     q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
     return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
                             innovation_var=S, iterations=it, converged=converged,
                             evaluations=pred.calls + pred.sensitivity_calls,
-                            information=info)
+                            information=final)
