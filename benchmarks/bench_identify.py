@@ -73,12 +73,14 @@ def main() -> int:
     print(f"  the same through estimate (every P(k))   {t_est * 1e3:8.3f} ms   ratio {t_est / t_ukf:.2f}x")
     print(f"gradient + information, forward mode (13)  {t_tan * 1e3:8.3f} ms   central differences "
           f"{2 * z.size * t_ukf * 1e3:.1f} ms (ratio {2 * z.size * t_ukf / t_tan:.1f}x)")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt)
+    # the CPU time too: on a machine shared with other jobs the wall time grows with
+    # their load, the CPU time of this one-thread process much less
     print(f"identify (defaults, {res.starts} starts)             {time.perf_counter() - t0:8.1f} s   "
-          f"{res.evaluations} filter runs (a forward-mode run counts as one)")
+          f"CPU {time.process_time() - c0:.1f} s   {res.evaluations} filter runs (a forward-mode run counts as one)")
     return 0
 
 
