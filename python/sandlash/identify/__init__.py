@@ -741,8 +741,8 @@ def _undetermined(st: Structure, rec: Record, best: PredictionResult, fits: Sequ
     fit within LR_HALF_CHI2 of the best that lies more than two standard errors away
     in that parameter. Returns the names, the reason ([] and "" when every interval
     stands) and the covariance the likelihood supports (the best fit's, or the
-    information's inverse with another finite-difference step of FD_STEPS where only
-    that one passes)."""
+    information's inverse by central differences at a step of FD_STEPS where the
+    forward-mode one does not pass and that one does)."""
     names = list(st.names) + ["noise.q1", "noise.q2", "noise.R"]
     k = st.size
     cov = best.cov
