@@ -4,8 +4,9 @@
 //! is the typed description of everything this module defines (tests/test_stub.py
 //! keeps the two in step).
 
-use numpy::ndarray::{Array1, Array2, Array3};
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::ndarray::{Array1, Array2, Array3, Array4};
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyArray2, PyArray3, PyArray4, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArrayDyn,
+            PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyArithmeticError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -84,13 +85,16 @@ struct OwnedSpec {
     n1: usize,
     n2: usize,
     p: usize,
+    p1: usize,
     a11: Vec<f64>,
     b11: Vec<f64>,
     c1: Vec<f64>,
     backlash: (f64, f64, f64, f64, f64),
     a22: Vec<f64>,
     b22: Vec<f64>,
+    cy1: Vec<f64>,
     c2: Vec<f64>,
+    offset: Vec<f64>,
     q: Vec<f64>,
     r: Vec<f64>,
 }
@@ -102,13 +106,16 @@ impl OwnedSpec {
             n1: self.n1,
             n2: self.n2,
             p: self.p,
+            p1: self.p1,
             a11: &self.a11,
             b11: &self.b11,
             c1: &self.c1,
             backlash: Backlash { m1, m2, d1, d2, v0 },
             a22: &self.a22,
             b22: &self.b22,
+            cy1: &self.cy1,
             c2: &self.c2,
+            offset: &self.offset,
             q: &self.q,
             r: &self.r,
         })
@@ -118,17 +125,19 @@ impl OwnedSpec {
     fn differs(&self, other: &OwnedSpec) -> Option<&'static str> {
         let same = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         let bl = |b: (f64, f64, f64, f64, f64)| [b.0, b.1, b.2, b.3, b.4];
-        if (self.n1, self.n2, self.p) != (other.n1, other.n2, other.p) {
-            return Some("the dimensions (n1, n2, p)");
+        if (self.n1, self.n2, self.p, self.p1) != (other.n1, other.n2, other.p, other.p1) {
+            return Some("the dimensions (n1, n2, p, p1)");
         }
         let (bs, bo) = (bl(self.backlash), bl(other.backlash));
-        let fields: [(&'static str, &[f64], &[f64]); 9] = [
+        let fields: [(&'static str, &[f64], &[f64]); 11] = [
             ("A11", &self.a11, &other.a11),
             ("B11", &self.b11, &other.b11),
             ("C1", &self.c1, &other.c1),
             ("A22", &self.a22, &other.a22),
             ("B22", &self.b22, &other.b22),
+            ("Cy1", &self.cy1, &other.cy1),
             ("C2", &self.c2, &other.c2),
+            ("the output offset", &self.offset, &other.offset),
             ("Q", &self.q, &other.q),
             ("R", &self.r, &other.r),
             ("the backlash (m1, m2, d1, d2, v0)", &bs, &bo),
@@ -164,7 +173,11 @@ struct SwitchedMatrices {
 
 #[pymethods]
 impl CoreModel {
+    /// `cy1` (p1 x n1, the rows of the outputs over L1's state, listed first) and
+    /// `offset` (p values, y = C x + c + e) are optional: none and zeros, the paper's
+    /// case. p = p1 + the rows of `c2`.
     #[new]
+    #[pyo3(signature = (a11, b11, c1, backlash, a22, b22, c2, q, r, cy1=None, offset=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         a11: PyReadonlyArray2<'_, f64>,
@@ -176,37 +189,42 @@ impl CoreModel {
         c2: PyReadonlyArray2<'_, f64>,
         q: PyReadonlyArray2<'_, f64>,
         r: PyReadonlyArray2<'_, f64>,
+        cy1: Option<PyReadonlyArray2<'_, f64>>,
+        offset: Option<PyReadonlyArray1<'_, f64>>,
     ) -> PyResult<Self> {
-        let (m1, m2, d1, d2, v0) = backlash;
+        let n1 = a11.shape()[0];
+        let cy1 = match &cy1 {
+            Some(a) => {
+                if a.shape()[1] != n1 && a.shape()[0] > 0 {
+                    return Err(to_py(Error::Dimension { field: "Cy1", expected: n1, got: a.shape()[1] }));
+                }
+                (a.shape()[0], slice(a, "Cy1")?.to_vec())
+            }
+            None => (0, Vec::new()),
+        };
+        let (p1, p) = (cy1.0, cy1.0 + c2.shape()[0]);
+        let offset = match &offset {
+            Some(a) => slice(a, "offset")?.to_vec(),
+            None => vec![0.0; p],
+        };
         let owned = OwnedSpec {
-            n1: a11.shape()[0],
+            n1,
             n2: a22.shape()[0],
-            p: c2.shape()[0],
+            p,
+            p1,
             a11: slice(&a11, "A11")?.to_vec(),
             b11: slice(&b11, "B11")?.to_vec(),
             c1: slice(&c1, "C1")?.to_vec(),
             backlash,
             a22: slice(&a22, "A22")?.to_vec(),
             b22: slice(&b22, "B22")?.to_vec(),
+            cy1: cy1.1,
             c2: slice(&c2, "C2")?.to_vec(),
+            offset,
             q: slice(&q, "Q")?.to_vec(),
             r: slice(&r, "R")?.to_vec(),
         };
-        let spec = ModelSpec {
-            n1: a11.shape()[0],
-            n2: a22.shape()[0],
-            p: c2.shape()[0],
-            a11: slice(&a11, "A11")?,
-            b11: slice(&b11, "B11")?,
-            c1: slice(&c1, "C1")?,
-            backlash: Backlash { m1, m2, d1, d2, v0 },
-            a22: slice(&a22, "A22")?,
-            b22: slice(&b22, "B22")?,
-            c2: slice(&c2, "C2")?,
-            q: slice(&q, "Q")?,
-            r: slice(&r, "R")?,
-        };
-        let inner = Model::new(&spec).map_err(to_py)?;
+        let inner = owned.build().map_err(to_py)?;
         Ok(CoreModel { inner, spec: owned })
     }
 
@@ -215,7 +233,7 @@ impl CoreModel {
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let s = &slf.get().spec;
-        let (n1, n2, p) = (s.n1, s.n2, s.p);
+        let (n1, n2, p, p1) = (s.n1, s.n2, s.p, s.p1);
         let args = (
             mat(py, &s.a11, n1, n1),
             vec1(py, &s.b11),
@@ -223,9 +241,11 @@ impl CoreModel {
             s.backlash,
             mat(py, &s.a22, n2, n2),
             vec1(py, &s.b22),
-            mat(py, &s.c2, p, n2),
+            mat(py, &s.c2, p - p1, n2),
             mat(py, &s.q, n1 + n2, n1 + n2),
             mat(py, &s.r, p, p),
+            mat(py, &s.cy1, p1, n1),
+            vec1(py, &s.offset),
         );
         (slf.get_type(), args).into_pyobject(py)
     }
@@ -633,13 +653,142 @@ fn estimate(
     Ok(rec.into_py(py, None))
 }
 
+// ---- identification: the ukf's innovations alone, and forward-mode sensitivities ----
+
+/// e(k) (N, p), S(k) (N, p, p) and whether y(k) was used (N,) of the ukf over a record,
+/// without the states and covariances: the same numbers as `estimate(model, "ukf", ..)`.
+#[pyfunction]
+fn ukf_innovations<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    p0: PyReadonlyArray2<'py, f64>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>, Bound<'py, PyArray1<bool>>)> {
+    let m = &model.inner;
+    let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
+    let (p, big_n) = (m.p(), u.len());
+    let (e, s, upd) = py
+        .detach(|| {
+            let (mut e, mut s, mut upd) = (vec![0.0; big_n * p], vec![0.0; big_n * p * p], vec![0u8; big_n]);
+            core::ukf_innovations_into(m, u, y, x0, p0, &mut e, &mut s, &mut upd).map(|_| (e, s, upd))
+        })
+        .map_err(to_py)?;
+    let updated: Vec<bool> = upd.into_iter().map(|b| b != 0).collect();
+    Ok((Array2::from_shape_vec((big_n, p), e).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
+        Array1::from_vec(updated).into_pyarray(py)))
+}
+
+/// The derivatives of a model's entries along some directions, as the 11 arrays the
+/// stub names (each with the direction as its first axis), borrowed.
+struct TangentArrays<'py> {
+    arrays: Vec<PyReadonlyArrayDyn<'py, f64>>,
+}
+
+const TANGENT_NAMES: [&str; 11] = ["da11", "db11", "dc1", "dbacklash", "da22", "db22", "dc", "dq", "dr", "dx0", "dp0"];
+
+impl<'py> TangentArrays<'py> {
+    fn new(tangents: &Bound<'py, PyTuple>) -> PyResult<Self> {
+        if tangents.len() != TANGENT_NAMES.len() {
+            return Err(DimensionError::new_err(format!("tangents must be a tuple of {} arrays ({}), got {}",
+                                                       TANGENT_NAMES.len(), TANGENT_NAMES.join(", "), tangents.len())));
+        }
+        let mut arrays = Vec::with_capacity(TANGENT_NAMES.len());
+        for (i, item) in tangents.iter().enumerate() {
+            let a: PyReadonlyArrayDyn<'py, f64> = item.extract().map_err(|_| {
+                DimensionError::new_err(format!("tangent {} must be a float64 array", TANGENT_NAMES[i]))
+            })?;
+            arrays.push(a);
+        }
+        Ok(TangentArrays { arrays })
+    }
+
+    fn view(&self, dirs: usize) -> PyResult<core::Tangents<'_>> {
+        let s: Vec<&[f64]> = self.arrays.iter().zip(TANGENT_NAMES).map(|(a, n)| slice(a, n)).collect::<PyResult<_>>()?;
+        Ok(core::Tangents { dirs, a11: s[0], b11: s[1], c1: s[2], backlash: s[3], a22: s[4], b22: s[5], c: s[6], q: s[7],
+                            r: s[8], x0: s[9], p0: s[10] })
+    }
+
+    /// The number of directions: the first axis of dbacklash (dirs x 5).
+    fn dirs(&self) -> usize {
+        self.arrays[3].shape().first().copied().unwrap_or(0)
+    }
+}
+
+/// The ukf's e (N, p), S (N, p, p), their derivatives along the directions of
+/// `tangents` (N, p, dirs) and (N, p, p, dirs), and whether y(k) was used (N,).
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn ukf_tangent<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    p0: PyReadonlyArray2<'py, f64>,
+    tangents: &Bound<'py, PyTuple>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>, Bound<'py, PyArray3<f64>>, Bound<'py, PyArray4<f64>>,
+               Bound<'py, PyArray1<bool>>)> {
+    let m = &model.inner;
+    let ta = TangentArrays::new(tangents)?;
+    let d = ta.dirs();
+    let t = ta.view(d)?;
+    let (u, y, x0, p0) = (slice(&u, "u")?, slice(&y, "y")?, slice(&x0, "x0")?, slice(&p0, "P0")?);
+    let (p, big_n) = (m.p(), u.len());
+    let (e, s, de, ds, upd) = py
+        .detach(|| {
+            let mut e = vec![0.0; big_n * p];
+            let mut s = vec![0.0; big_n * p * p];
+            let mut de = vec![0.0; big_n * p * d];
+            let mut ds = vec![0.0; big_n * p * p * d];
+            let mut upd = vec![0u8; big_n];
+            let out = core::TangentOut { e: &mut e, s: &mut s, de: &mut de, ds: &mut ds, updated: &mut upd };
+            core::ukf_tangent_into(m, &t, u, y, x0, p0, out).map(|_| (e, s, de, ds, upd))
+        })
+        .map_err(to_py)?;
+    let updated: Vec<bool> = upd.into_iter().map(|b| b != 0).collect();
+    Ok((Array2::from_shape_vec((big_n, p), e).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, p), s).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, d), de).expect("shape").into_pyarray(py),
+        Array4::from_shape_vec((big_n, p, p, d), ds).expect("shape").into_pyarray(py),
+        Array1::from_vec(updated).into_pyarray(py)))
+}
+
+/// The clean output (N, p) from x0 and its derivatives (N, p, dirs) along the
+/// directions of `tangents` (their dq, dr, dp0 unused).
+#[pyfunction]
+fn clean_output_tangent<'py>(
+    py: Python<'py>,
+    model: &CoreModel,
+    u: PyReadonlyArray1<'py, f64>,
+    x0: PyReadonlyArray1<'py, f64>,
+    tangents: &Bound<'py, PyTuple>,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>)> {
+    let m = &model.inner;
+    let ta = TangentArrays::new(tangents)?;
+    let d = ta.dirs();
+    let t = ta.view(d)?;
+    let (u, x0) = (slice(&u, "u")?, slice(&x0, "x0")?);
+    let (p, big_n) = (m.p(), u.len());
+    let (y, dy) = py
+        .detach(|| {
+            let (mut y, mut dy) = (vec![0.0; big_n * p], vec![0.0; big_n * p * d]);
+            core::clean_output_tangent_into(m, &t, u, x0, &mut y, &mut dy).map(|_| (y, dy))
+        })
+        .map_err(to_py)?;
+    Ok((Array2::from_shape_vec((big_n, p), y).expect("shape").into_pyarray(py),
+        Array3::from_shape_vec((big_n, p, d), dy).expect("shape").into_pyarray(py)))
+}
+
 // ---- streaming filters: state behind a lock, chunk runs, checkpoints ----
 
 /// The marker every checkpoint starts with.
 const MAGIC: &[u8; 20] = b"sandlash checkpoint\n";
 /// The checkpoint format this build writes and reads: bump it whenever a running
 /// filter's fields (of any method) change, since the payload is their serde encoding.
-const FORMAT_VERSION: u32 = 1;
+const FORMAT_VERSION: u32 = 2;
 const KIND_KALMAN: u8 = 1;
 const KIND_PARTICLE: u8 = 2;
 const KIND_TRACKER: u8 = 3;
@@ -1390,6 +1539,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_wear, m)?)?;
     m.add_function(wrap_pyfunction!(clean_output, m)?)?;
     m.add_function(wrap_pyfunction!(estimate, m)?)?;
+    m.add_function(wrap_pyfunction!(ukf_innovations, m)?)?;
+    m.add_function(wrap_pyfunction!(ukf_tangent, m)?)?;
+    m.add_function(wrap_pyfunction!(clean_output_tangent, m)?)?;
     m.add_function(wrap_pyfunction!(particle_estimate, m)?)?;
     m.add_function(wrap_pyfunction!(track, m)?)?;
     m.add_function(wrap_pyfunction!(restore, m)?)?;

@@ -820,7 +820,7 @@ def _z(p: PredictionResult) -> NDArray[np.float64]:
 
 
 def _refit(st: Structure, rec: Records, z: NDArray[np.float64], x0: NDArray[np.float64],
-           P0: NDArray[np.float64], max_iterations: int = 60, fd_step: float = FD_STEPS[0]
+           P0: NDArray[np.float64], max_iterations: int = 60, fd_step: Optional[float] = None
            ) -> Optional[PredictionResult]:
     q1, q2, r = (float(v) for v in np.exp(z[st.size:]))
     try:
@@ -903,8 +903,8 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
     fit within LR_HALF_CHI2 of the best that lies more than two standard errors away
     in that parameter. Returns the names, the reason ([] and "" when every interval
     stands) and the covariance the likelihood supports (the best fit's, or the
-    information's inverse with another finite-difference step of FD_STEPS where only
-    that one passes)."""
+    information's inverse by central differences at a step of FD_STEPS where the
+    forward-mode one does not pass and that one does)."""
     names = list(st.names) + ["noise.q1", "noise.q2", "noise.R"]
     k = st.size
     cov = best.cov
@@ -948,9 +948,11 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
 
     flat = flat_in(cov)
     if flat:
-        # the finite differences may have straddled a kink of the filter's e(k): the
-        # information with other steps, kept if the likelihood supports it
-        for h in FD_STEPS[1:]:
+        # the forward-mode derivatives are one-sided at a kink of the filter's e(k)
+        # (a sigma point on a line of the band): the information from central
+        # differences at the steps of FD_STEPS instead, kept if the likelihood
+        # supports it
+        for h in FD_STEPS:
             other = _refit(st, rec, z, x0, P0, max_iterations=0, fd_step=h)
             if other is None or not np.all(np.isfinite(other.cov[:k, :k])):
                 continue
@@ -1075,8 +1077,10 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: Sequence[tuple
     for i, (r, _) in enumerate(distinct):
         s2 = max(r.cost / total, 1e-12 * spread)
         try:
+            # (information=False: a brief fit's covariance is computed below only
+            # where the fit is kept as it is; a rival needs only its theta and nll)
             short.append(prediction_fit(st, records, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0_, P0=P0_,
-                                        max_iterations=SHORT_ITERATIONS))
+                                        max_iterations=SHORT_ITERATIONS, information=False))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
@@ -1086,11 +1090,17 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: Sequence[tuple
     short.sort(key=lambda p: p.nll)
     results: list[PredictionResult] = []
     for i, p in enumerate(short[:keep]):
-        if p.converged:
-            results.append(p)
-        else:
+        if not p.converged:
             again = _refit(st, records, _z(p), x0_, P0_)
-            results.append(p if again is None or again.nll > p.nll else again)
+            p = p if again is None or again.nll > p.nll else again
+        if p.information is None:
+            # a brief fit kept as it is: its information at its own point, the
+            # numbers its last scoring step would have given
+            at = _refit(st, records, _z(p), x0_, P0_, max_iterations=0)
+            if at is not None:
+                p = dataclasses.replace(p, cov=at.cov, information=at.information,
+                                        evaluations=p.evaluations + at.evaluations)
+        results.append(p)
         if progress is not None:
             progress(f"{label}prediction error", i + 1, min(keep, len(short)))
     # every short fit is returned too: one within 1.92 of the best but far from it in
