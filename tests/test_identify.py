@@ -421,6 +421,28 @@ def test_a_record_that_never_reverses_does_not_determine_the_falling_side():
     assert not any(ch.isdigit() for line in table.splitlines()[1:-1] for ch in line.split()[-1])
 
 
+def test_the_backlash_sides_are_counted_from_each_records_estimated_start():
+    from sandlash.identify import _sides
+    from sandlash.identify.records import Start
+
+    # the input rests at 0; the start holds L1 at its steady state for u = 1 and the
+    # memory on the rising line there, so o decays from C1 x1(0) and the falling side
+    # engages though u never moves: a plain loop (tests/reference.py) counts the samples
+    A11, B11, (d1, m2, d2), _, _ = ST.split(TRUTH)
+    x1 = np.linalg.solve(np.eye(2) - A11, B11)
+    start = Start(np.concatenate([x1, np.zeros(2)]), float(x1[0] - d1), 0.0)
+    u = np.zeros(300)
+    o, x = np.empty(u.size), x1.copy()
+    for k in range(u.size):
+        o[k] = x[0]
+        x = A11 @ x + B11 * u[k]
+    _, zone = reference.backlash(o, 1.0, m2, d1, d2, v0=start.v0)
+    expected = (int(np.sum(zone == 1)), int(np.sum(zone == 3)))
+    assert expected[1] > 0
+    assert _sides(ST, TRUTH, [Record(u, np.zeros(u.size))], [start]) == expected
+    assert _sides(ST, TRUTH, [Record(u, np.zeros(u.size))]) == (0, 0)  # at rest nothing moves
+
+
 def test_identify_command_exits_3_with_one_line_when_the_record_does_not_determine_the_model(tmp_path, capsys):
     u, y = _ramp_record()
     data = tmp_path / "ramp.csv"
@@ -432,7 +454,8 @@ def test_identify_command_exits_3_with_one_line_when_the_record_does_not_determi
     assert len(err) == 1, err
     assert err[0].startswith(f"sandlash: identify: {data}: ")
     # from random starts the fit, free along what the falling side leaves undetermined
-    # and along the record's start, may stop before converging: status 3 all the same
+    # and along the record's start, may stop before converging, or (its start
+    # estimated) engage the falling side at a few samples only: status 3 all the same
     assert ("not determined by this record" in err[0] and "backlash.d2" in err[0]) or "did not converge" in err[0]
     assert not out.exists()
 

@@ -67,7 +67,8 @@ __all__ = [
 ]
 
 
-# Fewer samples than this on a side of the identified backlash draws a warning.
+# Fewer samples than this on a side of the identified backlash (each record run from its
+# estimated start) and the side's parameters are refused as not determined.
 MIN_SIDE_SAMPLES = 20
 # The whiteness check: the largest |autocorrelation| of the normalised innovations at
 # lags 1..WHITE_LAGS must stay below WHITE_FACTOR / sqrt(N). For white innovations each
@@ -461,13 +462,22 @@ def _whiteness(e: NDArray[np.float64], S: NDArray[np.float64], lags: int = 20) -
     return max(abs(float(z[:-k] @ z[k:]) / denom) for k in range(1, lags + 1))
 
 
-def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record]) -> tuple[int, int]:
+def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record],
+           starts: Optional[Sequence[Start]] = None) -> tuple[int, int]:
+    """The samples at which the model ``theta`` is on the rising and on the falling side
+    of its backlash over ``recs``, each record run from its start (x1(0), v(-1); at rest
+    where ``starts`` is None). The start counts: an estimated x1(0) whose transient
+    turns o down engages the falling side though the input never reverses."""
     A11, B11, (d1, m2, d2), _, _ = st.split(theta)
-    alpha, beta = difference_equation(A11, B11)
     rising = falling = 0
-    for rec in recs:
-        o = _lfilter(alpha, beta, rec.u)
-        _, zone = Backlash(1.0, m2, d1, d2).apply(o)
+    for r, rec in enumerate(recs):
+        s = None if starts is None else starts[r]
+        x = np.zeros(st.n1) if s is None else np.array(s.x0[:st.n1], dtype=np.float64)
+        o = np.empty(rec.u.size)
+        for k in range(rec.u.size):  # o(k) = x1_1(k), x1(k+1) = A11 x1(k) + B11 u(k)
+            o[k] = x[0]
+            x = A11 @ x + B11 * rec.u[k]
+        _, zone = Backlash(1.0, m2, d1, d2, 0.0 if s is None else float(s.v0)).apply(o)
         rising += int(np.sum(zone == 1))
         falling += int(np.sum(zone == 3))
     return rising, falling
@@ -700,7 +710,7 @@ def identify(
         nll, white = noise.nll, _whiteness(noise.innovation, noise.innovation_var)
         bad_names, reason = ([], "") if np.all(np.isfinite(se)) else (
             list(st.names), "the information matrix is singular: the record does not tell the parameters apart")
-    rising, falling = _sides(st, theta, recs)
+    rising, falling = _sides(st, theta, recs, initial)
     side_names: list[str] = []
     side_reasons: list[str] = []
     for count, side, which in ((rising, "rising", ["backlash.d1"]), (falling, "falling", ["backlash.m2", "backlash.d2"])):
@@ -708,9 +718,13 @@ def identify(
             side_names += which
             side_reasons.append(f"the input never engages the {side} side of the identified backlash")
         elif count < MIN_SIDE_SAMPLES:
-            warnings.warn(f"{source}: the identified backlash is on its {side} side at only {count} samples; its "
-                          f"{'d1' if side == 'rising' else 'd2, m2'} are poorly determined: use an input that "
-                          "reverses the motion more often", IdentificationWarning, stacklevel=2)
+            # the side's parameters rest on those few samples alone (the output
+            # depends on m2, d2 only through v at the falling samples, on d1 through
+            # v at the rising ones): an interval from a handful is not credible (the
+            # ramp record's falling side at 3 samples, m2 and d2 11 SE off the truth)
+            side_names += which
+            side_reasons.append(f"the input engages the {side} side of the identified backlash at only {count} "
+                                f"sample{'s' if count != 1 else ''} (at least {MIN_SIDE_SAMPLES} wanted)")
     if side_names:
         # a side never engaged leaves its parameters without information: that
         # explains a singular information, and is the reason to give
