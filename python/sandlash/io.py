@@ -980,8 +980,8 @@ def read_u(path: PathLike) -> NDArray[np.float64]:
 
 
 def read_record(path: PathLike) -> Data:
-    """Reads a single-output record of ``u`` and ``y`` (or ``y_1``), and ``t`` when
-    present, for identification; other columns are ignored.
+    """Reads a record of ``u`` and ``y`` (or ``y_1`` .. ``y_p``, the L1-side columns
+    first), and ``t`` when present, for identification; other columns are ignored.
 
     Parameters
     ----------
@@ -991,32 +991,34 @@ def read_record(path: PathLike) -> Data:
     Returns
     -------
     Data
-        With ``x`` and ``x_clean`` None.
+        With ``y`` of shape (N, p) and ``x`` and ``x_clean`` None.
 
     Raises
     ------
     InputError
         As :func:`read_data` (except that ``t`` is not compared with a sample time:
-        it must be >= 0 and rise); and when the file has more than one output column
-        (``y_2`` ..), since identification handles one output.
+        it must be >= 0 and rise); a file with both ``y`` and ``y_1``, or with
+        ``y_1 .. y_p`` not numbered from 1 without a gap.
     """
     table = _read_table(path)
     _require(path, table, ["u"], "the input")
-    if "y_2" in table.columns:
-        raise InputError("the file has the columns y_1, y_2, ..: identification handles one output (a column "
-                         "'y' or 'y_1')", path, line=1)
     if "y" in table.columns and "y_1" in table.columns:
         raise InputError("both 'y' and 'y_1' are present; keep one of them", path, line=1)
-    name = "y_1" if "y_1" in table.columns else "y"
-    _require(path, table, [name], "the measured output; 'y_1' is accepted too")
+    numbered = sorted(int(c[2:]) for c in table.columns if re.fullmatch(r"y_[1-9][0-9]*", c))
+    if numbered and numbered != list(range(1, len(numbered) + 1)):
+        gap = next(j for j in range(1, len(numbered) + 2) if j not in numbered)
+        raise InputError(f"the output columns are {', '.join(f'y_{j}' for j in numbered)}: y_{gap} is missing "
+                         "(the columns y_1 .. y_p are numbered from 1)", path, line=1)
+    names = [f"y_{j}" for j in numbered] if numbered else ["y"]
+    _require(path, table, names[:1], "the measured output; 'y_1' is accepted too")
     _require_rows(path, table)
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
-    y = _parse_column(path, table, name, missing_ok=True, what="a measurement")
+    y = np.column_stack([_parse_column(path, table, name, missing_ok=True, what="a measurement") for name in names])
     t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
     _check_k(path, table)
     if t is not None:
         _check_t(path, table, t, None)
-    return Data(u=u, y=np.ascontiguousarray(y[:, None]), t=t, x=None, x_clean=None)
+    return Data(u=u, y=np.ascontiguousarray(y), t=t, x=None, x_clean=None)
 
 
 def _rows(a: NDArray[np.float64], N: int, width: int, field: str) -> NDArray[np.float64]:

@@ -199,12 +199,13 @@ class Identification:
         The parameters (order of ``structure.names``) and their standard errors (not
         finite where the record does not determine a parameter; a warning says so).
     q1, q2, r : float
-        The noise variances: Q = diag(q1 I_n1, q2 I_n2), R = r.
-    noise_se : ndarray, shape (3,)
-        The standard errors of (q1, q2, r).
+        The noise variances: Q = diag(q1 I_n1, q2 I_n2), R = r (with the motor
+        encoder, r is R's first diagonal entry and ``rs`` holds them all).
+    noise_se : ndarray, shape (2 + p,)
+        The standard errors of (q1, q2, r_1 .. r_p).
     system : SandwichSystem
-        The identified model, normalised (m1 = 1, B22[0] = 1, observer form), with its
-        noise and ``dt``.
+        The identified model, normalised (m1 = 1, B22[0] = 1, observer form; with the
+        motor encoder Cy1 = C1 and B22[0] free), with its noise and ``dt``.
     fit : float
         The simulation fit 1 - ||y - y_sim|| / ||y - mean y|| over the records (the
         noise-free model from each record's estimated start, with its offset; each
@@ -213,8 +214,8 @@ class Identification:
         -log L of the innovations at the optimum (with the simulation criterion, of
         the noise-only fit).
     whiteness : float
-        The largest |autocorrelation| of the normalised innovations at lags 1..20
-        (the check: below :func:`white_limit`, 6 / sqrt(N)).
+        The largest |autocorrelation| of the normalised innovations at lags 1..20,
+        over the outputs (the check: below :func:`white_limit`, 6 / sqrt(N)).
     criterion : {"prediction", "simulation"}
         The criterion of the last stage.
     simulation : SimulationResult
@@ -254,6 +255,11 @@ class Identification:
         centred split: only d1 + m2 d2 is determined).
     sources : tuple of str, default ()
         The records' names.
+    rs : tuple of float, default ()
+        R's diagonal r_1 .. r_p with the motor encoder (empty for one output: R = r).
+    whiteness_outputs : tuple of float, default ()
+        The whiteness of each output's normalised innovations (its maximum is
+        ``whiteness``).
     """
 
     structure: Structure
@@ -281,10 +287,19 @@ class Identification:
     initial: tuple[Start, ...] = ()
     offsets_estimated: bool = False
     sources: tuple[str, ...] = ()
+    rs: tuple[float, ...] = ()
+    whiteness_outputs: tuple[float, ...] = ()
 
     @property
-    def offsets(self) -> tuple[float, ...]:
-        """Each record's output offset (0 where offsets were not estimated)."""
+    def outputs(self) -> tuple[int, int]:
+        """The outputs on the L1 and the L2 side, (p1, p2): (0, 1) for the load encoder
+        alone, (1, 1) with the motor encoder."""
+        return (self.structure.p1, 1)
+
+    @property
+    def offsets(self) -> tuple:
+        """Each record's output offset (0 where offsets were not estimated; with the
+        motor encoder an array of one offset per output)."""
         return tuple(s.offset for s in self.initial)
 
     @property
@@ -304,13 +319,16 @@ class Identification:
     def play_y(self) -> NDArray[np.float64]:
         """The lost motion at each output, G2(1) (d1 + m2 d2) in units of y: the gap
         between the steady outputs at the input u = 0 approached from below and from
-        above (one entry per output)."""
-        return np.array([play(self.structure, self.theta)[1]])
+        above (one entry per output; 0 at a motor encoder, which measures o before
+        the backlash)."""
+        return np.array([0.0] * self.structure.p1 + [play(self.structure, self.theta)[1]])
 
     @property
     def play_y_std(self) -> NDArray[np.float64]:
-        """The standard errors of :attr:`play_y` (delta method; NaN where withheld)."""
-        return np.array([play_std(self.structure, self.theta, self.cov)[1] if self.reliable else float("nan")])
+        """The standard errors of :attr:`play_y` (delta method; NaN where withheld; 0
+        at a motor encoder)."""
+        std = play_std(self.structure, self.theta, self.cov)[1] if self.reliable else float("nan")
+        return np.array([0.0] * self.structure.p1 + [std])
 
     @property
     def reliable(self) -> bool:
@@ -347,8 +365,8 @@ class Identification:
             if truth is not None:
                 row += (f"{truth[i]:.6g}", f"{(self.theta[i] - truth[i]) / abs(truth[i]):+.2%}")
             rows.append(row)
-        for name, value, se in (("noise.q1", self.q1, self.noise_se[0]), ("noise.q2", self.q2, self.noise_se[1]),
-                                ("noise.R", self.r, self.noise_se[2])):
+        for name, value, se in zip(self.structure.noise_names, (self.q1, self.q2) + (self.rs or (self.r,)),
+                                   self.noise_se):
             row = (name, f"{value:.4g}", f"{se:.2g}" if ok else "withheld")
             rows.append(row + (("", "") if truth is not None else ()))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
@@ -454,11 +472,60 @@ def _starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Ge
     return out
 
 
+def _motor_starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Generator, offsets: bool
+                  ) -> list[tuple[NDArray[np.float64], list[NDArray[np.float64]]]]:
+    """Starting points with the motor encoder: L1 by linear ARX from u to y_1 over all
+    records (with an offset per record when ``offsets``), which o = y_1 - c_1 measures
+    up to noise; trial backlashes (seeded) on the measured o give v; L2 by ARX from v
+    to y_2 (its gain kept: B22[0] is free). Returns (theta, the records' offsets)."""
+    arx1 = _arx_records([rec.u for rec in recs], [rec.y[:, 0] for rec in recs], st.n1, offsets)
+    if arx1 is None:
+        raise ValueError("no usable starting model: the linear fit of L1 from u to the motor encoder y_1 was "
+                         "unstable or had no gain (is y_1 the motor encoder, related to u?)")
+    alpha1, beta1, g1, level1 = arx1
+    A11, B11 = from_difference_equation(alpha1, beta1 * g1)
+    os_ = [rec.y[:, 0] - c for rec, c in zip(recs, level1)]
+    # the measured o where it is missing: the noise-free L1 from u
+    os_ = [np.where(np.isfinite(o), o, _lfilter(alpha1, beta1 * g1, rec.u)) for o, rec in zip(os_, recs)]
+    so = float(np.std(np.concatenate(os_)))
+    out: list[tuple[NDArray[np.float64], list[NDArray[np.float64]]]] = []
+    tries = 0
+    while len(out) < count and tries < 20 * count:
+        tries += 1
+        d1, d2 = rng.uniform(0.0, 0.3, 2) * so
+        m2 = float(rng.uniform(0.7, 1.3))
+        vs = [Backlash(m1=1.0, m2=m2, d1=d1, d2=d2).apply(o)[0] for o in os_]
+        arx = _arx_records(vs, [rec.y[:, 1] for rec in recs], st.n2, offsets)
+        if arx is None:
+            continue
+        alpha2, beta2, g, level2 = arx
+        A22, B22 = from_difference_equation(alpha2, beta2 * g)
+        out.append((np.concatenate([A11[-1], B11, [d1, m2, d2], A22[-1], B22]),
+                    [np.array([a, b]) for a, b in zip(level1, level2)]))
+    if not out:
+        raise ValueError("no usable starting model: every linear fit of L2 from the trial backlash's output to y_2 "
+                         "was unstable or had no gain (is y_2 the load encoder?)")
+    return out
+
+
 def _whiteness(e: NDArray[np.float64], S: NDArray[np.float64], lags: int = 20) -> float:
-    z = e / np.sqrt(S)
-    z = z - z.mean()
-    denom = float(z @ z)
-    return max(abs(float(z[:-k] @ z[k:]) / denom) for k in range(1, lags + 1))
+    """The largest |autocorrelation| at lags 1..``lags`` of the normalised innovations
+    (of each output: e_j / sqrt(S_jj), the maximum over the outputs)."""
+    return max(_whiteness_outputs(e, S, lags))
+
+
+def _whiteness_outputs(e: NDArray[np.float64], S: NDArray[np.float64], lags: int = 20) -> tuple[float, ...]:
+    """The whiteness of each output's normalised innovations e_j / sqrt(S_jj)."""
+    if e.ndim == 1:
+        cols = [e / np.sqrt(S)]
+    else:
+        cols = [e[:, j] / np.sqrt(S[:, j, j]) for j in range(e.shape[1])]
+    out = []
+    for z in cols:
+        z = z - z.mean()
+        denom = float(z @ z)
+        out.append(max(abs(float(z[:-k] @ z[k:]) / denom) for k in range(1, lags + 1)))
+    return tuple(out)
 
 
 def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record]) -> tuple[int, int]:
@@ -478,6 +545,7 @@ def identify(
     y: Union[ArrayLike, Sequence[ArrayLike]],
     orders: Sequence[int],
     *,
+    outputs: Sequence[int] = (0, 1),
     dt: float = 1.0,
     offsets: bool = True,
     criterion: str = "prediction",
@@ -502,13 +570,22 @@ def identify(
         tuple) of arrays is several records of one system: one model is fitted to
         all of them (the likelihood is the sum of the records' likelihoods), each
         record with its own start and offset.
-    y : array_like, (N,) or (N, 1), or a list of them
-        The single measured output (one array per record of ``u``); NaN marks a
-        missing sample (at most half of them). A record may start anywhere: each
-        record's initial state x(0), its backlash memory v(-1) and (with
-        ``offsets``) a constant offset of y are estimated with the model.
+    y : array_like, (N,) or (N, p), or a list of them
+        The measured outputs (one array per record of ``u``), p = p1 + p2 columns,
+        the L1-side one (the motor encoder) first; NaN marks a missing sample (at
+        most half of them; with two outputs a row is observed whole or missing
+        whole). A record may start anywhere: each record's initial state x(0), its
+        backlash memory v(-1) and (with ``offsets``) a constant offset of each output
+        are estimated with the model.
     orders : sequence of two int
         (n1, n2), the orders of L1 and L2, each >= 1.
+    outputs : sequence of two int, default (0, 1)
+        (p1, p2), the outputs on the L1 side (0, or 1: a motor encoder measuring o,
+        the backlash's input) and on the L2 side (1: the load encoder). (0, 1) is
+        the load encoder alone (normalised m1 = 1, B22[0] = 1); (1, 1) both
+        encoders (normalised m1 = 1 with B22[0] free: d1, d2 in the motor
+        encoder's units, docs/identification.md). p2 = 0, the motor encoder alone,
+        is refused: it does not see the backlash.
     dt : float, default 1.0
         The sample time (> 0) written into the identified model; it does not enter
         the fit.
@@ -603,7 +680,7 @@ def identify(
         n1, n2 = (int(x) for x in orders)
     except (TypeError, ValueError):
         raise ValueError(f"orders must be two integers (n1, n2), got {orders!r}") from None
-    st = Structure(n1, n2)
+    st = Structure(n1, n2, _outputs(outputs))
     us, ys = _split_records(u, y)
     names = [source] * len(us) if isinstance(source, str) else [str(x) for x in source]
     if len(names) != len(us):
@@ -637,8 +714,10 @@ def identify(
     verdict: tuple[list[str], str, Optional[NDArray[np.float64]]] = ([], "", None)
     for round_ in range(1 if theta0 is not None else int(rounds)):
         if theta0 is not None:
-            start_list = [(theta0, [float(np.nanmean(rec.y - simulate_output(st, theta0, rec.u))) if offsets else 0.0
+            start_list = [(theta0, [_level(rec.y - simulate_output(st, theta0, rec.u), st.p, offsets)
                                     for rec in recs])]
+        elif st.p1:
+            start_list = _motor_starts(st, recs, int(starts), rng, offsets)
         else:
             start_list = _starts(st, recs, int(starts), rng, offsets)
         tried += len(start_list)
@@ -681,9 +760,9 @@ def identify(
         # where the first one straddled a kink of the filter's innovations)
         pe = dataclasses.replace(pe, cov=pe.cov if supported is None else supported)
         theta, se, cov = pe.theta, pe.theta_se, pe.cov
-        q1, q2, r_ = pe.q1, pe.q2, pe.r
+        q1, q2, r_, rs = pe.q1, pe.q2, pe.r, pe.rs
         noise_se = pe.noise_se
-        nll, white = pe.nll, _whiteness(pe.innovation, pe.innovation_var)
+        nll, whites = pe.nll, _whiteness_outputs(pe.innovation, pe.innovation_var)
         converged, evaluations = pe.converged, sum(f.evaluations for f in fits)
         initial = tuple(lik["starts"])
     else:
@@ -694,12 +773,13 @@ def identify(
         # the noise, for the filters that will use the model: the likelihood of the
         # ukf's innovations over (q1, q2, r) alone, theta held at the simulation fit
         records = _likelihood_records(recs, initial, x0_given, P0_given, n1 + n2)
-        noise = _noise_only(st, records, theta, sim)
-        q1, q2, r_ = noise.q1, noise.q2, noise.r
+        noise = _noise_only(st, records, theta, sim, recs, initial)
+        q1, q2, r_, rs = noise.q1, noise.q2, noise.r, noise.rs
         noise_se = noise.noise_se
-        nll, white = noise.nll, _whiteness(noise.innovation, noise.innovation_var)
+        nll, whites = noise.nll, _whiteness_outputs(noise.innovation, noise.innovation_var)
         bad_names, reason = ([], "") if np.all(np.isfinite(se)) else (
             list(st.names), "the information matrix is singular: the record does not tell the parameters apart")
+    white = max(whites)
     rising, falling = _sides(st, theta, recs)
     side_names: list[str] = []
     side_reasons: list[str] = []
@@ -723,21 +803,23 @@ def identify(
         # the record sees d1 + m2 d2, not how it splits (module records): the centred split
         theta, cov, initial = centred(st, theta, cov, initial)
         se = np.sqrt(np.diag(cov)[:st.size]) if np.all(np.isfinite(cov[:st.size, :st.size])) else se
-    system = st.system(theta, np.diag(np.concatenate([np.full(n1, q1), np.full(n2, q2)])), r_, dt=dt)
+    system = st.system(theta, np.diag(np.concatenate([np.full(n1, q1), np.full(n2, q2)])),
+                       np.diag(rs) if rs else r_, dt=dt)
     ok = converged and not bad_names and not divergence
     fit = _pooled_fit(recs, y_sims) if not divergence else float("nan")
     prior_x0 = np.array(initial[0].x0 if x0_given is None else x0_given, dtype=np.float64)
     prior_P0 = lik["records"][0].P0 if "records" in lik else _likelihood_records(recs, initial, x0_given, P0_given,
                                                                                   n1 + n2)[0].P0
     result = Identification(structure=st, theta=theta, se=se if ok else np.full_like(se, np.nan), q1=q1, q2=q2,
-                            r=r_, noise_se=noise_se if ok else np.full(3, np.nan), system=system,
+                            r=r_, noise_se=noise_se if ok else np.full(st.noise_size, np.nan), system=system,
                             fit=fit, nll=nll,
                             whiteness=white, criterion=criterion, simulation=sim, starts=tried, cov=cov,
                             steps=steps, prior_x0=prior_x0, prior_P0=np.array(prior_P0), converged=converged,
                             undetermined=tuple(bad_names), evaluations=evaluations,
                             reason=divergence or ("" if converged else f"the fit did not converge after "
                                                   f"{evaluations} evaluations") if not bad_names else reason,
-                            initial=tuple(initial), offsets_estimated=bool(offsets), sources=tuple(names))
+                            initial=tuple(initial), offsets_estimated=bool(offsets), sources=tuple(names),
+                            rs=tuple(rs), whiteness_outputs=tuple(whites))
     if divergence:
         raise IdentificationError(f"{source}: {divergence}", "diverged", (), divergence, result)
     if not converged:
@@ -749,12 +831,13 @@ def identify(
         raise IdentificationError(f"{source}: {', '.join(bad_names)} {'is' if len(bad_names) == 1 else 'are'} not "
                                   f"determined by this record: {reason}", "not-identifiable", bad_names, reason, result)
     if np.isfinite(white) and white > limit:
-        why = (f"the filter's innovations are not white (largest autocorrelation {white:.3f} at lags 1..{WHITE_LAGS}, "
-               f"the check wants below 6 / sqrt(N) = {limit:.3f})")
+        which = f" of output y_{int(np.argmax(whites)) + 1}" if len(whites) > 1 else ""
+        why = (f"the filter's innovations{which} are not white (largest autocorrelation {white:.3f} at lags "
+               f"1..{WHITE_LAGS}, the check wants below 6 / sqrt(N) = {limit:.3f})")
         if criterion == "prediction":
             # the best likelihood fit is not an adequate model: a local optimum, or
             # orders too low; its standard errors mean nothing
-            result = dataclasses.replace(result, se=np.full_like(se, np.nan), noise_se=np.full(3, np.nan),
+            result = dataclasses.replace(result, se=np.full_like(se, np.nan), noise_se=np.full(st.noise_size, np.nan),
                                          reason=why)
             raise IdentificationError(f"{source}: no adequate model found: {why}; the fit is a local optimum or the "
                                       "orders are too low (more --starts or --rounds, or other orders)", "misfit", (),
@@ -762,6 +845,31 @@ def identify(
         warnings.warn(f"{source}: {why}: the orders may be too low, or the fit found a local optimum (try more "
                       "starts)", IdentificationWarning, stacklevel=2)
     return result
+
+
+def _outputs(outputs: Sequence[int]) -> int:
+    """p1 of ``outputs`` = (p1, p2), checked: p1 in {0, 1}, p2 = 1 (p2 = 0 refused)."""
+    try:
+        p1, p2 = (int(x) for x in outputs)
+        if any(int(x) != x for x in outputs):
+            raise ValueError
+    except (TypeError, ValueError):
+        raise ValueError(f"outputs must be two integers (p1, p2), got {outputs!r}") from None
+    if p2 == 0:
+        raise ValueError("outputs (p1, 0) has no output on the L2 side: the motor encoder alone measures o, the "
+                         "backlash's input, and never sees the backlash, so its play cannot be identified "
+                         "(add the load encoder: outputs (1, 1))")
+    if p1 not in (0, 1) or p2 != 1:
+        raise ValueError(f"outputs must be (0, 1) (the load encoder) or (1, 1) (the motor and the load encoder), "
+                         f"got ({p1}, {p2})")
+    return p1
+
+
+def _level(e: NDArray[np.float64], p: int, offsets: bool) -> Union[float, NDArray[np.float64]]:
+    """A record's starting offset: the mean of y less the model's output (per output)."""
+    if p == 1:
+        return float(np.nanmean(e)) if offsets else 0.0
+    return np.nanmean(e, axis=0) if offsets else np.zeros(p)
 
 
 def _split_records(u: Union[ArrayLike, Sequence[ArrayLike]], y: Union[ArrayLike, Sequence[ArrayLike]]
@@ -783,12 +891,15 @@ def _split_records(u: Union[ArrayLike, Sequence[ArrayLike]], y: Union[ArrayLike,
 
 
 def _pooled_fit(recs: Sequence[Record], y_sims: Sequence[NDArray[np.float64]]) -> float:
-    """1 - ||y - y_sim|| / ||y - mean y|| over all records, each about its own mean."""
+    """1 - ||y - y_sim|| / ||y - mean y|| over all records, each about its own mean
+    (with several outputs, of the load-side output, the last: the motor encoder's fit
+    says little about the model)."""
     err, spread = 0.0, 0.0
     for rec, ys in zip(recs, y_sims):
-        ok = np.isfinite(rec.y)
-        yy = rec.y[ok]
-        err += float(np.sum((yy - ys[ok]) ** 2))
+        y, ysim = (rec.y, ys) if rec.y.ndim == 1 else (rec.y[:, -1], ys[:, -1])
+        ok = np.isfinite(y)
+        yy = y[ok]
+        err += float(np.sum((yy - ysim[ok]) ** 2))
         spread += float(np.sum((yy - yy.mean()) ** 2))
     return 1.0 - float(np.sqrt(err / spread))
 
@@ -810,15 +921,15 @@ def _divergence(st: Structure, theta: NDArray[np.float64], y_sim: NDArray[np.flo
 
 
 def _z(p: PredictionResult) -> NDArray[np.float64]:
-    return np.concatenate([p.theta, np.log([p.q1, p.q2, p.r])])
+    return np.concatenate([p.theta, np.log(p.noise)])
 
 
 def _refit(st: Structure, rec: Records, z: NDArray[np.float64], x0: NDArray[np.float64],
            P0: NDArray[np.float64], max_iterations: int = 60, fd_step: float = FD_STEPS[0]
            ) -> Optional[PredictionResult]:
-    q1, q2, r = (float(v) for v in np.exp(z[st.size:]))
+    noise = tuple(float(v) for v in np.exp(z[st.size:]))
     try:
-        return prediction_fit(st, rec, z[:st.size], (q1, q2, r), x0=x0, P0=P0, max_iterations=max_iterations,
+        return prediction_fit(st, rec, z[:st.size], noise, x0=x0, P0=P0, max_iterations=max_iterations,
                               fd_step=fd_step)
     except ValueError:
         return None
@@ -836,7 +947,8 @@ def _converge(st: Structure, rec: Records, p: PredictionResult, x0: NDArray[np.f
         return p
     f = pred = Likelihood(st, rec, x0, P0)
     lb, ub = parameter_bounds(st)
-    bounds = list(zip(np.concatenate([lb, np.full(3, -60.0)]), np.concatenate([ub, np.full(3, 20.0)])))
+    bounds = list(zip(np.concatenate([lb, np.full(st.noise_size, -60.0)]),
+                      np.concatenate([ub, np.full(st.noise_size, 20.0)])))
     z0 = _z(p)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -868,8 +980,8 @@ def _settle(st: Structure, rec: Records, best: PredictionResult, x0: NDArray[np.
         lam, vec = np.linalg.eigh(cov / np.outer(sd, sd))
         direction = sd * vec[:, -1] * np.sqrt(max(lam[-1], 0.0))
         lb, ub = parameter_bounds(st)
-        lb = np.concatenate([lb, np.full(3, -60.0)])
-        ub = np.concatenate([ub, np.full(3, 20.0)])
+        lb = np.concatenate([lb, np.full(st.noise_size, -60.0)])
+        ub = np.concatenate([ub, np.full(st.noise_size, 20.0)])
         found: list[PredictionResult] = []
         for i, t in enumerate(RIDGE_STEPS):
             z = np.clip(_z(best) + t * direction, lb + 1e-12, ub)
@@ -899,7 +1011,7 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
     stands) and the covariance the likelihood supports (the best fit's, or the
     information's inverse with another finite-difference step of FD_STEPS where only
     that one passes)."""
-    names = list(st.names) + ["noise.q1", "noise.q2", "noise.R"]
+    names = list(st.names) + list(st.noise_names)
     k = st.size
     cov = best.cov
     if not np.all(np.isfinite(cov[:k, :k])):
@@ -924,8 +1036,8 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
         free = np.ones(zz.shape[0], dtype=bool)
         free[i] = False
         try:
-            q1, q2, r = (float(v) for v in np.exp(zz[k:]))
-            p = prediction_fit(st, rec, zz[:k], (q1, q2, r), x0=x0, P0=P0, free=free, max_iterations=PROFILE_ITERATIONS)
+            noise = tuple(float(v) for v in np.exp(zz[k:]))
+            p = prediction_fit(st, rec, zz[:k], noise, x0=x0, P0=P0, free=free, max_iterations=PROFILE_ITERATIONS)
         except ValueError:
             return start - best.nll
         return min(start, p.nll) - best.nll
@@ -1043,15 +1155,12 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: Sequence[tuple
     for r, sts in first:
         if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d, _ in distinct):
             distinct.append((r, sts))
-    spread = float(np.var(np.concatenate([rec.y[np.isfinite(rec.y)] for rec in recs])))
-    total = sum(int(np.isfinite(rec.y).sum()) for rec in recs)
     x0_, P0_ = _fallback_prior(st, records)
     short: list[PredictionResult] = []
     failures: list[str] = []
-    for i, (r, _) in enumerate(distinct):
-        s2 = max(r.cost / total, 1e-12 * spread)
+    for i, (r, sts) in enumerate(distinct):
         try:
-            short.append(prediction_fit(st, records, r.theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0_, P0=P0_,
+            short.append(prediction_fit(st, records, r.theta, _noise0(st, recs, r, sts), x0=x0_, P0=P0_,
                                         max_iterations=SHORT_ITERATIONS))
         except ValueError as exc:
             failures.append(str(exc))
@@ -1083,15 +1192,31 @@ def _fallback_prior(st: Structure, records: Sequence[Record]) -> tuple[NDArray[n
     return x0, (np.eye(n) if r.P0 is None else r.P0)
 
 
+def _noise0(st: Structure, recs: Sequence[Record], sim: SimulationResult,
+            starts: Sequence[Start]) -> tuple[float, ...]:
+    """The likelihood's starting noise (q1, q2, r_1 ..) from a simulation fit's mean
+    squared error s2: (0.01, 0.04, 0.1) s2 for one output; with the motor encoder each
+    output's own s2_j (q1 from the motor's, q2 from the load's, r_j from output j's)."""
+    if st.p == 1:
+        total = sum(int(np.isfinite(rec.y).sum()) for rec in recs)
+        spread = float(np.var(np.concatenate([rec.y[np.isfinite(rec.y)] for rec in recs])))
+        s2 = max(sim.cost / total, 1e-12 * spread)
+        return (0.01 * s2, 0.04 * s2, 0.1 * s2)
+    err = np.vstack([simulate_record(st, sim.theta, rec.u, s0) - rec.y for rec, s0 in zip(recs, starts)])
+    pooled = np.vstack([rec.y for rec in recs])
+    s2j = [max(float(np.nanmean(err[:, j] ** 2)), 1e-12 * float(np.nanvar(pooled[:, j])), 1e-300)
+           for j in range(st.p)]
+    if not all(np.isfinite(s2j)):
+        s2j = [max(float(np.nanvar(pooled[:, j])), 1e-300) for j in range(st.p)]
+    return (0.01 * s2j[0], 0.04 * s2j[-1]) + tuple(0.1 * v for v in s2j)
+
+
 def _noise_only(st: Structure, records: Sequence[Record], theta: NDArray[np.float64],
-                sim: SimulationResult) -> PredictionResult:
-    total = sum(int(np.isfinite(rec.y).sum()) for rec in records)
-    spread = float(np.var(np.concatenate([rec.y[np.isfinite(rec.y)] for rec in records])))
-    s2 = max(sim.cost / total, 1e-12 * spread)
-    free = np.zeros(st.size + 3, dtype=bool)
+                sim: SimulationResult, recs: Sequence[Record], starts: Sequence[Start]) -> PredictionResult:
+    free = np.zeros(st.size + st.noise_size, dtype=bool)
     free[st.size:] = True
     x0, P0 = _fallback_prior(st, records)
-    return prediction_fit(st, records, theta, (0.01 * s2, 0.04 * s2, 0.1 * s2), x0=x0, P0=P0, free=free)
+    return prediction_fit(st, records, theta, _noise0(st, recs, sim, starts), x0=x0, P0=P0, free=free)
 
 
 # Bandwidth (lags) of the Newey-West correction of the simulation-error standard

@@ -12,7 +12,9 @@ issue that comes within a few per cent of a 20000-particle filter):
     -log L = 1/2 sum_k [ log S(k) + e(k)^2 / S(k) ] + const,
 
 over the model parameters and the noise variances Q = diag(q1 I_n1, q2 I_n2), R = r,
-i.e. the noise is estimated from the residuals of the filter. The iteration is Fisher
+i.e. the noise is estimated from the residuals of the filter. With p outputs (a motor
+encoder and the load's) e(k) is a p-vector, S(k) a p x p matrix, R = diag(r_1 .. r_p),
+and -log L = 1/2 sum_k [ log det S(k) + e(k)' S(k)^-1 e(k) ]. The iteration is Fisher
 scoring with Levenberg damping; e(k) and S(k) are differentiated by central
 differences. The inverse of the Fisher information,
 
@@ -56,8 +58,9 @@ class Record:
     ----------
     u : ndarray, shape (N,)
         The input, finite, float64.
-    y : ndarray, shape (N,)
-        The single output, float64; NaN marks a missing sample (with any output offset
+    y : ndarray, shape (N,) or (N, p)
+        The output, float64: (N,) for the load-side output alone, (N, p) with a motor
+        encoder (its column first); NaN marks a missing sample (with any output offset
         already removed: the filter sees y as it is).
     x0 : ndarray, shape (n,), optional
         This record's filter prior mean; None (default) takes the fit's ``x0``.
@@ -140,7 +143,7 @@ def default_P0(st: Structure, rec: Records) -> NDArray[np.float64]:
     (n, n) ndarray
         The prior covariance.
     """
-    y = np.concatenate([r.y for r in parts(rec)])
+    y = np.concatenate([r.y.reshape(-1) for r in parts(rec)])
     ok = np.isfinite(y)
     return max(1e-4 * float(np.var(y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
 
@@ -159,13 +162,14 @@ def simulate_output(st: Structure, theta: ArrayLike, u: ArrayLike) -> NDArray[np
 
     Returns
     -------
-    (N,) ndarray
+    (N,) or (N, p) ndarray
         y(k) for k = 0 .. N-1 of the model without noise, from x(0) = 0 and the
-        backlash's v(-1) = 0.
+        backlash's v(-1) = 0: (N,) for one output, (N, p) with the motor encoder.
     """
     n = st.n1 + st.n2
-    model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
-    return _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), np.zeros(n))[:, 0]
+    model = st.core_model(theta, np.zeros((n, n)), np.eye(st.p))
+    out = _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), np.zeros(n))
+    return out[:, 0] if st.p == 1 else out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -282,16 +286,18 @@ class PredictionResult:
     theta : ndarray, shape (size,)
         The model parameters (order of :attr:`Structure.names`).
     q1, q2, r : float
-        The noise variances, Q = diag(q1 I_n1, q2 I_n2), R = r.
-    cov : ndarray, shape (size + 3, size + 3)
-        The inverse Fisher information of [theta, log q1, log q2, log r] (inf
+        The noise variances, Q = diag(q1 I_n1, q2 I_n2), R = r (with several
+        outputs, r is R's first diagonal entry; ``rs`` has them all).
+    cov : ndarray, shape (size + 2 + p, size + 2 + p)
+        The inverse Fisher information of [theta, log q1, log q2, log r_1 ..] (inf
         throughout where the information is singular, NaN in the rows and columns of
         a parameter held fixed).
     nll : float
         -log L at the optimum (without the constant).
-    innovation, innovation_var : ndarray, shape (M,)
+    innovation, innovation_var : ndarray, shape (M,), or (M, p) and (M, p, p)
         The filter's innovations e(k) at the M steps it updated (the observed steps
-        after k = 0) and their variances S(k).
+        after k = 0) and their variances S(k) (with several outputs, the vectors and
+        their covariance matrices).
     iterations : int
         The number of scoring iterations run.
     converged : bool
@@ -303,6 +309,8 @@ class PredictionResult:
     information : ndarray, optional
         The Fisher information over the free entries of [theta, log q1, log q2,
         log r] at the optimum (the matrix ``cov`` inverts); None when not computed.
+    rs : tuple of float, default ()
+        R's diagonal, r_1 .. r_p (empty means (r,): one output).
     """
 
     theta: NDArray[np.float64]
@@ -317,6 +325,12 @@ class PredictionResult:
     converged: bool
     evaluations: int = 0
     information: Optional[NDArray[np.float64]] = None
+    rs: tuple[float, ...] = ()
+
+    @property
+    def noise(self) -> NDArray[np.float64]:
+        """The noise variances (q1, q2, r_1 .. r_p), in the order of ``cov``'s last rows."""
+        return np.array((self.q1, self.q2) + (self.rs or (self.r,)))
 
     @property
     def theta_se(self) -> NDArray[np.float64]:
@@ -327,34 +341,36 @@ class PredictionResult:
 
     @property
     def noise_se(self) -> NDArray[np.float64]:
-        """Standard errors of (q1, q2, r), by the delta method from log space."""
+        """Standard errors of (q1, q2, r_1 .. r_p), by the delta method from log space."""
         k = self.theta.shape[0]
-        return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.diag(self.cov)[k:])
+        return self.noise * np.sqrt(np.diag(self.cov)[k:])
 
 
 class _Predictor:
-    """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r]."""
+    """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r_1
+    .. log r_p]: e of shape (M, p), S (M, p, p)."""
 
     def __init__(self, st: Structure, rec: Records, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
         self.st = st
         # per record: u, y, the prior and v(-1); a record's own prior overrides the fit's
-        self.records = [(np.ascontiguousarray(r.u), np.ascontiguousarray(r.y.reshape(-1, 1)),
+        self.records = [(np.ascontiguousarray(r.u), np.ascontiguousarray(r.y.reshape(r.u.shape[0], -1)),
                          x0 if r.x0 is None else np.ascontiguousarray(r.x0),
                          P0 if r.P0 is None else np.ascontiguousarray(r.P0), float(r.v0)) for r in parts(rec)]
         self.calls = 0
 
     def __call__(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         st = self.st
-        theta, (lq1, lq2, lr) = z[:st.size], z[st.size:]
+        theta, lq1, lq2, lr = z[:st.size], z[st.size], z[st.size + 1], z[st.size + 2:]
         q = np.concatenate([np.full(st.n1, np.exp(lq1)), np.full(st.n2, np.exp(lq2))])
+        R = np.diag(np.exp(lr))
         self.calls += 1
         es, Ss = [], []
         for u, y, x0, P0, v0 in self.records:  # the records' likelihoods add: their innovations stack
-            model = st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]), v0=v0)
+            model = st.core_model(theta, np.diag(q), R, v0=v0)
             out = _core.estimate(model, "ukf", u, y, x0, P0)
             updated = out.updated
-            es.append(out.innovation[updated, 0])
-            Ss.append(out.innovation_cov[updated, 0, 0])
+            es.append(out.innovation[updated])
+            Ss.append(out.innovation_cov[updated])
         if len(es) == 1:
             return es[0], Ss[0]
         return np.concatenate(es), np.concatenate(Ss)
@@ -414,7 +430,23 @@ def inverse_information(info: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _nll(e: NDArray[np.float64], S: NDArray[np.float64]) -> float:
-    return 0.5 * float(np.sum(np.log(S) + e * e / S))
+    """1/2 sum_k [log det S(k) + e(k)' S(k)^-1 e(k)] of e (M, p), S (M, p, p) (or e, S
+    of shape (M,): one output)."""
+    if e.ndim == 1 or e.shape[1] == 1:
+        e1, S1 = e.reshape(-1), S.reshape(-1)
+        return 0.5 * float(np.sum(np.log(S1) + e1 * e1 / S1))
+    _, logdet = np.linalg.slogdet(S)
+    quad = np.einsum("ka,ka->", e, np.linalg.solve(S, e[..., None])[..., 0])
+    return 0.5 * float(np.sum(logdet) + quad)
+
+
+def _usable(e: NDArray[np.float64], S: NDArray[np.float64]) -> bool:
+    """Whether the innovations are finite and their covariances positive definite."""
+    if not np.all(np.isfinite(e)) or not np.all(np.isfinite(S)):
+        return False
+    if S.ndim <= 1 or S.shape[-1] == 1:
+        return bool(np.all(S > 0))
+    return bool(np.all(np.linalg.eigvalsh(S) > 0))
 
 
 class Likelihood:
@@ -461,7 +493,7 @@ class Likelihood:
             e, S = self._pred(z)
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
             return float("inf")
-        if not (np.all(np.isfinite(e)) and np.all(S > 0)):
+        if not _usable(e, S):
             return float("inf")
         return _nll(e, S)
 
@@ -470,7 +502,7 @@ def prediction_fit(
     st: Structure,
     rec: Records,
     theta0: ArrayLike,
-    noise0: tuple[float, float, float],
+    noise0: Sequence[float],
     *,
     x0: Optional[ArrayLike] = None,
     P0: Optional[ArrayLike] = None,
@@ -493,9 +525,9 @@ def prediction_fit(
     theta0 : array_like, (size,)
         The starting parameters (order of :attr:`Structure.names`); must be stable,
         and are moved into :func:`parameter_bounds`.
-    noise0 : tuple of 3 floats
-        The starting (q1, q2, r), all > 0; the fit works on their logarithms, kept in
-        [-60, 20].
+    noise0 : sequence of 2 + p floats
+        The starting (q1, q2, r_1 .. r_p), all > 0; the fit works on their
+        logarithms, kept in [-60, 20].
     x0 : array_like, (n,), optional
         The filter's prior mean, as :func:`sandlash.estimate` takes it; default zeros
         (the record starts at rest).
@@ -533,8 +565,10 @@ def prediction_fit(
     P0 = default_P0(st, rec) if P0 is None else covariance(P0, n, "P0", definite=False)
     pred = _Predictor(st, rec, x0, np.ascontiguousarray(P0))
     lb, ub = parameter_bounds(st)
-    lb = np.concatenate([lb, np.full(3, -60.0)])
-    ub = np.concatenate([ub, np.full(3, 20.0)])
+    lb = np.concatenate([lb, np.full(st.noise_size, -60.0)])
+    ub = np.concatenate([ub, np.full(st.noise_size, 20.0)])
+    if len(noise0) != st.noise_size:
+        raise ValueError(f"noise0 must hold {st.noise_size} variances (q1, q2 and one r per output), got {len(noise0)}")
     if min(noise0) <= 0:
         raise ValueError(f"noise0 must be positive, got {noise0}")
     check_stable(st, np.asarray(theta0, dtype=np.float64))
@@ -546,7 +580,7 @@ def prediction_fit(
             e, S = pred(zz)
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
             return np.inf, np.empty(0), np.empty(0)
-        if not (np.all(np.isfinite(e)) and np.all(S > 0)):
+        if not _usable(e, S):
             return np.inf, e, S
         return _nll(e, S), e, S
 
@@ -556,8 +590,9 @@ def prediction_fit(
 
     def jacobians(zz: NDArray[np.float64], e: NDArray[np.float64],
                   S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        Je = np.empty((e.shape[0], free_idx.size))
-        JS = np.empty((e.shape[0], free_idx.size))
+        # de/dz of shape e.shape + (free,), dS/dz of S.shape + (free,)
+        Je = np.empty(e.shape + (free_idx.size,))
+        JS = np.empty(S.shape + (free_idx.size,))
         for col, i in enumerate(free_idx):
             h = fd_step * max(abs(zz[i]), 1e-2) if i < st.size else 10.0 * fd_step
             zp, zm = zz.copy(), zz.copy()
@@ -565,16 +600,28 @@ def prediction_fit(
             zm[i] = max(zz[i] - h, lb[i])  # one-sided at a bound
             ep, Sp = pred(zp)
             em, Sm = pred(zm)
-            Je[:, col] = (ep - em) / (zp[i] - zm[i])
-            JS[:, col] = (Sp - Sm) / (zp[i] - zm[i])
+            Je[..., col] = (ep - em) / (zp[i] - zm[i])
+            JS[..., col] = (Sp - Sm) / (zp[i] - zm[i])
         return Je, JS
 
     def scoring(zz: NDArray[np.float64], e: NDArray[np.float64],
                 S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         Je, JS = jacobians(zz, e, S)
-        w = 1.0 / S
-        info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
-        grad = Je.T @ (e * w) + 0.5 * JS.T @ (w - e * e * w * w)
+        if st.p == 1:
+            Je, JS, e1 = Je[:, 0, :], JS[:, 0, 0, :], e[:, 0]
+            w = 1.0 / S[:, 0, 0]
+            info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
+            grad = Je.T @ (e1 * w) + 0.5 * JS.T @ (w - e1 * e1 * w * w)
+            return info, grad
+        # I_ij = sum_k de_i' W de_j + 1/2 tr(W dS_i W dS_j), W = S^-1; the gradient
+        # g_i = sum_k e' W de_i + 1/2 tr(W dS_i) - 1/2 e' W dS_i W e
+        W = np.linalg.inv(S)
+        WJ = np.einsum("kab,kbi->kai", W, Je)
+        WdS = np.einsum("kab,kbci->kaci", W, JS)
+        We = np.einsum("kab,kb->ka", W, e)
+        info = np.einsum("kai,kaj->ij", Je, WJ) + 0.5 * np.einsum("kabi,kbaj->ij", WdS, WdS)
+        grad = (np.einsum("ka,kai->i", We, Je) + 0.5 * np.einsum("kaai->i", WdS)
+                - 0.5 * np.einsum("ka,kabi,kb->i", We, JS, We))
         return info, grad
 
     f, e, S = evaluate(z)
@@ -620,7 +667,9 @@ def prediction_fit(
     info, _ = scoring(z, e, S)
     cov = np.full((z.shape[0], z.shape[0]), np.nan)
     cov[np.ix_(free_idx, free_idx)] = inverse_information(info)
-    q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
-    return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
+    q1, q2, *rs = (float(np.exp(x)) for x in z[st.size:])
+    if st.p == 1:
+        e, S = e[:, 0], S[:, 0, 0]
+    return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=rs[0], cov=cov, nll=f, innovation=e,
                             innovation_var=S, iterations=it, converged=converged, evaluations=pred.calls,
-                            information=info)
+                            information=info, rs=tuple(rs) if st.p > 1 else ())

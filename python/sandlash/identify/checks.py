@@ -33,24 +33,28 @@ def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: st
     ----------
     u : array_like, (N,)
         The input, finite.
-    y : array_like, (N,) or (N, 1)
-        The output; NaN marks a missing sample.
+    y : array_like, (N,) or (N, p)
+        The output(s), as many columns as the structure has outputs (p = 1, or 2
+        with the motor encoder, its column first); NaN marks a missing sample (with
+        two outputs a row is observed whole or missing whole).
     structure : Structure
-        The orders to be identified (they set how long the record must be).
+        The orders and outputs to be identified (the orders set how long the record
+        must be).
     source : str, default "the record"
         How the record is named in messages (e.g. its file name).
 
     Returns
     -------
     Record
-        u and y as float64 arrays.
+        u and y as float64 arrays (y of shape (N,) for one output, (N, p) for more).
 
     Raises
     ------
     ValueError
         Naming ``source``: a record too short for the number of parameters, an input
         that is constant, not persistently exciting or never reverses its direction,
-        an output that is constant or mostly missing, more than one output column.
+        an output that is constant or mostly missing, a number of output columns
+        other than the structure's outputs, a row with one output missing of two.
 
     Warns
     -----
@@ -61,11 +65,17 @@ def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: st
     try:
         u = _checks.signal(u, "u")
         y = np.asarray(y, dtype=np.float64)
-        if y.ndim == 2:
-            if y.shape[1] != 1:
-                raise ValueError(f"identification handles one output, y has {y.shape[1]} columns")
+        p = structure.p
+        cols = y.shape[1] if y.ndim == 2 else 1
+        if y.ndim > 2 or cols != p:
+            what = ("outputs (0, 1) read one output column, y (the load encoder)" if p == 1 else
+                    f"outputs (1, 1) read {p} columns, y_1 (the motor encoder) and y_2 (the load encoder)")
+            raise ValueError(f"y has {cols} column{'s' if cols != 1 else ''}; {what}")
+        if p == 1 and y.ndim == 2:
             y = y[:, 0]
-        y = _checks.outputs(y, u.shape[0], 1)[:, 0]
+        y = _checks.outputs(y, u.shape[0], p)
+        if p == 1:
+            y = y[:, 0]
     except ValueError as exc:
         # a non-finite u (or an infinite y) names its sample; the record names itself
         raise ValueError(f"{source}: {exc}") from None
@@ -74,7 +84,12 @@ def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: st
     if N < need:
         raise ValueError(f"{source} has {N} samples; orders ({structure.n1}, {structure.n2}) have "
                          f"{structure.size} parameters and need at least {need} samples")
-    ok = np.isfinite(y)
+    if y.ndim == 2:
+        partial = np.flatnonzero(np.isnan(y).any(axis=1) & ~np.isnan(y).all(axis=1))
+        if partial.size:
+            raise ValueError(f"{source}: row {int(partial[0])} has one output missing (NaN) and the other not; "
+                             "identification with two outputs needs a row observed whole or missing whole")
+    ok = np.isfinite(y) if y.ndim == 1 else np.isfinite(y).all(axis=1)
     missing = int(N - ok.sum())
     if missing > N // 2:
         raise ValueError(f"{source}: {missing} of {N} samples of y are missing (NaN); at most half may be")
@@ -94,9 +109,12 @@ def check_record(u: ArrayLike, y: ArrayLike, structure: Structure, *, source: st
         raise ValueError(f"{source}: the input u is not persistently exciting of order {lags} (the smallest singular "
                          f"value of its lag matrix is {s[-1] / s[0]:.2g} of the largest); orders "
                          f"({structure.n1}, {structure.n2}) need a richer input (a random binary or multisine signal)")
-    yy = y[ok]
-    if float(np.ptp(yy)) <= 1e-12 * max(float(np.max(np.abs(yy))), 1.0):
-        raise ValueError(f"{source}: the output y is constant ({yy[0]:g}); the input did not move the system")
+    for j in range(p):
+        yy = (y if y.ndim == 1 else y[:, j])[ok]
+        if float(np.ptp(yy)) <= 1e-12 * max(float(np.max(np.abs(yy))), 1.0):
+            name = "y" if p == 1 else f"y_{j + 1}"
+            raise ValueError(f"{source}: the output {name} is constant ({yy[0]:g}); the input did not move the "
+                             "system")
     turns = reversals(u)
     if turns == 0:
         raise ValueError(f"{source}: the input u never reverses its direction, so the backlash is never crossed and "

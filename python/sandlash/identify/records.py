@@ -24,13 +24,21 @@ G2(1) (d1 + d2). G1(1) = C1 (I - A11)^-1 B11 is the DC gain from u to o and G2(1
 C2 (I - A22)^-1 B22 the one from v to y. Both plays depend on the parameters only
 through quantities the record determines, with or without offsets; their standard
 errors come by the delta method from the parameters' covariance (:func:`play_std`).
+
+**With a motor encoder** (``Structure(..., p1=1)``, y = [o; C2 x2] + c + e) everything
+above holds per output: each record has an offset per output (c_1 the motor
+encoder's zero, which the record determines, since o follows u through L1; c_2 the
+load's, which absorbs the band's shift as above), the simulation error stacks both
+outputs' residuals, each divided by its output's spread (its standard deviation over
+the records) so that neither encoder's units dominate, and the lost motion at the
+motor encoder is 0 (o is measured before the backlash).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,13 +63,15 @@ class Start:
         The initial state x(0), in the identified structure's coordinates.
     v0 : float
         The backlash memory v(-1).
-    offset : float
-        The constant c added to the model's output (0 when offsets are not estimated).
+    offset : float or ndarray, shape (p,)
+        The constant c added to the model's output (0 when offsets are not
+        estimated): a float for one output, one value per output with a motor
+        encoder.
     """
 
     x0: NDArray[np.float64]
     v0: float
-    offset: float
+    offset: Union[float, NDArray[np.float64]]
 
 
 def simulate_record(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64],
@@ -82,14 +92,17 @@ def simulate_record(st: Structure, theta: NDArray[np.float64], u: NDArray[np.flo
 
     Returns
     -------
-    (N,) ndarray
-        y(k) = C2 x2(k) + c of the noise-free model.
+    (N,) or (N, p) ndarray
+        y(k) = C2 x2(k) + c of the noise-free model ((N, p) with the motor
+        encoder: y = [o; C2 x2] + c).
     """
     n = st.n1 + st.n2
     x0 = np.zeros(n) if start is None else np.ascontiguousarray(start.x0, dtype=np.float64)
     v0 = 0.0 if start is None else float(start.v0)
-    model = st.core_model(theta, np.zeros((n, n)), np.eye(1), v0=v0)
-    y = _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), x0)[:, 0]
+    model = st.core_model(theta, np.zeros((n, n)), np.eye(st.p), v0=v0)
+    y = _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), x0)
+    if st.p == 1:
+        y = y[:, 0]
     return y if start is None else y + start.offset
 
 
@@ -129,23 +142,33 @@ def rest_start(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64]
         The orders.
     theta : (size,) ndarray
         The parameters.
-    u, y : (N,) ndarrays
-        The record (NaN in y for a missing sample).
-    offset : float
-        The output offset.
+    u : (N,) ndarray
+        The input.
+    y : (N,) or (N, p) ndarray
+        The record's output (NaN for a missing sample).
+    offset : float or (p,) array_like
+        The output offset (one per output with the motor encoder).
 
     Returns
     -------
     Start
-        x(0), v(-1) and ``offset``.
+        x(0), v(-1) and ``offset``. With the motor encoder L1 is at rest at the
+        measured o(0) = y_1(0) - c_1 instead of at u(0).
     """
     A11, B11, (d1, m2, d2), A22, B22 = st.split(theta)
-    head = y[:10][np.isfinite(y[:10])]
-    y0 = float(head[0]) if head.size else offset
+    load = y if y.ndim == 1 else y[:, -1]
+    c_load = float(np.asarray(offset).reshape(-1)[-1])
+    head = load[:10][np.isfinite(load[:10])]
+    y0 = float(head[0]) if head.size else c_load
     g1, g2 = dc_gains(st, theta)
-    x1 = np.linalg.solve(np.eye(st.n1) - A11, B11) * u[0]
+    level = float(u[0])
+    if st.p1:
+        motor = y[:10, 0][np.isfinite(y[:10, 0])]
+        if motor.size and np.isfinite(g1) and g1 != 0:
+            level = (float(motor[0]) - float(np.asarray(offset).reshape(-1)[0])) / g1
+    x1 = np.linalg.solve(np.eye(st.n1) - A11, B11) * level
     o = x1[0]
-    v = (y0 - offset) / g2 if np.isfinite(g2) and g2 != 0 else 0.0
+    v = (y0 - c_load) / g2 if np.isfinite(g2) and g2 != 0 else 0.0
     v = float(np.clip(v, o - d1, m2 * (o + d2)))
     x2 = np.linalg.solve(np.eye(st.n2) - A22, B22) * v
     x0 = np.concatenate([x1, x2])
@@ -165,7 +188,8 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
     st : Structure
         The orders.
     records : sequence of Record
-        The records (NaN in y where a sample is missing).
+        The records (NaN in y where a sample is missing); with the motor encoder
+        both outputs' residuals stack, each divided by its output's spread.
     theta0 : (size,) ndarray
         The starting parameters, stable (moved just inside the bounds).
     starts0 : sequence of Start
@@ -195,13 +219,23 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
     # per record: x(0), where v(-1) lies across the band at o(0) (0: on the rising
     # line, 1: on the falling one; a memory outside the band is not one the backlash
     # can hold, and the filter's play operator would treat it otherwise), the offset
-    per = n + 1 + int(offsets)
+    no = st.p * int(offsets)  # offsets per record
+    per = n + 1 + no
     lb, ub = parameter_bounds(st)
-    extra_lb = np.tile(np.concatenate([np.full(n, -np.inf), [0.0], [-np.inf] * int(offsets)]), len(records))
-    extra_ub = np.tile(np.concatenate([np.full(n, np.inf), [1.0], [np.inf] * int(offsets)]), len(records))
+    extra_lb = np.tile(np.concatenate([np.full(n, -np.inf), [0.0], [-np.inf] * no]), len(records))
+    extra_ub = np.tile(np.concatenate([np.full(n, np.inf), [1.0], [np.inf] * no]), len(records))
     lb = np.concatenate([lb, extra_lb])
     ub = np.concatenate([ub, extra_ub])
     oks = [np.isfinite(r.y) for r in records]
+    if st.p > 1:
+        # each output's residuals divided by its spread over the records (the encoders'
+        # units differ): the cost is the sum of the outputs' relative squared errors
+        pooled = np.vstack([r.y for r in records])
+        scale = np.array([float(np.nanstd(pooled[:, j])) for j in range(st.p)])
+        scale = np.where(scale > 0, scale, 1.0)
+        weights = [np.broadcast_to(1.0 / scale, r.y.shape)[ok] for r, ok in zip(records, oks)]
+    else:
+        weights = [np.ones(int(ok.sum())) for ok in oks]
     ys = [r.y[ok] for r, ok in zip(records, oks)]
     total = sum(y.shape[0] for y in ys)
     theta0 = np.asarray(theta0, dtype=np.float64)
@@ -215,7 +249,8 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
     for s in starts0:
         lo, hi = band(theta0, s.x0)
         lam = float(np.clip((s.v0 - lo) / (hi - lo), 0.0, 1.0)) if hi > lo else 0.0
-        p0 += [np.asarray(s.x0, dtype=np.float64), np.array([lam])] + ([np.array([s.offset])] if offsets else [])
+        p0 += [np.asarray(s.x0, dtype=np.float64), np.array([lam])] + (
+            [np.asarray(s.offset, dtype=np.float64).reshape(-1)] if offsets else [])
     p = np.clip(np.concatenate(p0), lb + 1e-12, ub - 1e-12)
     given = [s.offset for s in starts0]
     if fixed:
@@ -229,15 +264,20 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         for r in range(len(records)):
             q = pp[k + r * per:k + (r + 1) * per]
             lo, hi = band(theta, q[:n])
-            out.append(Start(q[:n].copy(), lo + float(q[n]) * max(hi - lo, 0.0),
-                             float(q[n + 1]) if offsets else given[r]))
+            if not offsets:
+                c = given[r]
+            elif st.p == 1:
+                c = float(q[n + 1])
+            else:
+                c = q[n + 1:n + 1 + st.p].copy()
+            out.append(Start(q[:n].copy(), lo + float(q[n]) * max(hi - lo, 0.0), c))
         return theta, out
 
     def residual(pp: NDArray[np.float64]) -> NDArray[np.float64]:
         theta, starts = unpack(pp)
         try:
-            e = np.concatenate([simulate_record(st, theta, rec.u, s)[ok] - y
-                                for rec, s, ok, y in zip(records, starts, oks, ys)])
+            e = np.concatenate([(simulate_record(st, theta, rec.u, s)[ok] - y) * w
+                                for rec, s, ok, y, w in zip(records, starts, oks, ys, weights)])
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
             return np.full(total, 1e150)
         if not np.all(np.isfinite(e)):
@@ -248,7 +288,10 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         warnings.simplefilter("ignore", RuntimeWarning)
         res = least_squares(residual, p, bounds=(lb, ub), method="trf", x_scale="jac", max_nfev=max_evaluations)
     e = residual(res.x)
-    spread = np.concatenate([y - y.mean() for y in ys])
+    if st.p == 1:
+        spread = np.concatenate([y - y.mean() for y in ys])
+    else:  # each output about its own mean
+        spread = np.concatenate([(r.y - np.nanmean(r.y, axis=0))[ok] * w for r, ok, w in zip(records, oks, weights)])
     fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(spread))
     theta, starts = unpack(res.x)
     return (SimulationResult(theta=theta.copy(), cost=float(e @ e), fit=fit, evaluations=int(res.nfev),
@@ -341,8 +384,9 @@ def centred(st: Structure, theta: NDArray[np.float64], cov: NDArray[np.float64],
     cov : (m, m) ndarray
         J cov J' with J the map's Jacobian (d1 and d2 then perfectly correlated).
     tuple of Start
-        The starts, v(-1) - s, x2(0) - s (I - A22)^-1 B22 and the offset + s G2(1), s
-        the shift d1' - d1.
+        The starts, v(-1) - s, x2(0) - s (I - A22)^-1 B22 and the offset + s G2(1) (of
+        the load-side output; a motor encoder's offset does not move), s the shift
+        d1' - d1.
     """
     b = st.backlash_slice.start
     d1, m2, d2 = _band(theta, st)
@@ -362,7 +406,14 @@ def centred(st: Structure, theta: NDArray[np.float64], cov: NDArray[np.float64],
     _, _, _, A22, B22 = st.split(theta)
     _, g2 = dc_gains(st, theta)
     rest2 = np.linalg.solve(np.eye(st.n2) - A22, B22)
-    moved = tuple(Start(np.concatenate([x.x0[:st.n1], x.x0[st.n1:] - s * rest2]), x.v0 - s, x.offset + s * g2)
+    def shifted(c: Union[float, NDArray[np.float64]]) -> Union[float, NDArray[np.float64]]:
+        if st.p == 1:
+            return c + s * g2
+        c2 = np.array(c, dtype=np.float64).reshape(-1).copy()
+        c2[st.p1:] += s * g2
+        return c2
+
+    moved = tuple(Start(np.concatenate([x.x0[:st.n1], x.x0[st.n1:] - s * rest2]), x.v0 - s, shifted(x.offset))
                   for x in starts)
     return out, new_cov, moved
 
