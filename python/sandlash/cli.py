@@ -511,6 +511,33 @@ def _orders(text: str) -> tuple[int, int]:
     return n1, n2
 
 
+def _outputs_option(text: str) -> tuple[int, int]:
+    parts = text.split(",")
+    try:
+        p1, p2 = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two counts P1,P2 such as 0,1 or 1,1, got {text!r}") from None
+    if p2 == 0:
+        raise argparse.ArgumentTypeError(f"{text!r} has no output on the L2 side: the motor encoder alone measures "
+                                         "the backlash's input and never sees the backlash (use 1,1 with the load "
+                                         "encoder)")
+    if p1 not in (0, 1) or p2 != 1:
+        raise argparse.ArgumentTypeError(f"expected 0,1 (the load encoder) or 1,1 (motor and load encoder), got "
+                                         f"{text!r}")
+    return p1, p2
+
+
+def _record_outputs(data: Data, path: str, outputs: tuple[int, int]) -> None:
+    """Refuses a record whose output columns are not the ones --outputs names."""
+    p = data.y.shape[1]
+    if p != sum(outputs):
+        cols = "y" if p == 1 else ", ".join(f"y_{j + 1}" for j in range(p))
+        want = ("one output column, y (the load encoder)" if outputs == (0, 1) else
+                "two output columns, y_1 (the motor encoder) and y_2 (the load encoder)")
+        raise CliError(f"{path} has the output column{'s' if p > 1 else ''} {cols}; --outputs "
+                       f"{outputs[0]},{outputs[1]} reads {want}")
+
+
 def _sample_time(data: Data, path: str) -> Optional[float]:
     """The sample time from a record's column t (None when it has none, or one row);
     a t that does not step evenly is refused naming the file and the first row whose
@@ -562,8 +589,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
     _check_output_folders(args.out, args.plot)
     paths: list[str] = list(args.data)
     records = [io.read_record(path) for path in paths]
+    for rec, path in zip(records, paths):
+        _record_outputs(rec, path, args.outputs)
     dt, dt_source = _identify_sample_time(records, paths, args.dt)
     validation = io.read_record(args.validate) if args.validate else None
+    if validation is not None:
+        _record_outputs(validation, args.validate, args.outputs)
     if validation is not None:
         dt_val = _sample_time(validation, args.validate)
         if dt_val is not None and abs(dt_val - dt) > 1e-6 * dt:
@@ -580,7 +611,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            result = identify([r.u for r in records], [r.y for r in records], args.orders, dt=dt, offsets=offsets,
+            result = identify([r.u for r in records], [r.y for r in records], args.orders, outputs=args.outputs,
+                              dt=dt, offsets=offsets,
                               criterion=args.criterion, starts=args.starts, rounds=args.rounds, seed=args.seed,
                               source=paths, progress=report)
         except IdentificationError as exc:
@@ -605,8 +637,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
     fit_val = None
     val_start = None
     if validation is not None:
-        vrec = Record(validation.u, validation.y[:, 0])
-        level = float(np.nanmean(validation.y[:, 0] - simulate_record(st, theta, validation.u))) if offsets else 0.0
+        vy = validation.y[:, 0] if st.p == 1 else validation.y
+        vrec = Record(validation.u, vy)
+        miss = vy - simulate_record(st, theta, validation.u)
+        level: Any = (float(np.nanmean(miss)) if st.p == 1 else np.nanmean(miss, axis=0)) if offsets else \
+            (0.0 if st.p == 1 else np.zeros(st.p))
         sim_val, (val_start,) = fit_records(st, [vrec], theta, [rest_start(st, theta, vrec.u, vrec.y, level)],
                                             offsets=offsets, fixed=True)
         y_val = simulate_record(st, theta, validation.u, val_start)
@@ -627,17 +662,19 @@ def cmd_identify(args: argparse.Namespace) -> int:
             system = dataclasses.replace(result.system,
                                          backlash=dataclasses.replace(result.system.backlash, v0=start.v0))
             traj = simulate(system, rec.u, x0=start.x0, w=np.zeros((rec.u.shape[0], system.n)),
-                            r=np.zeros((rec.u.shape[0], 1)))
+                            r=np.zeros((rec.u.shape[0], system.p)))
             t = rec.t if rec.t is not None else np.arange(rec.u.shape[0]) * dt
-            shown.append(dict(name=os.path.basename(path), t=t, y=rec.y[:, 0] - start.offset,
-                              y_sim=traj.y_clean[:, 0], fit=fit, o=traj.o, v=traj.v))
+            # the load-side output (the last column), without its offset
+            shown.append(dict(name=os.path.basename(path), t=t,
+                              y=rec.y[:, -1] - float(np.asarray(start.offset).reshape(-1)[-1]),
+                              y_sim=traj.y_clean[:, -1], fit=fit, o=traj.o, v=traj.v))
         fig = plots.identification_figure(shown, result.system.backlash,
                                           title=f"identified from {files}: orders "
                                                 f"{args.orders[0]},{args.orders[1]}, criterion {result.criterion}")
         plots.save_figure(fig, args.plot, clear=True)
     io.write_text(args.out, text)
-    print(f"identified orders {args.orders[0]},{args.orders[1]} from {', '.join(paths)} ({samples} samples, "
-          f"{result.starts} starts, criterion {result.criterion})")
+    print(f"identified orders {args.orders[0]},{args.orders[1]}, outputs {args.outputs[0]},{args.outputs[1]} from "
+          f"{', '.join(paths)} ({samples} samples, {result.starts} starts, criterion {result.criterion})")
     print()
     print(result.table())
     print()
@@ -647,7 +684,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         print(f"lost motion at output {j + 1}: play_y_{j + 1} = {value:.6g} +/- {std:.2g} (units of y_{j + 1})")
     for path, start in zip(paths, result.initial):
         what = "estimated" if result.offsets_estimated else "taken as 0 (--no-offset)"
-        print(f"output offset of {path}: {start.offset:.6g} ({what})")
+        value = ", ".join(f"{c:.6g}" for c in np.asarray(start.offset).reshape(-1))
+        print(f"output offset{'s' if st.p > 1 else ''} of {path}: {value} ({what})")
     print(f"converged: {'yes' if result.converged else 'no'}")
     print(f"simulation fit on {', '.join(paths)}: {result.fit:.4f}")
     print(f"innovations of the ukf on the model: largest |autocorrelation| at lags 1..20 {result.whiteness:.3f} "
@@ -759,6 +797,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, action="append",
                    help="CSV with u and y (and t); give --data several times for several records of one system")
     p.add_argument("--orders", required=True, type=_orders, metavar="N1,N2", help="orders of L1 and L2, e.g. 2,2")
+    p.add_argument("--outputs", type=_outputs_option, default=(0, 1), metavar="P1,P2",
+                   help="outputs on the L1 side (0, or 1: a motor encoder measuring the backlash's input, the "
+                        "column y_1) and on the L2 side (1: the load encoder, the last column); default 0,1 (the "
+                        "load encoder alone, column y); with 1,1 the play d1, d2 comes in the motor encoder's units")
     p.add_argument("--out", required=True, help="output system TOML (- for standard output)")
     p.add_argument("--validate", help="CSV of another record: print the model's simulation fit on it")
     p.add_argument("--criterion", choices=("prediction", "simulation"), default="prediction",

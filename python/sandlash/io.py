@@ -1294,10 +1294,11 @@ class _Reader:
             raise self.error(f"identified must be a table, got {_describe(t)}", "identified")
         for key, value in t.items():
             full = f"identified.{key}"
-            kind = _IDENTIFIED_KEYS.get(key) or ("number" if re.fullmatch(r"play_y_[1-9][0-9]*(_std)?", key) else None)
+            kind = _IDENTIFIED_KEYS.get(key) or ("number" if re.fullmatch(r"play_y_[1-9][0-9]*(_std)?", key) else
+                                                 "numbers" if re.fullmatch(r"offsets_y_[1-9][0-9]*", key) else None)
             if kind is None:
                 raise self.error(f"unknown key {full!r} (expected one of {', '.join(_IDENTIFIED_KEYS)}, "
-                                 "play_y_<j>, play_y_<j>_std)", full)
+                                 "play_y_<j>, play_y_<j>_std, offsets_y_<j>)", full)
             if kind == "number":
                 self.number(value, full)
             elif kind == "integer":
@@ -1688,7 +1689,7 @@ def identification_to_toml(result: Identification, name: str = "identified", des
     with its standard error); then the table ``[identified]``: ``play_u`` and
     ``play_u_std`` (the play referred to the input), ``play_y_1`` and ``play_y_1_std``
     (the lost motion at the output), ``fit``, ``converged``, ``criterion``,
-    ``dt_source``, ``records`` (their names), ``offsets`` (each record's output offset),
+    ``dt_source``, ``records`` (their names), ``offsets`` (each record's output offset; with several outputs ``offsets_y_1`` .. one list per output),
     ``offsets_estimated`` and ``steps`` (docs/identification.md defines them; a
     standard error that is withheld is left out). :func:`load_scenario` reads it back
     like any system file.
@@ -1715,8 +1716,9 @@ def identification_to_toml(result: Identification, name: str = "identified", des
 
     text = scenario_to_toml(from_identification(result, name, description))
     head, rest = text.split("\n", 1)
+    norm = "m1 = 1, B22[0] = 1" if not result.structure.p1 else "m1 = 1, B22[0] free, y_1 = o (the motor encoder)"
     notes = [f"# identified with orders ({result.structure.n1}, {result.structure.n2}), criterion "
-             f"{result.criterion}, normalised m1 = 1, B22[0] = 1 (docs/identification.md)",
+             f"{result.criterion}, normalised {norm} (docs/identification.md)",
              f"# simulation fit on the record {result.fit:.4f}; standard errors:"]
     notes += ["#   " + line for line in result.table().splitlines()]
     items: list[tuple[str, Any]] = [("play_u", result.play_u), ("play_u_std", result.play_u_std)]
@@ -1727,8 +1729,11 @@ def identification_to_toml(result: Identification, name: str = "identified", des
         items.append(("dt_source", dt_source))
     if result.sources:
         items.append(("records", list(result.sources)))
-    if result.initial:
+    if result.initial and result.structure.p == 1:
         items.append(("offsets", [s.offset for s in result.initial]))
+    elif result.initial:  # one list per output: offsets_y_j holds each record's offset of y_j
+        for j in range(result.structure.p):
+            items.append((f"offsets_y_{j + 1}", [float(np.asarray(s.offset).reshape(-1)[j]) for s in result.initial]))
     items += [("offsets_estimated", bool(result.offsets_estimated)), ("steps", int(result.steps))]
     table = ["", "# what the identification found (docs/identification.md); the model does not use it",
              "[identified]"]

@@ -37,7 +37,7 @@ from .. import _checks, _core
 from ..model import covariance
 from .structure import Structure
 
-__all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "Records", "parts", "SimulationResult",
+__all__ = ["check_stable", "parameter_bounds", "inverse_information", "fisher_scoring", "Record", "Records", "parts", "SimulationResult",
            "PredictionResult",
            "Likelihood", "simulation_fit", "prediction_fit", "simulate_output"]
 
@@ -400,6 +400,48 @@ GAIN_TOL = 0.01
 MAX_CONDITION = 1e12
 
 
+def fisher_scoring(e: NDArray[np.float64], S: NDArray[np.float64], Je: NDArray[np.float64],
+                   JS: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The Fisher information and the gradient of -log L from the innovations and
+    their derivatives.
+
+    With W = S^-1, I_ij = sum_k [de_i' W de_j + 1/2 tr(W dS_i W dS_j)] and
+    g_i = sum_k [e' W de_i + 1/2 tr(W dS_i) - 1/2 e' W dS_i W e].
+
+    Parameters
+    ----------
+    e : (M, p) ndarray
+        The innovations.
+    S : (M, p, p) ndarray
+        Their covariances.
+    Je : (M, p, m) ndarray
+        de/dz over the m free parameters.
+    JS : (M, p, p, m) ndarray
+        dS/dz.
+
+    Returns
+    -------
+    info : (m, m) ndarray
+        The Fisher information.
+    grad : (m,) ndarray
+        The gradient of -log L.
+    """
+    if e.shape[1] == 1:  # one output: scalar arithmetic (the results of before issue 11)
+        je, js, e1 = Je[:, 0, :], JS[:, 0, 0, :], e[:, 0]
+        w = 1.0 / S[:, 0, 0]
+        info = (je * w[:, None]).T @ je + 0.5 * (js * (w * w)[:, None]).T @ js
+        grad = je.T @ (e1 * w) + 0.5 * js.T @ (w - e1 * e1 * w * w)
+        return info, grad
+    W = np.linalg.inv(S)
+    WJ = np.einsum("kab,kbi->kai", W, Je)
+    WdS = np.einsum("kab,kbci->kaci", W, JS)
+    We = np.einsum("kab,kb->ka", W, e)
+    info = np.einsum("kai,kaj->ij", Je, WJ) + 0.5 * np.einsum("kabi,kbaj->ij", WdS, WdS)
+    grad = (np.einsum("ka,kai->i", We, Je) + 0.5 * np.einsum("kaai->i", WdS)
+            - 0.5 * np.einsum("ka,kabi,kb->i", We, JS, We))
+    return info, grad
+
+
 def inverse_information(info: NDArray[np.float64]) -> NDArray[np.float64]:
     """The inverse of a Fisher information (or J'J) matrix, or a matrix of inf when it
     is singular: a non-positive diagonal entry, or a condition number of the
@@ -607,22 +649,7 @@ def prediction_fit(
     def scoring(zz: NDArray[np.float64], e: NDArray[np.float64],
                 S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         Je, JS = jacobians(zz, e, S)
-        if st.p == 1:
-            Je, JS, e1 = Je[:, 0, :], JS[:, 0, 0, :], e[:, 0]
-            w = 1.0 / S[:, 0, 0]
-            info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
-            grad = Je.T @ (e1 * w) + 0.5 * JS.T @ (w - e1 * e1 * w * w)
-            return info, grad
-        # I_ij = sum_k de_i' W de_j + 1/2 tr(W dS_i W dS_j), W = S^-1; the gradient
-        # g_i = sum_k e' W de_i + 1/2 tr(W dS_i) - 1/2 e' W dS_i W e
-        W = np.linalg.inv(S)
-        WJ = np.einsum("kab,kbi->kai", W, Je)
-        WdS = np.einsum("kab,kbci->kaci", W, JS)
-        We = np.einsum("kab,kb->ka", W, e)
-        info = np.einsum("kai,kaj->ij", Je, WJ) + 0.5 * np.einsum("kabi,kbaj->ij", WdS, WdS)
-        grad = (np.einsum("ka,kai->i", We, Je) + 0.5 * np.einsum("kaai->i", WdS)
-                - 0.5 * np.einsum("ka,kabi,kb->i", We, JS, We))
-        return info, grad
+        return fisher_scoring(e, S, Je, JS)
 
     f, e, S = evaluate(z)
     if not np.isfinite(f):
