@@ -589,8 +589,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     _check_output_folders(args.out, args.plot)
     paths: list[str] = list(args.data)
     records = [io.read_record(path) for path in paths]
-    for rec, path in zip(records, paths):
-        _record_outputs(rec, path, args.outputs)
+    for data, path in zip(records, paths):
+        _record_outputs(data, path, args.outputs)
     dt, dt_source = _identify_sample_time(records, paths, args.dt)
     validation = io.read_record(args.validate) if args.validate else None
     if validation is not None:

@@ -440,13 +440,19 @@ def _arx_records(vs: Sequence[NDArray[np.float64]], ys: Sequence[NDArray[np.floa
     return alpha, c[n2:2 * n2] / gain, float(gain), [float(x) for x in level]
 
 
+# A record's output offset: a float for one output, one value per output otherwise.
+Level = Union[float, NDArray[np.float64]]
+# Starting models: each the parameters and every record's offset.
+StartList = list[tuple[NDArray[np.float64], list[Level]]]
+
+
 def _starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Generator, offsets: bool = True
-            ) -> list[tuple[NDArray[np.float64], list[float]]]:
+            ) -> StartList:
     """Seeded starting points: trial L1 (random stable real poles, random real zeros,
     first Markov parameter 1), trial backlash on its output, L2 by linear ARX from the
     trial v to y over all records (with an offset per record when ``offsets``); the gain
     of that fit moves into L1 so that B22[0] = 1. Returns (theta, the records' offsets)."""
-    out: list[tuple[NDArray[np.float64], list[float]]] = []
+    out: StartList = []
     tries = 0
     while len(out) < count and tries < 20 * count:
         tries += 1
@@ -465,7 +471,7 @@ def _starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Ge
         alpha2, beta2, g, level = arx
         A11, B11 = from_difference_equation(alpha1, beta1 * g)
         A22, B22 = from_difference_equation(alpha2, beta2)
-        out.append((np.concatenate([A11[-1], B11, [d1 * g, m2, d2 * g], A22[-1], B22[1:]]), level))
+        out.append((np.concatenate([A11[-1], B11, [d1 * g, m2, d2 * g], A22[-1], B22[1:]]), list(level)))
     if not out:
         raise ValueError("no usable starting model: every linear fit of L2 was unstable or had no gain "
                          "(is y related to u at all?)")
@@ -473,7 +479,7 @@ def _starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Ge
 
 
 def _motor_starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Generator, offsets: bool
-                  ) -> list[tuple[NDArray[np.float64], list[NDArray[np.float64]]]]:
+                  ) -> StartList:
     """Starting points with the motor encoder: L1 by linear ARX from u to y_1 over all
     records (with an offset per record when ``offsets``), which o = y_1 - c_1 measures
     up to noise; trial backlashes (seeded) on the measured o give v; L2 by ARX from v
@@ -488,7 +494,7 @@ def _motor_starts(st: Structure, recs: Sequence[Record], count: int, rng: np.ran
     # the measured o where it is missing: the noise-free L1 from u
     os_ = [np.where(np.isfinite(o), o, _lfilter(alpha1, beta1 * g1, rec.u)) for o, rec in zip(os_, recs)]
     so = float(np.std(np.concatenate(os_)))
-    out: list[tuple[NDArray[np.float64], list[NDArray[np.float64]]]] = []
+    out: StartList = []
     tries = 0
     while len(out) < count and tries < 20 * count:
         tries += 1
@@ -831,8 +837,8 @@ def identify(
         raise IdentificationError(f"{source}: {', '.join(bad_names)} {'is' if len(bad_names) == 1 else 'are'} not "
                                   f"determined by this record: {reason}", "not-identifiable", bad_names, reason, result)
     if np.isfinite(white) and white > limit:
-        which = f" of output y_{int(np.argmax(whites)) + 1}" if len(whites) > 1 else ""
-        why = (f"the filter's innovations{which} are not white (largest autocorrelation {white:.3f} at lags "
+        worst = f" of output y_{int(np.argmax(whites)) + 1}" if len(whites) > 1 else ""
+        why = (f"the filter's innovations{worst} are not white (largest autocorrelation {white:.3f} at lags "
                f"1..{WHITE_LAGS}, the check wants below 6 / sqrt(N) = {limit:.3f})")
         if criterion == "prediction":
             # the best likelihood fit is not an adequate model: a local optimum, or
@@ -865,7 +871,7 @@ def _outputs(outputs: Sequence[int]) -> int:
     return p1
 
 
-def _level(e: NDArray[np.float64], p: int, offsets: bool) -> Union[float, NDArray[np.float64]]:
+def _level(e: NDArray[np.float64], p: int, offsets: bool) -> Level:
     """A record's starting offset: the mean of y less the model's output (per output)."""
     if p == 1:
         return float(np.nanmean(e)) if offsets else 0.0
@@ -1095,7 +1101,7 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
 
 
 def _rest_starts(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record],
-                 levels: Sequence[float]) -> list[Start]:
+                 levels: Sequence[Level]) -> list[Start]:
     return [rest_start(st, theta, rec.u, rec.y, c) for rec, c in zip(recs, levels)]
 
 
@@ -1113,7 +1119,7 @@ def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Opt
     return tuple(out)
 
 
-def _one_round(st: Structure, recs: Sequence[Record], start_list: Sequence[tuple[NDArray[np.float64], list[float]]],
+def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
                keep: int, criterion: str, label: str, progress: Optional[Callable[[str, int, int], None]],
                x0: Optional[NDArray[np.float64]], P0: Optional[NDArray[np.float64]], offsets: bool,
                lik: dict[str, tuple]

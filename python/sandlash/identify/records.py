@@ -132,7 +132,7 @@ def dc_gains(st: Structure, theta: NDArray[np.float64]) -> tuple[float, float]:
 
 
 def rest_start(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64], y: NDArray[np.float64],
-               offset: float) -> Start:
+               offset: Union[float, NDArray[np.float64]]) -> Start:
     """A start from the first samples: L1 at rest at u(0), L2 at rest at the output
     y(0) - offset, the memory the nearest point of the band to that output's v.
 
