@@ -255,11 +255,14 @@ def test_recursive_pls_checks_its_inputs():
         recursive_pls(ST, u, y, TRUTH[:5])
 
 
-def test_read_record_takes_one_output(tmp_path):
+def test_read_record_takes_the_output_columns(tmp_path):
     two = tmp_path / "two.csv"
     io.write_csv(two, ["u", "y_1", "y_2"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
-    with pytest.raises(io.InputError, match="one output"):
-        io.read_record(two)
+    np.testing.assert_array_equal(io.read_record(two).y, [[0.0, 0.0], [1.0, 2.0]])  # y_1 (L1 side) first
+    gap = tmp_path / "gap.csv"
+    io.write_csv(gap, ["u", "y_1", "y_3"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
+    with pytest.raises(io.InputError, match="y_2 is missing"):
+        io.read_record(gap)
     both = tmp_path / "both.csv"
     io.write_csv(both, ["u", "y", "y_1"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
     with pytest.raises(io.InputError, match="keep one of them"):
