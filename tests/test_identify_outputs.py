@@ -221,6 +221,9 @@ def test_outputs_that_are_refused():
     part[7, 0] = np.nan
     with pytest.raises(ValueError, match="rig.csv: row 7 has one output missing"):
         check_record(u, part, ST_M, source="rig.csv")
+    from sandlash.identify import recursive_pls
+    with pytest.raises(ValueError, match="recursive estimator handles the load encoder alone"):
+        recursive_pls(ST_M, u, y, np.zeros(ST_M.size))
 
 
 def test_identify_command_outputs_errors(tmp_path, capsys):

@@ -1249,24 +1249,35 @@ def _simulation_se(st: Structure, recs: Union[Record, Sequence[Record]], theta: 
     lb, ub = parameter_bounds(st)
     meat = np.zeros((st.size, st.size))
     JJ = np.zeros((st.size, st.size))
+    if st.p > 1:
+        # the residuals weighted as fit_records weighs them: each output over its spread
+        pooled = np.vstack([rec.y for rec in recs])
+        scale = np.array([float(np.nanstd(pooled[:, j])) for j in range(st.p)])
+        weight = 1.0 / np.where(scale > 0, scale, 1.0)
     for rec, s in zip(recs, held):
         ok = np.isfinite(rec.y)
         yy = np.where(ok, rec.y, 0.0)
         e = np.where(ok, simulate_record(st, theta, rec.u, s) - yy, 0.0)
-        J = np.empty((rec.steps, st.size))
+        J = np.empty(rec.y.shape + (st.size,))
         for i in range(st.size):
             h = 1e-6 * max(abs(theta[i]), 1e-2)
             tp, tm = theta.copy(), theta.copy()
             tp[i] = min(theta[i] + h, ub[i])
             tm[i] = max(theta[i] - h, lb[i])
-            J[:, i] = (simulate_record(st, tp, rec.u, s) - simulate_record(st, tm, rec.u, s)) / (tp[i] - tm[i])
+            J[..., i] = (simulate_record(st, tp, rec.u, s) - simulate_record(st, tm, rec.u, s)) / (tp[i] - tm[i])
         J[~ok] = 0.0
-        g = J * e[:, None]
+        if st.p > 1:  # one row per sample: the outputs' weighted terms summed
+            e, J = e * weight, J * weight[None, :, None]
+            g = np.einsum("kj,kji->ki", e, J)
+            jj = np.einsum("kji,kjl->il", J, J)
+        else:
+            g = J * e[:, None]
+            jj = J.T @ J
         meat += g.T @ g
         for lag in range(1, min(bandwidth, rec.steps - 1) + 1):
             G = g[lag:].T @ g[:-lag]
             meat += (1.0 - lag / (bandwidth + 1.0)) * (G + G.T)
-        JJ += J.T @ J
+        JJ += jj
     bread = inverse_information(JJ)
     with np.errstate(invalid="ignore", over="ignore"):
         cov = bread @ meat @ bread

@@ -135,7 +135,8 @@ def recursive_pls(
     Parameters
     ----------
     structure : Structure
-        The orders n1, n2 of the model and the order of the parameters.
+        The orders n1, n2 of the model and the order of the parameters; the load
+        encoder alone (``p1 = 0``: a structure with the motor encoder is refused).
     u : array_like, (N,)
         The input, finite.
     y : array_like, (N,) or (N, 1)
@@ -179,6 +180,9 @@ def recursive_pls(
     """
     st = structure
     n1, n2 = st.n1, st.n2
+    if st.p1:
+        raise ValueError("the recursive estimator handles the load encoder alone (Structure(n1, n2), outputs (0, 1)); "
+                         "with the motor encoder use identify(..., outputs=(1, 1))")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the same checks as identify; its warnings are identify's to give
         rec = check_record(u, y, st)
