@@ -9,7 +9,7 @@ and one round, as the fixture of tests/test_identify_outputs.py does. Prints the
 referred to the input with its standard error, the time, and both tables against the
 truth.
 
-    .venv/bin/python examples/identification_outputs.py [--samples 1500] [--seed 3]
+    .venv/bin/python examples/identification_outputs.py [--samples 1500] [--seed 5]
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def main() -> None:
     """Runs the comparison and prints it."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=1500, help="record length (default 1500)")
-    parser.add_argument("--seed", type=int, default=3, help="seed of the input (the noise's is 1; default 3)")
+    parser.add_argument("--seed", type=int, default=5, help="seed of the input (the noise's is 1; default 5)")
     args = parser.parse_args()
     root = pathlib.Path(__file__).resolve().parent
     system = io.load_scenario(root / "systems" / "xaxis-motor-load.toml").system

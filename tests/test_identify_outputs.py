@@ -152,7 +152,7 @@ def both_encoders():
     1.7 and -0.5), identified from both encoders and from the load encoder alone, each
     from a start 2 % off the truth (one round: the test is of the structure, not of the
     search)."""
-    u = random_binary(1500, seed=3)
+    u = random_binary(1500, seed=5)
     y = sandlash.simulate(MOTOR_LOAD, u, seed=1).y
     truth_m = ST_M.theta(normalise(MOTOR_LOAD).system)
     load_only = dataclasses.replace(MOTOR_LOAD, l1=sandlash.LinearSubsystem(MOTOR_LOAD.l1.A, MOTOR_LOAD.l1.B,

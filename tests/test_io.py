@@ -408,7 +408,7 @@ def test_write_text_png_and_make_folder(tmp_path):
 
 def test_an_identified_model_as_a_system_file(tmp_path, paper_xaxis):
     class Identified:  # what io needs of an Identification
-        structure = dataclasses.make_dataclass("S", ["n1", "n2"])(2, 2)
+        structure = dataclasses.make_dataclass("S", ["n1", "n2", "p1", "p"])(2, 2, 0, 1)
         criterion = "prediction"
         fit = 0.987654
         system = paper_xaxis.system
