@@ -415,6 +415,8 @@ def test_an_identified_model_as_a_system_file(tmp_path, paper_xaxis):
         prior_x0 = np.zeros(4)
         prior_P0 = 1e-2 * np.eye(4)
         steps = 1234
+        play_u, play_u_std, play_y, play_y_std = 0.32, 0.0015, [12.1], [0.09]
+        converged, sources, initial, offsets_estimated = True, ("rig.csv",), (), True
 
         def table(self):
             return "parameter  estimate  std err\na11        0.5       0.01"
@@ -426,8 +428,13 @@ def test_an_identified_model_as_a_system_file(tmp_path, paper_xaxis):
                         "(docs/identification.md)")
     assert lines[2:5] == ["# simulation fit on the record 0.9877; standard errors:",
                           "#   parameter  estimate  std err", "#   a11        0.5       0.01"]
-    assert "\n".join(lines[5:]) + "\n" == io.scenario_to_toml(sandlash.scenarios.from_identification(
+    body, _, identified = "\n".join(lines[5:]).partition("\n\n# what the identification found")
+    assert body + "\n" == io.scenario_to_toml(sandlash.scenarios.from_identification(
         Identified(), "axis", "from rig.csv")).split("\n", 1)[1]
+    import tomllib
+    assert tomllib.loads(text)["identified"] == dict(play_u=0.32, play_u_std=0.0015, play_y_1=12.1, play_y_1_std=0.09,
+                                                     fit=0.987654, converged=True, criterion="prediction",
+                                                     records=["rig.csv"], offsets_estimated=True, steps=1234)
     path = io.write_identified(tmp_path / "axis.toml", Identified(), name="axis", description="from rig.csv")
     assert path.read_text(encoding="utf-8") == text
     sc = io.load_scenario(path)
