@@ -258,3 +258,53 @@ def test_identify_command_outputs_errors(tmp_path, capsys):
     gap = tmp_path / "gap.csv"
     io.write_csv(gap, ["u", "y_1", "y_3"], [u, y[:, 0], y[:, 1]])
     assert "y_2 is missing" in run("--data", str(gap), "--outputs", "1,1", "--dt", "0.02")
+
+
+def test_two_output_forward_mode_derivatives_match_central_differences():
+    """With the motor encoder (p = 2): e (M, 2), S (M, 2, 2) of the tangent run equal the
+    ukf's to rounding, their derivatives along every entry of z (the two log r_j
+    included) equal central differences of the ukf's own runs, and so does the clean
+    simulation's forward-mode Jacobian that simulation_fit uses (a short record, 1 %
+    from the truth, Q > 0)."""
+    from sandlash import _core
+    from sandlash.identify.batch import Record, _Predictor, _tangents, default_P0, simulate_output
+
+    st = Structure(2, 2, p1=1)
+    theta = np.array([0.4, 0.1, 0.16, 0.26, 0.11, 0.99, 0.15, 0.5, 0.48, 2.5, 0.63])
+    system = st.system(theta, 1e-4, np.diag([1e-4, 1e-3]), dt=0.02)
+    u = random_binary(300, seed=3)
+    y = sandlash.simulate(system, u, seed=5).y.copy()
+    y[5::41] = np.nan  # a few rows missing (identify refuses a row with one output missing)
+    rec = Record(u, y)
+    pred = _Predictor(st, rec, np.zeros(4), default_P0(st, rec))
+    z = np.concatenate([theta, np.log([1e-4, 2e-4, 1e-4, 1e-3])])
+    z = z * (1.0 + 0.01 * np.random.default_rng(7).standard_normal(z.size))
+    every = np.arange(z.size)
+    e0, S0 = pred(z)
+    e, S, Je, JS = pred.sensitivities(z, every)
+    M = 299 - 8  # the updates of k = 1 .. N-1 (at k = 0 the prior is the estimate), less the 8 missing
+    assert e.shape == e0.shape == (M, 2) and S.shape == (M, 2, 2)
+    assert Je.shape == (M, 2, z.size) and JS.shape == (M, 2, 2, z.size)
+    np.testing.assert_allclose(e, e0, rtol=0, atol=1e-12 * np.max(np.abs(e0)))
+    np.testing.assert_allclose(S, S0, rtol=1e-11, atol=1e-14 * np.max(np.abs(S0)))
+    for i in every:
+        h = 1e-6 * max(abs(z[i]), 1e-2)
+        zp, zm = z.copy(), z.copy()
+        zp[i] += h
+        zm[i] -= h
+        (ep, Sp), (em, Sm) = pred(zp), pred(zm)
+        fe, fS = (ep - em) / (2 * h), (Sp - Sm) / (2 * h)
+        np.testing.assert_allclose(Je[..., i], fe, rtol=1e-4, atol=1e-6 * np.max(np.abs(fe)) + 1e-12)
+        np.testing.assert_allclose(JS[..., i], fS, rtol=1e-4, atol=1e-6 * np.max(np.abs(fS)) + 1e-15)
+    # the clean simulation's Jacobian (both outputs)
+    tt = z[:st.size]
+    model = st.core_model(tt, np.zeros((4, 4)), np.eye(2))
+    yc, dy = _core.clean_output_tangent(model, u, np.zeros(4), _tangents(st, tt, np.arange(st.size), 4))
+    np.testing.assert_allclose(yc, simulate_output(st, tt, u), rtol=1e-12, atol=1e-14)
+    for i in range(st.size):
+        h = 1e-7 * abs(tt[i])
+        tp, tm = tt.copy(), tt.copy()
+        tp[i] += h
+        tm[i] -= h
+        fd = (simulate_output(st, tp, u) - simulate_output(st, tm, u)) / (2 * h)
+        np.testing.assert_allclose(dy[..., i], fd, rtol=1e-5, atol=1e-7 * np.max(np.abs(fd)))

@@ -67,7 +67,8 @@ __all__ = [
 ]
 
 
-# Fewer samples than this on a side of the identified backlash draws a warning.
+# Fewer samples than this on a side of the identified backlash (each record run from its
+# estimated start) and the side's parameters are refused as not determined.
 MIN_SIDE_SAMPLES = 20
 # The whiteness check: the largest |autocorrelation| of the normalised innovations at
 # lags 1..WHITE_LAGS must stay below WHITE_FACTOR / sqrt(N). For white innovations each
@@ -534,13 +535,22 @@ def _whiteness_outputs(e: NDArray[np.float64], S: NDArray[np.float64], lags: int
     return tuple(out)
 
 
-def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record]) -> tuple[int, int]:
+def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record],
+           starts: Optional[Sequence[Start]] = None) -> tuple[int, int]:
+    """The samples at which the model ``theta`` is on the rising and on the falling side
+    of its backlash over ``recs``, each record run from its start (x1(0), v(-1); at rest
+    where ``starts`` is None). The start counts: an estimated x1(0) whose transient
+    turns o down engages the falling side though the input never reverses."""
     A11, B11, (d1, m2, d2), _, _ = st.split(theta)
-    alpha, beta = difference_equation(A11, B11)
     rising = falling = 0
-    for rec in recs:
-        o = _lfilter(alpha, beta, rec.u)
-        _, zone = Backlash(1.0, m2, d1, d2).apply(o)
+    for r, rec in enumerate(recs):
+        s = None if starts is None else starts[r]
+        x = np.zeros(st.n1) if s is None else np.array(s.x0[:st.n1], dtype=np.float64)
+        o = np.empty(rec.u.size)
+        for k in range(rec.u.size):  # o(k) = x1_1(k), x1(k+1) = A11 x1(k) + B11 u(k)
+            o[k] = x[0]
+            x = A11 @ x + B11 * rec.u[k]
+        _, zone = Backlash(1.0, m2, d1, d2, 0.0 if s is None else float(s.v0)).apply(o)
         rising += int(np.sum(zone == 1))
         falling += int(np.sum(zone == 3))
     return rising, falling
@@ -786,7 +796,7 @@ def identify(
         bad_names, reason = ([], "") if np.all(np.isfinite(se)) else (
             list(st.names), "the information matrix is singular: the record does not tell the parameters apart")
     white = max(whites)
-    rising, falling = _sides(st, theta, recs)
+    rising, falling = _sides(st, theta, recs, initial)
     side_names: list[str] = []
     side_reasons: list[str] = []
     for count, side, which in ((rising, "rising", ["backlash.d1"]), (falling, "falling", ["backlash.m2", "backlash.d2"])):
@@ -794,9 +804,13 @@ def identify(
             side_names += which
             side_reasons.append(f"the input never engages the {side} side of the identified backlash")
         elif count < MIN_SIDE_SAMPLES:
-            warnings.warn(f"{source}: the identified backlash is on its {side} side at only {count} samples; its "
-                          f"{'d1' if side == 'rising' else 'd2, m2'} are poorly determined: use an input that "
-                          "reverses the motion more often", IdentificationWarning, stacklevel=2)
+            # the side's parameters rest on those few samples alone (the output
+            # depends on m2, d2 only through v at the falling samples, on d1 through
+            # v at the rising ones): an interval from a handful is not credible (the
+            # ramp record's falling side at 3 samples, m2 and d2 11 SE off the truth)
+            side_names += which
+            side_reasons.append(f"the input engages the {side} side of the identified backlash at only {count} "
+                                f"sample{'s' if count != 1 else ''} (at least {MIN_SIDE_SAMPLES} wanted)")
     if side_names:
         # a side never engaged leaves its parameters without information: that
         # explains a singular information, and is the reason to give
@@ -937,7 +951,7 @@ def _z(p: PredictionResult) -> NDArray[np.float64]:
 
 
 def _refit(st: Structure, rec: Records, z: NDArray[np.float64], x0: NDArray[np.float64],
-           P0: NDArray[np.float64], max_iterations: int = 60, fd_step: float = FD_STEPS[0]
+           P0: NDArray[np.float64], max_iterations: int = 60, fd_step: Optional[float] = None
            ) -> Optional[PredictionResult]:
     noise = tuple(float(v) for v in np.exp(z[st.size:]))
     try:
@@ -1021,8 +1035,8 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
     fit within LR_HALF_CHI2 of the best that lies more than two standard errors away
     in that parameter. Returns the names, the reason ([] and "" when every interval
     stands) and the covariance the likelihood supports (the best fit's, or the
-    information's inverse with another finite-difference step of FD_STEPS where only
-    that one passes)."""
+    information's inverse by central differences at a step of FD_STEPS where the
+    forward-mode one does not pass and that one does)."""
     names = list(st.names) + list(st.noise_names)
     k = st.size
     cov = best.cov
@@ -1066,9 +1080,11 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
 
     flat = flat_in(cov)
     if flat:
-        # the finite differences may have straddled a kink of the filter's e(k): the
-        # information with other steps, kept if the likelihood supports it
-        for h in FD_STEPS[1:]:
+        # the forward-mode derivatives are one-sided at a kink of the filter's e(k)
+        # (a sigma point on a line of the band): the information from central
+        # differences at the steps of FD_STEPS instead, kept if the likelihood
+        # supports it
+        for h in FD_STEPS:
             other = _refit(st, rec, z, x0, P0, max_iterations=0, fd_step=h)
             if other is None or not np.all(np.isfinite(other.cov[:k, :k])):
                 continue
@@ -1192,8 +1208,10 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     failures: list[str] = []
     for i, (r, sts) in enumerate(distinct):
         try:
+            # (information=False: a brief fit's covariance is computed below only
+            # where the fit is kept as it is; a rival needs only its theta and nll)
             short.append(prediction_fit(st, records, r.theta, _noise0(st, recs, r, sts), x0=x0_, P0=P0_,
-                                        max_iterations=SHORT_ITERATIONS))
+                                        max_iterations=SHORT_ITERATIONS, information=False))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
@@ -1203,11 +1221,17 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     short.sort(key=lambda p: p.nll)
     results: list[PredictionResult] = []
     for i, p in enumerate(short[:keep]):
-        if p.converged:
-            results.append(p)
-        else:
+        if not p.converged:
             again = _refit(st, records, _z(p), x0_, P0_)
-            results.append(p if again is None or again.nll > p.nll else again)
+            p = p if again is None or again.nll > p.nll else again
+        if p.information is None:
+            # a brief fit kept as it is: its information at its own point, the
+            # numbers its last scoring step would have given
+            at = _refit(st, records, _z(p), x0_, P0_, max_iterations=0)
+            if at is not None:
+                p = dataclasses.replace(p, cov=at.cov, information=at.information,
+                                        evaluations=p.evaluations + at.evaluations)
+        results.append(p)
         if progress is not None:
             progress(f"{label}prediction error", i + 1, min(keep, len(short)))
     # every short fit is returned too: one within 1.92 of the best but far from it in
