@@ -262,11 +262,14 @@ def test_recursive_pls_checks_its_inputs():
         recursive_pls(ST, u, y, TRUTH[:5])
 
 
-def test_read_record_takes_one_output(tmp_path):
+def test_read_record_takes_the_output_columns(tmp_path):
     two = tmp_path / "two.csv"
     io.write_csv(two, ["u", "y_1", "y_2"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
-    with pytest.raises(io.InputError, match="one output"):
-        io.read_record(two)
+    np.testing.assert_array_equal(io.read_record(two).y, [[0.0, 0.0], [1.0, 2.0]])  # y_1 (L1 side) first
+    gap = tmp_path / "gap.csv"
+    io.write_csv(gap, ["u", "y_1", "y_3"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
+    with pytest.raises(io.InputError, match="y_2 is missing"):
+        io.read_record(gap)
     both = tmp_path / "both.csv"
     io.write_csv(both, ["u", "y", "y_1"], [[0.0, 1.0], [0.0, 1.0], [0.0, 2.0]])
     with pytest.raises(io.InputError, match="keep one of them"):
@@ -553,9 +556,9 @@ def test_the_lean_ukf_run_gives_the_estimates_innovations_bit_for_bit():
     z = _z_near_truth()
     (u, y, x0, P0, v0), = pred.records  # one record: its u, y (N, 1), prior and v(-1)
     out = _core.estimate(pred._model(z, v0), "ukf", u, y, x0, P0)
-    e, S = pred(z)
-    np.testing.assert_array_equal(e, out.innovation[out.updated, 0])
-    np.testing.assert_array_equal(S, out.innovation_cov[out.updated, 0, 0])
+    e, S = pred(z)  # (M, p), (M, p, p): p = 1 here
+    np.testing.assert_array_equal(e, out.innovation[out.updated])
+    np.testing.assert_array_equal(S, out.innovation_cov[out.updated])
     assert e.shape[0] == int(np.sum(np.isfinite(rec.y[1:])))
 
 
@@ -570,8 +573,10 @@ def test_forward_mode_sensitivities_match_central_differences():
     pred = _Predictor(ST, rec, x0, P0)
     z = _z_near_truth()
     every = np.arange(z.size)
-    e0, S0 = pred(z)
+    e0, S0 = pred(z)  # one output: the (M, 1) and (M, 1, 1) arrays as (M,)
+    e0, S0 = e0[:, 0], S0[:, 0, 0]
     e, S, Je, JS = pred.sensitivities(z, every)
+    e, S, Je, JS = e[:, 0], S[:, 0, 0], Je[:, 0, :], JS[:, 0, 0, :]
     np.testing.assert_allclose(e, e0, rtol=0, atol=1e-12 * np.max(np.abs(e0)))
     np.testing.assert_allclose(S, S0, rtol=1e-11)
     f = Likelihood(ST, rec, x0, P0)
@@ -582,6 +587,7 @@ def test_forward_mode_sensitivities_match_central_differences():
         zp[i] += h
         zm[i] -= h
         (ep, Sp), (em, Sm) = pred(zp), pred(zm)
+        ep, Sp, em, Sm = ep[:, 0], Sp[:, 0, 0], em[:, 0], Sm[:, 0, 0]
         np.testing.assert_allclose(Je[:, i], (ep - em) / (2 * h), rtol=1e-4, atol=1e-6 * np.max(np.abs(Je[:, i])))
         np.testing.assert_allclose(JS[:, i], (Sp - Sm) / (2 * h), rtol=1e-4, atol=1e-6 * np.max(np.abs(JS[:, i])))
         fd = (f(zp) - f(zm)) / (2 * h)

@@ -980,8 +980,8 @@ def read_u(path: PathLike) -> NDArray[np.float64]:
 
 
 def read_record(path: PathLike) -> Data:
-    """Reads a single-output record of ``u`` and ``y`` (or ``y_1``), and ``t`` when
-    present, for identification; other columns are ignored.
+    """Reads a record of ``u`` and ``y`` (or ``y_1`` .. ``y_p``, the L1-side columns
+    first), and ``t`` when present, for identification; other columns are ignored.
 
     Parameters
     ----------
@@ -991,32 +991,34 @@ def read_record(path: PathLike) -> Data:
     Returns
     -------
     Data
-        With ``x`` and ``x_clean`` None.
+        With ``y`` of shape (N, p) and ``x`` and ``x_clean`` None.
 
     Raises
     ------
     InputError
         As :func:`read_data` (except that ``t`` is not compared with a sample time:
-        it must be >= 0 and rise); and when the file has more than one output column
-        (``y_2`` ..), since identification handles one output.
+        it must be >= 0 and rise); a file with both ``y`` and ``y_1``, or with
+        ``y_1 .. y_p`` not numbered from 1 without a gap.
     """
     table = _read_table(path)
     _require(path, table, ["u"], "the input")
-    if "y_2" in table.columns:
-        raise InputError("the file has the columns y_1, y_2, ..: identification handles one output (a column "
-                         "'y' or 'y_1')", path, line=1)
     if "y" in table.columns and "y_1" in table.columns:
         raise InputError("both 'y' and 'y_1' are present; keep one of them", path, line=1)
-    name = "y_1" if "y_1" in table.columns else "y"
-    _require(path, table, [name], "the measured output; 'y_1' is accepted too")
+    numbered = sorted(int(c[2:]) for c in table.columns if re.fullmatch(r"y_[1-9][0-9]*", c))
+    if numbered and numbered != list(range(1, len(numbered) + 1)):
+        gap = next(j for j in range(1, len(numbered) + 2) if j not in numbered)
+        raise InputError(f"the output columns are {', '.join(f'y_{j}' for j in numbered)}: y_{gap} is missing "
+                         "(the columns y_1 .. y_p are numbered from 1)", path, line=1)
+    names = [f"y_{j}" for j in numbered] if numbered else ["y"]
+    _require(path, table, names[:1], "the measured output; 'y_1' is accepted too")
     _require_rows(path, table)
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
-    y = _parse_column(path, table, name, missing_ok=True, what="a measurement")
+    y = np.column_stack([_parse_column(path, table, name, missing_ok=True, what="a measurement") for name in names])
     t = _parse_column(path, table, "t", missing_ok=False, what="the time t") if "t" in table.columns else None
     _check_k(path, table)
     if t is not None:
         _check_t(path, table, t, None)
-    return Data(u=u, y=np.ascontiguousarray(y[:, None]), t=t, x=None, x_clean=None)
+    return Data(u=u, y=np.ascontiguousarray(y), t=t, x=None, x_clean=None)
 
 
 def _rows(a: NDArray[np.float64], N: int, width: int, field: str) -> NDArray[np.float64]:
@@ -1292,10 +1294,11 @@ class _Reader:
             raise self.error(f"identified must be a table, got {_describe(t)}", "identified")
         for key, value in t.items():
             full = f"identified.{key}"
-            kind = _IDENTIFIED_KEYS.get(key) or ("number" if re.fullmatch(r"play_y_[1-9][0-9]*(_std)?", key) else None)
+            kind = _IDENTIFIED_KEYS.get(key) or ("number" if re.fullmatch(r"play_y_[1-9][0-9]*(_std)?", key) else
+                                                 "numbers" if re.fullmatch(r"offsets_y_[1-9][0-9]*", key) else None)
             if kind is None:
                 raise self.error(f"unknown key {full!r} (expected one of {', '.join(_IDENTIFIED_KEYS)}, "
-                                 "play_y_<j>, play_y_<j>_std)", full)
+                                 "play_y_<j>, play_y_<j>_std, offsets_y_<j>)", full)
             if kind == "number":
                 self.number(value, full)
             elif kind == "integer":
@@ -1686,7 +1689,7 @@ def identification_to_toml(result: Identification, name: str = "identified", des
     with its standard error); then the table ``[identified]``: ``play_u`` and
     ``play_u_std`` (the play referred to the input), ``play_y_1`` and ``play_y_1_std``
     (the lost motion at the output), ``fit``, ``converged``, ``criterion``,
-    ``dt_source``, ``records`` (their names), ``offsets`` (each record's output offset),
+    ``dt_source``, ``records`` (their names), ``offsets`` (each record's output offset; with several outputs ``offsets_y_1`` .. one list per output),
     ``offsets_estimated`` and ``steps`` (docs/identification.md defines them; a
     standard error that is withheld is left out). :func:`load_scenario` reads it back
     like any system file.
@@ -1713,8 +1716,9 @@ def identification_to_toml(result: Identification, name: str = "identified", des
 
     text = scenario_to_toml(from_identification(result, name, description))
     head, rest = text.split("\n", 1)
+    norm = "m1 = 1, B22[0] = 1" if not result.structure.p1 else "m1 = 1, B22[0] free, y_1 = o (the motor encoder)"
     notes = [f"# identified with orders ({result.structure.n1}, {result.structure.n2}), criterion "
-             f"{result.criterion}, normalised m1 = 1, B22[0] = 1 (docs/identification.md)",
+             f"{result.criterion}, normalised {norm} (docs/identification.md)",
              f"# simulation fit on the record {result.fit:.4f}; standard errors:"]
     notes += ["#   " + line for line in result.table().splitlines()]
     items: list[tuple[str, Any]] = [("play_u", result.play_u), ("play_u_std", result.play_u_std)]
@@ -1725,8 +1729,11 @@ def identification_to_toml(result: Identification, name: str = "identified", des
         items.append(("dt_source", dt_source))
     if result.sources:
         items.append(("records", list(result.sources)))
-    if result.initial:
+    if result.initial and result.structure.p == 1:
         items.append(("offsets", [s.offset for s in result.initial]))
+    elif result.initial:  # one list per output: offsets_y_j holds each record's offset of y_j
+        for j in range(result.structure.p):
+            items.append((f"offsets_y_{j + 1}", [float(np.asarray(s.offset).reshape(-1)[j]) for s in result.initial]))
     items += [("offsets_estimated", bool(result.offsets_estimated)), ("steps", int(result.steps))]
     table = ["", "# what the identification found (docs/identification.md); the model does not use it",
              "[identified]"]

@@ -13,10 +13,12 @@ issue that comes within a few per cent of a 20000-particle filter):
     -log L = 1/2 sum_k [ log S(k) + e(k)^2 / S(k) ] + const,
 
 over the model parameters and the noise variances Q = diag(q1 I_n1, q2 I_n2), R = r,
-i.e. the noise is estimated from the residuals of the filter. The iteration is Fisher
+i.e. the noise is estimated from the residuals of the filter. With p outputs (a motor
+encoder and the load's) e(k) is a p-vector, S(k) a p x p matrix, R = diag(r_1 .. r_p),
+and -log L = 1/2 sum_k [ log det S(k) + e(k)' S(k)^-1 e(k) ]. The iteration is Fisher
 scoring with Levenberg damping; e(k) and S(k) are differentiated in forward mode: one
 run of the filter over dual numbers (``_core.ukf_tangent``) carries the derivatives
-along every parameter, in place of 2 (size + 3) runs of central differences (which
+along every parameter, in place of 2 (size + 2 + p) runs of central differences (which
 remain as an option, ``fd_step``). The inverse of the Fisher information,
 
     I = sum_k [ de/dθ' de/dθ / S + 1/2 dS/dθ' dS/dθ / S^2 ],
@@ -38,7 +40,7 @@ from .. import _checks, _core
 from ..model import covariance
 from .structure import Structure
 
-__all__ = ["check_stable", "parameter_bounds", "inverse_information", "Record", "Records", "parts", "SimulationResult",
+__all__ = ["check_stable", "parameter_bounds", "inverse_information", "fisher_scoring", "Record", "Records", "parts", "SimulationResult",
            "PredictionResult",
            "Likelihood", "simulation_fit", "prediction_fit", "simulate_output"]
 
@@ -59,8 +61,9 @@ class Record:
     ----------
     u : ndarray, shape (N,)
         The input, finite, float64.
-    y : ndarray, shape (N,)
-        The single output, float64; NaN marks a missing sample (with any output offset
+    y : ndarray, shape (N,) or (N, p)
+        The output, float64: (N,) for the load-side output alone, (N, p) with a motor
+        encoder (its column first); NaN marks a missing sample (with any output offset
         already removed: the filter sees y as it is).
     x0 : ndarray, shape (n,), optional
         This record's filter prior mean; None (default) takes the fit's ``x0``.
@@ -143,7 +146,7 @@ def default_P0(st: Structure, rec: Records) -> NDArray[np.float64]:
     (n, n) ndarray
         The prior covariance.
     """
-    y = np.concatenate([r.y for r in parts(rec)])
+    y = np.concatenate([r.y.reshape(-1) for r in parts(rec)])
     ok = np.isfinite(y)
     return max(1e-4 * float(np.var(y[ok])), 1e-12) * np.eye(st.n1 + st.n2)
 
@@ -162,13 +165,14 @@ def simulate_output(st: Structure, theta: ArrayLike, u: ArrayLike) -> NDArray[np
 
     Returns
     -------
-    (N,) ndarray
+    (N,) or (N, p) ndarray
         y(k) for k = 0 .. N-1 of the model without noise, from x(0) = 0 and the
-        backlash's v(-1) = 0.
+        backlash's v(-1) = 0: (N,) for one output, (N, p) with the motor encoder.
     """
     n = st.n1 + st.n2
-    model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
-    return _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), np.zeros(n))[:, 0]
+    model = st.core_model(theta, np.zeros((n, n)), np.eye(st.p))
+    out = _core.clean_output(model, np.ascontiguousarray(u, dtype=np.float64), np.zeros(n))
+    return out[:, 0] if st.p == 1 else out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,11 +278,13 @@ def simulation_fit(st: Structure, rec: Record, theta0: ArrayLike, *, max_evaluat
         # taken by the values, as the simulation takes them), instead of 2 size
         # simulations of central differences
         try:
-            model = st.core_model(theta, np.zeros((n, n)), np.eye(1))
+            model = st.core_model(theta, np.zeros((n, n)), np.eye(st.p))
             _, dy = _core.clean_output_tangent(model, u, zeros, _tangents(st, theta, every, n))
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
             return np.zeros((y.shape[0], st.size))
-        J = dy[ok, 0, :]
+        # the rows of the observed samples, in the order of rec.y[ok] (row-major over
+        # (k, output) with the motor encoder)
+        J = dy[ok] if ok.ndim == 2 else dy[ok, 0, :]
         return J if np.all(np.isfinite(J)) else np.zeros((y.shape[0], st.size))
 
     with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
@@ -302,16 +308,18 @@ class PredictionResult:
     theta : ndarray, shape (size,)
         The model parameters (order of :attr:`Structure.names`).
     q1, q2, r : float
-        The noise variances, Q = diag(q1 I_n1, q2 I_n2), R = r.
-    cov : ndarray, shape (size + 3, size + 3)
-        The inverse Fisher information of [theta, log q1, log q2, log r] (inf
+        The noise variances, Q = diag(q1 I_n1, q2 I_n2), R = r (with several
+        outputs, r is R's first diagonal entry; ``rs`` has them all).
+    cov : ndarray, shape (size + 2 + p, size + 2 + p)
+        The inverse Fisher information of [theta, log q1, log q2, log r_1 ..] (inf
         throughout where the information is singular, NaN in the rows and columns of
         a parameter held fixed).
     nll : float
         -log L at the optimum (without the constant).
-    innovation, innovation_var : ndarray, shape (M,)
+    innovation, innovation_var : ndarray, shape (M,), or (M, p) and (M, p, p)
         The filter's innovations e(k) at the M steps it updated (the observed steps
-        after k = 0) and their variances S(k).
+        after k = 0) and their variances S(k) (with several outputs, the vectors and
+        their covariance matrices).
     iterations : int
         The number of scoring iterations run.
     converged : bool
@@ -324,6 +332,8 @@ class PredictionResult:
     information : ndarray, optional
         The Fisher information over the free entries of [theta, log q1, log q2,
         log r] at the optimum (the matrix ``cov`` inverts); None when not computed.
+    rs : tuple of float, default ()
+        R's diagonal, r_1 .. r_p (empty means (r,): one output).
     """
 
     theta: NDArray[np.float64]
@@ -338,6 +348,12 @@ class PredictionResult:
     converged: bool
     evaluations: int = 0
     information: Optional[NDArray[np.float64]] = None
+    rs: tuple[float, ...] = ()
+
+    @property
+    def noise(self) -> NDArray[np.float64]:
+        """The noise variances (q1, q2, r_1 .. r_p), in the order of ``cov``'s last rows."""
+        return np.array((self.q1, self.q2) + (self.rs or (self.r,)))
 
     @property
     def theta_se(self) -> NDArray[np.float64]:
@@ -348,14 +364,15 @@ class PredictionResult:
 
     @property
     def noise_se(self) -> NDArray[np.float64]:
-        """Standard errors of (q1, q2, r), by the delta method from log space."""
+        """Standard errors of (q1, q2, r_1 .. r_p), by the delta method from log space."""
         k = self.theta.shape[0]
-        return np.array([self.q1, self.q2, self.r]) * np.sqrt(np.diag(self.cov)[k:])
+        return self.noise * np.sqrt(np.diag(self.cov)[k:])
 
 
 def _tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: int) -> "_core.Tangents":
     """The derivatives of the core model's entries along the entries ``idx`` of
-    z = [theta, log q1, log q2, log r] (or of theta alone: no index past st.size), as
+    z = [theta, log q1, log q2, log r_1 .. log r_p] (or of theta alone: no index past
+    st.size), as
     the 11 arrays ``_core.ukf_tangent`` and ``_core.clean_output_tangent`` take. The
     blocks are linear in theta (each parameter is one entry of A11, B11, the backlash,
     A22 or B22), so a parameter's derivative is its block of the unit vector; Q and R
@@ -367,7 +384,8 @@ def _tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: i
     da22 = np.zeros((m, n2, n2))
     db22 = np.zeros((m, n2))
     dq = np.zeros((m, n, n))
-    dr = np.zeros((m, 1, 1))
+    p = st.p
+    dr = np.zeros((m, p, p))
     zero = np.zeros(st.size)
     A11_0, B11_0, _, A22_0, B22_0 = st.split(zero)
     b = st.backlash_slice.start
@@ -384,22 +402,24 @@ def _tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: i
             dq[a, :n1, :n1] = np.exp(z[i]) * np.eye(n1)
         elif i == st.size + 1:
             dq[a, n1:, n1:] = np.exp(z[i]) * np.eye(n2)
-        else:
-            dr[a, 0, 0] = np.exp(z[i])
-    return (da11, db11, np.zeros((m, n1)), dbl, da22, db22, np.zeros((m, 1, n)), dq, dr, np.zeros((m, n)),
+        else:  # log r_j: R's j-th diagonal entry
+            j = i - st.size - 2
+            dr[a, j, j] = np.exp(z[i])
+    return (da11, db11, np.zeros((m, n1)), dbl, da22, db22, np.zeros((m, p, n)), dq, dr, np.zeros((m, n)),
             np.zeros((m, n, n)))
 
 
 class _Predictor:
-    """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r]
-    (``_core.ukf_innovations``: the numbers of ``_core.estimate(model, "ukf", ...)``
-    without its states and covariances), and their derivatives in z by forward-mode
-    differentiation (:meth:`sensitivities`)."""
+    """e(k), S(k) of the ukf for a parameter vector z = [theta, log q1, log q2, log r_1
+    .. log r_p]: e of shape (M, p), S (M, p, p) (``_core.ukf_innovations``: the
+    numbers of ``_core.estimate(model, "ukf", ...)`` without its states and
+    covariances), and their derivatives in z by forward-mode differentiation
+    (:meth:`sensitivities`)."""
 
     def __init__(self, st: Structure, rec: Records, x0: NDArray[np.float64], P0: NDArray[np.float64]) -> None:
         self.st = st
         # per record: u, y, the prior and v(-1); a record's own prior overrides the fit's
-        self.records = [(np.ascontiguousarray(r.u), np.ascontiguousarray(r.y.reshape(-1, 1)),
+        self.records = [(np.ascontiguousarray(r.u), np.ascontiguousarray(r.y.reshape(r.u.shape[0], -1)),
                          x0 if r.x0 is None else np.ascontiguousarray(r.x0),
                          P0 if r.P0 is None else np.ascontiguousarray(r.P0), float(r.v0)) for r in parts(rec)]
         self.calls = 0
@@ -407,17 +427,17 @@ class _Predictor:
 
     def _model(self, z: NDArray[np.float64], v0: float = 0.0) -> "_core.CoreModel":
         st = self.st
-        theta, (lq1, lq2, lr) = z[:st.size], z[st.size:]
+        theta, lq1, lq2, lr = z[:st.size], z[st.size], z[st.size + 1], z[st.size + 2:]
         q = np.concatenate([np.full(st.n1, np.exp(lq1)), np.full(st.n2, np.exp(lq2))])
-        return st.core_model(theta, np.diag(q), np.array([[np.exp(lr)]]), v0=v0)
+        return st.core_model(theta, np.diag(q), np.diag(np.exp(lr)), v0=v0)
 
     def __call__(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         self.calls += 1
         es, Ss = [], []
         for u, y, x0, P0, v0 in self.records:  # the records' likelihoods add: their innovations stack
             e, S, updated = _core.ukf_innovations(self._model(z, v0), u, y, x0, P0)
-            es.append(e[updated, 0])
-            Ss.append(S[updated, 0, 0])
+            es.append(e[updated])
+            Ss.append(S[updated])
         if len(es) == 1:
             return es[0], Ss[0]
         return np.concatenate(es), np.concatenate(Ss)
@@ -430,17 +450,17 @@ class _Predictor:
 
         Parameters
         ----------
-        z : (size + 3,) ndarray
-            [theta, log q1, log q2, log r].
+        z : (size + 2 + p,) ndarray
+            [theta, log q1, log q2, log r_1 .. log r_p].
         idx : (m,) int ndarray
             The entries of z to differentiate by (at most 32).
 
         Returns
         -------
-        e, S : (M,) ndarrays
+        e, S : (M, p), (M, p, p) ndarrays
             As :meth:`__call__` (to rounding: the tangent run propagates P, the ukf its
             factor).
-        Je, JS : (M, m) ndarrays
+        Je, JS : (M, p, m), (M, p, p, m) ndarrays
             Their derivatives.
         """
         self.sensitivity_calls += 1
@@ -449,7 +469,7 @@ class _Predictor:
         runs = []
         for u, y, x0, P0, v0 in self.records:
             e, S, de, dS, updated = _core.ukf_tangent(self._model(z, v0), u, y, x0, P0, t)
-            runs.append((e[updated, 0], S[updated, 0, 0], de[updated, 0, :], dS[updated, 0, 0, :]))
+            runs.append((e[updated], S[updated], de[updated], dS[updated]))
         if len(runs) == 1:
             return runs[0]
         e, S, Je, JS = (np.concatenate([r[i] for r in runs]) for i in range(4))
@@ -483,6 +503,48 @@ GAIN_TOL = 0.01
 MAX_CONDITION = 1e12
 
 
+def fisher_scoring(e: NDArray[np.float64], S: NDArray[np.float64], Je: NDArray[np.float64],
+                   JS: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The Fisher information and the gradient of -log L from the innovations and
+    their derivatives.
+
+    With W = S^-1, I_ij = sum_k [de_i' W de_j + 1/2 tr(W dS_i W dS_j)] and
+    g_i = sum_k [e' W de_i + 1/2 tr(W dS_i) - 1/2 e' W dS_i W e].
+
+    Parameters
+    ----------
+    e : (M, p) ndarray
+        The innovations.
+    S : (M, p, p) ndarray
+        Their covariances.
+    Je : (M, p, m) ndarray
+        de/dz over the m free parameters.
+    JS : (M, p, p, m) ndarray
+        dS/dz.
+
+    Returns
+    -------
+    info : (m, m) ndarray
+        The Fisher information.
+    grad : (m,) ndarray
+        The gradient of -log L.
+    """
+    if e.shape[1] == 1:  # one output: scalar arithmetic (the results of before issue 11)
+        je, js, e1 = Je[:, 0, :], JS[:, 0, 0, :], e[:, 0]
+        w = 1.0 / S[:, 0, 0]
+        info = (je * w[:, None]).T @ je + 0.5 * (js * (w * w)[:, None]).T @ js
+        grad = je.T @ (e1 * w) + 0.5 * js.T @ (w - e1 * e1 * w * w)
+        return info, grad
+    W = np.linalg.inv(S)
+    WJ = np.einsum("kab,kbi->kai", W, Je)
+    WdS = np.einsum("kab,kbci->kaci", W, JS)
+    We = np.einsum("kab,kb->ka", W, e)
+    info = np.einsum("kai,kaj->ij", Je, WJ) + 0.5 * np.einsum("kabi,kbaj->ij", WdS, WdS)
+    grad = (np.einsum("ka,kai->i", We, Je) + 0.5 * np.einsum("kaai->i", WdS)
+            - 0.5 * np.einsum("ka,kabi,kb->i", We, JS, We))
+    return info, grad
+
+
 def inverse_information(info: NDArray[np.float64]) -> NDArray[np.float64]:
     """The inverse of a Fisher information (or J'J) matrix, or a matrix of inf when it
     is singular: a non-positive diagonal entry, or a condition number of the
@@ -513,7 +575,23 @@ def inverse_information(info: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _nll(e: NDArray[np.float64], S: NDArray[np.float64]) -> float:
-    return 0.5 * float(np.sum(np.log(S) + e * e / S))
+    """1/2 sum_k [log det S(k) + e(k)' S(k)^-1 e(k)] of e (M, p), S (M, p, p) (or e, S
+    of shape (M,): one output)."""
+    if e.ndim == 1 or e.shape[1] == 1:
+        e1, S1 = e.reshape(-1), S.reshape(-1)
+        return 0.5 * float(np.sum(np.log(S1) + e1 * e1 / S1))
+    _, logdet = np.linalg.slogdet(S)
+    quad = np.einsum("ka,ka->", e, np.linalg.solve(S, e[..., None])[..., 0])
+    return 0.5 * float(np.sum(logdet) + quad)
+
+
+def _usable(e: NDArray[np.float64], S: NDArray[np.float64]) -> bool:
+    """Whether the innovations are finite and their covariances positive definite."""
+    if not np.all(np.isfinite(e)) or not np.all(np.isfinite(S)):
+        return False
+    if S.ndim <= 1 or S.shape[-1] == 1:
+        return bool(np.all(S > 0))
+    return bool(np.all(np.linalg.eigvalsh(S) > 0))
 
 
 class Likelihood:
@@ -546,8 +624,8 @@ class Likelihood:
 
         Parameters
         ----------
-        z : (size + 3,) ndarray
-            [theta, log q1, log q2, log r].
+        z : (size + 2 + p,) ndarray
+            [theta, log q1, log q2, log r_1 .. log r_p].
 
         Returns
         -------
@@ -560,7 +638,7 @@ class Likelihood:
             e, S = self._pred(z)
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
             return float("inf")
-        if not (np.all(np.isfinite(e)) and np.all(S > 0)):
+        if not _usable(e, S):
             return float("inf")
         return _nll(e, S)
 
@@ -569,7 +647,7 @@ def prediction_fit(
     st: Structure,
     rec: Records,
     theta0: ArrayLike,
-    noise0: tuple[float, float, float],
+    noise0: Sequence[float],
     *,
     x0: Optional[ArrayLike] = None,
     P0: Optional[ArrayLike] = None,
@@ -593,9 +671,9 @@ def prediction_fit(
     theta0 : array_like, (size,)
         The starting parameters (order of :attr:`Structure.names`); must be stable,
         and are moved into :func:`parameter_bounds`.
-    noise0 : tuple of 3 floats
-        The starting (q1, q2, r), all > 0; the fit works on their logarithms, kept in
-        [-60, 20].
+    noise0 : sequence of 2 + p floats
+        The starting (q1, q2, r_1 .. r_p), all > 0; the fit works on their
+        logarithms, kept in [-60, 20].
     x0 : array_like, (n,), optional
         The filter's prior mean, as :func:`sandlash.estimate` takes it; default zeros
         (the record starts at rest).
@@ -642,8 +720,10 @@ def prediction_fit(
     P0 = default_P0(st, rec) if P0 is None else covariance(P0, n, "P0", definite=False)
     pred = _Predictor(st, rec, x0, np.ascontiguousarray(P0))
     lb, ub = parameter_bounds(st)
-    lb = np.concatenate([lb, np.full(3, -60.0)])
-    ub = np.concatenate([ub, np.full(3, 20.0)])
+    lb = np.concatenate([lb, np.full(st.noise_size, -60.0)])
+    ub = np.concatenate([ub, np.full(st.noise_size, 20.0)])
+    if len(noise0) != st.noise_size:
+        raise ValueError(f"noise0 must hold {st.noise_size} variances (q1, q2 and one r per output), got {len(noise0)}")
     if min(noise0) <= 0:
         raise ValueError(f"noise0 must be positive, got {noise0}")
     check_stable(st, np.asarray(theta0, dtype=np.float64))
@@ -655,7 +735,7 @@ def prediction_fit(
             e, S = pred(zz)
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
             return np.inf, np.empty(0), np.empty(0)
-        if not (np.all(np.isfinite(e)) and np.all(S > 0)):
+        if not _usable(e, S):
             return np.inf, e, S
         return _nll(e, S), e, S
 
@@ -670,8 +750,9 @@ def prediction_fit(
             # derivatives are exact where central differences straddle kinks
             _, _, Je, JS = pred.sensitivities(zz, free_idx)
             return Je, JS
-        Je = np.empty((e.shape[0], free_idx.size))
-        JS = np.empty((e.shape[0], free_idx.size))
+        # de/dz of shape e.shape + (free,), dS/dz of S.shape + (free,)
+        Je = np.empty(e.shape + (free_idx.size,))
+        JS = np.empty(S.shape + (free_idx.size,))
         for col, i in enumerate(free_idx):
             h = fd_step * max(abs(zz[i]), 1e-2) if i < st.size else 10.0 * fd_step
             zp, zm = zz.copy(), zz.copy()
@@ -679,17 +760,14 @@ def prediction_fit(
             zm[i] = max(zz[i] - h, lb[i])  # one-sided at a bound
             ep, Sp = pred(zp)
             em, Sm = pred(zm)
-            Je[:, col] = (ep - em) / (zp[i] - zm[i])
-            JS[:, col] = (Sp - Sm) / (zp[i] - zm[i])
+            Je[..., col] = (ep - em) / (zp[i] - zm[i])
+            JS[..., col] = (Sp - Sm) / (zp[i] - zm[i])
         return Je, JS
 
     def scoring(zz: NDArray[np.float64], e: NDArray[np.float64],
                 S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         Je, JS = jacobians(zz, e, S)
-        w = 1.0 / S
-        info = (Je * w[:, None]).T @ Je + 0.5 * (JS * (w * w)[:, None]).T @ JS
-        grad = Je.T @ (e * w) + 0.5 * JS.T @ (w - e * e * w * w)
-        return info, grad
+        return fisher_scoring(e, S, Je, JS)
 
     f, e, S = evaluate(z)
     if not np.isfinite(f):
@@ -740,8 +818,10 @@ def prediction_fit(
     cov = np.full((z.shape[0], z.shape[0]), np.nan)
     if final is not None:
         cov[np.ix_(free_idx, free_idx)] = inverse_information(final)
-    q1, q2, r = (float(np.exp(x)) for x in z[st.size:])
-    return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=r, cov=cov, nll=f, innovation=e,
+    q1, q2, *rs = (float(np.exp(x)) for x in z[st.size:])
+    if st.p == 1:
+        e, S = e[:, 0], S[:, 0, 0]
+    return PredictionResult(theta=z[:st.size].copy(), q1=q1, q2=q2, r=rs[0], cov=cov, nll=f, innovation=e,
                             innovation_var=S, iterations=it, converged=converged,
                             evaluations=pred.calls + pred.sensitivity_calls,
-                            information=final)
+                            information=final, rs=tuple(rs) if st.p > 1 else ())
