@@ -325,6 +325,26 @@ impl<const M: usize> DualModel<M> {
         dm
     }
 
+    /// The state's next value [A11 x1 + B11 u; A22 x2 + B22 v] (the sandwich's
+    /// transition given the backlash output v), written to `next[..n1 + n2]`.
+    #[inline(always)]
+    fn transition(&self, x: &[D<M>], uk: f64, v: D<M>, n1: usize, n2: usize, next: &mut [D<M>]) {
+        for i in 0..n1 {
+            let mut acc = self.b11[i].scale(uk);
+            for q in 0..n1 {
+                acc.fma(&self.a11[i * n1 + q], &x[q]);
+            }
+            next[i] = acc;
+        }
+        for i in 0..n2 {
+            let mut acc = self.b22[i] * v;
+            for q in 0..n2 {
+                acc.fma(&self.a22[i * n2 + q], &x[n1 + q]);
+            }
+            next[n1 + i] = acc;
+        }
+    }
+
     /// The play operator (as [`Backlash::play`]), the branch taken by the values.
     #[inline(always)]
     fn play(&self, o: D<M>, v_prev: D<M>) -> D<M> {
@@ -513,20 +533,7 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
             let v = dm.play(o, pt[n]);
             sig_o[s] = o.v;
             let row = &mut pred[s * LX..s * LX + l];
-            for i in 0..n1 {
-                let mut acc = dm.b11[i].scale(uk);
-                for q in 0..n1 {
-                    acc.fma(&dm.a11[i * n1 + q], &pt[q]);
-                }
-                row[i] = acc;
-            }
-            for i in 0..n2 {
-                let mut acc = dm.b22[i] * v;
-                for q in 0..n2 {
-                    acc.fma(&dm.a22[i * n2 + q], &pt[n1 + q]);
-                }
-                row[n1 + i] = acc;
-            }
+            dm.transition(&pt, uk, v, n1, n2, row);
             row[n] = v;
             for i in 0..l {
                 pm[i] += row[i].scale(w);
@@ -746,20 +753,7 @@ fn clean_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], x0: &[f
             y[k * p + a] = if c != 0.0 { acc.v + c } else { acc.v };
             dy[(k * p + a) * dirs..(k * p + a + 1) * dirs].copy_from_slice(&acc.d[..dirs]);
         }
-        for i in 0..n1 {
-            let mut acc = dm.b11[i].scale(uk);
-            for q in 0..n1 {
-                acc.fma(&dm.a11[i * n1 + q], &x[q]);
-            }
-            next[i] = acc;
-        }
-        for i in 0..n2 {
-            let mut acc = dm.b22[i] * v;
-            for q in 0..n2 {
-                acc.fma(&dm.a22[i * n2 + q], &x[n1 + q]);
-            }
-            next[n1 + i] = acc;
-        }
+        dm.transition(&x, uk, v, n1, n2, &mut next);
         x = next;
         if !x[..n].iter().all(|v| v.finite()) {
             let vals: [f64; MS] = core::array::from_fn(|i| x[i].v);
