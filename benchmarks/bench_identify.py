@@ -61,7 +61,8 @@ def main() -> int:
     z = np.concatenate([theta, np.log([1e-5, 1e-5, 1e-4])])
     model = pred._model(z)
     t_ukf = best_of(lambda: pred(z), number=5)
-    t_est = best_of(lambda: _core.estimate(model, "ukf", pred.u, pred.y, pred.x0, pred.P0), number=5)
+    u1, y1, x01, P01, _ = pred.records[0]
+    t_est = best_of(lambda: _core.estimate(model, "ukf", u1, y1, x01, P01), number=5)
     all_z = np.arange(z.size)
     t_tan = best_of(lambda: pred.sensitivities(z, all_z), repeat=3, number=3)
     print(f"N = {N} samples")
