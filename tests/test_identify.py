@@ -883,3 +883,40 @@ def test_the_identified_table_is_read_back_and_checked(tmp_path):
         bad.write_text(base + f"\n[identified]\n{line}\n")
         with pytest.raises(io.InputError, match=re.escape(message)):
             io.load_scenario(bad)
+
+
+def test_the_likelihood_fit_never_runs_the_filter_on_an_unstable_model(monkeypatch):
+    """A trial point of the scoring's line search with a pole outside the unit circle
+    is refused before the filter runs (on two of the coverage study's first three
+    square-plus-sine records the search accepted an L1 pole of modulus 22.6 and 51,
+    whose forward-mode run then raised DivergenceError out of identify), and a
+    forward-mode run that fails ends the fit, not converged, instead of raising."""
+    from sandlash import _core
+    from sandlash.identify import batch
+
+    rec = _short_record()
+    seen = []
+    plain = batch._Predictor.__call__
+
+    def watched(self, zz):
+        seen.append(zz.copy())
+        return plain(self, zz)
+
+    monkeypatch.setattr(batch._Predictor, "__call__", watched)
+    # a start on the edge of stability: L1's poles at modulus 0.995 (A11's last row
+    # [-0.99, 1.99] has the double pole 0.995), so the damped steps cross the edge
+    theta = TRUTH.copy()
+    theta[0], theta[1] = -0.990025, 1.99
+    batch.prediction_fit(ST, rec, theta, (1e-4, 2e-4, 1e-3), max_iterations=8)
+    assert seen
+    for zz in seen:
+        A11, _, _, A22, _ = ST.split(zz[:ST.size])
+        assert max(np.max(np.abs(np.linalg.eigvals(A11))), np.max(np.abs(np.linalg.eigvals(A22)))) < 1.0
+
+    def diverging(self, zz, idx):
+        raise _core.DivergenceError("ukf: the estimate became non-finite at step 187")
+
+    monkeypatch.setattr(batch._Predictor, "sensitivities", diverging)
+    res = batch.prediction_fit(ST, rec, TRUTH, (1e-4, 2e-4, 1e-3))
+    assert not res.converged and res.information is None
+    assert np.all(np.isnan(res.cov))

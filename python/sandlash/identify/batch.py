@@ -205,6 +205,12 @@ class SimulationResult:
     converged: bool = True
 
 
+def _stable(st: Structure, theta: NDArray[np.float64]) -> bool:
+    """Whether both blocks of ``theta`` have every pole inside the unit circle."""
+    A11, _, _, A22, _ = st.split(theta)
+    return all(float(np.max(np.abs(np.linalg.eigvals(A)))) < 1.0 for A in (A11, A22))
+
+
 def check_stable(st: Structure, theta: ArrayLike, what: str = "the start") -> None:
     """Refuses a parameter vector with a block whose poles are not inside the unit
     circle (its simulation would grow without bound).
@@ -731,6 +737,12 @@ def prediction_fit(
     z = np.clip(z, lb, ub)
 
     def evaluate(zz: NDArray[np.float64]) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+        # a trial point with an unstable block is no model of the record (identify
+        # refuses such a result), though the filter may survive it for a while: on
+        # a square-plus-sine record the line search accepted an L1 pole of modulus
+        # 22.6, whose forward-mode run then overflowed (and raised) at step 187
+        if not _stable(st, zz[:st.size]):
+            return np.inf, np.empty(0), np.empty(0)
         try:
             e, S = pred(zz)
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
@@ -778,7 +790,13 @@ def prediction_fit(
     scored: Optional[NDArray[np.float64]] = None
     last: tuple[NDArray[np.float64], NDArray[np.float64]] = (np.empty((0, 0)), np.empty(0))
     for it in range(1, max_iterations + 1):
-        info, grad = last = scoring(z, e, S)
+        try:
+            info, grad = last = scoring(z, e, S)
+        except (ArithmeticError, _core.NonFiniteError):
+            # the forward-mode run overflowed where the plain run did not (a model
+            # on the edge of stability): stop here, not converged, without information
+            last, scored, it = (np.empty((0, 0)), np.empty(0)), None, it - 1
+            break
         scored = z
         # the Newton decrement g' I^-1 g: about twice the gain still available
         try:
@@ -814,7 +832,12 @@ def prediction_fit(
             break
     # the information at the optimum: the last iteration's when it was computed there
     # (a convergence at the top of an iteration, or no step accepted), else anew
-    final: Optional[NDArray[np.float64]] = last[0] if scored is z else (scoring(z, e, S)[0] if information else None)
+    final: Optional[NDArray[np.float64]] = last[0] if scored is z else None
+    if final is None and information:
+        try:
+            final = scoring(z, e, S)[0]
+        except (ArithmeticError, _core.NonFiniteError):
+            final = None
     cov = np.full((z.shape[0], z.shape[0]), np.nan)
     if final is not None:
         cov[np.ix_(free_idx, free_idx)] = inverse_information(final)
