@@ -301,7 +301,7 @@ def test_identify_command_round_trips_through_estimate(tmp_path, capsys):
     capsys.readouterr()
     png = tmp_path / "fit.png"
     assert main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--validate", str(val),
-                 "--plot", str(png), "--rounds", "1"]) == 0
+                 "--plot", str(png)]) == 0
     assert png.stat().st_size > 10000
     text = capsys.readouterr().out
     assert "backlash.d1" in text and "std err" in text and "simulation fit on" in text

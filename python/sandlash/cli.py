@@ -614,7 +614,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
             result = identify([r.u for r in records], [r.y for r in records], args.orders, outputs=args.outputs,
                               dt=dt, offsets=offsets,
                               criterion=args.criterion, starts=args.starts, rounds=args.rounds, seed=args.seed,
-                              source=paths, progress=report)
+                              stop_early=not args.all_rounds, source=paths, progress=report)
         except IdentificationError as exc:
             # the record does not determine the model (or the fit did not converge):
             # no file, one line, status 3 (bad input is status 2)
@@ -807,7 +807,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="last stage: likelihood of the ukf's innovations (default) or simulation error")
     p.add_argument("--starts", type=_integer(1), default=12, help="seeded starting models per round (default 12)")
     p.add_argument("--rounds", type=_integer(1), default=3,
-                   help="rounds of starts, all run; every fit is a rival the best is checked against (default 3)")
+                   help="the most rounds of starts; every fit is a rival the best is checked against (default 3)")
+    p.add_argument("--all-rounds", action="store_true",
+                   help="run every round (by default the search stops after a round whose best fit is white and "
+                        "reached from two different starts)")
     p.add_argument("--seed", type=_integer(0), default=0, help="seed of the starting models, >= 0 (default 0)")
     p.add_argument("--dt", type=_number(0.0, strict=True),
                    help="sample time, > 0, for records without a column t (a record's t gives it otherwise)")

@@ -40,7 +40,7 @@ from .. import _checks
 from ..model import Backlash, SandwichSystem, covariance
 from .batch import (FD_STEPS, MAX_CONDITION, Likelihood, PredictionResult, Record, SimulationResult, default_P0,
                     inverse_information, parameter_bounds, parts, prediction_fit, Records, simulate_output, simulation_fit)
-from .records import Start, centred, fit_records, play, play_std, rest_start, simulate_record
+from .records import Start, centred, dc_gains, fit_records, play, play_std, rest_start, simulate_record
 from .checks import IdentificationWarning, check_record
 from .recursive import RecursiveResult, recursive_pls
 from .structure import Normalised, Structure, difference_equation, from_difference_equation, normalise
@@ -110,6 +110,20 @@ RIDGE_STEPS = (-3.0, 3.0)
 # Scoring iterations each candidate of a round gets before the likelihood ranks them
 # (the best ``keep`` then go on to convergence).
 SHORT_ITERATIONS = 6
+# A brief simulation-error fit whose cost is more than this multiple of the round's
+# best refined one is no candidate for the likelihood: its misfit is several times what
+# the noise leaves, and on the bench's record (benchmarks/bench_identify.py) none of the
+# 25 such candidates of three rounds came within 1400 of the best -log L after its six
+# scoring iterations. On a weakly exciting record the brief fits' costs cluster (the
+# square-plus-sine records of the coverage study: most within 1.3 times the best), so
+# there it drops only the starts that failed outright.
+CANDIDATE_COST_RATIO = 4.0
+# A round ends the search (before ``rounds`` are run) when its best fit is the best so
+# far, white, and reached from at least CONFIRMING_STARTS different starts: their fits
+# within CONVERGED_GAIN of each other in -log L and within a tenth of a standard error in
+# every parameter. A weakly exciting record, whose starts end in different optima,
+# runs every round.
+CONFIRMING_STARTS = 2
 
 
 def white_limit(steps: int) -> float:
@@ -567,6 +581,7 @@ def identify(
     criterion: str = "prediction",
     starts: int = 12,
     rounds: int = 3,
+    stop_early: bool = True,
     keep: int = 2,
     seed: int = 0,
     theta0: Optional[ArrayLike] = None,
@@ -623,10 +638,17 @@ def identify(
         ``theta0``). Each is first refined briefly by simulation error (40
         evaluations of the residual when there are several starts, 400 for one).
     rounds : int, default 3
-        Rounds of ``starts`` starts, all run (new starts from the same seeded
-        stream each round; prediction criterion only): the best likelihood over all
-        rounds wins, and every fit of every round is a rival that the checks hold
-        it against. One round with ``theta0``.
+        The most rounds of ``starts`` starts (new starts from the same seeded stream
+        each round; prediction criterion only): the best likelihood over the rounds
+        run wins, and every fit of every round is a rival that the checks hold it
+        against. One round with ``theta0``.
+    stop_early : bool, default True
+        End the search after a round that confirms its best fit: the best so far,
+        with white innovations, and reached from at least two different starts
+        (within 0.1 of its -log L and a tenth of a standard error in every
+        parameter). A record that determines the model well is then done after one
+        round; one with several optima, whose starts end apart, runs every round.
+        False runs all ``rounds``.
     keep : int, default 2
         How many of the best brief simulation-error fits of a round are refined to
         convergence (400 evaluations); those and every other distinct brief fit get
@@ -724,6 +746,7 @@ def identify(
     sim_starts: tuple[Start, ...] = ()
     pe: Optional[PredictionResult] = None
     fits: list[PredictionResult] = []  # every likelihood fit made: rivals of the best
+    tagged: list[tuple[PredictionResult, tuple[int, int]]] = []  # the rounds' fits, each with (round, start)
     lik: dict[str, tuple] = {}  # the likelihood's records, made once (see _one_round)
     tried = 0
     failure = ""
@@ -739,8 +762,8 @@ def identify(
         tried += len(start_list)
         label = f"round {round_ + 1}: " if round_ else ""
         try:
-            sim_r, starts_r, pe_all = _one_round(st, recs, start_list, keep, criterion, label, progress, x0_given,
-                                                 P0_given, offsets, lik)
+            sim_r, starts_r, pe_all, origins = _one_round(st, recs, start_list, keep, criterion, label, progress,
+                                                          x0_given, P0_given, offsets, lik)
         except ValueError as exc:
             failure = str(exc)
             continue
@@ -751,6 +774,7 @@ def identify(
         records = lik["records"]
         xf, Pf = _fallback_prior(st, records)
         fits += pe_all
+        tagged += [(f, (round_, i)) for f, i in zip(pe_all, origins)]
         best = min(pe_all, key=lambda p: p.nll)
         if pe is None or best.nll < pe.nll:
             # make the best converge, then look along its least determined direction
@@ -758,10 +782,13 @@ def identify(
             pe, more = _settle(st, records, best, xf, Pf, label, progress)
             fits += more
         assert pe is not None
-        # every round runs: on a weakly exciting record the likelihood has several
-        # optima, and a round whose best fit passes every check may still have missed a
-        # deeper one, or a rival that shows its intervals too narrow (measured on the
-        # coverage study's square-plus-sine records: docs/identification.md)
+        # on a weakly exciting record the likelihood has several optima, and a round
+        # whose best fit passes every check may still have missed a deeper one, or a
+        # rival that shows its intervals too narrow (measured on the coverage study's
+        # square-plus-sine records: docs/identification.md): the next round runs
+        # unless this one confirmed its best (CONFIRMING_STARTS)
+        if stop_early and _confirmed(pe, tagged, limit):
+            break
     if pe is not None:
         xf, Pf = _fallback_prior(st, lik["records"])
         verdict = _undetermined(st, lik["records"], pe, fits, xf, Pf)
@@ -871,6 +898,22 @@ def identify(
         warnings.warn(f"{source}: {why}: the orders may be too low, or the fit found a local optimum (try more "
                       "starts)", IdentificationWarning, stacklevel=2)
     return result
+
+
+def _confirmed(best: PredictionResult, tagged: Sequence[tuple[PredictionResult, tuple[int, int]]],
+               limit: float) -> bool:
+    """Whether the search may stop at ``best``: its innovations white (below
+    ``limit``), and at least CONFIRMING_STARTS different starts' fits (``tagged``:
+    each with its round and start) at the same optimum, i.e. within CONVERGED_GAIN of
+    its -log L and within a tenth of a standard error of it in every parameter."""
+    if not np.all(np.isfinite(best.cov)):
+        return False
+    if max(_whiteness_outputs(best.innovation, best.innovation_var)) > limit:
+        return False
+    sd = np.sqrt(np.diag(best.cov))[:best.theta.size]
+    same = {where for f, where in tagged
+            if abs(f.nll - best.nll) <= CONVERGED_GAIN and np.all(np.abs(f.theta - best.theta) <= 0.1 * sd)}
+    return len(same) >= CONFIRMING_STARTS
 
 
 def _outputs(outputs: Sequence[int]) -> int:
@@ -1165,33 +1208,35 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
                keep: int, criterion: str, label: str, progress: Optional[Callable[[str, int, int], None]],
                x0: Optional[NDArray[np.float64]], P0: Optional[NDArray[np.float64]], offsets: bool,
                lik: dict[str, tuple]
-               ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult]]:
+               ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult], list[int]]:
     """One round of the pipeline: every start briefly by simulation error (the
     parameters with each record's start), the best ``keep`` of those to convergence;
     then (prediction criterion) SHORT_ITERATIONS of the likelihood from every distinct
     fit, and the ``keep`` best by likelihood to convergence. The likelihood's records
     (offsets removed, each filtered from its start) are made once, from the first
     round's best simulation fit, and kept in ``lik`` for every later fit, so that all
-    likelihoods compare. Returns the best simulation fit, its starts and every
-    likelihood fit, short ones included (none with the simulation criterion)."""
-    first: list[tuple[SimulationResult, tuple[Start, ...]]] = []
+    likelihoods compare. Returns the best simulation fit, its starts, every
+    likelihood fit, short ones included (none with the simulation criterion), and
+    the index in ``start_list`` of the start each likelihood fit came from."""
+    # each fit carries the index of its start (two fits from one start confirm nothing)
+    first: list[tuple[SimulationResult, tuple[Start, ...], int]] = []
     for i, (th, level) in enumerate(start_list):
         first.append(fit_records(st, recs, th, _rest_starts(st, th, recs, level), offsets=offsets,
-                                 max_evaluations=40 if len(start_list) > 1 else 400))
+                                 max_evaluations=40 if len(start_list) > 1 else 400) + (i,))
         if progress is not None:
             progress(f"{label}simulation error, starts", i + 1, len(start_list))
     first.sort(key=lambda r: r[0].cost)
     if len(start_list) == 1:
         best = first
     else:
-        best = sorted((fit_records(st, recs, r.theta, sts, offsets=offsets, max_evaluations=400)
-                       for r, sts in first[:keep]), key=lambda r: r[0].cost)
-    distinct: list[tuple[SimulationResult, tuple[Start, ...]]] = []
-    for r, sts in best:
-        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d, _ in distinct):
-            distinct.append((r, sts))
+        best = sorted((fit_records(st, recs, r.theta, sts, offsets=offsets, max_evaluations=400) + (i,)
+                       for r, sts, i in first[:keep]), key=lambda r: r[0].cost)
+    distinct: list[tuple[SimulationResult, tuple[Start, ...], int]] = []
+    for r, sts, i in best:
+        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d, _, _ in distinct):
+            distinct.append((r, sts, i))
     if criterion != "prediction":
-        return distinct[0][0], distinct[0][1], []
+        return distinct[0][0], distinct[0][1], [], []
     if "records" not in lik:
         lik["starts"] = distinct[0][1]
         lik["records"] = _likelihood_records(recs, distinct[0][1], x0, P0, st.n1 + st.n2)
@@ -1200,27 +1245,33 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     # weakly exciting record the simulation error ranks the starts badly (its optimum
     # is not the likelihood's, and the weak direction hardly moves it), so each
     # candidate gets a few scoring iterations and the likelihood ranks them
-    for r, sts in first:
-        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d, _ in distinct):
-            distinct.append((r, sts))
+    # (a brief fit far costlier than the best refined one is no candidate:
+    # CANDIDATE_COST_RATIO)
+    ceiling = CANDIDATE_COST_RATIO * distinct[0][0].cost
+    for r, sts, i in first:
+        if r.cost <= ceiling and all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3
+                                     for d, _, _ in distinct):
+            distinct.append((r, sts, i))
     x0_, P0_ = _fallback_prior(st, records)
-    short: list[PredictionResult] = []
+    held = lik["starts"]
+    short: list[tuple[PredictionResult, int]] = []
     failures: list[str] = []
-    for i, (r, sts) in enumerate(distinct):
+    for j, (r, sts, i) in enumerate(distinct):
         try:
             # (information=False: a brief fit's covariance is computed below only
             # where the fit is kept as it is; a rival needs only its theta and nll)
-            short.append(prediction_fit(st, records, r.theta, _noise0(st, recs, r, sts), x0=x0_, P0=P0_,
-                                        max_iterations=SHORT_ITERATIONS, information=False))
+            short.append((prediction_fit(st, records, _aligned(st, r.theta, sts, held), _noise0(st, recs, r, sts),
+                                         x0=x0_, P0=P0_,
+                                         max_iterations=SHORT_ITERATIONS, information=False), i))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
-            progress(f"{label}prediction error, candidates", i + 1, len(distinct))
+            progress(f"{label}prediction error, candidates", j + 1, len(distinct))
     if not short:
         raise ValueError(f"the prediction-error stage failed from every start ({failures[-1]})")
-    short.sort(key=lambda p: p.nll)
+    short.sort(key=lambda t: t[0].nll)
     results: list[PredictionResult] = []
-    for i, p in enumerate(short[:keep]):
+    for i, (p, _) in enumerate(short[:keep]):
         if not p.converged:
             again = _refit(st, records, _z(p), x0_, P0_)
             p = p if again is None or again.nll > p.nll else again
@@ -1236,7 +1287,33 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
             progress(f"{label}prediction error", i + 1, min(keep, len(short)))
     # every short fit is returned too: one within 1.92 of the best but far from it in
     # some parameter shows that parameter's interval too narrow, converged or not
-    return distinct[0][0], distinct[0][1], results + [p for p in short[keep:]]
+    return (distinct[0][0], distinct[0][1], results + [p for p, _ in short[keep:]],
+            [i for _, i in short])
+
+
+def _aligned(st: Structure, theta: NDArray[np.float64], starts: Sequence[Start],
+             held: Sequence[Start]) -> NDArray[np.float64]:
+    """``theta`` with its band shifted to the likelihood's offsets: the likelihood
+    filters y less the offsets ``held`` (one simulation fit's), and a fit whose
+    offsets ``starts`` differ has its band split elsewhere (an offset and a shift of
+    the band are one direction for the record: module records). The shift s that
+    moves its load-side offset onto the held one, d1 + s, d2 - s / m2 (each kept >= 0),
+    gives the same output on y less the held offset; s is the mean over the records.
+    Without it a candidate at the right simulation optimum but another split starts
+    the likelihood thousands of nats off (measured on the bench's record: -log L of
+    +3590 .. +50199 after six scoring iterations, against -19059 at the optimum)."""
+    _, g2 = dc_gains(st, theta)
+    if not (np.isfinite(g2) and g2 != 0.0):
+        return theta
+    s = float(np.mean([(float(np.asarray(h.offset).reshape(-1)[-1]) - float(np.asarray(c.offset).reshape(-1)[-1]))
+                       / g2 for c, h in zip(starts, held)]))
+    if s == 0.0:
+        return theta
+    b = st.backlash_slice.start
+    out = np.array(theta, dtype=np.float64)
+    out[b] = max(out[b] + s, 0.0)
+    out[b + 2] = max(out[b + 2] - s / out[b + 1], 0.0)
+    return out
 
 
 def _fallback_prior(st: Structure, records: Sequence[Record]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
