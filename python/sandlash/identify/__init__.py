@@ -113,8 +113,8 @@ SHORT_ITERATIONS = 6
 # A brief simulation-error fit whose cost is more than this multiple of the round's
 # best refined one is no candidate for the likelihood: its misfit is several times what
 # the noise leaves, and on the bench's record (benchmarks/bench_identify.py) none of the
-# 28 such candidates of three rounds came within 1190 of the best -log L after its six
-# scoring iterations. On a weakly exciting record the brief fits' costs cluster (the
+# 19 such candidates of two rounds came within 1450 of the best -log L after its six
+# scoring iterations (every round run, each band moved onto the held offset). On a weakly exciting record the brief fits' costs cluster (the
 # square-plus-sine records of the coverage study: most within 1.3 times the best), so
 # there it drops only the starts that failed outright.
 CANDIDATE_COST_RATIO = 4.0
