@@ -55,26 +55,46 @@ N_VALIDATE = 5000
 ST = Structure(2, 2)
 
 
+def true_theta(system, offsets: bool) -> np.ndarray:
+    """The normalised truth; with offsets estimated the record does not determine how
+    the band splits into d1 and d2, and identify reports the centred split d1 = d2 =
+    (d1 + m2 d2) / (1 + m2), so that is the truth the estimates are held against."""
+    truth = ST.theta(system)
+    if offsets:
+        b = ST.backlash_slice.start
+        truth[b] = truth[b + 2] = (truth[b] + truth[b + 1] * truth[b + 2]) / (1.0 + truth[b + 1])
+    return truth
+
+
 def one_set(args: tuple) -> dict:
+    from sandlash.identify import IdentificationError
+
     Q, R, index, N, criterion = args[:5]
     rounds = args[5] if len(args) > 5 else 3
+    offsets = args[6] if len(args) > 6 else True
     base = scenarios.paper_xaxis().system
     system = dataclasses.replace(base, Q=Q * np.eye(4), R=R * np.eye(1))
-    truth = ST.theta(base)
+    truth = true_theta(base, offsets)
     u = random_binary(N, seed=1000 + index)
     traj = sandlash.simulate(system, u, seed=2000 + index)
     t0 = time.perf_counter()
+    status = "ok"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt, criterion=criterion, seed=index,
-                       rounds=rounds)
+        try:
+            res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt, criterion=criterion, seed=index,
+                           rounds=rounds, offsets=offsets)
+        except IdentificationError as exc:
+            # a refused set: its best fit counts in the accuracy figures, without
+            # standard errors (so never "within two standard errors")
+            status, res = exc.kind, exc.result
     seconds = time.perf_counter() - t0
     u_val = scenarios.XAXIS_INPUT.generate(N_VALIDATE)
     val = sandlash.simulate(system, u_val, seed=3000 + index)
     fit_val = fit_ratio(val.y[:, 0], simulate_output(ST, res.theta, u_val))
     return dict(Q=Q, R=R, index=index, criterion=criterion, theta=res.theta, se=res.se, truth=truth,
                 fit=res.fit, fit_val=fit_val, q1=res.q1, q2=res.q2, r=res.r, seconds=seconds,
-                whiteness=res.whiteness)
+                whiteness=res.whiteness, status=status, starts=res.starts)
 
 
 def summarise(rows: list[dict], Q: float, R: float, criterion: str) -> tuple[str, list[list]]:
@@ -115,6 +135,11 @@ def summarise(rows: list[dict], Q: float, R: float, criterion: str) -> tuple[str
               f"* simulation fit on a fresh input (square plus sine, {N_VALIDATE} samples): min {fits.min():.4f}, "
               f"mean {fits.mean():.4f}; at least 0.95 in {(fits >= 0.95).sum()}/{len(rows)} sets",
               f"* time per identification (one core): mean {secs.mean():.1f} s, max {secs.max():.1f} s"]
+    refused = [f"set {r['index']} ({r['status']})" for r in rows if r.get("status", "ok") != "ok"]
+    lines.append(f"* refused by identify: {len(refused)}/{len(rows)}" + (f" ({', '.join(refused)})" if refused else ""))
+    if rows and "starts" in rows[0]:
+        st_ = np.array([r["starts"] for r in rows])
+        lines.append(f"* starts run (12 a round): {', '.join(f'{int(v)} in {int(np.sum(st_ == v))}' for v in np.unique(st_))}")
     if criterion == "prediction":
         q1 = np.array([r["q1"] for r in rows])
         q2 = np.array([r["q2"] for r in rows])
@@ -161,7 +186,7 @@ def coverage_one(args: tuple) -> dict:
 
     sc = scenarios.paper_xaxis()
     system = sc.system
-    truth = ST.theta(system)
+    truth = true_theta(system, True)  # identify's default: offsets estimated, the band centred
     u = sc.u if kind == "square-plus-sine" else random_binary(sc.steps, seed=5000 + index)
     y = sandlash.simulate(system, u, seed=6000 + index).y[:, 0]
     t0 = time.perf_counter()
@@ -216,6 +241,13 @@ def read_coverage(path: str) -> list[dict]:
             rows.append(dict(kind=c[0], index=int(c[1]), status=c[2], seconds=float(c[3]), truth=truth,
                              theta=np.array([float(x) for x in c[4:4 + k]]),
                              se=np.array([float(x) for x in c[4 + k:]])))
+    # a file written with the offsets estimated (identify's default since issue 11)
+    # holds the centred split, d1 = d2 exactly: its d1, d2 are held against the centred truth
+    b = ST.backlash_slice.start
+    if rows and all(r["theta"][b] == r["theta"][b + 2] for r in rows if np.isfinite(r["theta"][b])):
+        centred = true_theta(scenarios.paper_xaxis().system, True)
+        for r in rows:
+            r["truth"] = centred
     return rows
 
 
@@ -266,6 +298,9 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--rounds", type=int, default=3, help="identify's rounds of starts (default 3)")
     parser.add_argument("--out")
+    parser.add_argument("--no-offset", action="store_true",
+                        help="identify with offsets=False (y's zero known; d1, d2 apart); by default the offset is "
+                             "estimated and d1, d2 are held against the centred split")
     parser.add_argument("--information", action="store_true", help="only the input-design table")
     parser.add_argument("--coverage", type=int, metavar="M", help="the coverage study, M records of each input")
     parser.add_argument("--starts", type=int, default=12, help="identify's starts per round (default 12)")
@@ -290,7 +325,8 @@ def main(argv=None) -> int:
     levels = [tuple(float(x) for x in pair.split(":")) for pair in args.levels.split(",")]
     criteria = args.criteria.split(",")
     os.makedirs(args.out, exist_ok=True)
-    jobs = [(Q, R, i, args.steps, c, args.rounds) for (Q, R) in levels for c in criteria for i in range(args.sets)]
+    jobs = [(Q, R, i, args.steps, c, args.rounds, not args.no_offset) for (Q, R) in levels for c in criteria
+            for i in range(args.sets)]
     results: dict[tuple, list[dict]] = {}
     done = 0
     with cf.ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -301,7 +337,7 @@ def main(argv=None) -> int:
     print(file=sys.stderr)
     text = [f"# Identification study\n\n`python examples/identification_study.py --sets {args.sets} "
             f"--steps {args.steps} --levels {args.levels} --criteria {args.criteria} --rounds {args.rounds} "
-            f"--out {args.out}`\n"]
+            f"{'--no-offset ' if args.no_offset else ''}--out {args.out}`\n"]
     csv_rows = []
     for key in [(Q, R, c) for (Q, R) in levels for c in criteria]:
         md, rows = summarise(sorted(results[key], key=lambda r: r["index"]), *key)

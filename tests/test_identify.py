@@ -920,3 +920,24 @@ def test_the_likelihood_fit_never_runs_the_filter_on_an_unstable_model(monkeypat
     res = batch.prediction_fit(ST, rec, TRUTH, (1e-4, 2e-4, 1e-3))
     assert not res.converged and res.information is None
     assert np.all(np.isnan(res.cov))
+
+
+def test_an_identification_error_survives_a_trip_to_a_worker_process():
+    """A refusal raised in a worker (concurrent.futures, Dask) comes back whole: the
+    default pickling of an exception re-calls it with its message alone, which lacked
+    ``kind``, and the pool then broke (BrokenProcessPool) instead of reporting."""
+    import concurrent.futures as cf
+    import pickle
+
+    exc = IdentificationError("the record: no adequate model", "misfit", ("l2.A[1,0]",), "not white")
+    back = pickle.loads(pickle.dumps(exc))
+    assert (str(back), back.kind, back.parameters, back.reason, back.result) == \
+        ("the record: no adequate model", "misfit", ("l2.A[1,0]",), "not white", None)
+    with cf.ProcessPoolExecutor(max_workers=1) as pool:
+        with pytest.raises(IdentificationError) as caught:
+            pool.submit(_refuse_in_a_worker).result()
+    assert caught.value.kind == "not-converged" and caught.value.parameters == ("backlash.d1",)
+
+
+def _refuse_in_a_worker():
+    raise IdentificationError("a record: did not converge", "not-converged", ("backlash.d1",), "stalled")

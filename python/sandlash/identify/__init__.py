@@ -199,6 +199,11 @@ class IdentificationError(RuntimeError):
         self.reason = reason
         self.result = result
 
+    def __reduce__(self) -> tuple:
+        # pickled whole (a worker process, concurrent.futures or Dask, sends it back):
+        # the default pickles only args, (message,), and unpickling then lacks ``kind``
+        return (type(self), (str(self), self.kind, self.parameters, self.reason, self.result))
+
 
 @dataclasses.dataclass(frozen=True)
 class Identification:
