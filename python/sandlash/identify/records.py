@@ -38,17 +38,20 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Optional, Sequence, Union
+from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .. import _core
-from .batch import Record, SimulationResult, check_stable, parameter_bounds
+from .batch import Record, SimulationResult, _tangents, check_stable, parameter_bounds
 from .structure import Structure
 
 __all__ = ["Start", "simulate_record", "rest_start", "fit_records", "dc_gains", "play", "play_std", "centred",
            "reversals"]
+
+# the most directions one forward-mode run of the core carries (its MAX_DIRECTIONS)
+_MAX_DIRECTIONS = 32
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,7 +182,7 @@ def rest_start(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64]
 
 def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
                 starts0: Sequence[Start], *, offsets: bool = True, max_evaluations: int = 400,
-                fixed: bool = False) -> tuple[SimulationResult, tuple[Start, ...]]:
+                fixed: bool = False, jacobian: str = "forward") -> tuple[SimulationResult, tuple[Start, ...]]:
     """Minimises the simulation error of all records over the parameters and each
     record's start (x(0), v(-1) and, with ``offsets``, the offset).
 
@@ -197,10 +200,15 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
     offsets : bool, default True
         Whether the offsets are fitted (otherwise they stay as given).
     max_evaluations : int, default 400
-        Largest number of evaluations of the residual.
+        Largest number of evaluations of the residual (those of its Jacobian not
+        counted, as scipy's least_squares counts them).
     fixed : bool, default False
         Hold the parameters at ``theta0`` and fit the starts alone (e.g. of a
         validation record).
+    jacobian : {"forward", "2-point"}, default "forward"
+        The residual's Jacobian: one forward-mode run of the simulation per record
+        (``_core.clean_output_tangent``, exact), or scipy's forward differences (one
+        simulation per column; kept to compare, benchmarks/bench_identify.py).
 
     Returns
     -------
@@ -213,7 +221,39 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
     """
     from scipy.optimize import least_squares
 
+    if jacobian not in ("forward", "2-point"):
+        raise ValueError(f"fit_records: jacobian must be 'forward' or '2-point', not {jacobian!r}")
     check_stable(st, np.asarray(theta0, dtype=np.float64))
+    prob = _records_problem(st, records, theta0, starts0, offsets=offsets, fixed=fixed)
+    with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = least_squares(prob.residual, prob.p, jac=prob.jac if jacobian == "forward" else "2-point",
+                            bounds=prob.bounds, method="trf", x_scale="jac", max_nfev=max_evaluations)
+    e = prob.residual(res.x)
+    fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(prob.spread))
+    theta, starts = prob.unpack(res.x)
+    return (SimulationResult(theta=theta.copy(), cost=float(e @ e), fit=fit, evaluations=int(res.nfev),
+                             converged=bool(res.status > 0)), tuple(starts))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """fit_records' least-squares problem: the starting vector p = [theta (absent when
+    fixed), per record x(0), lambda, offsets], its bounds, the weighted residual of the
+    finite samples, its Jacobian (a callable, or '2-point'), the map back to the
+    parameters and starts, and the spread the fit is measured against."""
+
+    p: NDArray[np.float64]
+    bounds: tuple[NDArray[np.float64], NDArray[np.float64]]
+    residual: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    jac: Union[str, Callable[[NDArray[np.float64]], NDArray[np.float64]]]
+    unpack: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], list[Start]]]
+    spread: NDArray[np.float64]
+
+
+def _records_problem(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
+                     starts0: Sequence[Start], *, offsets: bool, fixed: bool) -> _Problem:
+    """The problem :func:`fit_records` solves (its parameters as there)."""
     k, n = st.size, st.n1 + st.n2
     b = st.backlash_slice.start
     # per record: x(0), where v(-1) lies across the band at o(0) (0: on the rising
@@ -284,18 +324,128 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
             return np.full(total, 1e150)
         return np.clip(e, -1e150, 1e150)
 
-    with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
-        warnings.simplefilter("ignore", RuntimeWarning)
-        res = least_squares(residual, p, bounds=(lb, ub), method="trf", x_scale="jac", max_nfev=max_evaluations)
-    e = residual(res.x)
+    jac = _records_jacobian(st, records, theta0, oks, weights, offsets=offsets, fixed=fixed,
+                            unpack=unpack, residual=residual, bounds=(lb, ub))
     if st.p == 1:
         spread = np.concatenate([y - y.mean() for y in ys])
     else:  # each output about its own mean
         spread = np.concatenate([(r.y - np.nanmean(r.y, axis=0))[ok] * w for r, ok, w in zip(records, oks, weights)])
-    fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(spread))
-    theta, starts = unpack(res.x)
-    return (SimulationResult(theta=theta.copy(), cost=float(e @ e), fit=fit, evaluations=int(res.nfev),
-                             converged=bool(res.status > 0)), tuple(starts))
+    return _Problem(p=p, bounds=(lb, ub), residual=residual, jac=jac, unpack=unpack, spread=spread)
+
+
+def _forward_difference(fun: Callable[[NDArray[np.float64]], NDArray[np.float64]], x: NDArray[np.float64],
+                        lb: NDArray[np.float64], ub: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Forward differences of ``fun`` at ``x`` with scipy's '2-point' steps (sqrt(eps)
+    relative, at least sqrt(eps); taken backwards where the forward step would leave
+    the bounds)."""
+    f0 = fun(x)
+    J = np.empty((f0.shape[0], x.shape[0]))
+    h = np.sqrt(np.finfo(np.float64).eps) * np.where(x >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(x))
+    h = np.where((x + h > ub) & (x - h >= lb), -h, h)
+    for i in range(x.shape[0]):
+        xi = x.copy()
+        xi[i] += h[i]
+        J[:, i] = (fun(xi) - f0) / (xi[i] - x[i])
+    return J
+
+
+def _records_jacobian(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
+                      oks: Sequence[NDArray[np.bool_]], weights: Sequence[NDArray[np.float64]], *, offsets: bool,
+                      fixed: bool, unpack: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], list[Start]]],
+                      residual: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+                      bounds: tuple[NDArray[np.float64], NDArray[np.float64]]
+                      ) -> Union[str, Callable[[NDArray[np.float64]], NDArray[np.float64]]]:
+    """The Jacobian of :func:`fit_records`' residual as a callable for least_squares:
+    one forward-mode run of the clean output per record (``_core.clean_output_tangent``)
+    along the parameters (unless ``fixed``), that record's x(0) and its lambda (the
+    memory v(-1) = lo + lambda max(hi - lo, 0) carried into the backlash's v0 by the
+    chain rule), the offsets' columns analytic. '2-point' where a record needs more
+    directions than the core carries; forward differences at a point where the
+    simulation or its tangent run fails."""
+    k, n = st.size, st.n1 + st.n2
+    b = st.backlash_slice.start
+    kk = 0 if fixed else k  # the parameters' columns
+    dirs = kk + n + 1
+    if dirs > _MAX_DIRECTIONS:
+        return "2-point"
+    no = st.p * int(offsets)
+    per = n + 1 + no
+    width = kk + len(records) * per
+    lb, ub = bounds
+    # the directions' derivatives of the model's entries, all constant but v0's: the
+    # parameters' (each one entry of a block, _tangents), then x(0)'s unit seeds, then
+    # lambda (moving v0 alone)
+    if kk:
+        base = [np.ascontiguousarray(a) for a in _tangents(st, theta0, np.arange(k), n)]
+        tangents = [np.concatenate([a, np.zeros((n + 1,) + a.shape[1:])]) for a in base]
+    else:
+        empty = _tangents(st, theta0, np.arange(0), n)
+        tangents = [np.zeros((dirs,) + a.shape[1:]) for a in empty]
+    tangents[9][kk:kk + n] = np.eye(n)
+    us = [np.ascontiguousarray(r.u, dtype=np.float64) for r in records]
+    rows = np.cumsum([0] + [int(ok.sum()) for ok in oks])
+    # the residual's rows are the finite samples, row-major over (k, output): those of
+    # the tangent run's (N p, dirs) rows, all of them where no sample is missing
+    flat = [None if ok.all() else ok.reshape(-1) for ok in oks]
+    unit = [bool(np.all(w == 1.0)) for w in weights]
+    # per record and offset column, the rows of its output (with several outputs)
+    offset_rows = [[np.nonzero(np.nonzero(ok)[1] == j)[0] for j in range(st.p)] if ok.ndim == 2 else []
+                   for ok in oks]
+    errors = (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError)
+
+    def tangent_jacobian(pp: NDArray[np.float64]) -> NDArray[np.float64]:
+        theta, starts = unpack(pp)
+        d1, m2, d2 = (float(x) for x in theta[b:b + 3])
+        J = np.zeros((int(rows[-1]), width))
+        for r, (s, ok, w) in enumerate(zip(starts, oks, weights)):
+            lam = float(pp[kk + r * per + n])
+            o = float(s.x0[0])
+            lo, hi = o - d1, m2 * (o + d2)
+            # v0 = (1 - lambda) lo + lambda hi inside the band's width, lo where the
+            # band is empty (hi <= lo)
+            dv0 = np.zeros(dirs)
+            if hi > lo:
+                if kk:
+                    dv0[b], dv0[b + 1], dv0[b + 2] = -(1.0 - lam), lam * (o + d2), lam * m2
+                dv0[kk] = (1.0 - lam) + lam * m2
+                dv0[kk + n] = hi - lo
+            else:
+                if kk:
+                    dv0[b] = -1.0
+                dv0[kk] = 1.0
+            bl = tangents[3].copy()
+            bl[:, 4] = dv0
+            t = tuple(tangents[:3]) + (bl,) + tuple(tangents[4:])
+            model = st.core_model(theta, np.zeros((n, n)), np.eye(st.p), v0=float(s.v0))
+            # (the core refuses a run whose output or derivatives are not finite)
+            _, dy = _core.clean_output_tangent(model, us[r], np.ascontiguousarray(s.x0, dtype=np.float64), t)
+            d = dy.reshape(-1, dirs)
+            if flat[r] is not None:
+                d = d[flat[r]]
+            if not unit[r]:
+                d = d * w[:, None]
+            block = J[rows[r]:rows[r + 1]]
+            c0 = kk + r * per
+            if c0 == kk:  # the first record's columns follow the parameters'
+                block[:, :kk + n + 1] = d
+            else:
+                block[:, :kk] = d[:, :kk]
+                block[:, c0:c0 + n + 1] = d[:, kk:]
+            if offsets:  # d e / d c_j = w on output j's rows
+                if st.p == 1:
+                    block[:, c0 + n + 1] = w
+                else:
+                    for j, at in enumerate(offset_rows[r]):
+                        block[at, c0 + n + 1 + j] = w[at]
+        return J
+
+    def jacobian(pp: NDArray[np.float64]) -> NDArray[np.float64]:
+        try:
+            return tangent_jacobian(pp)
+        except errors:  # the simulation failed here (the residual's 1e150)
+            return _forward_difference(residual, pp, lb, ub)
+
+    return jacobian
 
 
 def _band(theta: NDArray[np.float64], st: Structure) -> tuple[float, float, float]:
