@@ -10,6 +10,10 @@ the X axis (5000 samples of the random binary input, Q = 1e-5 I, R = 1e-4):
 * one gradient/information evaluation of the likelihood: one forward-mode run
   (``_core.ukf_tangent``, 13 directions) against the 2 x 13 ukf runs of central
   differences;
+* one brief (at most 40 evaluations) and one refined (400) ``fit_records`` of the
+  record, parameters, start and offset (from a start up to 60 % off the truth), with
+  the Jacobian of forward-mode runs (``jacobian="forward"``, the default) against
+  scipy's '2-point' differences, in CPU time;
 * one whole ``identify`` with its defaults, with the count of filter runs.
 
 Run it on one core, e.g. ``taskset -c 0 python benchmarks/bench_identify.py``
@@ -29,6 +33,7 @@ import sandlash
 from sandlash import _core, scenarios
 from sandlash.identify import Structure, identify, simulate_output
 from sandlash.identify.batch import Record, _Predictor, _tangents, default_P0
+from sandlash.identify.records import fit_records, rest_start
 from sandlash.inputs import random_binary
 
 
@@ -39,6 +44,16 @@ def best_of(fn, repeat: int = 5, number: int = 20) -> float:
         for _ in range(number):
             fn()
         times.append((time.perf_counter() - t0) / number)
+    return min(times)
+
+
+def best_cpu(fn, repeat: int = 3) -> float:
+    """The least CPU time of ``repeat`` calls (this process runs on one thread)."""
+    times = []
+    for _ in range(repeat):
+        c0 = time.process_time()
+        fn()
+        times.append(time.process_time() - c0)
     return min(times)
 
 
@@ -74,6 +89,18 @@ def main() -> int:
     print(f"  the same through estimate (every P(k))   {t_est * 1e3:8.3f} ms   ratio {t_est / t_ukf:.2f}x")
     print(f"gradient + information, forward mode (13)  {t_tan * 1e3:8.3f} ms   central differences "
           f"{2 * z.size * t_ukf * 1e3:.1f} ms (ratio {2 * z.size * t_ukf / t_tan:.1f}x)")
+    start = theta * (1.0 + 0.6 * np.random.default_rng(3).uniform(-1, 1, theta.shape))
+    for label, most in (("brief", 40), ("refined", 400)):
+        times, fits = {}, {}
+        for jac in ("2-point", "forward"):
+            def fit() -> None:
+                fits[jac] = fit_records(st, [rec], start, [rest_start(st, start, u, rec.y, 0.0)],
+                                        max_evaluations=most, jacobian=jac)[0]
+            times[jac] = best_cpu(fit)
+        f, d = fits["forward"], fits["2-point"]
+        print(f"fit_records {label} ({most}), forward mode  CPU {times['forward'] * 1e3:6.1f} ms "
+              f"({f.evaluations} evaluations, cost {f.cost:.6g})   2-point {times['2-point'] * 1e3:.1f} ms "
+              f"({d.evaluations}, cost {d.cost:.6g}; ratio {times['2-point'] / times['forward']:.1f}x)")
     t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
