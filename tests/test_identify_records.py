@@ -147,3 +147,25 @@ def test_an_unknown_jacobian_is_refused():
     rec = _records(ST, TRUTH, 1, np.zeros(1))[0]
     with pytest.raises(ValueError, match="jacobian must be 'forward' or '2-point'"):
         fit_records(ST, [rec], TRUTH, [Start(np.zeros(4), 0.0, 0.0)], jacobian="exact")
+
+
+def test_a_column_below_rounding_is_zero_and_the_fit_still_recovers_the_truth():
+    """A slow ramp up (tests/test_identify.py's, its first half), noise-free, from rest:
+    L1's second initial state moves o(k) by pole^k, decayed to ~1e-25 before the
+    backlash first moves, so its column is zero as differences see it (an exact 1e-25
+    column would make least_squares' x_scale="jac" scale it by 1e25 and wreck the
+    steps: the fit stayed 2 % off). The fit from 2 % off recovers the seven linear
+    parameters and d1 (the falling side never engages: m2, d2 are free)."""
+    system = scenarios.paper_xaxis().system
+    u = (np.linspace(0, 1, 1200) + 0.02 * random_binary(1200, u_min=-1, u_max=1, seed=1))[:600]
+    y = sandlash.simulate(system, u, w=np.zeros((u.size, 4)), r=np.zeros((u.size, 1))).y[:, 0]
+    theta0 = TRUTH * 1.02
+    start = rest_start(ST, theta0, u, y, 0.0)
+    prob = _records_problem(ST, [Record(u, y)], theta0, [start], offsets=False, fixed=False)
+    J = prob.jac(prob.p)
+    D = _central(prob.residual, prob.p)
+    assert np.all(D[:, ST.size + 1] == 0.0) and np.all(J[:, ST.size + 1] == 0.0)
+    res, _ = fit_records(ST, [Record(u, y)], theta0, [start], offsets=False)
+    keep = [0, 1, 2, 3, 4, 7, 8, 9]
+    np.testing.assert_allclose(res.theta[keep], TRUTH[keep], rtol=1e-6)
+    assert res.cost < 1e-12 * float(np.sum(y ** 2))

@@ -392,6 +392,15 @@ def _records_jacobian(st: Structure, records: Sequence[Record], theta0: NDArray[
     offset_rows = [[np.nonzero(np.nonzero(ok)[1] == j)[0] for j in range(st.p)] if ok.ndim == 2 else []
                    for ok in oks]
     errors = (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError)
+    # a column whose change over a step of sqrt(eps) relative (scipy's '2-point' step)
+    # stays below the rounding of the weighted output is no information, and is set to
+    # zero, as differences would find it: least_squares' x_scale="jac" divides each
+    # variable by its column's norm, and a norm of rounding size (an x(0) entry whose
+    # effect has decayed before the backlash first moves: 1e-25 on a slow ramp) would
+    # scale that variable by 1e25 and wreck the steps
+    eps = float(np.finfo(np.float64).eps)
+    resolution = eps * float(np.sqrt(sum(float(np.sum((y * w) ** 2)) for y, w in zip(
+        (r.y[ok] for r, ok in zip(records, oks)), weights))))
 
     def tangent_jacobian(pp: NDArray[np.float64]) -> NDArray[np.float64]:
         theta, starts = unpack(pp)
@@ -437,6 +446,8 @@ def _records_jacobian(st: Structure, records: Sequence[Record], theta0: NDArray[
                 else:
                     for j, at in enumerate(offset_rows[r]):
                         block[at, c0 + n + 1 + j] = w[at]
+        norms = np.sqrt(np.einsum("ij,ij->j", J, J))
+        J[:, norms * np.sqrt(eps) * np.maximum(1.0, np.abs(pp)) <= resolution] = 0.0
         return J
 
     def jacobian(pp: NDArray[np.float64]) -> NDArray[np.float64]:
