@@ -345,16 +345,37 @@ impl<const M: usize> DualModel<M> {
         }
     }
 
-    /// The play operator (as [`Backlash::play`]), the branch taken by the values.
+    /// [A11 x1; A22 x2] for x the column j of `a` (row stride LX; zero above row j),
+    /// written to `out[..n1 + n2]`.
+    #[inline(always)]
+    fn linear_column(&self, a: &[D<M>], j: usize, n1: usize, n2: usize, out: &mut [D<M>]) {
+        for i in 0..n1 {
+            let mut acc = D::c(0.0);
+            for q in j..n1 {
+                acc.fma(&self.a11[i * n1 + q], &a[q * LX + j]);
+            }
+            out[i] = acc;
+        }
+        for i in 0..n2 {
+            let mut acc = D::c(0.0);
+            for q in j.saturating_sub(n1)..n2 {
+                acc.fma(&self.a22[i * n2 + q], &a[(n1 + q) * LX + j]);
+            }
+            out[n1 + i] = acc;
+        }
+    }
+
+    /// The play operator (as [`Backlash::play`]), the branch taken by the values (and
+    /// only its derivatives formed).
     #[inline(always)]
     fn play(&self, o: D<M>, v_prev: D<M>) -> D<M> {
         let [m1, m2, d1, d2, _] = self.bl;
-        let rising = m1 * (o - d1);
-        let falling = m2 * (o + d2);
-        if rising.v > v_prev.v {
-            rising
-        } else if falling.v < v_prev.v {
-            if falling.v >= rising.v { falling } else { rising }
+        let rising = m1.v * (o.v - d1.v);
+        let falling = m2.v * (o.v + d2.v);
+        if rising > v_prev.v || (falling < v_prev.v && falling < rising) {
+            m1 * (o - d1)
+        } else if falling < v_prev.v {
+            m2 * (o + d2)
         } else {
             v_prev
         }
@@ -421,7 +442,7 @@ pub fn ukf_tangent_into(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64], x0: &
 
 /// The lower Cholesky factor `s` of the symmetric `a` (l x l, row stride LX), a pivot
 /// at most `tol` (rows from `trunc_from` on; at most 1e-150 above them) taken as zero
-/// with its column.
+/// with its column. Only the lower triangle of `s` is written.
 #[inline(always)]
 fn cholesky_dual<const M: usize>(a: &[D<M>], s: &mut [D<M>], l: usize, trunc_from: usize, tol: f64) {
     for j in 0..l {
@@ -447,9 +468,6 @@ fn cholesky_dual<const M: usize>(a: &[D<M>], s: &mut [D<M>], l: usize, trunc_fro
                 s[i * LX + j] = D::c(0.0);
             }
         }
-        for k in j + 1..l {
-            s[j * LX + k] = D::c(0.0);
-        }
     }
 }
 
@@ -467,9 +485,15 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
     let mut mean = [z; LX];
     let mut cov = [z; LX * LX];
     let mut fac = [z; LX * LX];
-    let mut pred = [z; NSIG * LX];
     let mut pcov = [z; LX * LX];
+    // scratch of every step, each entry written before it is read: G_j = F f_j (row j,
+    // stride MS), v_s of the points z̄ ± γ f_j, o_s of every point, the update's G and H
+    let mut gcol = [z; LX * MS];
+    let mut v_plus = [z; LX];
+    let mut v_minus = [z; LX];
     let mut sig_o = [0.0; NSIG];
+    let mut g = [z; LX * MO];
+    let mut h = [z; LX * MO];
     // the prior: x0, P0, v(-1) = v0 exactly
     for i in 0..n {
         mean[i] = D::seeded(x0[i], t.x0, n, i, dirs);
@@ -518,50 +542,89 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
             return Err(Error::NonFinite { field: "y", index: k * p + index });
         }
         cholesky_dual(&cov, &mut fac, l, trunc_from, tol);
-        // ---- the sigma points, each through the model ----
-        let mut pm = [z; LX];
-        for s in 0..ns {
-            let (j, sign) = (s / 2, if s % 2 == 0 { gamma } else { -gamma });
-            let mut pt = [z; LX];
-            for i in 0..l {
-                pt[i] = if j < l { mean[i] + fac[i * LX + j].scale(sign) } else { mean[i] };
+        // ---- the sigma points z̄ ± γ f_j (f_j the factor's column j; the two of the
+        // o(k-1) column are z̄), each through the model ----
+        // With F = blockdiag(A11, A22) (nothing on v) and b = [0; B22; 1], a point's
+        // prediction is F z̄ + [B11 u; 0; 0] ± γ F f_j + b v_s: F z̄ once, G_j = F f_j once
+        // for the pair, and only v_s, the play operator's, per point. Then
+        //   z̄- = F z̄ + [B11 u; 0; 0] + b v̄,
+        //   z_s - z̄- = ±γ G_j + b (v_s - v̄),
+        //   P(k+1|k) = Σ_j G_j G_j' + h b' + b h' + σv² b b' + Q on x,
+        // h = w γ Σ_j G_j (v_j+ - v_j-) and σv² = w Σ_s (v_s - v̄)² (2 w γ² = 1): the ukf's
+        // sum over the points, in fewer operations. G_j is zero for j = n (the memory's
+        // column reaches the prediction through v_s alone) and on x1 for j >= n1.
+        let mut o_bar = z;
+        for q in 0..n1 {
+            o_bar.fma(&dm.c1[q], &mean[q]);
+        }
+        let v_mid = dm.play(o_bar, mean[n]);
+        sig_o[2 * l] = o_bar.v;
+        sig_o[2 * l + 1] = o_bar.v;
+        let mut v_sum = v_mid + v_mid;
+        for j in 0..l {
+            dm.linear_column(&fac, j, n1, n2, &mut gcol[j * MS..j * MS + n]);
+            let mut cj = z;
+            for q in j..n1 {
+                cj.fma(&dm.c1[q], &fac[q * LX + j]);
             }
-            let mut o = z;
-            for q in 0..n1 {
-                o.fma(&dm.c1[q], &pt[q]);
-            }
-            let v = dm.play(o, pt[n]);
-            sig_o[s] = o.v;
-            let row = &mut pred[s * LX..s * LX + l];
-            dm.transition(&pt, uk, v, n1, n2, row);
-            row[n] = v;
-            for i in 0..l {
-                pm[i] += row[i].scale(w);
+            let (step_o, step_v) = (cj.scale(gamma), fac[n * LX + j].scale(gamma));
+            let (op, om) = (o_bar + step_o, o_bar - step_o);
+            let vp = dm.play(op, mean[n] + step_v);
+            let vm = dm.play(om, mean[n] - step_v);
+            sig_o[2 * j] = op.v;
+            sig_o[2 * j + 1] = om.v;
+            v_plus[j] = vp;
+            v_minus[j] = vm;
+            v_sum += vp;
+            v_sum += vm;
+        }
+        let v_bar = v_sum.scale(w);
+        let dev_mid = v_mid - v_bar;
+        let mut var_v = dev_mid * dev_mid;
+        var_v += var_v;
+        let mut hv = [z; MS];
+        for j in 0..l {
+            let (dp, dn) = (v_plus[j] - v_bar, v_minus[j] - v_bar);
+            var_v.fma(&dp, &dp);
+            var_v.fma(&dn, &dn);
+            if j < n {
+                let dj = (v_plus[j] - v_minus[j]).scale(w * gamma);
+                for i in if j < n1 { 0 } else { n1 }..n {
+                    hv[i].fma(&gcol[j * MS + i], &dj);
+                }
             }
         }
-        // P(k+1|k) = sum w (z - z̄)(z - z̄)' + Q on x
+        let var_v = var_v.scale(w);
+        let mut pm = [z; LX];
+        dm.transition(&mean, uk, v_bar, n1, n2, &mut pm);
+        pm[n] = v_bar;
+        // P(k+1|k), its lower triangle
+        for i in 0..n {
+            for j in 0..=i {
+                let mut acc = dm.q[i * n + j];
+                for c in 0..if j < n1 { n1 } else { n } {
+                    acc.fma(&gcol[c * MS + i], &gcol[c * MS + j]);
+                }
+                if i >= n1 {
+                    let bi = dm.b22[i - n1];
+                    acc.fma(&bi, &hv[j]);
+                    if j >= n1 {
+                        let bj = dm.b22[j - n1];
+                        acc.fma(&hv[i], &bj);
+                        acc.fma(&(var_v * bi), &bj);
+                    }
+                }
+                pcov[i * LX + j] = acc;
+            }
+            pcov[n * LX + i] = if i >= n1 { hv[i] + var_v * dm.b22[i - n1] } else { hv[i] };
+        }
+        pcov[n * LX + n] = var_v;
+        // the scale of the pivot tolerance: the largest predicted variance, o(k)'s included
         let o_mean: f64 = sig_o[..ns].iter().sum::<f64>() * w;
         let mut var_o = 0.0;
         for s in 0..ns {
             let dev = sig_o[s] - o_mean;
             var_o += w * dev * dev;
-        }
-        for i in 0..l {
-            for j in 0..=i {
-                pcov[i * LX + j] = if i < n && j < n { dm.q[i * n + j] } else { z };
-            }
-        }
-        for s in 0..ns {
-            let mut dev = [z; LX];
-            for i in 0..l {
-                dev[i] = pred[s * LX + i] - pm[i];
-            }
-            for i in 0..l {
-                let di = dev[i].scale(w);
-                for j in 0..=i {
-                    pcov[i * LX + j].fma(&di, &dev[j]);
-                }
-            }
         }
         scale = var_o;
         for i in 0..l {
@@ -578,11 +641,12 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
         let mo = idx.len();
         if mo == 0 {
             mean = pm;
-            cov = pcov;
+            for i in 0..l {
+                cov[i * LX..i * LX + l].copy_from_slice(&pcov[i * LX..i * LX + l]);
+            }
             nan_row(&mut out, k);
         } else {
             // G = P- C_o' (l x mo), S = C_o G_x + R_oo, e = y_o - C_o x-
-            let mut g = [z; LX * MO];
             let mut e = [z; MO];
             let mut sm = [z; MO * MO];
             for (a, &ia) in idx.iter().enumerate() {
@@ -631,7 +695,6 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
                 }
             }
             // H = G L_S^-T (l x mo): K = H L_S^-1, P = P- - H H', x = x- + H (L_S^-1 e)
-            let mut h = [z; LX * MO];
             for i in 0..l {
                 for a in 0..mo {
                     let mut v = g[i * MO + a];
