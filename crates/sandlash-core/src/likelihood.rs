@@ -146,10 +146,13 @@ impl Tangents<'_> {
 }
 
 /// A number with its derivatives along M directions (forward-mode differentiation).
+/// The derivatives first and 16-byte aligned, so that their vector loads and stores
+/// are aligned pairs.
 #[derive(Debug, Clone, Copy)]
+#[repr(C, align(16))]
 struct D<const M: usize> {
-    v: f64,
     d: [f64; M],
+    v: f64,
 }
 
 impl<const M: usize> D<M> {
@@ -200,6 +203,40 @@ impl<const M: usize> D<M> {
             r.d[i] = self.d[i] * h;
         }
         r
+    }
+    /// How this number enters a product as a coefficient.
+    fn kind(&self) -> Kind {
+        if self.d.iter().any(|&x| x != 0.0) {
+            Kind::Dual
+        } else if self.v != 0.0 {
+            Kind::Const
+        } else {
+            Kind::Zero
+        }
+    }
+    /// self += c x for a coefficient c of kind `k` (the numbers of [`D::fma`]'s: a
+    /// zero's product is skipped, a constant's derivatives are not multiplied).
+    #[inline(always)]
+    fn mac(&mut self, c: &Self, k: Kind, x: &Self) {
+        match k {
+            Kind::Zero => {}
+            Kind::Const => {
+                self.v += c.v * x.v;
+                for i in 0..M {
+                    self.d[i] += c.v * x.d[i];
+                }
+            }
+            Kind::Dual => self.fma(c, x),
+        }
+    }
+    /// c x for a coefficient c of kind `k`.
+    #[inline(always)]
+    fn mul_k(c: &Self, k: Kind, x: &Self) -> Self {
+        match k {
+            Kind::Zero => D::c(0.0),
+            Kind::Const => x.scale(c.v),
+            Kind::Dual => *c * *x,
+        }
     }
     #[inline(always)]
     fn finite(&self) -> bool {
@@ -273,8 +310,23 @@ impl<const M: usize> Div for D<M> {
     }
 }
 
-/// The model's entries as dual numbers (compact row-major, like [`Model`]'s).
+/// How a model entry enters the products: a structural zero (value and derivatives
+/// zero: skipped), a constant (no derivatives: the normalisation's ones) or a dual number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Zero,
+    Const,
+    Dual,
+}
+
+/// The model's entries as dual numbers (compact row-major, like [`Model`]'s), with the
+/// kinds of those that multiply a state.
 struct DualModel<const M: usize> {
+    ka11: [Kind; MS * MS],
+    kc1: [Kind; MS],
+    ka22: [Kind; MS * MS],
+    kb22: [Kind; MS],
+    kc: [Kind; MO * MS],
     a11: [D<M>; MS * MS],
     b11: [D<M>; MS],
     c1: [D<M>; MS],
@@ -292,7 +344,9 @@ impl<const M: usize> DualModel<M> {
         let (n1, n2, n, p, d) = (m.n1(), m.n2(), m.n(), m.p(), t.dirs);
         let z = D::c(0.0);
         let mut dm = DualModel { a11: [z; MS * MS], b11: [z; MS], c1: [z; MS], bl: [z; 5], a22: [z; MS * MS], b22: [z; MS],
-                                 c: [z; MO * MS], q: [z; MS * MS], r: [z; MO * MO] };
+                                 c: [z; MO * MS], q: [z; MS * MS], r: [z; MO * MO], ka11: [Kind::Zero; MS * MS],
+                                 kc1: [Kind::Zero; MS], ka22: [Kind::Zero; MS * MS], kb22: [Kind::Zero; MS],
+                                 kc: [Kind::Zero; MO * MS] };
         for i in 0..n1 * n1 {
             dm.a11[i] = D::seeded(m.a11[i], t.a11, n1 * n1, i, d);
         }
@@ -322,6 +376,17 @@ impl<const M: usize> DualModel<M> {
         for i in 0..p * p {
             dm.r[i] = D::seeded(r[i], t.r, p * p, i, d);
         }
+        for i in 0..MS * MS {
+            dm.ka11[i] = dm.a11[i].kind();
+            dm.ka22[i] = dm.a22[i].kind();
+        }
+        for i in 0..MS {
+            dm.kc1[i] = dm.c1[i].kind();
+            dm.kb22[i] = dm.b22[i].kind();
+        }
+        for i in 0..MO * MS {
+            dm.kc[i] = dm.c[i].kind();
+        }
         dm
     }
 
@@ -332,14 +397,14 @@ impl<const M: usize> DualModel<M> {
         for i in 0..n1 {
             let mut acc = self.b11[i].scale(uk);
             for q in 0..n1 {
-                acc.fma(&self.a11[i * n1 + q], &x[q]);
+                acc.mac(&self.a11[i * n1 + q], self.ka11[i * n1 + q], &x[q]);
             }
             next[i] = acc;
         }
         for i in 0..n2 {
-            let mut acc = self.b22[i] * v;
+            let mut acc = D::mul_k(&self.b22[i], self.kb22[i], &v);
             for q in 0..n2 {
-                acc.fma(&self.a22[i * n2 + q], &x[n1 + q]);
+                acc.mac(&self.a22[i * n2 + q], self.ka22[i * n2 + q], &x[n1 + q]);
             }
             next[n1 + i] = acc;
         }
@@ -352,14 +417,14 @@ impl<const M: usize> DualModel<M> {
         for i in 0..n1 {
             let mut acc = D::c(0.0);
             for q in j..n1 {
-                acc.fma(&self.a11[i * n1 + q], &a[q * LX + j]);
+                acc.mac(&self.a11[i * n1 + q], self.ka11[i * n1 + q], &a[q * LX + j]);
             }
             out[i] = acc;
         }
         for i in 0..n2 {
             let mut acc = D::c(0.0);
             for q in j.saturating_sub(n1)..n2 {
-                acc.fma(&self.a22[i * n2 + q], &a[(n1 + q) * LX + j]);
+                acc.mac(&self.a22[i * n2 + q], self.ka22[i * n2 + q], &a[(n1 + q) * LX + j]);
             }
             out[n1 + i] = acc;
         }
@@ -433,9 +498,15 @@ pub fn ukf_tangent_into(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64], x0: &
     // the prior's checks are the ukf's
     UnscentedFilter::new(m, x0, p0)?;
     match d {
+        // M the directions rounded up to a multiple of 2 (a pair per vector register) near
+        // the common counts, of 4 or 8 further up; the unused lanes stay zero
         1..=4 => ukf_tangent::<4>(m, t, u, y, x0, p0, out),
         5..=8 => ukf_tangent::<8>(m, t, u, y, x0, p0, out),
-        9..=16 => ukf_tangent::<16>(m, t, u, y, x0, p0, out),
+        9..=10 => ukf_tangent::<10>(m, t, u, y, x0, p0, out),
+        11..=12 => ukf_tangent::<12>(m, t, u, y, x0, p0, out),
+        13..=14 => ukf_tangent::<14>(m, t, u, y, x0, p0, out),
+        15..=16 => ukf_tangent::<16>(m, t, u, y, x0, p0, out),
+        17..=24 => ukf_tangent::<24>(m, t, u, y, x0, p0, out),
         _ => ukf_tangent::<32>(m, t, u, y, x0, p0, out),
     }
 }
@@ -555,7 +626,7 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
         // column reaches the prediction through v_s alone) and on x1 for j >= n1.
         let mut o_bar = z;
         for q in 0..n1 {
-            o_bar.fma(&dm.c1[q], &mean[q]);
+            o_bar.mac(&dm.c1[q], dm.kc1[q], &mean[q]);
         }
         let v_mid = dm.play(o_bar, mean[n]);
         sig_o[2 * l] = o_bar.v;
@@ -565,7 +636,7 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
             dm.linear_column(&fac, j, n1, n2, &mut gcol[j * MS..j * MS + n]);
             let mut cj = z;
             for q in j..n1 {
-                cj.fma(&dm.c1[q], &fac[q * LX + j]);
+                cj.mac(&dm.c1[q], dm.kc1[q], &fac[q * LX + j]);
             }
             let (step_o, step_v) = (cj.scale(gamma), fac[n * LX + j].scale(gamma));
             let (op, om) = (o_bar + step_o, o_bar - step_o);
@@ -606,17 +677,17 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
                     acc.fma(&gcol[c * MS + i], &gcol[c * MS + j]);
                 }
                 if i >= n1 {
-                    let bi = dm.b22[i - n1];
-                    acc.fma(&bi, &hv[j]);
+                    let (bi, ki) = (&dm.b22[i - n1], dm.kb22[i - n1]);
+                    acc.mac(bi, ki, &hv[j]);
                     if j >= n1 {
-                        let bj = dm.b22[j - n1];
-                        acc.fma(&hv[i], &bj);
-                        acc.fma(&(var_v * bi), &bj);
+                        let (bj, kj) = (&dm.b22[j - n1], dm.kb22[j - n1]);
+                        acc.mac(bj, kj, &hv[i]);
+                        acc.mac(bj, kj, &D::mul_k(bi, ki, &var_v));
                     }
                 }
                 pcov[i * LX + j] = acc;
             }
-            pcov[n * LX + i] = if i >= n1 { hv[i] + var_v * dm.b22[i - n1] } else { hv[i] };
+            pcov[n * LX + i] = if i >= n1 { hv[i] + D::mul_k(&dm.b22[i - n1], dm.kb22[i - n1], &var_v) } else { hv[i] };
         }
         pcov[n * LX + n] = var_v;
         // the scale of the pivot tolerance: the largest predicted variance, o(k)'s included
@@ -653,13 +724,13 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
                 for i in 0..l {
                     let mut acc = z;
                     for q in 0..n {
-                        acc.fma(&pcov[i * LX + q], &dm.c[ia * n + q]);
+                        acc.mac(&dm.c[ia * n + q], dm.kc[ia * n + q], &pcov[i * LX + q]);
                     }
                     g[i * MO + a] = acc;
                 }
                 let mut cx = z;
                 for q in 0..n {
-                    cx.fma(&dm.c[ia * n + q], &pm[q]);
+                    cx.mac(&dm.c[ia * n + q], dm.kc[ia * n + q], &pm[q]);
                 }
                 e[a] = D::c(yk[ia]) - cx;
             }
@@ -667,7 +738,7 @@ fn ukf_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64]
                 for (b, &ib) in idx.iter().enumerate() {
                     let mut acc = dm.r[ia * p + ib];
                     for q in 0..n {
-                        acc.fma(&dm.c[ia * n + q], &g[q * MO + b]);
+                        acc.mac(&dm.c[ia * n + q], dm.kc[ia * n + q], &g[q * MO + b]);
                     }
                     sm[a * MO + b] = acc;
                 }
@@ -799,14 +870,14 @@ fn clean_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], x0: &[f
     for (k, &uk) in u.iter().enumerate() {
         let mut o = z;
         for q in 0..n1 {
-            o.fma(&dm.c1[q], &x[q]);
+            o.mac(&dm.c1[q], dm.kc1[q], &x[q]);
         }
         let op = if o_prev.is_nan() { o.v } else { o_prev };
         let v = dm.step(o, op, v_prev);
         for a in 0..p {
             let mut acc = z;
             for q in 0..n {
-                acc.fma(&dm.c[a * n + q], &x[q]);
+                acc.mac(&dm.c[a * n + q], dm.kc[a * n + q], &x[q]);
             }
             if !acc.finite() {
                 return Err(Error::diverged(m, "simulate", "output", k, &[acc.v]));
@@ -833,6 +904,7 @@ mod tests {
     use super::*;
     use crate::estimator::{estimate_into, Method};
     use crate::model::tests::paper_sim;
+    use crate::model::ModelSpec;
     use crate::simulate::clean_output_into;
     use crate::step::EstimateOut;
 
@@ -898,6 +970,103 @@ mod tests {
             assert!((s[k] - s2[k]).abs() <= 1e-9 * s[k], "S at {k}: {} {}", s[k], s2[k]);
             assert_eq!(de[k], 0.0);
             assert_eq!(ds[k], 0.0);
+        }
+    }
+
+    /// The paper-sim model moved by s along one of three directions, and the prior with
+    /// it: 0 moves a11[1] (a zero entry), a22[2] and b11[0]; 1 the backlash's d1, m2 and
+    /// b22[0] (a one of the normalisation); 2 Q, R, x0[0] and P0.
+    fn moved(dir: usize, s: f64) -> (Model, [f64; 4], [f64; 16]) {
+        let (mut a11, mut b11, mut a22, mut b22) = ([0.25, 0.0, 0.1, 0.75], [0.05, 0.0], [0.5, 0.0, 0.3, 0.4], [0.9, 0.0]);
+        let mut bl = Backlash { m1: 0.8, m2: 1.0, d1: 0.01, d2: 0.03, v0: 0.0 };
+        let (mut q, mut r) = ([0.0; 16], [0.0002]);
+        let (mut x0, mut p0) = prior();
+        let sd = [0.0, 1.0, 2.0, 0.5];
+        for i in 0..4 {
+            q[i * 4 + i] = 0.005 * (1.0 + if dir == 2 { 0.5 * sd[i] * s } else { 0.0 });
+        }
+        match dir {
+            0 => {
+                a11[1] += s;
+                a22[2] += 0.5 * s;
+                b11[0] += s;
+            }
+            1 => {
+                bl.d1 += s;
+                bl.m2 -= 0.5 * s;
+                b22[0] += s;
+            }
+            _ => {
+                r[0] += 0.0003 * s;
+                x0[0] += s;
+                for i in 0..4 {
+                    p0[i * 4 + i] += 0.01 * sd[i] * s;
+                }
+            }
+        }
+        let m = Model::new(&ModelSpec { n1: 2, n2: 2, p: 1, p1: 0, a11: &a11, b11: &b11, c1: &[0.4, 0.5], backlash: bl,
+                                        a22: &a22, b22: &b22, cy1: &[], c2: &[0.3, 0.2], offset: &[0.0], q: &q, r: &r })
+            .unwrap();
+        (m, x0, p0)
+    }
+
+    /// -log L (without its constant) from e, S rows (p = 1), and its derivative along
+    /// `c` from de, dS (dirs per row).
+    fn neg_log_l(e: &[f64], s: &[f64], upd: &[u8]) -> f64 {
+        (0..e.len()).filter(|&k| upd[k] == 1).map(|k| 0.5 * (e[k] * e[k] / s[k] + s[k].ln())).sum()
+    }
+
+    /// The tangent run's derivatives are those of the ukf's own -log L by central
+    /// differences, along directions through a zero entry, a constant one, the
+    /// backlash, the noise and the prior (all three at once: M = 4 with one lane
+    /// unused).
+    #[test]
+    fn tangent_derivatives_match_central_differences() {
+        let (u, y) = record();
+        let (m, x0, p0) = moved(0, 0.0);
+        // the directions' derivatives of every entry, by differences of `moved` (it is
+        // linear in s, so these are exact up to rounding)
+        let mut t_arrays = [[0.0; 48]; 11];
+        let dirs = 3;
+        let mut lens = [0usize; 11];
+        for dir in 0..dirs {
+            let (a, xa, pa) = moved(dir, 1.0);
+            let b: &Backlash = a.backlash();
+            let b0: &Backlash = m.backlash();
+            let pieces: [&[f64]; 11] = [&a.a11[..4], &a.b11[..2], &a.c1[..2],
+                &[b.m1 - b0.m1, b.m2 - b0.m2, b.d1 - b0.d1, b.d2 - b0.d2, b.v0 - b0.v0], &a.a22[..4], &a.b22[..2], a.c(),
+                a.q(), a.r(), &xa, &pa];
+            let base: [&[f64]; 11] = [&m.a11[..4], &m.b11[..2], &m.c1[..2], &[0.0; 5], &m.a22[..4], &m.b22[..2], m.c(),
+                                      m.q(), m.r(), &x0, &p0];
+            for f in 0..11 {
+                let len = pieces[f].len();
+                lens[f] = len;
+                for i in 0..len {
+                    t_arrays[f][dir * len + i] = pieces[f][i] - if f == 3 { 0.0 } else { base[f][i] };
+                }
+            }
+        }
+        let dir = |f: usize| &t_arrays[f][..dirs * lens[f]];
+        let t = Tangents { dirs, a11: dir(0), b11: dir(1), c1: dir(2), backlash: dir(3), a22: dir(4), b22: dir(5), c: dir(6),
+                           q: dir(7), r: dir(8), x0: dir(9), p0: dir(10) };
+        let (mut e, mut s, mut de, mut ds, mut upd) = ([0.0; N], [0.0; N], [0.0; N * 3], [0.0; N * 3], [0u8; N]);
+        ukf_tangent_into(&m, &t, &u, &y, &x0, &p0,
+                         TangentOut { e: &mut e, s: &mut s, de: &mut de, ds: &mut ds, updated: &mut upd }).unwrap();
+        for c in 0..dirs {
+            // d(-log L) = sum e de / S + (1 - e^2 / S) dS / (2 S)
+            let analytic: f64 = (0..N).filter(|&k| upd[k] == 1)
+                .map(|k| e[k] * de[k * dirs + c] / s[k] + 0.5 * (1.0 - e[k] * e[k] / s[k]) * ds[k * dirs + c] / s[k])
+                .sum();
+            let h = 1e-6;
+            let run = |sg: f64| {
+                let (mm, xx, pp) = moved(c, sg * h);
+                let (mut e, mut s, mut upd) = ([0.0; N], [0.0; N], [0u8; N]);
+                ukf_innovations_into(&mm, &u, &y, &xx, &pp, &mut e, &mut s, &mut upd).unwrap();
+                neg_log_l(&e, &s, &upd)
+            };
+            let numeric = (run(1.0) - run(-1.0)) / (2.0 * h);
+            assert!(analytic.abs() > 1.0, "direction {c}: a derivative too small to test ({analytic})");
+            assert!((analytic - numeric).abs() <= 1e-6 * analytic.abs(), "direction {c}: {analytic} against {numeric}");
         }
     }
 
