@@ -306,7 +306,10 @@ impl Augmented {
         let ns = 2 * l;
         let w = 1.0 / ns as f64;
         // ---- predict each sigma point through the exact model (notes §4) ----
-        self.pm = [0.0; ML];
+        // z̄- = sum w z_s accumulates as each entry is computed (the same additions in the
+        // same order as a pass over the stored points; reading a point back right after
+        // its entries were stored one by one stalls on the store)
+        let mut pm = [0.0; ML];
         for s in 0..ns {
             let pt = &self.sig[s * ML..s * ML + l];
             let out = &mut self.pred[s * ML..s * ML + l];
@@ -317,6 +320,7 @@ impl Augmented {
                     acc += m.a11[i * n1 + j] * pt[j];
                 }
                 out[i] = acc;
+                pm[i] += w * acc;
             }
             // x2(k+1) = A22 x2 + B22 v(k)
             for i in 0..n2 {
@@ -325,18 +329,22 @@ impl Augmented {
                     acc += m.a22[i * n2 + j] * pt[n1 + j];
                 }
                 out[n1 + i] = acc;
+                pm[n1 + i] += w * acc;
             }
             // the memory moves on: (v(k), o(k))
-            out[n] = self.sig_v[s];
-            out[n + 1] = self.sig_o[s];
+            let (v, o) = (self.sig_v[s], self.sig_o[s]);
+            out[n] = v;
+            out[n + 1] = o;
+            pm[n] += w * v;
+            pm[n + 1] += w * o;
             // theta(k+1) = theta(k) (+ w_theta, in P below)
             for a in 0..np {
-                out[n + 2 + a] = pt[n + 2 + a];
-            }
-            for i in 0..l {
-                self.pm[i] += w * out[i];
+                let th = pt[n + 2 + a];
+                out[n + 2 + a] = th;
+                pm[n + 2 + a] += w * th;
             }
         }
+        self.pm = pm;
         // P(k+1|k) = sum w (z - z̄)(z - z̄)' + Q on the x block + diag(q_theta) on theta
         //          = S- S-', S- = tria([sqrt(w) (Z - z̄), L_Q]) (l x (ns + n + np))
         let sw = sqrt(w);
