@@ -145,6 +145,24 @@ impl Tangents<'_> {
     }
 }
 
+/// `f::<M>(args)` for `d` directions, M the lanes of the dual numbers: 4 or 8 for few
+/// directions, d rounded up to even (a pair per vector register) from 9 to 16, 24 or 32
+/// above; the unused lanes stay zero.
+macro_rules! with_lanes {
+    ($d:expr, $f:ident($($arg:expr),*)) => {
+        match $d {
+            1..=4 => $f::<4>($($arg),*),
+            5..=8 => $f::<8>($($arg),*),
+            9..=10 => $f::<10>($($arg),*),
+            11..=12 => $f::<12>($($arg),*),
+            13..=14 => $f::<14>($($arg),*),
+            15..=16 => $f::<16>($($arg),*),
+            17..=24 => $f::<24>($($arg),*),
+            _ => $f::<32>($($arg),*),
+        }
+    };
+}
+
 /// A number with its derivatives along M directions (forward-mode differentiation).
 /// The derivatives first and 16-byte aligned, so that their vector loads and stores
 /// are aligned pairs.
@@ -497,18 +515,7 @@ pub fn ukf_tangent_into(m: &Model, t: &Tangents<'_>, u: &[f64], y: &[f64], x0: &
     check_len("updated", out.updated.len(), big_n)?;
     // the prior's checks are the ukf's
     UnscentedFilter::new(m, x0, p0)?;
-    match d {
-        // M the directions rounded up to a multiple of 2 (a pair per vector register) near
-        // the common counts, of 4 or 8 further up; the unused lanes stay zero
-        1..=4 => ukf_tangent::<4>(m, t, u, y, x0, p0, out),
-        5..=8 => ukf_tangent::<8>(m, t, u, y, x0, p0, out),
-        9..=10 => ukf_tangent::<10>(m, t, u, y, x0, p0, out),
-        11..=12 => ukf_tangent::<12>(m, t, u, y, x0, p0, out),
-        13..=14 => ukf_tangent::<14>(m, t, u, y, x0, p0, out),
-        15..=16 => ukf_tangent::<16>(m, t, u, y, x0, p0, out),
-        17..=24 => ukf_tangent::<24>(m, t, u, y, x0, p0, out),
-        _ => ukf_tangent::<32>(m, t, u, y, x0, p0, out),
-    }
+    with_lanes!(d, ukf_tangent(m, t, u, y, x0, p0, out))
 }
 
 /// The lower Cholesky factor `s` of the symmetric `a` (l x l, row stride LX), a pivot
@@ -847,12 +854,7 @@ pub fn clean_output_tangent_into(m: &Model, t: &Tangents<'_>, u: &[f64], x0: &[f
     if let Some(index) = x0.iter().position(|v| !v.is_finite()) {
         return Err(Error::NonFinite { field: "x0", index });
     }
-    match d {
-        1..=4 => clean_tangent::<4>(m, t, u, x0, y, dy),
-        5..=8 => clean_tangent::<8>(m, t, u, x0, y, dy),
-        9..=16 => clean_tangent::<16>(m, t, u, x0, y, dy),
-        _ => clean_tangent::<32>(m, t, u, x0, y, dy),
-    }
+    with_lanes!(d, clean_tangent(m, t, u, x0, y, dy))
 }
 
 fn clean_tangent<const M: usize>(m: &Model, t: &Tangents<'_>, u: &[f64], x0: &[f64], y: &mut [f64], dy: &mut [f64])
