@@ -17,8 +17,12 @@
 //! by a Cholesky factorisation at every step, where the ukf propagates the factor
 //! itself; the two factors give the same set of sigma points (a triangular factor of P
 //! is unique up to the signs of its columns, which swap the two points of a pair), so
-//! the values agree to rounding. A row of the memory whose remaining variance is at
-//! most 1e-13 of the largest predicted variance is dependent, as in the ukf (a zero
+//! the values agree to rounding. The prediction uses the points' structure: the
+//! transition is linear in z but for the play operator's output, so F z̄ and F S e_j
+//! are formed once for a pair of points and only the play operator runs per point, and
+//! P(k+1|k) is summed from these (the ukf's sum over the points, rearranged). A row of
+//! the memory whose remaining variance is at most 1e-13 of the largest predicted
+//! variance is dependent, as in the ukf (a zero
 //! column, its derivative zero too). o(k-1) enters no prediction (only the reported
 //! zone), so its row is not propagated: its sigma points are the mean's, and only its
 //! predicted variance is kept, for the scale of that tolerance. Between the kinks of
