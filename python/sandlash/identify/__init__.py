@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Callable, Optional, Sequence, Union, cast
+from typing import Any, Callable, Optional, Sequence, Union, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -118,6 +118,13 @@ SHORT_ITERATIONS = 6
 # square-plus-sine records of the coverage study: most within 1.3 times the best), so
 # there it drops only the starts that failed outright.
 CANDIDATE_COST_RATIO = 4.0
+# Iterations after which a brief simulation-error fit still above that ratio times the
+# least cost so far (of this round or an earlier one: every round fits the same
+# records) is abandoned. On the bench's record the starts that reach
+# the right model were within 1.5 times their final cost after 10 iterations (7.2 ..
+# 10.3), the others at 102 .. 456 and never below 93 (benchmarks/bench_identify.py's
+# record, two rounds).
+ABANDON_AFTER = 10
 # A round ends the search (before ``rounds`` are run) when its best fit is the best so
 # far, white, and reached from at least CONFIRMING_STARTS different starts: their fits
 # within CONVERGED_GAIN of each other in -log L and within a tenth of a standard error in
@@ -752,7 +759,7 @@ def identify(
     pe: Optional[PredictionResult] = None
     fits: list[PredictionResult] = []  # every likelihood fit made: rivals of the best
     tagged: list[tuple[PredictionResult, tuple[int, int]]] = []  # the rounds' fits, each with (round, start)
-    lik: dict[str, tuple] = {}  # the likelihood's records, made once (see _one_round)
+    lik: dict[str, Any] = {}  # the likelihood's records, made once (see _one_round)
     tried = 0
     failure = ""
     verdict: tuple[list[str], str, Optional[NDArray[np.float64]]] = ([], "", None)
@@ -1212,7 +1219,7 @@ def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Opt
 def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
                keep: int, criterion: str, label: str, progress: Optional[Callable[[str, int, int], None]],
                x0: Optional[NDArray[np.float64]], P0: Optional[NDArray[np.float64]], offsets: bool,
-               lik: dict[str, tuple]
+               lik: dict[str, Any]
                ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult], list[int]]:
     """One round of the pipeline: every start briefly by simulation error (the
     parameters with each record's start), the best ``keep`` of those to convergence;
@@ -1225,9 +1232,15 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     the index in ``start_list`` of the start each likelihood fit came from."""
     # each fit carries the index of its start (two fits from one start confirm nothing)
     first: list[tuple[SimulationResult, tuple[Start, ...], int]] = []
+    lowest = lik.get("lowest", np.inf)  # the least simulation cost so far, this round or an earlier one
     for i, (th, level) in enumerate(start_list):
+        # a brief fit still above CANDIDATE_COST_RATIO times the least cost so far
+        # after ABANDON_AFTER iterations is abandoned: it could not be a candidate
         first.append(fit_records(st, recs, th, _rest_starts(st, th, recs, level), offsets=offsets,
-                                 max_evaluations=40 if len(start_list) > 1 else 400) + (i,))
+                                 max_evaluations=40 if len(start_list) > 1 else 400,
+                                 abandon_above=CANDIDATE_COST_RATIO * lowest if len(start_list) > 1 else np.inf,
+                                 abandon_after=ABANDON_AFTER) + (i,))
+        lowest = lik["lowest"] = min(lowest, first[-1][0].cost)
         if progress is not None:
             progress(f"{label}simulation error, starts", i + 1, len(start_list))
     first.sort(key=lambda r: r[0].cost)

@@ -182,7 +182,8 @@ def rest_start(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64]
 
 def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
                 starts0: Sequence[Start], *, offsets: bool = True, max_evaluations: int = 400,
-                fixed: bool = False, jacobian: str = "forward") -> tuple[SimulationResult, tuple[Start, ...]]:
+                fixed: bool = False, jacobian: str = "forward", abandon_above: float = np.inf,
+                abandon_after: int = 10) -> tuple[SimulationResult, tuple[Start, ...]]:
     """Minimises the simulation error of all records over the parameters and each
     record's start (x(0), v(-1) and, with ``offsets``, the offset).
 
@@ -209,6 +210,13 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         The residual's Jacobian: one forward-mode run of the simulation per record
         (``_core.clean_output_tangent``, exact), or scipy's forward differences (one
         simulation per column; kept to compare, benchmarks/bench_identify.py).
+    abandon_above : float, default inf
+        Stop the fit (not converged) when its cost is still above this after
+        ``abandon_after`` iterations: a start that is not heading for a usable fit
+        (identify abandons a brief fit still above 4 times the round's best cost so
+        far, where it could no longer be a candidate of the likelihood stage).
+    abandon_after : int, default 10
+        The iterations after which ``abandon_above`` applies.
 
     Returns
     -------
@@ -225,10 +233,19 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         raise ValueError(f"fit_records: jacobian must be 'forward' or '2-point', not {jacobian!r}")
     check_stable(st, np.asarray(theta0, dtype=np.float64))
     prob = _records_problem(st, records, theta0, starts0, offsets=offsets, fixed=fixed)
+    iterations = [0]
+
+    def watch(intermediate_result: object) -> None:
+        # scipy's cost is half the sum of squares
+        iterations[0] += 1
+        if iterations[0] >= abandon_after and 2.0 * float(getattr(intermediate_result, "cost")) > abandon_above:
+            raise StopIteration
+
     with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
         res = least_squares(prob.residual, prob.p, jac=prob.jac if jacobian == "forward" else "2-point",
-                            bounds=prob.bounds, method="trf", x_scale="jac", max_nfev=max_evaluations)
+                            bounds=prob.bounds, method="trf", x_scale="jac", max_nfev=max_evaluations,
+                            callback=watch if np.isfinite(abandon_above) else None)
     e = prob.residual(res.x)
     fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(prob.spread))
     theta, starts = prob.unpack(res.x)
