@@ -941,3 +941,84 @@ def test_an_identification_error_survives_a_trip_to_a_worker_process():
 
 def _refuse_in_a_worker():
     raise IdentificationError("a record: did not converge", "not-converged", ("backlash.d1",), "stalled")
+
+
+# --- the search: candidates, their alignment, abandoned starts, rounds that stop -------
+
+def test_a_candidate_moved_onto_the_held_offset_is_the_same_model():
+    """_aligned shifts the band by s = (c_held - c) / G2(1) (d1 + s, d2 - s / m2): with
+    the memory moved by -s, L2's initial state by -s (I - A22)^-1 B22 and the held
+    offset, the noise-free output is the candidate's with its own offset (the
+    invariance of the module records, checked here by simulation), for one output and
+    with the motor encoder (whose offset does not move)."""
+    from sandlash.identify import _aligned
+    from sandlash.identify.records import Start, dc_gains, simulate_record
+
+    u = random_binary(400, seed=4)
+    for st, theta, c, held in [(ST, TRUTH, 0.3, 1.1),
+                               (Structure(2, 2, 1), np.insert(TRUTH, 9, 1.0),  # with l2.B[0] = 1 free
+                                np.array([0.2, 0.3]), np.array([0.2, -0.4]))]:
+        x0 = np.array([0.05, -0.02, 0.3, 0.1])
+        own = Start(x0, 0.02, c)
+        moved = _aligned(st, theta, [own], [Start(x0, 0.0, held)])
+        _, g2 = dc_gains(st, theta)
+        s = (float(np.reshape(held, -1)[-1]) - float(np.reshape(c, -1)[-1])) / g2
+        b = st.backlash_slice.start
+        assert moved[b] == pytest.approx(theta[b] + s) and moved[b + 2] == pytest.approx(theta[b + 2] - s / theta[b + 1])
+        A22, B22 = st.split(theta)[3:]
+        rest2 = np.linalg.solve(np.eye(2) - A22, B22)
+        start = Start(np.concatenate([x0[:2], x0[2:] - s * rest2]), 0.02 - s, held)
+        np.testing.assert_allclose(simulate_record(st, moved, u, start), simulate_record(st, theta, u, own),
+                                   rtol=0, atol=1e-12)
+
+
+def test_a_brief_fit_far_above_the_least_cost_is_abandoned():
+    """fit_records stops a fit still above ``abandon_above`` after ``abandon_after``
+    iterations (not converged, far fewer evaluations than its budget), and leaves
+    one below it alone."""
+    from sandlash.identify.records import Start, fit_records
+
+    u = random_binary(600, seed=8)
+    rec = Record(u, clean_output(XAXIS, u))
+    start = [Start(np.zeros(4), 0.0, 0.0)]
+    far = TRUTH * np.array([0.5, 2.0, 1.5, 0.6, 1.8, 1.0, 0.4, 0.3, 1.2, 1.5])
+    free, _ = fit_records(ST, [rec], far, start, max_evaluations=40)
+    stopped, _ = fit_records(ST, [rec], far, start, max_evaluations=40, abandon_above=1e-12, abandon_after=3)
+    assert stopped.evaluations < free.evaluations and not stopped.converged
+    assert stopped.cost > 1e-12
+    kept, _ = fit_records(ST, [rec], far, start, max_evaluations=40, abandon_above=np.inf, abandon_after=3)
+    assert kept.evaluations == free.evaluations and kept.cost == free.cost
+
+
+def test_a_round_confirms_its_best_only_from_two_different_starts():
+    """_confirmed: the best fit white and at least two starts' fits at its optimum
+    (within 0.1 of -log L, a tenth of a standard error); two fits of one start (a
+    brief fit and its refinement) confirm nothing, nor does a fit elsewhere or a
+    best fit whose innovations are not white."""
+    from sandlash.identify import _confirmed
+    from sandlash.identify.batch import PredictionResult
+
+    rng = np.random.default_rng(0)
+    e = rng.standard_normal(2000)
+    cov = np.diag(np.full(13, 1e-4))
+
+    def fit(theta, nll, innovation=e):
+        return PredictionResult(theta=np.array(theta), q1=1e-5, q2=1e-5, r=1e-4, cov=cov, nll=nll,
+                                innovation=innovation, innovation_var=np.ones_like(innovation), iterations=5,
+                                converged=True)
+
+    best = fit(TRUTH, -100.0)
+    near = fit(TRUTH + 5e-4, -99.95)      # 0.05 SE away, 0.05 higher: the same optimum
+    far = fit(TRUTH + 0.05, -99.95)       # 5 SE away: another optimum
+    limit = 6 / np.sqrt(e.size)
+    assert _confirmed(best, [(best, (0, 3)), (near, (0, 7))], limit)
+    assert not _confirmed(best, [(best, (0, 3)), (near, (0, 3))], limit)  # one start
+    assert _confirmed(best, [(best, (0, 3)), (near, (1, 3))], limit)      # start 3 of another round
+    assert not _confirmed(best, [(best, (0, 3)), (far, (0, 7))], limit)
+    assert not _confirmed(best, [(best, (0, 3)), (fit(TRUTH, -99.5), (0, 7))], limit)  # 0.5 higher
+    ar = np.empty(2000)
+    ar[0] = e[0]
+    for k in range(1, 2000):
+        ar[k] = 0.5 * ar[k - 1] + e[k]
+    coloured = fit(TRUTH, -100.0, ar)
+    assert not _confirmed(coloured, [(coloured, (0, 3)), (fit(TRUTH, -100.0, ar), (0, 7))], limit)
