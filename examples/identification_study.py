@@ -88,10 +88,18 @@ def one_set(args: tuple) -> dict:
             # a refused set: its best fit counts in the accuracy figures, without
             # standard errors (so never "within two standard errors")
             status, res = exc.kind, exc.result
+        except ValueError as exc:  # no usable fit at all
+            return dict(Q=Q, R=R, index=index, criterion=criterion, theta=np.full(ST.size, np.nan),
+                        se=np.full(ST.size, np.nan), truth=truth, fit=np.nan, fit_val=np.nan, q1=np.nan, q2=np.nan,
+                        r=np.nan, seconds=time.perf_counter() - t0, whiteness=np.nan, status=f"failed: {exc}",
+                        starts=0)
     seconds = time.perf_counter() - t0
     u_val = scenarios.XAXIS_INPUT.generate(N_VALIDATE)
     val = sandlash.simulate(system, u_val, seed=3000 + index)
-    fit_val = fit_ratio(val.y[:, 0], simulate_output(ST, res.theta, u_val))
+    try:
+        fit_val = fit_ratio(val.y[:, 0], simulate_output(ST, res.theta, u_val))
+    except (ValueError, ArithmeticError):  # a diverged fit's simulation
+        fit_val = float("nan")
     return dict(Q=Q, R=R, index=index, criterion=criterion, theta=res.theta, se=res.se, truth=truth,
                 fit=res.fit, fit_val=fit_val, q1=res.q1, q2=res.q2, r=res.r, seconds=seconds,
                 whiteness=res.whiteness, status=status, starts=res.starts)
@@ -130,10 +138,10 @@ def summarise(rows: list[dict], Q: float, R: float, criterion: str) -> tuple[str
               f"the 7 linear parameters within 2 %: {lin_ok.sum()}/{len(rows)}; all at once: "
               f"{(d_ok & m2_ok & lin_ok).sum()}/{len(rows)}",
               f"* true value within two standard errors: {inside.sum()}/{inside.size} = {inside.mean():.1%} of the "
-              f"parameter estimates" + (f" ({int(np.sum(~np.isfinite(se)))} of the standard errors are infinite, "
-                                        "a singular information)" if not np.all(np.isfinite(se)) else ""),
-              f"* simulation fit on a fresh input (square plus sine, {N_VALIDATE} samples): min {fits.min():.4f}, "
-              f"mean {fits.mean():.4f}; at least 0.95 in {(fits >= 0.95).sum()}/{len(rows)} sets",
+              f"parameter estimates" + (f" ({int(np.sum(~np.isfinite(se)))} of the standard errors are not finite: "
+                                        "withheld for a refused set, or a singular information)" if not np.all(np.isfinite(se)) else ""),
+              f"* simulation fit on a fresh input (square plus sine, {N_VALIDATE} samples): min {np.nanmin(fits):.4f}, "
+              f"mean {np.nanmean(fits):.4f}; at least 0.95 in {(fits >= 0.95).sum()}/{len(rows)} sets",
               f"* time per identification (one core): mean {secs.mean():.1f} s, max {secs.max():.1f} s"]
     refused = [f"set {r['index']} ({r['status']})" for r in rows if r.get("status", "ok") != "ok"]
     lines.append(f"* refused by identify: {len(refused)}/{len(rows)}" + (f" ({', '.join(refused)})" if refused else ""))
@@ -244,7 +252,8 @@ def read_coverage(path: str) -> list[dict]:
     # a file written with the offsets estimated (identify's default since issue 11)
     # holds the centred split, d1 = d2 exactly: its d1, d2 are held against the centred truth
     b = ST.backlash_slice.start
-    if rows and all(r["theta"][b] == r["theta"][b + 2] for r in rows if np.isfinite(r["theta"][b])):
+    ok = [r for r in rows if r["status"] == "ok"]  # a diverged fit is not centred
+    if ok and all(r["theta"][b] == r["theta"][b + 2] for r in ok):
         centred = true_theta(scenarios.paper_xaxis().system, True)
         for r in rows:
             r["truth"] = centred

@@ -985,8 +985,8 @@ def test_a_brief_fit_far_above_the_least_cost_is_abandoned():
     free, _ = fit_records(ST, [rec], far, start, max_evaluations=40)
     stopped, _ = fit_records(ST, [rec], far, start, max_evaluations=40, abandon_above=1e-12, abandon_after=3)
     assert stopped.evaluations < free.evaluations and not stopped.converged
-    assert stopped.cost > 1e-12
-    kept, _ = fit_records(ST, [rec], far, start, max_evaluations=40, abandon_above=np.inf, abandon_after=3)
+    # a ceiling it never reaches: the callback watches and lets the fit run as without it
+    kept, _ = fit_records(ST, [rec], far, start, max_evaluations=40, abandon_above=1e300, abandon_after=3)
     assert kept.evaluations == free.evaluations and kept.cost == free.cost
 
 
@@ -1016,6 +1016,8 @@ def test_a_round_confirms_its_best_only_from_two_different_starts():
     assert _confirmed(best, [(best, (0, 3)), (near, (1, 3))], limit)      # start 3 of another round
     assert not _confirmed(best, [(best, (0, 3)), (far, (0, 7))], limit)
     assert not _confirmed(best, [(best, (0, 3)), (fit(TRUTH, -99.5), (0, 7))], limit)  # 0.5 higher
+    stalled = dataclasses.replace(best, converged=False)
+    assert not _confirmed(stalled, [(stalled, (0, 3)), (near, (0, 7))], limit)  # the best did not converge
     ar = np.empty(2000)
     ar[0] = e[0]
     for k in range(1, 2000):

@@ -209,7 +209,7 @@ class IdentificationError(RuntimeError):
     def __reduce__(self) -> tuple:
         # pickled whole (a worker process, concurrent.futures or Dask, sends it back):
         # the default pickles only args, (message,), and unpickling then lacks ``kind``
-        return (type(self), (str(self), self.kind, self.parameters, self.reason, self.result))
+        return (type(self), (str(self), self.kind, self.parameters, self.reason, self.result), self.__dict__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -648,7 +648,9 @@ def identify(
     starts : int, default 12
         The number of seeded starting models per round (>= 1; ignored with
         ``theta0``). Each is first refined briefly by simulation error (40
-        evaluations of the residual when there are several starts, 400 for one).
+        evaluations of the residual when there are several starts, 400 for one;
+        abandoned after 10 iterations while its cost is above 4 times the least
+        cost so far, where it could not be a candidate).
     rounds : int, default 3
         The most rounds of ``starts`` starts (new starts from the same seeded stream
         each round; prediction criterion only): the best likelihood over the rounds
@@ -663,9 +665,10 @@ def identify(
         False runs all ``rounds``.
     keep : int, default 2
         How many of the best brief simulation-error fits of a round are refined to
-        convergence (400 evaluations); those and every other distinct brief fit get
-        six scoring iterations of the likelihood, and the ``keep`` best by
-        likelihood go on to convergence.
+        convergence (400 evaluations); those and every other distinct brief fit
+        whose cost is at most 4 times the least so far get six scoring iterations
+        of the likelihood, and the ``keep`` best by likelihood go on to
+        convergence.
     seed : int, default 0
         Seed of ``numpy.random.default_rng``, which draws the starting models; the
         same seed draws the same starts.
@@ -786,7 +789,7 @@ def identify(
         records = lik["records"]
         xf, Pf = _fallback_prior(st, records)
         fits += pe_all
-        tagged += [(f, (round_, i)) for f, i in zip(pe_all, origins)]
+        tagged += [(f, (round_, i)) for f, idx in zip(pe_all, origins) for i in idx]
         best = min(pe_all, key=lambda p: p.nll)
         if pe is None or best.nll < pe.nll:
             # make the best converge, then look along its least determined direction
@@ -918,7 +921,7 @@ def _confirmed(best: PredictionResult, tagged: Sequence[tuple[PredictionResult, 
     ``limit``), and at least CONFIRMING_STARTS different starts' fits (``tagged``:
     each with its round and start) at the same optimum, i.e. within CONVERGED_GAIN of
     its -log L and within a tenth of a standard error of it in every parameter."""
-    if not np.all(np.isfinite(best.cov)):
+    if not best.converged or not np.all(np.isfinite(best.cov)):
         return False
     if max(_whiteness_outputs(best.innovation, best.innovation_var)) > limit:
         return False
@@ -1220,16 +1223,20 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
                keep: int, criterion: str, label: str, progress: Optional[Callable[[str, int, int], None]],
                x0: Optional[NDArray[np.float64]], P0: Optional[NDArray[np.float64]], offsets: bool,
                lik: dict[str, Any]
-               ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult], list[int]]:
+               ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult], list[list[int]]]:
     """One round of the pipeline: every start briefly by simulation error (the
-    parameters with each record's start), the best ``keep`` of those to convergence;
-    then (prediction criterion) SHORT_ITERATIONS of the likelihood from every distinct
-    fit, and the ``keep`` best by likelihood to convergence. The likelihood's records
-    (offsets removed, each filtered from its start) are made once, from the first
-    round's best simulation fit, and kept in ``lik`` for every later fit, so that all
-    likelihoods compare. Returns the best simulation fit, its starts, every
-    likelihood fit, short ones included (none with the simulation criterion), and
-    the index in ``start_list`` of the start each likelihood fit came from."""
+    parameters with each record's start; abandoned after ABANDON_AFTER iterations
+    while above CANDIDATE_COST_RATIO times the least cost so far, ``lik["lowest"]``,
+    of this round or an earlier one), the best ``keep`` of those under that ceiling
+    to convergence; then (prediction criterion) SHORT_ITERATIONS of the likelihood
+    from every distinct fit under the ceiling, its band first moved onto the held
+    offset (:func:`_aligned`), and the ``keep`` best by likelihood to convergence. The
+    likelihood's records (offsets removed, each filtered from its start) are made
+    once, from the first round's best simulation fit, and kept in ``lik`` for every
+    later fit, so that all likelihoods compare. Returns the best simulation fit, its
+    starts, every likelihood fit, short ones included (none with the simulation
+    criterion), and for each likelihood fit the indices in ``start_list`` of the
+    starts whose simulation fits led to it."""
     # each fit carries the index of its start (two fits from one start confirm nothing)
     first: list[tuple[SimulationResult, tuple[Start, ...], int]] = []
     lowest = lik.get("lowest", np.inf)  # the least simulation cost so far, this round or an earlier one
@@ -1247,12 +1254,28 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     if len(start_list) == 1:
         best = first
     else:
+        # the best ``keep`` go on to convergence, except a fit (abandoned or not) above
+        # the ceiling of the least cost so far: it would be no candidate (the round's
+        # best goes on all the same, so that the round has a simulation fit)
+        ceiling = CANDIDATE_COST_RATIO * lowest
+        refine = [f for f in first[:keep] if f[0].cost <= ceiling] or first[:1]
         best = sorted((fit_records(st, recs, r.theta, sts, offsets=offsets, max_evaluations=400) + (i,)
-                       for r, sts, i in first[:keep]), key=lambda r: r[0].cost)
-    distinct: list[tuple[SimulationResult, tuple[Start, ...], int]] = []
+                       for r, sts, i in refine), key=lambda r: r[0].cost)
+        lowest = lik["lowest"] = min(lowest, best[0][0].cost)
+    # each candidate with the starts that led to it: two starts whose simulation fits
+    # agree (to 1e-3 in every parameter) are one candidate reached twice
+    distinct: list[tuple[SimulationResult, tuple[Start, ...], set[int]]] = []
+
+    def merge(r: SimulationResult, sts: tuple[Start, ...], i: int, admit: bool) -> None:
+        for d in distinct:
+            if np.max(np.abs(r.theta - d[0].theta) / np.maximum(np.abs(d[0].theta), 1e-3)) <= 1e-3:
+                d[2].add(i)
+                return
+        if admit:
+            distinct.append((r, sts, {i}))
+
     for r, sts, i in best:
-        if all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3 for d, _, _ in distinct):
-            distinct.append((r, sts, i))
+        merge(r, sts, i, True)
     if criterion != "prediction":
         return distinct[0][0], distinct[0][1], [], []
     if "records" not in lik:
@@ -1263,24 +1286,22 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     # weakly exciting record the simulation error ranks the starts badly (its optimum
     # is not the likelihood's, and the weak direction hardly moves it), so each
     # candidate gets a few scoring iterations and the likelihood ranks them
-    # (a brief fit far costlier than the best refined one is no candidate:
+    # (a brief fit far costlier than the least so far is no candidate:
     # CANDIDATE_COST_RATIO)
-    ceiling = CANDIDATE_COST_RATIO * distinct[0][0].cost
+    ceiling = CANDIDATE_COST_RATIO * lowest
     for r, sts, i in first:
-        if r.cost <= ceiling and all(np.max(np.abs(r.theta - d.theta) / np.maximum(np.abs(d.theta), 1e-3)) > 1e-3
-                                     for d, _, _ in distinct):
-            distinct.append((r, sts, i))
+        merge(r, sts, i, r.cost <= ceiling)
     x0_, P0_ = _fallback_prior(st, records)
     held = lik["starts"]
-    short: list[tuple[PredictionResult, int]] = []
+    short: list[tuple[PredictionResult, set[int]]] = []
     failures: list[str] = []
-    for j, (r, sts, i) in enumerate(distinct):
+    for j, (r, sts, came) in enumerate(distinct):
         try:
             # (information=False: a brief fit's covariance is computed below only
             # where the fit is kept as it is; a rival needs only its theta and nll)
             short.append((prediction_fit(st, records, _aligned(st, r.theta, sts, held), _noise0(st, recs, r, sts),
                                          x0=x0_, P0=P0_,
-                                         max_iterations=SHORT_ITERATIONS, information=False), i))
+                                         max_iterations=SHORT_ITERATIONS, information=False), came))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
@@ -1306,7 +1327,7 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     # every short fit is returned too: one within 1.92 of the best but far from it in
     # some parameter shows that parameter's interval too narrow, converged or not
     return (distinct[0][0], distinct[0][1], results + [p for p, _ in short[keep:]],
-            [i for _, i in short])
+            [sorted(i) for _, i in short])
 
 
 def _aligned(st: Structure, theta: NDArray[np.float64], starts: Sequence[Start],
@@ -1315,8 +1336,9 @@ def _aligned(st: Structure, theta: NDArray[np.float64], starts: Sequence[Start],
     filters y less the offsets ``held`` (one simulation fit's), and a fit whose
     offsets ``starts`` differ has its band split elsewhere (an offset and a shift of
     the band are one direction for the record: module records). The shift s that
-    moves its load-side offset onto the held one, d1 + s, d2 - s / m2 (each kept >= 0),
-    gives the same output on y less the held offset; s is the mean over the records.
+    moves its load-side offset onto the held one, d1 + s, d2 - s / m2, gives the same
+    output on y less the held offset; s is the mean over the records (a shift that
+    would take d1 or d2 below 0 is not made).
     Without it a candidate at the right simulation optimum but another split starts
     the likelihood thousands of nats off (measured on the bench's record: -log L of
     +3590 .. +50199 after six scoring iterations, against -19059 at the optimum)."""
@@ -1325,12 +1347,16 @@ def _aligned(st: Structure, theta: NDArray[np.float64], starts: Sequence[Start],
         return theta
     s = float(np.mean([(float(np.asarray(h.offset).reshape(-1)[-1]) - float(np.asarray(c.offset).reshape(-1)[-1]))
                        / g2 for c, h in zip(starts, held)]))
-    if s == 0.0:
-        return theta
     b = st.backlash_slice.start
+    d1, m2, d2 = (float(x) for x in theta[b:b + 3])
+    if s == 0.0 or not -d1 <= s <= m2 * d2:
+        # a shift that would take a side below 0 changes the band's width, which the
+        # record determines: such a candidate is far from the held fit's model, and
+        # is left as it is
+        return theta
     out = np.array(theta, dtype=np.float64)
-    out[b] = max(out[b] + s, 0.0)
-    out[b + 2] = max(out[b + 2] - s / out[b + 1], 0.0)
+    out[b] = d1 + s
+    out[b + 2] = d2 - s / m2
     return out
 
 

@@ -211,10 +211,12 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         (``_core.clean_output_tangent``, exact), or scipy's forward differences (one
         simulation per column; kept to compare, benchmarks/bench_identify.py).
     abandon_above : float, default inf
-        Stop the fit (not converged) when its cost is still above this after
-        ``abandon_after`` iterations: a start that is not heading for a usable fit
-        (identify abandons a brief fit still above 4 times the round's best cost so
-        far, where it could no longer be a candidate of the likelihood stage).
+        Stop the fit (reported not converged) when its cost is still above this at
+        or after ``abandon_after`` iterations: a start that is not heading for a
+        usable fit (identify abandons a brief fit still above 4 times the least
+        cost of the brief fits so far, this round's or an earlier one's, where it
+        could no longer be a candidate of the likelihood stage). A fit that meets
+        its tolerances at such an iteration is reported not converged too.
     abandon_after : int, default 10
         The iterations after which ``abandon_above`` applies.
 
