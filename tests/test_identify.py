@@ -1024,3 +1024,43 @@ def test_a_round_confirms_its_best_only_from_two_different_starts():
         ar[k] = 0.5 * ar[k - 1] + e[k]
     coloured = fit(TRUTH, -100.0, ar)
     assert not _confirmed(coloured, [(coloured, (0, 3)), (fit(TRUTH, -100.0, ar), (0, 7))], limit)
+
+
+def test_the_search_stops_after_a_round_that_confirms_and_all_rounds_overrides_it(monkeypatch, tmp_path):
+    """identify asks _confirmed after each round and stops when it says so
+    (stop_early, the default), runs every round with stop_early=False without asking,
+    and the command's --all-rounds passes stop_early=False."""
+    import sandlash.identify as ident
+
+    u = random_binary(600, seed=3)
+    y = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=3).y[:, 0]
+    asked = []
+
+    def starts_run(**k) -> int:  # a refusal too says how many starts it ran
+        try:
+            return identify(u, y, (2, 2), starts=2, rounds=2, **k).starts
+        except IdentificationError as exc:
+            return exc.result.starts
+
+    monkeypatch.setattr(ident, "_confirmed", lambda *a: asked.append(1) or True)
+    assert starts_run() == 2 and len(asked) == 1
+
+    def never(*a):
+        raise AssertionError("_confirmed asked with stop_early=False")
+
+    monkeypatch.setattr(ident, "_confirmed", never)
+    assert starts_run(stop_early=False) == 4
+
+    seen = {}
+
+    def fake(*a, **k):
+        seen.update(k)
+        raise IdentificationError("the record: stopped here", "not-converged")
+
+    monkeypatch.setattr(ident, "identify", fake)  # the command imports it when it runs
+    data = tmp_path / "d.csv"
+    io.write_csv(data, ["u", "y"], [u, y])
+    for flag, expected in (([], True), (["--all-rounds"], False)):
+        assert main(["identify", "--data", str(data), "--orders", "2,2", "--dt", "0.02", "--out",
+                     str(tmp_path / "m.toml"), *flag]) == 3
+        assert seen["stop_early"] is expected
