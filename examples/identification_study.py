@@ -8,7 +8,9 @@ parameter: the mean and the largest relative error, the mean standard error, the
 of the actual spread to it, and how often the true value lies within two standard
 errors; per set: whether d1, d2 are within 3 %, m2 within 2 % and the linear
 parameters within 2 %, and the simulation fit on a fresh input (the paper's square
-plus sine, 5000 samples, fresh noise).
+plus sine, 5000 samples, fresh noise). With the offsets estimated (identify's
+default) d1 and d2 are held against the centred split and the fresh record's offset
+is its mean residual; ``--no-offset`` identifies with y's zero known.
 
     python examples/identification_study.py --out docs/identification           # 20 sets, both levels
     python examples/identification_study.py --sets 4 --levels 1e-5:1e-4 --out /tmp/quick
@@ -97,7 +99,12 @@ def one_set(args: tuple) -> dict:
     u_val = scenarios.XAXIS_INPUT.generate(N_VALIDATE)
     val = sandlash.simulate(system, u_val, seed=3000 + index)
     try:
-        fit_val = fit_ratio(val.y[:, 0], simulate_output(ST, res.theta, u_val))
+        y_sim = simulate_output(ST, res.theta, u_val)
+        if offsets:
+            # the centred split moves the output by a constant (the offset it was
+            # identified with): the fresh record's offset is its mean residual
+            y_sim = y_sim + float(np.mean(val.y[:, 0] - y_sim))
+        fit_val = fit_ratio(val.y[:, 0], y_sim)
     except (ValueError, ArithmeticError):  # a diverged fit's simulation
         fit_val = float("nan")
     return dict(Q=Q, R=R, index=index, criterion=criterion, theta=res.theta, se=res.se, truth=truth,
