@@ -32,7 +32,7 @@ import scipy.signal  # noqa: F401  (imported here, not inside the first identify
 import sandlash
 from sandlash import _core, scenarios
 from sandlash.identify import Structure, identify, simulate_output
-from sandlash.identify.batch import Record, _Predictor, _tangents, default_P0
+from sandlash.identify.batch import Record, _Predictor, model_tangents, default_P0
 from sandlash.identify.records import fit_records, rest_start
 from sandlash.inputs import random_binary
 
@@ -70,7 +70,7 @@ def main() -> int:
     t_sim = best_of(lambda: sandlash.simulate(system, u, seed=1))
     model0 = st.core_model(theta, np.zeros((4, 4)), np.eye(1))
     every = np.arange(st.size)
-    tang0 = _tangents(st, theta, every, 4)
+    tang0 = model_tangents(st, theta, every, 4)
     t_clean_jac = best_of(lambda: _core.clean_output_tangent(model0, u, np.zeros(4), tang0), number=5)
     pred = _Predictor(st, rec, np.zeros(4), default_P0(st, rec))
     z = np.concatenate([theta, np.log([1e-5, 1e-5, 1e-4])])

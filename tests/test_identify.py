@@ -596,13 +596,13 @@ def test_forward_mode_sensitivities_match_central_differences():
 
 def test_forward_mode_simulation_jacobian_matches_central_differences():
     from sandlash import _core
-    from sandlash.identify.batch import _tangents
+    from sandlash.identify.batch import model_tangents
 
     u = random_binary(500, seed=4)
     theta = TRUTH * 1.01
     every = np.arange(ST.size)
     model = ST.core_model(theta, np.zeros((4, 4)), np.eye(1))
-    y, dy = _core.clean_output_tangent(model, u, np.zeros(4), _tangents(ST, theta, every, 4))
+    y, dy = _core.clean_output_tangent(model, u, np.zeros(4), model_tangents(ST, theta, every, 4))
     np.testing.assert_allclose(y[:, 0], simulate_output(ST, theta, u), rtol=1e-12, atol=1e-14)
     for i in every:
         h = 1e-7 * abs(theta[i])
@@ -615,10 +615,10 @@ def test_forward_mode_simulation_jacobian_matches_central_differences():
 
 def test_tangent_entry_points_name_a_bad_argument():
     from sandlash import _core
-    from sandlash.identify.batch import _tangents
+    from sandlash.identify.batch import model_tangents
 
     model = ST.core_model(TRUTH, np.zeros((4, 4)), np.eye(1))
-    t = list(_tangents(ST, TRUTH, np.arange(3), 4))
+    t = list(model_tangents(ST, TRUTH, np.arange(3), 4))
     t[5] = np.zeros((3, 3))  # db22 with n2 + 1 entries a direction
     with pytest.raises(_core.DimensionError, match="db22 has 9 entries, expected 6"):
         _core.clean_output_tangent(model, np.zeros(10), np.zeros(4), tuple(t))

@@ -267,7 +267,7 @@ def test_two_output_forward_mode_derivatives_match_central_differences():
     simulation's forward-mode Jacobian that simulation_fit uses (a short record, 1 %
     from the truth, Q > 0)."""
     from sandlash import _core
-    from sandlash.identify.batch import Record, _Predictor, _tangents, default_P0, simulate_output
+    from sandlash.identify.batch import Record, _Predictor, model_tangents, default_P0, simulate_output
 
     st = Structure(2, 2, p1=1)
     theta = np.array([0.4, 0.1, 0.16, 0.26, 0.11, 0.99, 0.15, 0.5, 0.48, 2.5, 0.63])
@@ -299,7 +299,7 @@ def test_two_output_forward_mode_derivatives_match_central_differences():
     # the clean simulation's Jacobian (both outputs)
     tt = z[:st.size]
     model = st.core_model(tt, np.zeros((4, 4)), np.eye(2))
-    yc, dy = _core.clean_output_tangent(model, u, np.zeros(4), _tangents(st, tt, np.arange(st.size), 4))
+    yc, dy = _core.clean_output_tangent(model, u, np.zeros(4), model_tangents(st, tt, np.arange(st.size), 4))
     np.testing.assert_allclose(yc, simulate_output(st, tt, u), rtol=1e-12, atol=1e-14)
     for i in range(st.size):
         h = 1e-7 * abs(tt[i])

@@ -42,7 +42,7 @@ from .structure import Structure
 
 __all__ = ["check_stable", "parameter_bounds", "inverse_information", "fisher_scoring", "Record", "Records", "parts", "SimulationResult",
            "PredictionResult",
-           "Likelihood", "simulation_fit", "prediction_fit", "simulate_output"]
+           "Likelihood", "simulation_fit", "prediction_fit", "simulate_output", "model_tangents"]
 
 
 
@@ -285,7 +285,7 @@ def simulation_fit(st: Structure, rec: Record, theta0: ArrayLike, *, max_evaluat
         # simulations of central differences
         try:
             model = st.core_model(theta, np.zeros((n, n)), np.eye(st.p))
-            _, dy = _core.clean_output_tangent(model, u, zeros, _tangents(st, theta, every, n))
+            _, dy = _core.clean_output_tangent(model, u, zeros, model_tangents(st, theta, every, n))
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
             return np.zeros((y.shape[0], st.size))
         # the rows of the observed samples, in the order of rec.y[ok] (row-major over
@@ -375,14 +375,33 @@ class PredictionResult:
         return self.noise * np.sqrt(np.diag(self.cov)[k:])
 
 
-def _tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: int) -> "_core.Tangents":
-    """The derivatives of the core model's entries along the entries ``idx`` of
-    z = [theta, log q1, log q2, log r_1 .. log r_p] (or of theta alone: no index past
-    st.size), as
-    the 11 arrays ``_core.ukf_tangent`` and ``_core.clean_output_tangent`` take. The
-    blocks are linear in theta (each parameter is one entry of A11, B11, the backlash,
-    A22 or B22), so a parameter's derivative is its block of the unit vector; Q and R
-    are exponentials of the log variances."""
+def model_tangents(st: Structure, z: NDArray[np.float64], idx: NDArray[np.intp], n: int) -> "_core.Tangents":
+    """The derivatives of the core model's entries along chosen entries of z.
+
+    The blocks are linear in theta (each parameter is one entry of A11, B11, the
+    backlash, A22 or B22), so a parameter's derivative is its block of the unit
+    vector; Q and R are exponentials of the log variances. The initial state's and
+    P0's derivatives are zero (a caller seeds them).
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    z : ndarray
+        [theta, log q1, log q2, log r_1 .. log r_p] (or theta alone when no index
+        passes st.size).
+    idx : (m,) int ndarray
+        The entries of z to differentiate along, one direction each.
+    n : int
+        n1 + n2.
+
+    Returns
+    -------
+    tuple of 11 ndarrays
+        The arrays ``_core.ukf_tangent`` and ``_core.clean_output_tangent`` take
+        (dA11, dB11, dC1, dbacklash (m1, m2, d1, d2, v0), dA22, dB22, dC, dQ, dR,
+        dx0, dP0), each with m rows.
+    """
     n1, n2, m = st.n1, st.n2, idx.shape[0]
     da11 = np.zeros((m, n1, n1))
     db11 = np.zeros((m, n1))
@@ -471,7 +490,7 @@ class _Predictor:
         """
         self.sensitivity_calls += 1
         n = self.st.n1 + self.st.n2
-        t = _tangents(self.st, z, idx, n)
+        t = model_tangents(self.st, z, idx, n)
         runs = []
         for u, y, x0, P0, v0 in self.records:
             e, S, de, dS, updated = _core.ukf_tangent(self._model(z, v0), u, y, x0, P0, t)

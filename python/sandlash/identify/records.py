@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import _core
-from .batch import Record, SimulationResult, check_stable, parameter_bounds
+from .batch import Record, SimulationResult, check_stable, model_tangents, parameter_bounds
 from .structure import Structure
 
 __all__ = ["Start", "simulate_record", "rest_start", "fit_records", "dc_gains", "play", "play_std", "centred",
@@ -395,21 +395,9 @@ def _records_jacobian(st: Structure, records: Sequence[Record],
     # _core.Tangents), all constant but v0's: the parameters' (each parameter is one
     # entry of A11, B11, the backlash or A22, B22: its block of the unit vector), then
     # x(0)'s unit seeds, then lambda (moving v0 alone)
-    n1, n2, p = st.n1, st.n2, st.p
-    tangents = [np.zeros((dirs, n1, n1)), np.zeros((dirs, n1)), np.zeros((dirs, n1)), np.zeros((dirs, 5)),
-                np.zeros((dirs, n2, n2)), np.zeros((dirs, n2)), np.zeros((dirs, p, n)), np.zeros((dirs, n, n)),
-                np.zeros((dirs, p, p)), np.zeros((dirs, n)), np.zeros((dirs, n, n))]
-    zero = np.zeros(k)
-    A11_0, B11_0, _, A22_0, B22_0 = st.split(zero)
-    for i in range(kk):
-        if b <= i < b + 3:  # d1, m2, d2: columns 2, 1, 3 of (m1, m2, d1, d2, v0)
-            tangents[3][i, (2, 1, 3)[i - b]] = 1.0
-            continue
-        unit = zero.copy()
-        unit[i] = 1.0
-        A11, B11, _, A22, B22 = st.split(unit)
-        tangents[0][i], tangents[1][i] = A11 - A11_0, B11 - B11_0
-        tangents[4][i], tangents[5][i] = A22 - A22_0, B22 - B22_0
+    # (the parameters' rows as the likelihood's tangents give them, the rest zero)
+    tangents = [np.concatenate([a, np.zeros((dirs - kk,) + a.shape[1:])])
+                for a in model_tangents(st, np.zeros(k), np.arange(kk), n)]
     tangents[9][kk:kk + n] = np.eye(n)
     us = [np.ascontiguousarray(r.u, dtype=np.float64) for r in records]
     rows = np.cumsum([0] + [int(ok.sum()) for ok in oks])
