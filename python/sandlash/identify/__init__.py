@@ -917,10 +917,12 @@ def identify(
 
 def _confirmed(best: PredictionResult, tagged: Sequence[tuple[PredictionResult, tuple[int, int]]],
                limit: float) -> bool:
-    """Whether the search may stop at ``best``: its innovations white (below
-    ``limit``), and at least CONFIRMING_STARTS different starts' fits (``tagged``:
-    each with its round and start) at the same optimum, i.e. within CONVERGED_GAIN of
-    its -log L and within a tenth of a standard error of it in every parameter."""
+    """Whether the search may stop at ``best``: converged, its innovations white
+    (below ``limit``), and at least CONFIRMING_STARTS different starts' fits
+    (``tagged``: each with its round and start; a fit that several starts' agreeing
+    simulation fits led to is tagged with each) at the same optimum, i.e. within
+    CONVERGED_GAIN of its -log L and within a tenth of a standard error of it in
+    every parameter."""
     if not best.converged or not np.all(np.isfinite(best.cov)):
         return False
     if max(_whiteness_outputs(best.innovation, best.innovation_var)) > limit:
