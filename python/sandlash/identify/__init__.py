@@ -110,20 +110,19 @@ RIDGE_STEPS = (-3.0, 3.0)
 # Scoring iterations each candidate of a round gets before the likelihood ranks them
 # (the best ``keep`` then go on to convergence).
 SHORT_ITERATIONS = 6
-# A brief simulation-error fit whose cost is more than this multiple of the round's
-# best refined one is no candidate for the likelihood: its misfit is several times what
-# the noise leaves, and on the bench's record (benchmarks/bench_identify.py) none of the
-# 19 such candidates of two rounds came within 1450 of the best -log L after its six
-# scoring iterations (every round run, each band moved onto the held offset). On a weakly exciting record the brief fits' costs cluster (the
-# square-plus-sine records of the coverage study: most within 1.3 times the best), so
-# there it drops only the starts that failed outright.
+# A brief simulation-error fit whose cost is more than this multiple of the least so
+# far is no candidate for the likelihood: its misfit is several times what the noise
+# leaves, and on the bench's record none of the 21 such candidates of two rounds came
+# within 1431 of the best -log L after its six scoring iterations
+# (benchmarks/search_trace.py). On a weakly exciting record the brief fits' costs
+# cluster (the square-plus-sine records of the coverage study: most within 1.3 times
+# the best), so there it drops only the starts that failed outright.
 CANDIDATE_COST_RATIO = 4.0
 # Iterations after which a brief simulation-error fit still above that ratio times the
 # least cost so far (of this round or an earlier one: every round fits the same
-# records) is abandoned. On the bench's record the starts that reach
-# the right model were within 1.5 times their final cost after 10 iterations (7.2 ..
-# 10.3), the others at 102 .. 456 and never below 93 (benchmarks/bench_identify.py's
-# record, two rounds).
+# records) is abandoned. On the bench's record the fits that end within 1.5 times the
+# least cost were at 1.00 .. 1.42 times it after 10 iterations, the others at 14 .. 66
+# times it (benchmarks/search_trace.py, two rounds).
 ABANDON_AFTER = 10
 # A round ends the search (before ``rounds`` are run) when its best fit is the best so
 # far, white, and reached from at least CONFIRMING_STARTS different starts: their fits

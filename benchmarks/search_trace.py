@@ -1,0 +1,127 @@
+"""The evidence behind the search's two thresholds (docs/identification.md, the batch
+pipeline, steps 2 and 3), on the record of ``bench_identify.py`` (5000 samples of the
+random binary input, the X axis with Q = 1e-5 I, R = 1e-4):
+
+* every brief simulation-error fit's cost after 5, 10 and 20 iterations and at its end
+  (what ``ABANDON_AFTER`` = 10 rests on);
+* every likelihood candidate's simulation cost and its -log L after the six scoring
+  iterations of the ranking (what ``CANDIDATE_COST_RATIO`` = 4 rests on).
+
+Both rules are switched off here (no fit abandoned, every distinct fit a candidate)
+and every round runs, so that the trace shows what the rules would have dropped:
+
+    python benchmarks/search_trace.py               # two rounds
+    python benchmarks/search_trace.py --rounds 3
+
+The last lines summarise: the least final cost, the costs at iteration 10 of the
+fits that end within 1.5 times it and of the others, and the candidates above 4
+times the least cost with the best -log L any of them reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import warnings
+
+import numpy as np
+
+import sandlash
+import sandlash.identify as ident
+from sandlash import scenarios
+from sandlash.identify import records
+from sandlash.inputs import random_binary
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rounds", type=int, default=2)
+    args = ap.parse_args(argv)
+    base = scenarios.paper_xaxis().system
+    system = dataclasses.replace(base, Q=1e-5 * np.eye(4), R=1e-4 * np.eye(1))
+    u = random_binary(5000, seed=1)
+    y = sandlash.simulate(system, u, seed=1).y[:, 0]
+
+    brief: list[tuple[list[float], float]] = []  # (costs per iteration, final cost)
+    candidates: list[tuple[float, float]] = []  # (simulation cost, -log L after the ranking's iterations)
+    cost_of: dict[bytes, float] = {}
+    # (fit_records imports scipy's least_squares when it runs: its callback is traced
+    # by wrapping scipy.optimize.least_squares around the brief fits)
+    fit_records = records.fit_records
+
+    def traced_fit(*a, **k):
+        k["abandon_above"] = np.inf  # the abandon rule off
+        trace: list[float] = []
+        if k.get("max_evaluations") == 40:
+            # watch every iteration with a ceiling never reached
+            k["abandon_above"], k["abandon_after"] = 1e300, 1
+            import scipy.optimize
+
+            inner = scipy.optimize.least_squares
+
+            def watching(*aa, **kk):
+                cb = kk.get("callback")
+
+                def both(intermediate_result):
+                    trace.append(2.0 * float(intermediate_result.cost))
+                    if cb is not None:
+                        cb(intermediate_result)
+
+                kk["callback"] = both
+                return inner(*aa, **kk)
+
+            scipy.optimize.least_squares = watching
+            try:
+                out = fit_records(*a, **k)
+            finally:
+                scipy.optimize.least_squares = inner
+            brief.append((trace, out[0].cost))
+        else:
+            out = fit_records(*a, **k)
+        cost_of[out[0].theta.tobytes()] = out[0].cost
+        return out
+
+    aligned = ident._aligned
+
+    def traced_aligned(st, theta, starts, held):
+        out = aligned(st, theta, starts, held)
+        cost_of[out.tobytes()] = cost_of.get(np.asarray(theta).tobytes(), np.nan)
+        return out
+
+    prediction_fit = ident.prediction_fit
+
+    def traced_prediction(st, recs, theta, *a, **k):
+        out = prediction_fit(st, recs, theta, *a, **k)
+        if k.get("max_iterations") == ident.SHORT_ITERATIONS:
+            candidates.append((cost_of.get(np.asarray(theta).tobytes(), np.nan), out.nll))
+        return out
+
+    ident.fit_records, ident._aligned, ident.prediction_fit = traced_fit, traced_aligned, traced_prediction
+    ident.CANDIDATE_COST_RATIO = np.inf
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = ident.identify(u, y, (2, 2), dt=base.dt, rounds=args.rounds, stop_early=False)
+    finally:
+        ident.fit_records, ident._aligned, ident.prediction_fit = fit_records, aligned, prediction_fit
+    print("brief simulation fits: cost after 5, 10, 20 iterations, final")
+    for trace, final in brief:
+        marks = [f"{trace[i]:9.4g}" if i < len(trace) else "        -" for i in (4, 9, 19)]
+        print("  " + " ".join(marks) + f"  {final:9.4g}")
+    print("likelihood candidates: simulation cost, -log L after the ranking's scoring iterations")
+    for c, nll in candidates:
+        print(f"  {c:9.4g}  {nll:12.3f}")
+    least = min(final for _, final in brief)
+    good = [t[9] for t, final in brief if final <= 1.5 * least and len(t) > 9]
+    bad = [t[9] for t, final in brief if final > 1.5 * least and len(t) > 9]
+    print(f"least final cost {least:.5g}; at iteration 10 the fits that end within 1.5 times it: "
+          f"{min(good) / least:.2f} .. {max(good) / least:.2f} times it; the others "
+          f"{min(bad) / least:.1f} .. {max(bad) / least:.1f} times it")
+    over = [nll for c, nll in candidates if c > 4.0 * least]
+    print(f"candidates above 4 times the least cost: {len(over)}, the best of them {min(over) - res.nll:.0f} above "
+          f"the result's -log L {res.nll:.3f}" if over else "no candidate above 4 times the least cost")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
