@@ -169,34 +169,3 @@ def test_a_column_below_rounding_is_zero_and_the_fit_still_recovers_the_truth():
     keep = [0, 1, 2, 3, 4, 7, 8, 9]
     np.testing.assert_allclose(res.theta[keep], TRUTH[keep], rtol=1e-6)
     assert res.cost < 1e-12 * float(np.sum(y ** 2))
-
-
-def test_a_records_start_stays_within_ten_times_the_states_range_at_rest():
-    """fit_records bounds each record's x(0) by START_RANGE times the states' rest
-    range over the input (L1 at rest for |u| <= max |u|, L2 at rest for a v as wide as
-    o's range plus the band), here worked out by hand for the X axis; a fit from a
-    start far from the data keeps its x(0) inside (unbounded, the square-plus-sine
-    record 0 of the coverage study put x1(0) at -176 for an o within +/- 0.9)."""
-    from sandlash import scenarios
-    from sandlash.identify import Structure
-    from sandlash.identify.batch import Record
-    from sandlash.identify.records import START_RANGE, Start, _state_range, fit_records
-    from sandlash.inputs import random_binary
-
-    st = Structure(2, 2)
-    xaxis = scenarios.paper_xaxis().system
-    theta = st.theta(xaxis)
-    u = 0.7 * random_binary(400, seed=2)
-    a10, a11, b0, b1 = theta[:4]
-    # companion form x(k+1) = [[0, 1], [a10, a11]] x + [b0, b1] u at rest: x = (I - A)^-1 B u
-    A = np.array([[0.0, 1.0], [a10, a11]])
-    r1 = np.abs(np.linalg.solve(np.eye(2) - A, [b0, b1])) * np.max(np.abs(u))
-    d1, m2, d2 = theta[4:7]
-    A2 = np.array([[0.0, 1.0], [theta[7], theta[8]]])
-    r2 = np.abs(np.linalg.solve(np.eye(2) - A2, [1.0, theta[9]])) * (r1[0] + d1 + m2 * d2)
-    np.testing.assert_allclose(_state_range(st, theta, u), START_RANGE * np.concatenate([r1, r2]), rtol=1e-12)
-    y = 50.0 + 0.01 * np.sin(np.arange(400) / 7.0)  # an output the model cannot follow
-    res, starts = fit_records(st, [Record(u, y)], theta, [Start(np.zeros(4), 0.0, 0.0)], offsets=False,
-                              max_evaluations=60)
-    bound = _state_range(st, theta, u)
-    assert np.all(np.abs(starts[0].x0) <= bound * (1 + 1e-9))

@@ -270,29 +270,6 @@ class _Problem:
     spread: NDArray[np.float64]
 
 
-# How far beyond the states' steady-state range over the input a record's start may lie
-# (x(0) in fit_records: a record that starts in motion is within it, a start outside it
-# is a transient the model invents).
-START_RANGE = 10.0
-
-
-def _state_range(st: Structure, theta: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
-    """START_RANGE times the largest |x_i| at rest over the input's range, per state:
-    L1's rest state (I - A11)^-1 B11 u, L2's for a v as wide as o's range plus the
-    band. Infinite where a block's rest state is not finite (a pole at 1)."""
-    A11, B11, (d1, m2, d2), A22, B22 = st.split(theta)
-    umax = float(np.max(np.abs(u[np.isfinite(u)]), initial=0.0))
-    with np.errstate(all="ignore"):
-        try:
-            r1 = np.abs(np.linalg.solve(np.eye(st.n1) - A11, B11)) * umax
-            omax = float(r1[0])
-            r2 = np.abs(np.linalg.solve(np.eye(st.n2) - A22, B22)) * (omax + abs(d1) + abs(m2 * d2))
-        except np.linalg.LinAlgError:
-            return np.full(st.n1 + st.n2, np.inf)
-    out = START_RANGE * np.concatenate([r1, r2])
-    return np.where(np.isfinite(out) & (out > 0), out, np.inf)
-
-
 def _records_problem(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
                      starts0: Sequence[Start], *, offsets: bool, fixed: bool) -> _Problem:
     """The problem :func:`fit_records` solves (its parameters as there)."""
@@ -304,14 +281,8 @@ def _records_problem(st: Structure, records: Sequence[Record], theta0: NDArray[n
     no = st.p * int(offsets)  # offsets per record
     per = n + 1 + no
     lb, ub = parameter_bounds(st)
-    # x(0) within START_RANGE times the states' steady-state range over the record's
-    # input (under the starting model): an unbounded start lets a weakly exciting
-    # record be explained by a transient of the start itself (on the coverage study's
-    # square-plus-sine record 0, x1(0) = -176 and v(-1) = -174 for an o within +/-0.9)
-    xmax = np.concatenate([_state_range(st, np.asarray(theta0, dtype=np.float64), r.u) for r in records])
-    xmax = xmax.reshape(len(records), n)
-    extra_lb = np.concatenate([np.concatenate([-xmax[r], [0.0], [-np.inf] * no]) for r in range(len(records))])
-    extra_ub = np.concatenate([np.concatenate([xmax[r], [1.0], [np.inf] * no]) for r in range(len(records))])
+    extra_lb = np.tile(np.concatenate([np.full(n, -np.inf), [0.0], [-np.inf] * no]), len(records))
+    extra_ub = np.tile(np.concatenate([np.full(n, np.inf), [1.0], [np.inf] * no]), len(records))
     lb = np.concatenate([lb, extra_lb])
     ub = np.concatenate([ub, extra_ub])
     oks = [np.isfinite(r.y) for r in records]
