@@ -808,13 +808,14 @@ def prediction_fit(
     it = 0
     scored: Optional[NDArray[np.float64]] = None
     last: tuple[NDArray[np.float64], NDArray[np.float64]] = (np.empty((0, 0)), np.empty(0))
+    failed = False
     for it in range(1, max_iterations + 1):
         try:
             info, grad = last = scoring(z, e, S)
         except (ArithmeticError, _core.NonFiniteError):
             # the forward-mode run overflowed where the plain run did not (a model
             # on the edge of stability): stop here, not converged, without information
-            last, scored, it = (np.empty((0, 0)), np.empty(0)), None, it - 1
+            last, scored, it, failed = (np.empty((0, 0)), np.empty(0)), None, it - 1, True
             break
         scored = z
         # the Newton decrement g' I^-1 g: about twice the gain still available
@@ -852,7 +853,7 @@ def prediction_fit(
     # the information at the optimum: the last iteration's when it was computed there
     # (a convergence at the top of an iteration, or no step accepted), else anew
     final: Optional[NDArray[np.float64]] = last[0] if scored is z else None
-    if final is None and information:
+    if final is None and information and not failed:  # (a failed run at z fails again)
         try:
             final = scoring(z, e, S)[0]
         except (ArithmeticError, _core.NonFiniteError):
