@@ -1064,3 +1064,32 @@ def test_the_search_stops_after_a_round_that_confirms_and_all_rounds_overrides_i
         assert main(["identify", "--data", str(data), "--orders", "2,2", "--dt", "0.02", "--out",
                      str(tmp_path / "m.toml"), *flag]) == 3
         assert seen["stop_early"] is expected
+
+
+def test_identify_holds_blas_to_one_thread_and_restores_it(monkeypatch):
+    """identify's linear algebra is on tall, narrow matrices, where LAPACK's threads
+    cost far more than they give (docs/identification.md, "Limits"): it runs with
+    BLAS held to one thread (threadpoolctl), and the caller's setting comes back."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import sandlash.identify as ident
+
+    def threads():
+        return [i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def probe(*args, **kwargs):
+        seen.append(threads())
+        raise Stop
+
+    monkeypatch.setattr(ident, "_split_records", probe)
+    with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):
+        before = threads()
+        with pytest.raises(Stop):
+            identify(np.zeros(10), np.zeros(10), (2, 2))
+        after = threads()
+    assert seen and all(n == 1 for n in seen[0])
+    assert after == before

@@ -30,8 +30,9 @@ model (``identify([u1, u2], [y1, y2], ...)``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import warnings
-from typing import Any, Callable, Optional, Sequence, Union, cast
+from typing import Any, Callable, Optional, Sequence, TypeVar, Union, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -581,6 +582,28 @@ def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record],
     return rising, falling
 
 
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _one_blas_thread(fn: _F) -> _F:
+    """Runs ``fn`` with the BLAS/LAPACK libraries held to one thread (threadpoolctl).
+    Identification's linear algebra is on tall, narrow or small matrices (an ARX
+    regression of 5000 x 5, Jacobians of 5000 x 16, n x n systems), where LAPACK's
+    threads cost far more than they give: an SVD of a 5000 x 16 Jacobian took 2.3 ms
+    on one OpenBLAS thread and 70 ms of CPU on two while other work ran on the
+    machine, which made one identification 40 s instead of 2 (measured while this
+    change was written). One thread is also what a process per core (the studies'
+    pools, a Dask worker) wants."""
+    @functools.wraps(fn)
+    def held(*args: Any, **kwargs: Any) -> Any:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return cast(_F, held)
+
+
+@_one_blas_thread
 def identify(
     u: Union[ArrayLike, Sequence[ArrayLike]],
     y: Union[ArrayLike, Sequence[ArrayLike]],

@@ -531,8 +531,8 @@ def _records_jacobian(st: Structure, records: Sequence[Record],
                 else:
                     for j, at in enumerate(offset_rows[r]):
                         block[at, c0 + n + 1 + j] = w[at]
-            at = int(rows[-1]) + r * n  # this record's penalty rows
-            J[at:at + n, kk + r * per:kk + r * per + n] = np.diag(walls.slope(s.x0, r))
+            pen = int(rows[-1]) + r * n  # this record's penalty rows
+            J[pen:pen + n, kk + r * per:kk + r * per + n] = np.diag(walls.slope(s.x0, r))
         norms = np.sqrt(np.einsum("ij,ij->j", J, J))
         J[:, norms * np.sqrt(eps) * np.maximum(1.0, np.abs(pp)) <= resolution] = 0.0
         return J
