@@ -16,6 +16,9 @@ $(STAMP): pyproject.toml Makefile
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "scipy>=1.10" "matplotlib>=3.6" \
 		"pytest>=7" "mypy>=1.10" "numpydoc>=1.6" "control>=0.10" "hypothesis>=6.0"
+	# tqdm draws the command line's progress bars; pandas (an optional extra) is
+	# installed so that the DataFrame tests run
+	$(PY) -m pip install --quiet "tqdm>=4.60" "pandas>=1.5"
 	touch $(STAMP)
 
 setup: $(STAMP)

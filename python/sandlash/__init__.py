@@ -10,10 +10,11 @@
 (1000, 4)
 """
 
-from . import evaluate, inputs, scenarios
+from . import evaluate, frames, inputs, io, scenarios
 from ._core import DimensionError, DivergenceError, InvalidParameterError, NonFiniteError, NumericalError
 from .estimators import KALMAN_METHODS, METHODS, PAPER_METHODS, PARTICLE_METHODS, Estimate, FilterStep, StreamingFilter, estimate
 from .estimators.smooth import fixed_lag, rts
+from .io import Record
 from .model import Backlash, LinearSubsystem, SandwichSystem, SwitchedModel
 from .simulate import SimulationState, Trajectory, simulate, simulate_chunk
 from .track import StreamingTracker, Track, first_alarm, simulate_wear, track
@@ -33,6 +34,7 @@ __all__ = [
     "PAPER_METHODS",
     "PARTICLE_METHODS",
     "NonFiniteError",
+    "Record",
     "NumericalError",
     "SandwichSystem",
     "SimulationState",
@@ -45,7 +47,9 @@ __all__ = [
     "evaluate",
     "first_alarm",
     "fixed_lag",
+    "frames",
     "inputs",
+    "io",
     "rts",
     "scenarios",
     "simulate",

@@ -66,7 +66,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-from . import _core
+from . import _core, frames
 from ._checks import TooLargeError, disk_room, room
 from .estimators import Estimate, StreamingFilter
 from .inputs import GENERATORS, InputSpec
@@ -95,6 +95,7 @@ __all__ = [
     "read_csv",
     "parse_number",
     "Data",
+    "Record",
     "read_data",
     "read_u",
     "read_record",
@@ -838,13 +839,8 @@ def _require_rows(path: PathLike, table: _Table) -> None:
         raise InputError("no data rows after the header (line 1); expected one row per time step", path)
 
 
-def _state_columns(prefix: str, system: SandwichSystem) -> list[str]:
-    # "x1_1" -> prefix + "1_1": x1_1 (prefix "x"), clean_x1_1, xhat1_1, std1_1
-    return [prefix + name[1:] for name in system.state_names]
-
-
-def _output_columns(system: SandwichSystem) -> list[str]:
-    return ["y"] if system.p == 1 else [f"y_{i + 1}" for i in range(system.p)]
+# the column names are the domain's (sandlash.frames), shared with to_frame()
+_state_columns = frames.state_columns
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1021,45 +1017,92 @@ def read_record(path: PathLike) -> Data:
     return Data(u=u, y=np.ascontiguousarray(y), t=t, x=None, x_clean=None)
 
 
-def _rows(a: NDArray[np.float64], N: int, width: int, field: str) -> NDArray[np.float64]:
-    a = np.asarray(a)
-    if a.ndim == 1 and width == 1:
-        a = a[:, None]
-    if a.shape != (N, width):
-        raise ValueError(f"{field} has shape {a.shape}, expected ({N}, {width}) for this system")
-    return a
+class Record(frames.Record):
+    """``sandlash.Record``: a record's u, y and t (:class:`sandlash.frames.Record`),
+    which can also be read from a file (:meth:`from_file`).
 
-
-def trajectory_columns(traj: Trajectory, system: SandwichSystem) -> tuple[list[str], list[NDArray[np.generic]]]:
-    """The columns :func:`write_trajectory` writes.
-
-    ``k, t, u``; ``y`` (p = 1) or ``y_1 .. y_p``; the states ``x1_1 .. x1_n1,
-    x2_1 .. x2_n2``; the clean states ``clean_x1_1 .. clean_x2_n2``; ``o, v, zone``.
+    Built from arrays, from a DataFrame (:meth:`~sandlash.frames.Record.from_frame`) or
+    a file; passed to :func:`sandlash.simulate`, :func:`sandlash.estimate`,
+    :func:`sandlash.track` and :func:`sandlash.identify.identify` in place of u and y.
 
     Parameters
     ----------
-    traj : Trajectory
-        The simulated record; its y, x and x_clean must fit ``system``'s p and n.
-    system : SandwichSystem
-        The system it was simulated with.
-
-    Returns
-    -------
-    header : list of str
-        The column names above, in that order.
-    columns : list of ndarray, each (N,)
-        One per name: k as integers, floats for the signals and states, zone as
-        integers.
+    u : array_like, (N,)
+        The input, finite.
+    y : array_like, (N, p) or (N,)
+        The measurements (the L1-side outputs first); NaN marks a missing one.
+    t : array_like, (N,), optional
+        The time of each sample, finite and rising.
+    name : str, default "the record"
+        How messages name the record.
     """
-    N = traj.u.shape[0]
-    y = _rows(traj.y, N, system.p, "traj.y")
-    x = _rows(traj.x, N, system.n, "traj.x")
-    xc = _rows(traj.x_clean, N, system.n, "traj.x_clean")
-    header = ["k", "t", "u"] + _output_columns(system) + _state_columns("x", system) \
-        + _state_columns("clean_x", system) + ["o", "v", "zone"]
-    columns = [np.arange(N), traj.t, traj.u] + list(y.T) + list(x.T) + list(xc.T) \
-        + [traj.o, traj.v, np.asarray(traj.zone).astype(np.int64)]
-    return header, columns
+
+    @classmethod
+    def from_file(cls, path: PathLike, u: str = "u", y: Union[None, str, Sequence[str]] = None,
+                  t: Optional[str] = None, name: Optional[str] = None) -> Record:
+        """A record from the columns of a CSV file, read a chunk of rows at a time (the
+        checks and messages of :func:`read_record`; only the named columns are parsed
+        and kept).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The CSV file.
+        u : str, default "u"
+            The input's column.
+        y : str or sequence of str, optional
+            The output columns, the L1-side ones first; default ``y`` or ``y_1 ..
+            y_p``, as :func:`read_record` finds them.
+        t : str, optional
+            The time's column (>= 0, rising); default ``t`` when the file has one.
+        name : str, optional
+            How messages name the record; default the file's name.
+
+        Returns
+        -------
+        Record
+            u, y (N, p) and t from those columns.
+
+        Raises
+        ------
+        InputError
+            For a missing column (naming it and listing the file's columns), a cell
+            that is not a number (naming the line and the column), an empty or
+            non-finite u or t cell, a t that is negative or does not rise, a column
+            ``k`` that does not number the rows, no data rows; and as
+            :func:`read_csv`.
+        """
+        where = os.fspath(path)
+        picked: dict[str, Any] = {}
+
+        def select(table: _Table) -> list[ColumnSpec]:
+            try:
+                y_names = frames.output_names(table.header, y, where, "the file")
+            except ValueError as exc:
+                raise InputError(str(exc).removeprefix(f"{where}: "), where, line=1) from None
+            time = t if t is not None else ("t" if "t" in table.columns else None)
+            _require(where, table, [u], "the input")
+            _require(where, table, y_names, "a measured output")
+            if time is not None:
+                _require(where, table, [time], "the time")
+            picked.update(y=y_names, t=time)
+            return [ColumnSpec(u, False, "the input u")] + [ColumnSpec(c, True, "a measurement") for c in y_names] \
+                + ([ColumnSpec(time, False, "the time t")] if time is not None else [])
+
+        parts: dict[str, list[NDArray[np.float64]]] = {}
+        # the time is checked as read_record checks it (>= 0, rising) only under the name t
+        for chunk in read_column_chunks(where, select, check_t=t in (None, "t")):
+            for key, column in chunk.columns.items():
+                parts.setdefault(key, []).append(column)
+        col = {key: np.concatenate(chunks) for key, chunks in parts.items()}
+        time = picked["t"]
+        return cls(col[u], np.column_stack([col[c] for c in picked["y"]]), col[time] if time is not None else None,
+                   name=where if name is None else name)
+
+
+#: The columns :func:`write_trajectory` writes (defined in :mod:`sandlash.frames`, where
+#: ``Trajectory.to_frame`` takes them too).
+trajectory_columns = frames.trajectory_columns
 
 
 def write_trajectory(path: PathLike, traj: Trajectory, system: SandwichSystem) -> None:
@@ -1078,42 +1121,9 @@ def write_trajectory(path: PathLike, traj: Trajectory, system: SandwichSystem) -
     write_csv(path, *trajectory_columns(traj, system))
 
 
-def estimate_columns(est: Estimate, system: SandwichSystem,
-                     t: Optional[ArrayLike]) -> tuple[list[str], list[NDArray[np.generic]]]:
-    """The columns :func:`write_estimate` writes.
-
-    ``k, t``; the estimates ``xhat1_1 .. xhat1_n1, xhat2_1 .. xhat2_n2``; their standard
-    deviations ``std1_1 .. std2_n2`` (square roots of the diagonal of P, ``est.std``);
-    ``zone, v`` (v̂, or ô for "kf"); ``updated`` (1 where the measurement update was
-    applied, else 0).
-
-    Parameters
-    ----------
-    est : Estimate
-        The filter's result; its x and std must fit ``system``'s n.
-    system : SandwichSystem
-        The model the filter used.
-    t : array_like, (N,), or None
-        The time of each row; None means ``k * system.dt``.
-
-    Returns
-    -------
-    header : list of str
-        The column names above, in that order.
-    columns : list of ndarray, each (N,)
-        One per name: k and zone as integers, ``updated`` as booleans, floats
-        otherwise.
-    """
-    N = est.x.shape[0]
-    x = _rows(est.x, N, system.n, "est.x")
-    std = _rows(est.std, N, system.n, "est.std")
-    t = np.arange(N) * system.dt if t is None else np.asarray(t, dtype=np.float64)
-    if t.shape != (N,):
-        raise ValueError(f"t has shape {t.shape}, expected ({N},) like the estimate")
-    header = ["k", "t"] + _state_columns("xhat", system) + _state_columns("std", system) + ["zone", "v", "updated"]
-    columns = [np.arange(N), t] + list(x.T) + list(std.T) \
-        + [np.asarray(est.zone).astype(np.int64), est.v, np.asarray(est.updated, dtype=bool)]
-    return header, columns
+#: The columns :func:`write_estimate` writes (defined in :mod:`sandlash.frames`, where
+#: ``Estimate.to_frame`` takes them too).
+estimate_columns = frames.estimate_columns
 
 
 def write_estimate(path: PathLike, est: Estimate, system: SandwichSystem, t: Optional[ArrayLike]) -> None:

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional, Union, cast
+from typing import Any, Optional, Union, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _checks, _core
+from .frames import Record, to_frame, trajectory_columns
 from .model import SandwichSystem
 
 __all__ = ["Trajectory", "SimulationState", "simulate", "simulate_chunk", "noise_factor", "draw_noise", "trajectory"]
@@ -70,6 +71,24 @@ class Trajectory:
         """The number of samples N (rows of every array)."""
         return self.u.shape[0]
 
+    def to_frame(self, system: SandwichSystem, *, polars: bool = False) -> Any:
+        """The record as a DataFrame, with the columns ``sandlash simulate`` writes.
+
+        Parameters
+        ----------
+        system : SandwichSystem
+            The system it was simulated with (it names the states and outputs).
+        polars : bool, default False
+            A polars DataFrame instead of a pandas one.
+
+        Returns
+        -------
+        pandas.DataFrame or polars.DataFrame
+            N rows; the columns of :func:`sandlash.frames.trajectory_columns`
+            (``k, t, u, y .., x1_1 .., clean_x1_1 .., o, v, zone``).
+        """
+        return to_frame(*trajectory_columns(self, system), polars=polars)
+
 
 def noise_factor(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     """A factor L with L L' = cov for a symmetric positive semidefinite ``cov``
@@ -96,7 +115,7 @@ def noise_factor(cov: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def simulate(
     system: SandwichSystem,
-    u: ArrayLike,
+    u: Union[ArrayLike, Record],
     *,
     seed: Seed = 0,
     x0: Optional[ArrayLike] = None,
@@ -117,8 +136,9 @@ def simulate(
     system : SandwichSystem
         The system to simulate; its Q and R are the covariances of the drawn noise, its
         ``dt`` the time step of ``t``.
-    u : array_like, (N,)
-        The input, finite.
+    u : array_like, (N,), or Record
+        The input, finite; or a :class:`~sandlash.Record`, whose u is taken (its t,
+        when it has one, must step by the system's ``dt``).
     seed : int or numpy.random.Generator, default 0
         Source of the noise. A Generator is used as it is (and advanced).
     x0 : array_like, (n,), optional
@@ -135,6 +155,9 @@ def simulate(
     """
     if not isinstance(system, SandwichSystem):
         raise ValueError(f"system must be a sandlash.SandwichSystem, got {type(system).__name__}")
+    if isinstance(u, Record):
+        u.check_dt(system.dt)
+        u = u.u
     u = _checks.signal(u, "u")
     N, n, p = u.shape[0], system.n, system.p
     x0 = _checks.state(x0, n, "x0")

@@ -53,7 +53,7 @@ from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import io
+from . import frames, io
 from .evaluate import Consistency, NisMonitor, RunningRmse, nis, nis_dof
 from .estimators import Estimate, StreamingFilter
 from .inputs import GENERATORS, InputSpec
@@ -923,8 +923,7 @@ def track_file(system: SandwichSystem, data: PathLike, out: PathLike, *, drift: 
         return [s for s in specs if s.name in ("u", "t", *y_names)]
 
     chunks = io.read_column_chunks(data, select, chunk_rows, check_t=True, dt=system.dt)
-    header = ["k", "t", "d1", "d1_std", "d2", "d2_std"] + (["m2", "m2_std"] if track_m2 else []) + ["gap", "gap_std"] \
-        + (["alarm"] if alarm is not None else [])
+    header = frames.track_header(track_m2, alarm is not None)
     buffer = PlotBuffer(plot_rows, {"gap": ("gap_std", False)}) if plot is not None else None
     first: Optional[int] = None
     first_t: Optional[float] = None

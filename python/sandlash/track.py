@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _checks, _core
 from .estimators import particle as _particle
+from .frames import Record, record_signals, to_frame, track_columns
 from .model import SandwichSystem, covariance
 from .simulate import Seed, Trajectory, draw_noise, half_widths, trajectory
 
@@ -70,7 +71,7 @@ class Track:
     Parameters
     ----------
     t : ndarray, shape (N,)
-        Time of each sample, k * dt.
+        Time of each sample, k * dt (a Record's own t when it was given one).
     d1, d2, m2 : ndarray, shape (N,)
         The posterior means of the backlash parameters (d1, d2 in units of o, m2
         dimensionless); a parameter that is not tracked stays at its starting value,
@@ -137,6 +138,28 @@ class Track:
         """The number of samples N (rows of every array)."""
         return self.t.shape[0]
 
+    def to_frame(self, alarm: Optional[float] = None, sigmas: float = 2.0, *, polars: bool = False) -> Any:
+        """The tracked parameters as a DataFrame, with the columns ``sandlash track``
+        writes.
+
+        Parameters
+        ----------
+        alarm : float, optional
+            An alarm width of the gap: adds the column ``alarm`` (True from the step
+            :func:`first_alarm` names on), as ``sandlash track --alarm`` does.
+        sigmas : float, default 2.0
+            How many standard deviations below the gap the alarm's bound lies.
+        polars : bool, default False
+            A polars DataFrame instead of a pandas one.
+
+        Returns
+        -------
+        pandas.DataFrame or polars.DataFrame
+            N rows; ``k, t, d1, d1_std, d2, d2_std`` (``m2, m2_std`` when m2 was
+            tracked), ``gap, gap_std`` (and ``alarm``).
+        """
+        return to_frame(*track_columns(self, alarm, sigmas), polars=polars)
+
 
 def _number(value: Any, field: str) -> float:
     if isinstance(value, (bool, np.bool_)):
@@ -172,8 +195,8 @@ def _per_parameter(value: ArrayLike, count: int, field: str) -> NDArray[np.float
 
 def track(
     system: SandwichSystem,
-    u: ArrayLike,
-    y: ArrayLike,
+    u: Union[ArrayLike, Record],
+    y: Optional[ArrayLike] = None,
     *,
     drift: Union[float, Sequence[float]] = DEFAULT_DRIFT,
     track_m2: bool = False,
@@ -191,10 +214,13 @@ def track(
     system : SandwichSystem
         The model: L1, L2, Q and R are taken as known; its backlash gives m1, v0 and
         the default starting values of d1, d2, m2.
-    u : array_like, (N,)
-        Inputs, finite. u(N-1) is not used.
+    u : array_like, (N,), or Record
+        Inputs, finite. u(N-1) is not used. Or a :class:`~sandlash.Record`, which
+        carries u, y and t (y is then left out; the record's t, when it has one,
+        must step by the system's ``dt`` and is the result's t).
     y : array_like, (N, p) or (N,) when p = 1
-        Measurements; NaN marks a missing one; y(0) is not used.
+        Measurements; NaN marks a missing one; y(0) is not used. Required unless
+        ``u`` is a Record.
     drift : float or sequence, default DEFAULT_DRIFT
         The random-walk standard deviation per step of the tracked parameters (d1 and
         d2 in units of o, m2 dimensionless): one number for all, or one per tracked
@@ -229,11 +255,15 @@ def track(
     """
     start = _start(system, drift=drift, track_m2=track_m2, x0=x0, P0=P0, d0=d0, m2_0=m2_0, d_std0=d_std0,
                    prior_var_cap=prior_var_cap)
-    u = _checks.signal(u, "u")
-    y = _checks.outputs(y, u.shape[0], system.p)
+    t = u.t if isinstance(u, Record) else None
+    u_given, y_given = record_signals(u, y, system.dt)
+    u = _checks.signal(u_given, "u")
+    y = _checks.outputs(y_given, u.shape[0], system.p)
     out = _core.track(system.core_model, u, y, start.x0, start.P0, start.theta0, start.theta_cov0, start.q_theta,
                       start.track_m2)
-    return _result(np.arange(u.shape[0], dtype=np.float64) * system.dt, out, start.tracked, start.drift)
+    if t is None:
+        t = np.arange(u.shape[0], dtype=np.float64) * system.dt
+    return _result(t, out, start.tracked, start.drift)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -82,6 +82,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import _checks, _core
 from ..evaluate import Consistency, consistency
+from ..frames import Record, estimate_columns, record_signals, to_frame
 from ..model import SandwichSystem, covariance
 from . import particle as _particle
 from .particle import PARTICLE_METHODS
@@ -173,6 +174,26 @@ class Estimate:
         ``verdict`` is "overconfident" when P understates the error."""
         return consistency(self)
 
+    def to_frame(self, system: SandwichSystem, t: Optional[ArrayLike] = None, *, polars: bool = False) -> Any:
+        """The estimate as a DataFrame, with the columns ``sandlash estimate`` writes.
+
+        Parameters
+        ----------
+        system : SandwichSystem
+            The model the filter used (it names the states).
+        t : array_like, (N,), optional
+            The time of each row (a record's t); default k * ``system.dt``.
+        polars : bool, default False
+            A polars DataFrame instead of a pandas one.
+
+        Returns
+        -------
+        pandas.DataFrame or polars.DataFrame
+            N rows; the columns of :func:`sandlash.frames.estimate_columns` (``k, t,
+            xhat1_1 .., std1_1 .., zone, v, updated``).
+        """
+        return to_frame(*estimate_columns(self, system, t), polars=polars)
+
 
 def _method(method: str) -> str:
     if method not in METHODS:
@@ -243,8 +264,8 @@ def _check_system(system: Any) -> SandwichSystem:
 
 def estimate(
     system: SandwichSystem,
-    u: ArrayLike,
-    y: ArrayLike,
+    u: Union[ArrayLike, Record],
+    y: Optional[ArrayLike] = None,
     method: str = "mkf",
     *,
     x0: Optional[ArrayLike] = None,
@@ -260,11 +281,13 @@ def estimate(
     ----------
     system : SandwichSystem
         The model the filter uses (with its Q and R).
-    u : array_like, (N,)
-        Inputs, finite. u(N-1) is not used.
+    u : array_like, (N,), or Record
+        Inputs, finite. u(N-1) is not used. Or a :class:`~sandlash.Record`, which
+        carries u and y (then y is left out, and the method given by keyword; the
+        record's t, when it has one, must step by the system's ``dt``).
     y : array_like, (N, p) or (N,) when p = 1
         Measurements. NaN marks a missing measurement (a step with no component
-        observed only predicts); y(0) is not used.
+        observed only predicts); y(0) is not used. Required unless ``u`` is a Record.
     method : {"mkf", "skf", "kf", "ukf", "pf", "rbpf"}
         The filter (default "mkf"); the module docstring describes each.
     x0 : array_like, (n,), optional
@@ -313,8 +336,9 @@ def estimate(
     method = _method(method)
     options = _options(method, dict(particles=particles, seed=seed, ess_threshold=ess_threshold,
                                      prior_var_cap=prior_var_cap))
-    u = _checks.signal(u, "u")
-    y = _checks.outputs(y, u.shape[0], system.p)
+    u_given, y_given = record_signals(u, y, system.dt)
+    u = _checks.signal(u_given, "u")
+    y = _checks.outputs(y_given, u.shape[0], system.p)
     start = _start(system, x0, P0, options)
     if isinstance(start, _ParticleStart):
         o = start.options

@@ -36,7 +36,7 @@ from typing import Any, Callable, Optional, Sequence, Union, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .. import _checks
+from .. import _checks, frames
 from ..model import Backlash, SandwichSystem, covariance
 from .batch import (FD_STEPS, MAX_CONDITION, Likelihood, PredictionResult, Record, SimulationResult, default_P0,
                     inverse_information, parameter_bounds, parts, prediction_fit, Records, simulate_output, simulation_fit)
@@ -582,12 +582,12 @@ def _sides(st: Structure, theta: NDArray[np.float64], recs: Sequence[Record],
 
 
 def identify(
-    u: Union[ArrayLike, Sequence[ArrayLike]],
-    y: Union[ArrayLike, Sequence[ArrayLike]],
-    orders: Sequence[int],
+    u: Union[ArrayLike, Sequence[ArrayLike], frames.Record, Sequence[frames.Record]],
+    y: Union[None, ArrayLike, Sequence[ArrayLike]] = None,
+    orders: Optional[Sequence[int]] = None,
     *,
     outputs: Sequence[int] = (0, 1),
-    dt: float = 1.0,
+    dt: Optional[float] = None,
     offsets: bool = True,
     criterion: str = "prediction",
     starts: int = 12,
@@ -598,7 +598,7 @@ def identify(
     theta0: Optional[ArrayLike] = None,
     x0: Optional[ArrayLike] = None,
     P0: Optional[ArrayLike] = None,
-    source: Union[str, Sequence[str]] = "the record",
+    source: Union[None, str, Sequence[str]] = None,
     progress: Optional[Callable[[str, int, int], None]] = None,
 ) -> Identification:
     """Identifies a sandwich system with backlash of the given orders from u and y.
@@ -618,9 +618,15 @@ def identify(
         most half of them; with two outputs a row is observed whole or missing
         whole). A record may start anywhere: each record's initial state x(0), its
         backlash memory v(-1) and (with ``offsets``) a constant offset of each output
-        are estimated with the model.
+        are estimated with the model. Left out when ``u`` is a Record.
+
+        ``u`` may instead be a :class:`~sandlash.Record` (or a list of them: several
+        records of one system), which carries u, y and t: y is then left out, the
+        sample time comes from the records' t (all alike, and equal to ``dt`` when
+        both are given), and the messages name each record by its ``name``.
     orders : sequence of two int
-        (n1, n2), the orders of L1 and L2, each >= 1.
+        (n1, n2), the orders of L1 and L2, each >= 1 (required; by keyword when y is
+        left out).
     outputs : sequence of two int, default (0, 1)
         (p1, p2), the outputs on the L1 side (0, or 1: a motor encoder measuring o,
         the backlash's input) and on the L2 side (1: the load encoder). (0, 1) is
@@ -628,9 +634,9 @@ def identify(
         encoders (normalised m1 = 1 with B22[0] free: d1, d2 in the motor
         encoder's units, docs/identification.md). p2 = 0, the motor encoder alone,
         is refused: it does not see the backlash.
-    dt : float, default 1.0
+    dt : float, optional
         The sample time (> 0) written into the identified model; it does not enter
-        the fit.
+        the fit. Default: the records' t when they are Records with one, else 1.0.
     offsets : bool, default True
         Whether each record's y has an unknown constant offset (an encoder's zero),
         estimated with the model. The record then determines d1 + m2 d2 but not how
@@ -683,9 +689,9 @@ def identify(
         Its prior covariance (scalar times I, diagonal, or matrix); default
         ``1e-4 var(y) I`` of each record (about the estimated x(0)). Used as given
         (no ``prior_var_cap``).
-    source : str or sequence of str, default "the record"
+    source : str or sequence of str, optional
         How error messages and warnings name the record (e.g. its file name), or
-        each record.
+        each record; default each Record's ``name``, or "the record".
     progress : callable(stage, done, total), optional
         Called after each start's brief simulation-error fit and after each fit of
         the prediction-error stage, with the stage's name ("simulation error, starts",
@@ -726,6 +732,9 @@ def identify(
         only a few times, a side of the backlash reached at fewer than 20 samples,
         innovations that are not white (simulation criterion).
     """
+    if orders is None:
+        raise ValueError("orders is missing: give the orders (n1, n2) of L1 and L2, e.g. orders=(2, 2)")
+    u_given, y_given, dt, source = _from_records(u, y, dt, source)
     if criterion not in ("prediction", "simulation"):
         raise ValueError(f"criterion must be 'prediction' or 'simulation', got {criterion!r}")
     try:
@@ -733,7 +742,7 @@ def identify(
     except (TypeError, ValueError):
         raise ValueError(f"orders must be two integers (n1, n2), got {orders!r}") from None
     st = Structure(n1, n2, _outputs(outputs))
-    us, ys = _split_records(u, y)
+    us, ys = _split_records(u_given, y_given)
     names = [source] * len(us) if isinstance(source, str) else [str(x) for x in source]
     if len(names) != len(us):
         raise ValueError(f"source names {len(names)} records, u and y hold {len(us)}")
@@ -955,6 +964,43 @@ def _level(e: NDArray[np.float64], p: int, offsets: bool) -> Level:
     if p == 1:
         return float(np.nanmean(e)) if offsets else 0.0
     return np.nanmean(e, axis=0) if offsets else np.zeros(p)
+
+
+def _from_records(u: Any, y: Any, dt: Optional[float], source: Union[None, str, Sequence[str]]
+                  ) -> tuple[Any, Any, float, Union[str, Sequence[str]]]:
+    """u, y, dt and the records' names of identify's arguments: a Record or a list of
+    Records gives its u, y, names and (from t) the sample time; arrays are passed on."""
+    listed = isinstance(u, (list, tuple))
+    recs = [u] if isinstance(u, frames.Record) else list(u) if listed and u and \
+        all(isinstance(r, frames.Record) for r in u) else None
+    if recs is None:
+        if listed and any(isinstance(r, frames.Record) for r in u):
+            raise ValueError("u mixes sandlash.Record objects and arrays; give Records alone (y left out) or arrays "
+                             "alone (with y)")
+        if y is None:
+            raise ValueError("y is missing: give the measurements, or a sandlash.Record (or a list of them) as u")
+        return u, y, 1.0 if dt is None else dt, "the record" if source is None else source
+    if y is not None:
+        raise ValueError("y is given besides sandlash.Record objects, which carry their own y; leave y out")
+    timed: list[tuple[str, float]] = []
+    for r in recs:
+        step = r.dt
+        if step is not None:
+            timed.append((r.name, step))
+    for name, step in timed[1:]:
+        if abs(step - timed[0][1]) > frames.DT_TOLERANCE * timed[0][1]:
+            raise ValueError(f"{name} has the sample time {step:g} (its t), {timed[0][0]} has {timed[0][1]:g}: "
+                             "records of one model must share the sample time")
+    if timed:
+        name, step = timed[0]
+        if dt is not None and abs(dt - step) > frames.DT_TOLERANCE * step:
+            raise ValueError(f"dt = {dt:g} disagrees with the t of {name}, which steps by {step:g}")
+        dt = step
+    us, ys = [r.u for r in recs], [r.y for r in recs]
+    names = [r.name for r in recs] if source is None else source
+    if len(recs) == 1:
+        return us[0], ys[0], 1.0 if dt is None else dt, names[0] if isinstance(names, list) else names
+    return us, ys, 1.0 if dt is None else dt, names
 
 
 def _split_records(u: Union[ArrayLike, Sequence[ArrayLike]], y: Union[ArrayLike, Sequence[ArrayLike]]
