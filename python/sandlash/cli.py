@@ -27,13 +27,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import math
 import os
 import re
 import signal
 import sys
 import warnings
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Optional, Sequence
+from typing import IO, TYPE_CHECKING, Any, Callable, Iterator, Optional, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -47,6 +48,10 @@ if TYPE_CHECKING:  # pragma: no cover
     from .io import Data
 
 EXIT_USAGE = 2
+#: identify: the record does not determine the model (or the fit did not converge).
+EXIT_UNDETERMINED = 3
+#: track --alarm: the alarm fired (the output is complete); for a cron job to act on.
+EXIT_ALARM = 4
 #: 128 + the signal's number, as a shell reports a process the signal ended.
 EXIT_SIGINT = 130
 EXIT_SIGTERM = 143
@@ -166,17 +171,235 @@ def _load_system(spec: str) -> scenarios.Scenario:
                    f"nor an existing file")
 
 
-def _progress(label: str) -> Callable[[int, int], None]:
-    """A progress callback that writes 'label: done/total' on stderr (only on a terminal
-    or when SANDLASH_PROGRESS=1)."""
-    show = sys.stderr.isatty() or os.environ.get("SANDLASH_PROGRESS") == "1"
+def version() -> str:
+    """The installed package's version, as ``sandlash --version`` prints it.
 
-    def report(done: int, total: int) -> None:
-        if show:
-            end = "\n" if done == total else ""
-            print(f"\r{label}: {done}/{total}", end=end, file=sys.stderr, flush=True)
+    Returns
+    -------
+    str
+        The version from the package's metadata (importlib.metadata), e.g. "0.1.0";
+        "unknown" when sandlash is imported from a source tree it was not installed
+        from.
+    """
+    from importlib import metadata
 
-    return report
+    try:
+        return metadata.version("sandlash")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def progress_wanted(quiet: bool = False, stream: Optional[IO[str]] = None) -> bool:
+    """Whether progress bars are drawn: only when the stream (stderr) is a terminal,
+    never with ``--quiet``. ``SANDLASH_PROGRESS=1`` in the environment draws them on
+    any stream (unless quiet).
+
+    Parameters
+    ----------
+    quiet : bool, default False
+        The command's ``--quiet``.
+    stream : file object, optional
+        Where the bars would go; default ``sys.stderr``.
+
+    Returns
+    -------
+    bool
+        True to draw them.
+    """
+    if quiet:
+        return False
+    stream = sys.stderr if stream is None else stream
+    if os.environ.get("SANDLASH_PROGRESS") == "1":
+        return True
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError, OSError):  # no isatty, or a closed stream
+        return False
+
+
+class ProgressBars:
+    """Progress bars (tqdm) on stderr, one per stage of a command; nothing at all when
+    not ``enabled``. A context manager: the bar in progress is closed on leaving.
+
+    Call it as ``bars(done, total)`` (one loop, the progress callback of
+    :func:`sandlash.compare.compare` and :func:`sandlash.reproduce.reproduce`) or as
+    ``bars.stage(stage, done, total)`` (the callback of
+    :func:`sandlash.identify.identify`: a new stage closes the previous bar).
+
+    Parameters
+    ----------
+    label : str
+        What the bars are of ("paper-sim Monte Carlo runs", "identify").
+    enabled : bool
+        Whether to draw them (:func:`progress_wanted`).
+    stream : file object, optional
+        Where to draw them; default ``sys.stderr``.
+    """
+
+    def __init__(self, label: str, enabled: bool, stream: Optional[IO[str]] = None) -> None:
+        self.label = label
+        self.enabled = enabled
+        self.stream = stream
+        self._bar: Any = None
+        self._desc: Optional[str] = None
+
+    def __call__(self, done: int, total: int) -> None:
+        """Reports ``done`` of ``total`` (one loop).
+
+        Parameters
+        ----------
+        done : int
+            The items finished.
+        total : int
+            The number of items.
+        """
+        self.stage("", done, total)
+
+    def stage(self, stage: str, done: int, total: int) -> None:
+        """Reports ``done`` of ``total`` items of a stage; a stage other than the last
+        one reported starts a new bar.
+
+        Parameters
+        ----------
+        stage : str
+            The stage's name ("" for none); the bar reads "label, stage".
+        done : int
+            The stage's items finished.
+        total : int
+            The stage's number of items.
+        """
+        if not self.enabled:
+            return
+        desc = f"{self.label}, {stage}" if stage else self.label
+        if self._bar is None or desc != self._desc:
+            self.close()
+            from tqdm import tqdm
+
+            stream = sys.stderr if self.stream is None else self.stream
+            try:
+                size = os.get_terminal_size(stream.fileno())
+            except (AttributeError, ValueError, OSError):
+                size = os.terminal_size((0, 0))
+            # a terminal that reports no size (a pty nobody sized) gets 80 x 24: tqdm
+            # would draw nothing on 0 columns or 0 rows
+            shape = dict(dynamic_ncols=True) if size.columns > 0 and size.lines > 0 else dict(ncols=80, nrows=24)
+            self._bar = tqdm(total=total, desc=desc, file=stream, leave=False, **shape)
+            self._desc = desc
+        bar = self._bar
+        if bar.total != total:
+            bar.total = total
+        bar.update(done - bar.n)
+
+    def close(self) -> None:
+        """Closes the bar in progress (it is erased from the terminal)."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+            self._desc = None
+
+    def __enter__(self) -> ProgressBars:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def progress_bars(label: str, args: argparse.Namespace) -> ProgressBars:
+    """The progress bars of a command: drawn when stderr is a terminal and the command
+    was not given ``--quiet``.
+
+    Parameters
+    ----------
+    label : str
+        What the bars are of.
+    args : argparse.Namespace
+        The parsed command line (its ``quiet``, False when absent).
+
+    Returns
+    -------
+    ProgressBars
+        To use with ``with``.
+    """
+    return ProgressBars(label, progress_wanted(getattr(args, "quiet", False)))
+
+
+def warn(args: argparse.Namespace, text: str) -> None:
+    """Prints ``sandlash: warning: text`` on stderr, unless the command was given
+    ``--quiet``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (its ``quiet``, False when absent).
+    text : str
+        The warning, one line.
+    """
+    if not getattr(args, "quiet", False):
+        print(f"sandlash: warning: {text}", file=sys.stderr)
+
+
+def jsonable(value: Any) -> Any:
+    """A value as JSON can hold it: numpy numbers and arrays as Python numbers and
+    lists, tuples as lists, paths as text, NaN and infinities as null.
+
+    Parameters
+    ----------
+    value : object
+        A number, string, bool, None, numpy scalar or array, or a dict, list or tuple
+        of them.
+
+    Returns
+    -------
+    object
+        The same structure made of dict, list, str, int, float (finite), bool and None.
+    """
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"cannot write a {type(value).__name__} as JSON")
+
+
+def print_json(summary: dict[str, Any]) -> None:
+    """Prints a command's summary as one JSON object, one line, on standard output
+    (``--json``); floats keep every digit (they read back to the same double).
+
+    Parameters
+    ----------
+    summary : dict
+        The figures the text summary prints (:func:`jsonable` values).
+    """
+    sys.stdout.write(json.dumps(jsonable(summary), allow_nan=False) + "\n")
+    sys.stdout.flush()
+
+
+def add_output_options(p: argparse.ArgumentParser, *, json_summary: bool = False) -> None:
+    """Adds ``--quiet`` (and, with ``json_summary``, ``--json``) to a command's parser.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The command's parser.
+    json_summary : bool, default False
+        Whether the command prints a summary that ``--json`` turns into JSON.
+    """
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bars and no warnings on stderr (errors are still printed)")
+    if json_summary:
+        p.add_argument("--json", action="store_true",
+                       help="print the summary as one JSON object on standard output instead of text")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -377,7 +600,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         # the filter's own innovation check (no truth needed), docs/estimators.md
         advice = "; its reported std understates its error (see docs/estimators.md: ukf or rbpf stay honest)" \
             if run.consistency.verdict == "overconfident" else ""
-        print(f"sandlash: warning: {args.method} is {run.consistency.message()}{advice}", file=sys.stderr)
+        warn(args, f"{args.method} is {run.consistency.message()}{advice}")
     return 0
 
 
@@ -388,8 +611,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise CliError(f"unknown scenario {args.scenario!r}; known: {', '.join(scenarios.NAMES)}")
     if args.runs < 1:
         raise CliError(f"--runs must be >= 1, got {args.runs}")
-    res = reproduce(args.scenario, args.out, runs=args.runs, seed=args.seed,
-                    progress=_progress(f"{args.scenario} Monte Carlo runs"))
+    with progress_bars(f"{args.scenario} Monte Carlo runs", args) as bars:
+        res = reproduce(args.scenario, args.out, runs=args.runs, seed=args.seed, progress=bars)
     print(res.result.to_markdown())
     print()
     print(f"wrote {len(res.figures)} figures and {res.table_md.name} (these tables, the MSE over time "
@@ -406,10 +629,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
                        "(a CSV with a column u, such as the record a model was identified from)")
     # with --input, the column is checked and parsed once into an unnamed temporary file
     # that every run reads in chunks: memory does not grow with the record
-    res = compare(sc, args.methods, runs=args.runs, seed=args.seed, reference=args.reference,
-                  progress=_progress(f"{sc.name} Monte Carlo runs"), workers=args.workers,
-                  input_file=args.input or None)
+    with progress_bars(f"{sc.name} Monte Carlo runs", args) as bars:
+        res = compare(sc, args.methods, runs=args.runs, seed=args.seed, reference=args.reference,
+                      progress=bars, workers=args.workers, input_file=args.input or None)
     paths = write_report(res, args.out)
+    if args.json:
+        # the figures of the tables (compare.csv's rows), each method and state
+        print_json({"command": "compare", "system": res.scenario_name, "runs": res.runs, "seed": res.seed,
+                    "steps": res.steps, "reference": res.reference, "methods": list(res.labels),
+                    "states": list(res.state_names), "rows": res.rows(), "out": args.out,
+                    "files": [p.name for p in paths]})
+        return 0
     print(res.to_markdown())
     print(f"wrote {', '.join(p.name for p in paths)} to {args.out}")
     return 0
@@ -436,9 +666,20 @@ def cmd_track(args: argparse.Namespace) -> int:
                             P0=sc.prior_P0, alarm=args.alarm, alarm_sigmas=args.alarm_sigmas, plot=args.plot,
                             title=f"{sc.name}: tracked backlash gap d1 + d2, drift {drift:g} per step"
                                   + (f", alarm when {bound} > {args.alarm:g}" if args.alarm is not None else ""))
+    code = EXIT_ALARM if run.alarm is not None else 0
+    last = run.last
+    if args.json:
+        names = ("gap", "gap_std", "d1", "d1_std", "d2", "d2_std") + (("m2", "m2_std") if "m2" in run.tracked else ())
+        print_json({"command": "track", "record": args.data, "steps": run.steps, "tracked": list(run.tracked),
+                    "drift": drift,
+                    "latest": {"step": run.steps - 1, "t": last["t"], **{name: last[name] for name in names}},
+                    "alarm": None if args.alarm is None else {
+                        "width": args.alarm, "sigmas": args.alarm_sigmas, "fired": run.alarm is not None,
+                        "step": run.alarm, "t": run.alarm_time},
+                    "out": args.out, "plot": args.plot})
+        return code
     print(f"wrote {args.out}: backlash tracked over {run.steps} steps ({', '.join(run.tracked) or 'nothing'} as "
           f"states, drift {drift:g} per step)")
-    last = run.last
     line = f"final gap d1 + d2 = {last['gap']:.5f} ± {last['gap_std']:.5f} (d1 = {last['d1']:.5f} ± " \
            f"{last['d1_std']:.5f}, d2 = {last['d2']:.5f} ± {last['d2_std']:.5f})"
     if args.alarm is not None:
@@ -449,7 +690,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     print(line)
     if args.plot:
         print(f"wrote {args.plot}" + (f" (min and max of every {run.plot_stride} samples)" if run.plot_stride > 1 else ""))
-    return 0
+    return code
 
 
 def _fmt(a: ArrayLike) -> str:
@@ -600,34 +841,29 @@ def cmd_identify(args: argparse.Namespace) -> int:
         if dt_val is not None and abs(dt_val - dt) > 1e-6 * dt:
             raise CliError(f"{args.validate} has the sample time {dt_val:g}, {paths[0]} has {dt:g}: the model "
                            "cannot be validated on a record sampled differently")
-    show = sys.stderr.isatty() or os.environ.get("SANDLASH_PROGRESS") == "1"
-
-    def report(stage: str, done: int, total: int) -> None:
-        if show:
-            end = "\n" if done == total else ""
-            print(f"\ridentify, {stage}: {done}/{total}", end=end, file=sys.stderr, flush=True)
-
     offsets = not args.no_offset
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, progress_bars("identify", args) as bars:
         warnings.simplefilter("always")
         try:
             result = identify([r.u for r in records], [r.y for r in records], args.orders, outputs=args.outputs,
                               dt=dt, offsets=offsets,
                               criterion=args.criterion, starts=args.starts, rounds=args.rounds, seed=args.seed,
-                              stop_early=not args.all_rounds, source=paths, progress=report)
+                              stop_early=not args.all_rounds, source=paths, progress=bars.stage)
         except IdentificationError as exc:
             # the record does not determine the model (or the fit did not converge):
             # no file, one line, status 3 (bad input is status 2)
+            bars.close()
             for w in caught:
-                print(f"sandlash: warning: {w.message}", file=sys.stderr)
+                warn(args, str(w.message))
             caught.clear()
             print(f"sandlash: identify: {exc}", file=sys.stderr)
-            return 3  # the record does not determine the model: not a usage error (2)
+            return EXIT_UNDETERMINED  # the record does not determine the model: not a usage error (2)
         except ValueError as exc:
             raise CliError(str(exc)) from None
         finally:
+            bars.close()
             for w in caught:
-                print(f"sandlash: warning: {w.message}", file=sys.stderr)
+                warn(args, str(w.message))
     st, theta = result.structure, result.theta
     name = args.name or os.path.splitext(os.path.basename(paths[0]))[0]
     samples = sum(r.u.shape[0] for r in records)
@@ -673,6 +909,25 @@ def cmd_identify(args: argparse.Namespace) -> int:
                                                 f"{args.orders[0]},{args.orders[1]}, criterion {result.criterion}")
         plots.save_figure(fig, args.plot, clear=True)
     io.write_text(args.out, text)
+    if args.json:
+        names = list(result.names)
+        noise = list(zip(result.structure.noise_names, (result.q1, result.q2) + (result.rs or (result.r,)),
+                         result.noise_se))
+        print_json({"command": "identify", "records": paths, "samples": samples, "orders": list(args.orders),
+                    "outputs": list(args.outputs), "criterion": result.criterion, "starts": result.starts,
+                    "dt": dt, "dt_source": dt_source,
+                    "parameters": {name: {"value": result.theta[i], "std": result.se[i]} for i, name in
+                                   enumerate(names)},
+                    "noise": {name: {"value": value, "std": se} for name, value, se in noise},
+                    "play_u": result.play_u, "play_u_std": result.play_u_std,
+                    "play_y": result.play_y, "play_y_std": result.play_y_std,
+                    "offsets": {path: np.asarray(start.offset).reshape(-1) for path, start in
+                                zip(paths, result.initial)},
+                    "offsets_estimated": result.offsets_estimated, "converged": result.converged,
+                    "fit": result.fit, "whiteness": result.whiteness, "white_limit": white_limit(result.steps),
+                    "validation": None if fit_val is None else {"record": args.validate, "fit": fit_val},
+                    "out": args.out, "plot": args.plot})
+        return 0
     print(f"identified orders {args.orders[0]},{args.orders[1]}, outputs {args.outputs[0]},{args.outputs[1]} from "
           f"{', '.join(paths)} ({samples} samples, {result.starts} starts, criterion {result.criterion})")
     print()
@@ -704,8 +959,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="State estimation for sandwich systems with backlash (L1 -> backlash -> L2).",
         epilog="SYSTEM is a scenario name (" + ", ".join(scenarios.NAMES) + ") or a system TOML file. An output "
                "named - is standard output. No output may be an input or another output (links included). "
-               "Errors: one line, exit status 2; SIGINT exits 130, SIGTERM 143, leaving no temporary file.",
+               "Exit status: 0 done; 2 an error (one line); 3 identify: the record does not determine the model; "
+               "4 track --alarm: the alarm fired; 130 after SIGINT, 143 after SIGTERM, leaving no temporary file. "
+               "Progress bars are drawn on stderr when it is a terminal (--quiet: none).",
     )
+    parser.add_argument("--version", action="version", version=f"sandlash {version()}",
+                        help="print the version (sandlash X.Y.Z) and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("simulate", help="simulate a system and write its record as CSV",
@@ -717,6 +976,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_integer(0), default=0, help="noise seed, an integer >= 0 (default 0)")
     p.add_argument("--out", required=True, help="output CSV (- for standard output)")
     p.add_argument("--input", help="CSV with a column u to use instead of the system's input")
+    add_output_options(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("estimate", help="estimate the states from a CSV of u and y",
@@ -728,6 +988,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=METHODS, default="mkf", help="filter (default mkf)")
     p.add_argument("--out", required=True, help="output CSV of the estimates (- for standard output)")
     p.add_argument("--plot", help="also draw the estimates to this PNG (a name ending in .png)")
+    add_output_options(p)
     p.set_defaults(func=cmd_estimate)
 
     p = sub.add_parser("reproduce", help="the paper's figures and a Monte Carlo RMSE table",
@@ -739,6 +1000,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "holds nothing but a previous run's output")
     p.add_argument("--runs", type=_integer(1), default=50, help="Monte Carlo runs (default 50)")
     p.add_argument("--seed", type=_integer(0), default=0, help="base seed, an integer >= 0 (default 0)")
+    add_output_options(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("compare", help="Monte Carlo comparison of estimators",
@@ -756,6 +1018,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder: built beside it and renamed into place when "
                                                 "complete; an existing folder is replaced whole, and only when it "
                                                 "holds nothing but a previous report")
+    add_output_options(p, json_summary=True)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("info", help="print a system and its switched model",
@@ -763,6 +1026,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "to standard output.")
     p.add_argument("system", metavar="SYSTEM")
     p.add_argument("--toml", action="store_true", help="print as a system TOML file")
+    add_output_options(p)
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("track", help="track a growing backlash (d1, d2) online from a CSV of u and y",
@@ -771,18 +1035,22 @@ def build_parser() -> argparse.ArgumentParser:
                                    "from the columns u and y of a CSV. Writes k, t, d1, d1_std, d2, d2_std, "
                                    "(m2, m2_std), gap = d1 + d2 (the dead band at v = 0) and gap_std per step, "
                                    "and with --alarm a column alarm (1 from the first step whose lower bound "
-                                   "gap - SIGMAS gap_std exceeds WIDTH on). See docs/identification.md.")
+                                   "gap - SIGMAS gap_std exceeds WIDTH on). See docs/identification.md. "
+                                   f"When the alarm fires the command exits with status {EXIT_ALARM} (the output "
+                                   "complete), so that a cron job can act on it; 0 when it does not.")
     p.add_argument("system", metavar="SYSTEM")
     p.add_argument("--data", required=True, help="CSV with u and y")
     p.add_argument("--out", required=True, help="output CSV of the tracked parameters (- for standard output)")
     p.add_argument("--plot", help="also draw the gap over time to this PNG (a name ending in .png)")
-    p.add_argument("--alarm", type=_number(0.0), metavar="WIDTH", help="alarm width of the gap (units of o), >= 0")
+    p.add_argument("--alarm", type=_number(0.0), metavar="WIDTH",
+                   help=f"alarm width of the gap (units of o), >= 0; exit status {EXIT_ALARM} when it fires")
     p.add_argument("--alarm-sigmas", type=_real, default=2.0, metavar="SIGMAS",
                    help="the alarm's lower bound lies SIGMAS standard deviations below the gap (default 2)")
     p.add_argument("--drift", type=_real, metavar="STD",
                    help="random-walk standard deviation per step of d1, d2 (and m2) "
                         "(default sandlash.track.DEFAULT_DRIFT = 1e-4)")
     p.add_argument("--track-m2", action="store_true", help="also track m2")
+    add_output_options(p, json_summary=True)
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("identify", help="identify a system from a CSV of u and y",
@@ -820,16 +1088,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", help="name written into the system file (default: the data file's name)")
     p.add_argument("--plot", help="also draw the fit (and the validation fit) and the identified backlash to this PNG "
                                   "(a name ending in .png)")
+    add_output_options(p, json_summary=True)
     p.set_defaults(func=cmd_identify)
     return parser
 
 
+class _Discard:
+    """A text stream that drops what is written (--quiet's messages)."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
 @contextlib.contextmanager
-def _one_line_warnings(held: list[str]) -> Iterator[None]:
-    """Every warning is printed as one line, ``sandlash: warning: ...``. numpy's
-    floating-point RuntimeWarnings are held in ``held`` instead: main prints them after
-    a command that succeeds and drops them when an error (which says what went wrong)
-    follows."""
+def _one_line_warnings(held: list[str], quiet: bool = False) -> Iterator[None]:
+    """Every warning is printed as one line, ``sandlash: warning: ...`` (none when
+    ``quiet``). numpy's floating-point RuntimeWarnings are held in ``held`` instead:
+    main prints them after a command that succeeds and drops them when an error (which
+    says what went wrong) follows."""
     previous = warnings.showwarning
 
     def show(message: Any, category: type, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
@@ -838,7 +1117,8 @@ def _one_line_warnings(held: list[str]) -> Iterator[None]:
             if text not in held:
                 held.append(text)
             return
-        print(f"sandlash: warning: {text}", file=sys.stderr)
+        if not quiet:
+            print(f"sandlash: warning: {text}", file=sys.stderr)
 
     warnings.showwarning = show
     try:
@@ -869,25 +1149,33 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Returns
     -------
     int
-        The exit status: 0, 2 for an error (one line on stderr), 130 after SIGINT, 143
-        after SIGTERM (129 after SIGHUP); a usage error exits 2 from argparse.
+        The exit status: 0, 2 for an error (one line on stderr), 3 when identify finds
+        the model undetermined, 4 when the alarm of track --alarm fired, 130 after
+        SIGINT, 143 after SIGTERM (129 after SIGHUP); a usage error exits 2 from
+        argparse.
     """
     parser = build_parser()
     args = parser.parse_args(argv)
     held: list[str] = []
     data_out = sys.stdout
+    quiet = getattr(args, "quiet", False)
     try:
-        with _signals_unwind(), _one_line_warnings(held):
+        with _signals_unwind(), _one_line_warnings(held, quiet):
             if check_files(args):
-                # an output is standard output: the data goes there, the messages to stderr
+                if getattr(args, "json", False):
+                    raise CliError("--json prints the summary on standard output, where an output (-) writes its "
+                                   "data too: name an output file")
+                # an output is standard output: the data goes there, the messages to
+                # stderr (with --quiet nowhere)
                 from . import io
 
-                with contextlib.redirect_stdout(sys.stderr), io.data_stdout(data_out):
+                with contextlib.redirect_stdout(_Discard() if quiet else sys.stderr), io.data_stdout(data_out):
                     code = args.func(args)
             else:
                 code = args.func(args)
-        for text in held:
-            print(f"sandlash: warning: {text}", file=sys.stderr)
+        if not quiet:
+            for text in held:
+                print(f"sandlash: warning: {text}", file=sys.stderr)
         return code
     except BrokenPipeError:
         # the reader went away (e.g. `sandlash info paper-sim | head`): stop quietly

@@ -831,7 +831,8 @@ class TrackRun:
     tracked : tuple of str
         The parameters that were states.
     last : dict of str to float
-        The last row's ``d1, d1_std, d2, d2_std, gap, gap_std`` (and ``m2, m2_std``).
+        The last row's ``t, d1, d1_std, d2, d2_std, gap, gap_std`` (and ``m2,
+        m2_std``).
     alarm : int or None
         The first step whose lower bound ``gap - sigmas gap_std`` exceeded the alarm
         width (:func:`sandlash.first_alarm`); None without an alarm or when it never
@@ -963,6 +964,7 @@ def track_file(system: SandwichSystem, data: PathLike, out: PathLike, *, drift: 
             writer.write(columns)
             last = {name: float(rows[name][-1]) for name in ("d1", "d1_std", "d2", "d2_std", "m2", "m2_std", "gap",
                                                              "gap_std")}
+            last["t"] = float(t[-1])
             if buffer is not None:
                 buffer.add({"t": t, "gap": rows["gap"], "gap_std": rows["gap_std"]})
             steps = k0 + m
