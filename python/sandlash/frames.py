@@ -399,8 +399,8 @@ class Record:
             falling = np.flatnonzero(~(steps > 0))
             if falling.size:
                 i = int(falling[0]) + 1
-                raise ValueError(f"{name}: t[{i}] = {tt[i]!r} after t[{i - 1}] = {tt[i - 1]!r}: expected t to rise "
-                                 f"from row to row")
+                raise ValueError(f"{name}: t[{i}] = {float(tt[i])!r} after t[{i - 1}] = {float(tt[i - 1])!r}: "
+                                 f"expected t to rise from row to row")
         object.__setattr__(self, "u", uu)
         object.__setattr__(self, "y", yy)
         object.__setattr__(self, "t", tt)
@@ -423,19 +423,19 @@ class Record:
     def dt(self) -> Optional[float]:
         """The sample time from ``t``: its mean step, to 12 significant digits; None
         when the record has no t (or one row). A t that does not step evenly (every
-        step within 1e-6 of the mean) raises ValueError naming the first row whose step
+        step within 1e-6 of the first) raises ValueError naming the first row whose step
         differs."""
         t = self.t
         if t is None or t.shape[0] < 2:
             return None
-        dt = float(f"{(t[-1] - t[0]) / (t.shape[0] - 1):.12g}")
         steps = np.diff(t)
-        bad = np.flatnonzero(np.abs(steps - dt) > DT_TOLERANCE * dt + 8 * np.finfo(float).eps * float(np.max(np.abs(t))))
+        tol = DT_TOLERANCE * steps[0] + 8 * np.finfo(float).eps * float(np.max(np.abs(t)))
+        bad = np.flatnonzero(np.abs(steps - steps[0]) > tol)
         if bad.size:
             i = int(bad[0]) + 1
-            raise ValueError(f"{self.name}: t is not evenly spaced: it steps by {steps[i - 1]:.12g} to row {i}, by "
-                             f"{dt:.12g} on average (a uniform sample time is needed)")
-        return dt
+            raise ValueError(f"{self.name}: t is not evenly spaced: it steps by {steps[0]:.12g} to row 1 but by "
+                             f"{steps[i - 1]:.12g} to row {i} (a uniform sample time is needed)")
+        return float(f"{(t[-1] - t[0]) / (t.shape[0] - 1):.12g}")
 
     def check_dt(self, dt: float, what: str = "the system's sample time dt") -> None:
         """Refuses a record whose ``t`` does not step by ``dt`` (to 1e-6 of it); a
