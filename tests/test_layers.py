@@ -1,7 +1,7 @@
 """The package's two layers, checked on its source with ``ast``.
 
     application:  cli -> fleet, compare, reproduce, report, stream -> plots, io, scenarios
-    domain:       identify, track -> estimators, simulate -> model, inputs, evaluate -> _core
+    domain:       identify, track -> estimators, simulate -> model, inputs, evaluate, frames -> _core
 
 * A domain module never imports an application module, not even inside a function or
   a ``TYPE_CHECKING`` block (every ``import`` node anywhere in a file counts; relative

@@ -10,8 +10,15 @@
 
 SYSTEM is a scenario name (paper-sim, paper-xaxis) or the path of a system TOML file
 (docs/system-toml.md). Errors print one line on stderr and exit with status 2; a usage
-error prints one line too. SIGINT exits with 130, SIGTERM with 143 (SIGHUP 129), after
-deleting every temporary file: an interrupted run leaves nothing behind.
+error prints one line too. identify exits with 3 when the record does not determine the
+model; track --alarm exits with 4 when the alarm fires (its output complete). SIGINT
+exits with 130, SIGTERM with 143 (SIGHUP 129), after deleting every temporary file: an
+interrupted run leaves nothing behind.
+
+``sandlash --version`` prints the version. compare, reproduce and identify draw progress
+bars on stderr when it is a terminal (:class:`ProgressBars`); ``--quiet`` (every
+command) draws none and prints no warnings; ``--json`` (identify, compare, track)
+prints the summary as one JSON object on standard output (:func:`print_json`).
 
 Outputs never destroy inputs: an output that is the same file as an input (SYSTEM,
 --data, --input, --validate) or as another output, through a hard or a symbolic link
@@ -289,6 +296,8 @@ class ProgressBars:
         if bar.total != total:
             bar.total = total
         bar.update(done - bar.n)
+        if done >= total:
+            bar.refresh()  # the last step is shown whatever tqdm's rate limit
 
     def close(self) -> None:
         """Closes the bar in progress (it is erased from the terminal)."""
