@@ -352,7 +352,7 @@ def test_cli_track_writes_the_api_numbers_and_the_alarm(tmp_path, capsys, paper_
     code = main(["track", "paper-xaxis", "--data", str(data), "--out", str(out), "--plot", str(png),
                  "--alarm", "0.35"])
     stdout = capsys.readouterr().out
-    assert code == 0
+    assert code == 4  # the alarm fired (the output complete)
     sc = paper_xaxis
     api = track(sc.system, tr.u, tr.y, x0=sc.prior_x0, P0=sc.prior_P0)
     alarm = first_alarm(api, 0.35)
