@@ -81,13 +81,6 @@ def main(argv: list[str] | None = None) -> int:
         cost_of[out[0].theta.tobytes()] = out[0].cost
         return out
 
-    aligned = ident._aligned
-
-    def traced_aligned(st, theta, starts, held):
-        out = aligned(st, theta, starts, held)
-        cost_of[out.tobytes()] = cost_of.get(np.asarray(theta).tobytes(), np.nan)
-        return out
-
     prediction_fit = ident.prediction_fit
 
     def traced_prediction(st, recs, theta, *a, **k):
@@ -96,14 +89,14 @@ def main(argv: list[str] | None = None) -> int:
             candidates.append((cost_of.get(np.asarray(theta).tobytes(), np.nan), out.nll))
         return out
 
-    ident.fit_records, ident._aligned, ident.prediction_fit = traced_fit, traced_aligned, traced_prediction
+    ident.fit_records, ident.prediction_fit = traced_fit, traced_prediction
     ident.CANDIDATE_COST_RATIO = np.inf
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = ident.identify(u, y, (2, 2), dt=base.dt, rounds=args.rounds, stop_early=False)
     finally:
-        ident.fit_records, ident._aligned, ident.prediction_fit = fit_records, aligned, prediction_fit
+        ident.fit_records, ident.prediction_fit = fit_records, prediction_fit
     print("brief simulation fits: cost after 5, 10, 20 iterations, final")
     for trace, final in brief:
         marks = [f"{trace[i]:9.4g}" if i < len(trace) else "        -" for i in (4, 9, 19)]

@@ -12,6 +12,8 @@ import dataclasses
 import re
 import os
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.signal import lfilter
@@ -943,34 +945,7 @@ def _refuse_in_a_worker():
     raise IdentificationError("a record: did not converge", "not-converged", ("backlash.d1",), "stalled")
 
 
-# --- the search: candidates, their alignment, abandoned starts, rounds that stop -------
-
-def test_a_candidate_moved_onto_the_held_offset_is_the_same_model():
-    """_aligned shifts the band by s = (c_held - c) / G2(1) (d1 + s, d2 - s / m2): with
-    the memory moved by -s, L2's initial state by -s (I - A22)^-1 B22 and the held
-    offset, the noise-free output is the candidate's with its own offset (the
-    invariance of the module records, checked here by simulation), for one output and
-    with the motor encoder (whose offset does not move)."""
-    from sandlash.identify import _aligned
-    from sandlash.identify.records import Start, dc_gains, simulate_record
-
-    u = random_binary(400, seed=4)
-    for st, theta, c, held in [(ST, TRUTH, 0.3, 1.1),
-                               (Structure(2, 2, 1), np.insert(TRUTH, 9, 1.0),  # with l2.B[0] = 1 free
-                                np.array([0.2, 0.3]), np.array([0.2, -0.4]))]:
-        x0 = np.array([0.05, -0.02, 0.3, 0.1])
-        own = Start(x0, 0.02, c)
-        moved = _aligned(st, theta, [own], [Start(x0, 0.0, held)])
-        _, g2 = dc_gains(st, theta)
-        s = (float(np.reshape(held, -1)[-1]) - float(np.reshape(c, -1)[-1])) / g2
-        b = st.backlash_slice.start
-        assert moved[b] == pytest.approx(theta[b] + s) and moved[b + 2] == pytest.approx(theta[b + 2] - s / theta[b + 1])
-        A22, B22 = st.split(theta)[3:]
-        rest2 = np.linalg.solve(np.eye(2) - A22, B22)
-        start = Start(np.concatenate([x0[:2], x0[2:] - s * rest2]), 0.02 - s, held)
-        np.testing.assert_allclose(simulate_record(st, moved, u, start), simulate_record(st, theta, u, own),
-                                   rtol=0, atol=1e-12)
-
+# --- the search: candidates, abandoned starts, rounds that stop -------
 
 def test_a_brief_fit_far_above_the_least_cost_is_abandoned():
     """fit_records stops a fit still above ``abandon_above`` after ``abandon_after``
@@ -1093,3 +1068,33 @@ def test_identify_holds_blas_to_one_thread_and_restores_it(monkeypatch):
         after = threads()
     assert seen and all(n == 1 for n in seen[0])
     assert after == before
+
+
+def test_a_wrong_models_start_no_longer_holds_the_likelihood_to_it():
+    """The coverage study's square-plus-sine record 0 (paper-xaxis, 2000 samples, noise
+    seed 6000): the first round's best simulation fit is a wrong model (L1's last row
+    near [-0.2, 1.0], true [0.41, 0.09]) that explains the record with a transient of
+    its own start. When every likelihood fit filtered the record from that start,
+    identify returned a model 44 (offsets estimated) to 146 (no offsets) standard
+    errors from the truth, white and passing every check. Each candidate now filters
+    from its own start: identify reaches the deeper optimum near the truth (-log L
+    within 1 of the truth's own fit, about -5302.7, where the wrong model's is about
+    -5293.7 to -5294.4) and says the record does not determine L1 (the same without
+    offsets: examples/identification_held_start.py)."""
+    sc = scenarios.paper_xaxis()
+    y = sandlash.simulate(sc.system, sc.u, seed=6000).y[:, 0]
+    for offsets in (True,):  # identify's default (the case the x(0) wall alone left wrong)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                res = identify(sc.u, y, (2, 2), dt=sc.system.dt, seed=0, offsets=offsets)
+            except IdentificationError as exc:
+                assert exc.kind == "not-identifiable" and exc.result is not None
+                res = exc.result
+            else:  # returned: then its intervals must hold
+                truth = ST.theta(sc.system)
+                z = (res.theta - truth) / res.se
+                keep = [i for i in range(ST.size) if not offsets or i not in (4, 6)]
+                assert np.all(np.abs(z[keep]) < 4), z
+        assert res.nll < -5301.5, res.nll
+        assert res.theta[0] > 0 and res.theta[1] < 0.8  # not the wrong model's L1

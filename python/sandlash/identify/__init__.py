@@ -471,6 +471,9 @@ def _arx_records(vs: Sequence[NDArray[np.float64]], ys: Sequence[NDArray[np.floa
 Level = Union[float, NDArray[np.float64]]
 # Starting models: each the parameters and every record's offset.
 StartList = list[tuple[NDArray[np.float64], list[Level]]]
+# What a likelihood fit filtered: the records (offsets removed, each from its start)
+# and the starts (x(0), v(-1), offsets) they were made from.
+Held = tuple[tuple[Record, ...], tuple[Start, ...]]
 
 
 def _starts(st: Structure, recs: Sequence[Record], count: int, rng: np.random.Generator, offsets: bool = True
@@ -808,8 +811,8 @@ def identify(
         tried += len(start_list)
         label = f"round {round_ + 1}: " if round_ else ""
         try:
-            sim_r, starts_r, pe_all, origins = _one_round(st, recs, start_list, keep, criterion, label, progress,
-                                                          x0_given, P0_given, offsets, lik)
+            sim_r, starts_r, pe_all, origins, helds = _one_round(st, recs, start_list, keep, criterion, label,
+                                                                 progress, x0_given, P0_given, offsets, lik)
         except ValueError as exc:
             failure = str(exc)
             continue
@@ -817,15 +820,18 @@ def identify(
             sim, sim_starts = sim_r, starts_r
         if criterion == "simulation":
             break
-        records = lik["records"]
-        xf, Pf = _fallback_prior(st, records)
         fits += pe_all
         tagged += [(f, (round_, i)) for f, idx in zip(pe_all, origins) for i in idx]
-        best = min(pe_all, key=lambda p: p.nll)
+        j = int(np.argmin([p.nll for p in pe_all]))
+        best = pe_all[j]
         if pe is None or best.nll < pe.nll:
             # make the best converge, then look along its least determined direction
-            # for a better optimum (where the other optima of a flat record lie)
+            # for a better optimum (where the other optima of a flat record lie),
+            # filtering the records from the best's own start
+            records, held_starts = helds[j]
+            xf, Pf = _fallback_prior(st, records)
             pe, more = _settle(st, records, best, xf, Pf, label, progress)
+            lik["records"], lik["starts"] = records, held_starts
             fits += more
         assert pe is not None
         # on a weakly exciting record the likelihood has several optima, and a round
@@ -833,11 +839,11 @@ def identify(
         # rival that shows its intervals too narrow (measured on the coverage study's
         # square-plus-sine records: docs/identification.md): the next round runs
         # unless this one confirmed its best (CONFIRMING_STARTS)
-        if stop_early and _confirmed(pe, tagged, limit):
+        if stop_early and _confirmed(pe, tagged, limit, st, offsets):
             break
     if pe is not None:
         xf, Pf = _fallback_prior(st, lik["records"])
-        verdict = _undetermined(st, lik["records"], pe, fits, xf, Pf)
+        verdict = _undetermined(st, lik["records"], pe, fits, xf, Pf, offsets)
     if sim is None or (criterion == "prediction" and pe is None):
         raise ValueError(f"{source}: {failure}")
     evaluations = 0
@@ -946,21 +952,45 @@ def identify(
     return result
 
 
+def _comparable(st: Structure, offsets: bool, theta: NDArray[np.float64],
+                cov: Optional[NDArray[np.float64]] = None) -> tuple[NDArray[np.float64], Optional[NDArray[np.float64]]]:
+    """theta (and its covariance) in the form in which fits on different starts
+    compare: with offsets estimated, each fit's band split is tied to its own held
+    offset (a shift of the band is a shift of the offset), so the band is centred
+    (:func:`records.centred`); without offsets, as they are."""
+    if not offsets:
+        return theta, cov
+    c = np.zeros((st.size, st.size)) if cov is None else cov
+    out, new_cov, _ = centred(st, theta, c, ())
+    return out, (None if cov is None else new_cov)
+
+
 def _confirmed(best: PredictionResult, tagged: Sequence[tuple[PredictionResult, tuple[int, int]]],
-               limit: float) -> bool:
+               limit: float, st: Optional[Structure] = None, offsets: bool = False) -> bool:
     """Whether the search may stop at ``best``: converged, its innovations white
     (below ``limit``), and at least CONFIRMING_STARTS different starts' fits
     (``tagged``: each with its round and start; a fit that several starts' agreeing
     simulation fits led to is tagged with each) at the same optimum, i.e. within
     CONVERGED_GAIN of its -log L and within a tenth of a standard error of it in
-    every parameter."""
+    every parameter (the band centred when ``offsets``: :func:`_comparable`)."""
     if not best.converged or not np.all(np.isfinite(best.cov)):
         return False
     if max(_whiteness_outputs(best.innovation, best.innovation_var)) > limit:
         return False
-    sd = np.sqrt(np.diag(best.cov))[:best.theta.size]
+    k = best.theta.size
+    if st is None:
+        theta_b, cov_b = best.theta, best.cov
+        def form(t: NDArray[np.float64]) -> NDArray[np.float64]:
+            return t
+    else:
+        theta_b, cov_b_ = _comparable(st, offsets, best.theta, best.cov[:k, :k])
+        assert cov_b_ is not None
+        cov_b = cov_b_
+        def form(t: NDArray[np.float64]) -> NDArray[np.float64]:
+            return _comparable(st, offsets, t)[0]
+    sd = np.sqrt(np.diag(cov_b))[:k]
     same = {where for f, where in tagged
-            if abs(f.nll - best.nll) <= CONVERGED_GAIN and np.all(np.abs(f.theta - best.theta) <= 0.1 * sd)}
+            if abs(f.nll - best.nll) <= CONVERGED_GAIN and np.all(np.abs(form(f.theta) - theta_b) <= 0.1 * sd)}
     return len(same) >= CONFIRMING_STARTS
 
 
@@ -1154,7 +1184,7 @@ def _settle(st: Structure, rec: Records, best: PredictionResult, x0: NDArray[np.
 
 
 def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Sequence[PredictionResult],
-                  x0: NDArray[np.float64], P0: NDArray[np.float64]
+                  x0: NDArray[np.float64], P0: NDArray[np.float64], offsets: bool = False
                   ) -> tuple[list[str], str, NDArray[np.float64]]:
     """The parameters whose two-SE intervals the likelihood does not support, and why:
     a singular information; the profile -log L at theta_i +/- 2 SE_i (the others
@@ -1219,16 +1249,21 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
             if not flat_in(other.cov):
                 cov, flat = other.cov, []
                 break
-    sd = np.sqrt(np.diag(cov))
+    # the rivals each filtered the records from their own start: compared with the
+    # best in the form where such fits compare (the band centred with offsets)
+    theta_b, cov_c = _comparable(st, offsets, best.theta, cov[:k, :k])
+    assert cov_c is not None
+    sd = np.sqrt(np.diag(cov_c))
     rivals: dict[str, tuple[float, float]] = {}
     for p in fits:
         gap = p.nll - best.nll
         if p is best or not (gap <= LR_HALF_CHI2 or (p.converged and gap <= JOINT_HALF_CHI2)):
             continue
-        far = np.abs(p.theta - best.theta) > 2.0 * sd[:k]
+        theta_p = _comparable(st, offsets, p.theta)[0]
+        far = np.abs(theta_p - theta_b) > 2.0 * sd[:k]
         for i in np.flatnonzero(far):
             if names[i] not in rivals or gap < rivals[names[i]][0]:
-                rivals[names[i]] = (gap, float(p.theta[i]))
+                rivals[names[i]] = (gap, float(theta_p[i]))
     found = [n for n, _ in flat] + [n for n in rivals if n not in dict(flat)]
     if not found:
         return [], "", cov
@@ -1245,7 +1280,7 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
         where = ("inside this parameter's 95 % likelihood interval" if gap <= LR_HALF_CHI2
                  else "inside the 95 % likelihood region of all the parameters")
         parts.append(f"another optimum, -log L only {gap:.2g} higher ({where}), has {n} = {value:.4g} (the best "
-                     f"{best.theta[j]:.4g} +/- {sd[j]:.2g})")
+                     f"{theta_b[j]:.4g} +/- {sd[j]:.2g}{', the band centred' if offsets else ''})")
     return found, "; ".join(parts) + (": an input that switches faster (random binary) or a longer record would "
                                       "determine them"), cov
 
@@ -1293,20 +1328,20 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
                keep: int, criterion: str, label: str, progress: Optional[Callable[[str, int, int], None]],
                x0: Optional[NDArray[np.float64]], P0: Optional[NDArray[np.float64]], offsets: bool,
                lik: dict[str, Any]
-               ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult], list[list[int]]]:
+               ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult], list[list[int]], list[Held]]:
     """One round of the pipeline: every start briefly by simulation error (the
     parameters with each record's start; abandoned after ABANDON_AFTER iterations
     while above CANDIDATE_COST_RATIO times the least cost so far, ``lik["lowest"]``,
     of this round or an earlier one), the best ``keep`` of those under that ceiling
     to convergence; then (prediction criterion) SHORT_ITERATIONS of the likelihood
-    from every distinct fit under the ceiling, its band first moved onto the held
-    offset (:func:`_aligned`), and the ``keep`` best by likelihood to convergence. The
-    likelihood's records (offsets removed, each filtered from its start) are made
-    once, from the first round's best simulation fit, and kept in ``lik`` for every
-    later fit, so that all likelihoods compare. Returns the best simulation fit, its
-    starts, every likelihood fit, short ones included (none with the simulation
-    criterion), and for each likelihood fit the indices in ``start_list`` of the
-    starts whose simulation fits led to it."""
+    from every distinct fit under the ceiling, each filtering the records from that
+    fit's own start (its x(0), v(-1) and offsets: :func:`_likelihood_records`), and the
+    ``keep`` best by likelihood to convergence. The likelihoods so compared are each
+    at its candidate's own start, a profile over the start as the simulation error
+    estimates it. Returns the best simulation fit, its starts, every likelihood fit,
+    short ones included (none with the simulation criterion), for each likelihood fit
+    the indices in ``start_list`` of the starts whose simulation fits led to it, and
+    for each the records it filtered and the starts they came from."""
     # each fit carries the index of its start (two fits from one start confirm nothing)
     first: list[tuple[SimulationResult, tuple[Start, ...], int]] = []
     lowest = lik.get("lowest", np.inf)  # the least simulation cost so far, this round or an earlier one
@@ -1347,11 +1382,7 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     for r, sts, i in best:
         merge(r, sts, i, True)
     if criterion != "prediction":
-        return distinct[0][0], distinct[0][1], [], []
-    if "records" not in lik:
-        lik["starts"] = distinct[0][1]
-        lik["records"] = _likelihood_records(recs, distinct[0][1], x0, P0, st.n1 + st.n2)
-    records = lik["records"]
+        return distinct[0][0], distinct[0][1], [], [], []
     # the prediction stage's candidates: the refined fits and every brief one. On a
     # weakly exciting record the simulation error ranks the starts badly (its optimum
     # is not the likelihood's, and the weak direction hardly moves it), so each
@@ -1361,17 +1392,22 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     ceiling = CANDIDATE_COST_RATIO * lowest
     for r, sts, i in first:
         merge(r, sts, i, r.cost <= ceiling)
-    x0_, P0_ = _fallback_prior(st, records)
-    held = lik["starts"]
-    short: list[tuple[PredictionResult, set[int]]] = []
+    short: list[tuple[PredictionResult, set[int], Held]] = []
     failures: list[str] = []
     for j, (r, sts, came) in enumerate(distinct):
+        # each candidate filters the records from its own start (x(0), v(-1) and the
+        # offsets of its simulation fit): a start held from another fit's model is
+        # wrong for this one (with a wrong model's start, the truth lost to it by
+        # several nats on the coverage study's square-plus-sine record 0)
+        records = _likelihood_records(recs, sts, x0, P0, st.n1 + st.n2)
+        x0_, P0_ = _fallback_prior(st, records)
         try:
             # (information=False: a brief fit's covariance is computed below only
             # where the fit is kept as it is; a rival needs only its theta and nll)
-            short.append((prediction_fit(st, records, _aligned(st, r.theta, sts, held), _noise0(st, recs, r, sts),
+            short.append((prediction_fit(st, records, r.theta, _noise0(st, recs, r, sts),
                                          x0=x0_, P0=P0_,
-                                         max_iterations=SHORT_ITERATIONS, information=False), came))
+                                         max_iterations=SHORT_ITERATIONS, information=False), came,
+                          (records, sts)))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
@@ -1380,7 +1416,8 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
         raise ValueError(f"the prediction-error stage failed from every start ({failures[-1]})")
     short.sort(key=lambda t: t[0].nll)
     results: list[PredictionResult] = []
-    for i, (p, _) in enumerate(short[:keep]):
+    for i, (p, _, (records, _sts)) in enumerate(short[:keep]):
+        x0_, P0_ = _fallback_prior(st, records)
         if not p.converged:
             again = _refit(st, records, _z(p), x0_, P0_)
             p = p if again is None or again.nll > p.nll else again
@@ -1396,38 +1433,8 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
             progress(f"{label}prediction error", i + 1, min(keep, len(short)))
     # every short fit is returned too: one within 1.92 of the best but far from it in
     # some parameter shows that parameter's interval too narrow, converged or not
-    return (distinct[0][0], distinct[0][1], results + [p for p, _ in short[keep:]],
-            [sorted(i) for _, i in short])
-
-
-def _aligned(st: Structure, theta: NDArray[np.float64], starts: Sequence[Start],
-             held: Sequence[Start]) -> NDArray[np.float64]:
-    """``theta`` with its band shifted to the likelihood's offsets: the likelihood
-    filters y less the offsets ``held`` (one simulation fit's), and a fit whose
-    offsets ``starts`` differ has its band split elsewhere (an offset and a shift of
-    the band are one direction for the record: module records). The shift s that
-    moves its load-side offset onto the held one, d1 + s, d2 - s / m2, gives the same
-    output on y less the held offset; s is the mean over the records (a shift that
-    would take d1 or d2 below 0 is not made).
-    Without it a candidate at the right simulation optimum but another split starts
-    the likelihood thousands of nats off (measured on the bench's record: -log L of
-    +3590 .. +50199 after six scoring iterations, against -19059 at the optimum)."""
-    _, g2 = dc_gains(st, theta)
-    if not (np.isfinite(g2) and g2 != 0.0):
-        return theta
-    s = float(np.mean([(float(np.asarray(h.offset).reshape(-1)[-1]) - float(np.asarray(c.offset).reshape(-1)[-1]))
-                       / g2 for c, h in zip(starts, held)]))
-    b = st.backlash_slice.start
-    d1, m2, d2 = (float(x) for x in theta[b:b + 3])
-    if s == 0.0 or not -d1 <= s <= m2 * d2:
-        # a shift that would take a side below 0 changes the band's width, which the
-        # record determines: such a candidate is far from the held fit's model, and
-        # is left as it is
-        return theta
-    out = np.array(theta, dtype=np.float64)
-    out[b] = d1 + s
-    out[b + 2] = d2 - s / m2
-    return out
+    return (distinct[0][0], distinct[0][1], results + [p for p, _, _ in short[keep:]],
+            [sorted(i) for _, i, _ in short], [h for _, _, h in short])
 
 
 def _fallback_prior(st: Structure, records: Sequence[Record]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
