@@ -14,7 +14,7 @@ all: test
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "scipy>=1.10" "matplotlib>=3.6" \
+	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "scipy>=1.10" "matplotlib>=3.7" \
 		"pytest>=7" "mypy>=1.10" "numpydoc>=1.6" "control>=0.10" "hypothesis>=6.0"
 	touch $(STAMP)
 

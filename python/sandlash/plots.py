@@ -44,12 +44,16 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["DPI", "save_figure", "states_figure", "errors_figure", "mse_figure", "input_output_figure",
            "backlash_figure", "estimate_figure", "efficiency_figure", "cost_accuracy_figure",
-           "identification_figure", "track_figure"]
+           "identification_figure", "track_figure", "method_colors"]
 
 DPI = 120
 # Colours of the PNG palette: ample for line plots with a handful of colours plus antialiasing.
 PALETTE_COLORS = 96
-COLORS = {"clean": "black", "actual": "tab:gray", "mkf": "tab:red", "skf": "tab:green", "kf": "tab:blue"}
+# One hue per method name, kept across every figure (the paper's figures use the first
+# three), and the lines that are not estimates. Several particle counts of one method in
+# one figure get shades of its hue (method_colors).
+COLORS = {"clean": "black", "actual": "tab:gray", "mkf": "tab:red", "skf": "tab:green", "kf": "tab:blue",
+          "ukf": "tab:orange", "pf": "tab:purple", "rbpf": "tab:cyan"}
 LONG_NAMES = {"mkf": "MKF (paper, eq. 14 as printed)", "skf": "SKF (switched model, update every step)",
               "kf": "conventional KF"}
 SHORT_NAMES = {"mkf": "MKF", "skf": "SKF", "kf": "KF"}
@@ -57,13 +61,20 @@ TIME_LABEL = "time t = k·T (s)"
 
 
 def _new_figure(nrows: int, ncols: int, figsize, **kw):
+    fig = _figure(figsize)
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+def _figure(figsize):
+    """A figure of our own on an Agg canvas, spaced by matplotlib's constrained layout
+    (the titles, labels, tick labels and legends fit inside it, whatever their length)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=figsize, dpi=DPI)
+    fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
-    return fig, axes
+    return fig
 
 
 def _given_axes(axes: AxesLike, count: int, name: str = "axes") -> list:
@@ -77,26 +88,54 @@ def _given_axes(axes: AxesLike, count: int, name: str = "axes") -> list:
     return flat
 
 
-def _title(fig, title: str, width: int = 120) -> int:
-    """Sets the (wrapped) figure title; returns its number of lines."""
-    text = textwrap.fill(title, width)
-    fig.suptitle(text, fontsize=11, y=0.99, va="top")
-    return text.count("\n") + 1
+def _finish(fig, title: str, width: int = 120) -> None:
+    """Sets the (wrapped) figure title of a figure of our own and draws it until its
+    tick labels are apart.
+
+    Each draw runs the constrained layout, which sees the tick labels of the axes'
+    sizes of the draw before: the draw that saves the figure is at least the layout's
+    second pass (a single pass can leave a y label a few pixels off the figure when it
+    changed the ticks). A linear axis whose tick labels overlap (long labels on a
+    narrow panel) gets fewer ticks.
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    fig.suptitle(textwrap.fill(title, width), fontsize=11)
+    for _ in range(4):
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        crowded = [(axis, count) for ax in fig.axes if ax.get_visible() for axis in (ax.xaxis, ax.yaxis)
+                   for count in [_crowded(axis, renderer)] if count]
+        if not crowded:
+            return
+        for axis, count in crowded:
+            axis.set_major_locator(MaxNLocator(nbins=max(1, count - 2), steps=[1, 2, 2.5, 5, 10]))
 
 
-def _layout(fig, title_lines: int, bottom: float = 0.12, left: float = 0.08, hspace: float = 0.32,
-            wspace: float = 0.22) -> None:
-    h = fig.get_figheight()
-    top = 1.0 - (0.45 + 0.2 * title_lines) / h
-    fig.subplots_adjust(left=left, right=0.985, top=top, bottom=bottom, hspace=hspace, wspace=wspace)
+def _crowded(axis, renderer) -> int:
+    """The number of tick labels a linear axis shows when two of them overlap, else 0."""
+    if axis.get_scale() != "linear":
+        return 0
+    lo, hi = sorted(axis.get_view_interval())
+    slack = 1e-9 * (hi - lo)
+    boxes = [label.get_window_extent(renderer) for tick in axis.get_major_ticks()
+             if lo - slack <= tick.get_loc() <= hi + slack
+             for label in (tick.label1, tick.label2) if label.get_visible() and label.get_text().strip()]
+    overlap = any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+    return len(boxes) if overlap else 0
 
 
 def _figure_legend(fig, own: bool, axes: list, ncol: int) -> None:
-    """The legend shared by the panels: below them in a figure of our own, in the first
-    panel in the caller's figure."""
+    """The legend shared by the panels: below them, outside the axes, in a figure of our
+    own; in the first panel in the caller's figure."""
     if own:
-        handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=9)
+        handles, labels = [], []
+        for ax in axes:
+            for h, label in zip(*ax.get_legend_handles_labels()):
+                if label not in labels:
+                    handles.append(h)
+                    labels.append(label)
+        fig.legend(handles, labels, loc="outside lower center", ncol=ncol, fontsize=9)
     else:
         axes[0].legend(fontsize=8)
 
@@ -223,7 +262,7 @@ def states_figure(t: NDArray[np.float64], series: Sequence[dict], state_names: S
         ax.set_xlim(t[0], t[-1])
     _figure_legend(fig, own, panels, ncol=max(1, len(series)))
     if own:
-        _layout(fig, _title(fig, title))
+        _finish(fig, title)
     return fig
 
 
@@ -279,7 +318,7 @@ def errors_figure(t: NDArray[np.float64], x_hat: NDArray[np.float64], x_clean: N
         ax.set_xlim(tt[0], tt[-1])
     _figure_legend(fig, own, panels, ncol=2)
     if own:
-        _layout(fig, _title(fig, title))
+        _finish(fig, title)
     return fig
 
 
@@ -334,14 +373,14 @@ def mse_figure(t: NDArray[np.float64], mse: NDArray[np.float64], methods: Sequen
             ax.set_ylim(max(cut, float(np.min(data[data > 0])) / 2), top * 2)
             if lowest < cut:
                 below = [SHORT_NAMES.get(m, m) for i, m in enumerate(methods) if np.min(data[i]) < cut]
-                title_j += f"  [axis cut at {cut:.0e}; {', '.join(below)} below it at times]"
+                title_j += f"\n[axis cut at {cut:.0e}; {', '.join(below)} below it at times]"
         ax.set_ylabel(f"MSE of {state_names[j]}")
         ax.set_title(title_j, fontsize=10)
         ax.grid(True, which="both", alpha=0.25)
         ax.set_xlim(tt[0], tt[-1])
     _figure_legend(fig, own, panels, ncol=len(methods))
     if own:
-        _layout(fig, _title(fig, title))
+        _finish(fig, title)
     return fig
 
 
@@ -394,15 +433,19 @@ def input_output_figure(t: NDArray[np.float64], u: NDArray[np.float64], y: NDArr
     for ax in (a0, a1):
         ax.grid(True, alpha=0.3)
         ax.set_xlim(t[0], t[-1])
-        ax.legend(loc="upper right", fontsize=9)
     if axes is None:
-        _layout(fig, _title(fig, title))
+        # one legend for both panels, below them: the signals fill their panels' width
+        _figure_legend(fig, True, [a0, a1], ncol=3)
+        _finish(fig, title)
+    else:
+        for ax in (a0, a1):
+            ax.legend(fontsize=8)
     return fig
 
 
 def backlash_figure(o_hat: NDArray[np.float64], v_hat: NDArray[np.float64], o: NDArray[np.float64],
-                    v: NDArray[np.float64], backlash: Backlash, title: str, o_label: str = "backlash input o", *,
-                    axes: Optional[AxesLike] = None) -> "Figure":
+                    v: NDArray[np.float64], backlash: Backlash, title: str, o_label: str = "backlash input o",
+                    v_label: str = "backlash output v", *, axes: Optional[AxesLike] = None) -> "Figure":
     """The backlash characteristic, two panels: left the estimated v̂ against ô, right
     the true v against o of the simulated system; start points circled, the
     backlash's rising and falling lines dotted.
@@ -419,6 +462,8 @@ def backlash_figure(o_hat: NDArray[np.float64], v_hat: NDArray[np.float64], o: N
         The figure title (when the figure is ours).
     o_label : str, default "backlash input o"
         The x label.
+    v_label : str, default "backlash output v"
+        The y label (of the left panel; the panels share their y axis).
     axes : sequence of 2 matplotlib Axes, optional
         Draw into these (estimate, truth) instead of a new figure.
 
@@ -449,9 +494,9 @@ def backlash_figure(o_hat: NDArray[np.float64], v_hat: NDArray[np.float64], o: N
         ax.set_xlabel(o_label)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", fontsize=8)
-    panels[0].set_ylabel("backlash output v")
+    panels[0].set_ylabel(v_label)
     if axes is None:
-        _layout(fig, _title(fig, title))
+        _finish(fig, title)
     return fig
 
 
@@ -507,7 +552,7 @@ def estimate_figure(t: NDArray[np.float64], est: Estimate, system: SandwichSyste
     ncol = len(panels[0].get_legend_handles_labels()[1])
     _figure_legend(fig, own, panels, ncol=ncol)
     if own:
-        _layout(fig, _title(fig, title or f"{est.method} estimates"))
+        _finish(fig, title or f"{est.method} estimates")
     return fig
 
 
@@ -520,9 +565,89 @@ def _single_axes(ax: Optional[Axes], figsize):
     return ax.figure, ax, False
 
 
+# Hues for method names COLORS does not know (a CompareResult built by hand), in order.
+_SPARE_COLORS = ("tab:brown", "tab:pink", "tab:olive", "gold", "navy", "lime")
+
+
+def _particles(label: str) -> int:
+    count = label.partition(":")[2]
+    return int(count) if count.isdigit() else 0
+
+
+def method_colors(labels: Sequence[str]) -> dict[str, tuple[float, float, float]]:
+    """The colour of each method in a figure of several: its method name's hue from
+    :data:`COLORS` (mkf red, skf green, kf blue, ukf orange, pf purple, rbpf cyan),
+    whatever else the figure shows; several particle counts of one method get shades of
+    its hue, lighter for fewer particles, so that each label has its own colour.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        Method labels as compare writes them (``"mkf"``, ``"pf:1000"``); the method
+        name is the part before the colon.
+
+    Returns
+    -------
+    dict of str to (r, g, b) tuple
+        The colour of each label, components in [0, 1].
+    """
+    from matplotlib.colors import to_rgb
+
+    groups: dict[str, list[str]] = {}
+    for label in labels:
+        groups.setdefault(label.partition(":")[0], []).append(label)
+    spare = iter(c for c in _SPARE_COLORS)
+    colors = {}
+    for name, members in groups.items():
+        base = np.array(to_rgb(COLORS[name] if name in COLORS else next(spare, "tab:gray")))
+        members = sorted(members, key=_particles)
+        k = len(members)
+        for i, label in enumerate(members):
+            # from half-way to white (fewest particles) to 40 % darker (most)
+            f = 0.0 if k == 1 else 0.5 - 0.9 * i / (k - 1)
+            c = base + f * (1.0 - base) if f >= 0 else base * (1.0 + f)
+            colors[label] = (float(c[0]), float(c[1]), float(c[2]))
+    return colors
+
+
+def _renderer(fig):
+    """The Agg renderer of the figure, drawn (its layout done); None for a figure
+    without an Agg canvas."""
+    root = getattr(fig, "figure", None) or fig
+    get = getattr(root.canvas, "get_renderer", None)
+    if get is None:
+        return None
+    root.canvas.draw()
+    return get()
+
+
+def _place_labels(ax, texts: list) -> None:
+    """Moves each point's label (annotations in offset points) to the first of four
+    places around its point (above right, below right, above left, below left) where it
+    overlaps no label placed before it and stays inside the axes."""
+    renderer = _renderer(ax.figure)
+    if renderer is None or not texts:
+        return
+    frame = ax.get_window_extent(renderer)
+    places = (((5, 4), "left", "bottom"), ((5, -4), "left", "top"),
+              ((-5, 4), "right", "bottom"), ((-5, -4), "right", "top"))
+    placed: list = []
+    for text in texts:
+        for offset, ha, va in places + (places[0],):
+            text.xyann = offset
+            text.set_ha(ha)
+            text.set_va(va)
+            box = text.get_window_extent(renderer)
+            inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+            if inside and not any(box.overlaps(other) for other in placed):
+                break
+        placed.append(text.get_window_extent(renderer))
+
+
 def efficiency_figure(result, title: str = "", *, ax: Optional["Axes"] = None) -> "Figure":
     """Grouped bars: the efficiency (reference RMSE / method RMSE) of every method on
-    every state, with the line at 1.0 (as good as the reference).
+    every state, with the line at 1.0 (as good as the reference). Each method has its
+    own colour (:func:`method_colors`).
 
     Parameters
     ----------
@@ -541,28 +666,28 @@ def efficiency_figure(result, title: str = "", *, ax: Optional["Axes"] = None) -
     """
     eff = result.efficiency()
     labels, names = result.labels, result.state_names
+    colors = method_colors(labels)
     fig, ax, own = _single_axes(ax, (11, 5))
     width = 0.8 / len(labels)
     xs = np.arange(len(names))
     for m, label in enumerate(labels):
-        ax.bar(xs + (m - (len(labels) - 1) / 2) * width, eff[m], width, label=label,
-               color=COLORS.get(label, None))
+        ax.bar(xs + (m - (len(labels) - 1) / 2) * width, eff[m], width, label=label, color=colors[label])
     ax.axhline(1.0, color="black", lw=0.8)
     ax.set_xticks(xs, names)
     ax.set_ylabel("efficiency = RMSE(reference) / RMSE(method)")
     ax.set_ylim(0, max(1.1, float(np.nanmax(eff)) * 1.05))
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=9, ncol=min(len(labels), 6), loc="lower center", bbox_to_anchor=(0.5, 1.0))
+    # above the bars, outside the axes
+    ax.legend(fontsize=9, ncol=min(len(labels), 8), loc="lower center", bbox_to_anchor=(0.5, 1.0))
     if own:
-        _layout(fig, _title(fig, title or f"{result.scenario_name}: efficiency against {result.reference}, "
-                                          f"{result.runs} runs"), bottom=0.1)
-        fig.subplots_adjust(top=0.8)
+        _finish(fig, title or f"{result.scenario_name}: efficiency against {result.reference}, {result.runs} runs")
     return fig
 
 
 def cost_accuracy_figure(result, title: str = "", *, ax: Optional["Axes"] = None) -> "Figure":
     """Each method as a point: time per step (log scale) against its worst efficiency
-    over the states.
+    over the states, in the method's own colour (:func:`method_colors`) and labelled
+    beside it.
 
     Parameters
     ----------
@@ -581,19 +706,25 @@ def cost_accuracy_figure(result, title: str = "", *, ax: Optional["Axes"] = None
     """
     eff = result.efficiency()
     ns = result.ns_per_step
+    colors = method_colors(result.labels)
     fig, ax, own = _single_axes(ax, (8, 5.5))
+    texts = []
     for m, label in enumerate(result.labels):
         worst = float(np.min(eff[m]))
-        ax.scatter([ns[m]], [worst], s=40, color=COLORS.get(label.split(":")[0], None))
-        ax.annotate(label, (ns[m], worst), textcoords="offset points", xytext=(5, 4), fontsize=9)
+        ax.scatter([ns[m]], [worst], s=40, color=colors[label], zorder=3)
+        text = ax.annotate(label, (ns[m], worst), textcoords="offset points", xytext=(5, 4), fontsize=9)
+        text.set_in_layout(False)  # placed inside the axes below
+        texts.append(text)
     ax.set_xscale("log")
     ax.set_xlabel("time per step (ns, whole estimate() call / N)")
     ax.set_ylabel("worst efficiency over the states")
     ax.axhline(1.0, color="black", lw=0.8)
     ax.grid(True, which="both", alpha=0.3)
+    # room for the labels of the outermost points
+    ax.margins(x=0.12, y=0.1)
     if own:
-        _layout(fig, _title(fig, title or f"{result.scenario_name}: accuracy against cost, {result.runs} runs"),
-                bottom=0.12, left=0.12)
+        _finish(fig, title or f"{result.scenario_name}: accuracy against cost, {result.runs} runs")
+    _place_labels(ax, texts)
     return fig
 
 
@@ -628,11 +759,7 @@ def identification_figure(records: Sequence[dict], backlash: Backlash, title: st
     """
     rows = len(records)
     if axes is None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig: Any = Figure(figsize=(12, 3.0 * rows + 0.6), dpi=DPI)
-        FigureCanvasAgg(fig)
+        fig: Any = _figure((12, 3.0 * rows + 0.8))
         grid = fig.add_gridspec(rows, 3)
         panels = [fig.add_subplot(grid[i, :2]) for i in range(rows)] + [fig.add_subplot(grid[:, 2])]
     else:
@@ -664,7 +791,7 @@ def identification_figure(records: Sequence[dict], backlash: Backlash, title: st
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
     if axes is None:
-        _layout(fig, _title(fig, title), bottom=0.08, hspace=0.45, wspace=0.35)
+        _finish(fig, title)
     return fig
 
 
@@ -731,5 +858,5 @@ def track_figure(result: Track, *, width: Optional[float] = None, alarm: Optiona
         ax.set_ylim(float(finite.min()) - 0.1 * span, float(finite.max()) + 0.1 * span)
     ax.legend(fontsize=9, loc="upper left")
     if own:
-        _layout(fig, _title(fig, title or "backlash gap over time"), bottom=0.12, left=0.08)
+        _finish(fig, title or "backlash gap over time")
     return fig

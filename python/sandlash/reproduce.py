@@ -687,7 +687,8 @@ def paper_xaxis_figures(sc: Scenario, traj: Trajectory, ests: Mapping[str, Estim
     figures["fig15_backlash_characteristic.png"] = plots.backlash_figure(
         o_hat, mkf.v, traj.o, traj.v, sc.system.backlash,
         f"{where} (cf. Fig. 15): backlash characteristic, noise seed {seed}",
-        o_label="backlash input o = C1 x1 = x1_1, motor angle (rad)")
+        # v = m1 (o - d1) with m1 = 1 (and m2 = 0.9895) dimensionless: v is an angle in rad too
+        o_label="backlash input o = C1 x1 = x1_1, motor angle (rad)", v_label="backlash output v (rad)")
     figures.update(_method_pair("figs_skf_estimates.png", "figs_skf_errors.png", t, traj, ests, "skf", names,
                                 units, f"{where} (our added method)", seed))
     figures.update(_mse_pair("figs_mse.png", "figs_mse_clean.png", mc, names, units, where))
