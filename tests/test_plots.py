@@ -231,18 +231,24 @@ def assert_texts_apart(fig, what=""):
             assert not ea.overlaps(eb), f"{what}: texts {a!r} and {b!r} overlap"
 
 
+# Tick labels closer than this (pixels at DPI 120, about a third of a character of
+# their 10-point font) read as one number.
+TICK_GAP = 5
+
+
 def assert_tick_labels_apart(fig, what=""):
-    """On every axis of every panel, no two tick labels overlap."""
+    """On every axis of every panel, no two tick labels closer than TICK_GAP."""
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     for ax in fig.axes:
         if not ax.get_visible():
             continue
         for axis in (ax.xaxis, ax.yaxis):
-            boxes = [(text, label.get_window_extent(renderer)) for text, label in _tick_labels(axis, renderer)]
+            boxes = [(text, label.get_window_extent(renderer).padded(TICK_GAP / 2))
+                     for text, label in _tick_labels(axis, renderer)]
             for i, (a, ea) in enumerate(boxes):
                 for b, eb in boxes[i + 1:]:
-                    assert not ea.overlaps(eb), f"{what}: tick labels {a!r} and {b!r} overlap"
+                    assert not ea.overlaps(eb), f"{what}: tick labels {a!r} and {b!r} closer than {TICK_GAP} px"
 
 
 @pytest.mark.parametrize("name", PLOTS)
@@ -261,6 +267,7 @@ def _record(t, y, o, name="axis07@2026-12-01.csv"):
 @pytest.mark.parametrize("rows", [1, 3])
 @pytest.mark.parametrize("t0, dt, o_scale, o_offset, y_scale", [
     (0.0, 0.02, 1.0, -0.37, 20.0),         # the paper's stage
+    (0.0, 0.02, 0.9, 0.0, 20.0),           # as docs/figures/identification: -0.75 .. 0.75 on the narrow panel
     (36_000.0, 0.001, 1e-4, 0.0, 1e-3),    # ten hours into a 1 kHz log, a play of 1e-4 rad
     (0.0, 0.01, 2_500.0, 1e4, 12_345.0),   # motor angles in thousands of rad
     (0.0, 0.001, 3e-5, 1.23e-3, 1.0),      # long tick labels (0.00120) on the narrow backlash panel
@@ -408,4 +415,5 @@ def test_reproduced_paper_xaxis_figures_read_at_a_glance(paper_xaxis):
     assert fig15.axes[0].get_xlabel().endswith("(rad)")
     for name, fig in figures.items():
         assert_nothing_clipped(fig, name)
+        assert_tick_labels_apart(fig, name)
         assert_texts_apart(fig, name)

@@ -113,16 +113,20 @@ def _finish(fig, title: str, width: int = 120) -> None:
 
 
 def _crowded(axis, renderer) -> int:
-    """The number of tick labels a linear axis shows when two of them overlap, else 0."""
+    """The number of tick labels a linear axis shows when two of them are closer than
+    half a character (they overlap, or read as one number), else 0."""
     if axis.get_scale() != "linear":
         return 0
     lo, hi = sorted(axis.get_view_interval())
     slack = 1e-9 * (hi - lo)
-    boxes = [label.get_window_extent(renderer) for tick in axis.get_major_ticks()
-             if lo - slack <= tick.get_loc() <= hi + slack
-             for label in (tick.label1, tick.label2) if label.get_visible() and label.get_text().strip()]
-    overlap = any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
-    return len(boxes) if overlap else 0
+    labels = [label for tick in axis.get_major_ticks() if lo - slack <= tick.get_loc() <= hi + slack
+              for label in (tick.label1, tick.label2) if label.get_visible() and label.get_text().strip()]
+    if not labels:
+        return 0
+    pad = 0.25 * renderer.points_to_pixels(labels[0].get_fontsize())  # a quarter on each side
+    boxes = [label.get_window_extent(renderer).padded(pad) for label in labels]
+    close = any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+    return len(boxes) if close else 0
 
 
 def _figure_legend(fig, own: bool, axes: list, ncol: int) -> None:
