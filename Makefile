@@ -7,7 +7,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.deps-installed
 
-.PHONY: all setup build demo test test-rust test-python typecheck bench clean
+.PHONY: all setup build demo test test-rust test-python typecheck bench wheel wheel-check clean
 
 all: test
 
@@ -49,5 +49,19 @@ bench: build
 	$(PY) benchmarks/bench_estimators.py
 	$(PY) benchmarks/bench_identify.py
 
+# An abi3 wheel (CPython >= 3.10) tagged manylinux2014 in dist/, for users without
+# Rust: cross-linked by zig (from PyPI) against glibc 2.17. Its own build in
+# target/x86_64-unknown-linux-gnu, beside the one `make build` keeps.
+wheel: $(STAMP)
+	$(PY) -m pip install --quiet "ziglang>=0.12"
+	rm -f dist/sandlash-*.whl
+	PATH=$(abspath $(VENV))/bin:$$PATH VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin build --release \
+		--zig --compatibility manylinux2014 --out dist
+
+# The wheel installed into a fresh environment with no Rust on PATH, then
+# `sandlash reproduce paper-sim` run from it (.ci/wheel-check.sh)
+wheel-check: wheel
+	bash .ci/wheel-check.sh
+
 clean:
-	rm -rf $(VENV) target out
+	rm -rf $(VENV) target out dist
