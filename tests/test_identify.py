@@ -967,9 +967,12 @@ def test_a_brief_fit_far_above_the_least_cost_is_abandoned():
 
 def test_a_round_confirms_its_best_only_from_two_different_starts():
     """_confirmed: the best fit white and at least two starts' fits at its optimum
-    (within 0.1 of -log L, a tenth of a standard error); two fits of one start (a
-    brief fit and its refinement) confirm nothing, nor does a fit elsewhere or a
-    best fit whose innovations are not white."""
+    (within CONFIRMING_SE = 0.25 standard errors in every parameter, whatever their
+    -log L: each filtered from its own start); two fits of one start (a brief fit and
+    its refinement) confirm nothing, nor does a fit elsewhere or a best fit whose
+    innovations are not white. With offsets the band is compared centred: a fit whose
+    d1, d2 split differs (by a shift of the band, which the offset absorbs) at the same
+    d1 + m2 d2 is the same model."""
     from sandlash.identify import _confirmed
     from sandlash.identify.batch import PredictionResult
 
@@ -990,7 +993,15 @@ def test_a_round_confirms_its_best_only_from_two_different_starts():
     assert not _confirmed(best, [(best, (0, 3)), (near, (0, 3))], limit)  # one start
     assert _confirmed(best, [(best, (0, 3)), (near, (1, 3))], limit)      # start 3 of another round
     assert not _confirmed(best, [(best, (0, 3)), (far, (0, 7))], limit)
-    assert not _confirmed(best, [(best, (0, 3)), (fit(TRUTH, -99.5), (0, 7))], limit)  # 0.5 higher
+    assert _confirmed(best, [(best, (0, 3)), (fit(TRUTH + 2e-3, -80.0), (0, 7))], limit)  # 0.2 SE, another start's nll
+    assert not _confirmed(best, [(best, (0, 3)), (fit(TRUTH + 3e-3, -100.0), (0, 7))], limit)  # 0.3 SE
+    # the same band d1 + m2 d2 split otherwise: the same model only where the offsets are estimated
+    b = ST.backlash_slice.start
+    split = TRUTH.copy()
+    split[b] += 0.01
+    split[b + 2] -= 0.01 / TRUTH[b + 1]
+    assert _confirmed(best, [(best, (0, 3)), (fit(split, -90.0), (0, 7))], limit, ST, True)
+    assert not _confirmed(best, [(best, (0, 3)), (fit(split, -90.0), (0, 7))], limit, ST, False)
     stalled = dataclasses.replace(best, converged=False)
     assert not _confirmed(stalled, [(stalled, (0, 3)), (near, (0, 7))], limit)  # the best did not converge
     ar = np.empty(2000)

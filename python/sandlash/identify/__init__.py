@@ -127,10 +127,13 @@ CANDIDATE_COST_RATIO = 4.0
 ABANDON_AFTER = 10
 # A round ends the search (before ``rounds`` are run) when its best fit is the best so
 # far, white, and reached from at least CONFIRMING_STARTS different starts: their fits
-# within CONVERGED_GAIN of each other in -log L and within a tenth of a standard error in
-# every parameter. A weakly exciting record, whose starts end in different optima,
-# runs every round.
+# within CONFIRMING_SE standard errors of each other in every parameter (the band
+# centred with offsets). Their -log L is not compared: each candidate filters the
+# records from its own start, and two fits at the same point differ by up to 30 in
+# -log L through their starts alone (measured on the 20-set study's sets 2-4). A weakly
+# exciting record, whose starts end in different optima, runs every round.
 CONFIRMING_STARTS = 2
+CONFIRMING_SE = 0.25
 
 
 def white_limit(steps: int) -> float:
@@ -971,8 +974,8 @@ def _confirmed(best: PredictionResult, tagged: Sequence[tuple[PredictionResult, 
     (below ``limit``), and at least CONFIRMING_STARTS different starts' fits
     (``tagged``: each with its round and start; a fit that several starts' agreeing
     simulation fits led to is tagged with each) at the same optimum, i.e. within
-    CONVERGED_GAIN of its -log L and within a tenth of a standard error of it in
-    every parameter (the band centred when ``offsets``: :func:`_comparable`)."""
+    CONFIRMING_SE standard errors of it in every parameter (the band centred when
+    ``offsets``: :func:`_comparable`)."""
     if not best.converged or not np.all(np.isfinite(best.cov)):
         return False
     if max(_whiteness_outputs(best.innovation, best.innovation_var)) > limit:
@@ -990,7 +993,7 @@ def _confirmed(best: PredictionResult, tagged: Sequence[tuple[PredictionResult, 
             return _comparable(st, offsets, t)[0]
     sd = np.sqrt(np.diag(cov_b))[:k]
     same = {where for f, where in tagged
-            if abs(f.nll - best.nll) <= CONVERGED_GAIN and np.all(np.abs(form(f.theta) - theta_b) <= 0.1 * sd)}
+            if np.all(np.abs(form(f.theta) - theta_b) <= CONFIRMING_SE * sd)}
     return len(same) >= CONFIRMING_STARTS
 
 
