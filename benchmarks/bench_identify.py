@@ -58,6 +58,12 @@ def best_cpu(fn, repeat: int = 3) -> float:
 
 
 def main() -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--identify-only", action="store_true",
+                        help="time only the identify line (to alternate two builds, e.g. one through PYTHONPATH)")
+    only = parser.parse_args().identify_only
     base = scenarios.paper_xaxis().system
     system = dataclasses.replace(base, Q=1e-5 * np.eye(4), R=1e-4 * np.eye(1))
     st = Structure(2, 2)
@@ -66,6 +72,8 @@ def main() -> int:
     u = random_binary(N, seed=1)
     traj = sandlash.simulate(system, u, seed=1)
     rec = Record(u, traj.y[:, 0])
+    if only:
+        return identify_line(u, traj.y[:, 0], base.dt)
     t_clean = best_of(lambda: simulate_output(st, theta, u))
     t_sim = best_of(lambda: sandlash.simulate(system, u, seed=1))
     model0 = st.core_model(theta, np.zeros((4, 4)), np.eye(1))
@@ -101,14 +109,23 @@ def main() -> int:
         print(f"fit_records {label} ({most}), forward mode  CPU {times['forward'] * 1e3:6.1f} ms "
               f"({f.evaluations} evaluations, cost {f.cost:.6g})   2-point {times['2-point'] * 1e3:.1f} ms "
               f"({d.evaluations}, cost {d.cost:.6g}; ratio {times['2-point'] / times['forward']:.1f}x)")
+    return identify_line(u, traj.y[:, 0], base.dt)
+
+
+def identify_line(u: np.ndarray, y: np.ndarray, dt: float) -> int:
+    """One identify with its defaults, timed: wall and CPU time, starts, filter runs and
+    the -log L reached (printed with the module the package came from)."""
+    import scipy.signal  # noqa: F401  (imported by the starts on first use: not identify's time)
+
     t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = identify(u, traj.y[:, 0], (2, 2), dt=base.dt)
+        res = identify(u, y, (2, 2), dt=dt)
     # the CPU time too: on a machine shared with other jobs the wall time grows with
     # their load, the CPU time of this one-thread process much less
     print(f"identify (defaults, {res.starts} starts)             {time.perf_counter() - t0:8.1f} s   "
-          f"CPU {time.process_time() - c0:.1f} s   {res.evaluations} filter runs (a forward-mode run counts as one)")
+          f"CPU {time.process_time() - c0:.2f} s   {res.evaluations} filter runs (a forward-mode run counts as one)"
+          f"   -log L {res.nll:.2f}   ({sandlash.__file__})")
     return 0
 
 

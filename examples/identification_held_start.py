@@ -1,16 +1,18 @@
-"""The held start's wrong answer (docs/identification.md, "Limits"): on the coverage
-study's square-plus-sine record 0 (paper-xaxis, Q = 1e-4 I, R = 1e-3, 2000 samples,
-noise seed 6000) identify returns a model far from the truth with standard errors,
-because every likelihood fit filters the record from the start (x(0), v(-1), offset)
-of the first round's best simulation fit, which is a wrong model here. This prints:
+"""The held start's wrong answer, and what identify does on its record now
+(docs/identification.md, "Limits"): on the coverage study's square-plus-sine record 0
+(paper-xaxis, Q = 1e-4 I, R = 1e-3, 2000 samples, noise seed 6000) the first round's
+best simulation fit is a wrong model (L1's last row near [-0.27, 1.06], true [0.41,
+0.09]) that explains the record with a transient of its own start. Until 2026-12-16
+every likelihood fit filtered the record from that start, and identify returned the
+wrong model 146 standard errors from the truth (with --no-offset; 44 with offsets),
+white and passing every check. This prints:
 
-* the first round's best simulation fit and its start (the held one);
-* what identify returns (``--no-offset``, so that every fit filters y itself);
+* the first round's best simulation fit and its start;
+* what identify returns (``--no-offset``, so that every fit filters y itself): now
+  each candidate filters from its own start, and identify reaches the deeper optimum
+  near the truth and refuses the record as not determining L1;
 * the likelihood fit from the truth filtered from the truth's own start (at rest, no
-  offset): a deeper optimum of the same data.
-
-The held start's x(0) is far outside the states' range (x1(0) = -176 for an o within
-+/-0.9): the simulation-error fit does not bound it.
+  offset), for comparison: identify's -log L is within a few tenths of it.
 
     python examples/identification_held_start.py
 """
@@ -56,7 +58,7 @@ def main() -> int:
     theta, start = held["fit"]
     np.set_printoptions(precision=4, suppress=True)
     print(f"truth                         {truth}")
-    print(f"held simulation fit           {theta}, v(-1) {start.v0:.4f}, x(0) {start.x0}")
+    print(f"round 1's best simulation fit {theta}, v(-1) {start.v0:.4f}, x(0) {start.x0}")
     print(f"identify {status}: -log L {res.nll:.2f}, whiteness {res.whiteness:.3f}")
     print(f"  theta                       {res.theta}")
     print(f"  standard errors             {res.se}")
@@ -68,7 +70,7 @@ def main() -> int:
     print(f"from the truth's own start: -log L {fit.nll:.2f} (converged {fit.converged}), whiteness "
           f"{ident._whiteness(fit.innovation, fit.innovation_var):.3f}")
     print(f"  theta                       {fit.theta}")
-    print(f"  {res.nll - fit.nll:.1f} below identify's result on the same data")
+    print(f"  {res.nll - fit.nll:.2f} below identify's result on the same data")
     return 0
 
 
