@@ -54,6 +54,7 @@ import shutil
 import stat
 import sys
 import tempfile
+from io import StringIO as _StringIO
 from pathlib import Path
 from typing import (IO, TYPE_CHECKING, Any, Callable, Collection, Iterable, Iterator, Optional, Sequence, SupportsFloat,
                     TypeVar, Union)
@@ -92,6 +93,8 @@ __all__ = [
     "data_stdout",
     "STDOUT",
     "write_csv",
+    "write_parquet",
+    "is_parquet",
     "read_csv",
     "parse_number",
     "Data",
@@ -131,21 +134,26 @@ class InputError(ValueError):
         Name of the CSV column.
     key : str, optional
         The dotted TOML key (``"backlash.d2"``); it is part of ``message`` already.
+    row : int, optional
+        1-based data row of a Parquet record (which has no lines), written ``row N``.
 
     Attributes
     ----------
-    path, line, column, key : as given (``path`` as a str)
+    path, line, column, key, row : as given (``path`` as a str)
     """
 
     def __init__(self, message: str, path: Optional[PathLike] = None, line: Optional[int] = None,
-                 column: Optional[str] = None, key: Optional[str] = None) -> None:
+                 column: Optional[str] = None, key: Optional[str] = None, row: Optional[int] = None) -> None:
         self.path = None if path is None else os.fspath(path)
         self.line = line
         self.column = column
         self.key = key
+        self.row = row
         where = [] if self.path is None else [str(self.path)]
         if line is not None:
             where.append(f"line {line}")
+        if row is not None:
+            where.append(f"row {row}")
         if column is not None:
             where.append(f"column {column!r}")
         super().__init__(f"{', '.join(where)}: {message}" if where else message)
@@ -593,8 +601,88 @@ def _format_cell(v: Any, name: str) -> str:
     raise ValueError(f"column {name!r} holds {type(v).__name__} {v!r}; expected numbers, booleans or strings")
 
 
+# The fast path of the CSV writer: Arrow turns a column of numbers into text in C++
+# (its shortest round-trip digits, the digits repr gives: a double has one shortest
+# decimal form that reads back to it, the nearest one when several are as short), and
+# three vectorised repairs give repr's layout. repr writes a point in every positional
+# number (1.0, Arrow: 1) and at least two exponent digits (1e-07, Arrow: 1e-7); the two
+# place the point differently between 1e-6 and 1e-4 and between 1e10 and 1e16, where
+# the cells are written by repr itself (with a margin round each bound).
+_REPR_ONLY = ((9e-7, 1.1e-4), (9e9, 1.1e16))
+# rows formatted at a time by write_csv (the text of a slice is held, not the file's)
+_WRITE_ROWS = 65536
+
+
+def _arrow_cells(a: NDArray[Any]) -> Any:
+    """The cells of a number or boolean column as :func:`_format_column` writes them, as
+    an Arrow string array."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    kind = a.dtype.kind
+    if kind == "b":
+        return pc.cast(pa.array(a.astype(np.int8)), pa.string())
+    if kind in "iu":
+        return pc.cast(pa.array(a), pa.string())
+    v = np.ascontiguousarray(a, dtype=np.float64)
+    cells = pc.cast(pa.array(v), pa.string())
+    cells = pc.replace_substring_regex(cells, r"^(-?[0-9]+)$", r"\1.0")
+    cells = pc.replace_substring_regex(cells, r"e([+-])([0-9])$", r"e\10\2")  # RE2: \1, "0", \2
+    size = np.abs(v)
+    by_repr = np.zeros(v.shape, dtype=bool)
+    for low, high in _REPR_ONLY:
+        by_repr |= (size >= low) & (size < high)
+    missing = np.isnan(v)
+    if missing.any():
+        cells = pc.if_else(pa.array(missing), "", cells)
+    if by_repr.any():
+        cells = pc.replace_with_mask(cells, pa.array(by_repr), pa.array([repr(x) for x in v[by_repr].tolist()],
+                                                                         pa.string()))
+    return cells
+
+
+def _rows_text(header: Sequence[str], columns: Sequence[ArrayLike]) -> str:
+    """The data rows of a CSV file as :func:`write_csv` writes them (each ending in a
+    line break): by Arrow where every column holds numbers or booleans, else by
+    :func:`_format_column` and :mod:`csv`. Raises ValueError as :func:`write_csv`."""
+    if len(columns) != len(header):
+        raise ValueError(f"{len(header)} column names but {len(columns)} columns")
+    arrays = [np.asarray(c) for c in columns]
+    for h, a in zip(header, arrays):
+        if a.ndim != 1:
+            raise ValueError(f"column {h!r} must be one-dimensional, got shape {a.shape}")
+    lengths = {a.shape[0] for a in arrays}
+    if len(lengths) > 1:
+        detail = ", ".join(f"{h}: {a.shape[0]}" for h, a in zip(header, arrays))
+        raise ValueError(f"columns have different lengths ({detail})")
+    if not arrays or any(a.dtype.kind not in "biuf" for a in arrays):
+        cells = [_format_column(a, h) for h, a in zip(header, arrays)]
+        out = _StringIO()
+        csv.writer(out, lineterminator="\n").writerows(zip(*cells))
+        return out.getvalue()
+    import pyarrow.compute as pc
+
+    rows = lengths.pop()
+    if rows == 0:
+        return ""
+    parts = []
+    for start in range(0, rows, _WRITE_ROWS):
+        cells = [_arrow_cells(a[start:start + _WRITE_ROWS]) for a in arrays]
+        if len(cells) > 1:
+            line = pc.binary_join_element_wise(*cells, ",")
+        else:  # csv writes a lone empty cell quoted (a blank line would be no row)
+            line = pc.if_else(pc.equal(cells[0], ""), '""', cells[0])
+        line = pc.binary_join_element_wise(line, "\n", "")
+        # the rows, one after the other, are the bytes between the first and last offset
+        offsets = np.frombuffer(line.buffers()[1], dtype=np.int32)[line.offset:line.offset + len(line) + 1]
+        data = line.buffers()[2]
+        parts.append(data.to_pybytes()[int(offsets[0]):int(offsets[-1])].decode("ascii"))
+    return "".join(parts)
+
+
 def write_csv(path: PathLike, header: Sequence[str], columns: Sequence[ArrayLike]) -> None:
-    """Writes columns of equal length as a CSV file, atomically.
+    """Writes columns of equal length as a CSV file, atomically; as a Parquet file
+    (:func:`write_parquet`) when the name ends in ``.parquet``.
 
     Parameters
     ----------
@@ -606,39 +694,37 @@ def write_csv(path: PathLike, header: Sequence[str], columns: Sequence[ArrayLike
     columns : list of array_like, each (N,)
         One per name. Floats are written exactly (shortest round-trip text, ``repr``),
         integers as integers, booleans as 0/1, NaN (and None) as an empty cell, strings
-        as they are (quoted where CSV needs it).
+        as they are (quoted where CSV needs it). The numbers are formatted by Arrow, with
+        repr's text (:func:`_rows_text`).
 
     Raises
     ------
     ValueError
         If the names and columns do not match (nothing is written then).
     """
-    header = [str(h) for h in header]
+    header = _checked_names(header)
     if len(header) != len(columns):
         raise ValueError(f"{len(header)} column names but {len(columns)} columns")
-    seen: set[str] = set()
-    for h in header:
-        if not h.strip():
-            raise ValueError("column names must not be empty")
-        if h in seen:
-            raise ValueError(f"column name {h!r} appears twice")
-        seen.add(h)
-    cells = [_format_column(c, h) for h, c in zip(header, columns)]
-    lengths = {len(c) for c in cells}
-    if len(lengths) > 1:
-        detail = ", ".join(f"{h}: {len(c)}" for h, c in zip(header, cells))
-        raise ValueError(f"columns have different lengths ({detail})")
+    if is_parquet(path):
+        write_parquet(path, header, columns)
+        return
+    text = _rows_text(header, columns)
     with atomic_write(path) as f:
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(header)
-        w.writerows(zip(*cells))
+        csv.writer(f, lineterminator="\n").writerow(header)
+        f.write(text)
 
 
 @dataclasses.dataclass(frozen=True)
 class _Table:
     header: list[str]
     columns: dict[str, list[str]]
-    lines: list[int]  # the 1-based line of each data row
+    lines: Sequence[int]  # the 1-based line of each data row (of a Parquet file: its 1-based row)
+    unit: str = "line"  # what lines counts: "line" (CSV) or "row" (Parquet)
+
+
+def _at(table: _Table, i: int) -> dict[str, int]:
+    """The InputError keyword naming the i-th data row of ``table``: its line, or its row."""
+    return {table.unit: table.lines[i]}
 
 
 def _read_table(path: PathLike) -> _Table:
@@ -802,23 +888,22 @@ def _check_t(path: PathLike, table: _Table, t: NDArray[np.float64], dt: Optional
     negative = np.flatnonzero(t < 0)
     if negative.size:
         i = int(negative[0])
-        raise InputError(f"t = {float(t[i])!r} is negative; expected times >= 0", path, line=table.lines[i],
-                         column="t")
+        raise InputError(f"t = {float(t[i])!r} is negative; expected times >= 0", path, column="t", **_at(table, i))
     steps = np.diff(t)
     falling = np.flatnonzero(~(steps > 0))
     if falling.size:
         i = int(falling[0]) + 1
         how = "repeats" if t[i] == t[i - 1] else "goes backwards"
-        raise InputError(f"t = {float(t[i])!r} after t = {float(t[i - 1])!r} on line {table.lines[i - 1]}: t {how}; "
-                         f"expected t to rise from row to row", path, line=table.lines[i], column="t")
+        raise InputError(f"t = {float(t[i])!r} after t = {float(t[i - 1])!r} on {table.unit} {table.lines[i - 1]}: t {how}; "
+                         f"expected t to rise from row to row", path, column="t", **_at(table, i))
     if dt is not None:
         tol = 1e-6 * dt + 8 * np.finfo(float).eps * float(np.max(np.abs(t)))
         off = np.flatnonzero(np.abs(steps - dt) > tol)
         if off.size:
             i = int(off[0]) + 1
-            raise InputError(f"t steps by {steps[i - 1]:.9g} from line {table.lines[i - 1]}, but the system's sample "
+            raise InputError(f"t steps by {steps[i - 1]:.9g} from {table.unit} {table.lines[i - 1]}, but the system's sample "
                              f"time dt is {dt!r}; expected t(k) = t(0) + k dt (a record sampled at another rate "
-                             f"needs a system with that dt)", path, line=table.lines[i], column="t")
+                             f"needs a system with that dt)", path, column="t", **_at(table, i))
 
 
 def _found(table: _Table) -> str:
@@ -830,7 +915,13 @@ def _require(path: PathLike, table: _Table, names: Sequence[str], what: str) -> 
     if missing:
         cols = "column" if len(missing) == 1 else "columns"
         raise InputError(f"missing {cols} {', '.join(repr(m) for m in missing)} ({what}); columns found: "
-                         f"{_found(table)}", path, line=1)
+                         f"{_found(table)}", path, **_header_at(table))
+
+
+def _header_at(table: _Table) -> dict[str, int]:
+    """Where a message about the header points: line 1 of a CSV file; nowhere in a
+    Parquet file (its column names are not a row)."""
+    return {"line": 1} if table.unit == "line" else {}
 
 
 def _require_rows(path: PathLike, table: _Table) -> None:
@@ -890,7 +981,7 @@ def _input_and_output_columns(path: PathLike, table: _Table, system: SandwichSys
     if system.p == 1:
         if "y" in table.columns and "y_1" in table.columns:
             raise InputError("both 'y' and 'y_1' are present; the system has one output, keep one of them",
-                             path, line=1)
+                             path, **_header_at(table))
         y_names = ["y_1"] if "y_1" in table.columns else ["y"]
         _require(path, table, y_names, "the measured output; 'y_1' is accepted too")
     else:
@@ -930,6 +1021,17 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
         state columns accept empty/NaN cells, like ``y``. A number is written in
         decimal ASCII digits (:func:`parse_number`): ``1_000`` is refused.
     """
+    found: dict[str, Any] = {}
+
+    def select(table: _Table) -> list[ColumnSpec]:
+        specs, found["y"], _, found["x"], found["clean"] = data_columns(table, system, path)
+        return specs
+
+    fast = _whole_columns(path, select, check_t=True, dt=system.dt)
+    if fast is not None:
+        states = [np.column_stack([fast[n] for n in found[key]]) if found[key] else None for key in ("x", "clean")]
+        return Data(u=fast["u"], y=np.ascontiguousarray(np.column_stack([fast[n] for n in found["y"]])),
+                    t=fast.get("t"), x=states[0], x_clean=states[1])
     table = _read_table(path)
     y_names = _input_and_output_columns(path, table, system)
     _require_rows(path, table)
@@ -971,12 +1073,59 @@ def read_u(path: PathLike) -> NDArray[np.float64]:
         there are no data rows; when a column ``k`` does not number the rows (as
         :func:`read_data`).
     """
+    fast = _whole_columns(path, lambda table: u_columns(table, path), check_t=False, dt=None)
+    if fast is not None:
+        return fast["u"]
     table = _read_table(path)
     _require(path, table, ["u"], "the input")
     _require_rows(path, table)
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
     _check_k(path, table)
     return u
+
+
+def _record_outputs(path: PathLike, table: _Table) -> list[str]:
+    """The output columns :func:`read_record` reads (``y``, or ``y_1 .. y_p``), with
+    its header checks (a ``u``; not both ``y`` and ``y_1``; ``y_j`` numbered from 1)."""
+    where = _header_at(table)
+    _require(path, table, ["u"], "the input")
+    if "y" in table.columns and "y_1" in table.columns:
+        raise InputError("both 'y' and 'y_1' are present; keep one of them", path, **where)
+    numbered = sorted(int(c[2:]) for c in table.columns if re.fullmatch(r"y_[1-9][0-9]*", c))
+    if numbered and numbered != list(range(1, len(numbered) + 1)):
+        gap = next(j for j in range(1, len(numbered) + 2) if j not in numbered)
+        raise InputError(f"the output columns are {', '.join(f'y_{j}' for j in numbered)}: y_{gap} is missing "
+                         "(the columns y_1 .. y_p are numbered from 1)", path, **where)
+    names = [f"y_{j}" for j in numbered] if numbered else ["y"]
+    _require(path, table, names[:1], "the measured output; 'y_1' is accepted too")
+    return names
+
+
+def _whole_columns(path: PathLike, select: Callable[[_Table], Sequence[ColumnSpec]], check_t: bool,
+                   dt: Optional[float]) -> Optional[dict[str, NDArray[np.float64]]]:
+    """The selected columns of a whole record by the fast readers: a Parquet file (its
+    errors raised), or a CSV file by Arrow; None where Arrow has any doubt about the CSV
+    file or it has a fault (the caller then reads it with the Python parser, whose
+    messages, and whose order of reporting several faults, are kept)."""
+    if is_parquet(path):
+        pieces = list(_parquet_column_chunks(path, select, _WHOLE_ROWS, check_t, dt))
+    else:
+        if not _regular_file(path):
+            return None
+        try:
+            chunks = csv_row_chunks(path)
+            head = next(chunks)
+            chunks.close()
+            specs = list(select(head))
+            pieces = list(_arrow_csv_chunks(path, head.header, specs, _WHOLE_ROWS, check_t, dt))
+        except (InputError, _AskPython):
+            return None
+    columns = {k: np.concatenate([p.columns[k] for p in pieces]) if len(pieces) > 1 else pieces[0].columns[k]
+               for k in pieces[0].columns}
+    return {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in columns.items()}
+
+
+_WHOLE_ROWS = 1 << 20  # rows per piece when a whole record is read at once
 
 
 def read_record(path: PathLike) -> Data:
@@ -1000,17 +1149,19 @@ def read_record(path: PathLike) -> Data:
         it must be >= 0 and rise); a file with both ``y`` and ``y_1``, or with
         ``y_1 .. y_p`` not numbered from 1 without a gap.
     """
+    found: list[str] = []
+
+    def select(table: _Table) -> list[ColumnSpec]:
+        found[:] = _record_outputs(path, table)
+        return [ColumnSpec("u", False, "the input u")] + [ColumnSpec(n, True, "a measurement") for n in found] \
+            + ([ColumnSpec("t", False, "the time t")] if "t" in table.columns else [])
+
+    fast = _whole_columns(path, select, check_t=True, dt=None)
+    if fast is not None:
+        return Data(u=fast["u"], y=np.ascontiguousarray(np.column_stack([fast[n] for n in found])), t=fast.get("t"),
+                    x=None, x_clean=None)
     table = _read_table(path)
-    _require(path, table, ["u"], "the input")
-    if "y" in table.columns and "y_1" in table.columns:
-        raise InputError("both 'y' and 'y_1' are present; keep one of them", path, line=1)
-    numbered = sorted(int(c[2:]) for c in table.columns if re.fullmatch(r"y_[1-9][0-9]*", c))
-    if numbered and numbered != list(range(1, len(numbered) + 1)):
-        gap = next(j for j in range(1, len(numbered) + 2) if j not in numbered)
-        raise InputError(f"the output columns are {', '.join(f'y_{j}' for j in numbered)}: y_{gap} is missing "
-                         "(the columns y_1 .. y_p are numbered from 1)", path, line=1)
-    names = [f"y_{j}" for j in numbered] if numbered else ["y"]
-    _require(path, table, names[:1], "the measured output; 'y_1' is accepted too")
+    names = _record_outputs(path, table)
     _require_rows(path, table)
     u = _parse_column(path, table, "u", missing_ok=False, what="the input u")
     y = np.column_stack([_parse_column(path, table, name, missing_ok=True, what="a measurement") for name in names])
@@ -1951,20 +2102,478 @@ def _chunk_table(header: list[str], rows: list[list[str]], lines: list[int]) -> 
     return _Table(header=header, columns={h: [r[j] for r in rows] for j, h in enumerate(header)}, lines=lines)
 
 
-def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[ColumnSpec]],
-                       chunk_rows: int = CHUNK_ROWS, *, check_t: bool = False,
-                       dt: Optional[float] = None) -> Iterator[ColumnChunk]:
-    """Reads number columns of a CSV file a chunk of rows at a time, with the checks
-    and messages of :func:`read_data`.
+class _AskPython(Exception):
+    """Arrow's CSV reader met something it may not read as the Python parser does: the
+    Python parser reads on from the first row not yet yielded."""
 
-    The one function that turns a file into numbers for the streaming commands: a
-    faster parser takes its place by yielding the same chunks and raising the same
-    errors.
+
+class _CheckedBytes:
+    """The bytes of a CSV file for Arrow's reader, watched as they pass: a quote or a NUL
+    (which Arrow, reading without quoting, would take otherwise than :mod:`csv`) or
+    bytes that are not UTF-8 (which Arrow need not look at in the columns not read)
+    set ``doubt``."""
+
+    def __init__(self, handle: IO[bytes]) -> None:
+        import codecs
+
+        self._handle = handle
+        self._utf8 = codecs.getincrementaldecoder("utf-8")()
+        self.doubt = False
+        self.closed = False
+
+    def read(self, size: int = -1) -> bytes:
+        block = self._handle.read(size)
+        if b'"' in block or b"\0" in block:
+            self.doubt = True
+        elif not block.isascii():
+            try:
+                self._utf8.decode(block, final=not block)
+            except UnicodeDecodeError:
+                self.doubt = True
+        return block
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class _Rechunk:
+    """Cuts number columns arriving in batches of any length into chunks of exactly
+    ``rows`` rows (the last may be shorter), as the Python parser yields them."""
+
+    def __init__(self, rows: int) -> None:
+        self.rows = rows
+        self._held: list[dict[str, NDArray[Any]]] = []
+        self._count = 0
+
+    def add(self, columns: dict[str, NDArray[Any]]) -> Iterator[dict[str, NDArray[Any]]]:
+        m = next(iter(columns.values())).shape[0] if columns else 0
+        if m:
+            self._held.append(columns)
+            self._count += m
+        while self._count >= self.rows:
+            yield self._take(self.rows)
+
+    def rest(self) -> Iterator[dict[str, NDArray[Any]]]:
+        if self._count:
+            yield self._take(self._count)
+
+    def _take(self, rows: int) -> dict[str, NDArray[Any]]:
+        held = self._held[0] if len(self._held) == 1 else \
+            {k: np.concatenate([h[k] for h in self._held]) for k in self._held[0]}
+        out = {k: v[:rows] for k, v in held.items()}
+        left = {k: v[rows:] for k, v in held.items()}
+        self._count -= rows
+        self._held = [left] if self._count else []
+        return out
+
+
+def _arrow_csv_chunks(path: PathLike, header: list[str], specs: Sequence[ColumnSpec], chunk_rows: int,
+                      check_t: bool, dt: Optional[float]) -> Iterator[ColumnChunk]:
+    """The chunks of :func:`read_column_chunks`, parsed by Arrow. Raises
+    :class:`_AskPython` before yielding a chunk it has any doubt about: a row Arrow
+    cannot parse, a cell that is not a finite number (or, where allowed, NaN or
+    empty), a ``k`` or ``t`` that fails its check, a quote, a NUL, a byte that is not
+    UTF-8, no data rows."""
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pcsv
+    except ImportError:  # pragma: no cover - pyarrow is a dependency
+        raise _AskPython() from None
+    names = [s.name for s in specs]
+    wanted = names + (["k"] if "k" in header and "k" not in names else [])
+    index = {h: j for j, h in enumerate(header)}
+    keys = {name: f"c{index[name]}" for name in wanted}  # Arrow's names: the header's own may repeat once stripped
+    types = {keys[name]: (pa.int64() if name == "k" and name not in names else pa.float64()) for name in wanted}
+    try:
+        raw = open(os.fspath(path), "rb")
+    except OSError:
+        raise _AskPython() from None
+    watched = _CheckedBytes(raw)
+    with raw:
+        try:
+            reader = pcsv.open_csv(
+                watched,
+                read_options=pcsv.ReadOptions(column_names=[f"c{j}" for j in range(len(header))], skip_rows=1,
+                                              block_size=1 << 22, use_threads=False),
+                parse_options=pcsv.ParseOptions(quote_char=False, ignore_empty_lines=False),
+                convert_options=pcsv.ConvertOptions(column_types=types, include_columns=list(keys.values()),
+                                                    null_values=[""], strings_can_be_null=False,
+                                                    quoted_strings_can_be_null=False))
+        except (pa.ArrowException, OSError, ValueError):
+            raise _AskPython() from None
+        rechunk = _Rechunk(chunk_rows)
+        start = 0
+        last: dict[str, float] = {}  # k and t of the last row yielded
+
+        def checked(columns: dict[str, NDArray[Any]]) -> ColumnChunk:
+            nonlocal start
+            if watched.doubt:
+                raise _AskPython()
+            m = next(iter(columns.values())).shape[0]
+            for spec in specs:
+                v = columns[spec.name]
+                bad = np.isinf(v) if spec.missing_ok else ~np.isfinite(v)
+                if bad.any():
+                    raise _AskPython()
+            if "k" in columns:
+                k = columns["k"].astype(np.float64)
+                prev = last.get("k", None)
+                if (prev is None and not k[0] >= 0) or (prev is not None and k[0] != prev + 1) \
+                        or (m > 1 and not np.all(np.diff(k) == 1)):
+                    raise _AskPython()
+                last["k"] = float(k[-1])
+            if check_t and "t" in columns:
+                t = columns["t"]
+                if "t" in last:
+                    t = np.concatenate([[last["t"]], t])
+                try:
+                    _check_t(path, _Table(header=["t"], columns={}, lines=range(t.shape[0])), t, dt)
+                except InputError:
+                    raise _AskPython() from None
+                last["t"] = float(t[-1])
+            chunk = ColumnChunk(start=start, columns={s.name: columns[s.name] for s in specs})
+            start += m
+            return chunk
+
+        while True:
+            try:
+                batch = reader.read_next_batch()
+            except StopIteration:
+                break
+            except (pa.ArrowException, OSError, ValueError):
+                raise _AskPython() from None
+            columns: dict[str, NDArray[Any]] = {}
+            for name in wanted:
+                col = batch.column(keys[name])
+                if col.null_count and (name == "k" or not next(s.missing_ok for s in specs if s.name == name)):
+                    raise _AskPython()  # an empty cell (or a blank line) where a number is needed
+                columns[name] = col.to_numpy(zero_copy_only=False)
+            if "k" in columns and columns["k"].dtype.kind == "f":  # k selected as a number: integers only
+                if not np.all(columns["k"] == np.round(columns["k"])):
+                    raise _AskPython()
+            for part in rechunk.add(columns):
+                yield checked(part)
+        if watched.doubt:
+            raise _AskPython()
+        for part in rechunk.rest():
+            yield checked(part)
+        if start == 0:
+            raise _AskPython()  # no data rows: the Python parser's message
+
+
+# ---------------------------------------------------------------------------------------
+# Parquet records
+
+def is_parquet(path: PathLike) -> bool:
+    """Whether a record or an output is a Parquet file: its name ends in ``.parquet``
+    (any case). Every other name is CSV.
 
     Parameters
     ----------
     path : str or os.PathLike
-        The CSV file (as :func:`read_csv` reads it).
+        The file's name.
+
+    Returns
+    -------
+    bool
+        True for ``*.parquet``.
+    """
+    return os.fspath(path).lower().endswith(".parquet")
+
+
+def _parquet_file(path: PathLike) -> Any:
+    """The open :class:`pyarrow.parquet.ParquetFile`, or the InputError naming the file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    name = os.fspath(path)
+    if os.path.isdir(name):
+        raise InputError("is a folder, expected a Parquet file", name)
+    try:
+        return pq.ParquetFile(name)
+    except FileNotFoundError:
+        raise InputError("no such file", name) from None
+    except OSError as exc:
+        if getattr(exc, "strerror", None):
+            raise InputError(f"cannot be read: {exc.strerror}", name) from None
+        raise InputError(f"not readable as Parquet: {exc}", name) from None
+    except pa.ArrowException as exc:
+        raise InputError(f"not readable as Parquet: {exc}", name) from None
+
+
+def _parquet_header(path: PathLike, pf: Any) -> _Table:
+    """The header of a Parquet record (its column names) as a table without rows."""
+    header = [str(h) for h in pf.schema_arrow.names]
+    first: dict[str, int] = {}
+    for j, h in enumerate(header):
+        if not h.strip():
+            raise InputError(f"column {j + 1} has no name", path)
+        if h in first:
+            raise InputError(f"column name {h!r} appears twice (columns {first[h] + 1} and {j + 1})", path)
+        first[h] = j
+    return _Table(header=header, columns={h: [] for h in header}, lines=[], unit="row")
+
+
+def _parquet_numbers(path: PathLike, column: Any, name: str, start: int, missing_ok: bool,
+                     what: str) -> NDArray[np.float64]:
+    """A Parquet column as float64 with :func:`_parse_column`'s checks (a null is an
+    empty cell); the messages name the 1-based data row."""
+    import pyarrow as pa
+
+    kind = column.type
+    if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
+        raise InputError(f"the column holds {kind} values; {what} must be numbers (floating point or integer)",
+                         path, column=name)
+    v = column.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+    expected = "a finite number or an empty cell (missing)" if missing_ok else "a finite number"
+    nulls = np.asarray(column.is_null().to_numpy(zero_copy_only=False), dtype=bool) if column.null_count else None
+    if nulls is not None and not missing_ok:
+        i = int(np.flatnonzero(nulls)[0])
+        raise InputError(f"empty cell (null); {what} must be {expected}", path, row=start + i + 1, column=name)
+    bad = np.isinf(v) if missing_ok else ~np.isfinite(v)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{float(v[i])!r} is not finite; {what} must be {expected}", path, row=start + i + 1,
+                         column=name)
+    return v
+
+
+def _parquet_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[ColumnSpec]], chunk_rows: int,
+                           check_t: bool, dt: Optional[float]) -> Iterator[ColumnChunk]:
+    """:func:`read_column_chunks` of a Parquet file, in record batches."""
+    import pyarrow as pa
+
+    if isinstance(chunk_rows, bool) or int(chunk_rows) != chunk_rows or chunk_rows < 1:
+        raise ValueError(f"chunk_rows must be an integer >= 1, got {chunk_rows!r}")
+    pf = _parquet_file(path)
+    head = _parquet_header(path, pf)
+    specs = list(select(head))
+    names = [s.name for s in specs]
+    wanted = names + (["k"] if "k" in head.columns and "k" not in names else [])
+    if "k" in wanted:
+        kind = pf.schema_arrow.field("k").type
+        if not pa.types.is_integer(kind):
+            raise InputError(f"the column holds {kind} values; k must be integers >= 0 (the step numbers)", path,
+                             column="k")
+    rechunk = _Rechunk(int(chunk_rows))
+    start = 0
+    last: dict[str, float] = {}
+
+    def checked(columns: dict[str, NDArray[Any]]) -> ColumnChunk:
+        nonlocal start
+        m = next(iter(columns.values())).shape[0]
+        rows = range(start + 1, start + m + 1)
+        if "k" in columns:
+            k = columns["k"]
+            prev = last.get("k")
+            ks = k if prev is None else np.concatenate([[prev], k])
+            at = rows if prev is None else range(start, start + m + 1)
+            if prev is None and k[0] < 0:
+                raise InputError(f"{int(k[0])} is not a step number; k must be an integer >= 0", path, row=rows[0],
+                                 column="k")
+            steps = np.diff(ks)
+            off = np.flatnonzero(steps != 1)
+            if off.size:
+                i = int(off[0]) + 1
+                a, b = int(ks[i - 1]), int(ks[i])
+                how = "repeats" if b == a else "goes backwards" if b < a else f"skips {b - a - 1} " \
+                    f"step{'s' if b - a > 2 else ''}"
+                raise InputError(f"k = {b} after k = {a} on row {at[i - 1]}: k {how}; expected one row per step, k "
+                                 f"rising by 1 (a missing measurement is an empty y cell, not a missing row)", path,
+                                 row=at[i], column="k")
+            last["k"] = float(k[-1])
+        if check_t and "t" in columns:
+            t = columns["t"]
+            at = rows
+            if "t" in last:
+                t, at = np.concatenate([[last["t"]], t]), range(start, start + m + 1)
+            _check_t(path, _Table(header=["t"], columns={}, lines=at, unit="row"), t, dt)
+            last["t"] = float(t[-1])
+        chunk = ColumnChunk(start=start, columns={s.name: columns[s.name] for s in specs})
+        start += m
+        return chunk
+
+    done = 0
+    try:
+        batches = pf.iter_batches(batch_size=max(int(chunk_rows), 1024), columns=wanted)
+        for batch in batches:
+            columns: dict[str, NDArray[Any]] = {}
+            for spec in specs:
+                columns[spec.name] = _parquet_numbers(path, batch.column(spec.name), spec.name, done,
+                                                      spec.missing_ok, spec.what)
+            if "k" in wanted:
+                kcol = batch.column("k")
+                if kcol.null_count:
+                    i = int(np.flatnonzero(np.asarray(kcol.is_null().to_numpy(zero_copy_only=False)))[0])
+                    raise InputError("empty cell (null); k must be an integer >= 0", path, row=done + i + 1,
+                                     column="k")
+                columns["k"] = kcol.to_numpy(zero_copy_only=False).astype(np.int64)
+            done += batch.num_rows
+            for part in rechunk.add(columns):
+                yield checked(part)
+    except pa.ArrowException as exc:
+        raise InputError(f"not readable as Parquet: {exc}", path) from None
+    for part in rechunk.rest():
+        yield checked(part)
+    if start == 0:
+        _require_rows(path, _Table(header=[], columns={}, lines=[]))
+
+
+def write_parquet(path: PathLike, header: Sequence[str], columns: Sequence[ArrayLike]) -> None:
+    """Writes columns of equal length as a Parquet file, atomically (as
+    :func:`write_csv`, which calls it for a name ending in ``.parquet``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist.
+    header : list of str
+        Column names, distinct and non-empty.
+    columns : list of array_like, each (N,)
+        One per name: floats as float64 (NaN kept: a missing value, as an empty CSV
+        cell), integers as int64, booleans as booleans, strings as strings.
+
+    Raises
+    ------
+    ValueError
+        If the names and columns do not match (nothing is written then).
+    """
+    names = _checked_names(header)
+    with write_csv_chunks(path, names) as writer:
+        writer.write(columns)
+
+
+# Rows a streamed Parquet file gathers into one row group (bounded memory, few groups).
+PARQUET_GROUP_ROWS = 1 << 17
+
+
+def _arrow_column(a: ArrayLike, name: str) -> Any:
+    import pyarrow as pa
+
+    v = np.asarray(a)
+    if v.ndim != 1:
+        raise ValueError(f"column {name!r} must be one-dimensional, got shape {v.shape}")
+    kind = v.dtype.kind
+    if kind == "f":
+        return pa.array(v.astype(np.float64, copy=False))
+    if kind in "iu":
+        return pa.array(v.astype(np.int64, copy=False))
+    if kind == "b":
+        return pa.array(v)
+    if kind in "USO":
+        return pa.array([_format_cell(x, name) if not isinstance(x, str) else x for x in v.tolist()], pa.string())
+    raise ValueError(f"column {name!r} has dtype {v.dtype}; expected numbers, booleans or strings")
+
+
+class ParquetChunkWriter:
+    """Writes the rows of a Parquet file chunk by chunk (made by :func:`write_csv_chunks`
+    for a name ending in ``.parquet``), in row groups of :data:`PARQUET_GROUP_ROWS`.
+
+    Parameters
+    ----------
+    handle : binary file object
+        The open file (inside :func:`atomic_write`).
+    header : list of str
+        The checked column names.
+    """
+
+    def __init__(self, handle: IO[bytes], header: list[str]) -> None:
+        self._handle = handle
+        self._header = header
+        self._writer: Any = None
+        self._schema: Any = None
+        self._held: list[Any] = []
+        self._held_rows = 0
+        self.rows = 0
+
+    def write(self, columns: Sequence[ArrayLike]) -> None:
+        """Writes the next rows: one array per column (the first call fixes each
+        column's type).
+
+        Parameters
+        ----------
+        columns : list of array_like, each (m,)
+            One per column name, of equal length.
+        """
+        import pyarrow as pa
+
+        header = self._header
+        if len(columns) != len(header):
+            raise ValueError(f"{len(header)} column names but {len(columns)} columns")
+        arrays = [_arrow_column(c, h) for h, c in zip(header, columns)]
+        lengths = {len(a) for a in arrays}
+        if len(lengths) > 1:
+            detail = ", ".join(f"{h}: {len(a)}" for h, a in zip(header, arrays))
+            raise ValueError(f"columns have different lengths ({detail})")
+        if self._schema is None:
+            self._schema = pa.schema([pa.field(h, a.type) for h, a in zip(header, arrays)])
+        else:
+            arrays = [a.cast(f.type) for a, f in zip(arrays, self._schema)]
+        batch = pa.RecordBatch.from_arrays(arrays, schema=self._schema)
+        self._held.append(batch)
+        self._held_rows += batch.num_rows
+        self.rows += batch.num_rows
+        if self._held_rows >= PARQUET_GROUP_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if self._writer is None:
+            if self._schema is None:  # no rows at all: every column float64
+                self._schema = pa.schema([pa.field(h, pa.float64()) for h in self._header])
+            self._writer = pq.ParquetWriter(self._handle, self._schema)
+        if self._held:
+            self._writer.write_table(pa.Table.from_batches(self._held, schema=self._schema),
+                                     row_group_size=max(self._held_rows, 1))
+        self._held, self._held_rows = [], 0
+
+    def close(self) -> None:
+        """Writes the rows held and the file's footer."""
+        self._flush()
+        self._writer.close()
+
+
+def _checked_names(header: Sequence[str]) -> list[str]:
+    """The column names as str, each non-empty and given once (else ValueError)."""
+    names = [str(h) for h in header]
+    seen: set[str] = set()
+    for h in names:
+        if not h.strip():
+            raise ValueError("column names must not be empty")
+        if h in seen:
+            raise ValueError(f"column name {h!r} appears twice")
+        seen.add(h)
+    return names
+
+
+def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[ColumnSpec]],
+                       chunk_rows: int = CHUNK_ROWS, *, check_t: bool = False,
+                       dt: Optional[float] = None) -> Iterator[ColumnChunk]:
+    """Reads number columns of a record (CSV, or Parquet by the name's ending
+    ``.parquet``) a chunk of rows at a time, with the checks and messages of
+    :func:`read_data`.
+
+    The one function that turns a file into numbers for the streaming commands. A CSV
+    file is parsed by Arrow's streaming reader (:mod:`pyarrow.csv`); where it meets
+    anything it does not read as Python's :mod:`csv` does (a quote, a NUL, a blank line,
+    a cell that is not a plain number, a row of another width, a check that fails), the
+    rest of the file from the first row not yet yielded is read by the Python parser,
+    which gives the message (naming the line and column) or reads on. A Parquet file is
+    read in record batches (:meth:`pyarrow.parquet.ParquetFile.iter_batches`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file (as :func:`read_csv` reads it), or a Parquet file (``.parquet``,
+        columns of numbers; its messages name the 1-based data row).
     select : callable
         Called once with the header (a table without rows: ``.header``, and
         ``.columns`` keyed by name); returns the columns to parse. It raises
@@ -1990,8 +2599,44 @@ def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[Colum
         :class:`ColumnSpec` accepts (naming the file, the line and the column, as
         :func:`read_data` does), and when the file has no data rows.
     """
+    if is_parquet(path):
+        yield from _parquet_column_chunks(path, select, chunk_rows, check_t, dt)
+        return
     chunks = csv_row_chunks(path, chunk_rows)
-    specs = list(select(next(chunks)))
+    head = next(chunks)  # the header, by the Python parser: its checks and messages
+    specs = list(select(head))
+    if not _regular_file(path):  # a pipe can be read once: the Python parser reads on
+        yield from _python_column_chunks(path, specs, chunk_rows, check_t, dt, rows=chunks)
+        return
+    chunks.close()
+    done = 0
+    try:
+        for chunk in _arrow_csv_chunks(path, head.header, specs, int(chunk_rows), check_t, dt):
+            yield chunk
+            done += chunk.rows
+        return
+    except _AskPython:
+        pass
+    yield from _python_column_chunks(path, specs, chunk_rows, check_t, dt, skip=done)
+
+
+def _regular_file(path: PathLike) -> bool:
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
+def _python_column_chunks(path: PathLike, specs: Sequence[ColumnSpec], chunk_rows: int, check_t: bool,
+                          dt: Optional[float], skip: int = 0,
+                          rows: Optional[Iterator[_Table]] = None) -> Iterator[ColumnChunk]:
+    """:func:`read_column_chunks` by the Python parser (:func:`csv_row_chunks`), from
+    the data row ``skip`` on (the rows before it are read and checked, not yielded);
+    ``rows``: the parser's chunks, its header already taken."""
+    if rows is None:
+        rows = csv_row_chunks(path, chunk_rows)
+        next(rows)
+    chunks = rows
     start = 0
     # the last row of the previous chunk (its line, k cell and t), so that the order
     # checks see across chunk boundaries
@@ -2013,7 +2658,9 @@ def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[Colum
                     float(columns["t"][-1]) if "t" in columns else None)
         rows = len(table.lines)
         del table  # the chunk's text, before the numbers are used
-        yield ColumnChunk(start=start, columns=columns)
+        if start + rows > skip:
+            cut = max(0, skip - start)
+            yield ColumnChunk(start=start + cut, columns={k: v[cut:] for k, v in columns.items()} if cut else columns)
         start += rows
     if start == 0:
         _require_rows(path, _Table(header=[], columns={}, lines=[]))
@@ -2100,7 +2747,7 @@ class CsvChunkWriter:
     """
 
     def __init__(self, handle: IO, header: list[str]) -> None:
-        self._writer = csv.writer(handle, lineterminator="\n")
+        self._handle = handle
         self._header = header
         self.rows = 0
 
@@ -2112,27 +2759,22 @@ class CsvChunkWriter:
         columns : list of array_like, each (m,)
             One per column name, of equal length.
         """
-        header = self._header
-        if len(columns) != len(header):
-            raise ValueError(f"{len(header)} column names but {len(columns)} columns")
-        cells = [_format_column(c, h) for h, c in zip(header, columns)]
-        lengths = {len(c) for c in cells}
-        if len(lengths) > 1:
-            detail = ", ".join(f"{h}: {len(c)}" for h, c in zip(header, cells))
-            raise ValueError(f"columns have different lengths ({detail})")
-        self._writer.writerows(zip(*cells))
-        self.rows += lengths.pop() if lengths else 0
+        text = _rows_text(self._header, columns)
+        self._handle.write(text)
+        self.rows += np.asarray(columns[0]).shape[0] if len(columns) else 0
 
 
 @contextlib.contextmanager
 def write_csv_chunks(path: PathLike, header: Sequence[str]) -> Iterator[CsvChunkWriter]:
     """Writes a CSV file chunk by chunk, atomically: the bytes :func:`write_csv` writes
-    for the same columns, whatever the chunks.
+    for the same columns, whatever the chunks. A name ending in ``.parquet`` is written
+    as Parquet instead (a :class:`ParquetChunkWriter`, row groups of
+    :data:`PARQUET_GROUP_ROWS` rows, the same table whatever the chunks).
 
     Parameters
     ----------
     path : str or os.PathLike
-        The CSV file to write; its folder must exist. The file appears when the ``with``
+        The CSV (or Parquet) file to write; its folder must exist. The file appears when the ``with``
         block ends normally; when it raises, no file is left (an existing one is left
         untouched), as with :func:`atomic_write`.
     header : list of str
@@ -2148,14 +2790,13 @@ def write_csv_chunks(path: PathLike, header: Sequence[str]) -> Iterator[CsvChunk
     ValueError
         If a name is empty or repeated (nothing is written then).
     """
-    names = [str(h) for h in header]
-    seen: set[str] = set()
-    for h in names:
-        if not h.strip():
-            raise ValueError("column names must not be empty")
-        if h in seen:
-            raise ValueError(f"column name {h!r} appears twice")
-        seen.add(h)
+    names = _checked_names(header)
+    if is_parquet(path):
+        with atomic_write(path, "wb") as fh:
+            parquet = ParquetChunkWriter(fh, names)
+            yield parquet  # type: ignore[misc]
+            parquet.close()
+        return
     with atomic_write(path) as f:
         writer = CsvChunkWriter(f, names)
         csv.writer(f, lineterminator="\n").writerow(names)
