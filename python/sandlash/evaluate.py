@@ -348,8 +348,57 @@ class NisMonitor:
         use = np.flatnonzero(np.isfinite(values) & (dofs > 0))
         base = self._step
         self._step += values.size
-        for i in use:
-            self._add(float(values[i]), int(dofs[i]), base + int(i))
+        i = 0
+        while self._pending is not None and i < use.size:  # the first updates, one by one
+            self._add(float(values[use[i]]), int(dofs[use[i]]), base + int(use[i]))
+            i += 1
+        if i < use.size:
+            self._add_many(values[use[i:]], dofs[use[i:]].astype(np.int64), base + use[i:])
+
+    def _add_many(self, v: NDArray[np.float64], d: NDArray[np.int64], steps: NDArray[np.int64]) -> None:
+        """:meth:`_add` of each value in turn, in array operations: the sums are
+        accumulated in the same order (``np.cumsum`` adds one value at a time), so the
+        doubles are those of the loop."""
+        self._updates += v.size
+        self._nis_total = float(np.cumsum(np.concatenate([[self._nis_total], v]))[-1])
+        self._dof_total += int(d.sum())
+        w = self._window
+        need = w - self._in_window  # the values that complete the open window
+        if v.size < need:
+            self._nis_window = float(np.cumsum(np.concatenate([[self._nis_window], v]))[-1])
+            self._dof_window += int(d.sum())
+            self._in_window += v.size
+            return
+        first = float(np.cumsum(np.concatenate([[self._nis_window], v[:need]]))[-1])
+        full = (v.size - need) // w
+        rest = need + full * w
+        blocks = v[need:rest].reshape(full, w)
+        totals = np.concatenate([[first], np.cumsum(blocks, axis=1)[:, -1] if full else np.zeros(0)])
+        dof_sums = np.concatenate([[self._dof_window + int(d[:need].sum())], d[need:rest].reshape(full, w).sum(axis=1)])
+        ends = steps[need - 1:rest:w]
+        for dof in np.unique(dof_sums).tolist():
+            self._close_bounds(int(dof))
+        low = np.array([self._bounds[int(k)][0] for k in dof_sums.tolist()])
+        high = np.array([self._bounds[int(k)][1] for k in dof_sums.tolist()])
+        self._windows += totals.size
+        self._high += int(np.count_nonzero(totals > high))
+        self._low += int(np.count_nonzero(totals < low))
+        ratio = totals / dof_sums
+        j = int(np.argmax(ratio))  # the first of the largest, as the loop's strict '>' keeps it
+        if self._worst is None or ratio[j] > self._worst[1]:
+            self._worst = (int(ends[j]), float(ratio[j]))
+        tail_v, tail_d = v[rest:], d[rest:]
+        self._nis_window = float(np.cumsum(tail_v)[-1]) if tail_v.size else 0.0
+        self._dof_window = int(tail_d.sum())
+        self._in_window = int(tail_v.size)
+
+    def _close_bounds(self, dof: int) -> None:
+        """Caches the NIS interval of a window's dof sum."""
+        if dof not in self._bounds:
+            from scipy import stats
+
+            tail = (1.0 - NIS_LEVEL) / 2.0
+            self._bounds[dof] = (float(stats.chi2.ppf(tail, dof)), float(stats.chi2.ppf(1.0 - tail, dof)))
 
     def _add(self, v: float, d: int, step: int) -> None:
         if self._pending is not None:
@@ -372,11 +421,7 @@ class NisMonitor:
     def _close(self, step: int) -> None:
         """Tests the window just completed (ending at ``step``) and forgets its values."""
         total, dof = self._nis_window, self._dof_window
-        if dof not in self._bounds:
-            from scipy import stats
-
-            tail = (1.0 - NIS_LEVEL) / 2.0
-            self._bounds[dof] = (float(stats.chi2.ppf(tail, dof)), float(stats.chi2.ppf(1.0 - tail, dof)))
+        self._close_bounds(dof)
         low, high = self._bounds[dof]
         self._windows += 1
         self._high += total > high

@@ -626,9 +626,16 @@ def _arrow_cells(a: NDArray[Any]) -> Any:
         return pc.cast(pa.array(a), pa.string())
     v = np.ascontiguousarray(a, dtype=np.float64)
     cells = pc.cast(pa.array(v), pa.string())
-    cells = pc.replace_substring_regex(cells, r"^(-?[0-9]+)$", r"\1.0")
-    cells = pc.replace_substring_regex(cells, r"e([+-])([0-9])$", r"e\10\2")  # RE2: \1, "0", \2
     size = np.abs(v)
+    with np.errstate(invalid="ignore"):
+        whole = (v == np.floor(v)) & (size < _REPR_ONLY[1][0])  # positional without a point in Arrow's text
+        small = (size > 0) & (size < _REPR_ONLY[0][0])  # exponent written with one digit in Arrow's text
+    if whole.any():
+        cells = pc.if_else(pa.array(whole), pc.binary_join_element_wise(cells, ".0", ""), cells)
+    if small.any():
+        mask = pa.array(small)
+        padded = pc.replace_substring_regex(cells.filter(mask), r"e([+-])([0-9])$", r"e\10\2")  # \1, "0", \2
+        cells = pc.replace_with_mask(cells, mask, padded)
     by_repr = np.zeros(v.shape, dtype=bool)
     for low, high in _REPR_ONLY:
         by_repr |= (size >= low) & (size < high)
@@ -894,15 +901,15 @@ def _check_t(path: PathLike, table: _Table, t: NDArray[np.float64], dt: Optional
     if falling.size:
         i = int(falling[0]) + 1
         how = "repeats" if t[i] == t[i - 1] else "goes backwards"
-        raise InputError(f"t = {float(t[i])!r} after t = {float(t[i - 1])!r} on {table.unit} {table.lines[i - 1]}: t {how}; "
-                         f"expected t to rise from row to row", path, column="t", **_at(table, i))
+        raise InputError(f"t = {float(t[i])!r} after t = {float(t[i - 1])!r} on {table.unit} {table.lines[i - 1]}: "
+                         f"t {how}; expected t to rise from row to row", path, column="t", **_at(table, i))
     if dt is not None:
         tol = 1e-6 * dt + 8 * np.finfo(float).eps * float(np.max(np.abs(t)))
         off = np.flatnonzero(np.abs(steps - dt) > tol)
         if off.size:
             i = int(off[0]) + 1
-            raise InputError(f"t steps by {steps[i - 1]:.9g} from {table.unit} {table.lines[i - 1]}, but the system's sample "
-                             f"time dt is {dt!r}; expected t(k) = t(0) + k dt (a record sampled at another rate "
+            raise InputError(f"t steps by {steps[i - 1]:.9g} from {table.unit} {table.lines[i - 1]}, but the system's "
+                             f"sample time dt is {dt!r}; expected t(k) = t(0) + k dt (a record sampled at another rate "
                              f"needs a system with that dt)", path, column="t", **_at(table, i))
 
 
