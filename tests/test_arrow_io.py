@@ -244,3 +244,17 @@ def test_a_fault_after_many_clean_chunks_names_its_line(tmp_path):
     assert _message(lambda: io.read_data(path, system)) == expected
     assert _message(lambda: list(io.read_column_chunks(path, lambda t: io.data_columns(t, system, path)[0],
                                                        1000))) == expected
+
+
+def test_compare_takes_a_parquet_input(tmp_path, paper_sim):
+    import dataclasses
+
+    from sandlash.compare import compare
+
+    u = np.round(np.random.default_rng(4).uniform(-5, 5, 600), 6)
+    path = tmp_path / "u.parquet"
+    io.write_csv(path, ["k", "u"], [np.arange(u.shape[0]), u])
+    from_file = compare(paper_sim, "kf", runs=1, seed=1, reference="mkf", input_file=path, chunk_rows=250)
+    in_memory = compare(dataclasses.replace(paper_sim, u=u, steps=u.shape[0]), "kf", runs=1, seed=1, reference="mkf")
+    assert from_file.steps == 600
+    np.testing.assert_array_equal(from_file.rmse_actual, in_memory.rmse_actual)

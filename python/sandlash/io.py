@@ -56,8 +56,8 @@ import sys
 import tempfile
 from io import StringIO as _StringIO
 from pathlib import Path
-from typing import (IO, TYPE_CHECKING, Any, Callable, Collection, Iterable, Iterator, Optional, Sequence, SupportsFloat,
-                    TypeVar, Union)
+from typing import (IO, TYPE_CHECKING, Any, Callable, Collection, Generator, Iterable, Iterator, Optional, Sequence,
+                    SupportsFloat, TypeVar, Union)
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -729,7 +729,7 @@ class _Table:
     unit: str = "line"  # what lines counts: "line" (CSV) or "row" (Parquet)
 
 
-def _at(table: _Table, i: int) -> dict[str, int]:
+def _at(table: _Table, i: int) -> dict[str, Any]:
     """The InputError keyword naming the i-th data row of ``table``: its line, or its row."""
     return {table.unit: table.lines[i]}
 
@@ -925,7 +925,7 @@ def _require(path: PathLike, table: _Table, names: Sequence[str], what: str) -> 
                          f"{_found(table)}", path, **_header_at(table))
 
 
-def _header_at(table: _Table) -> dict[str, int]:
+def _header_at(table: _Table) -> dict[str, Any]:
     """Where a message about the header points: line 1 of a CSV file; nowhere in a
     Parquet file (its column names are not a row)."""
     return {"line": 1} if table.unit == "line" else {}
@@ -1036,9 +1036,9 @@ def read_data(path: PathLike, system: SandwichSystem) -> Data:
 
     fast = _whole_columns(path, select, check_t=True, dt=system.dt)
     if fast is not None:
-        states = [np.column_stack([fast[n] for n in found[key]]) if found[key] else None for key in ("x", "clean")]
+        known = [np.column_stack([fast[n] for n in found[key]]) if found[key] else None for key in ("x", "clean")]
         return Data(u=fast["u"], y=np.ascontiguousarray(np.column_stack([fast[n] for n in found["y"]])),
-                    t=fast.get("t"), x=states[0], x_clean=states[1])
+                    t=fast.get("t"), x=known[0], x_clean=known[1])
     table = _read_table(path)
     y_names = _input_and_output_columns(path, table, system)
     _require_rows(path, table)
@@ -2023,7 +2023,7 @@ def _check_header(name: str, line: int, header: list[str]) -> list[str]:
     return header
 
 
-def csv_row_chunks(path: PathLike, chunk_rows: int = CHUNK_ROWS) -> Iterator[_Table]:
+def csv_row_chunks(path: PathLike, chunk_rows: int = CHUNK_ROWS) -> Generator[_Table, None, None]:
     """Reads a CSV file as :func:`read_csv` does, a chunk of rows at a time.
 
     The dialect and the checks are :func:`read_csv`'s: UTF-8 (a byte-order mark
@@ -2613,7 +2613,7 @@ def read_column_chunks(path: PathLike, select: Callable[[_Table], Sequence[Colum
     head = next(chunks)  # the header, by the Python parser: its checks and messages
     specs = list(select(head))
     if not _regular_file(path):  # a pipe can be read once: the Python parser reads on
-        yield from _python_column_chunks(path, specs, chunk_rows, check_t, dt, rows=chunks)
+        yield from _python_column_chunks(path, specs, chunk_rows, check_t, dt, parsed=chunks)
         return
     chunks.close()
     done = 0
@@ -2636,14 +2636,14 @@ def _regular_file(path: PathLike) -> bool:
 
 def _python_column_chunks(path: PathLike, specs: Sequence[ColumnSpec], chunk_rows: int, check_t: bool,
                           dt: Optional[float], skip: int = 0,
-                          rows: Optional[Iterator[_Table]] = None) -> Iterator[ColumnChunk]:
+                          parsed: Optional[Iterator[_Table]] = None) -> Iterator[ColumnChunk]:
     """:func:`read_column_chunks` by the Python parser (:func:`csv_row_chunks`), from
     the data row ``skip`` on (the rows before it are read and checked, not yielded);
-    ``rows``: the parser's chunks, its header already taken."""
-    if rows is None:
-        rows = csv_row_chunks(path, chunk_rows)
-        next(rows)
-    chunks = rows
+    ``parsed``: the parser's chunks, its header already taken."""
+    if parsed is None:
+        parsed = csv_row_chunks(path, chunk_rows)
+        next(parsed)
+    chunks = parsed
     start = 0
     # the last row of the previous chunk (its line, k cell and t), so that the order
     # checks see across chunk boundaries
@@ -2652,13 +2652,13 @@ def _python_column_chunks(path: PathLike, specs: Sequence[ColumnSpec], chunk_row
         if "k" in table.columns:
             ks, lines = table.columns["k"], table.lines
             if last is not None and last[1] is not None:
-                ks, lines = [last[1]] + ks, [last[0]] + lines
+                ks, lines = [last[1]] + ks, [last[0]] + list(lines)
             _check_k(path, _Table(header=["k"], columns={"k": ks}, lines=lines))
         columns = {s.name: _parse_column(path, table, s.name, missing_ok=s.missing_ok, what=s.what) for s in specs}
         if check_t and "t" in columns:
             t, lines = columns["t"], table.lines
             if last is not None and last[2] is not None:
-                t, lines = np.concatenate([[last[2]], t]), [last[0]] + lines
+                t, lines = np.concatenate([[last[2]], t]), [last[0]] + list(lines)
             _check_t(path, _Table(header=["t"], columns={}, lines=lines), t, dt)
         if table.lines:
             last = (table.lines[-1], table.columns["k"][-1] if "k" in table.columns else None,
