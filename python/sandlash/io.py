@@ -3,11 +3,16 @@
 This module is the only place where sandlash touches the file system. Everything else
 takes and returns numpy arrays.
 
-Records (CSV)
+Records (CSV, or Parquet)
     Plain comma-separated text, UTF-8, one header line naming the columns (line 1),
     then one row per time step k. Floats are written with the shortest text that reads
     back to the same double (``repr``), integers as integers, booleans as 0/1 and NaN
-    as an empty cell.
+    as an empty cell. A name ending in ``.parquet`` (:func:`is_parquet`) is a Parquet
+    file with the same columns instead, read and written by every function here that
+    takes a record (messages name its 1-based row). Both go through pyarrow: CSV rows
+    are parsed by Arrow's streaming reader, the Python parser taking over wherever Arrow
+    is in doubt (:func:`read_column_chunks`), and numbers are formatted by Arrow with
+    ``repr``'s text (:func:`_rows_text`); docs/io.md.
 
     * :func:`write_trajectory` writes a simulation: ``k, t, u, y`` (``y_1 .. y_p`` when
       p > 1), ``x1_1 .. x1_n1, x2_1 .. x2_n2``, ``clean_x1_1 .. clean_x2_n2``,
