@@ -66,13 +66,24 @@ def base_tree(commit: str, scratch: Path) -> Path:
     return dest
 
 
+PEAK_MB: dict[str, float] = {}  # each case's child's peak resident memory
+
+
 def run(argv: list[str], env: dict[str, str]) -> tuple[float, str]:
+    """Runs a child process; (wall seconds, its stdout). Its peak resident memory
+    (``ru_maxrss`` from ``os.wait4``) is kept in PEAK_MB["last"]."""
     t0 = time.perf_counter()
-    proc = subprocess.run(argv, env=env, capture_output=True, text=True)
-    seconds = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(argv)} failed ({proc.returncode}):\n{proc.stderr}")
-    return seconds, proc.stdout
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(argv, env=env, stdout=out, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
+        seconds = time.perf_counter() - t0
+        out.seek(0)
+        err.seek(0)
+        code = os.waitstatus_to_exitcode(status)
+        if code != 0:
+            raise SystemExit(f"{' '.join(argv)} failed ({code}):\n{err.read().decode()}")
+        PEAK_MB["last"] = usage.ru_maxrss / 1024.0
+        return seconds, out.read().decode()
 
 
 def main() -> None:
@@ -101,7 +112,7 @@ def main() -> None:
     env_after = dict(os.environ, PYTHONPATH=str(ROOT / "python"))
     cli = [sys.executable, "-c", "import sys; from sandlash.cli import main; sys.exit(main())"]
     est = ["estimate", "paper-sim", "--method", "kf"]
-    results: list[tuple[str, float, str]] = []
+    results: list[tuple[str, float, str, float]] = []
 
     if not args.skip_base:
         base = base_tree(args.base, scratch)
@@ -110,18 +121,18 @@ def main() -> None:
                                capture_output=True, text=True, check=True).stdout.strip()
         assert check.startswith(str(base)), check
         seconds, out = run([sys.executable, "-c", READ, str(csv_in)], env_before)
-        results.append(("before: read u, y (CSV, Python parser)", float(out.split()[1]), "read"))
+        results.append(("before: read u, y (CSV, Python parser)", float(out.split()[1]), "read", PEAK_MB["last"]))
         seconds, _ = run(cli + est + ["--data", str(csv_in), "--out", str(scratch / "before.csv")], env_before)
-        results.append(("before: estimate --method kf, CSV in, CSV out", seconds, "estimate"))
+        results.append(("before: estimate --method kf, CSV in, CSV out", seconds, "estimate", PEAK_MB["last"]))
 
     seconds, out = run([sys.executable, "-c", READ, str(csv_in)], env_after)
-    results.append(("after: read u, y (CSV, Arrow)", float(out.split()[1]), "read"))
+    results.append(("after: read u, y (CSV, Arrow)", float(out.split()[1]), "read", PEAK_MB["last"]))
     seconds, out = run([sys.executable, "-c", READ, str(pq_in)], env_after)
-    results.append(("after: read u, y (Parquet)", float(out.split()[1]), "read"))
+    results.append(("after: read u, y (Parquet)", float(out.split()[1]), "read", PEAK_MB["last"]))
     seconds, _ = run(cli + est + ["--data", str(csv_in), "--out", str(scratch / "after.csv")], env_after)
-    results.append(("after: estimate --method kf, CSV in, CSV out", seconds, "estimate"))
+    results.append(("after: estimate --method kf, CSV in, CSV out", seconds, "estimate", PEAK_MB["last"]))
     seconds, _ = run(cli + est + ["--data", str(pq_in), "--out", str(scratch / "after.parquet")], env_after)
-    results.append(("after: estimate --method kf, Parquet in, Parquet out", seconds, "estimate"))
+    results.append(("after: estimate --method kf, Parquet in, Parquet out", seconds, "estimate", PEAK_MB["last"]))
     if not args.skip_base:
         same = (scratch / "before.csv").read_bytes() == (scratch / "after.csv").read_bytes()
         print(f"the estimates written before and after are {'byte for byte the same' if same else 'DIFFERENT'}")
@@ -129,12 +140,12 @@ def main() -> None:
 
     print(f"\n{rows} rows of u, y (paper-sim); {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores; Python {platform.python_version()}\n")
-    base_of = {kind: s for name, s, kind in results if name.startswith("before")}
-    print("| case | seconds | rows per second | vs before |")
-    print("|---|---:|---:|---:|")
-    for name, s, kind in results:
+    base_of = {kind: s for name, s, kind, _ in results if name.startswith("before")}
+    print("| case | seconds | rows per second | vs before | peak memory |")
+    print("|---|---:|---:|---:|---:|")
+    for name, s, kind, mb in results:
         ratio = f"{base_of[kind] / s:.1f}x" if kind in base_of else ""
-        print(f"| {name} | {s:.2f} | {rows / s:,.0f} | {ratio} |")
+        print(f"| {name} | {s:.2f} | {rows / s:,.0f} | {ratio} | {mb:.0f} MB |")
 
 
 if __name__ == "__main__":
