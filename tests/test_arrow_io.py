@@ -258,3 +258,44 @@ def test_compare_takes_a_parquet_input(tmp_path, paper_sim):
     in_memory = compare(dataclasses.replace(paper_sim, u=u, steps=u.shape[0]), "kf", runs=1, seed=1, reference="mkf")
     assert from_file.steps == 600
     np.testing.assert_array_equal(from_file.rmse_actual, in_memory.rmse_actual)
+
+
+CELLS = ["0.5", "-1", "1e-3", "2.", ".5", "+0.5", " 0.25 ", "", "nan", "NaN", "inf", "-inf", "x", "1_0", '"0.5"',
+         "1e999", "007", "0x1", "1d5"]
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_arrow_and_the_python_parser_agree_on_any_small_file(tmp_path, seed):
+    # random files of random cells (numbers, spaces, quotes, empty, not numbers),
+    # sometimes a k column, a blank line or a short row: the same chunks, or the same
+    # message, as the Python parser alone gives
+    rng = np.random.default_rng(seed)
+    rows = int(rng.integers(1, 40))
+    with_k = bool(rng.integers(0, 2))
+    lines = ["k,u,y" if with_k else "u,y"]
+    quoted = rng.random() < 0.5  # half the files without any quote, so that Arrow may read them alone
+    for i in range(rows):
+        u = CELLS[int(rng.integers(0, 7))] if rng.random() < 0.97 else CELLS[int(rng.integers(0, len(CELLS)))]
+        y = CELLS[int(rng.integers(0, 10))] if rng.random() < 0.97 else CELLS[int(rng.integers(0, len(CELLS)))]
+        k = str(i + (1 if rng.random() < 0.01 else 0))
+        if not quoted:
+            u, y = u.replace('"', ""), y.replace('"', "")
+        lines.append(",".join(([k] if with_k else []) + [u, y]))
+    if rng.random() < 0.1:
+        lines.insert(int(rng.integers(1, len(lines) + 1)), "")
+    if rng.random() < 0.1:
+        lines[int(rng.integers(1, len(lines)))] = "0.5"
+    path = tmp_path / "f.csv"
+    path.write_text("\n".join(lines) + "\n")
+    specs = [io.ColumnSpec("u", False, "the input u"), io.ColumnSpec("y", True, "a measurement")]
+    chunk = int(rng.integers(1, 8))
+
+    def read(reader):
+        try:
+            return [(c.start, {k: v.tolist() for k, v in c.columns.items()}) for c in reader()], None
+        except InputError as exc:
+            return None, str(exc)
+
+    fast = read(lambda: io.read_column_chunks(path, lambda t: specs, chunk))
+    python = read(lambda: io._python_column_chunks(path, specs, chunk, False, None))
+    assert repr(fast) == repr(python)  # repr: NaN equal to NaN
