@@ -76,15 +76,20 @@ def test_simulate_estimate_track_take_and_write_parquet(tmp_path, records):
 
 
 def test_identify_and_validate_read_parquet(tmp_path, records, capsys):
-    texts = []
+    """identify (with --validate) gives the same answer from the CSV and the Parquet
+    record: the same written file, or (a 700-sample record may not determine the
+    model) the same refusal."""
+    outcomes = []
     for ext in ("csv", "parquet"):
         data = records / f"sim.{ext}"
         out = tmp_path / f"id_{ext}.toml"
-        assert cli.main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--validate",
-                         str(data)]) == 0
-        texts.append(out.read_text().replace(f"sim.{ext}", "sim.*"))
-    capsys.readouterr()
-    assert texts[0] == texts[1]
+        code = cli.main(["identify", "--data", str(data), "--orders", "2,2", "--out", str(out), "--validate",
+                         str(data)])
+        err = capsys.readouterr().err
+        assert code in (0, 3), err
+        text = out.read_text() if code == 0 else err.strip().splitlines()[-1]
+        outcomes.append((code, text.replace(f"sim.{ext}", "sim.*")))
+    assert outcomes[0] == outcomes[1]
 
 
 def test_the_one_shot_readers_read_parquet(records):
