@@ -15,7 +15,8 @@ $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "maturin>=1.9,<2" "numpy>=1.24" "scipy>=1.10" "matplotlib>=3.6" \
-		"pytest>=7" "mypy>=1.10" "numpydoc>=1.6" "control>=0.10" "hypothesis>=6.0"
+		"pytest>=7" "mypy>=1.10" "numpydoc>=1.6" "control>=0.10" "hypothesis>=6.0" \
+		"pyarrow>=14" "dask[distributed]>=2024.1"
 	touch $(STAMP)
 
 setup: $(STAMP)

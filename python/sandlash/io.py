@@ -2340,3 +2340,449 @@ def load_checkpoint(path: PathLike, system: SandwichSystem) -> Union[StreamingFi
         return StreamingFilter.from_checkpoint(data, system)
     except ValueError as exc:
         raise InputError(str(exc), path) from None
+
+
+# ---------------------------------------------------------------------------------------
+# Tables as Parquet (the fleet's summaries and tracks), Parquet records, hashes, PNG bytes
+#
+# Kept apart from the record readers above: pyarrow is imported in these functions only.
+
+from typing import Mapping  # noqa: E402  (here, beside its only users)
+
+__all__ += ["write_table_parquet", "read_table_parquet", "read_parquet_arrays", "write_parquet_chunks", "ParquetChunkWriter",
+            "read_parquet_record", "parquet_record_chunks", "file_sha256", "remove_file", "png_bytes"]
+
+
+def _arrow_table(columns: Mapping[str, Any], metadata: Optional[Mapping[str, str]] = None) -> Any:
+    import pyarrow as pa
+
+    names = [str(n) for n in columns]
+    if not names:
+        raise ValueError("a table needs at least one column")
+    arrays = []
+    for name, values in columns.items():
+        if isinstance(values, (pa.Array, pa.ChunkedArray)):
+            arrays.append(values)
+        elif isinstance(values, np.ndarray):
+            if values.ndim != 1:
+                raise ValueError(f"column {name!r} must be one-dimensional, got shape {values.shape}")
+            arrays.append(pa.array(values))
+        else:
+            arrays.append(pa.array(list(values)))
+    lengths = {len(a) for a in arrays}
+    if len(lengths) > 1:
+        detail = ", ".join(f"{n}: {len(a)}" for n, a in zip(names, arrays))
+        raise ValueError(f"columns have different lengths ({detail})")
+    table = pa.Table.from_arrays(arrays, names=names)
+    if metadata:
+        table = table.replace_schema_metadata({str(k): str(v) for k, v in metadata.items()})
+    return table
+
+
+def write_table_parquet(path: PathLike, columns: Mapping[str, Any], *,
+                        metadata: Optional[Mapping[str, str]] = None) -> Path:
+    """Writes columns of equal length as a Parquet file, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist. It appears whole or not at all.
+    columns : mapping of str to array_like
+        Column name to values: a one-dimensional numpy array, a list (None is a null:
+        a float or string column may hold None), or a pyarrow array.
+    metadata : mapping of str to str, optional
+        Key-value pairs stored in the file's schema (:func:`read_table_parquet` returns
+        them).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        The columns differ in length, or a column is not one-dimensional (nothing is
+        written then).
+    """
+    import pyarrow.parquet as pq
+
+    table = _arrow_table(columns, metadata)
+    with atomic_write(path, "wb") as fh:
+        pq.write_table(table, fh)
+    return Path(path)
+
+
+def read_table_parquet(path: PathLike) -> tuple[dict[str, list[Any]], dict[str, str]]:
+    """Reads a Parquet file written by :func:`write_table_parquet` (or any flat one).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The Parquet file.
+
+    Returns
+    -------
+    columns : dict of str to list
+        Each column as a list of Python values (None for a null).
+    metadata : dict of str to str
+        The schema's key-value metadata (pyarrow's own keys left out).
+
+    Raises
+    ------
+    InputError
+        Naming the file, when it cannot be read or is not a Parquet file.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(os.fspath(path))
+    except OSError as exc:
+        raise InputError(f"cannot read the table: {exc.strerror or exc}", path) from None
+    except pa.ArrowException as exc:
+        raise InputError(f"not a readable Parquet file ({' '.join(str(exc).split())})", path) from None
+    meta = {k.decode("utf-8", "replace"): v.decode("utf-8", "replace")
+            for k, v in (table.schema.metadata or {}).items() if not k.startswith(b"ARROW:") and k != b"pandas"}
+    return table.to_pydict(), meta
+
+
+def read_parquet_arrays(path: PathLike, columns: Sequence[str]) -> dict[str, NDArray[Any]]:
+    """Reads some columns of a Parquet file as numpy arrays (nulls as NaN in a float
+    column).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The Parquet file.
+    columns : sequence of str
+        The columns to read.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Column name to its values.
+
+    Raises
+    ------
+    InputError
+        Naming the file: unreadable, not Parquet, or without one of the columns.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(os.fspath(path))
+        missing = [c for c in columns if c not in pf.schema_arrow.names]
+        if missing:
+            raise InputError(f"no column {missing[0]!r} (found {', '.join(pf.schema_arrow.names)})", path)
+        table = pf.read(columns=list(columns))
+    except OSError as exc:
+        raise InputError(f"cannot read the table: {exc.strerror or exc}", path) from None
+    except pa.ArrowException as exc:
+        raise InputError(f"not a readable Parquet file ({' '.join(str(exc).split())})", path) from None
+    return {c: table.column(c).to_numpy() for c in columns}
+
+
+class ParquetChunkWriter:
+    """Writes row groups into the Parquet file of :func:`write_parquet_chunks`.
+
+    Parameters
+    ----------
+    writer : pyarrow.parquet.ParquetWriter
+        The open writer.
+    names : sequence of str
+        The column names, in the schema's order.
+    """
+
+    def __init__(self, writer: Any, names: Sequence[str]) -> None:
+        self._writer = writer
+        self._names = list(names)
+        self.rows = 0
+
+    def write(self, columns: Mapping[str, Any]) -> None:
+        """Appends rows: one array per column of the schema, all of one length.
+
+        Parameters
+        ----------
+        columns : mapping of str to array_like
+            Column name to values, exactly the schema's names.
+        """
+        if list(columns) != self._names:
+            raise ValueError(f"expected the columns {self._names}, got {list(columns)}")
+        table = _arrow_table(columns).cast(self._writer.schema)
+        self._writer.write_table(table)
+        self.rows += table.num_rows
+
+
+@contextlib.contextmanager
+def write_parquet_chunks(path: PathLike, schema: Any) -> Iterator[ParquetChunkWriter]:
+    """Writes a Parquet file a chunk of rows at a time, atomically: the file appears,
+    whole, when the block ends without an error.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist.
+    schema : pyarrow.Schema
+        The columns' names and types (its metadata is stored too).
+
+    Yields
+    ------
+    ParquetChunkWriter
+        Its :meth:`~ParquetChunkWriter.write` appends rows.
+    """
+    import pyarrow.parquet as pq
+
+    with atomic_write(path, "wb") as fh:
+        writer = pq.ParquetWriter(fh, schema)
+        try:
+            yield ParquetChunkWriter(writer, schema.names)
+        finally:
+            writer.close()
+
+
+def _parquet_record_columns(path: PathLike, names: Sequence[str], p: Optional[int]) -> tuple[str, list[str], bool, bool]:
+    """The record's columns u, the outputs, t and k (as :func:`read_record` and
+    :func:`read_data` name them), from a Parquet file's column names."""
+    table = _Table(header=list(names), columns={n: [] for n in names}, lines=[])
+    _require(path, table, ["u"], "the input")
+    if "y" in names and "y_1" in names:
+        raise InputError("both 'y' and 'y_1' are present; keep one of them", path)
+    numbered = sorted(int(c[2:]) for c in names if re.fullmatch(r"y_[1-9][0-9]*", c))
+    if numbered and numbered != list(range(1, len(numbered) + 1)):
+        gap = next(j for j in range(1, len(numbered) + 2) if j not in numbered)
+        raise InputError(f"the output columns are {', '.join(f'y_{j}' for j in numbered)}: y_{gap} is missing "
+                         "(the columns y_1 .. y_p are numbered from 1)", path)
+    y_names = [f"y_{j}" for j in numbered] if numbered else ["y"]
+    _require(path, table, y_names[:1], "the measured output; 'y_1' is accepted too")
+    if p is not None and len(y_names) != p:
+        raise InputError(f"the file has {len(y_names)} output column{'s' if len(y_names) > 1 else ''} "
+                         f"({', '.join(y_names)}); the system has p = {p}", path)
+    return "u", y_names, "t" in names, "k" in names
+
+
+def _parquet_numbers(path: PathLike, batch: Any, name: str, first: int, *, missing_ok: bool,
+                     what: str) -> NDArray[np.float64]:
+    """A column of a record batch as floats, every value finite (or, ``missing_ok``,
+    null/NaN for a missing one); ``first`` is the batch's first row (0-based)."""
+    import pyarrow as pa
+
+    col = batch.column(batch.schema.get_field_index(name))
+    if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
+        raise InputError(f"the column has the type {col.type}; {what} must be numbers", path, column=name)
+    a = col.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+    bad = ~np.isfinite(a)
+    if missing_ok:
+        bad &= ~np.isnan(a)
+    if bad.any():
+        i = int(np.argmax(bad))
+        value = "null" if col.is_null().to_numpy(zero_copy_only=False)[i] else repr(float(a[i]))
+        expected = "a finite number or null/NaN (missing)" if missing_ok else "a finite number"
+        raise InputError(f"row {first + i} (k = {first + i}) holds {value}; {what} must be {expected}", path,
+                         column=name)
+    return np.ascontiguousarray(a)
+
+
+def parquet_record_chunks(path: PathLike, p: Optional[int] = None, chunk_rows: int = CHUNK_ROWS, *,
+                          dt: Optional[float] = None) -> Iterator[ColumnChunk]:
+    """Reads a record from a Parquet file a chunk of rows at a time, with the checks of
+    the CSV readers.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A Parquet file with the columns ``u`` and ``y`` (or ``y_1 .. y_p``), and
+        optionally ``t`` and ``k``; other columns are not read.
+    p : int, optional
+        The number of outputs expected (None: whatever the file has).
+    chunk_rows : int, default CHUNK_ROWS
+        The most rows in one chunk.
+    dt : float, optional
+        The sample time ``t`` must step by (to 1e-6 of it).
+
+    Yields
+    ------
+    ColumnChunk
+        Consecutive chunks with the columns ``u``, the outputs and ``t`` (when
+        present), at least one.
+
+    Raises
+    ------
+    InputError
+        Naming the file, the column and the row: a missing column, a value of ``u``
+        (or ``t``) that is not finite or null, a ``y`` that is neither finite nor
+        null/NaN, a ``k`` that does not number the rows, a ``t`` negative, not rising
+        or not stepping by ``dt``; no rows.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(os.fspath(path))
+    except OSError as exc:
+        raise InputError(f"cannot read the record: {exc.strerror or exc}", path) from None
+    except pa.ArrowException as exc:
+        raise InputError(f"not a readable Parquet file ({' '.join(str(exc).split())})", path) from None
+    _, y_names, has_t, has_k = _parquet_record_columns(path, pf.schema_arrow.names, p)
+    wanted = ["u", *y_names] + (["t"] if has_t else []) + (["k"] if has_k else [])
+    start = 0
+    last_k: Optional[float] = None
+    last_t: Optional[float] = None
+    for batch in pf.iter_batches(batch_size=int(chunk_rows), columns=wanted):
+        m = batch.num_rows
+        if m == 0:
+            continue
+        cols = {"u": _parquet_numbers(path, batch, "u", start, missing_ok=False, what="the input u")}
+        for name in y_names:
+            cols[name] = _parquet_numbers(path, batch, name, start, missing_ok=True, what="a measurement")
+        if has_k:
+            k = _parquet_numbers(path, batch, "k", start, missing_ok=False, what="the step k")
+            seq = np.concatenate([[last_k], k]) if last_k is not None else k
+            off = np.flatnonzero(np.diff(seq) != 1)
+            if (seq[0] < 0 or seq[0] != math.floor(seq[0])) and last_k is None:
+                raise InputError(f"row 0 holds k = {seq[0]!r}; k must be an integer >= 0", path, column="k")
+            if off.size:
+                i = start + int(off[0]) + (0 if last_k is not None else 1)
+                raise InputError(f"row {i} holds k = {seq[off[0] + 1]!r} after k = {seq[off[0]]!r}; expected one "
+                                 "row per step, k rising by 1", path, column="k")
+            last_k = float(k[-1])
+        if has_t:
+            t = _parquet_numbers(path, batch, "t", start, missing_ok=False, what="the time t")
+            seq = np.concatenate([[last_t], t]) if last_t is not None else t
+            shift = 0 if last_t is not None else 1
+            if seq[0] < 0:
+                raise InputError(f"row 0 holds t = {float(seq[0])!r}; expected times >= 0", path, column="t")
+            steps = np.diff(seq)
+            falling = np.flatnonzero(~(steps > 0))
+            if falling.size:
+                i = int(falling[0])
+                raise InputError(f"row {start + i + shift} holds t = "
+                                 f"{float(seq[i + 1])!r} after t = {float(seq[i])!r}; expected t to rise from row "
+                                 "to row", path, column="t")
+            if dt is not None and steps.size:
+                tol = 1e-6 * dt + 8 * np.finfo(float).eps * float(np.max(np.abs(seq)))
+                off = np.flatnonzero(np.abs(steps - dt) > tol)
+                if off.size:
+                    i = int(off[0])
+                    raise InputError(f"row {start + i + shift}: t steps "
+                                     f"by {steps[i]:.9g}, but the system's sample time dt is {dt!r}", path, column="t")
+            last_t = float(t[-1])
+            cols["t"] = t
+        yield ColumnChunk(start=start, columns=cols)
+        start += m
+    if start == 0:
+        raise InputError("the record has no rows; expected one row per time step", path)
+
+
+def read_parquet_record(path: PathLike) -> Data:
+    """Reads a whole record from a Parquet file: what :func:`read_record` reads from a
+    CSV file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A Parquet file with the columns ``u`` and ``y`` (or ``y_1 .. y_p``), and
+        optionally ``t`` and ``k``.
+
+    Returns
+    -------
+    Data
+        With ``y`` of shape (N, p) and ``x`` and ``x_clean`` None.
+
+    Raises
+    ------
+    InputError
+        As :func:`parquet_record_chunks` (``t`` is not compared with a sample time).
+    """
+    parts = list(parquet_record_chunks(path))
+    names = [n for n in parts[0].columns if n not in ("u", "t")]
+    u = np.concatenate([c.columns["u"] for c in parts])
+    y = np.column_stack([np.concatenate([c.columns[n] for c in parts]) for n in names])
+    t = np.concatenate([c.columns["t"] for c in parts]) if "t" in parts[0].columns else None
+    return Data(u=u, y=np.ascontiguousarray(y), t=t, x=None, x_clean=None)
+
+
+def file_sha256(path: PathLike) -> str:
+    """The SHA-256 of a file's content, in hexadecimal (read in 1 MiB blocks).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+
+    Raises
+    ------
+    InputError
+        Naming the file, when it cannot be read.
+    """
+    import hashlib
+
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise InputError(f"cannot read the file: {exc.strerror or exc}", path) from None
+    return digest.hexdigest()
+
+
+def remove_file(path: PathLike) -> bool:
+    """Deletes a file (an output that is no longer valid) if it exists.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file; a folder is refused.
+
+    Returns
+    -------
+    bool
+        Whether a file was deleted.
+    """
+    target = os.fspath(path)
+    if os.path.isdir(target) and not os.path.islink(target):
+        raise IsADirectoryError(errno.EISDIR, f"cannot remove {target}: it is a folder", target)
+    try:
+        os.unlink(target)
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise _os_error(exc, target) from None
+    return True
+
+
+def png_bytes(image: ArrayLike, *, colors: Optional[int] = None) -> bytes:
+    """The bytes of a PNG file of an image, in memory (what :func:`write_png` writes).
+
+    Parameters
+    ----------
+    image : (H, W, 3) or (H, W, 4) uint8 array
+        RGB or RGBA pixels, row 0 at the top.
+    colors : int, optional
+        A palette PNG of at most this many colours (RGB images only).
+
+    Returns
+    -------
+    bytes
+        The PNG file's content.
+    """
+    from io import BytesIO
+
+    from PIL import Image
+
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise ValueError(f"image must be an (H, W, 3) or (H, W, 4) uint8 array, got {a.dtype} {a.shape}")
+    img = Image.fromarray(a)
+    if colors is not None:
+        img = img.quantize(colors=int(colors), method=Image.Quantize.MEDIANCUT)
+    buf = BytesIO()
+    img.save(buf, format="png")
+    return buf.getvalue()
