@@ -37,6 +37,7 @@ block and particle clouds at once, and report no run done until the end.)
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import time
 import zlib
@@ -407,7 +408,7 @@ def _run(scenario: Scenario, specs: Sequence[MethodSpec], u: Union[NDArray[np.fl
 def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 50, seed: int = 0,
             reference: str = REFERENCE, progress: Optional[Callable[[int, int], None]] = None,
             workers: int = 2, *, input_file: Optional[PathLike] = None,
-            chunk_rows: int = io.CHUNK_ROWS) -> CompareResult:
+            chunk_rows: int = io.CHUNK_ROWS, executor: Optional[concurrent.futures.Executor] = None) -> CompareResult:
     """Runs every method (and the reference) on ``runs`` simulated records.
 
     Each run is streamed (see the module's docstring): its memory does not grow with
@@ -440,6 +441,12 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
     chunk_rows : int, default CHUNK_ROWS
         Rows simulated, filtered and measured at a time (the figures do not depend on
         it).
+    executor : concurrent.futures.Executor, optional
+        Runs the runs instead of the threads, e.g. a Dask cluster's
+        (``distributed.Client.get_executor()``): the scenario, the methods, the input
+        (with ``input_file``, read into memory: 8 bytes a row, sent with every run)
+        and each run's seed are pickled to its workers. The figures do not depend on
+        it (the times do).
 
     Returns
     -------
@@ -474,8 +481,11 @@ def compare(scenario: Scenario, methods: Union[str, Sequence[str]], runs: int = 
         if steps < 2:
             raise ValueError(f"{where} holds {steps} sample{'s' if steps != 1 else ''}; a comparison needs at least 2 "
                              "(the figures count the steps k = 1 .. N-1)")
+        if executor is not None and isinstance(u, io.SpooledColumn):
+            # the spooled column is an open file of this process: another process gets the numbers
+            u = np.concatenate(list(u.chunks(io.CHUNK_ROWS)))
         results = run_ordered(lambda child: _run(scenario, all_specs, u, steps, child, int(chunk_rows)), children,
-                              workers, progress)
+                              workers, progress, executor=executor)
         stack = lambda i: np.array([[res[m][i] for m in range(len(all_specs))] for res in results])  # noqa: E731
         return CompareResult(scenario_name=scenario.name, labels=tuple(s.label for s in all_specs),
                              reference=ref.label, state_names=system.state_names, runs=int(runs), seed=int(seed),

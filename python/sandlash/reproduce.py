@@ -23,6 +23,7 @@ over runs of (x̂(k) - x(k))^2 per k and state, for k = 0 .. N-1.
 
 from __future__ import annotations
 
+import concurrent.futures
 import csv
 import dataclasses
 import math
@@ -342,7 +343,8 @@ def _one_run(scenario: Scenario, methods: Sequence[str], child: np.random.SeedSe
 
 
 def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"), runs: int = 50,
-                seed: int = 0, progress: Progress = None, workers: int = 2) -> MonteCarloResult:
+                seed: int = 0, progress: Progress = None, workers: int = 2,
+                executor: Optional[concurrent.futures.Executor] = None) -> MonteCarloResult:
     """Monte Carlo over noise realisations of one scenario.
 
     Run r simulates with ``numpy.random.default_rng(SeedSequence(seed).spawn(runs)[r])``
@@ -364,6 +366,10 @@ def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"
         done and ``runs``; None reports nothing.
     workers : int >= 1
         Threads (the filters release the GIL). The result does not depend on it.
+    executor : concurrent.futures.Executor, optional
+        Runs the runs instead of the threads, e.g. a Dask cluster's
+        (``distributed.Client.get_executor()``): the scenario and each run's seed are
+        pickled to its workers. The result does not depend on it.
 
     Returns
     -------
@@ -391,7 +397,8 @@ def monte_carlo(scenario: Scenario, methods: Sequence[str] = ("mkf", "skf", "kf"
 
     children = np.random.SeedSequence(seed).spawn(runs)
     scenario.system.switched_model()  # build the cached core model before threads share it
-    results = run_ordered(lambda child: _one_run(scenario, methods, child), children, workers, progress)
+    results = run_ordered(lambda child: _one_run(scenario, methods, child), children, workers, progress,
+                          executor=executor)
 
     # stack in run order, so that the result does not depend on the completion order
     r_act = np.stack([res[0] for res in results])
@@ -442,7 +449,7 @@ class ReproduceResult:
 
 
 def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progress: Progress = None,
-              *, workers: int = 2) -> ReproduceResult:
+              *, workers: int = 2, executor: Optional[concurrent.futures.Executor] = None) -> ReproduceResult:
     """Writes the paper's figures for one scenario and a Monte Carlo RMSE table.
 
     Parameters
@@ -466,6 +473,8 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     workers : int, default 2
         Threads for the Monte Carlo (:func:`monte_carlo`); the result does not depend
         on it.
+    executor : concurrent.futures.Executor, optional
+        Runs the Monte Carlo runs instead (:func:`monte_carlo`).
 
     Returns
     -------
@@ -486,7 +495,8 @@ def reproduce(name: str, out_dir: PathLike, runs: int = 50, seed: int = 0, progr
     check_output_folder(out_dir, names)  # before the work, not after it
     out = Path(out_dir)
     with atomic_folder(out_dir, names) as building:
-        mc = monte_carlo(sc, PAPER_METHODS, runs=runs, seed=seed, progress=progress, workers=workers)
+        mc = monte_carlo(sc, PAPER_METHODS, runs=runs, seed=seed, progress=progress, workers=workers,
+                         executor=executor)
 
         traj = simulate(sc.system, sc.u, seed=seed, x0=sc.x0)
         ests = {m: estimate(sc.system, traj.u, traj.y, m, x0=sc.prior_x0, P0=sc.prior_P0) for m in PAPER_METHODS}
