@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .io import PathLike, write_png
+from .io import PathLike, png_bytes, write_png
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -44,7 +44,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["DPI", "save_figure", "states_figure", "errors_figure", "mse_figure", "input_output_figure",
            "backlash_figure", "estimate_figure", "efficiency_figure", "cost_accuracy_figure",
-           "identification_figure", "track_figure"]
+           "identification_figure", "track_figure", "figure_png", "fleet_play_figure", "fleet_gap_figure"]
 
 DPI = 120
 # Colours of the PNG palette: ample for line plots with a handful of colours plus antialiasing.
@@ -150,6 +150,32 @@ def save_figure(fig: "Figure", path: PathLike, *, dpi: int = DPI, clear: bool = 
     try:
         rgba = _render(fig, dpi)
         return write_png(path, rgba[..., :3], colors=PALETTE_COLORS)
+    finally:
+        if clear:
+            fig.clear()
+
+
+def figure_png(fig: "Figure", *, dpi: int = DPI, clear: bool = False) -> bytes:
+    """A figure as the bytes of a PNG file, in memory (what :func:`save_figure` writes),
+    for pages that embed their figures.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    dpi : int, default DPI
+        Resolution.
+    clear : bool, default False
+        Clear the figure afterwards.
+
+    Returns
+    -------
+    bytes
+        A palette PNG of :data:`PALETTE_COLORS` colours.
+    """
+    try:
+        rgba = _render(fig, dpi)
+        return png_bytes(rgba[..., :3], colors=PALETTE_COLORS)
     finally:
         if clear:
             fig.clear()
@@ -732,4 +758,126 @@ def track_figure(result: Track, *, width: Optional[float] = None, alarm: Optiona
     ax.legend(fontsize=9, loc="upper left")
     if own:
         _layout(fig, _title(fig, title or "backlash gap over time"), bottom=0.12, left=0.08)
+    return fig
+
+
+def fleet_play_figure(axes_names: Sequence[str], play: ArrayLike, std: ArrayLike, *, ylabel: str,
+                      alarmed: Optional[Sequence[bool]] = None, width: Optional[float] = None,
+                      title: str = "", ax: Optional["Axes"] = None) -> "Figure":
+    """The play of every axis of a fleet with its ±2 std interval, one point per axis:
+    alarmed axes in red, the alarm ``width`` as a horizontal line.
+
+    Parameters
+    ----------
+    axes_names : sequence of str
+        The axes, in the order drawn (left to right).
+    play, std : (A,) arrays
+        Each axis's play and its standard deviation (NaN where unknown: no interval).
+    ylabel : str
+        The play's name and unit.
+    alarmed : sequence of bool, optional
+        Which axes raised the alarm.
+    width : float, optional
+        The alarm width.
+    title : str, optional
+        The figure title (when the figure is ours).
+    ax : matplotlib Axes, optional
+        Draw into it instead of a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        A new figure of one panel, or, given ``ax``, the figure it belongs to.
+    """
+    names = [str(a) for a in axes_names]
+    value = np.asarray(play, dtype=np.float64).reshape(-1)
+    sd = np.asarray(std, dtype=np.float64).reshape(-1)
+    if value.shape != (len(names),) or sd.shape != (len(names),):
+        raise ValueError(f"play and std must hold one value per axis ({len(names)}), got {value.shape} and {sd.shape}")
+    flags = np.zeros(len(names), dtype=bool) if alarmed is None else np.asarray(alarmed, dtype=bool).reshape(-1)
+    if flags.shape != (len(names),):
+        raise ValueError(f"alarmed must hold one flag per axis ({len(names)}), got {flags.shape}")
+    wide = max(6.0, min(16.0, 0.35 * len(names) + 2.5))
+    fig, ax, own = _single_axes(ax, (wide, 4.2))
+    x = np.arange(len(names))
+    err = np.where(np.isfinite(sd), 2 * sd, 0.0)
+    for mask, color, label in ((~flags, "tab:blue", "play ± 2 std"), (flags, "tab:red", "alarm: play ± 2 std")):
+        if mask.any():
+            ax.errorbar(x[mask], value[mask], yerr=err[mask], fmt="o", color=color, ms=4, capsize=3, lw=1,
+                        label=label)
+    if width is not None:
+        ax.axhline(width, color="tab:red", lw=0.9, ls="--", label=f"alarm width {width:g}")
+    ax.set_xticks(x)
+    ax.set_xticklabels(names, rotation=60 if len(names) > 8 else 0, ha="right" if len(names) > 8 else "center",
+                       fontsize=8 if len(names) > 20 else 9)
+    ax.set_xlim(-0.6, len(names) - 0.4)
+    ax.set_xlabel("axis")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, axis="y", alpha=0.3)
+    if len(names):
+        ax.legend(fontsize=8, loc="best")
+    if own:
+        fig.tight_layout(rect=(0, 0, 1, 0.93))
+        _title(fig, title or "play of every axis")
+    return fig
+
+
+def fleet_gap_figure(series: Sequence[Mapping[str, Any]], *, width: Optional[float] = None, title: str = "",
+                     columns: int = 3) -> "Figure":
+    """The tracked gap of several axes over time, one small panel per axis: the gap with
+    its ±2 std band, the alarm width and the alarm's time.
+
+    Parameters
+    ----------
+    series : sequence of mapping
+        One per axis: ``axis`` (its name), ``k`` (the steps), ``gap`` and ``gap_std``
+        ((M,) arrays), and ``alarm_step`` (the first alarming step, or None).
+    width : float, optional
+        The alarm width.
+    title : str, optional
+        The figure title.
+    columns : int, default 3
+        Panels per row.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        A new figure.
+    """
+    if not series:
+        raise ValueError("series must hold at least one axis")
+    ncols = max(1, min(int(columns), len(series)))
+    nrows = math.ceil(len(series) / ncols)
+    fig, grid = _new_figure(nrows, ncols, (3.8 * ncols, 2.5 * nrows + 0.6))
+    flat = list(grid.ravel())
+    for ax in flat[len(series):]:
+        ax.set_visible(False)
+    for ax, s in zip(flat, series):
+        k = np.asarray(s["k"], dtype=np.float64)
+        gap = np.asarray(s["gap"], dtype=np.float64)
+        sd = np.asarray(s["gap_std"], dtype=np.float64)
+        ax.fill_between(k, gap - 2 * sd, gap + 2 * sd, color="tab:purple", alpha=0.2, lw=0)
+        ax.plot(k, gap, color="tab:purple", lw=1.0)
+        if width is not None:
+            ax.axhline(width, color="tab:red", lw=0.8, ls="--")
+        if s.get("alarm_step") is not None:
+            ax.axvline(float(s["alarm_step"]), color="tab:red", lw=0.8, ls=":")
+        # the prior at k = 0 may be far wider than the rest: scale to the band after it
+        skip = min(len(k) - 1, max(1, len(k) // 50)) if len(k) > 1 else 0
+        vals = np.concatenate([gap[skip:] - 2 * sd[skip:], gap[skip:] + 2 * sd[skip:]]
+                              + ([np.array([width])] if width is not None else []))
+        vals = vals[np.isfinite(vals)]
+        if vals.size:
+            span = float(np.ptp(vals)) or 1.0
+            ax.set_ylim(float(vals.min()) - 0.1 * span, float(vals.max()) + 0.1 * span)
+        ax.set_title(str(s["axis"]) + (" (alarm)" if s.get("alarm_step") is not None else ""), fontsize=9,
+                     color="tab:red" if s.get("alarm_step") is not None else "black")
+        ax.tick_params(labelsize=8)
+        ax.grid(True, alpha=0.3)
+    for ax in grid[-1]:
+        ax.set_xlabel("step k", fontsize=8)
+    for row in grid:
+        row[0].set_ylabel("gap (units of o)", fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / fig.get_figheight()))
+    _title(fig, title or "tracked gap d1 + d2 with ±2 std")
     return fig
