@@ -7,6 +7,9 @@
     sandlash identify --data data.csv [--data more.csv ..] --orders N1,N2 --out system.toml [--validate other.csv]
     sandlash compare SYSTEM --methods mkf,skf,ukf,pf,rbpf:200 --runs M --seed S --out DIR [--input u.csv]
     sandlash track SYSTEM --data data.csv --out track.csv [--plot gap.png] [--alarm WIDTH]
+    sandlash fleet identify RECORD... --orders N1,N2 --out DIR [--outputs P1,P2] [--scheduler ADDRESS]
+    sandlash fleet track --models DIR/models RECORD... --out DIR2 [--alarm WIDTH] [--scheduler ADDRESS]
+    sandlash report DIR [DIR ...] [--out report.html]
 
 SYSTEM is a scenario name (paper-sim, paper-xaxis) or the path of a system TOML file
 (docs/system-toml.md). Errors print one line on stderr and exit with status 2; a usage
@@ -388,8 +391,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise CliError(f"unknown scenario {args.scenario!r}; known: {', '.join(scenarios.NAMES)}")
     if args.runs < 1:
         raise CliError(f"--runs must be >= 1, got {args.runs}")
-    res = reproduce(args.scenario, args.out, runs=args.runs, seed=args.seed,
-                    progress=_progress(f"{args.scenario} Monte Carlo runs"))
+    with _scheduler_executor(args.scheduler) as executor:
+        res = reproduce(args.scenario, args.out, runs=args.runs, seed=args.seed,
+                        progress=_progress(f"{args.scenario} Monte Carlo runs"), executor=executor)
     print(res.result.to_markdown())
     print()
     print(f"wrote {len(res.figures)} figures and {res.table_md.name} (these tables, the MSE over time "
@@ -406,9 +410,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
                        "(a CSV with a column u, such as the record a model was identified from)")
     # with --input, the column is checked and parsed once into an unnamed temporary file
     # that every run reads in chunks: memory does not grow with the record
-    res = compare(sc, args.methods, runs=args.runs, seed=args.seed, reference=args.reference,
-                  progress=_progress(f"{sc.name} Monte Carlo runs"), workers=args.workers,
-                  input_file=args.input or None)
+    with _scheduler_executor(args.scheduler) as executor:
+        res = compare(sc, args.methods, runs=args.runs, seed=args.seed, reference=args.reference,
+                      progress=_progress(f"{sc.name} Monte Carlo runs"), workers=args.workers,
+                      input_file=args.input or None, executor=executor)
     paths = write_report(res, args.out)
     print(res.to_markdown())
     print(f"wrote {', '.join(p.name for p in paths)} to {args.out}")
@@ -698,6 +703,151 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- fleets of axes on Dask (sandlash.fleet) and their report (sandlash.report) ----------
+
+def _failed_lines(run: Any) -> None:
+    for row in run.rows:
+        if row["status"] != "ok":
+            print(f"sandlash: fleet: failed: {row['error']}", file=sys.stderr)
+
+
+def cmd_fleet_identify(args: argparse.Namespace) -> int:
+    from . import fleet
+
+    options = fleet.IdentifyOptions(orders=args.orders, outputs=args.outputs, dt=args.dt, offsets=not args.no_offset,
+                                    criterion=args.criterion, starts=args.starts, rounds=args.rounds,
+                                    stop_early=not args.all_rounds, seed=args.seed)
+    fleet.group_records(args.records)  # a bad list is refused before a cluster starts
+    with fleet.dask_client(args.scheduler, args.workers) as client:
+        run = fleet.identify_fleet(args.records, args.out, options, client, progress=_progress("fleet identify, axes"))
+    _failed_lines(run)
+    models = sum(1 for r in {row["axis"]: row for row in run.rows if row["status"] == "ok"})
+    print(f"fleet identify: {run.axes} axes from {len(run.rows)} records on {run.workers} Dask worker"
+          f"{'s' if run.workers != 1 else ''} in {run.seconds:.1f} s: {models} models, {run.reused} axes reused, "
+          f"{run.failed} records failed")
+    print(f"wrote {os.path.join(args.out, fleet.MODELS)} ({models} models) and {run.summary}")
+    return 0
+
+
+def cmd_fleet_track(args: argparse.Namespace) -> int:
+    from . import fleet
+    from .track import DEFAULT_DRIFT
+
+    if args.alarm is not None and not math.isfinite(args.alarm):
+        raise CliError(f"--alarm must be a finite number (a gap width in units of o), got {args.alarm}")
+    if not (math.isfinite(args.alarm_sigmas) and args.alarm_sigmas >= 0):
+        raise CliError(f"--alarm-sigmas must be a finite number >= 0, got {args.alarm_sigmas}")
+    drift = DEFAULT_DRIFT if args.drift is None else args.drift
+    if not (math.isfinite(drift) and drift >= 0):
+        raise CliError(f"--drift must be a finite number >= 0 (a standard deviation per step), got {drift}")
+    options = fleet.TrackOptions(alarm=args.alarm, alarm_sigmas=args.alarm_sigmas, drift=drift,
+                                 track_m2=args.track_m2)
+    if not os.path.isdir(args.models):  # before a cluster starts
+        what = "is a file" if os.path.exists(args.models) else "does not exist"
+        raise CliError(f"--models {args.models} {what}; expected the folder of the axes' models (<axis>.toml, as "
+                       f"fleet identify writes into DIR/{fleet.MODELS})")
+    fleet.group_records(args.records)
+    with fleet.dask_client(args.scheduler, args.workers) as client:
+        run = fleet.track_fleet(args.models, args.records, args.out, options, client,
+                                progress=_progress("fleet track, axes"))
+    _failed_lines(run)
+    alarms = [r for r in run.rows if r["status"] == "ok" and r["alarm"]]
+    print(f"fleet track: {run.axes} axes on {run.workers} Dask worker{'s' if run.workers != 1 else ''} in "
+          f"{run.seconds:.1f} s: {run.axes - run.failed} tracked, {run.reused} reused, {run.failed} failed"
+          + (f"; alarm width {args.alarm:g}: {len(alarms)} alarm{'s' if len(alarms) != 1 else ''}"
+             if args.alarm is not None else ""))
+    for r in alarms:
+        print(f"alarm: {r['axis']} at step {r['alarm_step']} (t = {r['alarm_time']:g} s, row {r['alarm_row']} of "
+              f"{r['alarm_record']}); latest play {r['play']:.5f} ± {r['play_std']:.5f}")
+    print(f"wrote {os.path.join(args.out, fleet.TRACKS)} and {run.summary}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from . import report
+
+    out = args.out or os.path.join(args.folders[0], report.REPORT)
+    _check_output_folders(out)
+    path = report.write_report(args.folders, out)
+    print(f"wrote {path}")
+    return 0
+
+
+def _scheduler_executor(scheduler: Optional[str]) -> Any:
+    """A context manager giving None (the threads) or, with --scheduler, the executor
+    of a Dask client connected to it (one line, exit 2, when it cannot be reached)."""
+    if scheduler is None:
+        return contextlib.nullcontext(None)
+
+    @contextlib.contextmanager
+    def connected() -> Iterator[Any]:
+        from . import fleet
+
+        with fleet.dask_client(scheduler) as client:
+            yield client.get_executor(pure=False)
+
+    return connected()
+
+
+def _add_fleet_parsers(sub: Any) -> None:
+    scheduler = dict(metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786 (default: an embedded "
+                                             "local cluster of worker processes, one per core)")
+    workers = dict(type=_integer(1), metavar="N", help="worker processes of the embedded local cluster (default: one "
+                                                       "per core)")
+    p = sub.add_parser("fleet", help="identify or track many axes at once on Dask",
+                       description="Fleets of axes on Dask distributed: one task per axis (the record's file stem, "
+                                   "or the part before an @). See docs/fleet.md.")
+    fsub = p.add_subparsers(dest="fleet_command", metavar="COMMAND", required=True)
+    q = fsub.add_parser("identify", help="one model per axis, from all its records",
+                        description="Identify every axis from its records (several records of one axis give one "
+                                    "model) and write DIR/models/<axis>.toml and DIR/summary.parquet (one row per "
+                                    "record: status ok or failed, its error, play_u, play_u_std, fit, converged, "
+                                    "seconds, worker). A failing record is a failed row. A rerun with the same --out "
+                                    "skips the axes whose model is there and whose records and options are "
+                                    "unchanged (content hash).")
+    q.add_argument("records", nargs="+", metavar="RECORD", help="records (.csv or .parquet) with u and y (and t)")
+    q.add_argument("--orders", required=True, type=_orders, metavar="N1,N2", help="orders of L1 and L2, e.g. 2,2")
+    q.add_argument("--outputs", type=_outputs_option, default=(0, 1), metavar="P1,P2",
+                   help="outputs on the L1 and the L2 side, as for sandlash identify (default 0,1)")
+    q.add_argument("--out", required=True, metavar="DIR", help="output folder (created when missing)")
+    q.add_argument("--dt", type=_number(0.0, strict=True), help="sample time of records without a column t")
+    q.add_argument("--criterion", choices=("prediction", "simulation"), default="prediction",
+                   help="last stage of the identification (default prediction)")
+    q.add_argument("--starts", type=_integer(1), default=12, help="seeded starting models per round (default 12)")
+    q.add_argument("--rounds", type=_integer(1), default=3, help="the most rounds of starts (default 3)")
+    q.add_argument("--all-rounds", action="store_true", help="run every round")
+    q.add_argument("--seed", type=_integer(0), default=0, help="seed of the starting models (default 0)")
+    q.add_argument("--no-offset", action="store_true", help="y has no offset (as for sandlash identify)")
+    q.add_argument("--scheduler", **scheduler)
+    q.add_argument("--workers", **workers)
+    q.set_defaults(func=cmd_fleet_identify)
+
+    q = fsub.add_parser("track", help="track every axis's backlash on its model",
+                        description="Track every axis over its records (in name order, one tracker through them "
+                                    "all) on the model --models/<axis>.toml; write DIR2/tracks/<axis>.parquet and "
+                                    "DIR2/summary.parquet (one row per axis: the latest play d1 + d2, its std, the "
+                                    "alarm's step and time). An axis without a model is a failed row.")
+    q.add_argument("records", nargs="+", metavar="RECORD", help="records (.csv or .parquet) with u and y (and t)")
+    q.add_argument("--models", required=True, metavar="DIR/models", help="the folder of the axes' system files")
+    q.add_argument("--out", required=True, metavar="DIR2", help="output folder (created when missing)")
+    q.add_argument("--alarm", type=_number(0.0), metavar="WIDTH", help="alarm width of the gap (units of o), >= 0")
+    q.add_argument("--alarm-sigmas", type=_real, default=2.0, metavar="SIGMAS",
+                   help="the alarm's lower bound lies SIGMAS standard deviations below the gap (default 2)")
+    q.add_argument("--drift", type=_real, metavar="STD", help="random-walk std per step of d1, d2 (default 1e-4)")
+    q.add_argument("--track-m2", action="store_true", help="also track m2")
+    q.add_argument("--scheduler", **scheduler)
+    q.add_argument("--workers", **workers)
+    q.set_defaults(func=cmd_fleet_track)
+
+    p = sub.add_parser("report", help="one self-contained HTML page of fleet results",
+                       description="Write one HTML page (figures embedded) of fleet identify and fleet track "
+                                   "folders: the play of every axis with its uncertainty, the alarms, the failed "
+                                   "records and their errors.")
+    p.add_argument("folders", nargs="+", metavar="DIR", help="output folders of fleet identify or fleet track")
+    p.add_argument("--out", help="the page (default DIR/report.html in the first DIR)")
+    p.set_defaults(func=cmd_report)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="sandlash",
@@ -739,6 +889,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "holds nothing but a previous run's output")
     p.add_argument("--runs", type=_integer(1), default=50, help="Monte Carlo runs (default 50)")
     p.add_argument("--seed", type=_integer(0), default=0, help="base seed, an integer >= 0 (default 0)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the Monte Carlo runs on this Dask scheduler "
+                                                          "(tcp://host:8786) instead of threads")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("compare", help="Monte Carlo comparison of estimators",
@@ -752,6 +904,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_integer(0), default=0, help="base seed, an integer >= 0 (default 0)")
     p.add_argument("--reference", default="pf:20000", help="the method of efficiency 1.0 (default pf:20000)")
     p.add_argument("--workers", type=_integer(1), default=2, help="worker threads (default 2)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the Monte Carlo runs on this Dask scheduler "
+                                                          "(tcp://host:8786) instead of --workers threads")
     p.add_argument("--input", help="CSV with a column u to simulate with instead of the system's input")
     p.add_argument("--out", required=True, help="output folder: built beside it and renamed into place when "
                                                 "complete; an existing folder is replaced whole, and only when it "
@@ -821,6 +975,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", help="also draw the fit (and the validation fit) and the identified backlash to this PNG "
                                   "(a name ending in .png)")
     p.set_defaults(func=cmd_identify)
+    _add_fleet_parsers(sub)
     return parser
 
 
