@@ -880,7 +880,7 @@ def track_fleet(models: PathLike, records: Sequence[PathLike], out: PathLike, op
 
 @contextlib.contextmanager
 def dask_client(scheduler: Optional[str] = None, workers: Optional[int] = None,
-                timeout: float = CONNECT_TIMEOUT) -> Iterator[Client]:
+                timeout: Optional[float] = None) -> Iterator[Client]:
     """A Dask distributed client: on an embedded local cluster, or on a running one.
 
     Parameters
@@ -892,8 +892,9 @@ def dask_client(scheduler: Optional[str] = None, workers: Optional[int] = None,
     workers : int, optional
         The local cluster's worker processes (default: one per core); refused with
         ``scheduler``.
-    timeout : float, default CONNECT_TIMEOUT
-        Seconds to wait for the scheduler, and for its first worker.
+    timeout : float, optional
+        Seconds to wait for the scheduler, and for its first worker (default
+        :data:`CONNECT_TIMEOUT`).
 
     Yields
     ------
@@ -927,6 +928,7 @@ def dask_client(scheduler: Optional[str] = None, workers: Optional[int] = None,
         raise FleetError("--workers sets the embedded local cluster's size; with --scheduler the cluster's own "
                          "workers run the tasks (leave out one of them)")
     address = scheduler.strip()
+    timeout = CONNECT_TIMEOUT if timeout is None else float(timeout)
     try:
         client = Client(address, timeout=timeout)
     except OSError as exc:

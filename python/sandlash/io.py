@@ -2545,8 +2545,11 @@ def write_parquet_chunks(path: PathLike, schema: Any) -> Iterator[ParquetChunkWr
 def _parquet_record_columns(path: PathLike, names: Sequence[str], p: Optional[int]) -> tuple[str, list[str], bool, bool]:
     """The record's columns u, the outputs, t and k (as :func:`read_record` and
     :func:`read_data` name them), from a Parquet file's column names."""
-    table = _Table(header=list(names), columns={n: [] for n in names}, lines=[])
-    _require(path, table, ["u"], "the input")
+    def require(name: str, what: str) -> None:
+        if name not in names:
+            raise InputError(f"missing column {name!r} ({what}); columns found: {', '.join(names)}", path)
+
+    require("u", "the input")
     if "y" in names and "y_1" in names:
         raise InputError("both 'y' and 'y_1' are present; keep one of them", path)
     numbered = sorted(int(c[2:]) for c in names if re.fullmatch(r"y_[1-9][0-9]*", c))
@@ -2555,7 +2558,7 @@ def _parquet_record_columns(path: PathLike, names: Sequence[str], p: Optional[in
         raise InputError(f"the output columns are {', '.join(f'y_{j}' for j in numbered)}: y_{gap} is missing "
                          "(the columns y_1 .. y_p are numbered from 1)", path)
     y_names = [f"y_{j}" for j in numbered] if numbered else ["y"]
-    _require(path, table, y_names[:1], "the measured output; 'y_1' is accepted too")
+    require(y_names[0], "the measured output; 'y_1' is accepted too")
     if p is not None and len(y_names) != p:
         raise InputError(f"the file has {len(y_names)} output column{'s' if len(y_names) > 1 else ''} "
                          f"({', '.join(y_names)}); the system has p = {p}", path)
@@ -2641,10 +2644,10 @@ def parquet_record_chunks(path: PathLike, p: Optional[int] = None, chunk_rows: i
             seq = np.concatenate([[last_k], k]) if last_k is not None else k
             off = np.flatnonzero(np.diff(seq) != 1)
             if (seq[0] < 0 or seq[0] != math.floor(seq[0])) and last_k is None:
-                raise InputError(f"row 0 holds k = {seq[0]!r}; k must be an integer >= 0", path, column="k")
+                raise InputError(f"row 0 holds k = {seq[0]:g}; k must be an integer >= 0", path, column="k")
             if off.size:
                 i = start + int(off[0]) + (0 if last_k is not None else 1)
-                raise InputError(f"row {i} holds k = {seq[off[0] + 1]!r} after k = {seq[off[0]]!r}; expected one "
+                raise InputError(f"row {i} holds k = {seq[off[0] + 1]:g} after k = {seq[off[0]]:g}; expected one "
                                  "row per step, k rising by 1", path, column="k")
             last_k = float(k[-1])
         if has_t:
