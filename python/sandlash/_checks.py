@@ -149,3 +149,21 @@ def state(value: Optional[ArrayLike], n: int, field: str, default: float = 0.0) 
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{field} must be finite")
     return np.ascontiguousarray(a)
+
+
+def set_frozen_state(obj: Any, state: dict[str, Any]) -> None:
+    """Restores an unpickled (or copied) frozen object: its fields set from ``state``
+    and every numpy array among them made read-only again, as the object was made
+    (numpy's pickle does not keep an array's read-only flag).
+
+    Parameters
+    ----------
+    obj : object
+        The object being restored (its ``__setstate__`` calls this).
+    state : dict
+        Field name to value, as pickled.
+    """
+    for name, value in state.items():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+        object.__setattr__(obj, name, value)

@@ -882,6 +882,12 @@ class Data:
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        from ._checks import set_frozen_state
+
+        set_frozen_state(self, state)
+
 
 def _input_and_output_columns(path: PathLike, table: _Table, system: SandwichSystem) -> list[str]:
     """Checks that the header has ``u`` and the system's outputs (``y`` or ``y_1`` for

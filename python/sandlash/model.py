@@ -23,7 +23,7 @@ from typing import Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import _core
+from . import _checks, _core
 
 __all__ = ["Backlash", "LinearSubsystem", "SandwichSystem", "SwitchedModel", "UnstableBlockWarning", "FieldTypeError"]
 
@@ -396,6 +396,10 @@ class LinearSubsystem:
 
     __hash__ = None  # type: ignore[assignment]
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        _checks.set_frozen_state(self, state)
+
 
 @dataclasses.dataclass(frozen=True)
 class SwitchedModel:
@@ -436,6 +440,10 @@ class SwitchedModel:
     eta2: NDArray[np.float64]
     eta3: NDArray[np.float64]
     A_kf: NDArray[np.float64]
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        _checks.set_frozen_state(self, state)
 
     @property
     def A(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -660,6 +668,10 @@ class SandwichSystem:
         state = dict(self.__dict__)
         state.pop("core_model", None)
         return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        _checks.set_frozen_state(self, state)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SandwichSystem):

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Callable, Optional
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import set_frozen_state
 from .inputs import InputSpec
 from .model import Backlash, LinearSubsystem, SandwichSystem
 
@@ -73,6 +74,10 @@ class Scenario:
     def __post_init__(self) -> None:
         for a in (self.u, self.x0, self.prior_x0, self.prior_P0):
             a.setflags(write=False)
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        set_frozen_state(self, state)
 
 
 def paper_sim() -> Scenario:

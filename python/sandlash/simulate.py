@@ -65,6 +65,10 @@ class Trajectory:
         for f in dataclasses.fields(self):
             getattr(self, f.name).setflags(write=False)
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        _checks.set_frozen_state(self, state)
+
     @property
     def steps(self) -> int:
         """The number of samples N (rows of every array)."""
@@ -184,6 +188,10 @@ class SimulationState:
     def __post_init__(self) -> None:
         self.x.setflags(write=False)
         self.x_clean.setflags(write=False)
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        _checks.set_frozen_state(self, state)
 
     @classmethod
     def start(cls, system: SandwichSystem, x0: Optional[ArrayLike] = None) -> SimulationState:

@@ -156,6 +156,10 @@ class Estimate:
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        _checks.set_frozen_state(self, state)
+
     @property
     def steps(self) -> int:
         """The number of samples N (rows of every array)."""
