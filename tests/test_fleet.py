@@ -365,7 +365,7 @@ def _free_port() -> int:
 
 @pytest.mark.parametrize("case", ["models folder missing", "unreachable scheduler", "record twice",
                                   "report of a folder without summary", "compare on an unreachable scheduler",
-                                  "workers with a scheduler"])
+                                  "workers with a scheduler", "report into a file not .html"])
 def test_bad_fleet_input_is_one_line_and_exit_status_2(case, tmp_path, capsys, monkeypatch, records):
     monkeypatch.setattr(fleet, "CONNECT_TIMEOUT", 1.0)
     rec = str(records / "ax2.csv")
@@ -385,6 +385,8 @@ def test_bad_fleet_input_is_one_line_and_exit_status_2(case, tmp_path, capsys, m
         "workers with a scheduler": (["fleet", "identify", rec, "--orders", "2,2", "--out", str(tmp_path / "o"),
                                       "--scheduler", f"tcp://127.0.0.1:{port}", "--workers", "2"],
                                      "--workers sets the embedded local cluster's size"),
+        "report into a file not .html": (["report", str(tmp_path), "--out", str(tmp_path / "o")],
+                                         f"--out {tmp_path / 'o'}: expected a file name ending in .html"),
     }[case]
     t0 = time.monotonic()
     assert main(args) == 2
@@ -392,6 +394,18 @@ def test_bad_fleet_input_is_one_line_and_exit_status_2(case, tmp_path, capsys, m
     assert len(err) == 1 and err[0].startswith("sandlash: error: ") and expect in err[0], err
     assert time.monotonic() - t0 < 30
     assert not (tmp_path / "o").exists() and not (tmp_path / "c").exists()
+
+
+def test_fleet_track_does_not_replace_the_summary_of_fleet_identify(identified, tracked, capsys, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(identified["out"], out)
+    before = (out / "summary.parquet").read_bytes()
+    assert main(["fleet", "track", "--models", str(out / "models"), str(tracked["c"]), "--out", str(out),
+                 "--workers", "1"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"sandlash: error: {out / 'summary.parquet'} is the summary of fleet identify; fleet track would "
+                   f"replace it: give fleet track another --out folder"]
+    assert (out / "summary.parquet").read_bytes() == before and not (out / "tracks").exists()
 
 
 # --- the report ----------------------------------------------------------------------------------

@@ -718,6 +718,7 @@ def cmd_fleet_identify(args: argparse.Namespace) -> int:
                                     criterion=args.criterion, starts=args.starts, rounds=args.rounds,
                                     stop_early=not args.all_rounds, seed=args.seed)
     fleet.group_records(args.records)  # a bad list is refused before a cluster starts
+    fleet.check_output(args.out, "identify")
     with fleet.dask_client(args.scheduler, args.workers) as client:
         run = fleet.identify_fleet(args.records, args.out, options, client, progress=_progress("fleet identify, axes"))
     _failed_lines(run)
@@ -747,6 +748,7 @@ def cmd_fleet_track(args: argparse.Namespace) -> int:
         raise CliError(f"--models {args.models} {what}; expected the folder of the axes' models (<axis>.toml, as "
                        f"fleet identify writes into DIR/{fleet.MODELS})")
     fleet.group_records(args.records)
+    fleet.check_output(args.out, "track")
     with fleet.dask_client(args.scheduler, args.workers) as client:
         run = fleet.track_fleet(args.models, args.records, args.out, options, client,
                                 progress=_progress("fleet track, axes"))
@@ -767,6 +769,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     from . import report
 
     out = args.out or os.path.join(args.folders[0], report.REPORT)
+    if out != "-" and not out.lower().endswith((".html", ".htm")):
+        raise CliError(f"--out {out}: expected a file name ending in .html (the report is one HTML page)")
     _check_output_folders(out)
     path = report.write_report(args.folders, out)
     print(f"wrote {path}")

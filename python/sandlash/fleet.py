@@ -68,7 +68,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["FleetError", "IdentifyOptions", "TrackOptions", "FleetRun", "axis_name", "group_records",
            "read_record", "identify_axis", "track_axis", "identify_fleet", "track_fleet", "dask_client",
-           "read_summary", "SUMMARY", "MODELS", "TRACKS", "IDENTIFY_COLUMNS", "TRACK_COLUMNS", "CONNECT_TIMEOUT"]
+           "read_summary", "check_output", "SUMMARY", "MODELS", "TRACKS", "IDENTIFY_COLUMNS", "TRACK_COLUMNS", "CONNECT_TIMEOUT"]
 
 SUMMARY = "summary.parquet"
 MODELS = "models"
@@ -635,6 +635,28 @@ def read_summary(path: PathLike) -> tuple[list[dict[str, Any]], str]:
     return [{n: columns[n][i] for n in names} for i in range(count)], kind
 
 
+def check_output(out: PathLike, kind: str) -> None:
+    """Refuses an output folder that fleet ``kind`` cannot write into: a file, or a
+    folder holding the other command's summary (which it would replace).
+
+    Parameters
+    ----------
+    out : str or os.PathLike
+        The output folder (it need not exist).
+    kind : {"identify", "track"}
+        The command.
+
+    Raises
+    ------
+    FleetError
+        Saying which and why.
+    """
+    folder = os.fspath(out)
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise FleetError(f"--out {folder} is a file; expected a folder (created when missing)")
+    _previous(os.path.join(folder, SUMMARY), kind)
+
+
 def _previous(path: str, kind: str) -> list[dict[str, Any]]:
     """The rows of a previous run's summary of this kind; none when there is no
     readable one (a damaged summary only means nothing is reused)."""
@@ -645,7 +667,10 @@ def _previous(path: str, kind: str) -> list[dict[str, Any]]:
     except io.InputError as exc:
         warnings.warn(f"{exc}; nothing of the previous run is reused", stacklevel=3)
         return []
-    return rows if found == kind else []
+    if found != kind:
+        raise FleetError(f"{path} is the summary of fleet {found}; fleet {kind} would replace it: give fleet {kind} "
+                         f"another --out folder")
+    return rows
 
 
 def _write_summary(path: str, kind: str, columns: Sequence[str], rows: Sequence[dict[str, Any]],
@@ -736,7 +761,8 @@ def identify_fleet(records: Sequence[PathLike], out: PathLike, options: Identify
     Raises
     ------
     FleetError
-        No records, a record named twice, an output folder that is a file.
+        No records, a record named twice, an output folder that is a file or holds
+        the summary of fleet track.
     """
     t0 = time.monotonic()
     groups = group_records(records)
@@ -744,11 +770,11 @@ def identify_fleet(records: Sequence[PathLike], out: PathLike, options: Identify
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise FleetError(f"--out {folder} is a file; expected a folder (created when missing)")
     models = os.path.join(folder, MODELS)
-    io.make_folder(models)
     summary = os.path.join(folder, SUMMARY)
     old: dict[str, list[dict[str, Any]]] = {}
     for r in _previous(summary, "identify"):
         old.setdefault(r["axis"], []).append(r)
+    io.make_folder(models)
     order = {axis: i for i, axis in enumerate(groups)}
     rows: dict[str, list[dict[str, Any]]] = {}
     futures: dict[Any, str] = {}
@@ -821,7 +847,7 @@ def track_fleet(models: PathLike, records: Sequence[PathLike], out: PathLike, op
     ------
     FleetError
         A missing models folder, no records, a record named twice, an output folder
-        that is a file.
+        that is a file or holds the summary of fleet identify.
     """
     t0 = time.monotonic()
     folder_models = os.fspath(models)
@@ -834,9 +860,9 @@ def track_fleet(models: PathLike, records: Sequence[PathLike], out: PathLike, op
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise FleetError(f"--out {folder} is a file; expected a folder (created when missing)")
     tracks = os.path.join(folder, TRACKS)
-    io.make_folder(tracks)
     summary = os.path.join(folder, SUMMARY)
     old = {r["axis"]: r for r in _previous(summary, "track")}
+    io.make_folder(tracks)
     order = {axis: i for i, axis in enumerate(groups)}
     rows: dict[str, dict[str, Any]] = {}
     futures: dict[Any, str] = {}

@@ -807,9 +807,10 @@ def fleet_play_figure(axes_names: Sequence[str], play: ArrayLike, std: ArrayLike
                         label=label)
     if width is not None:
         ax.axhline(width, color="tab:red", lw=0.9, ls="--", label=f"alarm width {width:g}")
-    ax.set_xticks(x)
-    ax.set_xticklabels(names, rotation=60 if len(names) > 8 else 0, ha="right" if len(names) > 8 else "center",
-                       fontsize=8 if len(names) > 20 else 9)
+    every = max(1, math.ceil(len(names) / 60))  # at most 60 names under the axis (the tables have them all)
+    ax.set_xticks(x[::every])
+    ax.set_xticklabels(names[::every], rotation=60 if len(names) > 8 else 0,
+                       ha="right" if len(names) > 8 else "center", fontsize=8 if len(names) > 20 else 9)
     ax.set_xlim(-0.6, len(names) - 0.4)
     ax.set_xlabel("axis")
     ax.set_ylabel(ylabel)
