@@ -52,10 +52,19 @@ def cases(paper_xaxis):
                                                                            window=50, **kw), "axes", 3),
         "track_figure": (lambda **kw: plots.track_figure(tr, width=0.25, alarm=10, truth=np.full(N, 0.26), **kw),
                          "ax", 1),
+        "fleet_play_figure": (lambda **kw: plots.fleet_play_figure(["a1", "a2", "a3"], [0.26, 0.31, np.nan],
+                                                                   [0.01, 0.02, np.nan], ylabel="gap",
+                                                                   alarmed=[False, True, False], width=0.3, **kw),
+                              "ax", 1),
+        "fleet_gap_figure": (lambda **kw: plots.fleet_gap_figure(
+            [{"axis": "a1", "k": np.arange(N), "gap": tr.gap, "gap_std": tr.gap_std, "alarm_step": 10},
+             {"axis": "a2", "k": np.arange(N), "gap": tr.gap, "gap_std": tr.gap_std, "alarm_step": None}],
+            width=0.25, **kw), "axes", 2),
     }
 
 
-PLOTS = sorted(name for name in plots.__all__ if name.endswith("_figure") and name != "save_figure")
+PLOTS = sorted(name for name in plots.__all__ if name.endswith("_figure") and name not in ("save_figure",
+                                                                                             "figure_png"))
 
 
 def _drawn(ax) -> int:
@@ -125,6 +134,16 @@ def test_save_figure_writes_a_png(cases, name, tmp_path):
     assert plots.save_figure(fig, path) == path
     _check_png(path, (300, 500))
     assert fig.axes  # kept unless asked to clear
+
+
+def test_figure_png_is_the_file_save_figure_writes(cases, tmp_path):
+    draw, _, _ = cases["fleet_play_figure"]
+    fig = draw()
+    data = plots.figure_png(fig)
+    plots.save_figure(fig, tmp_path / "f.png")
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data == (tmp_path / "f.png").read_bytes()
+    plots.figure_png(fig, clear=True)
+    assert not fig.axes
 
 
 def test_save_figure_repeats_clears_and_takes_any_figure(cases, tmp_path):

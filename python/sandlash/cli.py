@@ -1017,6 +1017,13 @@ def _message(exc: BaseException) -> str:
     return " ".join(message.split())
 
 
+def _kept(args: argparse.Namespace) -> str:
+    """What an interrupted command leaves: nothing, or for fleet the finished axes."""
+    if args.command == "fleet":
+        return "the axes finished are in the summary (a rerun with the same --out does the rest)"
+    return "no output was written"
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Runs the ``sandlash`` command.
 
@@ -1055,10 +1062,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 0
     except Terminated as exc:
         name = signal.Signals(exc.signum).name
-        print(f"sandlash: terminated by {name}; no output was written", file=sys.stderr)
+        print(f"sandlash: terminated by {name}; {_kept(args)}", file=sys.stderr)
         return 128 + exc.signum
     except KeyboardInterrupt:
-        print("sandlash: interrupted (SIGINT); no output was written", file=sys.stderr)
+        print(f"sandlash: interrupted (SIGINT); {_kept(args)}", file=sys.stderr)
         return EXIT_SIGINT
     except (CliError, ValueError, OSError, ArithmeticError) as exc:
         print(f"sandlash: error: {_message(exc)}", file=sys.stderr)

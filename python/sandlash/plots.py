@@ -824,9 +824,9 @@ def fleet_play_figure(axes_names: Sequence[str], play: ArrayLike, std: ArrayLike
 
 
 def fleet_gap_figure(series: Sequence[Mapping[str, Any]], *, width: Optional[float] = None, title: str = "",
-                     columns: int = 3) -> "Figure":
+                     columns: int = 3, axes: Optional[AxesLike] = None) -> "Figure":
     """The tracked gap of several axes over time, one small panel per axis: the gap with
-    its ±2 std band, the alarm width and the alarm's time.
+    its ±2 std band, the alarm width and the alarm's step.
 
     Parameters
     ----------
@@ -836,33 +836,40 @@ def fleet_gap_figure(series: Sequence[Mapping[str, Any]], *, width: Optional[flo
     width : float, optional
         The alarm width.
     title : str, optional
-        The figure title.
+        The figure title (when the figure is ours).
     columns : int, default 3
-        Panels per row.
+        Panels per row (when the figure is ours).
+    axes : sequence of matplotlib Axes, optional
+        One per series: draw into them instead of a new figure.
 
     Returns
     -------
     matplotlib.figure.Figure
-        A new figure.
+        A new figure, or, given ``axes``, the figure they belong to.
     """
     if not series:
         raise ValueError("series must hold at least one axis")
-    ncols = max(1, min(int(columns), len(series)))
-    nrows = math.ceil(len(series) / ncols)
-    fig, grid = _new_figure(nrows, ncols, (3.8 * ncols, 2.5 * nrows + 0.6))
-    flat = list(grid.ravel())
-    for ax in flat[len(series):]:
-        ax.set_visible(False)
+    if axes is not None:
+        flat = _given_axes(axes, len(series))
+        fig, own = flat[0].figure, False
+    else:
+        ncols = max(1, min(int(columns), len(series)))
+        nrows = math.ceil(len(series) / ncols)
+        fig, grid = _new_figure(nrows, ncols, (3.8 * ncols, 2.5 * nrows + 0.6))
+        flat, own = list(grid.ravel()), True
+        for ax in flat[len(series):]:
+            ax.set_visible(False)
     for ax, s in zip(flat, series):
         k = np.asarray(s["k"], dtype=np.float64)
         gap = np.asarray(s["gap"], dtype=np.float64)
         sd = np.asarray(s["gap_std"], dtype=np.float64)
+        alarm = s.get("alarm_step")
         ax.fill_between(k, gap - 2 * sd, gap + 2 * sd, color="tab:purple", alpha=0.2, lw=0)
         ax.plot(k, gap, color="tab:purple", lw=1.0)
         if width is not None:
             ax.axhline(width, color="tab:red", lw=0.8, ls="--")
-        if s.get("alarm_step") is not None:
-            ax.axvline(float(s["alarm_step"]), color="tab:red", lw=0.8, ls=":")
+        if alarm is not None:
+            ax.axvline(float(alarm), color="tab:red", lw=0.8, ls=":")
         # the prior at k = 0 may be far wider than the rest: scale to the band after it
         skip = min(len(k) - 1, max(1, len(k) // 50)) if len(k) > 1 else 0
         vals = np.concatenate([gap[skip:] - 2 * sd[skip:], gap[skip:] + 2 * sd[skip:]]
@@ -871,14 +878,13 @@ def fleet_gap_figure(series: Sequence[Mapping[str, Any]], *, width: Optional[flo
         if vals.size:
             span = float(np.ptp(vals)) or 1.0
             ax.set_ylim(float(vals.min()) - 0.1 * span, float(vals.max()) + 0.1 * span)
-        ax.set_title(str(s["axis"]) + (" (alarm)" if s.get("alarm_step") is not None else ""), fontsize=9,
-                     color="tab:red" if s.get("alarm_step") is not None else "black")
+        ax.set_title(str(s["axis"]) + (" (alarm)" if alarm is not None else ""), fontsize=9,
+                     color="tab:red" if alarm is not None else "black")
         ax.tick_params(labelsize=8)
         ax.grid(True, alpha=0.3)
-    for ax in grid[-1]:
         ax.set_xlabel("step k", fontsize=8)
-    for row in grid:
-        row[0].set_ylabel("gap (units of o)", fontsize=8)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / fig.get_figheight()))
-    _title(fig, title or "tracked gap d1 + d2 with ±2 std")
+        ax.set_ylabel("gap (units of o)", fontsize=8)
+    if own:
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / fig.get_figheight()))
+        _title(fig, title or "tracked gap d1 + d2 with ±2 std")
     return fig
