@@ -566,9 +566,14 @@ def test_fleet_track_runs_on_an_existing_cluster(external_cluster, tracked, tmp_
     assert rows["ax3"]["status"] == "failed"
 
 
-def test_compare_on_a_cluster_gives_the_figures_of_the_threads(external_cluster, tmp_path, capsys):
+@pytest.mark.parametrize("with_input", [False, True])
+def test_compare_on_a_cluster_gives_the_figures_of_the_threads(external_cluster, tmp_path, with_input):
     address, _ = external_cluster
     common = ["compare", "paper-sim", "--methods", "mkf,kf", "--reference", "skf", "--runs", "3", "--seed", "2"]
+    if with_input:  # the column is spooled into an unnamed file here: the cluster gets its numbers
+        u = tmp_path / "u.csv"
+        io.write_csv(u, ["u"], [np.sin(0.05 * np.arange(300))])
+        common += ["--input", str(u)]
     assert main(common + ["--out", str(tmp_path / "threads")]) == 0
     assert main(common + ["--out", str(tmp_path / "dask"), "--scheduler", address]) == 0
     header, a = io.read_csv(tmp_path / "threads" / "compare.csv")
