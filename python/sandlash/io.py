@@ -981,6 +981,12 @@ class Data:
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        # unpickled arrays come back writable: read-only again, as the object was made
+        from ._checks import set_frozen_state
+
+        set_frozen_state(self, state)
+
 
 def _input_and_output_columns(path: PathLike, table: _Table, system: SandwichSystem) -> list[str]:
     """Checks that the header has ``u`` and the system's outputs (``y`` or ``y_1`` for
@@ -3003,3 +3009,288 @@ def load_checkpoint(path: PathLike, system: SandwichSystem) -> Union[StreamingFi
         return StreamingFilter.from_checkpoint(data, system)
     except ValueError as exc:
         raise InputError(str(exc), path) from None
+
+
+# ---------------------------------------------------------------------------------------
+# Tables as Parquet (the fleet's summaries and tracks), Parquet records, hashes, PNG bytes
+#
+# Kept apart from the record readers above: pyarrow is imported in these functions only.
+
+from typing import Mapping  # noqa: E402  (here, beside its only users)
+
+__all__ += ["write_table_parquet", "read_table_parquet", "read_parquet_arrays", "write_parquet_chunks",
+            "ParquetTableWriter", "file_sha256", "remove_file", "png_bytes"]
+
+
+def _arrow_table(columns: Mapping[str, Any], metadata: Optional[Mapping[str, str]] = None) -> Any:
+    import pyarrow as pa
+
+    names = [str(n) for n in columns]
+    if not names:
+        raise ValueError("a table needs at least one column")
+    arrays = []
+    for name, values in columns.items():
+        if isinstance(values, (pa.Array, pa.ChunkedArray)):
+            arrays.append(values)
+        elif isinstance(values, np.ndarray):
+            if values.ndim != 1:
+                raise ValueError(f"column {name!r} must be one-dimensional, got shape {values.shape}")
+            arrays.append(pa.array(values))
+        else:
+            arrays.append(pa.array(list(values)))
+    lengths = {len(a) for a in arrays}
+    if len(lengths) > 1:
+        detail = ", ".join(f"{n}: {len(a)}" for n, a in zip(names, arrays))
+        raise ValueError(f"columns have different lengths ({detail})")
+    table = pa.Table.from_arrays(arrays, names=names)
+    if metadata:
+        table = table.replace_schema_metadata({str(k): str(v) for k, v in metadata.items()})
+    return table
+
+
+def write_table_parquet(path: PathLike, columns: Mapping[str, Any], *,
+                        metadata: Optional[Mapping[str, str]] = None) -> Path:
+    """Writes columns of equal length as a Parquet file, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist. It appears whole or not at all.
+    columns : mapping of str to array_like
+        Column name to values: a one-dimensional numpy array, a list (None is a null:
+        a float or string column may hold None), or a pyarrow array.
+    metadata : mapping of str to str, optional
+        Key-value pairs stored in the file's schema (:func:`read_table_parquet` returns
+        them).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        The columns differ in length, or a column is not one-dimensional (nothing is
+        written then).
+    """
+    import pyarrow.parquet as pq
+
+    table = _arrow_table(columns, metadata)
+    with atomic_write(path, "wb") as fh:
+        pq.write_table(table, fh)
+    return Path(path)
+
+
+def read_table_parquet(path: PathLike) -> tuple[dict[str, list[Any]], dict[str, str]]:
+    """Reads a Parquet file written by :func:`write_table_parquet` (or any flat one).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The Parquet file.
+
+    Returns
+    -------
+    columns : dict of str to list
+        Each column as a list of Python values (None for a null).
+    metadata : dict of str to str
+        The schema's key-value metadata (pyarrow's own keys left out).
+
+    Raises
+    ------
+    InputError
+        Naming the file, when it cannot be read or is not a Parquet file.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(os.fspath(path))
+    except OSError as exc:
+        raise InputError(f"cannot read the table: {exc.strerror or exc}", path) from None
+    except pa.ArrowException as exc:
+        raise InputError(f"not a readable Parquet file ({' '.join(str(exc).split())})", path) from None
+    meta = {k.decode("utf-8", "replace"): v.decode("utf-8", "replace")
+            for k, v in (table.schema.metadata or {}).items() if not k.startswith(b"ARROW:") and k != b"pandas"}
+    return table.to_pydict(), meta
+
+
+def read_parquet_arrays(path: PathLike, columns: Sequence[str]) -> dict[str, NDArray[Any]]:
+    """Reads some columns of a Parquet file as numpy arrays (nulls as NaN in a float
+    column).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The Parquet file.
+    columns : sequence of str
+        The columns to read.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Column name to its values.
+
+    Raises
+    ------
+    InputError
+        Naming the file: unreadable, not Parquet, or without one of the columns.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(os.fspath(path))
+        missing = [c for c in columns if c not in pf.schema_arrow.names]
+        if missing:
+            raise InputError(f"no column {missing[0]!r} (found {', '.join(pf.schema_arrow.names)})", path)
+        table = pf.read(columns=list(columns))
+    except OSError as exc:
+        raise InputError(f"cannot read the table: {exc.strerror or exc}", path) from None
+    except pa.ArrowException as exc:
+        raise InputError(f"not a readable Parquet file ({' '.join(str(exc).split())})", path) from None
+    return {c: table.column(c).to_numpy() for c in columns}
+
+
+class ParquetTableWriter:
+    """Writes row groups into the Parquet file of :func:`write_parquet_chunks`.
+
+    Parameters
+    ----------
+    writer : pyarrow.parquet.ParquetWriter
+        The open writer.
+    names : sequence of str
+        The column names, in the schema's order.
+    """
+
+    def __init__(self, writer: Any, names: Sequence[str]) -> None:
+        self._writer = writer
+        self._names = list(names)
+        self.rows = 0
+
+    def write(self, columns: Mapping[str, Any]) -> None:
+        """Appends rows: one array per column of the schema, all of one length.
+
+        Parameters
+        ----------
+        columns : mapping of str to array_like
+            Column name to values, exactly the schema's names.
+        """
+        if list(columns) != self._names:
+            raise ValueError(f"expected the columns {self._names}, got {list(columns)}")
+        table = _arrow_table(columns).cast(self._writer.schema)
+        self._writer.write_table(table)
+        self.rows += table.num_rows
+
+
+@contextlib.contextmanager
+def write_parquet_chunks(path: PathLike, schema: Any) -> Iterator[ParquetTableWriter]:
+    """Writes a Parquet file a chunk of rows at a time, atomically: the file appears,
+    whole, when the block ends without an error.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its folder must exist.
+    schema : pyarrow.Schema
+        The columns' names and types (its metadata is stored too).
+
+    Yields
+    ------
+    ParquetTableWriter
+        Its :meth:`~ParquetTableWriter.write` appends rows.
+    """
+    import pyarrow.parquet as pq
+
+    with atomic_write(path, "wb") as fh:
+        writer = pq.ParquetWriter(fh, schema)
+        try:
+            yield ParquetTableWriter(writer, schema.names)
+        finally:
+            writer.close()
+
+
+def file_sha256(path: PathLike) -> str:
+    """The SHA-256 of a file's content, in hexadecimal (read in 1 MiB blocks).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+
+    Raises
+    ------
+    InputError
+        Naming the file, when it cannot be read.
+    """
+    import hashlib
+
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise InputError(f"cannot read the file: {exc.strerror or exc}", path) from None
+    return digest.hexdigest()
+
+
+def remove_file(path: PathLike) -> bool:
+    """Deletes a file (an output that is no longer valid) if it exists.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file; a folder is refused.
+
+    Returns
+    -------
+    bool
+        Whether a file was deleted.
+    """
+    target = os.fspath(path)
+    if os.path.isdir(target) and not os.path.islink(target):
+        raise IsADirectoryError(errno.EISDIR, f"cannot remove {target}: it is a folder", target)
+    try:
+        os.unlink(target)
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise _os_error(exc, target) from None
+    return True
+
+
+def png_bytes(image: ArrayLike, *, colors: Optional[int] = None) -> bytes:
+    """The bytes of a PNG file of an image, in memory (what :func:`write_png` writes).
+
+    Parameters
+    ----------
+    image : (H, W, 3) or (H, W, 4) uint8 array
+        RGB or RGBA pixels, row 0 at the top.
+    colors : int, optional
+        A palette PNG of at most this many colours (RGB images only).
+
+    Returns
+    -------
+    bytes
+        The PNG file's content.
+    """
+    from io import BytesIO
+
+    from PIL import Image
+
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise ValueError(f"image must be an (H, W, 3) or (H, W, 4) uint8 array, got {a.dtype} {a.shape}")
+    img = Image.fromarray(a)
+    if colors is not None:
+        img = img.quantize(colors=int(colors), method=Image.Quantize.MEDIANCUT)
+    buf = BytesIO()
+    img.save(buf, format="png")
+    return buf.getvalue()
