@@ -793,44 +793,13 @@ def _record_outputs(data: Data, path: str, outputs: tuple[int, int]) -> None:
                        f"{outputs[0]},{outputs[1]} reads {want}")
 
 
-def _sample_time(data: Data, path: str) -> Optional[float]:
-    """The sample time from a record's column t (None when it has none, or one row);
-    a t that does not step evenly is refused naming the file and the first row whose
-    step differs."""
-    if data.t is None or data.t.shape[0] < 2:
-        return None
-    steps = np.diff(data.t)
-    # the mean step, to 12 significant digits (the file's times carry rounding)
-    dt = float(f"{(data.t[-1] - data.t[0]) / (data.t.shape[0] - 1):.12g}")
-    bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * abs(dt))
-    if not dt > 0 or bad.size:
-        i = int(bad[0]) if bad.size else 0
-        # rows of the file: the header is line 1, sample k is line k + 2
-        raise CliError(f"{path}, line {i + 3}: the column t is not evenly spaced (t steps by {steps[i]:.12g} "
-                       f"there, by {dt:.12g} on average): identification needs a uniform sample time")
-    return dt
-
-
 def _identify_sample_time(records: Sequence[Data], paths: Sequence[str], given: Optional[float]
                           ) -> tuple[float, str]:
     """The sample time of the records and where it came from: their column t (all
-    alike), else --dt; neither is an error (exit 2)."""
-    found = [(path, _sample_time(rec, path)) for rec, path in zip(records, paths)]
-    timed = [(path, dt) for path, dt in found if dt is not None]
-    for path, dt in timed[1:]:
-        if abs(dt - timed[0][1]) > 1e-6 * timed[0][1]:
-            raise CliError(f"{path} has the sample time {dt:g} (its column t), {timed[0][0]} has {timed[0][1]:g}: "
-                           "records of one model must share the sample time")
-    if timed:
-        path, dt = timed[0]
-        if given is not None and abs(given - dt) > 1e-6 * dt:
-            raise CliError(f"--dt {given:g} disagrees with the column t of {path}, which steps by {dt:g}")
-        where = ", ".join(os.path.basename(p) for p, _ in timed)
-        return dt, f"t column of {where}"
-    if given is not None:
-        return float(given), "--dt"
-    raise CliError(f"{paths[0]} has no column t: give the sample time with --dt (identification does not assume "
-                   "one)")
+    alike), else --dt; neither is an error (exit 2): :func:`io.common_sample_time`."""
+    from . import io
+
+    return io.common_sample_time([(path, io.sample_time(rec, path)) for rec, path in zip(records, paths)], given)
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
@@ -851,7 +820,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if validation is not None:
         _record_outputs(validation, args.validate, args.outputs)
     if validation is not None:
-        dt_val = _sample_time(validation, args.validate)
+        dt_val = io.sample_time(validation, args.validate)
         if dt_val is not None and abs(dt_val - dt) > 1e-6 * dt:
             raise CliError(f"{args.validate} has the sample time {dt_val:g}, {paths[0]} has {dt:g}: the model "
                            "cannot be validated on a record sampled differently")

@@ -296,37 +296,6 @@ class IdentifyOptions:
     seed: int = 0
 
 
-def _sample_time(data: io.Data, path: str) -> Optional[float]:
-    """The sample time from a record's column t (None without one, or with one row);
-    an uneven t is refused naming the file and the row."""
-    if data.t is None or data.t.shape[0] < 2:
-        return None
-    steps = np.diff(data.t)
-    dt = float(f"{(data.t[-1] - data.t[0]) / (data.t.shape[0] - 1):.12g}")
-    bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * abs(dt))
-    if not dt > 0 or bad.size:
-        i = int(bad[0]) if bad.size else 0
-        raise io.InputError(f"row {i + 1}: the column t is not evenly spaced (t steps by {steps[i]:.12g} there, by "
-                            f"{dt:.12g} on average): identification needs a uniform sample time", path, column="t")
-    return dt
-
-
-def _common_dt(found: Sequence[tuple[str, Optional[float]]], given: Optional[float]) -> tuple[float, str]:
-    timed = [(path, dt) for path, dt in found if dt is not None]
-    for path, dt in timed[1:]:
-        if abs(dt - timed[0][1]) > 1e-6 * timed[0][1]:
-            raise ValueError(f"{path} has the sample time {dt:g} (its column t), {timed[0][0]} has {timed[0][1]:g}: "
-                             "the records of one axis must share the sample time")
-    if timed:
-        path, dt = timed[0]
-        if given is not None and abs(given - dt) > 1e-6 * dt:
-            raise ValueError(f"{path}: --dt {given:g} disagrees with its column t, which steps by {dt:g}")
-        return dt, "t column of " + ", ".join(os.path.basename(p) for p, _ in timed)
-    if given is not None:
-        return float(given), "--dt"
-    raise ValueError(f"{found[0][0]} has no column t: give the sample time with --dt")
-
-
 def _check_outputs(data: io.Data, path: str, outputs: tuple[int, int]) -> None:
     p = data.y.shape[1]
     if p != sum(outputs):
@@ -387,7 +356,8 @@ def identify_axis(axis: str, records: Sequence[str], options: IdentifyOptions) -
     if good:
         paths = [r["record"] for r, _ in good]
         try:
-            dt, dt_source = _common_dt([(r["record"], _sample_time(d, r["record"])) for r, d in good], options.dt)
+            dt, dt_source = io.common_sample_time([(r["record"], io.sample_time(d, r["record"])) for r, d in good],
+                                                  options.dt, "the records of one axis")
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 result = identify([d.u for _, d in good], [d.y for _, d in good], tuple(options.orders),

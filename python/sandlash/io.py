@@ -3011,6 +3011,87 @@ def load_checkpoint(path: PathLike, system: SandwichSystem) -> Union[StreamingFi
         raise InputError(str(exc), path) from None
 
 
+# --- a record's sample time (identify and fleet identify) ---------------------------------
+
+def sample_time(data: Data, path: PathLike) -> Optional[float]:
+    """The sample time a record's column t gives, for identification.
+
+    Parameters
+    ----------
+    data : Data
+        The record as :func:`read_record` reads it.
+    path : str or os.PathLike
+        Its file, for the message.
+
+    Returns
+    -------
+    float or None
+        The mean step of t, to 12 significant digits (the file's times carry
+        rounding); None without a column t or with one row.
+
+    Raises
+    ------
+    InputError
+        A t that does not step evenly (to 1e-6 of the step), naming the file and the
+        first line (CSV) or row (Parquet) whose step differs.
+    """
+    if data.t is None or data.t.shape[0] < 2:
+        return None
+    steps = np.diff(data.t)
+    dt = float(f"{(data.t[-1] - data.t[0]) / (data.t.shape[0] - 1):.12g}")
+    bad = np.flatnonzero(np.abs(steps - dt) > 1e-6 * abs(dt))
+    if not dt > 0 or bad.size:
+        i = int(bad[0]) if bad.size else 0
+        # sample i + 1 is data row i + 2 (from 1), line i + 3 of a CSV (its header line 1)
+        where = dict(row=i + 2, column="t") if is_parquet(path) else dict(line=i + 3)
+        raise InputError(f"the column t is not evenly spaced (t steps by {steps[i]:.12g} there, by {dt:.12g} on "
+                         "average): identification needs a uniform sample time", path, **where)
+    return dt
+
+
+def common_sample_time(found: Sequence[tuple[str, Optional[float]]], given: Optional[float],
+                       what: str = "records of one model") -> tuple[float, str]:
+    """The one sample time of several records, and where it came from.
+
+    Parameters
+    ----------
+    found : sequence of (path, float or None)
+        Each record's file and its :func:`sample_time`.
+    given : float, optional
+        The sample time given otherwise (``--dt``).
+    what : str, default "records of one model"
+        What the records are, for the message.
+
+    Returns
+    -------
+    dt : float
+        Their column t's step (all alike, and ``given`` when given must agree), else
+        ``given``.
+    source : str
+        "t column of a.csv, b.csv" or "--dt".
+
+    Raises
+    ------
+    InputError
+        Records whose t step differently, a ``given`` that disagrees with them, or
+        neither a column t nor ``given``.
+    """
+    timed = [(path, dt) for path, dt in found if dt is not None]
+    for path, dt in timed[1:]:
+        if abs(dt - timed[0][1]) > 1e-6 * timed[0][1]:
+            raise InputError(f"{path} has the sample time {dt:g} (its column t), {timed[0][0]} has "
+                             f"{timed[0][1]:g}: {what} must share the sample time")
+    if timed:
+        path, dt = timed[0]
+        if given is not None and abs(given - dt) > 1e-6 * dt:
+            raise InputError(f"--dt {given:g} disagrees with the column t of {path}, which steps by {dt:g}")
+        return dt, "t column of " + ", ".join(os.path.basename(p) for p, _ in timed)
+    if given is not None:
+        return float(given), "--dt"
+    raise InputError(f"{found[0][0]} has no column t: give the sample time with --dt (identification does not "
+                     "assume one)")
+
+
 # ---------------------------------------------------------------------------------------
 # Tables as Parquet (the fleet's summaries and tracks), Parquet records, hashes, PNG bytes
 #
