@@ -1402,15 +1402,23 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
         # offsets of its simulation fit): a start held from another fit's model is
         # wrong for this one (with a wrong model's start, the truth lost to it by
         # several nats on the coverage study's square-plus-sine record 0)
-        records = _likelihood_records(recs, sts, x0, P0, st.n1 + st.n2)
+        # With offsets, the band's split trades against the offset and the start (a
+        # direction the simulation error does not see: two fits of one record ended
+        # with the load's offset at 1.15 and at 3.36, costs equal to 1e-4): the band is
+        # centred first, the start moved to match (the same output, records.centred),
+        # so that where a fit ended along that direction does not decide the likelihood
+        theta_j, sts_j = r.theta, sts
+        if offsets:
+            theta_j, _, sts_j = centred(st, r.theta, np.zeros((st.size, st.size)), sts)
+        records = _likelihood_records(recs, sts_j, x0, P0, st.n1 + st.n2)
         x0_, P0_ = _fallback_prior(st, records)
         try:
             # (information=False: a brief fit's covariance is computed below only
             # where the fit is kept as it is; a rival needs only its theta and nll)
-            short.append((prediction_fit(st, records, r.theta, _noise0(st, recs, r, sts),
+            short.append((prediction_fit(st, records, theta_j, _noise0(st, recs, r, sts),
                                          x0=x0_, P0=P0_,
                                          max_iterations=SHORT_ITERATIONS, information=False), came,
-                          (records, sts)))
+                          (records, sts_j)))
         except ValueError as exc:
             failures.append(str(exc))
         if progress is not None:
