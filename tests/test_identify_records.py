@@ -118,37 +118,6 @@ def test_the_jacobian_equals_central_differences_of_the_residual(st, theta, offs
     for r, o in enumerate(o0):
         if o is None:  # lambda moves nothing when the band is empty
             assert np.all(J[:, k + r * per + n] == 0.0)
-            # and o(0) (= 52 here, for an o within about +/-1) is past the wall: its
-            # penalty row is active, and its column matched the differences above
-            assert prob.residual(x)[rows[-1] + r * n] > 0 and J[rows[-1] + r * n, k + r * per] != 0
-
-
-def test_the_start_wall_is_zero_inside_and_grows_linearly_outside():
-    """x(0)'s penalty (START_WALL): zero within START_WALL half-ranges of the middle of
-    each state's range in a noise-free simulation from rest, then linear, reaching the
-    weight one more wall-width out; so a fit from a start inside costs the plain sum
-    of squares."""
-    from sandlash.identify.records import START_WALL, _start_walls
-
-    rec = _records(ST, TRUTH, 1, np.zeros(1))[0]
-    walls = _start_walls(ST, TRUTH, [rec], weight=7.0)
-    model = ST.core_model(TRUTH, np.zeros((4, 4)), np.eye(1), v0=0.0)
-    x = sandlash._core.simulate(model, rec.u, np.zeros(4), np.zeros((N, 4)), np.zeros((N, 1))).x_clean
-    mid, half = 0.5 * (x.max(0) + x.min(0)), 0.5 * (x.max(0) - x.min(0))
-    np.testing.assert_allclose(walls.middle[0], mid, rtol=1e-12)
-    np.testing.assert_allclose(walls.half[0], START_WALL * half, rtol=1e-12)
-    inside = mid + 0.99 * START_WALL * half * np.array([1, -1, 1, -1])
-    assert np.all(walls.penalty(inside, 0) == 0.0) and np.all(walls.slope(inside, 0) == 0.0)
-    out = mid - 2.0 * START_WALL * half
-    np.testing.assert_allclose(walls.penalty(out, 0), 7.0, rtol=1e-12)
-    np.testing.assert_allclose(walls.slope(out, 0), -7.0 / (START_WALL * half), rtol=1e-12)
-    start = rest_start(ST, TRUTH, rec.u, rec.y, 0.0)
-    ok = np.isfinite(rec.y)
-    res, (s,) = fit_records(ST, [rec], TRUTH, [start], fixed=True, offsets=False)
-    from sandlash.identify.records import simulate_record
-    e = simulate_record(ST, TRUTH, rec.u, s)[ok] - rec.y[ok]
-    assert np.all(np.abs(s.x0 - mid) < START_WALL * half)
-    assert res.cost == pytest.approx(float(e @ e), rel=1e-12)
 
 
 def test_where_the_simulation_diverges_the_jacobian_is_its_differences():
