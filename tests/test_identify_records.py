@@ -108,12 +108,10 @@ def test_the_jacobian_equals_central_differences_of_the_residual(st, theta, offs
     n = st.n1 + st.n2
     per = n + 1 + st.p * int(offsets)
     rows = np.cumsum([0] + [int(np.isfinite(r.y).sum()) for r in records])
-    assert J.shape[0] == rows[-1] + len(records) * n  # the samples, then each record's x(0) penalty rows
     for r in range(len(records)):
         cols = slice(k + r * per, k + (r + 1) * per)
-        outside = np.ones(J.shape[0], dtype=bool)
+        outside = np.ones(rows[-1], dtype=bool)
         outside[rows[r]:rows[r + 1]] = False
-        outside[rows[-1] + r * n:rows[-1] + (r + 1) * n] = False
         assert np.all(J[outside, cols] == 0.0)
     for r, o in enumerate(o0):
         if o is None:  # lambda moves nothing when the band is empty

@@ -53,17 +53,6 @@ __all__ = ["Start", "simulate_record", "rest_start", "fit_records", "dc_gains", 
 # the most directions one forward-mode run of the core carries (its MAX_DIRECTIONS)
 _MAX_DIRECTIONS = 32
 
-# How far a fitted x(0) may go from the states' range before it is penalised: each
-# state's entry of x(0) is free within START_WALL half-ranges of the middle of the range
-# that state takes over the record when the model is simulated from rest (at the fit's
-# starting parameters). Beyond it, a penalty row grows linearly and reaches the
-# record's whole spread one further wall-width out. Without it, a wrong model can fit a
-# weak record with a huge decaying transient from its start (x1(0) = -176 for an o
-# within +/-0.9: examples/identification_held_start.py), and that start then held the
-# likelihood stage to the wrong model. Inside the wall the penalty is exactly zero, so
-# the fit of a start within the states' range is unchanged.
-START_WALL = 10.0
-
 
 @dataclasses.dataclass(frozen=True)
 class Start:
@@ -343,80 +332,24 @@ def _records_problem(st: Structure, records: Sequence[Record], theta0: NDArray[n
             out.append(Start(q[:n].copy(), lo + float(q[n]) * max(hi - lo, 0.0), c))
         return theta, out
 
-    if st.p == 1:
-        spread = np.concatenate([y - y.mean() for y in ys])
-    else:  # each output about its own mean
-        spread = np.concatenate([(r.y - np.nanmean(r.y, axis=0))[ok] * w for r, ok, w in zip(records, oks, weights)])
-    walls = _start_walls(st, theta0, records, float(np.linalg.norm(spread)) or 1.0)
-    rows_x0 = len(records) * n  # the penalty rows, one per record and state
-
     def residual(pp: NDArray[np.float64]) -> NDArray[np.float64]:
         theta, starts = unpack(pp)
         try:
             e = np.concatenate([(simulate_record(st, theta, rec.u, s)[ok] - y) * w
-                                for rec, s, ok, y, w in zip(records, starts, oks, ys, weights)]
-                               + [walls.penalty(s.x0, r) for r, s in enumerate(starts)])
+                                for rec, s, ok, y, w in zip(records, starts, oks, ys, weights)])
         except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
-            return np.full(total + rows_x0, 1e150)
+            return np.full(total, 1e150)
         if not np.all(np.isfinite(e)):
-            return np.full(total + rows_x0, 1e150)
+            return np.full(total, 1e150)
         return np.clip(e, -1e150, 1e150)
 
     jac = _records_jacobian(st, records, oks, weights, offsets=offsets, fixed=fixed,
-                            unpack=unpack, residual=residual, bounds=(lb, ub), walls=walls)
+                            unpack=unpack, residual=residual, bounds=(lb, ub))
+    if st.p == 1:
+        spread = np.concatenate([y - y.mean() for y in ys])
+    else:  # each output about its own mean
+        spread = np.concatenate([(r.y - np.nanmean(r.y, axis=0))[ok] * w for r, ok, w in zip(records, oks, weights)])
     return _Problem(p=p, bounds=(lb, ub), residual=residual, jac=jac, unpack=unpack, spread=spread)
-
-
-@dataclasses.dataclass(frozen=True)
-class _Walls:
-    """The soft bound on each record's x(0) (:data:`START_WALL`): the middle of each
-    state's range, the free half-width around it, and the penalty's weight."""
-
-    middle: NDArray[np.float64]  # (records, n)
-    half: NDArray[np.float64]  # (records, n), inf where there is no bound
-    weight: float
-
-    def penalty(self, x0: NDArray[np.float64], r: int) -> NDArray[np.float64]:
-        """Record r's penalty rows: zero inside the wall, then weight * excess / half."""
-        excess = np.abs(np.asarray(x0) - self.middle[r]) - self.half[r]
-        with np.errstate(invalid="ignore"):
-            return np.where(excess > 0, self.weight * excess / self.half[r], 0.0)
-
-    def slope(self, x0: NDArray[np.float64], r: int) -> NDArray[np.float64]:
-        """The derivatives of :meth:`penalty` along x(0)'s entries."""
-        d = np.asarray(x0) - self.middle[r]
-        active = np.abs(d) > self.half[r]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(active, self.weight * np.sign(d) / self.half[r], 0.0)
-
-
-def _start_walls(st: Structure, theta: NDArray[np.float64], records: Sequence[Record], weight: float) -> _Walls:
-    """Each record's :class:`_Walls`: each state's range over the record when the model
-    ``theta`` is simulated from rest without noise (v(-1) on the band nearest 0), its
-    free half-width START_WALL times half that range (at least 1e-3 of the largest
-    state's half-range, so that a state that does not move is not pinned); no bound
-    where that simulation fails."""
-    n = st.n1 + st.n2
-    d1, m2, d2 = (float(x) for x in theta[st.backlash_slice])
-    model = st.core_model(theta, np.zeros((n, n)), np.eye(st.p), v0=float(np.clip(0.0, -d1, m2 * d2)))
-    middle = np.zeros((len(records), n))
-    half = np.full((len(records), n), np.inf)
-    for r, rec in enumerate(records):
-        u = np.ascontiguousarray(rec.u, dtype=np.float64)
-        try:
-            x = _core.simulate(model, u, np.zeros(n), np.zeros((u.shape[0], n)),
-                               np.zeros((u.shape[0], st.p))).x_clean
-        except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
-            continue
-        if not np.all(np.isfinite(x)):
-            continue
-        lo, hi = x.min(axis=0), x.max(axis=0)
-        h = 0.5 * (hi - lo)
-        if float(h.max()) <= 0.0:
-            continue  # nothing moves (a constant input): no scale to bound by
-        middle[r] = 0.5 * (lo + hi)
-        half[r] = START_WALL * np.maximum(h, 1e-3 * float(h.max()))
-    return _Walls(middle=middle, half=half, weight=weight)
 
 
 def _forward_difference(fun: Callable[[NDArray[np.float64]], NDArray[np.float64]], x: NDArray[np.float64],
@@ -439,7 +372,7 @@ def _records_jacobian(st: Structure, records: Sequence[Record],
                       oks: Sequence[NDArray[np.bool_]], weights: Sequence[NDArray[np.float64]], *, offsets: bool,
                       fixed: bool, unpack: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], list[Start]]],
                       residual: Callable[[NDArray[np.float64]], NDArray[np.float64]],
-                      bounds: tuple[NDArray[np.float64], NDArray[np.float64]], walls: "_Walls"
+                      bounds: tuple[NDArray[np.float64], NDArray[np.float64]]
                       ) -> Union[str, Callable[[NDArray[np.float64]], NDArray[np.float64]]]:
     """The Jacobian of :func:`fit_records`' residual as a callable for least_squares:
     one forward-mode run of the clean output per record (``_core.clean_output_tangent``)
@@ -447,8 +380,7 @@ def _records_jacobian(st: Structure, records: Sequence[Record],
     memory v(-1) = lo + lambda max(hi - lo, 0) carried into the backlash's v0 by the
     chain rule), the offsets' columns analytic. '2-point' where a record needs more
     directions than the core carries; forward differences at a point where the
-    simulation or its tangent run fails. The x(0) penalty's rows (``walls``) follow
-    the samples' rows, analytic."""
+    simulation or its tangent run fails."""
     k, n = st.size, st.n1 + st.n2
     b = st.backlash_slice.start
     kk = 0 if fixed else k  # the parameters' columns
@@ -490,7 +422,7 @@ def _records_jacobian(st: Structure, records: Sequence[Record],
     def tangent_jacobian(pp: NDArray[np.float64]) -> NDArray[np.float64]:
         theta, starts = unpack(pp)
         d1, m2, d2 = (float(x) for x in theta[b:b + 3])
-        J = np.zeros((int(rows[-1]) + len(records) * n, width))
+        J = np.zeros((int(rows[-1]), width))
         for r, (s, ok, w) in enumerate(zip(starts, oks, weights)):
             lam = float(pp[kk + r * per + n])
             o = float(s.x0[0])
@@ -531,8 +463,6 @@ def _records_jacobian(st: Structure, records: Sequence[Record],
                 else:
                     for j, at in enumerate(offset_rows[r]):
                         block[at, c0 + n + 1 + j] = w[at]
-            pen = int(rows[-1]) + r * n  # this record's penalty rows
-            J[pen:pen + n, kk + r * per:kk + r * per + n] = np.diag(walls.slope(s.x0, r))
         norms = np.sqrt(np.einsum("ij,ij->j", J, J))
         J[:, norms * np.sqrt(eps) * np.maximum(1.0, np.abs(pp)) <= resolution] = 0.0
         return J
