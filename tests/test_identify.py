@@ -1109,3 +1109,59 @@ def test_a_wrong_models_start_no_longer_holds_the_likelihood_to_it():
                 assert np.all(np.abs(z[keep]) < 4), z
         assert res.nll < -5301.5, res.nll
         assert res.theta[0] > 0 and res.theta[1] < 0.8  # not the wrong model's L1
+
+
+def test_overlapping_identifications_keep_the_blas_limit_until_the_last_ends(monkeypatch):
+    """The BLAS limit is process-wide: with two identify calls overlapping in threads,
+    one limit is set by the first to start and restored once, by the last to end
+    (each call setting and restoring its own would lift it under a call still running,
+    or leave it behind). threadpoolctl's limiter is replaced by one that records."""
+    import threading
+
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import sandlash.identify as ident
+
+    events: list[str] = []
+
+    class Recorder:
+        def __init__(self, limits=None, user_api=None):
+            assert (limits, user_api) == (1, "blas")
+            events.append("limit")
+
+        def restore_original_limits(self):
+            events.append("restore")
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.restore_original_limits()
+
+    class Stop(Exception):
+        pass
+
+    inside = threading.Barrier(2)
+    first_left = threading.Event()
+
+    def probe(*args, **kwargs):
+        inside.wait(timeout=30)
+        if threading.current_thread().name == "second":
+            first_left.wait(timeout=30)
+            events.append("second still running")
+        raise Stop
+
+    def run(name):
+        try:
+            identify(np.zeros(10), np.zeros(10), (2, 2))
+        except Stop:
+            pass
+        if name == "first":
+            first_left.set()
+
+    monkeypatch.setattr(threadpoolctl, "threadpool_limits", Recorder)
+    monkeypatch.setattr(ident, "_split_records", probe)
+    a = threading.Thread(target=run, args=("first",), name="first")
+    b = threading.Thread(target=run, args=("second",), name="second")
+    a.start(), b.start()
+    a.join(timeout=60), b.join(timeout=60)
+    assert events == ["limit", "second still running", "restore"]

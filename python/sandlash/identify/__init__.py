@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import threading
 import warnings
 from typing import Any, Callable, Optional, Sequence, TypeVar, Union, cast
 
@@ -602,11 +603,42 @@ def _one_blas_thread(fn: _F) -> _F:
     pools, a Dask worker) wants."""
     @functools.wraps(fn)
     def held(*args: Any, **kwargs: Any) -> Any:
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(limits=1, user_api="blas"):
+        _BLAS_HOLD.enter()
+        try:
             return fn(*args, **kwargs)
+        finally:
+            _BLAS_HOLD.leave()
     return cast(_F, held)
+
+
+class _BlasHold:
+    """The process's one BLAS limit for identify: the limit is process-wide, so the
+    first of overlapping calls (threads: a user's, a Dask worker's) sets it and the last
+    to leave restores the caller's setting (each call restoring its own would leave the
+    limit on, or lift it under a call still running)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._active = 0
+        self._limiter: Any = None
+
+    def enter(self) -> None:
+        with self._lock:
+            if self._active == 0:
+                from threadpoolctl import threadpool_limits
+
+                self._limiter = threadpool_limits(limits=1, user_api="blas")
+            self._active += 1
+
+    def leave(self) -> None:
+        with self._lock:
+            self._active -= 1
+            if self._active == 0 and self._limiter is not None:
+                self._limiter.restore_original_limits()
+                self._limiter = None
+
+
+_BLAS_HOLD = _BlasHold()
 
 
 @_one_blas_thread
@@ -799,7 +831,7 @@ def identify(
     pe: Optional[PredictionResult] = None
     fits: list[PredictionResult] = []  # every likelihood fit made: rivals of the best
     tagged: list[tuple[PredictionResult, tuple[int, int]]] = []  # the rounds' fits, each with (round, start)
-    lik: dict[str, Any] = {}  # the likelihood's records, made once (see _one_round)
+    lik: dict[str, Any] = {}  # the best fit's records and starts, and the least simulation cost (see _one_round)
     tried = 0
     failure = ""
     verdict: tuple[list[str], str, Optional[NDArray[np.float64]]] = ([], "", None)
@@ -1259,11 +1291,21 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
     sd = np.sqrt(np.diag(cov_c))
     rivals: dict[str, tuple[float, float]] = {}
     for p in fits:
-        gap = p.nll - best.nll
-        if p is best or not (gap <= LR_HALF_CHI2 or (p.converged and gap <= JOINT_HALF_CHI2)):
+        if p is best:
             continue
         theta_p = _comparable(st, offsets, p.theta)[0]
         far = np.abs(theta_p - theta_b) > 2.0 * sd[:k]
+        if not far.any():
+            continue
+        # a rival's -log L is at its own start; on the best's records (the best's
+        # start) it can be lower or higher: the smaller gap counts (towards refusing)
+        gap = p.nll - best.nll
+        if p.converged or gap > LR_HALF_CHI2:
+            again = f(_z(p))
+            if np.isfinite(again):
+                gap = min(gap, again - best.nll)
+        if not (gap <= LR_HALF_CHI2 or (p.converged and gap <= JOINT_HALF_CHI2)):
+            continue
         for i in np.flatnonzero(far):
             if names[i] not in rivals or gap < rivals[names[i]][0]:
                 rivals[names[i]] = (gap, float(theta_p[i]))
