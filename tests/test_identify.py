@@ -1094,7 +1094,7 @@ def test_a_wrong_models_start_no_longer_holds_the_likelihood_to_it():
     offsets: examples/identification_held_start.py)."""
     sc = scenarios.paper_xaxis()
     y = sandlash.simulate(sc.system, sc.u, seed=6000).y[:, 0]
-    for offsets in (True,):  # identify's default (the case the x(0) wall alone left wrong)
+    for offsets in (True,):  # identify's default (44 standard errors off before)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
