@@ -1165,3 +1165,25 @@ def test_overlapping_identifications_keep_the_blas_limit_until_the_last_ends(mon
     a.start(), b.start()
     a.join(timeout=60), b.join(timeout=60)
     assert events == ["limit", "second still running", "restore"]
+
+
+def test_a_record_that_starts_at_rest_at_a_distant_level_is_identified():
+    """An axis held at rest at input level 10 before its record starts, then driven by
+    a random binary input of +/-1: its states start far from any the record's input
+    drives them to (L2's near 375, where the input keeps them within about +/-9), a
+    real transient the start must be free to explain. A soft bound on x(0) at 10
+    times the states' range refused this record (review of 2026-12-16); identify
+    returns it with the seven linear parameters and the play referred to the input
+    within 3 standard errors."""
+    pre = np.full(3000, 10.0)
+    u = np.concatenate([pre, random_binary(3000, seed=10)])
+    y = sandlash.simulate(XAXIS, u, seed=1).y[3000:, 0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = identify(u[3000:], y, (2, 2), dt=0.02)
+    linear = [0, 1, 2, 3, 7, 8, 9]
+    z = (res.theta[linear] - TRUTH[linear]) / res.se[linear]
+    assert np.all(np.abs(z) < 3), z
+    from sandlash.identify.records import play
+
+    assert abs(res.play_u - play(ST, TRUTH)[0]) < 3 * res.play_u_std
