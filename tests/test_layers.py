@@ -30,7 +30,7 @@ PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "python" / "sandlash"
 
 # Each layer in tiers, from the top (the architecture's arrows): a module imports its
 # own tier and the tiers below it, never one above.
-APPLICATION_TIERS = ({"cli"}, {"fleet", "compare", "reproduce", "report", "stream"}, {"plots", "io", "scenarios"})
+APPLICATION_TIERS = ({"cli"}, {"fleet", "compare", "reproduce", "report", "stream"}, {"plots", "io", "scenarios", "codegen"})
 DOMAIN_TIERS = ({"identify", "track"}, {"estimators", "simulate"}, {"model", "inputs", "evaluate", "frames"},
                 {"_core", "_checks", "_parallel"})
 TIERS = APPLICATION_TIERS + DOMAIN_TIERS

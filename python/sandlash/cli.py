@@ -461,6 +461,7 @@ FILE_ARGUMENTS: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...
     "compare": (("system", "input"), (), ("out",)),
     "reproduce": ((), (), ("out",)),
     "info": (("system",), (), ()),
+    "codegen": (("system",), ("out",), ()),
 }
 
 # The suffixes --plot may have (the figures are PNG).
@@ -714,6 +715,24 @@ def _fmt(a: ArrayLike) -> str:
 def _span(first: int, last: int) -> str:
     """The output columns y_first .. y_last, one name when they are one."""
     return f"y_{first}" if first == last else f"y_{first} .. y_{last}"
+
+
+def cmd_codegen(args: argparse.Namespace) -> int:
+    from . import codegen, io
+
+    _check_output_folders(args.out)
+    try:
+        prefix = codegen.check_prefix(args.prefix)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    sc = _load_system(args.system)
+    source = args.system if args.system in scenarios.NAMES else os.path.basename(args.system)
+    text = codegen.header_text(sc, source, prefix=prefix, version=version())
+    io.write_text(args.out, text)
+    if args.out != "-":
+        print(f"wrote {args.out}: {sc.name} (n1 = {sc.system.n1}, n2 = {sc.system.n2}, p = {sc.system.p}) as C "
+              f"constants and {prefix}_build(); include it after sandlash.h's folder is on the include path")
+    return 0
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -1217,6 +1236,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--toml", action="store_true", help="print as a system TOML file")
     add_output_options(p)
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("codegen", help="write a system as a C header for firmware (sandlash.h's C API)",
+                       description="Write SYSTEM (a scenario name, a system TOML, or the file `identify` wrote) "
+                                   "as a C header: its matrices, backlash, noise and the filters' prior as "
+                                   "full-precision constants, and static inline functions PREFIX_build() and "
+                                   "PREFIX_filter_init() that build the model and start a filter through "
+                                   "include/sandlash.h (docs/firmware.md).")
+    p.add_argument("system", metavar="SYSTEM")
+    p.add_argument("--out", required=True, help="the header to write (.h), or - for standard output")
+    p.add_argument("--prefix", default="sandlash_model",
+                   help="prefix of the header's symbols, a C identifier (default sandlash_model)")
+    add_output_options(p)
+    p.set_defaults(func=cmd_codegen)
 
     p = sub.add_parser("track", help="track a growing backlash (d1, d2) online from a CSV of u and y",
                        description="Track the backlash half-widths d1 and d2 (and with --track-m2 the falling "

@@ -1,0 +1,52 @@
+# examples/c: sandlash's C API from plain C.
+#
+#     make -C examples/c                        # the model of paper-sim
+#     make -C examples/c MODEL=path/to/axis.h   # a header from `sandlash codegen SYSTEM --out axis.h`
+#
+# builds build/estimate (and build/bench) against the static library
+# target/release/libsandlash_ffi.a, which cargo builds in release first.
+
+ROOT    := $(abspath ../..)
+CC      ?= cc
+CFLAGS  ?= -O2 -std=c99 -Wall -Wextra -Werror
+CARGO   ?= cargo
+SANDLASH ?= $(ROOT)/.venv/bin/sandlash
+BUILD   := build
+LIB     := $(ROOT)/target/release/libsandlash_ffi.a
+# what the static library needs from the system (rustc --print native-static-libs)
+LDLIBS  := -lgcc_s -lutil -lrt -lpthread -lm -ldl -lc
+
+# the default model: paper-sim, generated from the package in the repository's .venv
+MODEL   ?= $(BUILD)/paper-sim.h
+MODEL_ABS := $(abspath $(MODEL))
+
+.PHONY: all lib clean FORCE
+all: $(BUILD)/estimate $(BUILD)/bench
+
+# cargo decides whether anything changed
+lib:
+	cd $(ROOT) && $(CARGO) build -p sandlash-ffi --release --quiet
+
+$(LIB): lib
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/paper-sim.h: | $(BUILD)
+	$(SANDLASH) codegen paper-sim --out $@ --quiet
+
+# the model the programs include: a copy of MODEL, replaced only when MODEL's content
+# differs, so that another MODEL rebuilds them and the same one does not
+$(BUILD)/model.h: $(MODEL) FORCE | $(BUILD)
+	cmp -s $(MODEL_ABS) $@ || cp $(MODEL_ABS) $@
+
+FORCE:
+
+$(BUILD)/estimate: estimate.c $(BUILD)/model.h $(ROOT)/include/sandlash.h lib
+	$(CC) $(CFLAGS) -I$(ROOT)/include -I$(BUILD) -o $@ estimate.c $(LIB) $(LDLIBS)
+
+$(BUILD)/bench: bench.c $(BUILD)/model.h $(ROOT)/include/sandlash.h lib
+	$(CC) $(CFLAGS) -I$(ROOT)/include -I$(BUILD) -o $@ bench.c $(LIB) $(LDLIBS)
+
+clean:
+	rm -rf $(BUILD)
