@@ -37,6 +37,10 @@ test-rust:
 	# and build as no_std with serde
 	cargo test -p sandlash-core --no-default-features --quiet
 	cargo check -p sandlash-core --no-default-features --features serde --quiet
+	# the C API: bad input through raw pointers, bit-equality with the core, no
+	# allocation in init/step (a counting allocator), and include/sandlash.h against
+	# a fresh cbindgen generation (SANDLASH_WRITE_HEADER=1 rewrites it)
+	cargo test -p sandlash-ffi --quiet
 
 # the package's types, checked against the extension's stub python/sandlash/_core.pyi
 typecheck: build

@@ -106,7 +106,8 @@ impl Model {
     /// checks it.)
     pub fn new(spec: &ModelSpec<'_>) -> Result<Model, Error> {
         let (n1, n2, p) = (spec.n1, spec.n2, spec.p);
-        let n = n1 + n2;
+        // saturating: a caller's huge n1 or n2 is refused below as too large, not an overflow
+        let n = n1.saturating_add(n2);
         if n1 == 0 {
             return Err(Error::Invalid { field: "n1", reason: "must be at least 1" });
         }
