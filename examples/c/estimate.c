@@ -51,7 +51,8 @@ static int split(char *line, char **fields) {
     return count;
 }
 
-/* A number of the record: "" and "nan" give NaN when `missing_ok`, else an error. */
+/* A number of the record: "" and "nan" give NaN when `missing_ok`, else an error;
+ * an infinite number (inf, 1e999) is an error. */
 static int number(const char *text, int missing_ok, double *out) {
     while (*text == ' ') text++;
     if (*text == '\0') {
@@ -62,7 +63,7 @@ static int number(const char *text, int missing_ok, double *out) {
     double x = strtod(text, &end);
     while (*end == ' ') end++;
     if (*end != '\0') return 0;
-    if (isnan(x) && !missing_ok) return 0;
+    if (isinf(x) || (isnan(x) && !missing_ok)) return 0;
     *out = x;
     return 1;
 }
@@ -142,15 +143,16 @@ int main(int argc, char **argv) {
         }
         for (int j = 0; j < P; j++)
             if (!number(fields[y_col[j]], 1, &y[j])) {
-                fprintf(stderr, "estimate: row %ld, column y: '%s' is not a number\n", row, fields[y_col[j]]);
+                fprintf(stderr, "estimate: row %ld, column y: '%s' is not a finite number or empty/nan (missing)\n", row,
+                    fields[y_col[j]]);
                 return 2;
             }
         if (row > 0) {
             /* the step from k - 1 to k with u(k-1) and y(k) */
             s = sandlash_filter_step(filter_buf, model_buf, u_prev, y, P, NULL);
             if (s != SANDLASH_STATUS_OK) {
-                fprintf(stderr, "estimate: row %ld: ", row);
-                die("step", s);
+                fprintf(stderr, "estimate: row %ld: %s (%s)\n", row, sandlash_last_error_message(), sandlash_status_name(s));
+                return 2;
             }
         }
         print_row(row, filter_buf);
