@@ -9,12 +9,15 @@ the Makefile of examples/c runs) and reused by every model.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pathlib
 import re
 import shutil
 import subprocess
 import sys
+
+from typing import Optional
 
 import numpy as np
 import pytest
@@ -26,13 +29,43 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "c"
 SANDLASH = pathlib.Path(sys.executable).parent / "sandlash"
 METHODS = ("mkf", "skf", "kf", "ukf")
-SYSTEMS = ("paper-sim", "paper-xaxis", str(ROOT / "examples" / "systems" / "xaxis-motor-load.toml"))
+SYSTEMS = ("paper-sim", "paper-xaxis", str(ROOT / "examples" / "systems" / "xaxis-motor-load.toml"), "identified")
+IDS = ["paper-sim", "paper-xaxis", "motor-load", "identified"]
+# a system file as `sandlash identify` writes one: paper-xaxis with an output offset, a
+# correlated prior whose largest eigenvalue exceeds the ukf's cap of 1 (so the ukf's
+# clipped prior matters) and an [identified] table
+IDENTIFIED_TABLE = """
+[identified]
+play_u = 0.012
+play_u_std = 0.001
+play_y_1 = 0.004
+play_y_1_std = 0.0003
+fit = 0.97
+converged = true
+criterion = "prediction-error"
+offsets_estimated = true
+steps = 2000
+"""
+
+
+def _identified_file(folder: pathlib.Path) -> pathlib.Path:
+    sc = scenarios.get("paper-xaxis")
+    n = sc.system.n
+    P0 = 0.5 * np.eye(n) + 0.9 * np.ones((n, n))
+    system = dataclasses.replace(sc.system, offset=np.array([0.123456789012345]))
+    sc = dataclasses.replace(sc, name="identified", system=system, prior_P0=P0, prior_x0=np.full(n, 0.01))
+    path = folder / "identified.toml"
+    path.write_text(io.scenario_to_toml(sc) + IDENTIFIED_TABLE)
+    return path
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None or shutil.which("cargo") is None,
                                 reason="no C compiler (cc), make or cargo on PATH: the C example cannot be built")
 
 
-def _scenario(spec: str) -> scenarios.Scenario:
+def _scenario(spec: str, folder: Optional[pathlib.Path] = None) -> scenarios.Scenario:
+    if spec == "identified":
+        assert folder is not None
+        return io.load_scenario(_identified_file(folder))
     return scenarios.get(spec) if spec in scenarios.NAMES else io.load_scenario(spec)
 
 
@@ -47,7 +80,7 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pathlib.Path]:
     programs = {}
     for i, spec in enumerate(SYSTEMS):
         header = base / f"model{i}.h"
-        done = _codegen(spec, header)
+        done = _codegen(str(_identified_file(base)) if spec == "identified" else spec, header)
         assert done.returncode == 0, done.stderr
         build = base / f"build{i}"
         make = subprocess.run(["make", "-C", str(EXAMPLE), f"MODEL={header}", f"BUILD={build}", f"SANDLASH={SANDLASH}",
@@ -80,9 +113,9 @@ def _write_csv(path: pathlib.Path, u: np.ndarray, y: np.ndarray) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-@pytest.mark.parametrize("spec", SYSTEMS, ids=["paper-sim", "paper-xaxis", "motor-load"])
+@pytest.mark.parametrize("spec", SYSTEMS, ids=IDS)
 def test_c_estimate_equals_the_python_api(built: dict[str, pathlib.Path], spec: str, tmp_path: pathlib.Path) -> None:
-    sc = _scenario(spec)
+    sc = _scenario(spec, tmp_path)
     s = sc.system
     u, y = _record(sc, 300, seed=3)
     data = tmp_path / "data.csv"
@@ -104,6 +137,8 @@ def test_c_estimate_equals_the_python_api(built: dict[str, pathlib.Path], spec: 
         np.testing.assert_array_equal(table[:, 2 + s.n], est.updated.astype(float))
         # row 0 is the prior
         np.testing.assert_array_equal(table[0, 1:1 + s.n], sc.prior_x0)
+    if spec == "identified":
+        assert s.offset[0] == 0.123456789012345 and np.linalg.eigvalsh(sc.prior_P0).max() > 1.0
 
 
 def test_c_estimate_matches_the_command_line_file(built: dict[str, pathlib.Path], tmp_path: pathlib.Path) -> None:
