@@ -318,3 +318,40 @@ fn init_step_and_reads_allocate_nothing() {
     COUNTING.with(|c| c.set(false));
     assert_eq!((v.len(), ALLOCATIONS.load(Ordering::SeqCst)), (10, 1));
 }
+
+#[test]
+fn filters_on_threads_sharing_one_model_equal_the_same_filters_run_alone() {
+    // the thread rule: distinct filters over one model may step at the same time
+    let p = paper();
+    let mut model = buffer(sandlash_model_size());
+    let mm = model.as_mut_ptr() as *mut core::ffi::c_void;
+    assert_eq!(unsafe { sandlash_model_init(mm, model.len() * 8, &arrays(&p)) }, SandlashStatus::Ok);
+    let model_addr = mm as usize;
+    let run = move |method: i32| -> Vec<u64> {
+        let mm = model_addr as *const core::ffi::c_void;
+        let mut filter = buffer(sandlash_filter_size());
+        let ff = filter.as_mut_ptr() as *mut core::ffi::c_void;
+        let (x0, p0) = ([0.2; 4], identity(4));
+        let mut out = Vec::new();
+        unsafe {
+            assert_eq!(sandlash_filter_init(ff, filter.len() * 8, mm, method, x0.as_ptr(), 4, p0.as_ptr(), 16), SandlashStatus::Ok);
+            for k in 0..2000 {
+                let y = [0.3 * (0.01 * k as f64).sin()];
+                assert_eq!(sandlash_filter_step(ff, mm, 4.0 * (0.01 * k as f64).sin(), y.as_ptr(), 1, null_mut()), SandlashStatus::Ok);
+                let mut x = [0.0; 4];
+                assert_eq!(sandlash_filter_x(ff, x.as_mut_ptr(), 4), SandlashStatus::Ok);
+                out.extend(x.map(f64::to_bits));
+            }
+        }
+        out
+    };
+    let alone: Vec<Vec<u64>> = (0..4).map(run).collect();
+    let together: Vec<Vec<u64>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..8).map(|i| s.spawn(move || run(i % 4))).collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (i, t) in together.iter().enumerate() {
+        assert!(*t == alone[i % 4], "method {} on a thread differs", i % 4);
+    }
+    drop(model);
+}
