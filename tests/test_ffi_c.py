@@ -213,5 +213,15 @@ def test_codegen_refuses_with_one_line(tmp_path: pathlib.Path) -> None:
     assert done.returncode == 2 and "does not exist" in done.stderr
     assert not (tmp_path / "a.h").exists()
     assert len(done.stderr.strip().splitlines()) == 1
-    env_free = _codegen("paper-sim", pathlib.Path(os.devnull))
-    assert env_free.returncode == 0
+    assert _codegen("paper-sim", pathlib.Path(os.devnull)).returncode == 0
+    # an output that is the input is refused before any work, the input untouched
+    system = tmp_path / "axis.toml"
+    system.write_text(io.scenario_to_toml(scenarios.get("paper-xaxis")))
+    before = system.read_bytes()
+    done = _codegen(str(system), system)
+    assert done.returncode == 2 and "is the same file as input SYSTEM" in done.stderr, done.stderr
+    assert system.read_bytes() == before
+    # standard output
+    done = subprocess.run([str(SANDLASH), "codegen", "paper-sim", "--out", "-"], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.startswith("/* sandlash_model: ") and done.stderr == ""
+    assert done.stdout.rstrip().endswith("#endif /* SANDLASH_MODEL_H */")
