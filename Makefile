@@ -56,6 +56,8 @@ bench: build
 	$(PY) benchmarks/bench_filters.py
 	$(PY) benchmarks/bench_estimators.py
 	$(PY) benchmarks/bench_identify.py
+	# the filters from C (examples/c) against the Python API, and the state sizes
+	$(PY) benchmarks/bench_c.py
 
 # An abi3 wheel (CPython >= 3.10) tagged manylinux2014 in dist/, for users without
 # Rust: cross-linked by zig (from PyPI) against glibc 2.17. Its own build in
