@@ -225,3 +225,18 @@ def test_codegen_refuses_with_one_line(tmp_path: pathlib.Path) -> None:
     done = subprocess.run([str(SANDLASH), "codegen", "paper-sim", "--out", "-"], capture_output=True, text=True)
     assert done.returncode == 0 and done.stdout.startswith("/* sandlash_model: ") and done.stderr == ""
     assert done.stdout.rstrip().endswith("#endif /* SANDLASH_MODEL_H */")
+
+
+def test_the_c_api_refuses_bad_input_as_c_sees_it(built: dict[str, pathlib.Path]) -> None:
+    """examples/c/check.c: NULL, small and misaligned buffers, uninitialised states, an
+    unknown method, a non-finite prior, wrong lengths, and the tracker (its config
+    struct laid out as the header says), each with the expected status and message."""
+    build = built["paper-sim"].parent
+    header = build.parent / "model0.h"  # paper-sim's, from the fixture
+    make = subprocess.run(["make", "-C", str(EXAMPLE), f"MODEL={header}", f"BUILD={build}", f"SANDLASH={SANDLASH}",
+                           str(build / "check")], capture_output=True, text=True)
+    assert make.returncode == 0, make.stdout + make.stderr
+    done = subprocess.run([str(build / "check")], capture_output=True, text=True)
+    lines = done.stdout.splitlines()
+    assert done.returncode == 0 and all(line.startswith("ok ") for line in lines), done.stdout
+    assert len(lines) == 21

@@ -3,7 +3,7 @@
 #     make -C examples/c                        # the model of paper-sim
 #     make -C examples/c MODEL=path/to/axis.h   # a header from `sandlash codegen SYSTEM --out axis.h`
 #
-# builds build/estimate (and build/bench) against the static library
+# builds build/estimate (and build/bench, build/check) against the static library
 # target/release/libsandlash_ffi.a, which cargo builds in release first.
 
 ROOT    := $(abspath ../..)
@@ -21,7 +21,7 @@ MODEL   ?= $(BUILD)/paper-sim.h
 MODEL_ABS := $(abspath $(MODEL))
 
 .PHONY: all lib clean FORCE
-all: $(BUILD)/estimate $(BUILD)/bench
+all: $(BUILD)/estimate $(BUILD)/bench $(BUILD)/check
 
 # cargo decides whether anything changed
 lib:
@@ -47,6 +47,9 @@ $(BUILD)/estimate: estimate.c $(BUILD)/model.h $(ROOT)/include/sandlash.h lib
 
 $(BUILD)/bench: bench.c $(BUILD)/model.h $(ROOT)/include/sandlash.h lib
 	$(CC) $(CFLAGS) -I$(ROOT)/include -I$(BUILD) -o $@ bench.c $(LIB) $(LDLIBS)
+
+$(BUILD)/check: check.c $(BUILD)/model.h $(ROOT)/include/sandlash.h lib
+	$(CC) $(CFLAGS) -I$(ROOT)/include -I$(BUILD) -o $@ check.c $(LIB) $(LDLIBS)
 
 clean:
 	rm -rf $(BUILD)
