@@ -37,6 +37,10 @@ test-rust:
 	# and build as no_std with serde
 	cargo test -p sandlash-core --no-default-features --quiet
 	cargo check -p sandlash-core --no-default-features --features serde --quiet
+	# the C API: bad input through raw pointers, bit-equality with the core, no
+	# allocation in init/step (a counting allocator), and include/sandlash.h against
+	# a fresh cbindgen generation (SANDLASH_WRITE_HEADER=1 rewrites it)
+	cargo test -p sandlash-ffi --quiet
 
 # the package's types, checked against the extension's stub python/sandlash/_core.pyi
 typecheck: build
@@ -52,6 +56,8 @@ bench: build
 	$(PY) benchmarks/bench_filters.py
 	$(PY) benchmarks/bench_estimators.py
 	$(PY) benchmarks/bench_identify.py
+	# the filters from C (examples/c) against the Python API, and the state sizes
+	$(PY) benchmarks/bench_c.py
 
 # An abi3 wheel (CPython >= 3.10) tagged manylinux2014 in dist/, for users without
 # Rust: cross-linked by zig (from PyPI) against glibc 2.17. Its own build in
