@@ -1320,13 +1320,9 @@ def _one_line_warnings(held: list[str], quiet: bool = False) -> Iterator[None]:
 
 def _message(exc: BaseException) -> str:
     """An exception as one line, naming the file where the exception knows it."""
-    if isinstance(exc, OSError) and exc.strerror:
-        message = exc.strerror
-        if exc.filename and str(exc.filename) not in message:
-            message = f"{exc.filename}: {message}"
-    else:
-        message = str(exc) or type(exc).__name__
-    return " ".join(message.split())
+    from . import io
+
+    return io.one_line(exc)
 
 
 def _kept(args: argparse.Namespace) -> str:

@@ -213,13 +213,7 @@ def _record_chunks(path: str, system: SandwichSystem, chunk_rows: int) -> Iterat
 
 def _one_line(exc: BaseException, paths: Sequence[str]) -> str:
     """An exception as one line that names the file (prefixed when it does not)."""
-    if isinstance(exc, OSError) and exc.strerror:
-        text = exc.strerror
-        if exc.filename and str(exc.filename) not in text:
-            text = f"{exc.filename}: {text}"
-    else:
-        text = str(exc) or type(exc).__name__
-    text = " ".join(text.split())
+    text = io.one_line(exc)
     if not isinstance(exc, (ValueError, OSError, ArithmeticError, RuntimeError)):
         text = f"{type(exc).__name__}: {text}"
     if not any(p in text for p in paths):

@@ -88,6 +88,9 @@ _T = TypeVar("_T")
 
 __all__ = [
     "InputError",
+    "one_line",
+    "sample_time",
+    "common_sample_time",
     "atomic_write",
     "write_text",
     "write_png",
@@ -3009,6 +3012,30 @@ def load_checkpoint(path: PathLike, system: SandwichSystem) -> Union[StreamingFi
         return StreamingFilter.from_checkpoint(data, system)
     except ValueError as exc:
         raise InputError(str(exc), path) from None
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as one line of text, naming the file where the exception knows it
+    (an OSError's file name before its reason); the CLI's error line and a fleet's
+    failed row both use it.
+
+    Parameters
+    ----------
+    exc : BaseException
+        The exception.
+
+    Returns
+    -------
+    str
+        Its message (or its type's name when it has none), whitespace collapsed.
+    """
+    if isinstance(exc, OSError) and exc.strerror:
+        message = exc.strerror
+        if exc.filename and str(exc.filename) not in message:
+            message = f"{exc.filename}: {message}"
+    else:
+        message = str(exc) or type(exc).__name__
+    return " ".join(message.split())
 
 
 # --- a record's sample time (identify and fleet identify) ---------------------------------
