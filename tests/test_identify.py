@@ -215,6 +215,24 @@ def test_prediction_fit_on_noisy_data_is_within_its_standard_errors():
     assert 0.5e-5 < res.q1 < 2e-5
 
 
+def test_prediction_fit_takes_the_start_from_its_first_forward_mode_run():
+    """The start's -log L comes from the first scoring step's forward-mode run (one
+    run for both): the same number as the plain unscented filter gives there, to
+    rounding, and one filter run the fewer (max_iterations=0: the information at the
+    start, from one run)."""
+    from sandlash.identify.batch import Likelihood, default_P0, parameter_bounds
+
+    u = random_binary(1500, seed=6)
+    y = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=61).y[:, 0]
+    start = TRUTH * (1 + 0.05 * np.random.default_rng(2).uniform(-1, 1, TRUTH.shape))
+    noise = (1e-5, 1e-5, 1e-4)
+    res = prediction_fit(ST, Record(u, y), start, noise, max_iterations=0)
+    z = np.concatenate([np.clip(start, *parameter_bounds(ST)), np.log(noise)])
+    plain = Likelihood(ST, Record(u, y), np.zeros(4), default_P0(ST, Record(u, y)))(z)
+    assert res.nll == pytest.approx(plain, rel=1e-12, abs=1e-8)
+    assert res.evaluations == 1 and np.all(np.isfinite(res.cov[:ST.size, :ST.size]))
+
+
 def test_simulation_standard_errors_at_a_bound_and_a_singular_information():
     from sandlash.identify import _simulation_se
     from sandlash.identify.batch import inverse_information
@@ -1187,3 +1205,36 @@ def test_a_record_that_starts_at_rest_at_a_distant_level_is_identified():
     from sandlash.identify.records import play
 
     assert abs(res.play_u - play(ST, TRUTH)[0]) < 3 * res.play_u_std
+
+
+def test_the_brief_fits_run_on_the_first_samples_and_every_cost_on_the_whole_record(monkeypatch):
+    """Records longer than twice BRIEF_SAMPLES: each start's brief fit sees the first
+    BRIEF_SAMPLES samples (shared by the records in proportion to their lengths),
+    the refined fits the whole records; the result still recovers the truth."""
+    import sandlash.identify as ident
+    from sandlash.identify import BRIEF_SAMPLES, _brief_records
+
+    shares = _brief_records([Record(np.zeros(3000), np.zeros(3000)), Record(np.zeros(1000), np.zeros(1000))])
+    assert [r.steps for r in shares] == [int(np.ceil(3000 * BRIEF_SAMPLES / 4000)),
+                                         int(np.ceil(1000 * BRIEF_SAMPLES / 4000))]
+    short = [Record(np.zeros(2 * BRIEF_SAMPLES), np.zeros(2 * BRIEF_SAMPLES))]
+    assert _brief_records(short) is short
+    u = random_binary(4000, seed=21)
+    y = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=22).y[:, 0]
+    seen: list[tuple[int, int]] = []
+    real = ident.fit_records
+
+    def spy(st, recs, theta, starts, **kw):
+        seen.append((sum(r.steps for r in recs), kw.get("max_evaluations", 400)))
+        return real(st, recs, theta, starts, **kw)
+
+    monkeypatch.setattr(ident, "fit_records", spy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = identify(u, y, (2, 2), dt=0.02)
+    brief = [s for s in seen if s[1] == 40]
+    assert len(brief) == res.starts and all(s[0] == BRIEF_SAMPLES for s in brief)
+    assert all(s[0] == 4000 for s in seen if s[1] != 40) and any(s[1] != 40 for s in seen)
+    # (with the offset estimated the record sees d1 + m2 d2, not its split: the rest)
+    keep = [i for i in range(ST.size) if i not in (4, 6)]
+    assert np.all(np.abs(res.theta - TRUTH)[keep] < 4 * res.se[keep]), (res.theta - TRUTH) / res.se

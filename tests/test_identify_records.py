@@ -169,3 +169,27 @@ def test_a_column_below_rounding_is_zero_and_the_fit_still_recovers_the_truth():
     keep = [0, 1, 2, 3, 4, 7, 8, 9]
     np.testing.assert_allclose(res.theta[keep], TRUTH[keep], rtol=1e-6)
     assert res.cost < 1e-12 * float(np.sum(y ** 2))
+
+
+@pytest.mark.parametrize("st, theta, offset", [(ST, TRUTH, np.array([0.3])), (ST_M, THETA_M, np.array([0.2, -0.4]))])
+def test_records_cost_is_the_sum_of_squared_simulation_errors(st, theta, offset):
+    """records_cost against the simulation error summed by hand over the observed
+    samples (with two outputs each divided by its spread over the records, as
+    fit_records weighs them), and fit_records' own cost at its result."""
+    from sandlash.identify.records import records_cost, simulate_record
+
+    records = _records(st, theta, 2, offset)
+    starts = _starts(st, theta, records, offset, [0.3, 0.6], [0.2, -0.5])
+    pooled = np.vstack([r.y.reshape(N, -1) for r in records])
+    scale = np.nanstd(pooled, axis=0) if st.p > 1 else np.ones(1)
+    total, spread = 0.0, 0.0
+    for rec, s in zip(records, starts):
+        y = rec.y.reshape(N, -1)
+        e = (simulate_record(st, theta, rec.u, s).reshape(N, -1) - y) / scale
+        total += float(np.nansum(e ** 2))
+        spread += float(np.nansum(((y - np.nanmean(y, axis=0)) / scale) ** 2))
+    cost, fit = records_cost(st, records, theta, starts)
+    assert cost == pytest.approx(total, rel=1e-9)
+    assert fit == pytest.approx(1.0 - np.sqrt(total / spread), rel=1e-9)
+    res, fitted = fit_records(st, records, theta, starts, max_evaluations=5)
+    assert records_cost(st, records, res.theta, fitted)[0] == pytest.approx(res.cost, rel=1e-9)

@@ -42,7 +42,8 @@ from .. import _checks, frames
 from ..model import Backlash, SandwichSystem, covariance
 from .batch import (FD_STEPS, MAX_CONDITION, Likelihood, PredictionResult, Record, SimulationResult, default_P0,
                     inverse_information, parameter_bounds, parts, prediction_fit, Records, simulate_output, simulation_fit)
-from .records import Start, centred, dc_gains, fit_records, play, play_std, rest_start, simulate_record
+from .records import (Start, centred, dc_gains, fit_records, play, play_std, records_cost, rest_start,
+                      simulate_record)
 from .checks import IdentificationWarning, check_record
 from .recursive import RecursiveResult, recursive_pls
 from .structure import Normalised, Structure, difference_equation, from_difference_equation, normalise
@@ -1245,20 +1246,28 @@ def _undetermined(st: Structure, rec: Records, best: PredictionResult, fits: Seq
                                           "parameters apart"), cov
     f = Likelihood(st, rec, x0, P0)
     z = _z(best)
+    lb, ub = parameter_bounds(st)
+    box = (np.concatenate([lb, np.full(st.noise_size, -60.0)]), np.concatenate([ub, np.full(st.noise_size, 20.0)]))
 
     def profile_rise(i: int, zz: NDArray[np.float64]) -> float:
         """-log L at zz, then with every parameter but i refitted from there (the
         profile likelihood at zz[i]), less the best's; the refit only lowers it."""
-        start = f(zz)
-        if not np.isfinite(start) or start - best.nll < QUADRATIC_LEAST:
+        # inside the fit's box, the fit's start is zz itself, and a start already too
+        # flat stops there (the refit would only lower it); outside, the fit starts
+        # from zz moved into the box, so zz's own -log L is taken first
+        inside = bool(np.all((zz >= box[0]) & (zz <= box[1])))
+        start = np.inf if inside else f(zz)
+        if not inside and (not np.isfinite(start) or start - best.nll < QUADRATIC_LEAST):
             return start - best.nll  # already too flat (or not a usable model)
         free = np.ones(zz.shape[0], dtype=bool)
         free[i] = False
         try:
-            noise = tuple(float(v) for v in np.exp(zz[k:]))
-            p = prediction_fit(st, rec, zz[:k], noise, x0=x0, P0=P0, free=free, max_iterations=PROFILE_ITERATIONS)
+            with np.errstate(over="ignore"):
+                noise = tuple(float(v) for v in np.exp(zz[k:]))
+            p = prediction_fit(st, rec, zz[:k], noise, x0=x0, P0=P0, free=free, max_iterations=PROFILE_ITERATIONS,
+                               floor=best.nll + QUADRATIC_LEAST if inside else -np.inf)
         except ValueError:
-            return start - best.nll
+            return (f(zz) if inside else start) - best.nll  # not a usable model
         return min(start, p.nll) - best.nll
 
     def flat_in(c: NDArray[np.float64]) -> list[tuple[str, float]]:
@@ -1369,6 +1378,32 @@ def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Opt
     return tuple(out)
 
 
+# The brief fits of a round run on the first BRIEF_SAMPLES samples of the records
+# (shared out over the records in proportion to their lengths) when the records hold
+# more than twice that: a brief fit only has to tell which starts head for a good fit
+# (its cost is then measured on the whole records, so that every cost compared is of
+# the same samples), and the refined fits and the likelihood run on the whole records.
+# On the bench's record (5000 samples) the brief fits took 1.15 of 1.92 s CPU on the
+# whole record, 0.22 s on 1500 samples; on 1000 or 1200 samples the identification
+# as a whole took longer (more starts passed on to the likelihood), 1.10-1.18 s
+# against 0.97 s (benchmarks/bench_identify.py --identify-only, taskset -c 1).
+BRIEF_SAMPLES = 1500
+
+
+def _brief_records(recs: Sequence[Record]) -> Sequence[Record]:
+    """The records' first BRIEF_SAMPLES samples in all (each record its share, at
+    least 100 samples or the whole record), or ``recs`` itself when they hold at most
+    twice that."""
+    total = sum(rec.steps for rec in recs)
+    if total <= 2 * BRIEF_SAMPLES:
+        return recs
+    out = []
+    for rec in recs:
+        m = max(int(np.ceil(rec.steps * BRIEF_SAMPLES / total)), min(rec.steps, 100))
+        out.append(dataclasses.replace(rec, u=rec.u[:m], y=rec.y[:m]))
+    return out
+
+
 def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
                keep: int, criterion: str, label: str, progress: Optional[Callable[[str, int, int], None]],
                x0: Optional[NDArray[np.float64]], P0: Optional[NDArray[np.float64]], offsets: bool,
@@ -1390,14 +1425,25 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
     # each fit carries the index of its start (two fits from one start confirm nothing)
     first: list[tuple[SimulationResult, tuple[Start, ...], int]] = []
     lowest = lik.get("lowest", np.inf)  # the least simulation cost so far, this round or an earlier one
+    # the brief fits on the records' first samples (BRIEF_SAMPLES), abandoned against
+    # the least brief cost so far (of the same samples, this round or an earlier one)
+    brief = _brief_records(recs) if len(start_list) > 1 else recs
+    key = "lowest" if brief is recs else "lowest_brief"
+    lowest_brief = lik.get(key, np.inf)
     for i, (th, level) in enumerate(start_list):
         # a brief fit still above CANDIDATE_COST_RATIO times the least cost so far
         # after ABANDON_AFTER iterations is abandoned: it could not be a candidate
-        first.append(fit_records(st, recs, th, _rest_starts(st, th, recs, level), offsets=offsets,
-                                 max_evaluations=40 if len(start_list) > 1 else 400,
-                                 abandon_above=CANDIDATE_COST_RATIO * lowest if len(start_list) > 1 else np.inf,
-                                 abandon_after=ABANDON_AFTER) + (i,))
-        lowest = lik["lowest"] = min(lowest, first[-1][0].cost)
+        r, sts = fit_records(st, brief, th, _rest_starts(st, th, brief, level), offsets=offsets,
+                             max_evaluations=40 if len(start_list) > 1 else 400,
+                             abandon_above=CANDIDATE_COST_RATIO * lowest_brief if len(start_list) > 1 else np.inf,
+                             abandon_after=ABANDON_AFTER)
+        lowest_brief = lik[key] = min(lowest_brief, r.cost)
+        if brief is not recs:
+            # from here on the fit is measured on the whole records, as every other
+            cost, fit = records_cost(st, recs, r.theta, sts, offsets=offsets)
+            r = dataclasses.replace(r, cost=cost, fit=fit)
+        first.append((r, sts, i))
+        lowest = lik["lowest"] = min(lowest, r.cost)
         if progress is not None:
             progress(f"{label}simulation error, starts", i + 1, len(start_list))
     first.sort(key=lambda r: r[0].cost)

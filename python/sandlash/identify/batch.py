@@ -682,6 +682,7 @@ def prediction_fit(
     progress: Optional[Callable[[int, float], None]] = None,
     fd_step: Optional[float] = None,
     information: bool = True,
+    floor: float = -np.inf,
 ) -> PredictionResult:
     """Maximum likelihood of the ukf's innovations over theta and (q1, q2, r).
 
@@ -733,6 +734,11 @@ def prediction_fit(
         last iteration computed it there anyway (a converged fit); otherwise
         ``information`` is None and ``cov`` NaN, which saves one sensitivity run for
         a brief fit whose covariance is not used.
+    floor : float, default -inf
+        Stop at the start (``iterations`` 0, not converged) when its -log L is
+        already below ``floor``: for a caller that only asks whether the fit stays
+        above it (the profile checks of ``identify``), since the iterations only
+        lower -log L.
 
     Returns
     -------
@@ -774,8 +780,14 @@ def prediction_fit(
     if free_idx.size == 0:
         raise ValueError("free must leave at least one parameter free")
 
+    # the start's forward-mode run, where the start was evaluated by one (below)
+    cached: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = []
+
     def jacobians(zz: NDArray[np.float64], e: NDArray[np.float64],
                   S: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if cached and cached[0][0] is zz:
+            _, Je, JS = cached.pop()
+            return Je, JS
         if fd_step is None:
             # one forward-mode run; its e, S are the ukf's to rounding, and the
             # derivatives are exact where central differences straddle kinks
@@ -800,9 +812,24 @@ def prediction_fit(
         Je, JS = jacobians(zz, e, S)
         return fisher_scoring(e, S, Je, JS)
 
-    f, e, S = evaluate(z)
+    f = np.inf
+    if fd_step is None and (max_iterations >= 1 or information) and _stable(st, z[:st.size]):
+        # the first scoring step differentiates at the start: one forward-mode run
+        # gives the start's e, S (to rounding those of the plain run) and their
+        # derivatives, a plain run the fewer
+        try:
+            e, S, Je0, JS0 = pred.sensitivities(z, free_idx)
+            if _usable(e, S):
+                f = _nll(e, S)
+                cached.append((z, Je0, JS0))
+        except (ValueError, ArithmeticError, _core.NumericalError, _core.NonFiniteError):
+            pass
+    if not cached:
+        f, e, S = evaluate(z)
     if not np.isfinite(f):
         raise ValueError("the starting model gives a non-finite likelihood (an unstable or degenerate start)")
+    if f < floor:
+        max_iterations, information = 0, False
     lam = 1e-3
     converged = False
     it = 0

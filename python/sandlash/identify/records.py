@@ -47,8 +47,8 @@ from .. import _core
 from .batch import Record, SimulationResult, check_stable, model_tangents, parameter_bounds
 from .structure import Structure
 
-__all__ = ["Start", "simulate_record", "rest_start", "fit_records", "dc_gains", "play", "play_std", "centred",
-           "reversals"]
+__all__ = ["Start", "simulate_record", "rest_start", "fit_records", "records_cost", "dc_gains", "play", "play_std",
+           "centred", "reversals"]
 
 # the most directions one forward-mode run of the core carries (its MAX_DIRECTIONS)
 _MAX_DIRECTIONS = 32
@@ -253,6 +253,37 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
     theta, starts = prob.unpack(res.x)
     return (SimulationResult(theta=theta.copy(), cost=float(e @ e), fit=fit, evaluations=int(res.nfev),
                              converged=bool(res.status > 0)), tuple(starts))
+
+
+def records_cost(st: Structure, records: Sequence[Record], theta: NDArray[np.float64],
+                 starts: Sequence[Start], *, offsets: bool = True) -> tuple[float, float]:
+    """The cost and the fit that :func:`fit_records` reports, of ``theta`` simulated
+    from ``starts`` (one per record) on ``records``, nothing fitted.
+
+    Parameters
+    ----------
+    st : Structure
+        The orders.
+    records : sequence of Record
+        The records.
+    theta : (size,) ndarray
+        The parameters.
+    starts : sequence of Start
+        Each record's start (x(0), v(-1), the offsets).
+    offsets : bool, default True
+        As in :func:`fit_records` (the offsets are the starts' either way).
+
+    Returns
+    -------
+    cost : float
+        The sum of squared (with the motor encoder: weighted) simulation errors over
+        the observed samples.
+    fit : float
+        1 - ||e|| / ||y - mean y||.
+    """
+    prob = _records_problem(st, records, theta, starts, offsets=offsets, fixed=True)
+    e = prob.residual(prob.p)
+    return float(e @ e), 1.0 - float(np.linalg.norm(e) / np.linalg.norm(prob.spread))
 
 
 @dataclasses.dataclass(frozen=True)
