@@ -15,7 +15,7 @@
 use crate::backlash::Zone;
 use crate::error::Error;
 use crate::error::all_finite;
-use crate::kalman::{Measurement, Observed, SqrtUpdate};
+use crate::kalman::{Measurement, Observed, SqrtUpdateN};
 use crate::linalg::{psd_factor, sqrt, tria};
 use crate::model::Model;
 use crate::step::{at_step, check_prior, check_step, EstimateOut, FilterState};
@@ -23,6 +23,13 @@ use crate::{MAX_OUTPUTS, MAX_STATES};
 
 const MS: usize = MAX_STATES;
 const MO: usize = MAX_OUTPUTS;
+/// The states the array form of the update serves here: it runs only when two or more
+/// outputs are observed (one is Potter's update), so a capacity of one output needs
+/// none of its scratch.
+const SQRT_STATES: usize = if MO > 1 { MS } else { 0 };
+/// The square-root update sized for the switched filters' state (not the unscented
+/// engine's augmented one).
+type FilterSqrt = SqrtUpdateN<{ MO + SQRT_STATES }, { (MO + SQRT_STATES) * (MO + SQRT_STATES) }>;
 
 /// Which switched Kalman filter: the methods a [`Filter`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -98,7 +105,7 @@ pub struct Filter {
     cov_new: [f64; MS * MS],
     // scratch only: not part of a checkpoint
     #[cfg_attr(feature = "serde", serde(skip))]
-    sqrt: SqrtUpdate,
+    sqrt: FilterSqrt,
 }
 
 impl Filter {
@@ -135,7 +142,7 @@ impl Filter {
             x_new: [0.0; MS],
             root_new: [0.0; MS * MS],
             cov_new: [0.0; MS * MS],
-            sqrt: SqrtUpdate::new(),
+            sqrt: FilterSqrt::new(),
         };
         f.x[..n].copy_from_slice(x0);
         // P(0) is reported as given; the filter runs on its factor
@@ -278,6 +285,7 @@ impl Filter {
             potter = Some((ia, e, sigma));
         } else if phi {
             // ---- several observed components: the array form (lower triangular) ----
+            // (never reached with a capacity of one output: Observed holds at most one)
             // (L- is the first n columns of the array, row stride 2n)
             let meas = Measurement { c: m.c(), cols: n, r: m.r(), p };
             self.sqrt.update(&meas, m.r_factor(), &obs, y, &self.xp[..n], &mut self.pre[..n * w], &mut self.x_new[..n],

@@ -342,11 +342,17 @@ impl KalmanScratch {
 /// posterior factor L with L L' = P- - K S K' = P. P is never formed, so it stays
 /// positive semidefinite (definite where P- is) for every R > 0, however small;
 /// the mean is x = x- + G (L_S^-1 e).
+///
+/// The scratch is sized at compile time: `SA` = [`MAX_OUTPUTS`] + the largest state
+/// the update serves, `SA2` = `SA` * `SA` (two parameters because stable Rust cannot
+/// compute an array length from a generic one). [`SqrtUpdate`] serves the unscented
+/// engine's augmented state ([`MAX_UPDATE_STATES`]); the switched filters use one sized
+/// for [`MAX_STATES`] (`crate::filter`).
 #[derive(Debug, Clone)]
-pub struct SqrtUpdate {
-    // the array, (mo + dim) x (mo + dim), row stride MO + ML
-    arr: [f64; (MO + ML) * (MO + ML)],
-    pool: [usize; MO + ML],
+pub struct SqrtUpdateN<const SA: usize, const SA2: usize> {
+    // the array, (mo + dim) x (mo + dim), row stride SA
+    arr: [f64; SA2],
+    pool: [usize; SA],
     // e = y_o - C_o x-, then L_S^-1 e
     e: [f64; MO],
     // the factor of R_oo
@@ -354,18 +360,22 @@ pub struct SqrtUpdate {
     mo: usize,
 }
 
-const SA: usize = MO + ML;
+/// The square-root update sized for the unscented engine's augmented state.
+pub type SqrtUpdate = SqrtUpdateN<{ MO + ML }, { (MO + ML) * (MO + ML) }>;
 
-impl Default for SqrtUpdate {
+impl<const SA: usize, const SA2: usize> Default for SqrtUpdateN<SA, SA2> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl SqrtUpdate {
+impl<const SA: usize, const SA2: usize> SqrtUpdateN<SA, SA2> {
+    const SQUARE: () = assert!(SA2 == SA * SA && SA >= MO, "SA2 must be SA * SA, SA at least MAX_OUTPUTS");
+
     /// Zeroed scratch.
-    pub const fn new() -> SqrtUpdate {
-        SqrtUpdate { arr: [0.0; SA * SA], pool: [0; SA], e: [0.0; MO], lr: [0.0; MO * MO], mo: 0 }
+    pub const fn new() -> Self {
+        let () = Self::SQUARE;
+        SqrtUpdateN { arr: [0.0; SA2], pool: [0; SA], e: [0.0; MO], lr: [0.0; MO * MO], mo: 0 }
     }
 
     /// The update of (x-, L-) = (`xp`, `l`: dim x dim lower triangular, row stride

@@ -41,14 +41,32 @@
 #![allow(clippy::needless_range_loop)]
 
 /// Evaluates `$body` with `$k` bound to the state dimension `$n` as a constant, one
-/// copy per possible n: inside, the small loops over n unroll and lose their bounds
-/// checks (several times faster for n = 4 than one copy with n at run time).
+/// copy per possible n (1 ..= [`MAX_STATES`]): inside, the small loops over n unroll
+/// and lose their bounds checks (several times faster for n = 4 than one copy with n
+/// at run time). A smaller capacity (the `max-states-*` features) compiles fewer copies.
+#[cfg(any(feature = "max-states-16", not(any(feature = "max-states-8", feature = "max-states-4"))))]
 macro_rules! with_state_dim {
     ($n:expr, |$k:ident| $body:expr) => {{
-        const _: () = assert!(crate::MAX_STATES == 16, "extend the list in with_state_dim");
-        with_state_dim!(@arms $n, $k, $body, 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
+        const _: () = assert!(crate::MAX_STATES == 16, "the arms of with_state_dim must match MAX_STATES");
+        state_dim_arms!($n, $k, $body, 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16)
     }};
-    (@arms $n:expr, $k:ident, $body:expr, $($lit:literal)*) => {
+}
+#[cfg(all(not(feature = "max-states-16"), feature = "max-states-8"))]
+macro_rules! with_state_dim {
+    ($n:expr, |$k:ident| $body:expr) => {{
+        const _: () = assert!(crate::MAX_STATES == 8, "the arms of with_state_dim must match MAX_STATES");
+        state_dim_arms!($n, $k, $body, 1 2 3 4 5 6 7 8)
+    }};
+}
+#[cfg(all(not(feature = "max-states-16"), not(feature = "max-states-8"), feature = "max-states-4"))]
+macro_rules! with_state_dim {
+    ($n:expr, |$k:ident| $body:expr) => {{
+        const _: () = assert!(crate::MAX_STATES == 4, "the arms of with_state_dim must match MAX_STATES");
+        state_dim_arms!($n, $k, $body, 1 2 3 4)
+    }};
+}
+macro_rules! state_dim_arms {
+    ($n:expr, $k:ident, $body:expr, $($lit:literal)*) => {
         match $n {
             $($lit => {
                 let $k: usize = $lit;
@@ -97,9 +115,67 @@ pub use step::{EstimateOut, FilterState};
 pub use track::{track_into, TrackConfig, TrackOut, Tracker};
 pub use unscented::{Param, UnscentedFilter};
 
-/// Largest number of states (n1 + n2) a model may have.
-pub const MAX_STATES: usize = 16;
-/// Largest number of measured outputs p.
-pub const MAX_OUTPUTS: usize = 4;
+/// Largest number of states (n1 + n2) a model may have: 16, or the capacity a
+/// firmware build chose with the features `max-states-8` or `max-states-4`. The
+/// features are additive in the only safe direction: the largest capacity enabled
+/// wins (`max-states-16`, in the default features, pins 16 whatever else a dependency
+/// enables), and with none of them it is 16.
+pub const MAX_STATES: usize = if cfg!(feature = "max-states-16") {
+    16
+} else if cfg!(feature = "max-states-8") {
+    8
+} else if cfg!(feature = "max-states-4") {
+    4
+} else {
+    16
+};
+/// Largest number of measured outputs p: 4, or 2 or 1 with the features
+/// `max-outputs-2`, `max-outputs-1` (the largest enabled wins, as for
+/// [`MAX_STATES`]).
+pub const MAX_OUTPUTS: usize = if cfg!(feature = "max-outputs-4") {
+    4
+} else if cfg!(feature = "max-outputs-2") {
+    2
+} else if cfg!(feature = "max-outputs-1") {
+    1
+} else {
+    4
+};
 /// Largest number of backlash parameters the tracker carries as states (d1, d2, m2).
 pub const MAX_PARAMS: usize = 3;
+
+// The firmware footprint of issue 13: a switched filter (mkf, skf, kf) for the paper's
+// n = 4, p = 1 holds at most 1 KB, checked wherever the crate is built with that
+// capacity (`--no-default-features --features max-states-4,max-outputs-1`).
+const _: () = assert!(
+    !(MAX_STATES == 4 && MAX_OUTPUTS == 1) || core::mem::size_of::<Filter>() <= 1024,
+    "a Filter of 4 states and 1 output must fit in 1 KB"
+);
+
+#[cfg(test)]
+mod footprint {
+    extern crate std;
+    use super::*;
+    use core::mem::size_of;
+
+    /// The sizes of the states at this build's capacity, printed (`--nocapture`), and
+    /// the 1 KB bound of a 4-state, 1-output filter asserted.
+    #[test]
+    fn state_sizes_at_this_capacity() {
+        let real = size_of::<f64>();
+        std::println!(
+            "capacity {MAX_STATES} states, {MAX_OUTPUTS} outputs, {real}-byte reals: Filter {} B, UnscentedFilter {} B, \
+             Tracker {} B, Model {} B, Estimator {} B",
+            size_of::<Filter>(),
+            size_of::<UnscentedFilter>(),
+            size_of::<Tracker>(),
+            size_of::<Model>(),
+            size_of::<Estimator>()
+        );
+        // a Filter holds at least its state: x̂ (n), the factor L and P (n x n each)
+        assert!(size_of::<Filter>() >= real * (MAX_STATES + 2 * MAX_STATES * MAX_STATES));
+        if MAX_STATES == 4 && MAX_OUTPUTS == 1 {
+            assert!(size_of::<Filter>() <= 1024, "Filter is {} B", size_of::<Filter>());
+        }
+    }
+}
