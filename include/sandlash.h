@@ -9,23 +9,74 @@
 
 #include <stddef.h>
 #include <stdint.h>
+/* Whether this header describes the library it is linked with (capacity and real
+ * type): SANDLASH_STATUS_OK, or SANDLASH_STATUS_BUILD_MISMATCH and a message. */
+#define SANDLASH_CHECK_HEADER() sandlash_check_header(SANDLASH_MAX_STATES, SANDLASH_MAX_OUTPUTS, sizeof(sandlash_real))
+
 
 // The alignment every state buffer must have, in bytes.
 #define SANDLASH_ALIGN 8
 
-// An upper bound of [`sandlash_model_size`]: a buffer of this many bytes always holds
-// a model.
-#define SANDLASH_MODEL_BYTES 20480
-
-// An upper bound of [`sandlash_filter_size`]: a buffer of this many bytes always holds
-// a filter or a tracker.
-#define SANDLASH_FILTER_BYTES 36864
-
-// The largest number of states n1 + n2.
+#if (defined(SANDLASH_MAX_STATES_16) || !(defined(SANDLASH_MAX_STATES_8) || defined(SANDLASH_MAX_STATES_4)))
+// The largest number of states n1 + n2 of this build (16; 8 or 4 in a firmware build
+// with `max-states-8` or `max-states-4`, the header with `SANDLASH_MAX_STATES_8` or
+// `SANDLASH_MAX_STATES_4` defined).
 #define SANDLASH_MAX_STATES 16
+#endif
 
-// The largest number of outputs p.
+#if (!defined(SANDLASH_MAX_STATES_16) && defined(SANDLASH_MAX_STATES_8))
+#define SANDLASH_MAX_STATES 8
+#endif
+
+#if (!defined(SANDLASH_MAX_STATES_16) && !defined(SANDLASH_MAX_STATES_8) && defined(SANDLASH_MAX_STATES_4))
+#define SANDLASH_MAX_STATES 4
+#endif
+
+#if (defined(SANDLASH_MAX_OUTPUTS_4) || !(defined(SANDLASH_MAX_OUTPUTS_2) || defined(SANDLASH_MAX_OUTPUTS_1)))
+// The largest number of outputs p of this build (4; 2 or 1 with `max-outputs-2` or
+// `max-outputs-1`, the header with `SANDLASH_MAX_OUTPUTS_2` or `SANDLASH_MAX_OUTPUTS_1`).
 #define SANDLASH_MAX_OUTPUTS 4
+#endif
+
+#if (!defined(SANDLASH_MAX_OUTPUTS_4) && defined(SANDLASH_MAX_OUTPUTS_2))
+#define SANDLASH_MAX_OUTPUTS 2
+#endif
+
+#if (!defined(SANDLASH_MAX_OUTPUTS_4) && !defined(SANDLASH_MAX_OUTPUTS_2) && defined(SANDLASH_MAX_OUTPUTS_1))
+#define SANDLASH_MAX_OUTPUTS 1
+#endif
+
+#if !defined(SANDLASH_F32)
+// The bytes of one real (`sizeof(sandlash_real)`): 8, or 4 in an f32 build.
+#define SANDLASH_REAL_BYTES 8
+#endif
+
+#if defined(SANDLASH_F32)
+#define SANDLASH_REAL_BYTES 4
+#endif
+
+// The tracker's augmented state: the n states, the backlash memory (two) and its
+// three parameters.
+#define SANDLASH_AUGMENTED_STATES (SANDLASH_MAX_STATES + 5)
+
+// An upper bound of [`sandlash_model_size`] for this build: a buffer of this many
+// bytes always holds a model. (The bounds count the arrays of each state, sized for
+// the capacity, and 8 bytes for every integer; the crate checks them at compile time.)
+#define SANDLASH_MODEL_BYTES ((((SANDLASH_REAL_BYTES * (((((((8 * SANDLASH_MAX_STATES) * SANDLASH_MAX_STATES) + (7 * SANDLASH_MAX_STATES)) + ((4 * SANDLASH_MAX_OUTPUTS) * SANDLASH_MAX_STATES)) + ((2 * SANDLASH_MAX_OUTPUTS) * SANDLASH_MAX_OUTPUTS)) + SANDLASH_MAX_OUTPUTS) + 5)) + 55) / 8) * 8)
+
+#if (defined(SANDLASH_MAX_OUTPUTS_4) || defined(SANDLASH_MAX_OUTPUTS_2) || !defined(SANDLASH_MAX_OUTPUTS_1))
+// An upper bound of `sandlash_filter_size_for` mkf, skf and kf for this build: a
+// buffer of this many bytes always holds one of the switched filters.
+#define SANDLASH_SWITCHED_FILTER_BYTES (((((SANDLASH_REAL_BYTES * (((((((6 * SANDLASH_MAX_STATES) * SANDLASH_MAX_STATES) + (3 * SANDLASH_MAX_STATES)) + 2) + (2 * SANDLASH_MAX_OUTPUTS)) + ((2 * SANDLASH_MAX_OUTPUTS) * SANDLASH_MAX_OUTPUTS)) + ((SANDLASH_MAX_OUTPUTS + SANDLASH_MAX_STATES) * (SANDLASH_MAX_OUTPUTS + SANDLASH_MAX_STATES)))) + (8 * ((5 + (2 * SANDLASH_MAX_STATES)) + SANDLASH_MAX_OUTPUTS))) + 31) / 8) * 8)
+#endif
+
+#if (!defined(SANDLASH_MAX_OUTPUTS_4) && !defined(SANDLASH_MAX_OUTPUTS_2) && defined(SANDLASH_MAX_OUTPUTS_1))
+#define SANDLASH_SWITCHED_FILTER_BYTES (((((SANDLASH_REAL_BYTES * (((((((6 * SANDLASH_MAX_STATES) * SANDLASH_MAX_STATES) + (3 * SANDLASH_MAX_STATES)) + 2) + (2 * SANDLASH_MAX_OUTPUTS)) + ((2 * SANDLASH_MAX_OUTPUTS) * SANDLASH_MAX_OUTPUTS)) + (SANDLASH_MAX_OUTPUTS * SANDLASH_MAX_OUTPUTS))) + (8 * ((5 + SANDLASH_MAX_STATES) + SANDLASH_MAX_OUTPUTS))) + 31) / 8) * 8)
+#endif
+
+// An upper bound of [`sandlash_filter_size`] for this build: a buffer of this many
+// bytes always holds any filter or the tracker (the largest: the tracker).
+#define SANDLASH_FILTER_BYTES (((((SANDLASH_REAL_BYTES * (((((((8 * SANDLASH_AUGMENTED_STATES) * SANDLASH_AUGMENTED_STATES) + (7 * SANDLASH_AUGMENTED_STATES)) + 13) + (2 * SANDLASH_MAX_OUTPUTS)) + ((2 * SANDLASH_MAX_OUTPUTS) * SANDLASH_MAX_OUTPUTS)) + ((SANDLASH_MAX_OUTPUTS + SANDLASH_AUGMENTED_STATES) * (SANDLASH_MAX_OUTPUTS + SANDLASH_AUGMENTED_STATES)))) + (8 * ((5 + (2 * SANDLASH_AUGMENTED_STATES)) + SANDLASH_MAX_OUTPUTS))) + 79) / 8) * 8)
 
 // The status every function returns.
 typedef enum SandlashStatus {
@@ -41,7 +92,8 @@ typedef enum SandlashStatus {
   SANDLASH_STATUS_NOT_INITIALIZED = 4,
   // An array has the wrong length (or a dimension is out of range).
   SANDLASH_STATUS_DIMENSION = 5,
-  // A dimension exceeds the core's capacity (n1 + n2 <= 16 states, p <= 4).
+  // A dimension exceeds this build's capacity (`SANDLASH_MAX_STATES` states n1 + n2,
+  // `SANDLASH_MAX_OUTPUTS` outputs p).
   SANDLASH_STATUS_TOO_LARGE = 6,
   // A number that must be finite is NaN or infinite.
   SANDLASH_STATUS_NON_FINITE = 7,
@@ -55,6 +107,9 @@ typedef enum SandlashStatus {
   SANDLASH_STATUS_UNKNOWN_METHOD = 11,
   // An internal error (a caught panic); the state behind the call is unspecified.
   SANDLASH_STATUS_PANIC = 12,
+  // The header the caller was compiled with describes another build of the library
+  // (capacity or real type; [`sandlash_check_header`]).
+  SANDLASH_STATUS_BUILD_MISMATCH = 13,
 } SandlashStatus;
 
 // The filters (the `method` argument of [`sandlash_filter_init`]).
@@ -69,6 +124,18 @@ typedef enum SandlashMethod {
   SANDLASH_METHOD_UKF = 3,
 } SandlashMethod;
 
+#if !defined(SANDLASH_F32)
+// The real type of every number of the API: `double`, or `float` in a build with the
+// `f32` feature (the header: `SANDLASH_F32` defined).
+typedef double sandlash_real;
+#endif
+
+#if defined(SANDLASH_F32)
+// The real type of every number of the API: `double`, or `float` in a build with the
+// `f32` feature (the header: `SANDLASH_F32` defined).
+typedef float sandlash_real;
+#endif
+
 // A sandwich system as plain arrays (row-major), the argument of
 // [`sandlash_model_init`]. Lengths: `a11` n1 x n1, `b11` n1, `c1` n1, `a22` n2 x n2,
 // `b22` n2, `cy1` p1 x n1 (may be NULL when p1 = 0), `c2` (p - p1) x n2, `offset` p
@@ -78,51 +145,51 @@ typedef struct SandlashModelArrays {
   size_t n1;
   // Order of L2 (>= 1).
   size_t n2;
-  // Number of measured outputs (1 ..= 4).
+  // Number of measured outputs (1 ..= `SANDLASH_MAX_OUTPUTS`).
   size_t p;
   // How many of them (the first) measure L1's state (0 in the paper).
   size_t p1;
   // L1's state matrix.
-  const double *a11;
+  const sandlash_real *a11;
   // L1's input vector.
-  const double *b11;
+  const sandlash_real *b11;
   // L1's output row (o = C1 x1, the backlash input).
-  const double *c1;
+  const sandlash_real *c1;
   // L2's state matrix.
-  const double *a22;
+  const sandlash_real *a22;
   // L2's input vector.
-  const double *b22;
+  const sandlash_real *b22;
   // The L1-side output rows.
-  const double *cy1;
+  const sandlash_real *cy1;
   // L2's output rows.
-  const double *c2;
+  const sandlash_real *c2;
   // The constant offset of each output.
-  const double *offset;
+  const sandlash_real *offset;
   // Process noise covariance.
-  const double *q;
+  const sandlash_real *q;
   // Measurement noise covariance.
-  const double *r;
+  const sandlash_real *r;
   // Rising slope of the backlash (> 0).
-  double m1;
+  sandlash_real m1;
   // Falling slope (> 0).
-  double m2;
+  sandlash_real m2;
   // Rising-side half-width (>= 0).
-  double d1;
+  sandlash_real d1;
   // Falling-side half-width (>= 0).
-  double d2;
+  sandlash_real d2;
   // Backlash output before the first sample, v(-1).
-  double v0;
+  sandlash_real v0;
 } SandlashModelArrays;
 
 // How to start the backlash tracker ([`sandlash_tracker_init`]); arrays over the
 // parameters are in the order (d1, d2, m2).
 typedef struct SandlashTrackConfig {
   // Prior mean of (d1, d2, m2).
-  double theta0[3];
+  sandlash_real theta0[3];
   // Prior covariance of (d1, d2, m2), 3 x 3 row-major.
-  double theta_cov0[9];
+  sandlash_real theta_cov0[9];
   // Random-walk variance per step of (d1, d2, m2).
-  double q_theta[3];
+  sandlash_real q_theta[3];
   // Whether m2 is tracked too (1) or held at `theta0[2]` (0); with 0 its entries of
   // `theta_cov0` and `q_theta` must be zero.
   int32_t track_m2;
@@ -134,18 +201,36 @@ extern "C" {
 
 // The message of the last call on this thread that failed (one line, NUL-terminated,
 // UTF-8), or an empty string when none has. The pointer stays valid on this thread
-// until its next failing call; never NULL.
+// until its next failing call; never NULL. (A build without `std` keeps one message
+// for the whole program: the last failing call's, whichever context made it.)
 const char *sandlash_last_error_message(void);
 
 // The name of a status ("ok", "null pointer", ...), a static NUL-terminated string.
 const char *sandlash_status_name(int32_t status);
+
+// This build's capacity and real type: `*max_states` (n1 + n2), `*max_outputs` (p)
+// and `*real_bytes` (`sizeof(sandlash_real)`); each pointer may be NULL.
+//
+// # Safety
+// The non-NULL pointers are writable.
+void sandlash_capacity(size_t *max_states, size_t *max_outputs, size_t *real_bytes);
+
+// Whether the caller's header describes this build of the library: call it as
+// `sandlash_check_header(SANDLASH_MAX_STATES, SANDLASH_MAX_OUTPUTS,
+// sizeof(sandlash_real))` (what `SANDLASH_CHECK_HEADER()` expands to, and what
+// the model headers of `sandlash codegen` do before building a model).
+// `SANDLASH_STATUS_BUILD_MISMATCH`, with a message naming both builds and the
+// defines to use, when any of the three differs: then the caller's buffer sizes and
+// real type are not the library's, and nothing else may be called.
+enum SandlashStatus sandlash_check_header(size_t max_states, size_t max_outputs, size_t real_bytes);
 
 // The bytes a model buffer needs (at most `SANDLASH_MODEL_BYTES`).
 size_t sandlash_model_size(void);
 
 // Checks `arrays` and builds the model into `buf` (`buf_len` bytes, aligned to
 // `SANDLASH_ALIGN`). Checked: NULL pointers, the dimensions (n1, n2 >= 1, p >= 1,
-// p1 <= p, n1 + n2 <= 16, p <= 4), every entry finite, the backlash (m1, m2 > 0, d1,
+// p1 <= p, n1 + n2 <= `SANDLASH_MAX_STATES`, p <= `SANDLASH_MAX_OUTPUTS`: more is
+// `SANDLASH_STATUS_TOO_LARGE`, naming this build's capacity), every entry finite, the backlash (m1, m2 > 0, d1,
 // d2 >= 0), Q symmetric positive semidefinite, R symmetric positive definite. On
 // failure `buf` is not touched.
 //
@@ -167,13 +252,22 @@ enum SandlashStatus sandlash_model_dims(const void *model,
                                         size_t *p,
                                         size_t *p1);
 
-// The bytes a filter (or tracker) buffer needs (at most `SANDLASH_FILTER_BYTES`).
+// The bytes a buffer needs to hold any filter or the tracker (at most
+// `SANDLASH_FILTER_BYTES`).
 size_t sandlash_filter_size(void);
+
+// The bytes a buffer needs for the filter `method` alone (a `SandlashMethod`; mkf,
+// skf, kf: at most `SANDLASH_SWITCHED_FILTER_BYTES`), or 0 for an unknown method.
+// [`sandlash_filter_init`] accepts a buffer of this size for that method.
+size_t sandlash_filter_size_for(int32_t method);
+
+// The bytes a buffer needs for the backlash tracker ([`sandlash_tracker_init`]).
+size_t sandlash_tracker_size(void);
 
 // Starts the filter `method` (a `SandlashMethod`: 0 mkf, 1 skf, 2 kf, 3 ukf) of
 // `model` at k = 0 from the prior x̂(0) = `x0` (n values) and P(0) = `p0` (n x n,
-// symmetric with a non-negative diagonal), in `buf` (`buf_len` bytes, aligned to
-// `SANDLASH_ALIGN`). The ukf starts from `p0` as given (`sandlash estimate` clips the
+// symmetric with a non-negative diagonal), in `buf` (`buf_len` bytes, at least
+// `sandlash_filter_size_for(method)`, aligned to `SANDLASH_ALIGN`). The ukf starts from `p0` as given (`sandlash estimate` clips the
 // prior's eigenvalues to 1 first; `sandlash codegen` writes that prior too). On
 // failure `buf` is not touched.
 //
@@ -184,14 +278,14 @@ enum SandlashStatus sandlash_filter_init(void *buf,
                                          size_t buf_len,
                                          const void *model,
                                          int32_t method,
-                                         const double *x0,
+                                         const sandlash_real *x0,
                                          size_t x0_len,
-                                         const double *p0,
+                                         const sandlash_real *p0,
                                          size_t p0_len);
 
 // Starts the backlash tracker of `model` (the augmented unscented filter that follows
 // d1, d2 and, with `track_m2`, m2 as random walks) at k = 0 from the prior `x0`, `p0`
-// and `config`, in `buf` (a filter buffer: `sandlash_filter_size` bytes). Step it and
+// and `config`, in `buf` (`sandlash_tracker_size` bytes, at most `SANDLASH_FILTER_BYTES`). Step it and
 // read it with the `sandlash_filter_*` functions; [`sandlash_tracker_theta`] reads the
 // parameters.
 //
@@ -200,9 +294,9 @@ enum SandlashStatus sandlash_filter_init(void *buf,
 enum SandlashStatus sandlash_tracker_init(void *buf,
                                           size_t buf_len,
                                           const void *model,
-                                          const double *x0,
+                                          const sandlash_real *x0,
                                           size_t x0_len,
-                                          const double *p0,
+                                          const sandlash_real *p0,
                                           size_t p0_len,
                                           const struct SandlashTrackConfig *config);
 
@@ -218,8 +312,8 @@ enum SandlashStatus sandlash_tracker_init(void *buf,
 // doubles; `updated` is NULL or writable.
 enum SandlashStatus sandlash_filter_step(void *filter,
                                          const void *model,
-                                         double u,
-                                         const double *y,
+                                         sandlash_real u,
+                                         const sandlash_real *y,
                                          size_t y_len,
                                          int32_t *updated);
 
@@ -234,14 +328,14 @@ enum SandlashStatus sandlash_filter_dims(const void *filter, size_t *n, size_t *
 //
 // # Safety
 // `filter` was initialised; `out` holds `out_len` writable doubles.
-enum SandlashStatus sandlash_filter_x(const void *filter, double *out, size_t out_len);
+enum SandlashStatus sandlash_filter_x(const void *filter, sandlash_real *out, size_t out_len);
 
 // Copies P(k) (n x n, row-major) into `out` (room for `out_len` doubles, at least
 // n * n).
 //
 // # Safety
 // `filter` was initialised; `out` holds `out_len` writable doubles.
-enum SandlashStatus sandlash_filter_cov(const void *filter, double *out, size_t out_len);
+enum SandlashStatus sandlash_filter_cov(const void *filter, sandlash_real *out, size_t out_len);
 
 // Copies the last step's innovation y - C x̂(k|k-1) (p values, NaN where not used)
 // into `out`, and, when `cov` is not NULL, its covariance S (p x p) into `cov` (room
@@ -251,9 +345,9 @@ enum SandlashStatus sandlash_filter_cov(const void *filter, double *out, size_t 
 // `filter` was initialised; `out` holds `out_len` writable doubles, `cov` (when not
 // NULL) `cov_len`.
 enum SandlashStatus sandlash_filter_innovation(const void *filter,
-                                               double *out,
+                                               sandlash_real *out,
                                                size_t out_len,
-                                               double *cov,
+                                               sandlash_real *cov,
                                                size_t cov_len);
 
 // The backlash at k: `*zone` 1 (rising), 2 (memory), 3 (falling), or 0 for kf (no
@@ -265,7 +359,7 @@ enum SandlashStatus sandlash_filter_innovation(const void *filter,
 // `filter` was initialised; the non-NULL outputs are writable.
 enum SandlashStatus sandlash_filter_backlash(const void *filter,
                                              int32_t *zone,
-                                             double *v,
+                                             sandlash_real *v,
                                              int32_t *updated);
 
 // The tracker's parameters (d1, d2, m2) into `theta` (3 values; a fixed one is its
@@ -274,7 +368,9 @@ enum SandlashStatus sandlash_filter_backlash(const void *filter,
 //
 // # Safety
 // `filter` was initialised; `theta` holds 3 writable doubles, `cov` 9 when not NULL.
-enum SandlashStatus sandlash_tracker_theta(const void *filter, double *theta, double *cov);
+enum SandlashStatus sandlash_tracker_theta(const void *filter,
+                                           sandlash_real *theta,
+                                           sandlash_real *cov);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -1,5 +1,6 @@
 //! The backlash operator, eqs. (3)-(7) and (16), notes §2.
 
+use crate::real::Real;
 use crate::error::Error;
 
 /// The smallest falling slope m2 any estimate of the backlash is run with, relative to
@@ -7,7 +8,7 @@ use crate::error::Error;
 /// ([`crate::track`]), the identification's fits (`sandlash.identify`) and, through
 /// `sandlash._core.M2_FLOOR`, the Python layer. A backlash needs m2 > 0; the floor keeps
 /// an estimate that drifts there finite (the falling line's threshold is v / m2).
-pub const M2_FLOOR: f64 = 1e-3;
+pub const M2_FLOOR: Real = 1e-3;
 
 /// The zone the backlash is in at a time step (notes §2, table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,21 +28,21 @@ pub enum Zone {
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Backlash {
     /// Slope of the rising line.
-    pub m1: f64,
+    pub m1: Real,
     /// Slope of the falling line.
-    pub m2: f64,
+    pub m2: Real,
     /// Half-width of the dead band on the rising side.
-    pub d1: f64,
+    pub d1: Real,
     /// Half-width of the dead band on the falling side.
-    pub d2: f64,
+    pub d2: Real,
     /// Output before the first sample, v(-1).
-    pub v0: f64,
+    pub v0: Real,
 }
 
 impl Backlash {
     /// Checked constructor.
-    pub fn new(m1: f64, m2: f64, d1: f64, d2: f64, v0: f64) -> Result<Self, Error> {
-        let checks: [(&'static str, f64, bool); 5] = [
+    pub fn new(m1: Real, m2: Real, d1: Real, d2: Real, v0: Real) -> Result<Self, Error> {
+        let checks: [(&'static str, Real, bool); 5] = [
             ("m1", m1, m1 > 0.0),
             ("m2", m2, m2 > 0.0),
             ("d1", d1, d1 >= 0.0),
@@ -66,7 +67,7 @@ impl Backlash {
     /// may engage either side, rising tested first (notes §2), so an o(0) outside the
     /// dead band engages at once on either side, as the play operator does.
     #[inline]
-    pub fn step(&self, o: f64, o_prev: f64, v_prev: f64) -> (f64, Zone) {
+    pub fn step(&self, o: Real, o_prev: Real, v_prev: Real) -> (Real, Zone) {
         // delta(k) = o(k) - o(k-1), eq. (4)
         let delta = o - o_prev;
         if delta >= 0.0 && o > v_prev / self.m1 + self.d1 {
@@ -90,7 +91,7 @@ impl Backlash {
     /// v(k-1) freely, and `step` jumps where delta changes sign at a memory outside
     /// the band.
     #[inline]
-    pub fn play(&self, o: f64, v_prev: f64) -> f64 {
+    pub fn play(&self, o: Real, v_prev: Real) -> Real {
         let rising = self.m1 * (o - self.d1);
         let falling = self.m2 * (o + self.d2);
         if rising > v_prev {
@@ -104,7 +105,7 @@ impl Backlash {
 
     /// The backlash on a whole sequence, with v(-1) = v0 and o(-1) = o(0).
     /// Writes v(k) into `v` and the zone code (1, 2, 3) into `zone`.
-    pub fn apply_into(&self, o: &[f64], v: &mut [f64], zone: &mut [u8]) -> Result<(), Error> {
+    pub fn apply_into(&self, o: &[Real], v: &mut [Real], zone: &mut [u8]) -> Result<(), Error> {
         let n = o.len();
         if v.len() != n {
             return Err(Error::Dimension { field: "v", expected: n, got: v.len() });
@@ -127,7 +128,7 @@ impl Backlash {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "f32")))]
 mod tests {
     use super::*;
 

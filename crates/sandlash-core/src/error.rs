@@ -65,15 +65,18 @@ impl Error {
     /// The [`Error::Diverged`] of run `run` at step `step` for the non-finite values
     /// `values` of `quantity`, with the spectral radii of the model's L1 and L2.
     pub(crate) fn diverged(m: &crate::Model, run: &'static str, quantity: &'static str, step: usize,
-                           values: &[f64]) -> Error {
+                           values: &[crate::Real]) -> Error {
         let overflow = values.iter().any(|v| v.is_infinite());
-        Error::Diverged { run, quantity, step, overflow, radius: m.spectral_radii() }
+        // (the identity in the f64 build, a widening in the f32 one)
+        #[allow(clippy::useless_conversion)]
+        let radius = m.spectral_radii().map(f64::from);
+        Error::Diverged { run, quantity, step, overflow, radius }
     }
 }
 
 /// Whether every entry of `v` is finite.
 #[inline(always)]
-pub(crate) fn all_finite(v: &[f64]) -> bool {
+pub(crate) fn all_finite(v: &[crate::Real]) -> bool {
     // a sum of finite numbers can overflow, so test each (the loop vectorises)
     v.iter().fold(true, |ok, x| ok & x.is_finite())
 }

@@ -4,6 +4,7 @@
 //! This module sits above [`crate::filter`] and [`crate::unscented`] and dispatches to
 //! them; neither of them knows it (the imports go one way).
 
+use crate::real::Real;
 use crate::error::Error;
 use crate::filter::{self, Filter, SwitchedMethod};
 use crate::model::Model;
@@ -69,14 +70,14 @@ pub enum Estimator {
 
 impl Estimator {
     /// Starts the filter of `method` from the prior.
-    pub fn new(m: &Model, method: Method, x0: &[f64], p0: &[f64]) -> Result<Estimator, Error> {
+    pub fn new(m: &Model, method: Method, x0: &[Real], p0: &[Real]) -> Result<Estimator, Error> {
         Ok(match method.switched() {
             Some(sm) => Estimator::Switched(Filter::new(m, sm, x0, p0)?),
             None => Estimator::Unscented(UnscentedFilter::new(m, x0, p0)?),
         })
     }
     /// One step with u(k) and y(k+1); see [`Filter::step`].
-    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+    pub fn step(&mut self, m: &Model, u: Real, y: &[Real]) -> Result<bool, Error> {
         match self {
             Estimator::Switched(f) => f.step(m, u, y),
             Estimator::Unscented(f) => f.step(m, u, y),
@@ -87,7 +88,7 @@ impl Estimator {
     /// after chunk, the rows are, bit for bit, rows 1.. of [`estimate_into`] over the
     /// whole record (whose row 0 is the prior), and equal to calling [`Self::step`] row
     /// by row. On a step error the filter holds the state after the rows before it.
-    pub fn run_into(&mut self, m: &Model, u: &[f64], y: &[f64], mut out: EstimateOut<'_>) -> Result<(), Error> {
+    pub fn run_into(&mut self, m: &Model, u: &[Real], y: &[Real], mut out: EstimateOut<'_>) -> Result<(), Error> {
         let (n, p) = (m.n(), m.p());
         out.check(y.len(), u.len(), n, p)?;
         match self {
@@ -126,7 +127,7 @@ delegate_filter_state!(Estimator, |s| s.state());
 /// u(k) and y(k+1) (`y` is N x p, row 0 unused). Equal, step for step, to driving a
 /// [`Filter`] (or an [`UnscentedFilter`]) by hand.
 #[allow(clippy::too_many_arguments)]
-pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64], p0: &[f64], mut out: EstimateOut<'_>) -> Result<(), Error> {
+pub fn estimate_into(m: &Model, method: Method, u: &[Real], y: &[Real], x0: &[Real], p0: &[Real], mut out: EstimateOut<'_>) -> Result<(), Error> {
     let (n, p, big_n) = (m.n(), m.p(), u.len());
     out.check(y.len(), big_n, n, p)?;
     if big_n == 0 {
@@ -141,7 +142,7 @@ pub fn estimate_into(m: &Model, method: Method, u: &[f64], y: &[f64], x0: &[f64]
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "f32")))]
 mod tests {
     use super::*;
     use crate::model::tests::paper_sim;

@@ -12,11 +12,13 @@
 //! gate are this module's. The dispatch over every method, the
 //! unscented filter included, is [`crate::estimator`]'s.
 
+use crate::real::Real;
 use crate::backlash::Zone;
 use crate::error::Error;
 use crate::error::all_finite;
 use crate::kalman::{Measurement, Observed, SqrtUpdateN};
 use crate::linalg::{psd_factor, sqrt, tria};
+use crate::real::CANCELLATION_TOL;
 use crate::model::Model;
 use crate::step::{at_step, check_prior, check_step, EstimateOut, FilterState};
 use crate::{MAX_OUTPUTS, MAX_STATES};
@@ -78,31 +80,31 @@ pub struct Filter {
     n: usize,
     p: usize,
     k: usize,
-    x: [f64; MS],
+    x: [Real; MS],
     // P(k) = L L', and its factor L (lower triangular), both n x n compact
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    cov: [f64; MS * MS],
+    cov: [Real; MS * MS],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    root: [f64; MS * MS],
+    root: [Real; MS * MS],
     // whether root is lower triangular (it is not after Potter's update)
     lower: bool,
-    o: f64,
-    v: f64,
+    o: Real,
+    v: Real,
     zone: u8,
     updated: bool,
-    innovation: [f64; MO],
-    s: [f64; MO * MO],
+    innovation: [Real; MO],
+    s: [Real; MO * MO],
     // scratch: the predicted mean, the time update's array [A L, L_Q] (n x 2n, row
     // stride 2n), the posterior (mean, factor, P) before it is accepted
-    xp: [f64; MS],
+    xp: [Real; MS],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    pre: [f64; MS * 2 * MS],
+    pre: [Real; MS * 2 * MS],
     pool: [usize; MS],
-    x_new: [f64; MS],
+    x_new: [Real; MS],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    root_new: [f64; MS * MS],
+    root_new: [Real; MS * MS],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    cov_new: [f64; MS * MS],
+    cov_new: [Real; MS * MS],
     // scratch only: not part of a checkpoint
     #[cfg_attr(feature = "serde", serde(skip))]
     sqrt: FilterSqrt,
@@ -112,7 +114,7 @@ impl Filter {
     /// Starts a filter at k = 0 from the prior x̂(0) = `x0`, P(0) = `p0` (n x n,
     /// positive semidefinite). y(0) is not used (notes §5); zone(0) and v̂(0) come from
     /// the backlash on ô(0) = C1 x̂1(0) with ô(-1) = ô(0), v̂(-1) = v0.
-    pub fn new(m: &Model, method: SwitchedMethod, x0: &[f64], p0: &[f64]) -> Result<Filter, Error> {
+    pub fn new(m: &Model, method: SwitchedMethod, x0: &[Real], p0: &[Real]) -> Result<Filter, Error> {
         check_prior(m, x0, p0)?;
         let n = m.n();
         let mut root = [0.0; MS * MS];
@@ -134,8 +136,8 @@ impl Filter {
             v: 0.0,
             zone: NO_ZONE,
             updated: false,
-            innovation: [f64::NAN; MO],
-            s: [f64::NAN; MO * MO],
+            innovation: [Real::NAN; MO],
+            s: [Real::NAN; MO * MO],
             xp: [0.0; MS],
             pre: [0.0; MS * 2 * MS],
             pool: [0; MS],
@@ -154,7 +156,7 @@ impl Filter {
 
     /// ô = C1 x̂1 of the current estimate.
     #[inline(always)]
-    fn output_o(&self, m: &Model) -> f64 {
+    fn output_o(&self, m: &Model) -> Real {
         let mut o = 0.0;
         for j in 0..m.n1() {
             o += m.c1[j] * self.x[j];
@@ -164,7 +166,7 @@ impl Filter {
 
     /// The backlash of notes §2 on the filter's own ô (for the KF: v = o, no zone).
     #[inline(always)]
-    fn set_backlash(&mut self, m: &Model, o: f64, o_prev: f64, v_prev: f64) {
+    fn set_backlash(&mut self, m: &Model, o: Real, o_prev: Real, v_prev: Real) {
         self.o = o;
         if self.method == SwitchedMethod::Kf {
             self.v = o;
@@ -180,12 +182,12 @@ impl Filter {
     /// measurement, and a step with none observed only predicts). Returns whether the
     /// measurement update was applied. On error the filter is left unchanged; an
     /// estimate or covariance that would become non-finite is [`Error::Diverged`].
-    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+    pub fn step(&mut self, m: &Model, u: Real, y: &[Real]) -> Result<bool, Error> {
         with_state_dim!(self.n, |n| self.step_n(m, u, y, n))
     }
 
     #[inline(always)]
-    fn step_n(&mut self, m: &Model, u: f64, y: &[f64], n: usize) -> Result<bool, Error> {
+    fn step_n(&mut self, m: &Model, u: Real, y: &[Real], n: usize) -> Result<bool, Error> {
         let p = self.p;
         // the model has the filter's n1, n2 = n - n1 and p
         check_step(m, self.n1, n - self.n1, p, self.k, u, y)?;
@@ -194,7 +196,7 @@ impl Filter {
         let y = &y_debiased[..p];
 
         // ---- predict, eq. (13), with i = zone(k) ----
-        let (a, eta, eta_scale): (&[f64], &[f64], f64) = match self.method {
+        let (a, eta, eta_scale): (&[Real], &[Real], Real) = match self.method {
             SwitchedMethod::Kf => (m.a_kf(), m.eta1(), 0.0),
             _ => match self.zone {
                 1 => (m.a(Zone::Rising), m.eta1(), 1.0),
@@ -334,15 +336,15 @@ impl Filter {
         self.lower = potter.is_none();
         self.cov[..n * n].copy_from_slice(&self.cov_new[..n * n]);
         if let Some((ia, e, sigma)) = potter {
-            self.innovation = [f64::NAN; MO];
-            self.s = [f64::NAN; MO * MO];
+            self.innovation = [Real::NAN; MO];
+            self.s = [Real::NAN; MO * MO];
             self.innovation[ia] = e;
             self.s[ia * p + ia] = sigma;
         } else if phi {
             self.sqrt.report(&obs, p, &mut self.innovation, &mut self.s);
         } else {
-            self.innovation = [f64::NAN; MO];
-            self.s = [f64::NAN; MO * MO];
+            self.innovation = [Real::NAN; MO];
+            self.s = [Real::NAN; MO * MO];
         }
         self.updated = phi;
         self.k += 1;
@@ -364,7 +366,7 @@ impl Filter {
     /// square roots and divisions is about half the reflections' (the step is short
     /// enough for that chain to be its cost).
     #[inline(always)]
-    fn factor_predicted(&mut self, q: &[f64], n: usize, w: usize) -> bool {
+    fn factor_predicted(&mut self, q: &[Real], n: usize, w: usize) -> bool {
         // P- (lower triangle) into cov_new
         for i in 0..n {
             for j in 0..=i {
@@ -382,7 +384,7 @@ impl Filter {
                 d -= self.root_new[j * n + k] * self.root_new[j * n + k];
             }
             #[allow(clippy::neg_cmp_op_on_partial_ord)]
-            if !(d > 1e-8 * self.cov_new[j * n + j]) {
+            if !(d > CANCELLATION_TOL * self.cov_new[j * n + j]) {
                 return false;
             }
             let ljj = sqrt(d);
@@ -413,13 +415,13 @@ impl Filter {
         (self.n1, self.n, self.p)
     }
     /// P(k), n x n row-major, borrowed (what [`FilterState::cov_into`] copies).
-    pub fn cov(&self) -> &[f64] {
+    pub fn cov(&self) -> &[Real] {
         &self.cov[..self.n * self.n]
     }
     /// The square factor L of P(k) = L L' that the filter carries, n x n row-major:
     /// lower triangular after a prediction (and at k = 0, the factor of P0), full after
     /// a measurement update of one output (Potter's form).
-    pub fn cov_factor(&self) -> &[f64] {
+    pub fn cov_factor(&self) -> &[Real] {
         &self.root[..self.n * self.n]
     }
 }
@@ -428,17 +430,17 @@ impl FilterState for Filter {
     fn k(&self) -> usize {
         self.k
     }
-    fn x(&self) -> &[f64] {
+    fn x(&self) -> &[Real] {
         &self.x[..self.n]
     }
-    fn cov_into(&self, out: &mut [f64]) {
+    fn cov_into(&self, out: &mut [Real]) {
         out.copy_from_slice(self.cov())
     }
-    fn o(&self) -> f64 {
+    fn o(&self) -> Real {
         self.o
     }
     /// v̂(k) (for the KF: ô(k)).
-    fn v(&self) -> f64 {
+    fn v(&self) -> Real {
         self.v
     }
     /// zone(k): 1, 2, 3, or [`NO_ZONE`] for the KF.
@@ -448,17 +450,17 @@ impl FilterState for Filter {
     fn updated(&self) -> bool {
         self.updated
     }
-    fn innovation(&self) -> &[f64] {
+    fn innovation(&self) -> &[Real] {
         &self.innovation[..self.p]
     }
-    fn innovation_cov(&self) -> &[f64] {
+    fn innovation_cov(&self) -> &[Real] {
         &self.s[..self.p * self.p]
     }
 }
 
 /// Runs a switched filter over N = `u.len()` steps into `out` (checked by the caller,
 /// N > 0): the loop of [`crate::estimate_into`] for mkf, skf and kf.
-pub(crate) fn run_into(m: &Model, method: SwitchedMethod, u: &[f64], y: &[f64], x0: &[f64], p0: &[f64],
+pub(crate) fn run_into(m: &Model, method: SwitchedMethod, u: &[Real], y: &[Real], x0: &[Real], p0: &[Real],
                        out: EstimateOut<'_>) -> Result<(), Error> {
     let mut f = Filter::new(m, method, x0, p0)?;
     with_state_dim!(m.n(), |k| run_n(m, &mut f, u, y, out, k))
@@ -473,7 +475,7 @@ pub(crate) fn run_into(m: &Model, method: SwitchedMethod, u: &[f64], y: &[f64], 
 /// measured about twice the instructions per step for mkf, skf and kf (callgrind,
 /// `examples/time_filters.rs`), so this loop stays; keep the two in step.
 #[inline(always)]
-fn run_n(m: &Model, f: &mut Filter, u: &[f64], y: &[f64], mut out: EstimateOut<'_>, n: usize) -> Result<(), Error> {
+fn run_n(m: &Model, f: &mut Filter, u: &[Real], y: &[Real], mut out: EstimateOut<'_>, n: usize) -> Result<(), Error> {
     let p = m.p();
     for k in 0..u.len() {
         if k > 0 {
@@ -485,7 +487,7 @@ fn run_n(m: &Model, f: &mut Filter, u: &[f64], y: &[f64], mut out: EstimateOut<'
     Ok(())
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "f32")))]
 mod tests {
     use super::*;
     use crate::model::tests::paper_sim;

@@ -28,6 +28,7 @@
 //! state (`cols` <= `dim`, row stride `cols`). Nothing here allocates: the caller owns a
 //! [`KalmanScratch`].
 
+use crate::real::Real;
 use crate::error::Error;
 use crate::linalg::{cholesky, cholesky_solve, tria};
 use crate::{MAX_OUTPUTS, MAX_PARAMS, MAX_STATES};
@@ -51,7 +52,7 @@ impl Observed {
     /// measurement). Only the first [`MAX_OUTPUTS`] entries are looked at: the step
     /// checks ([`crate::filter::Filter::step`] and the others) refuse a longer `y`.
     #[inline(always)]
-    pub fn of(y: &[f64]) -> Observed {
+    pub fn of(y: &[Real]) -> Observed {
         let mut idx = [0usize; MO];
         let mut len = 0;
         for (i, v) in y.iter().take(MO).enumerate() {
@@ -90,11 +91,11 @@ impl Observed {
 #[derive(Debug, Clone, Copy)]
 pub struct Measurement<'a> {
     /// C, p x cols.
-    pub c: &'a [f64],
+    pub c: &'a [Real],
     /// The number of leading state entries C acts on (its columns).
     pub cols: usize,
     /// R, p x p.
-    pub r: &'a [f64],
+    pub r: &'a [Real],
     /// The number of outputs p.
     pub p: usize,
 }
@@ -107,21 +108,21 @@ pub struct Measurement<'a> {
 pub struct KalmanScratch {
     // C_o P-, mo x dim (row stride ML)
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    cp: [f64; MO * ML],
+    cp: [Real; MO * ML],
     // S_oo, mo x mo (compact)
-    s: [f64; MO * MO],
+    s: [Real; MO * MO],
     // its lower Cholesky factor, mo x mo
-    chol: [f64; MO * MO],
+    chol: [Real; MO * MO],
     // K, dim x mo (row stride MO)
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    gain: [f64; ML * MO],
+    gain: [Real; ML * MO],
     // T C_o' and K R_oo, dim x mo (row stride MO)
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    tc: [f64; ML * MO],
+    tc: [Real; ML * MO],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    kr: [f64; ML * MO],
+    kr: [Real; ML * MO],
     // e = y_o - C_o x-
-    e: [f64; MO],
+    e: [Real; MO],
     mo: usize,
 }
 
@@ -152,7 +153,7 @@ impl KalmanScratch {
     /// [`Error::NotPositiveDefinite`] (reported at `step`) when S_oo is not positive
     /// definite; nothing of the caller's is touched either way. `obs` must not be empty.
     #[inline(always)]
-    pub fn compute_gain(&mut self, meas: &Measurement<'_>, obs: &Observed, pp: &[f64], dim: usize, stride: usize,
+    pub fn compute_gain(&mut self, meas: &Measurement<'_>, obs: &Observed, pp: &[Real], dim: usize, stride: usize,
                         step: usize) -> Result<(), Error> {
         let (c, r, p, nc) = (meas.c, meas.r, meas.p, meas.cols);
         let obs = obs.indices();
@@ -198,7 +199,7 @@ impl KalmanScratch {
     /// The innovation e = y_o - C_o x- of the predicted mean `xp` (kept for
     /// [`Self::correct`] and [`Self::report`]).
     #[inline(always)]
-    pub fn compute_innovation(&mut self, meas: &Measurement<'_>, obs: &Observed, y: &[f64], xp: &[f64]) {
+    pub fn compute_innovation(&mut self, meas: &Measurement<'_>, obs: &Observed, y: &[Real], xp: &[Real]) {
         let (c, nc) = (meas.c, meas.cols);
         for (a, &ia) in obs.indices().iter().enumerate() {
             let mut s = 0.0;
@@ -211,7 +212,7 @@ impl KalmanScratch {
 
     /// The corrected mean x = x- + K e into `x` (dim entries).
     #[inline(always)]
-    pub fn correct(&self, xp: &[f64], x: &mut [f64], dim: usize) {
+    pub fn correct(&self, xp: &[Real], x: &mut [Real], dim: usize) {
         let mo = self.mo;
         for i in 0..dim {
             let mut s = 0.0;
@@ -226,7 +227,7 @@ impl KalmanScratch {
     /// predicted `pp` into `p_out` (both dim x dim, row stride `stride`; exactly
     /// symmetric). Call after [`Self::compute_gain`].
     #[inline(always)]
-    pub fn joseph(&mut self, meas: &Measurement<'_>, obs: &Observed, pp: &[f64], p_out: &mut [f64], dim: usize,
+    pub fn joseph(&mut self, meas: &Measurement<'_>, obs: &Observed, pp: &[Real], p_out: &mut [Real], dim: usize,
                   stride: usize) {
         let (c, r, p, nc) = (meas.c, meas.r, meas.p, meas.cols);
         let obs = obs.indices();
@@ -277,8 +278,8 @@ impl KalmanScratch {
     /// touched.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub fn update(&mut self, meas: &Measurement<'_>, obs: &Observed, y: &[f64], xp: &[f64], pp: &[f64], x: &mut [f64],
-                  p_out: &mut [f64], dim: usize, stride: usize, step: usize) -> Result<(), Error> {
+    pub fn update(&mut self, meas: &Measurement<'_>, obs: &Observed, y: &[Real], xp: &[Real], pp: &[Real], x: &mut [Real],
+                  p_out: &mut [Real], dim: usize, stride: usize, step: usize) -> Result<(), Error> {
         self.compute_gain(meas, obs, pp, dim, stride, step)?;
         self.compute_innovation(meas, obs, y, xp);
         self.correct(xp, x, dim);
@@ -293,33 +294,33 @@ impl KalmanScratch {
     }
     /// S_oo of the last update, mo x mo.
     #[inline(always)]
-    pub fn innovation_cov(&self) -> &[f64] {
+    pub fn innovation_cov(&self) -> &[Real] {
         &self.s[..self.mo * self.mo]
     }
     /// The lower Cholesky factor of S_oo, mo x mo.
     #[inline(always)]
-    pub fn cholesky(&self) -> &[f64] {
+    pub fn cholesky(&self) -> &[Real] {
         &self.chol[..self.mo * self.mo]
     }
     /// The gain K, dim rows of row stride [`MAX_OUTPUTS`] (entry (i, a) at
     /// `i * MAX_OUTPUTS + a`, a < mo).
     #[inline(always)]
-    pub fn gain(&self) -> &[f64] {
+    pub fn gain(&self) -> &[Real] {
         &self.gain
     }
     /// The innovation e of the last [`Self::compute_innovation`], mo entries.
     #[inline(always)]
-    pub fn innovation(&self) -> &[f64] {
+    pub fn innovation(&self) -> &[Real] {
         &self.e[..self.mo]
     }
 
     /// The innovation and S on the full output vector (p and p x p), NaN where a
     /// component was not observed.
     #[inline(always)]
-    pub fn report(&self, obs: &Observed, p: usize, innovation: &mut [f64; MO], s: &mut [f64; MO * MO]) {
+    pub fn report(&self, obs: &Observed, p: usize, innovation: &mut [Real; MO], s: &mut [Real; MO * MO]) {
         let mo = self.mo;
-        *innovation = [f64::NAN; MO];
-        *s = [f64::NAN; MO * MO];
+        *innovation = [Real::NAN; MO];
+        *s = [Real::NAN; MO * MO];
         for (a, &ia) in obs.indices().iter().enumerate() {
             innovation[ia] = self.e[a];
             for (b, &ib) in obs.indices().iter().enumerate() {
@@ -351,12 +352,12 @@ impl KalmanScratch {
 #[derive(Debug, Clone)]
 pub struct SqrtUpdateN<const SA: usize, const SA2: usize> {
     // the array, (mo + dim) x (mo + dim), row stride SA
-    arr: [f64; SA2],
+    arr: [Real; SA2],
     pool: [usize; SA],
     // e = y_o - C_o x-, then L_S^-1 e
-    e: [f64; MO],
+    e: [Real; MO],
     // the factor of R_oo
-    lr: [f64; MO * MO],
+    lr: [Real; MO * MO],
     mo: usize,
 }
 
@@ -388,8 +389,8 @@ impl<const SA: usize, const SA2: usize> SqrtUpdateN<SA, SA2> {
     /// touched then.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub fn update(&mut self, meas: &Measurement<'_>, r_factor: &[f64], obs: &Observed, y: &[f64], xp: &[f64],
-                  l: &mut [f64], x: &mut [f64], dim: usize, stride: usize, trunc_from: usize, tol: f64, step: usize)
+    pub fn update(&mut self, meas: &Measurement<'_>, r_factor: &[Real], obs: &Observed, y: &[Real], xp: &[Real],
+                  l: &mut [Real], x: &mut [Real], dim: usize, stride: usize, trunc_from: usize, tol: Real, step: usize)
                   -> Result<(), Error> {
         let (c, r, p, nc) = (meas.c, meas.r, meas.p, meas.cols);
         let idx = obs.indices();
@@ -478,10 +479,10 @@ impl<const SA: usize, const SA2: usize> SqrtUpdateN<SA, SA2> {
     /// The innovation e and S = L_S L_S' of the last update on the full output vector
     /// (p and p x p), NaN where a component was not observed.
     #[inline(always)]
-    pub fn report(&self, obs: &Observed, p: usize, innovation: &mut [f64; MO], s: &mut [f64; MO * MO]) {
+    pub fn report(&self, obs: &Observed, p: usize, innovation: &mut [Real; MO], s: &mut [Real; MO * MO]) {
         let mo = self.mo;
-        *innovation = [f64::NAN; MO];
-        *s = [f64::NAN; MO * MO];
+        *innovation = [Real::NAN; MO];
+        *s = [Real::NAN; MO * MO];
         let idx = obs.indices();
         for a in 0..mo {
             innovation[idx[a]] = self.e[a];
@@ -497,7 +498,7 @@ impl<const SA: usize, const SA2: usize> SqrtUpdateN<SA, SA2> {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "f32")))]
 mod tests {
     use super::*;
 

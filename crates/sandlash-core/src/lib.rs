@@ -82,15 +82,22 @@ pub mod error;
 pub mod estimator;
 pub mod filter;
 pub mod kalman;
+// identification, simulation and the particle filters are f64 only: the f32 build is
+// the filters' firmware build (docs/firmware.md)
+#[cfg(not(feature = "f32"))]
 pub mod likelihood;
 pub mod linalg;
 pub mod model;
-#[cfg(feature = "std")]
+#[cfg(all(feature = "std", not(feature = "f32")))]
 pub mod particle;
-#[cfg(all(test, feature = "std"))]
+#[cfg(all(test, feature = "std", not(feature = "f32")))]
 mod proptests;
+pub mod real;
+#[cfg(not(feature = "f32"))]
 pub mod recursive;
+#[cfg(not(feature = "f32"))]
 pub mod rng;
+#[cfg(not(feature = "f32"))]
 pub mod simulate;
 pub mod step;
 pub mod track;
@@ -101,14 +108,19 @@ pub use error::Error;
 pub use estimator::{estimate_into, Estimator, Method};
 pub use filter::{Filter, SwitchedMethod, NO_ZONE};
 pub use kalman::{KalmanScratch, Measurement, Observed};
+#[cfg(not(feature = "f32"))]
 pub use likelihood::{clean_output_tangent_into, ukf_innovations_into, ukf_tangent_into, TangentOut, Tangents, MAX_DIRECTIONS};
 pub use model::{Model, ModelSpec};
-#[cfg(feature = "std")]
+#[cfg(all(feature = "std", not(feature = "f32")))]
 pub use particle::filter::{particle_estimate_into, ParticleConfig, ParticleFilter, ParticleMethod};
-#[cfg(feature = "std")]
+#[cfg(all(feature = "std", not(feature = "f32")))]
 pub use particle::MAX_PARTICLES;
+pub use real::Real;
+#[cfg(not(feature = "f32"))]
 pub use recursive::{RecursiveConfig, RecursivePls, MAX_REGRESSORS};
+#[cfg(not(feature = "f32"))]
 pub use rng::{Rng, Ziggurat};
+#[cfg(not(feature = "f32"))]
 pub use simulate::{clean_output_into, simulate_from_into, simulate_into, simulate_wear_from_into, simulate_wear_into, SimState,
                    SimulateOut, Wear};
 pub use step::{EstimateOut, FilterState};
@@ -162,7 +174,7 @@ mod footprint {
     /// the 1 KB bound of a 4-state, 1-output filter asserted.
     #[test]
     fn state_sizes_at_this_capacity() {
-        let real = size_of::<f64>();
+        let real = size_of::<Real>();
         std::println!(
             "capacity {MAX_STATES} states, {MAX_OUTPUTS} outputs, {real}-byte reals: Filter {} B, UnscentedFilter {} B, \
              Tracker {} B, Model {} B, Estimator {} B",

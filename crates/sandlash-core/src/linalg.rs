@@ -3,22 +3,13 @@
 //! Nothing here allocates; callers pass scratch space. Sizes are small (a few states),
 //! so plain loops are the fastest thing to do.
 
-/// Square root that works with and without `std`.
-#[inline(always)]
-pub fn sqrt(x: f64) -> f64 {
-    #[cfg(feature = "std")]
-    {
-        x.sqrt()
-    }
-    #[cfg(not(feature = "std"))]
-    {
-        libm::sqrt(x)
-    }
-}
+pub use crate::real::{sqrt, PIVOT_RTOL};
+use crate::real::Real;
+use crate::real::{ln, exp, NEGLIGIBLE_SQUARE, PSD_NEG_TOL, SQUARE_RANGE};
 
 /// `out = A x` with A `rows x cols`.
 #[inline(always)]
-pub fn mat_vec(a: &[f64], rows: usize, cols: usize, x: &[f64], out: &mut [f64]) {
+pub fn mat_vec(a: &[Real], rows: usize, cols: usize, x: &[Real], out: &mut [Real]) {
     for i in 0..rows {
         let row = &a[i * cols..(i + 1) * cols];
         let mut s = 0.0;
@@ -34,7 +25,7 @@ pub fn mat_vec(a: &[f64], rows: usize, cols: usize, x: &[f64], out: &mut [f64]) 
 /// vectorise; the upper triangle is then mirrored, so `out` is exactly symmetric.
 /// `tmp` (n x n) receives P A' (= (A P)' as P is symmetric).
 #[inline(always)]
-pub fn congruence_plus(a: &[f64], p: &[f64], q: &[f64], n: usize, tmp: &mut [f64], out: &mut [f64]) {
+pub fn congruence_plus(a: &[Real], p: &[Real], q: &[Real], n: usize, tmp: &mut [Real], out: &mut [Real]) {
     // tmp = P A', row l: tmp[l][j] = sum_m P[l][m] A[j][m] -- an inner product per
     // entry; with P symmetric this is column l of A P, so tmp' = A P.
     for l in 0..n {
@@ -65,7 +56,7 @@ pub fn congruence_plus(a: &[f64], p: &[f64], q: &[f64], n: usize, tmp: &mut [f64
 
 /// Copies the upper triangle of the `n x n` matrix onto the lower one.
 #[inline(always)]
-pub fn mirror_upper(s: &mut [f64], n: usize) {
+pub fn mirror_upper(s: &mut [Real], n: usize) {
     for i in 1..n {
         for j in 0..i {
             s[i * n + j] = s[j * n + i];
@@ -77,7 +68,7 @@ pub fn mirror_upper(s: &mut [f64], n: usize) {
 /// L L' = S. Returns false when S is not (numerically) positive definite.
 #[inline(always)]
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(sum > 0.0)` also rejects NaN
-pub fn cholesky(s: &[f64], m: usize, l: &mut [f64]) -> bool {
+pub fn cholesky(s: &[Real], m: usize, l: &mut [Real]) -> bool {
     for i in 0..m {
         for j in 0..=i {
             let mut sum = s[i * m + j];
@@ -100,9 +91,6 @@ pub fn cholesky(s: &[f64], m: usize, l: &mut [f64]) -> bool {
     true
 }
 
-/// Relative size (against the largest diagonal entry) below which a pivot of
-/// [`psd_factor`] counts as zero.
-pub const PIVOT_RTOL: f64 = 1e-13;
 
 /// A lower-triangular `s` with s s' = p for a symmetric positive semidefinite `p`
 /// (m x m): Cholesky, with a column set to zero where its pivot is (numerically) zero,
@@ -111,8 +99,8 @@ pub const PIVOT_RTOL: f64 = 1e-13;
 /// entry (or NaN), or a zero pivot whose column is not zero.
 #[inline(always)]
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(d >= ..)` also rejects NaN
-pub fn psd_factor(p: &[f64], m: usize, s: &mut [f64]) -> bool {
-    let mut scale: f64 = 0.0;
+pub fn psd_factor(p: &[Real], m: usize, s: &mut [Real]) -> bool {
+    let mut scale: Real = 0.0;
     for i in 0..m {
         scale = scale.max(p[i * m + i].abs());
     }
@@ -122,7 +110,7 @@ pub fn psd_factor(p: &[f64], m: usize, s: &mut [f64]) -> bool {
         for k in 0..j {
             d -= s[j * m + k] * s[j * m + k];
         }
-        if !(d >= -1e-10 * scale) {
+        if !(d >= -PSD_NEG_TOL * scale) {
             return false;
         }
         if d > tol {
@@ -143,7 +131,7 @@ pub fn psd_factor(p: &[f64], m: usize, s: &mut [f64]) -> bool {
                 for k in 0..j {
                     v -= s[i * m + k] * s[j * m + k];
                 }
-                if !(v * v <= 1e-10 * scale * scale) {
+                if !(v * v <= PSD_NEG_TOL * scale * scale) {
                     return false;
                 }
             }
@@ -160,7 +148,7 @@ pub fn psd_factor(p: &[f64], m: usize, s: &mut [f64]) -> bool {
 
 /// Solves L L' z = b in place (`b` becomes z) for one right-hand side of length m.
 #[inline(always)]
-pub fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
+pub fn cholesky_solve(l: &[Real], m: usize, b: &mut [Real]) {
     // forward: L y = b
     for i in 0..m {
         let mut s = b[i];
@@ -195,7 +183,7 @@ pub fn cholesky_solve(l: &[f64], m: usize, b: &mut [f64]) {
 /// consumed for it, so the rows below keep all their freedom. `pool` is scratch (at
 /// least `rows` entries).
 #[inline(always)]
-pub fn tria(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: usize, tol: f64, pool: &mut [usize]) {
+pub fn tria(a: &mut [Real], rows: usize, cols: usize, stride: usize, trunc_from: usize, tol: Real, pool: &mut [usize]) {
     // The common case first: every row has a remaining part to reflect, so row i folds
     // its norm into column i (with the dimensions constants at the call site, these
     // loops unroll). At the first row that is zero or dependent, or whose squares leave
@@ -207,7 +195,7 @@ pub fn tria(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: 
         let x0 = row[0];
         let rest2 = dot(&row[1..], &row[1..]);
         let nrm2 = x0 * x0 + rest2;
-        if !(nrm2 > 1e-150 && nrm2 < 1e150) || (i >= trunc_from && nrm2 <= tol) {
+        if !(nrm2 > SQUARE_RANGE.0 && nrm2 < SQUARE_RANGE.1) || (i >= trunc_from && nrm2 <= tol) {
             break;
         }
         reflect(a, rows, cols, stride, i, i, x0, rest2, 1.0);
@@ -226,7 +214,7 @@ pub fn tria(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: 
 /// The inner product of two slices of equal length, with two partial sums (so that the
 /// additions of a short row do not wait on one another).
 #[inline(always)]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+fn dot(a: &[Real], b: &[Real]) -> Real {
     let (mut s0, mut s1) = (0.0, 0.0);
     let mut pa = a.chunks_exact(2);
     let mut pb = b.chunks_exact(2);
@@ -246,10 +234,10 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// -sign(x0) `unscale` |x| and the rest of the row zero.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn reflect(a: &mut [f64], rows: usize, cols: usize, stride: usize, i: usize, c: usize, x0: f64, rest2: f64,
-           unscale: f64) {
+fn reflect(a: &mut [Real], rows: usize, cols: usize, stride: usize, i: usize, c: usize, x0: Real, rest2: Real,
+           unscale: Real) {
     let ri = i * stride;
-    if rest2 <= 1e-32 * x0 * x0 {
+    if rest2 <= NEGLIGIBLE_SQUARE * x0 * x0 {
         // [x0, 0, ..] to rounding: the rest is below x0's last digit, so drop it (a
         // perturbation the size of rounding) rather than reflect along it
         for j in c + 1..cols {
@@ -290,7 +278,7 @@ fn reflect(a: &mut [f64], rows: usize, cols: usize, stride: usize, i: usize, c: 
 /// [`tria`] from row `start` on (rows above it done, each in its own column), for
 /// rows that may be skipped and squares that may leave the range of a double.
 #[allow(clippy::too_many_arguments)]
-fn tria_general(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_from: usize, tol: f64,
+fn tria_general(a: &mut [Real], rows: usize, cols: usize, stride: usize, trunc_from: usize, tol: Real,
                 pool: &mut [usize], start: usize) {
     // c: the next column that a row's reflection may fold its norm into; pool[i] is
     // the column that holds L's column i (or usize::MAX where that column is zero)
@@ -309,8 +297,8 @@ fn tria_general(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_fr
         // or overflow: then reflect the row scaled by its largest entry instead (the
         // reflection depends on the row's direction only), and scale its norm back.
         let mut unscale = 1.0;
-        if !(nrm2 > 1e-150 && nrm2 < 1e150) && c < cols {
-            let mut smax: f64 = 0.0;
+        if !(nrm2 > SQUARE_RANGE.0 && nrm2 < SQUARE_RANGE.1) && c < cols {
+            let mut smax: Real = 0.0;
             for j in c..cols {
                 smax = smax.max(a[ri + j].abs());
             }
@@ -373,18 +361,18 @@ fn tria_general(a: &mut [f64], rows: usize, cols: usize, stride: usize, trunc_fr
 /// normalised (so nothing overflows) and its log-norm accumulated. Accurate to a few
 /// digits for the small matrices of a model (the error decays like (n k)^(1/k)); for
 /// messages, not for numerics. `work` holds 2 n^2 entries.
-pub fn spectral_radius(a: &[f64], n: usize, work: &mut [f64]) -> f64 {
+pub fn spectral_radius(a: &[Real], n: usize, work: &mut [Real]) -> Real {
     let (b, t) = work.split_at_mut(n * n);
-    let frob = |m: &[f64]| sqrt(m.iter().map(|v| v * v).sum::<f64>());
+    let frob = |m: &[Real]| sqrt(m.iter().map(|v| v * v).sum::<Real>());
     let f0 = frob(&a[..n * n]);
     if !(f0 > 0.0) || !f0.is_finite() {
-        return if f0 == 0.0 { 0.0 } else { f64::NAN };
+        return if f0 == 0.0 { 0.0 } else { Real::NAN };
     }
     for i in 0..n * n {
         b[i] = a[i] / f0;
     }
     // A^(2^j) = B_j e^(s_j), ||B_j|| = 1; rho = lim e^(s_j / 2^j)
-    let mut log_rho = libm::log(f0);
+    let mut log_rho = ln(f0);
     let mut weight = 1.0;
     for _ in 0..40 {
         for i in 0..n {
@@ -401,18 +389,18 @@ pub fn spectral_radius(a: &[f64], n: usize, work: &mut [f64]) -> f64 {
             return 0.0;
         }
         weight *= 0.5;
-        log_rho += weight * libm::log(f);
+        log_rho += weight * ln(f);
         for i in 0..n * n {
             b[i] = t[i] / f;
         }
     }
-    libm::exp(log_rho)
+    exp(log_rho)
 }
 
 /// Largest absolute asymmetry |S_ij - S_ji| relative to the largest |S_ij| (0 for S = 0).
-pub fn relative_asymmetry(s: &[f64], m: usize) -> f64 {
-    let mut scale: f64 = 0.0;
-    let mut worst: f64 = 0.0;
+pub fn relative_asymmetry(s: &[Real], m: usize) -> Real {
+    let mut scale: Real = 0.0;
+    let mut worst: Real = 0.0;
     for i in 0..m {
         for j in 0..m {
             scale = scale.max(s[i * m + j].abs());
@@ -426,7 +414,7 @@ pub fn relative_asymmetry(s: &[f64], m: usize) -> f64 {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "f32")))]
 mod tests {
     use super::*;
 

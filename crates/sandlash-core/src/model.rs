@@ -1,9 +1,11 @@
 //! The sandwich system and its switched pseudo-linear model, eqs. (1), (2), (8)-(11),
 //! notes §1 and §3.
 
+use crate::real::Real;
 use crate::backlash::{Backlash, Zone};
 use crate::error::Error;
 use crate::linalg;
+use crate::real::ASYMMETRY_TOL;
 use crate::{MAX_OUTPUTS, MAX_STATES};
 
 const MS: usize = MAX_STATES;
@@ -24,29 +26,29 @@ pub struct ModelSpec<'a> {
     /// paper has p1 = 0.
     pub p1: usize,
     /// L1 state matrix A11, n1 x n1.
-    pub a11: &'a [f64],
+    pub a11: &'a [Real],
     /// L1 input vector B11, n1.
-    pub b11: &'a [f64],
+    pub b11: &'a [Real],
     /// L1 output row C1, n1 (o = C1 x1).
-    pub c1: &'a [f64],
+    pub c1: &'a [Real],
     /// The backlash between L1 and L2.
     pub backlash: Backlash,
     /// L2 state matrix A22, n2 x n2.
-    pub a22: &'a [f64],
+    pub a22: &'a [Real],
     /// L2 input vector B22, n2.
-    pub b22: &'a [f64],
+    pub b22: &'a [Real],
     /// L1 output rows Cy1, p1 x n1: y_i = Cy1_i x1 for i < p1 (a motor encoder has
     /// Cy1 = C1, it measures o). Empty when p1 = 0.
-    pub cy1: &'a [f64],
+    pub cy1: &'a [Real],
     /// L2 output matrix C2, (p - p1) x n2.
-    pub c2: &'a [f64],
+    pub c2: &'a [Real],
     /// The constant offset c of each output, p values: y = C x + c + e (an encoder's
     /// zero). Zeros in the paper.
-    pub offset: &'a [f64],
+    pub offset: &'a [Real],
     /// Process noise covariance Q on the whole state, n x n (n = n1 + n2).
-    pub q: &'a [f64],
+    pub q: &'a [Real],
     /// Measurement noise covariance R, p x p.
-    pub r: &'a [f64],
+    pub r: &'a [Real],
 }
 
 /// A checked sandwich system with its switched model precomputed (notes §3, §6).
@@ -58,36 +60,36 @@ pub struct Model {
     pub(crate) p1: usize,
     pub(crate) backlash: Backlash,
     // the blocks, compact row-major
-    pub(crate) a11: [f64; MS * MS],
-    pub(crate) b11: [f64; MS],
-    pub(crate) c1: [f64; MS],
-    pub(crate) a22: [f64; MS * MS],
-    pub(crate) b22: [f64; MS],
+    pub(crate) a11: [Real; MS * MS],
+    pub(crate) b11: [Real; MS],
+    pub(crate) c1: [Real; MS],
+    pub(crate) a22: [Real; MS * MS],
+    pub(crate) b22: [Real; MS],
     // C2, (p - p1) x n2
-    pub(crate) c2: [f64; MO * MS],
+    pub(crate) c2: [Real; MO * MS],
     // Cy1, p1 x n1
-    pub(crate) cy1: [f64; MO * MS],
+    pub(crate) cy1: [Real; MO * MS],
     // the output offset c, p
-    pub(crate) offset: [f64; MO],
+    pub(crate) offset: [Real; MO],
     // the columns of C over x2, p x n2: zero rows for the L1 outputs, then C2 (what
     // the rbpf's Kalman part on x2 measures)
-    pub(crate) c_x2: [f64; MO * MS],
+    pub(crate) c_x2: [Real; MO * MS],
     // the switched model on x = [x1; x2], n x n etc.
-    pub(crate) a_zone: [[f64; MS * MS]; 3],
-    pub(crate) a_kf: [f64; MS * MS],
-    pub(crate) b: [f64; MS],
-    pub(crate) c: [f64; MO * MS],
-    pub(crate) eta1: [f64; MS],
-    pub(crate) eta2: [f64; MS],
-    pub(crate) eta3: [f64; MS],
-    pub(crate) q: [f64; MS * MS],
-    pub(crate) r: [f64; MO * MO],
+    pub(crate) a_zone: [[Real; MS * MS]; 3],
+    pub(crate) a_kf: [Real; MS * MS],
+    pub(crate) b: [Real; MS],
+    pub(crate) c: [Real; MO * MS],
+    pub(crate) eta1: [Real; MS],
+    pub(crate) eta2: [Real; MS],
+    pub(crate) eta3: [Real; MS],
+    pub(crate) q: [Real; MS * MS],
+    pub(crate) r: [Real; MO * MO],
     // lower-triangular factors L L' of Q (zero columns where Q is singular) and of R
-    pub(crate) lq: [f64; MS * MS],
-    pub(crate) lr: [f64; MO * MO],
+    pub(crate) lq: [Real; MS * MS],
+    pub(crate) lr: [Real; MO * MO],
 }
 
-fn check_len(field: &'static str, a: &[f64], expected: usize) -> Result<(), Error> {
+fn check_len(field: &'static str, a: &[Real], expected: usize) -> Result<(), Error> {
     if a.len() != expected {
         return Err(Error::Dimension { field, expected, got: a.len() });
     }
@@ -139,13 +141,13 @@ impl Model {
         check_len("R", spec.r, p * p)?;
         let bl = spec.backlash;
         let backlash = Backlash::new(bl.m1, bl.m2, bl.d1, bl.d2, bl.v0)?;
-        if linalg::relative_asymmetry(spec.q, n) > 1e-12 {
+        if linalg::relative_asymmetry(spec.q, n) > ASYMMETRY_TOL {
             return Err(Error::Invalid { field: "Q", reason: "must be symmetric" });
         }
         if (0..n).any(|i| spec.q[i * n + i] < 0.0) {
             return Err(Error::Invalid { field: "Q", reason: "must have a non-negative diagonal" });
         }
-        if linalg::relative_asymmetry(spec.r, p) > 1e-12 {
+        if linalg::relative_asymmetry(spec.r, p) > ASYMMETRY_TOL {
             return Err(Error::Invalid { field: "R", reason: "must be symmetric" });
         }
         let mut lr = [0.0; MO * MO];
@@ -258,15 +260,15 @@ impl Model {
         self.p1
     }
     /// Cy1, p1 x n1: the rows of the L1-side outputs over x1.
-    pub fn cy1(&self) -> &[f64] {
+    pub fn cy1(&self) -> &[Real] {
         &self.cy1[..self.p1 * self.n1]
     }
     /// C2, (p - p1) x n2: the rows of the L2-side outputs over x2.
-    pub fn c2(&self) -> &[f64] {
+    pub fn c2(&self) -> &[Real] {
         &self.c2[..(self.p - self.p1) * self.n2]
     }
     /// The output offset c, p values (y = C x + c + e).
-    pub fn offset(&self) -> &[f64] {
+    pub fn offset(&self) -> &[Real] {
         &self.offset[..self.p]
     }
     /// `y - c`, the measurement without its offset, in the first p entries of the
@@ -274,7 +276,7 @@ impl Model {
     /// works on it, so that its innovation is y - C x - c. Subtracting a zero offset
     /// changes no bit of y (x - 0.0 is x for every x, -0.0 included).
     #[inline(always)]
-    pub(crate) fn debias(&self, y: &[f64]) -> [f64; MO] {
+    pub(crate) fn debias(&self, y: &[Real]) -> [Real; MO] {
         let mut out = [0.0; MO];
         for (i, v) in y.iter().take(MO).enumerate() {
             out[i] = v - self.offset[i];
@@ -286,59 +288,59 @@ impl Model {
         &self.backlash
     }
     /// A_i of zone `zone` (n x n, row-major), eq. (11).
-    pub fn a(&self, zone: Zone) -> &[f64] {
+    pub fn a(&self, zone: Zone) -> &[Real] {
         let n = self.n();
         &self.a_zone[zone as usize - 1][..n * n]
     }
     /// The conventional KF's state matrix, the cascade with the backlash as identity.
-    pub fn a_kf(&self) -> &[f64] {
+    pub fn a_kf(&self) -> &[Real] {
         let n = self.n();
         &self.a_kf[..n * n]
     }
     /// B = [B11; 0].
-    pub fn b(&self) -> &[f64] {
+    pub fn b(&self) -> &[Real] {
         &self.b[..self.n()]
     }
     /// C = [[Cy1, 0], [0, C2]], p x n: the p1 L1-side rows first ([0, C2] when
     /// p1 = 0, eq. (10)).
-    pub fn c(&self) -> &[f64] {
+    pub fn c(&self) -> &[Real] {
         &self.c[..self.p * self.n()]
     }
     /// eta_1 (zone 1).
-    pub fn eta1(&self) -> &[f64] {
+    pub fn eta1(&self) -> &[Real] {
         &self.eta1[..self.n()]
     }
     /// The vector that multiplies v(k-1) in eta_2 (zone 2): [0; B22].
-    pub fn eta2(&self) -> &[f64] {
+    pub fn eta2(&self) -> &[Real] {
         &self.eta2[..self.n()]
     }
     /// eta_3 (zone 3).
-    pub fn eta3(&self) -> &[f64] {
+    pub fn eta3(&self) -> &[Real] {
         &self.eta3[..self.n()]
     }
     /// Q, n x n.
-    pub fn q(&self) -> &[f64] {
+    pub fn q(&self) -> &[Real] {
         let n = self.n();
         &self.q[..n * n]
     }
     /// R, p x p.
-    pub fn r(&self) -> &[f64] {
+    pub fn r(&self) -> &[Real] {
         &self.r[..self.p * self.p]
     }
     /// A lower-triangular factor L of Q (L L' = Q; a zero column where Q is singular),
     /// n x n: the process noise of the square-root filters.
-    pub fn q_factor(&self) -> &[f64] {
+    pub fn q_factor(&self) -> &[Real] {
         let n = self.n();
         &self.lq[..n * n]
     }
     /// The Cholesky factor of R, p x p.
-    pub fn r_factor(&self) -> &[f64] {
+    pub fn r_factor(&self) -> &[Real] {
         &self.lr[..self.p * self.p]
     }
     /// The spectral radii of A11 (L1) and A22 (L2): a block is asymptotically stable
     /// when its radius is below 1. Computed on demand (by repeated squaring, to a few
     /// digits), for the messages of [`Error::Diverged`].
-    pub fn spectral_radii(&self) -> [f64; 2] {
+    pub fn spectral_radii(&self) -> [Real; 2] {
         let mut work = [0.0; 2 * MS * MS];
         let (n1, n2) = (self.n1, self.n2);
         [
@@ -348,7 +350,7 @@ impl Model {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "f32")))]
 pub(crate) mod tests {
     use super::*;
 
@@ -381,7 +383,7 @@ pub(crate) mod tests {
         .unwrap()
     }
 
-    fn close(a: &[f64], b: &[f64]) -> bool {
+    fn close(a: &[Real], b: &[Real]) -> bool {
         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
     }
 
@@ -426,7 +428,7 @@ pub(crate) mod tests {
         assert!(matches!(e, Error::Invalid { field: "R", .. }));
         let e = Model::new(&ModelSpec { n1: 15, ..spec }).unwrap_err();
         assert!(matches!(e, Error::TooLarge { .. }));
-        let e = Model::new(&ModelSpec { b11: &[f64::INFINITY, 0.0], ..spec }).unwrap_err();
+        let e = Model::new(&ModelSpec { b11: &[Real::INFINITY, 0.0], ..spec }).unwrap_err();
         assert_eq!(e, Error::NonFinite { field: "B11", index: 0 });
         let e = Model::new(&ModelSpec { offset: &[], ..spec }).unwrap_err();
         assert_eq!(e, Error::Dimension { field: "offset", expected: 1, got: 0 });

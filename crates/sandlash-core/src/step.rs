@@ -2,8 +2,10 @@
 //! one trait through which a running filter's state is read ([`FilterState`]), and the
 //! caller-owned row buffers of the batch runs ([`EstimateOut`]).
 
+use crate::real::Real;
 use crate::error::Error;
 use crate::linalg::relative_asymmetry;
+use crate::real::ASYMMETRY_TOL;
 use crate::model::Model;
 
 /// The state of a running filter at time k, read the same way for every filter
@@ -16,22 +18,22 @@ pub trait FilterState {
     /// The time index k of the current estimate.
     fn k(&self) -> usize;
     /// x̂(k), n entries.
-    fn x(&self) -> &[f64];
+    fn x(&self) -> &[Real];
     /// P(k), n x n row-major, copied into `out` (n * n entries).
-    fn cov_into(&self, out: &mut [f64]);
+    fn cov_into(&self, out: &mut [Real]);
     /// ô(k): the estimated backlash input C1 x̂1(k).
-    fn o(&self) -> f64;
+    fn o(&self) -> Real;
     /// v̂(k): the estimated backlash output.
-    fn v(&self) -> f64;
+    fn v(&self) -> Real;
     /// zone(k): 1 (rising), 2 (memory), 3 (falling), or 0 for a model without backlash
     /// (the conventional KF).
     fn zone(&self) -> u8;
     /// Whether the last step used a measurement.
     fn updated(&self) -> bool;
     /// The last step's innovation y - C x̂(k|k-1), p entries, NaN where not used.
-    fn innovation(&self) -> &[f64];
+    fn innovation(&self) -> &[Real];
     /// Its covariance S, p x p, NaN where not used.
-    fn innovation_cov(&self) -> &[f64];
+    fn innovation_cov(&self) -> &[Real];
 }
 
 /// Implements [`FilterState`] for `$ty` by reading it from `$inner` (an expression in
@@ -45,22 +47,22 @@ macro_rules! delegate_filter_state {
                 $inner.k()
             }
             #[inline]
-            fn x(&self) -> &[f64] {
+            fn x(&self) -> &[$crate::Real] {
                 let $s = self;
                 $inner.x()
             }
             #[inline]
-            fn cov_into(&self, out: &mut [f64]) {
+            fn cov_into(&self, out: &mut [$crate::Real]) {
                 let $s = self;
                 $inner.cov_into(out)
             }
             #[inline]
-            fn o(&self) -> f64 {
+            fn o(&self) -> $crate::Real {
                 let $s = self;
                 $inner.o()
             }
             #[inline]
-            fn v(&self) -> f64 {
+            fn v(&self) -> $crate::Real {
                 let $s = self;
                 $inner.v()
             }
@@ -75,12 +77,12 @@ macro_rules! delegate_filter_state {
                 $inner.updated()
             }
             #[inline]
-            fn innovation(&self) -> &[f64] {
+            fn innovation(&self) -> &[$crate::Real] {
                 let $s = self;
                 $inner.innovation()
             }
             #[inline]
-            fn innovation_cov(&self) -> &[f64] {
+            fn innovation_cov(&self) -> &[$crate::Real] {
                 let $s = self;
                 $inner.innovation_cov()
             }
@@ -91,7 +93,7 @@ pub(crate) use delegate_filter_state;
 
 /// The checks on a Gaussian prior x̂(0) = `x0`, P(0) = `p0` (n x n) for the model `m`:
 /// dimensions, finiteness, P0 symmetric with a non-negative diagonal.
-pub(crate) fn check_prior(m: &Model, x0: &[f64], p0: &[f64]) -> Result<(), Error> {
+pub(crate) fn check_prior(m: &Model, x0: &[Real], p0: &[Real]) -> Result<(), Error> {
     let n = m.n();
     if x0.len() != n {
         return Err(Error::Dimension { field: "x0", expected: n, got: x0.len() });
@@ -105,7 +107,7 @@ pub(crate) fn check_prior(m: &Model, x0: &[f64], p0: &[f64]) -> Result<(), Error
     if let Some(index) = p0.iter().position(|v| !v.is_finite()) {
         return Err(Error::NonFinite { field: "P0", index });
     }
-    if relative_asymmetry(p0, n) > 1e-12 {
+    if relative_asymmetry(p0, n) > ASYMMETRY_TOL {
         return Err(Error::Invalid { field: "P0", reason: "must be symmetric" });
     }
     if (0..n).any(|i| p0[i * n + i] < 0.0) {
@@ -117,7 +119,7 @@ pub(crate) fn check_prior(m: &Model, x0: &[f64], p0: &[f64]) -> Result<(), Error
 /// The checks every filter's step makes on its arguments before touching its state:
 /// the model has the filter's dimensions (n1, n2, p), `y` has p entries that are finite
 /// or NaN (missing), and `u` is finite (`k` is reported as its index).
-pub(crate) fn check_step(m: &Model, n1: usize, n2: usize, p: usize, k: usize, u: f64, y: &[f64]) -> Result<(), Error> {
+pub(crate) fn check_step(m: &Model, n1: usize, n2: usize, p: usize, k: usize, u: Real, y: &[Real]) -> Result<(), Error> {
     if m.n1() != n1 || m.n2() != n2 || m.p() != p {
         return Err(Error::Invalid { field: "model", reason: "has other dimensions than the filter" });
     }
@@ -161,8 +163,8 @@ pub(crate) fn at_row(e: Error, i: usize, p: usize) -> Error {
 /// (reported at its flat index in the chunk, [`at_row`]) the filter holds the state
 /// after the rows before it, and those rows are written.
 #[inline(always)]
-pub(crate) fn run_chunk<F: FilterState>(f: &mut F, u: &[f64], y: &[f64], p: usize, out: &mut EstimateOut<'_>,
-                                        mut step: impl FnMut(&mut F, f64, &[f64]) -> Result<bool, Error>,
+pub(crate) fn run_chunk<F: FilterState>(f: &mut F, u: &[Real], y: &[Real], p: usize, out: &mut EstimateOut<'_>,
+                                        mut step: impl FnMut(&mut F, Real, &[Real]) -> Result<bool, Error>,
                                         mut extra: impl FnMut(usize, &F)) -> Result<(), Error> {
     for i in 0..u.len() {
         step(f, u[i], &y[i * p..(i + 1) * p]).map_err(|e| at_row(e, i, p))?;
@@ -180,19 +182,19 @@ pub(crate) fn run_chunk<F: FilterState>(f: &mut F, u: &[f64], y: &[f64], p: usiz
 /// [`crate::track_into`]), N rows each.
 pub struct EstimateOut<'a> {
     /// x̂(k), N x n.
-    pub x: &'a mut [f64],
+    pub x: &'a mut [Real],
     /// P(k), N x n x n.
-    pub p: &'a mut [f64],
+    pub p: &'a mut [Real],
     /// zone(k), N.
     pub zone: &'a mut [u8],
     /// v̂(k), N.
-    pub v: &'a mut [f64],
+    pub v: &'a mut [Real],
     /// 1 where the update was applied at k, N.
     pub updated: &'a mut [u8],
     /// The innovation at k, N x p (NaN where not applied).
-    pub innovation: &'a mut [f64],
+    pub innovation: &'a mut [Real],
     /// Its covariance S at k, N x p x p (NaN where not applied).
-    pub innovation_cov: &'a mut [f64],
+    pub innovation_cov: &'a mut [Real],
 }
 
 impl EstimateOut<'_> {
@@ -218,15 +220,15 @@ impl EstimateOut<'_> {
 
     /// Row k of P(k) (n x n), for the caller to fill.
     #[inline(always)]
-    pub(crate) fn cov_row(&mut self, k: usize, n: usize) -> &mut [f64] {
+    pub(crate) fn cov_row(&mut self, k: usize, n: usize) -> &mut [Real] {
         &mut self.p[k * n * n..(k + 1) * n * n]
     }
 
     /// Writes row k of everything but P.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn write_row(&mut self, k: usize, x: &[f64], zone: u8, v: f64, updated: bool, innovation: &[f64],
-                            innovation_cov: &[f64]) {
+    pub(crate) fn write_row(&mut self, k: usize, x: &[Real], zone: u8, v: Real, updated: bool, innovation: &[Real],
+                            innovation_cov: &[Real]) {
         let (n, p, pp) = (x.len(), innovation.len(), innovation_cov.len());
         self.x[k * n..(k + 1) * n].copy_from_slice(x);
         self.zone[k] = zone;
@@ -250,8 +252,8 @@ impl EstimateOut<'_> {
 /// row is written from the filter's [`FilterState`]; `extra` writes whatever else a
 /// caller records per row. A step error is reported at its flat index ([`at_step`]).
 #[inline(always)]
-pub(crate) fn run_rows<F: FilterState>(f: &mut F, u: &[f64], y: &[f64], p: usize, out: &mut EstimateOut<'_>,
-                                       mut step: impl FnMut(&mut F, f64, &[f64]) -> Result<bool, Error>,
+pub(crate) fn run_rows<F: FilterState>(f: &mut F, u: &[Real], y: &[Real], p: usize, out: &mut EstimateOut<'_>,
+                                       mut step: impl FnMut(&mut F, Real, &[Real]) -> Result<bool, Error>,
                                        mut extra: impl FnMut(usize, &F)) -> Result<(), Error> {
     for k in 0..u.len() {
         if k > 0 {

@@ -19,9 +19,11 @@
 //! constant and not a state: with none tracked, the tracker is the ukf
 //! ([`crate::unscented::UnscentedFilter`]) run with the backlash (m1, theta0, v0).
 
+use crate::real::Real;
 use crate::backlash::Backlash;
 use crate::error::Error;
 use crate::linalg::relative_asymmetry;
+use crate::real::ASYMMETRY_TOL;
 use crate::model::Model;
 use crate::step::{delegate_filter_state, run_chunk, run_rows, EstimateOut};
 use crate::unscented::{Augmented, Param};
@@ -35,16 +37,16 @@ pub const PARAMS: [Param; MAX_PARAMS] = [Param::D1, Param::D2, Param::M2];
 #[derive(Debug, Clone, Copy)]
 pub struct TrackConfig<'a> {
     /// Prior mean x̂(0), n entries.
-    pub x0: &'a [f64],
+    pub x0: &'a [Real],
     /// Prior covariance P(0), n x n.
-    pub p0: &'a [f64],
+    pub p0: &'a [Real],
     /// Prior mean of (d1, d2, m2): d1, d2 >= 0, m2 > 0.
-    pub theta0: [f64; MAX_PARAMS],
+    pub theta0: [Real; MAX_PARAMS],
     /// Prior covariance of (d1, d2, m2), 3 x 3 row-major, symmetric with a
     /// non-negative diagonal (positive semidefiniteness is the caller's to check).
-    pub theta_cov0: [f64; MAX_PARAMS * MAX_PARAMS],
+    pub theta_cov0: [Real; MAX_PARAMS * MAX_PARAMS],
     /// Random-walk variance per step of (d1, d2, m2), each >= 0.
-    pub q_theta: [f64; MAX_PARAMS],
+    pub q_theta: [Real; MAX_PARAMS],
     /// Whether m2 may be a state; when false its entries of `theta_cov0` and `q_theta`
     /// must be zero and m2 stays at `theta0[2]`.
     pub track_m2: bool,
@@ -62,7 +64,7 @@ pub struct Tracker {
     base: Backlash,
     /// For each of (d1, d2, m2): its index among the parameter states, or None if fixed.
     slot: [Option<usize>; MAX_PARAMS],
-    theta0: [f64; MAX_PARAMS],
+    theta0: [Real; MAX_PARAMS],
 }
 
 fn check_config(cfg: &TrackConfig<'_>) -> Result<[bool; MAX_PARAMS], Error> {
@@ -76,7 +78,7 @@ fn check_config(cfg: &TrackConfig<'_>) -> Result<[bool; MAX_PARAMS], Error> {
     if let Some(index) = cfg.theta_cov0.iter().position(|v| !v.is_finite()) {
         return Err(Error::NonFinite { field: "theta_cov0", index });
     }
-    if relative_asymmetry(&cfg.theta_cov0, m) > 1e-12 {
+    if relative_asymmetry(&cfg.theta_cov0, m) > ASYMMETRY_TOL {
         return Err(Error::Invalid { field: "theta_cov0", reason: "must be symmetric" });
     }
     if (0..m).any(|i| cfg.theta_cov0[i * m + i] < 0.0) {
@@ -111,7 +113,7 @@ fn check_config(cfg: &TrackConfig<'_>) -> Result<[bool; MAX_PARAMS], Error> {
                 });
             }
             // |c_ij| <= sqrt(c_ii c_jj): necessary for positive semidefiniteness
-            if c * c > cfg.theta_cov0[i * m + i] * cfg.theta_cov0[j * m + j] * (1.0 + 1e-12) {
+            if c * c > cfg.theta_cov0[i * m + i] * cfg.theta_cov0[j * m + j] * (1.0 + ASYMMETRY_TOL) {
                 return Err(Error::Invalid { field: "theta_cov0", reason: "must be positive semidefinite" });
             }
         }
@@ -156,7 +158,7 @@ impl Tracker {
 
     /// One step k -> k+1 with u(k) and y(k+1) (NaN entries missing); returns whether the
     /// measurement update was applied. On error the tracker is left unchanged.
-    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+    pub fn step(&mut self, m: &Model, u: Real, y: &[Real]) -> Result<bool, Error> {
         let (n, np) = (self.inner.n(), self.inner.np());
         self.inner.step_n(m, &self.base, u, y, n, np)
     }
@@ -165,7 +167,7 @@ impl Tracker {
     /// (and the parameters) after the step with u[i] and y[i] (`y` is N x p). Chunk after
     /// chunk, the rows are, bit for bit, rows 1.. of [`track_into`] over the whole
     /// record. On a step error the tracker holds the state after the rows before it.
-    pub fn run_into(&mut self, m: &Model, u: &[f64], y: &[f64], out: TrackOut<'_>) -> Result<(), Error> {
+    pub fn run_into(&mut self, m: &Model, u: &[Real], y: &[Real], out: TrackOut<'_>) -> Result<(), Error> {
         let TrackOut { mut est, theta, theta_cov } = out;
         check_track_out(&est, theta, theta_cov, y.len(), u.len(), m.n(), m.p())?;
         let mm = MAX_PARAMS;
@@ -196,7 +198,7 @@ impl Tracker {
         [self.slot[0].is_some(), self.slot[1].is_some(), self.slot[2].is_some()]
     }
     /// The random-walk variance per step of (d1, d2, m2) (zero for a fixed one).
-    pub fn q_theta(&self) -> [f64; MAX_PARAMS] {
+    pub fn q_theta(&self) -> [Real; MAX_PARAMS] {
         let mut out = [0.0; MAX_PARAMS];
         for i in 0..MAX_PARAMS {
             if let Some(a) = self.slot[i] {
@@ -207,7 +209,7 @@ impl Tracker {
     }
     /// The posterior mean of (d1, d2, m2) at k (the prior mean for a fixed one). Not
     /// clipped: a mean below the valid range is reported as it is.
-    pub fn theta(&self) -> [f64; MAX_PARAMS] {
+    pub fn theta(&self) -> [Real; MAX_PARAMS] {
         let mut out = self.theta0;
         for i in 0..MAX_PARAMS {
             if let Some(a) = self.slot[i] {
@@ -218,7 +220,7 @@ impl Tracker {
     }
     /// The posterior covariance of (d1, d2, m2) at k, 3 x 3 row-major (zero in the rows
     /// and columns of the fixed ones).
-    pub fn theta_cov(&self) -> [f64; MAX_PARAMS * MAX_PARAMS] {
+    pub fn theta_cov(&self) -> [Real; MAX_PARAMS * MAX_PARAMS] {
         let mut out = [0.0; MAX_PARAMS * MAX_PARAMS];
         for i in 0..MAX_PARAMS {
             for j in 0..MAX_PARAMS {
@@ -238,13 +240,13 @@ pub struct TrackOut<'a> {
     /// The state estimate, as for [`crate::estimate_into`].
     pub est: EstimateOut<'a>,
     /// The mean of (d1, d2, m2) at k, N x 3.
-    pub theta: &'a mut [f64],
+    pub theta: &'a mut [Real],
     /// Its covariance at k, N x 3 x 3.
-    pub theta_cov: &'a mut [f64],
+    pub theta_cov: &'a mut [Real],
 }
 
 /// Checks the buffers of a [`TrackOut`] (and `y`, `y_len` entries) against N steps.
-fn check_track_out(est: &EstimateOut<'_>, theta: &[f64], theta_cov: &[f64], y_len: usize, big_n: usize, n: usize,
+fn check_track_out(est: &EstimateOut<'_>, theta: &[Real], theta_cov: &[Real], y_len: usize, big_n: usize, n: usize,
                    p: usize) -> Result<(), Error> {
     est.check(y_len, big_n, n, p)?;
     let mm = MAX_PARAMS;
@@ -260,7 +262,7 @@ fn check_track_out(est: &EstimateOut<'_>, theta: &[f64], theta_cov: &[f64], y_le
 /// Runs a [`Tracker`] over N = `u.len()` steps: row 0 is the prior, row k+1 follows from
 /// u(k) and y(k+1) (`y` is N x p, row 0 unused). Equal, step for step, to driving a
 /// [`Tracker`] by hand.
-pub fn track_into(m: &Model, cfg: &TrackConfig<'_>, u: &[f64], y: &[f64], out: TrackOut<'_>) -> Result<(), Error> {
+pub fn track_into(m: &Model, cfg: &TrackConfig<'_>, u: &[Real], y: &[Real], out: TrackOut<'_>) -> Result<(), Error> {
     let (n, p, big_n) = (m.n(), m.p(), u.len());
     let TrackOut { mut est, theta, theta_cov } = out;
     check_track_out(&est, theta, theta_cov, y.len(), big_n, n, p)?;
@@ -272,7 +274,7 @@ pub fn track_into(m: &Model, cfg: &TrackConfig<'_>, u: &[f64], y: &[f64], out: T
     })
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(feature = "f32")))]
 mod tests {
     use super::*;
     use crate::model::ModelSpec;

@@ -37,6 +37,7 @@
 //! point then runs the backlash with its own parameters. The online backlash tracker
 //! ([`crate::track::Tracker`]) is that; the ukf is the engine with no parameter states.
 
+use crate::real::Real;
 use crate::backlash::{Backlash, M2_FLOOR};
 use crate::error::Error;
 use crate::error::all_finite;
@@ -69,7 +70,7 @@ pub enum Param {
 /// `pt`, clipped to d >= 0 and m2 >= [`M2_FLOOR`] m1 (a parameter state m2 below the
 /// floor is run with the floor, d1 and d2 below 0 with 0).
 #[inline(always)]
-fn sigma_backlash(params: &[Param; MAX_PARAMS], base: &Backlash, pt: &[f64], n: usize, np: usize) -> Backlash {
+fn sigma_backlash(params: &[Param; MAX_PARAMS], base: &Backlash, pt: &[Real], n: usize, np: usize) -> Backlash {
     let mut b = *base;
     for a in 0..np {
         let value = pt[n + 2 + a];
@@ -104,39 +105,39 @@ pub(crate) struct Augmented {
     first: bool,
     np: usize,
     params: [Param; MAX_PARAMS],
-    q_theta: [f64; MAX_PARAMS],
-    mean: [f64; ML],
+    q_theta: [Real; MAX_PARAMS],
+    mean: [Real; ML],
     // S, the lower-triangular factor of P (S S' = P), L x L compact
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    root: [f64; ML * ML],
+    root: [Real; ML * ML],
     // whether this is the tracker's engine (errors name "track", else "ukf")
     tracker: bool,
     // reported at k
-    o: f64,
-    v: f64,
+    o: Real,
+    v: Real,
     zone: u8,
     updated: bool,
-    innovation: [f64; MO],
-    s: [f64; MO * MO],
+    innovation: [Real; MO],
+    s: [Real; MO * MO],
     // sigma points of the posterior at k, their backlash input and output
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    sig: [f64; MP * ML],
+    sig: [Real; MP * ML],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    sig_o: [f64; MP],
+    sig_o: [Real; MP],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    sig_v: [f64; MP],
+    sig_v: [Real; MP],
     // scratch: the predicted sigma points and mean, the time update's array, the
     // posterior mean before it is accepted
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    pred: [f64; MP * ML],
+    pred: [Real; MP * ML],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    pm: [f64; ML],
+    pm: [Real; ML],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    pre: [f64; ML * PS],
+    pre: [Real; ML * PS],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
     pool: [usize; ML],
     #[cfg_attr(feature = "serde", serde(with = "serde_big_array::BigArray"))]
-    mean_new: [f64; ML],
+    mean_new: [Real; ML],
     #[cfg_attr(feature = "serde", serde(skip))]
     sqrt: SqrtUpdate,
 }
@@ -144,7 +145,7 @@ pub(crate) struct Augmented {
 impl UnscentedFilter {
     /// Starts at k = 0 from x̂(0) = `x0`, P(0) = `p0` (n x n), with the memory
     /// v(-1) = v0 known exactly and o(-1) = o(0) (notes §2).
-    pub fn new(m: &Model, x0: &[f64], p0: &[f64]) -> Result<UnscentedFilter, Error> {
+    pub fn new(m: &Model, x0: &[Real], p0: &[Real]) -> Result<UnscentedFilter, Error> {
         let mut inner = Augmented::new(m, x0, p0, &[], &[], &[], &[], "ukf")?;
         inner.prepare(m, m.backlash(), inner.n, 0);
         Ok(UnscentedFilter { inner })
@@ -152,7 +153,7 @@ impl UnscentedFilter {
 
     /// One step k -> k+1 with u(k) and y(k+1) (NaN entries missing). Returns whether
     /// the measurement update was applied. On error the filter is left unchanged.
-    pub fn step(&mut self, m: &Model, u: f64, y: &[f64]) -> Result<bool, Error> {
+    pub fn step(&mut self, m: &Model, u: Real, y: &[Real]) -> Result<bool, Error> {
         let f = &mut self.inner;
         with_state_dim!(f.n, |n| f.step_n(m, m.backlash(), u, y, n, 0))
     }
@@ -181,8 +182,8 @@ impl Augmented {
     /// checked by the caller). `run` names the filter in errors. Call
     /// [`Augmented::prepare`] before the first step.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn new(m: &Model, x0: &[f64], p0: &[f64], params: &[Param], theta0: &[f64], theta_cov0: &[f64],
-                      q_theta: &[f64], run: &'static str) -> Result<Augmented, Error> {
+    pub(crate) fn new(m: &Model, x0: &[Real], p0: &[Real], params: &[Param], theta0: &[Real], theta_cov0: &[Real],
+                      q_theta: &[Real], run: &'static str) -> Result<Augmented, Error> {
         // the same checks as the Kalman filters'
         check_prior(m, x0, p0)?;
         let (n, p, n1) = (m.n(), m.p(), m.n1());
@@ -206,8 +207,8 @@ impl Augmented {
             v: 0.0,
             zone: 0,
             updated: false,
-            innovation: [f64::NAN; MO],
-            s: [f64::NAN; MO * MO],
+            innovation: [Real::NAN; MO],
+            s: [Real::NAN; MO * MO],
             sig: [0.0; MP * ML],
             sig_o: [0.0; MP],
             sig_v: [0.0; MP],
@@ -232,11 +233,11 @@ impl Augmented {
         let c1 = &m.c1[..n1];
         f.mean[n + 1] = (0..n1).map(|j| c1[j] * x0[j]).sum();
         for i in 0..n {
-            let cross: f64 = (0..n1).map(|j| c1[j] * p0[j * n + i]).sum();
+            let cross: Real = (0..n1).map(|j| c1[j] * p0[j * n + i]).sum();
             cov[(n + 1) * l + i] = cross;
             cov[i * l + n + 1] = cross;
         }
-        cov[(n + 1) * l + n + 1] = (0..n1).map(|i| c1[i] * (0..n1).map(|j| p0[i * n + j] * c1[j]).sum::<f64>()).sum();
+        cov[(n + 1) * l + n + 1] = (0..n1).map(|i| c1[i] * (0..n1).map(|j| p0[i * n + j] * c1[j]).sum::<Real>()).sum();
         // the parameter states: their own mean and covariance, no correlation with x
         for a in 0..np {
             f.params[a] = params[a];
@@ -259,7 +260,7 @@ impl Augmented {
     pub(crate) fn prepare(&mut self, m: &Model, base: &Backlash, n: usize, np: usize) {
         let n1 = m.n1();
         let l = n + 2 + np;
-        let gamma = sqrt(l as f64);
+        let gamma = sqrt(l as Real);
         let params = self.params;
         let mut v_sum = 0.0;
         for j in 0..l {
@@ -270,7 +271,7 @@ impl Augmented {
                     pt[i] = self.mean[i] + sign * gamma * self.root[i * l + j];
                 }
                 // o = C1 x1 of this sigma point; its memory (v(k-1), o(k-1))
-                let o: f64 = (0..n1).map(|q| m.c1[q] * pt[q]).sum();
+                let o: Real = (0..n1).map(|q| m.c1[q] * pt[q]).sum();
                 let v = sigma_backlash(&params, base, pt, n, np).play(o, pt[n]);
                 self.sig_o[idx] = o;
                 self.sig_v[idx] = v;
@@ -278,8 +279,8 @@ impl Augmented {
             }
         }
         // v̂(k): the sigma-point mean of v(k); zone(k): the backlash at the mean
-        self.v = v_sum / (2 * l) as f64;
-        let o_mean: f64 = (0..n1).map(|q| m.c1[q] * self.mean[q]).sum();
+        self.v = v_sum / (2 * l) as Real;
+        let o_mean: Real = (0..n1).map(|q| m.c1[q] * self.mean[q]).sum();
         let o_prev = if self.first { o_mean } else { self.mean[n + 1] };
         let (_, zone) = sigma_backlash(&params, base, &self.mean, n, np).step(o_mean, o_prev, self.mean[n]);
         self.o = o_mean;
@@ -293,7 +294,7 @@ impl Augmented {
     /// constants).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn step_n(&mut self, m: &Model, base: &Backlash, u: f64, y: &[f64], n: usize, np: usize) -> Result<bool, Error> {
+    pub(crate) fn step_n(&mut self, m: &Model, base: &Backlash, u: Real, y: &[Real], n: usize, np: usize) -> Result<bool, Error> {
         let (p, n1, n2) = (self.p, m.n1(), m.n2());
         let l = n + 2 + np;
         if m.n() != n {
@@ -304,7 +305,7 @@ impl Augmented {
         let y_debiased = m.debias(y);
         let y = &y_debiased[..p];
         let ns = 2 * l;
-        let w = 1.0 / ns as f64;
+        let w = 1.0 / ns as Real;
         // ---- predict each sigma point through the exact model (notes §4) ----
         // z̄- = sum w z_s accumulates as each entry is computed (the same additions in the
         // same order as a pass over the stored points; reading a point back right after
@@ -350,7 +351,7 @@ impl Augmented {
         let sw = sqrt(w);
         let cols = ns + n + np;
         let lq = m.q_factor();
-        let mut scale: f64 = 0.0;
+        let mut scale: Real = 0.0;
         for i in 0..l {
             let row = &mut self.pre[i * PS..i * PS + cols];
             let mut d = 0.0;
@@ -393,12 +394,12 @@ impl Augmented {
         }
         // P_ii = |row i of S|^2 finite bounds every entry of P (|P_ij|^2 <= P_ii P_jj),
         // and |z̄_i| + sqrt(L) sqrt(P_ii) finite every sigma point
-        let gamma = sqrt(l as f64);
+        let gamma = sqrt(l as Real);
         for i in 0..l {
             let row = &self.pre[i * PS..i * PS + i + 1];
-            let d: f64 = row.iter().map(|v| v * v).sum();
+            let d: Real = row.iter().map(|v| v * v).sum();
             if !(d.is_finite() && (self.mean_new[i].abs() + gamma * sqrt(d)).is_finite()) {
-                let bad = if all_finite(row) { f64::INFINITY } else { row.iter().copied().find(|v| !v.is_finite()).unwrap_or(f64::NAN) };
+                let bad = if all_finite(row) { Real::INFINITY } else { row.iter().copied().find(|v| !v.is_finite()).unwrap_or(Real::NAN) };
                 return Err(Error::diverged(m, self.run_name(), "covariance", step, &[bad]));
             }
         }
@@ -410,8 +411,8 @@ impl Augmented {
             }
         }
         if obs.is_empty() {
-            self.innovation = [f64::NAN; MO];
-            self.s = [f64::NAN; MO * MO];
+            self.innovation = [Real::NAN; MO];
+            self.s = [Real::NAN; MO * MO];
         } else {
             self.sqrt.report(&obs, p, &mut self.innovation, &mut self.s);
         }
@@ -436,15 +437,15 @@ impl Augmented {
         (self.n, self.p, self.np)
     }
     /// The random-walk variance per step of parameter state `a` (0 .. np).
-    pub(crate) fn q_theta(&self, a: usize) -> f64 {
+    pub(crate) fn q_theta(&self, a: usize) -> Real {
         self.q_theta[a]
     }
     /// The posterior mean of parameter state `a` (0 .. np).
-    pub(crate) fn theta(&self, a: usize) -> f64 {
+    pub(crate) fn theta(&self, a: usize) -> Real {
         self.mean[self.n + 2 + a]
     }
     /// The posterior covariance of parameter states `a` and `b`: (S S')_ab.
-    pub(crate) fn theta_cov(&self, a: usize, b: usize) -> f64 {
+    pub(crate) fn theta_cov(&self, a: usize, b: usize) -> Real {
         let (n, l) = (self.n, self.n + 2 + self.np);
         let (ra, rb) = (n + 2 + a, n + 2 + b);
         let mut s = 0.0;
@@ -459,12 +460,12 @@ impl FilterState for Augmented {
     fn k(&self) -> usize {
         self.k
     }
-    fn x(&self) -> &[f64] {
+    fn x(&self) -> &[Real] {
         &self.mean[..self.n]
     }
     /// P(k) of x: the n x n block of the augmented covariance, S_x S_x' with S_x the
     /// leading n x n block of S (S is lower triangular).
-    fn cov_into(&self, out: &mut [f64]) {
+    fn cov_into(&self, out: &mut [Real]) {
         let (n, l) = (self.n, self.n + 2 + self.np);
         for i in 0..n {
             for j in 0..=i {
@@ -477,11 +478,11 @@ impl FilterState for Augmented {
             }
         }
     }
-    fn o(&self) -> f64 {
+    fn o(&self) -> Real {
         self.o
     }
     /// v̂(k): the sigma-point mean of the backlash output at k.
-    fn v(&self) -> f64 {
+    fn v(&self) -> Real {
         self.v
     }
     /// zone(k): the backlash's zone at the posterior mean.
@@ -491,10 +492,10 @@ impl FilterState for Augmented {
     fn updated(&self) -> bool {
         self.updated
     }
-    fn innovation(&self) -> &[f64] {
+    fn innovation(&self) -> &[Real] {
         &self.innovation[..self.p]
     }
-    fn innovation_cov(&self) -> &[f64] {
+    fn innovation_cov(&self) -> &[Real] {
         &self.s[..self.p * self.p]
     }
 }

@@ -17,22 +17,44 @@
 //! small or misaligned, a buffer that was never initialised, a wrong length, a
 //! non-finite parameter or an unknown method are refused with a code, and the state
 //! behind a failed call is left as it was. No panic crosses the boundary: every entry
-//! point catches one and returns [`SandlashStatus::Panic`].
+//! point catches one and returns [`SandlashStatus::Panic`] (with the default `std`
+//! feature; without it, see below).
 //!
 //! **Threads.** Distinct buffers are independent: two threads may step two filters
 //! (over one shared model, which the filters only read) at the same time. One filter
 //! must not be used from two threads at once without a lock of the caller's. The last
 //! error message is per thread: it is the message of the last failed call made on the
-//! calling thread.
+//! calling thread (with `std`; without it, one slot for the whole program).
+//!
+//! **Firmware builds** (docs/firmware.md). The capacity (the `max-states-*` and
+//! `max-outputs-*` features) and the real type (`f32`) are chosen at compile time and
+//! passed on to sandlash-core; the header's constants follow the same choice through
+//! the preprocessor (`SANDLASH_MAX_STATES_4`, `SANDLASH_MAX_OUTPUTS_1`,
+//! `SANDLASH_F32`), and [`sandlash_check_header`] refuses a header compiled for
+//! another build. Without the `std` feature the crate is `no_std`: no panic is caught
+//! (build with `panic = "abort"`; the core does not panic on user data), and the last
+//! error message is one static slot, not one per thread. A staticlib for bare metal
+//! needs a `#[panic_handler]`: the `panic-handler` feature supplies one that loops.
 
-use core::cell::RefCell;
+#![cfg_attr(not(feature = "std"), no_std)]
+
 use core::fmt::Write as _;
 use core::mem::{align_of, size_of};
-use core::panic::AssertUnwindSafe;
 use core::ffi::{c_char, c_void};
 
-use sandlash_core::{Backlash, Error, Estimator, FilterState, Method, Model, ModelSpec, TrackConfig, Tracker, MAX_OUTPUTS,
-                    MAX_PARAMS, MAX_STATES};
+use sandlash_core::{Backlash, Error, Filter, FilterState, Model, ModelSpec, Real, SwitchedMethod, TrackConfig, Tracker,
+                    UnscentedFilter, MAX_OUTPUTS, MAX_PARAMS, MAX_STATES};
+
+/// The real type of every number of the API: `double`, or `float` in a build with the
+/// `f32` feature (the header: `SANDLASH_F32` defined).
+#[cfg(not(feature = "f32"))]
+pub type SandlashReal = f64;
+/// The real type of every number of the API: `double`, or `float` in a build with the
+/// `f32` feature (the header: `SANDLASH_F32` defined).
+#[cfg(feature = "f32")]
+pub type SandlashReal = f32;
+// the core computes in the same type
+const _: fn(Real) -> SandlashReal = |x| x;
 
 /// The status every function returns.
 #[repr(C)]
@@ -50,7 +72,8 @@ pub enum SandlashStatus {
     NotInitialized = 4,
     /// An array has the wrong length (or a dimension is out of range).
     Dimension = 5,
-    /// A dimension exceeds the core's capacity (n1 + n2 <= 16 states, p <= 4).
+    /// A dimension exceeds this build's capacity (`SANDLASH_MAX_STATES` states n1 + n2,
+    /// `SANDLASH_MAX_OUTPUTS` outputs p).
     TooLarge = 6,
     /// A number that must be finite is NaN or infinite.
     NonFinite = 7,
@@ -64,6 +87,9 @@ pub enum SandlashStatus {
     UnknownMethod = 11,
     /// An internal error (a caught panic); the state behind the call is unspecified.
     Panic = 12,
+    /// The header the caller was compiled with describes another build of the library
+    /// (capacity or real type; [`sandlash_check_header`]).
+    BuildMismatch = 13,
 }
 
 /// The filters (the `method` argument of [`sandlash_filter_init`]).
@@ -91,40 +117,40 @@ pub struct SandlashModelArrays {
     pub n1: usize,
     /// Order of L2 (>= 1).
     pub n2: usize,
-    /// Number of measured outputs (1 ..= 4).
+    /// Number of measured outputs (1 ..= `SANDLASH_MAX_OUTPUTS`).
     pub p: usize,
     /// How many of them (the first) measure L1's state (0 in the paper).
     pub p1: usize,
     /// L1's state matrix.
-    pub a11: *const f64,
+    pub a11: *const SandlashReal,
     /// L1's input vector.
-    pub b11: *const f64,
+    pub b11: *const SandlashReal,
     /// L1's output row (o = C1 x1, the backlash input).
-    pub c1: *const f64,
+    pub c1: *const SandlashReal,
     /// L2's state matrix.
-    pub a22: *const f64,
+    pub a22: *const SandlashReal,
     /// L2's input vector.
-    pub b22: *const f64,
+    pub b22: *const SandlashReal,
     /// The L1-side output rows.
-    pub cy1: *const f64,
+    pub cy1: *const SandlashReal,
     /// L2's output rows.
-    pub c2: *const f64,
+    pub c2: *const SandlashReal,
     /// The constant offset of each output.
-    pub offset: *const f64,
+    pub offset: *const SandlashReal,
     /// Process noise covariance.
-    pub q: *const f64,
+    pub q: *const SandlashReal,
     /// Measurement noise covariance.
-    pub r: *const f64,
+    pub r: *const SandlashReal,
     /// Rising slope of the backlash (> 0).
-    pub m1: f64,
+    pub m1: SandlashReal,
     /// Falling slope (> 0).
-    pub m2: f64,
+    pub m2: SandlashReal,
     /// Rising-side half-width (>= 0).
-    pub d1: f64,
+    pub d1: SandlashReal,
     /// Falling-side half-width (>= 0).
-    pub d2: f64,
+    pub d2: SandlashReal,
     /// Backlash output before the first sample, v(-1).
-    pub v0: f64,
+    pub v0: SandlashReal,
 }
 
 /// How to start the backlash tracker ([`sandlash_tracker_init`]); arrays over the
@@ -133,11 +159,11 @@ pub struct SandlashModelArrays {
 #[derive(Debug, Clone, Copy)]
 pub struct SandlashTrackConfig {
     /// Prior mean of (d1, d2, m2).
-    pub theta0: [f64; 3],
+    pub theta0: [SandlashReal; 3],
     /// Prior covariance of (d1, d2, m2), 3 x 3 row-major.
-    pub theta_cov0: [f64; 9],
+    pub theta_cov0: [SandlashReal; 9],
     /// Random-walk variance per step of (d1, d2, m2).
-    pub q_theta: [f64; 3],
+    pub q_theta: [SandlashReal; 3],
     /// Whether m2 is tracked too (1) or held at `theta0[2]` (0); with 0 its entries of
     /// `theta_cov0` and `q_theta` must be zero.
     pub track_m2: i32,
@@ -145,16 +171,94 @@ pub struct SandlashTrackConfig {
 
 /// The alignment every state buffer must have, in bytes.
 pub const SANDLASH_ALIGN: usize = 8;
-/// An upper bound of [`sandlash_model_size`]: a buffer of this many bytes always holds
-/// a model.
-pub const SANDLASH_MODEL_BYTES: usize = 20480;
-/// An upper bound of [`sandlash_filter_size`]: a buffer of this many bytes always holds
-/// a filter or a tracker.
-pub const SANDLASH_FILTER_BYTES: usize = 36864;
-/// The largest number of states n1 + n2.
+
+/// The largest number of states n1 + n2 of this build (16; 8 or 4 in a firmware build
+/// with `max-states-8` or `max-states-4`, the header with `SANDLASH_MAX_STATES_8` or
+/// `SANDLASH_MAX_STATES_4` defined).
+#[cfg(any(feature = "max-states-16", not(any(feature = "max-states-8", feature = "max-states-4"))))]
 pub const SANDLASH_MAX_STATES: usize = 16;
-/// The largest number of outputs p.
+#[cfg(all(not(feature = "max-states-16"), feature = "max-states-8"))]
+#[allow(missing_docs)]
+pub const SANDLASH_MAX_STATES: usize = 8;
+#[cfg(all(not(feature = "max-states-16"), not(feature = "max-states-8"), feature = "max-states-4"))]
+#[allow(missing_docs)]
+pub const SANDLASH_MAX_STATES: usize = 4;
+
+/// The largest number of outputs p of this build (4; 2 or 1 with `max-outputs-2` or
+/// `max-outputs-1`, the header with `SANDLASH_MAX_OUTPUTS_2` or `SANDLASH_MAX_OUTPUTS_1`).
+#[cfg(any(feature = "max-outputs-4", not(any(feature = "max-outputs-2", feature = "max-outputs-1"))))]
 pub const SANDLASH_MAX_OUTPUTS: usize = 4;
+#[cfg(all(not(feature = "max-outputs-4"), feature = "max-outputs-2"))]
+#[allow(missing_docs)]
+pub const SANDLASH_MAX_OUTPUTS: usize = 2;
+#[cfg(all(not(feature = "max-outputs-4"), not(feature = "max-outputs-2"), feature = "max-outputs-1"))]
+#[allow(missing_docs)]
+pub const SANDLASH_MAX_OUTPUTS: usize = 1;
+
+/// The bytes of one real (`sizeof(sandlash_real)`): 8, or 4 in an f32 build.
+#[cfg(not(feature = "f32"))]
+pub const SANDLASH_REAL_BYTES: usize = 8;
+#[cfg(feature = "f32")]
+#[allow(missing_docs)]
+pub const SANDLASH_REAL_BYTES: usize = 4;
+
+/// The tracker's augmented state: the n states, the backlash memory (two) and its
+/// three parameters.
+pub const SANDLASH_AUGMENTED_STATES: usize = SANDLASH_MAX_STATES + 5;
+
+/// An upper bound of [`sandlash_model_size`] for this build: a buffer of this many
+/// bytes always holds a model. (The bounds count the arrays of each state, sized for
+/// the capacity, and 8 bytes for every integer; the crate checks them at compile time.)
+pub const SANDLASH_MODEL_BYTES: usize = (SANDLASH_REAL_BYTES
+    * (8 * SANDLASH_MAX_STATES * SANDLASH_MAX_STATES
+        + 7 * SANDLASH_MAX_STATES
+        + 4 * SANDLASH_MAX_OUTPUTS * SANDLASH_MAX_STATES
+        + 2 * SANDLASH_MAX_OUTPUTS * SANDLASH_MAX_OUTPUTS
+        + SANDLASH_MAX_OUTPUTS
+        + 5)
+    + 55)
+    / 8
+    * 8;
+
+/// An upper bound of `sandlash_filter_size_for` mkf, skf and kf for this build: a
+/// buffer of this many bytes always holds one of the switched filters.
+#[cfg(any(feature = "max-outputs-4", feature = "max-outputs-2", not(feature = "max-outputs-1")))]
+pub const SANDLASH_SWITCHED_FILTER_BYTES: usize = (SANDLASH_REAL_BYTES
+    * (6 * SANDLASH_MAX_STATES * SANDLASH_MAX_STATES
+        + 3 * SANDLASH_MAX_STATES
+        + 2
+        + 2 * SANDLASH_MAX_OUTPUTS
+        + 2 * SANDLASH_MAX_OUTPUTS * SANDLASH_MAX_OUTPUTS
+        + (SANDLASH_MAX_OUTPUTS + SANDLASH_MAX_STATES) * (SANDLASH_MAX_OUTPUTS + SANDLASH_MAX_STATES))
+    + 8 * (5 + 2 * SANDLASH_MAX_STATES + SANDLASH_MAX_OUTPUTS)
+    + 31)
+    / 8
+    * 8;
+// with one output the array form of the update (two or more observed) has no scratch
+#[cfg(all(not(feature = "max-outputs-4"), not(feature = "max-outputs-2"), feature = "max-outputs-1"))]
+#[allow(missing_docs)]
+pub const SANDLASH_SWITCHED_FILTER_BYTES: usize = (SANDLASH_REAL_BYTES
+    * (6 * SANDLASH_MAX_STATES * SANDLASH_MAX_STATES + 3 * SANDLASH_MAX_STATES + 2 + 2 * SANDLASH_MAX_OUTPUTS
+        + 2 * SANDLASH_MAX_OUTPUTS * SANDLASH_MAX_OUTPUTS
+        + SANDLASH_MAX_OUTPUTS * SANDLASH_MAX_OUTPUTS)
+    + 8 * (5 + SANDLASH_MAX_STATES + SANDLASH_MAX_OUTPUTS)
+    + 31)
+    / 8
+    * 8;
+
+/// An upper bound of [`sandlash_filter_size`] for this build: a buffer of this many
+/// bytes always holds any filter or the tracker (the largest: the tracker).
+pub const SANDLASH_FILTER_BYTES: usize = (SANDLASH_REAL_BYTES
+    * (8 * SANDLASH_AUGMENTED_STATES * SANDLASH_AUGMENTED_STATES
+        + 7 * SANDLASH_AUGMENTED_STATES
+        + 13
+        + 2 * SANDLASH_MAX_OUTPUTS
+        + 2 * SANDLASH_MAX_OUTPUTS * SANDLASH_MAX_OUTPUTS
+        + (SANDLASH_MAX_OUTPUTS + SANDLASH_AUGMENTED_STATES) * (SANDLASH_MAX_OUTPUTS + SANDLASH_AUGMENTED_STATES))
+    + 8 * (5 + 2 * SANDLASH_AUGMENTED_STATES + SANDLASH_MAX_OUTPUTS)
+    + 79)
+    / 8
+    * 8;
 
 const MODEL_MAGIC: u64 = 0x5341_4e44_4d4f_444c; // "SANDMODL"
 const FILTER_MAGIC: u64 = 0x5341_4e44_4649_4c54; // "SANDFILT"
@@ -166,36 +270,52 @@ struct ModelSlot {
     model: Model,
 }
 
-/// The running state of a filter buffer: one of the four filters or the tracker.
-#[allow(clippy::large_enum_variant)]
-enum Running {
-    Filter(Estimator),
-    Tracker(Tracker),
+/// What a filter buffer holds: a tag, what runs in it, then its state (`T`: a
+/// [`Filter`], an [`UnscentedFilter`] or a [`Tracker`]). The header is the same for
+/// every `T` (`repr(C)`, every `T` aligned to at most 8), so it is read before the
+/// kind is known; each kind needs only its own size, so an mkf's buffer need not
+/// have room for a tracker.
+#[repr(C)]
+struct Slot<T> {
+    magic: u64,
+    kind: u64,
+    body: T,
 }
 
-impl Running {
-    fn state(&self) -> &dyn FilterState {
-        match self {
-            Running::Filter(f) => f.state(),
-            Running::Tracker(t) => t,
-        }
+const KIND_SWITCHED: u64 = 1;
+const KIND_UNSCENTED: u64 = 2;
+const KIND_TRACKER: u64 = 3;
+
+/// The running state behind a checked filter buffer.
+enum Running {
+    Switched(*mut Slot<Filter>),
+    Unscented(*mut Slot<UnscentedFilter>),
+    Tracker(*mut Slot<Tracker>),
+}
+
+const fn max(a: usize, b: usize) -> usize {
+    if a > b {
+        a
+    } else {
+        b
     }
 }
-
-/// What a filter buffer holds: a tag, then the running filter.
-#[repr(C)]
-struct FilterSlot {
-    magic: u64,
-    running: Running,
-}
+const SWITCHED_SIZE: usize = size_of::<Slot<Filter>>();
+const UNSCENTED_SIZE: usize = size_of::<Slot<UnscentedFilter>>();
+const TRACKER_SIZE: usize = size_of::<Slot<Tracker>>();
+const ANY_FILTER_SIZE: usize = max(SWITCHED_SIZE, max(UNSCENTED_SIZE, TRACKER_SIZE));
 
 const _: () = assert!(SANDLASH_MAX_STATES == MAX_STATES && SANDLASH_MAX_OUTPUTS == MAX_OUTPUTS && MAX_PARAMS == 3);
+const _: () = assert!(SANDLASH_REAL_BYTES == size_of::<Real>() && SANDLASH_AUGMENTED_STATES == MAX_STATES + 2 + MAX_PARAMS);
 const _: () = assert!(size_of::<ModelSlot>() <= SANDLASH_MODEL_BYTES, "raise SANDLASH_MODEL_BYTES");
-const _: () = assert!(size_of::<FilterSlot>() <= SANDLASH_FILTER_BYTES, "raise SANDLASH_FILTER_BYTES");
-const _: () = assert!(align_of::<ModelSlot>() <= SANDLASH_ALIGN && align_of::<FilterSlot>() <= SANDLASH_ALIGN);
+const _: () = assert!(SWITCHED_SIZE <= SANDLASH_SWITCHED_FILTER_BYTES, "raise SANDLASH_SWITCHED_FILTER_BYTES");
+const _: () = assert!(ANY_FILTER_SIZE <= SANDLASH_FILTER_BYTES, "raise SANDLASH_FILTER_BYTES");
+const _: () = assert!(align_of::<ModelSlot>() <= SANDLASH_ALIGN && align_of::<Slot<Tracker>>() <= SANDLASH_ALIGN);
+const _: () = assert!(align_of::<Slot<Filter>>() <= SANDLASH_ALIGN && align_of::<Slot<UnscentedFilter>>() <= SANDLASH_ALIGN);
 
 // ---------------------------------------------------------------------------------
-// The last error message, per thread, in a fixed buffer (no allocation)
+// The last error message in a fixed buffer (no allocation): per thread with `std`,
+// one static slot without it
 
 const MESSAGE_BYTES: usize = 256;
 
@@ -218,8 +338,40 @@ impl core::fmt::Write for Message {
     }
 }
 
+#[cfg(feature = "std")]
 thread_local! {
-    static LAST_ERROR: RefCell<Message> = const { RefCell::new(Message { bytes: [0; MESSAGE_BYTES], len: 0 }) };
+    static LAST_ERROR: core::cell::RefCell<Message> = const { core::cell::RefCell::new(Message { bytes: [0; MESSAGE_BYTES], len: 0 }) };
+}
+
+/// Runs `f` on this thread's message (nothing if it is borrowed already, which only a
+/// panic in the middle of a write could leave).
+#[cfg(feature = "std")]
+fn with_message(f: impl FnOnce(&mut Message)) {
+    LAST_ERROR.with(|cell| {
+        if let Ok(mut m) = cell.try_borrow_mut() {
+            f(&mut m)
+        }
+    });
+}
+
+/// The one message of a build without `std` (no threads known to the library): a
+/// static slot, written by the failing calls of every caller.
+#[cfg(not(feature = "std"))]
+struct StaticMessage(core::cell::UnsafeCell<Message>);
+
+// SAFETY: the API documents that without `std` the message is one slot for the whole
+// program: a firmware calling from several contexts at once (threads, interrupts)
+// must serialise its calls, as it must for one filter
+#[cfg(not(feature = "std"))]
+unsafe impl Sync for StaticMessage {}
+
+#[cfg(not(feature = "std"))]
+static LAST_ERROR: StaticMessage = StaticMessage(core::cell::UnsafeCell::new(Message { bytes: [0; MESSAGE_BYTES], len: 0 }));
+
+#[cfg(not(feature = "std"))]
+fn with_message(f: impl FnOnce(&mut Message)) {
+    // SAFETY: see StaticMessage: the caller serialises the calls that fail
+    f(unsafe { &mut *LAST_ERROR.0.get() })
 }
 
 /// A refusal: the status and the message's parts.
@@ -233,6 +385,8 @@ enum Detail {
     Core(&'static str, Error),
     Size(&'static str, usize, usize),
     Method(i32),
+    Capacity(&'static str, Error),
+    Header(usize, usize, usize),
 }
 
 fn fail(status: SandlashStatus, what: &'static str) -> Failure {
@@ -240,25 +394,33 @@ fn fail(status: SandlashStatus, what: &'static str) -> Failure {
 }
 
 fn set_message(f: &Failure) {
-    LAST_ERROR.with(|cell| {
-        if let Ok(mut m) = cell.try_borrow_mut() {
-            m.len = 0;
-            let _ = match f.what {
-                Detail::Text(t) => m.write_str(t),
-                Detail::Core(context, e) => write!(m, "{context}: {e}"),
-                Detail::Size(what, got, need) => write!(m, "{what} has {got} bytes, expected at least {need}"),
-                Detail::Method(k) => write!(m, "method {k} is not one of 0 (mkf), 1 (skf), 2 (kf), 3 (ukf)"),
-            };
-            let len = m.len;
-            m.bytes[len] = 0;
-        }
+    with_message(|m| {
+        m.len = 0;
+        let _ = match f.what {
+            Detail::Text(t) => m.write_str(t),
+            Detail::Core(context, e) => write!(m, "{context}: {e}"),
+            Detail::Size(what, got, need) => write!(m, "{what} has {got} bytes, expected at least {need}"),
+            Detail::Method(k) => write!(m, "method {k} is not one of 0 (mkf), 1 (skf), 2 (kf), 3 (ukf)"),
+            Detail::Capacity(context, e) => write!(m, "{context}: {e} by this build of the library (capacity {MAX_STATES} states, \
+                                                       {MAX_OUTPUTS} outputs)"),
+            Detail::Header(states, outputs, real) => write!(
+                m,
+                "the header was compiled for {states} states, {outputs} outputs, {real}-byte reals; this library is built for \
+                 {MAX_STATES}, {MAX_OUTPUTS}, {}-byte (define SANDLASH_MAX_STATES_{MAX_STATES}, SANDLASH_MAX_OUTPUTS_{MAX_OUTPUTS}{} \
+                 before including sandlash.h)",
+                size_of::<Real>(),
+                if size_of::<Real>() == 4 { ", SANDLASH_F32" } else { "" }
+            ),
+        };
+        let len = m.len;
+        m.bytes[len] = 0;
     });
 }
 
 fn core_failure(context: &'static str, e: Error) -> Failure {
     let status = match e {
         Error::Dimension { .. } => SandlashStatus::Dimension,
-        Error::TooLarge { .. } => SandlashStatus::TooLarge,
+        Error::TooLarge { .. } => return Failure { status: SandlashStatus::TooLarge, what: Detail::Capacity(context, e) },
         Error::NonFinite { .. } => SandlashStatus::NonFinite,
         Error::Invalid { .. } => SandlashStatus::Invalid,
         Error::NotPositiveDefinite { .. } => SandlashStatus::NotPositiveDefinite,
@@ -267,27 +429,53 @@ fn core_failure(context: &'static str, e: Error) -> Failure {
     Failure { status, what: Detail::Core(context, e) }
 }
 
-/// Runs `body`, catching a panic; a failure sets this thread's message.
+/// Runs `body`, catching a panic (with `std`); a failure sets the message.
 fn guard(body: impl FnOnce() -> Result<(), Failure>) -> SandlashStatus {
-    let result = std::panic::catch_unwind(AssertUnwindSafe(body));
-    let failure = match result {
+    #[cfg(feature = "std")]
+    let failure = match std::panic::catch_unwind(core::panic::AssertUnwindSafe(body)) {
         Ok(Ok(())) => return SandlashStatus::Ok,
         Ok(Err(f)) => f,
         Err(_) => fail(SandlashStatus::Panic, "internal error (a panic in sandlash-ffi was caught); please report it"),
+    };
+    // without std a panic aborts (panic = "abort"); the core does not panic on user data
+    #[cfg(not(feature = "std"))]
+    let failure = match body() {
+        Ok(()) => return SandlashStatus::Ok,
+        Err(f) => f,
     };
     set_message(&failure);
     failure.status
 }
 
+/// The panic handler of a bare-metal staticlib (feature `panic-handler`, without
+/// `std`): it stops the program in a loop. A firmware with its own handler leaves the
+/// feature off and links the crate as an rlib.
+#[cfg(all(not(feature = "std"), feature = "panic-handler"))]
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    loop {
+        core::hint::spin_loop();
+    }
+}
+
 /// The message of the last call on this thread that failed (one line, NUL-terminated,
 /// UTF-8), or an empty string when none has. The pointer stays valid on this thread
-/// until its next failing call; never NULL.
+/// until its next failing call; never NULL. (A build without `std` keeps one message
+/// for the whole program: the last failing call's, whichever context made it.)
 #[no_mangle]
 pub extern "C" fn sandlash_last_error_message() -> *const c_char {
-    // SAFETY: only the buffer's address is taken, never a reference held across a
-    // write (the message is rewritten only by this thread's failing calls)
-    let r = std::panic::catch_unwind(|| LAST_ERROR.with(|cell| unsafe { core::ptr::addr_of!((*cell.as_ptr()).bytes) as *const c_char }));
-    r.unwrap_or(c"internal error".as_ptr())
+    #[cfg(feature = "std")]
+    {
+        // SAFETY: only the buffer's address is taken, never a reference held across a
+        // write (the message is rewritten only by this thread's failing calls)
+        let r = std::panic::catch_unwind(|| LAST_ERROR.with(|cell| unsafe { core::ptr::addr_of!((*cell.as_ptr()).bytes) as *const c_char }));
+        r.unwrap_or(c"internal error".as_ptr())
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        // SAFETY: only the address of the static buffer is taken
+        unsafe { core::ptr::addr_of!((*LAST_ERROR.0.get()).bytes) as *const c_char }
+    }
 }
 
 /// The name of a status ("ok", "null pointer", ...), a static NUL-terminated string.
@@ -307,6 +495,7 @@ pub extern "C" fn sandlash_status_name(status: i32) -> *const c_char {
         10 => c"diverged",
         11 => c"unknown method",
         12 => c"internal error",
+        13 => c"header of another build",
         _ => c"unknown status",
     }
     .as_ptr()
@@ -316,29 +505,29 @@ pub extern "C" fn sandlash_status_name(status: i32) -> *const c_char {
 // Checked views of the caller's pointers
 
 /// `len` numbers at `ptr` (NULL refused unless `len` is 0).
-unsafe fn slice<'a>(ptr: *const f64, len: usize, what: &'static str) -> Result<&'a [f64], Failure> {
+unsafe fn slice<'a>(ptr: *const Real, len: usize, what: &'static str) -> Result<&'a [Real], Failure> {
     if len == 0 {
         return Ok(&[]);
     }
     if ptr.is_null() {
         return Err(fail(SandlashStatus::NullPointer, what));
     }
-    if (ptr as usize) % align_of::<f64>() != 0 {
-        return Err(fail(SandlashStatus::Misaligned, "an array of doubles is not aligned to 8 bytes"));
+    if (ptr as usize) % align_of::<Real>() != 0 {
+        return Err(fail(SandlashStatus::Misaligned, "an array of reals is not aligned to the size of sandlash_real"));
     }
     // SAFETY: the caller promises `len` readable doubles at `ptr` (the API's contract)
     Ok(unsafe { core::slice::from_raw_parts(ptr, len) })
 }
 
-unsafe fn out_slice<'a>(ptr: *mut f64, len: usize, need: usize, what: &'static str) -> Result<&'a mut [f64], Failure> {
+unsafe fn out_slice<'a>(ptr: *mut Real, len: usize, need: usize, what: &'static str) -> Result<&'a mut [Real], Failure> {
     if ptr.is_null() {
         return Err(fail(SandlashStatus::NullPointer, what));
     }
     if len < need {
-        return Err(Failure { status: SandlashStatus::BufferTooSmall, what: Detail::Size(what, len * 8, need * 8) });
+        return Err(Failure { status: SandlashStatus::BufferTooSmall, what: Detail::Size(what, len * size_of::<Real>(), need * size_of::<Real>()) });
     }
-    if (ptr as usize) % align_of::<f64>() != 0 {
-        return Err(fail(SandlashStatus::Misaligned, "an output array of doubles is not aligned to 8 bytes"));
+    if (ptr as usize) % align_of::<Real>() != 0 {
+        return Err(fail(SandlashStatus::Misaligned, "an output array of reals is not aligned to the size of sandlash_real"));
     }
     // SAFETY: the caller promises `len` writable doubles at `ptr`
     Ok(unsafe { core::slice::from_raw_parts_mut(ptr, need) })
@@ -373,24 +562,73 @@ unsafe fn model_ref<'a>(model: *const c_void) -> Result<&'a Model, Failure> {
     Ok(unsafe { &(*slot).model })
 }
 
-unsafe fn filter_ptr(filter: *const c_void) -> Result<*mut FilterSlot, Failure> {
+unsafe fn filter_ptr(filter: *const c_void) -> Result<Running, Failure> {
     if filter.is_null() {
         return Err(fail(SandlashStatus::NullPointer, "filter is NULL"));
     }
     if (filter as usize) % SANDLASH_ALIGN != 0 {
         return Err(fail(SandlashStatus::Misaligned, "filter is not aligned to SANDLASH_ALIGN (8) bytes"));
     }
-    let slot = filter as *mut FilterSlot;
-    // SAFETY: aligned and non-NULL; the tag is read as a plain u64 before anything else
-    if unsafe { core::ptr::addr_of!((*slot).magic).read() } != FILTER_MAGIC {
-        return Err(fail(SandlashStatus::NotInitialized, "filter was not initialised by sandlash_filter_init or sandlash_tracker_init"));
+    // the header is the same for every kind of slot
+    let head = filter as *mut Slot<()>;
+    // SAFETY: aligned and non-NULL; the tag and the kind are read as plain u64s first
+    let (magic, kind) = unsafe { (core::ptr::addr_of!((*head).magic).read(), core::ptr::addr_of!((*head).kind).read()) };
+    let not_init = "filter was not initialised by sandlash_filter_init or sandlash_tracker_init";
+    if magic != FILTER_MAGIC {
+        return Err(fail(SandlashStatus::NotInitialized, not_init));
     }
-    Ok(slot)
+    Ok(match kind {
+        KIND_SWITCHED => Running::Switched(filter as *mut Slot<Filter>),
+        KIND_UNSCENTED => Running::Unscented(filter as *mut Slot<UnscentedFilter>),
+        KIND_TRACKER => Running::Tracker(filter as *mut Slot<Tracker>),
+        _ => return Err(fail(SandlashStatus::NotInitialized, not_init)),
+    })
 }
 
 unsafe fn filter_ref<'a>(filter: *const c_void) -> Result<&'a dyn FilterState, Failure> {
-    // SAFETY: filter_ptr checked the tag
-    Ok(unsafe { (*filter_ptr(filter)?).running.state() })
+    // SAFETY: filter_ptr checked the tag and the kind, which the init wrote with the body
+    Ok(unsafe {
+        match filter_ptr(filter)? {
+            Running::Switched(p) => &(*p).body,
+            Running::Unscented(p) => &(*p).body,
+            Running::Tracker(p) => &(*p).body,
+        }
+    })
+}
+
+// ---------------------------------------------------------------------------------
+// The build
+
+/// This build's capacity and real type: `*max_states` (n1 + n2), `*max_outputs` (p)
+/// and `*real_bytes` (`sizeof(sandlash_real)`); each pointer may be NULL.
+///
+/// # Safety
+/// The non-NULL pointers are writable.
+#[no_mangle]
+pub unsafe extern "C" fn sandlash_capacity(max_states: *mut usize, max_outputs: *mut usize, real_bytes: *mut usize) {
+    for (ptr, value) in [(max_states, MAX_STATES), (max_outputs, MAX_OUTPUTS), (real_bytes, size_of::<Real>())] {
+        if !ptr.is_null() {
+            // SAFETY: non-NULL, the caller's
+            unsafe { ptr.write(value) };
+        }
+    }
+}
+
+/// Whether the caller's header describes this build of the library: call it as
+/// `sandlash_check_header(SANDLASH_MAX_STATES, SANDLASH_MAX_OUTPUTS,
+/// sizeof(sandlash_real))` (what `SANDLASH_CHECK_HEADER()` expands to, and what
+/// the model headers of `sandlash codegen` do before building a model).
+/// `SANDLASH_STATUS_BUILD_MISMATCH`, with a message naming both builds and the
+/// defines to use, when any of the three differs: then the caller's buffer sizes and
+/// real type are not the library's, and nothing else may be called.
+#[no_mangle]
+pub extern "C" fn sandlash_check_header(max_states: usize, max_outputs: usize, real_bytes: usize) -> SandlashStatus {
+    guard(|| {
+        if (max_states, max_outputs, real_bytes) != (MAX_STATES, MAX_OUTPUTS, size_of::<Real>()) {
+            return Err(Failure { status: SandlashStatus::BuildMismatch, what: Detail::Header(max_states, max_outputs, real_bytes) });
+        }
+        Ok(())
+    })
 }
 
 // ---------------------------------------------------------------------------------
@@ -404,7 +642,8 @@ pub extern "C" fn sandlash_model_size() -> usize {
 
 /// Checks `arrays` and builds the model into `buf` (`buf_len` bytes, aligned to
 /// `SANDLASH_ALIGN`). Checked: NULL pointers, the dimensions (n1, n2 >= 1, p >= 1,
-/// p1 <= p, n1 + n2 <= 16, p <= 4), every entry finite, the backlash (m1, m2 > 0, d1,
+/// p1 <= p, n1 + n2 <= `SANDLASH_MAX_STATES`, p <= `SANDLASH_MAX_OUTPUTS`: more is
+/// `SANDLASH_STATUS_TOO_LARGE`, naming this build's capacity), every entry finite, the backlash (m1, m2 > 0, d1,
 /// d2 >= 0), Q symmetric positive semidefinite, R symmetric positive definite. On
 /// failure `buf` is not touched.
 ///
@@ -480,26 +719,46 @@ pub unsafe extern "C" fn sandlash_model_dims(model: *const c_void, n1: *mut usiz
 // ---------------------------------------------------------------------------------
 // Filters and the tracker
 
-/// The bytes a filter (or tracker) buffer needs (at most `SANDLASH_FILTER_BYTES`).
+/// The bytes a buffer needs to hold any filter or the tracker (at most
+/// `SANDLASH_FILTER_BYTES`).
 #[no_mangle]
 pub extern "C" fn sandlash_filter_size() -> usize {
-    size_of::<FilterSlot>()
+    ANY_FILTER_SIZE
 }
 
-fn method_of(method: i32) -> Result<Method, Failure> {
+/// The bytes a buffer needs for the filter `method` alone (a `SandlashMethod`; mkf,
+/// skf, kf: at most `SANDLASH_SWITCHED_FILTER_BYTES`), or 0 for an unknown method.
+/// [`sandlash_filter_init`] accepts a buffer of this size for that method.
+#[no_mangle]
+pub extern "C" fn sandlash_filter_size_for(method: i32) -> usize {
+    match method_of(method) {
+        Ok(Some(_)) => SWITCHED_SIZE,
+        Ok(None) => UNSCENTED_SIZE,
+        Err(_) => 0,
+    }
+}
+
+/// The bytes a buffer needs for the backlash tracker ([`sandlash_tracker_init`]).
+#[no_mangle]
+pub extern "C" fn sandlash_tracker_size() -> usize {
+    TRACKER_SIZE
+}
+
+/// The switched method of `method`, or None for the ukf.
+fn method_of(method: i32) -> Result<Option<SwitchedMethod>, Failure> {
     Ok(match method {
-        0 => Method::Mkf,
-        1 => Method::Skf,
-        2 => Method::Kf,
-        3 => Method::Ukf,
+        0 => Some(SwitchedMethod::Mkf),
+        1 => Some(SwitchedMethod::Skf),
+        2 => Some(SwitchedMethod::Kf),
+        3 => None,
         k => return Err(Failure { status: SandlashStatus::UnknownMethod, what: Detail::Method(k) }),
     })
 }
 
 /// Starts the filter `method` (a `SandlashMethod`: 0 mkf, 1 skf, 2 kf, 3 ukf) of
 /// `model` at k = 0 from the prior x̂(0) = `x0` (n values) and P(0) = `p0` (n x n,
-/// symmetric with a non-negative diagonal), in `buf` (`buf_len` bytes, aligned to
-/// `SANDLASH_ALIGN`). The ukf starts from `p0` as given (`sandlash estimate` clips the
+/// symmetric with a non-negative diagonal), in `buf` (`buf_len` bytes, at least
+/// `sandlash_filter_size_for(method)`, aligned to `SANDLASH_ALIGN`). The ukf starts from `p0` as given (`sandlash estimate` clips the
 /// prior's eigenvalues to 1 first; `sandlash codegen` writes that prior too). On
 /// failure `buf` is not touched.
 ///
@@ -507,33 +766,44 @@ fn method_of(method: i32) -> Result<Method, Failure> {
 /// `model` was initialised by [`sandlash_model_init`]; `x0` holds `x0_len` doubles and
 /// `p0` `p0_len`; `buf` points to `buf_len` writable bytes.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_filter_init(buf: *mut c_void, buf_len: usize, model: *const c_void, method: i32, x0: *const f64, x0_len: usize,
-                                              p0: *const f64, p0_len: usize) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_filter_init(buf: *mut c_void, buf_len: usize, model: *const c_void, method: i32, x0: *const SandlashReal,
+                                              x0_len: usize, p0: *const SandlashReal, p0_len: usize) -> SandlashStatus {
     guard(|| {
-        check_buffer(buf, buf_len, size_of::<FilterSlot>(), "filter buffer")?;
+        let switched = method_of(method)?;
+        let need = if switched.is_some() { SWITCHED_SIZE } else { UNSCENTED_SIZE };
+        check_buffer(buf, buf_len, need, "filter buffer")?;
         // SAFETY: the checks of model_ref and slice; the lengths are the caller's
         let (m, x0, p0) = unsafe { (model_ref(model)?, slice(x0, x0_len, "x0 is NULL")?, slice(p0, p0_len, "P0 is NULL")?) };
-        let method = method_of(method)?;
-        let f = Estimator::new(m, method, x0, p0).map_err(|e| core_failure("prior", e))?;
-        // SAFETY: checked size and alignment
-        unsafe { (buf as *mut FilterSlot).write(FilterSlot { magic: FILTER_MAGIC, running: Running::Filter(f) }) };
+        match switched {
+            Some(sm) => {
+                let body = Filter::new(m, sm, x0, p0).map_err(|e| core_failure("prior", e))?;
+                // SAFETY: checked size (of this kind) and alignment
+                unsafe { (buf as *mut Slot<Filter>).write(Slot { magic: FILTER_MAGIC, kind: KIND_SWITCHED, body }) };
+            }
+            None => {
+                let body = UnscentedFilter::new(m, x0, p0).map_err(|e| core_failure("prior", e))?;
+                // SAFETY: checked size (of this kind) and alignment
+                unsafe { (buf as *mut Slot<UnscentedFilter>).write(Slot { magic: FILTER_MAGIC, kind: KIND_UNSCENTED, body }) };
+            }
+        }
         Ok(())
     })
 }
 
 /// Starts the backlash tracker of `model` (the augmented unscented filter that follows
 /// d1, d2 and, with `track_m2`, m2 as random walks) at k = 0 from the prior `x0`, `p0`
-/// and `config`, in `buf` (a filter buffer: `sandlash_filter_size` bytes). Step it and
+/// and `config`, in `buf` (`sandlash_tracker_size` bytes, at most `SANDLASH_FILTER_BYTES`). Step it and
 /// read it with the `sandlash_filter_*` functions; [`sandlash_tracker_theta`] reads the
 /// parameters.
 ///
 /// # Safety
 /// As [`sandlash_filter_init`]; `config` points to a `SandlashTrackConfig`.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_tracker_init(buf: *mut c_void, buf_len: usize, model: *const c_void, x0: *const f64, x0_len: usize,
-                                               p0: *const f64, p0_len: usize, config: *const SandlashTrackConfig) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_tracker_init(buf: *mut c_void, buf_len: usize, model: *const c_void, x0: *const SandlashReal,
+                                               x0_len: usize, p0: *const SandlashReal, p0_len: usize, config: *const SandlashTrackConfig)
+                                               -> SandlashStatus {
     guard(|| {
-        check_buffer(buf, buf_len, size_of::<FilterSlot>(), "filter buffer")?;
+        check_buffer(buf, buf_len, TRACKER_SIZE, "filter buffer")?;
         // SAFETY: the checks of model_ref and slice
         let (m, x0, p0) = unsafe { (model_ref(model)?, slice(x0, x0_len, "x0 is NULL")?, slice(p0, p0_len, "P0 is NULL")?) };
         if config.is_null() {
@@ -542,9 +812,9 @@ pub unsafe extern "C" fn sandlash_tracker_init(buf: *mut c_void, buf_len: usize,
         // SAFETY: non-NULL, the caller's
         let c = unsafe { &*config };
         let cfg = TrackConfig { x0, p0, theta0: c.theta0, theta_cov0: c.theta_cov0, q_theta: c.q_theta, track_m2: c.track_m2 != 0 };
-        let t = Tracker::new(m, &cfg).map_err(|e| core_failure("tracker", e))?;
+        let body = Tracker::new(m, &cfg).map_err(|e| core_failure("tracker", e))?;
         // SAFETY: checked size and alignment
-        unsafe { (buf as *mut FilterSlot).write(FilterSlot { magic: FILTER_MAGIC, running: Running::Tracker(t) }) };
+        unsafe { (buf as *mut Slot<Tracker>).write(Slot { magic: FILTER_MAGIC, kind: KIND_TRACKER, body }) };
         Ok(())
     })
 }
@@ -560,16 +830,19 @@ pub unsafe extern "C" fn sandlash_tracker_init(buf: *mut c_void, buf_len: usize,
 /// `filter` and `model` were initialised by their init functions; `y` holds `y_len`
 /// doubles; `updated` is NULL or writable.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_filter_step(filter: *mut c_void, model: *const c_void, u: f64, y: *const f64, y_len: usize,
-                                              updated: *mut i32) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_filter_step(filter: *mut c_void, model: *const c_void, u: SandlashReal, y: *const SandlashReal,
+                                              y_len: usize, updated: *mut i32) -> SandlashStatus {
     guard(|| {
         // SAFETY: the checks of filter_ptr, model_ref and slice
-        let (slot, m, y) = unsafe { (filter_ptr(filter)?, model_ref(model)?, slice(y, y_len, "y is NULL")?) };
-        // SAFETY: the tag was checked; the caller gives this thread sole use of the filter
-        let running = unsafe { &mut (*slot).running };
-        let up = match running {
-            Running::Filter(f) => f.step(m, u, y),
-            Running::Tracker(t) => t.step(m, u, y),
+        let (running, m, y) = unsafe { (filter_ptr(filter)?, model_ref(model)?, slice(y, y_len, "y is NULL")?) };
+        // SAFETY: the tag and kind were checked; the caller gives this thread sole use
+        // of the filter
+        let up = unsafe {
+            match running {
+                Running::Switched(p) => (*p).body.step(m, u, y),
+                Running::Unscented(p) => (*p).body.step(m, u, y),
+                Running::Tracker(p) => (*p).body.step(m, u, y),
+            }
         }
         .map_err(|e| core_failure("step", e))?;
         if !updated.is_null() {
@@ -605,7 +878,7 @@ pub unsafe extern "C" fn sandlash_filter_dims(filter: *const c_void, n: *mut usi
 /// # Safety
 /// `filter` was initialised; `out` holds `out_len` writable doubles.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_filter_x(filter: *const c_void, out: *mut f64, out_len: usize) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_filter_x(filter: *const c_void, out: *mut SandlashReal, out_len: usize) -> SandlashStatus {
     guard(|| {
         // SAFETY: the checks of filter_ref and out_slice
         let f = unsafe { filter_ref(filter)? };
@@ -622,7 +895,7 @@ pub unsafe extern "C" fn sandlash_filter_x(filter: *const c_void, out: *mut f64,
 /// # Safety
 /// `filter` was initialised; `out` holds `out_len` writable doubles.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_filter_cov(filter: *const c_void, out: *mut f64, out_len: usize) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_filter_cov(filter: *const c_void, out: *mut SandlashReal, out_len: usize) -> SandlashStatus {
     guard(|| {
         // SAFETY: the checks of filter_ref and out_slice
         let f = unsafe { filter_ref(filter)? };
@@ -641,8 +914,8 @@ pub unsafe extern "C" fn sandlash_filter_cov(filter: *const c_void, out: *mut f6
 /// `filter` was initialised; `out` holds `out_len` writable doubles, `cov` (when not
 /// NULL) `cov_len`.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_filter_innovation(filter: *const c_void, out: *mut f64, out_len: usize, cov: *mut f64,
-                                                    cov_len: usize) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_filter_innovation(filter: *const c_void, out: *mut SandlashReal, out_len: usize,
+                                                    cov: *mut SandlashReal, cov_len: usize) -> SandlashStatus {
     guard(|| {
         // SAFETY: the checks of filter_ref and out_slice
         let f = unsafe { filter_ref(filter)? };
@@ -665,7 +938,8 @@ pub unsafe extern "C" fn sandlash_filter_innovation(filter: *const c_void, out: 
 /// # Safety
 /// `filter` was initialised; the non-NULL outputs are writable.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_filter_backlash(filter: *const c_void, zone: *mut i32, v: *mut f64, updated: *mut i32) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_filter_backlash(filter: *const c_void, zone: *mut i32, v: *mut SandlashReal, updated: *mut i32)
+                                                  -> SandlashStatus {
     guard(|| {
         // SAFETY: the checks of filter_ref; the outputs are the caller's
         let f = unsafe { filter_ref(filter)? };
@@ -691,13 +965,14 @@ pub unsafe extern "C" fn sandlash_filter_backlash(filter: *const c_void, zone: *
 /// # Safety
 /// `filter` was initialised; `theta` holds 3 writable doubles, `cov` 9 when not NULL.
 #[no_mangle]
-pub unsafe extern "C" fn sandlash_tracker_theta(filter: *const c_void, theta: *mut f64, cov: *mut f64) -> SandlashStatus {
+pub unsafe extern "C" fn sandlash_tracker_theta(filter: *const c_void, theta: *mut SandlashReal, cov: *mut SandlashReal) -> SandlashStatus {
     guard(|| {
         // SAFETY: the checks of filter_ptr and out_slice
-        let slot = unsafe { filter_ptr(filter)? };
-        let Running::Tracker(t) = (unsafe { &(*slot).running }) else {
+        let Running::Tracker(slot) = (unsafe { filter_ptr(filter)? }) else {
             return Err(fail(SandlashStatus::Invalid, "filter is not a tracker (it was started by sandlash_filter_init)"));
         };
+        // SAFETY: the kind was checked
+        let t = unsafe { &(*slot).body };
         let out = unsafe { out_slice(theta, 3, 3, "theta")? };
         out.copy_from_slice(&t.theta());
         if !cov.is_null() {

@@ -355,3 +355,76 @@ fn filters_on_threads_sharing_one_model_equal_the_same_filters_run_alone() {
     }
     drop(model);
 }
+
+#[test]
+fn each_method_needs_only_its_own_buffer() {
+    let p = paper();
+    let mut model = buffer(sandlash_model_size());
+    let mm = model.as_mut_ptr() as *mut core::ffi::c_void;
+    assert_eq!(unsafe { sandlash_model_init(mm, model.len() * 8, &arrays(&p)) }, SandlashStatus::Ok);
+    let switched = sandlash_filter_size_for(0);
+    assert_eq!((sandlash_filter_size_for(1), sandlash_filter_size_for(2)), (switched, switched));
+    let ukf = sandlash_filter_size_for(3);
+    assert_eq!(sandlash_filter_size_for(4), 0);
+    assert_eq!(sandlash_filter_size_for(-1), 0);
+    // the tracker carries the most; every size is within the header's bounds
+    assert!(switched < ukf && ukf < sandlash_tracker_size() && sandlash_tracker_size() == sandlash_filter_size());
+    assert!(switched <= SANDLASH_SWITCHED_FILTER_BYTES && sandlash_filter_size() <= SANDLASH_FILTER_BYTES);
+    assert!(sandlash_model_size() <= SANDLASH_MODEL_BYTES);
+    let (x0, p0) = ([0.5; 4], identity(4));
+    let mut filter = buffer(ukf);
+    let ff = filter.as_mut_ptr() as *mut core::ffi::c_void;
+    unsafe {
+        // an mkf in exactly its own size steps and reads; one byte less is refused
+        assert_eq!(sandlash_filter_init(ff, switched - 1, mm, 0, x0.as_ptr(), 4, p0.as_ptr(), 16), SandlashStatus::BufferTooSmall);
+        assert_eq!(message(), format!("filter buffer has {} bytes, expected at least {switched}", switched - 1));
+        assert_eq!(sandlash_filter_init(ff, switched, mm, 0, x0.as_ptr(), 4, p0.as_ptr(), 16), SandlashStatus::Ok);
+        let mut up = -1;
+        assert_eq!(sandlash_filter_step(ff, mm, 1.0, [0.1].as_ptr(), 1, &mut up), SandlashStatus::Ok);
+        let mut x = [0.0; 4];
+        assert_eq!(sandlash_filter_x(ff, x.as_mut_ptr(), 4), SandlashStatus::Ok);
+        assert!(x.iter().all(|v| v.is_finite()));
+        // the ukf does not fit in an mkf's buffer, and the failed init left the mkf
+        assert_eq!(sandlash_filter_init(ff, switched, mm, 3, x0.as_ptr(), 4, p0.as_ptr(), 16), SandlashStatus::BufferTooSmall);
+        let mut k = 0;
+        assert_eq!(sandlash_filter_dims(ff, null_mut(), null_mut(), &mut k), SandlashStatus::Ok);
+        assert_eq!(k, 1);
+        assert_eq!(sandlash_filter_init(ff, ukf, mm, 3, x0.as_ptr(), 4, p0.as_ptr(), 16), SandlashStatus::Ok);
+        // the tracker needs its own, larger size
+        let cfg = SandlashTrackConfig { theta0: [0.01, 0.03, 1.0], theta_cov0: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 0.0],
+                                        q_theta: [1e-8, 1e-8, 0.0], track_m2: 0 };
+        assert_eq!(sandlash_tracker_init(ff, ukf, mm, x0.as_ptr(), 4, p0.as_ptr(), 16, &cfg), SandlashStatus::BufferTooSmall);
+        // a kind the init never wrote behind a good tag is refused, not read
+        let words = filter.as_mut_ptr();
+        *words.add(1) = 99;
+        assert_eq!(sandlash_filter_x(ff, x.as_mut_ptr(), 4), SandlashStatus::NotInitialized);
+    }
+}
+
+#[test]
+fn a_header_of_another_build_and_a_model_beyond_the_capacity_are_refused() {
+    let (mut states, mut outputs, mut real) = (0, 0, 0);
+    unsafe { sandlash_capacity(&mut states, &mut outputs, &mut real) };
+    // this test runs the default build: 16 states, 4 outputs, doubles
+    assert_eq!((states, outputs, real), (16, 4, 8));
+    assert_eq!((SANDLASH_MAX_STATES, SANDLASH_MAX_OUTPUTS, SANDLASH_REAL_BYTES), (16, 4, 8));
+    assert_eq!(sandlash_check_header(16, 4, 8), SandlashStatus::Ok);
+    assert_eq!(sandlash_check_header(16, 4, 4), SandlashStatus::BuildMismatch);
+    assert_eq!(message(), "the header was compiled for 16 states, 4 outputs, 4-byte reals; this library is built for 16, 4, 8-byte \
+                           (define SANDLASH_MAX_STATES_16, SANDLASH_MAX_OUTPUTS_4 before including sandlash.h)");
+    assert_eq!(sandlash_check_header(4, 1, 8), SandlashStatus::BuildMismatch);
+    // 17 states: too large for this build, and the message says what the build holds
+    let n1 = 9;
+    let n2 = 8;
+    let n = n1 + n2;
+    let (a11, b11, c1) = (identity(n1), vec![0.0; n1], vec![1.0; n1]);
+    let (a22, b22, c2) = (identity(n2), vec![1.0; n2], vec![1.0; n2]);
+    let (q, r) = (identity(n), [1.0]);
+    let a = SandlashModelArrays { n1, n2, p: 1, p1: 0, a11: a11.as_ptr(), b11: b11.as_ptr(), c1: c1.as_ptr(), a22: a22.as_ptr(),
+                                  b22: b22.as_ptr(), cy1: null(), c2: c2.as_ptr(), offset: null(), q: q.as_ptr(), r: r.as_ptr(),
+                                  m1: 1.0, m2: 1.0, d1: 0.0, d2: 0.0, v0: 0.0 };
+    let mut model = buffer(sandlash_model_size());
+    let mm = model.as_mut_ptr() as *mut core::ffi::c_void;
+    assert_eq!(unsafe { sandlash_model_init(mm, model.len() * 8, &a) }, SandlashStatus::TooLarge);
+    assert_eq!(message(), "model: n1 + n2 is 17, at most 16 is supported by this build of the library (capacity 16 states, 4 outputs)");
+}
