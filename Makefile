@@ -7,7 +7,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.deps-installed
 
-.PHONY: all setup build demo test test-rust test-python typecheck bench wheel wheel-check clean
+.PHONY: all setup build demo test test-rust test-python typecheck bench wheel wheel-check firmware clean
 
 all: test
 
@@ -41,6 +41,10 @@ test-rust:
 	# allocation in init/step (a counting allocator), and include/sandlash.h against
 	# a fresh cbindgen generation (SANDLASH_WRITE_HEADER=1 rewrites it)
 	cargo test -p sandlash-ffi --quiet
+	# the firmware capacity (4 states, 1 output), f64 and f32: a switched filter in
+	# at most 1 KB (asserted), the sizes printed with --nocapture
+	cargo test -p sandlash-core --no-default-features --features max-states-4,max-outputs-1 --lib --quiet footprint
+	cargo test -p sandlash-core --no-default-features --features max-states-4,max-outputs-1,f32 --lib --quiet footprint
 
 # the package's types, checked against the extension's stub python/sandlash/_core.pyi
 typecheck: build
@@ -72,6 +76,24 @@ wheel: $(STAMP)
 # `sandlash reproduce paper-sim` run from it (.ci/wheel-check.sh)
 wheel-check: wheel
 	bash .ci/wheel-check.sh
+
+# The C API for a Cortex-M4F/M7 (docs/firmware.md): sandlash-ffi as a no_std staticlib
+# with the firmware capacity and f32, then its size: the archive, and what a program
+# calling every function of the API links of it (rust-lld, --gc-sections). Needs
+# `rustup target add thumbv7em-none-eabihf` and llvm-size; not part of `make test`.
+FIRMWARE_TARGET   ?= thumbv7em-none-eabihf
+FIRMWARE_FEATURES ?= max-states-4,max-outputs-1,f32,panic-handler
+LLVM_SIZE         ?= llvm-size
+FIRMWARE_LIB      := target/$(FIRMWARE_TARGET)/firmware/libsandlash_ffi.a
+RUST_LLD          = $(shell rustc --print sysroot)/lib/rustlib/$(shell rustc -vV | sed -n 's/^host: //p')/bin/rust-lld
+firmware:
+	cargo build -p sandlash-ffi --profile firmware --no-default-features --features $(FIRMWARE_FEATURES) --target $(FIRMWARE_TARGET)
+	@echo "the archive ($(FIRMWARE_LIB)), all its objects:"
+	@$(LLVM_SIZE) $(FIRMWARE_LIB) | awk 'NR > 1 {t += $$1; d += $$2; b += $$3} END {printf "  text %d  data %d  bss %d\n", t, d, b}'
+	$(RUST_LLD) -flavor gnu --gc-sections --strip-debug -o target/$(FIRMWARE_TARGET)/firmware/api.elf --entry sandlash_filter_step \
+		$(foreach f,$(shell grep -o 'sandlash_[a-z_]*(' include/sandlash.h | tr -d '(' | sort -u),-u $(f)) $(FIRMWARE_LIB)
+	@echo "linked, every function of the API kept (what a firmware calling all of them carries):"
+	@$(LLVM_SIZE) target/$(FIRMWARE_TARGET)/firmware/api.elf
 
 clean:
 	rm -rf $(VENV) target out dist

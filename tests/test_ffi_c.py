@@ -189,8 +189,8 @@ def test_codegen_writes_every_constant_at_full_precision(tmp_path: pathlib.Path)
     assert done.returncode == 0, done.stderr
     text = out.read_text()
     arrays = {m.group(1): np.array([float(v) for v in m.group(3).split(",")])
-              for m in re.finditer(r"static const double axis_(\w+)\[(\d+)\] = \{([^}]*)\};", text)}
-    scalars = {m.group(1): float(m.group(2)) for m in re.finditer(r"static const double axis_(\w+) = ([^;]+);", text)}
+              for m in re.finditer(r"static const sandlash_real axis_(\w+)\[(\d+)\] = \{([^}]*)\};", text)}
+    scalars = {m.group(1): float(m.group(2)) for m in re.finditer(r"static const sandlash_real axis_(\w+) = ([^;]+);", text)}
     s = sc.system
     expected = {"A11": s.l1.A, "B11": s.l1.B, "C1": s.l1.C[0], "Cy1": s.l1.Cy, "A22": s.l2.A, "B22": s.l2.B,
                 "C2": s.l2.C, "offset": s.offset, "Q": s.Q, "R": s.R, "x0": sc.prior_x0, "P0": sc.prior_P0}

@@ -57,7 +57,7 @@ int main(int argc, char **argv) {
         }
     }
     size_t cap = 1024, rows = 0;
-    double *u = malloc(cap * sizeof *u), *y = malloc(cap * P * sizeof *y);
+    sandlash_real *u = malloc(cap * sizeof *u), *y = malloc(cap * P * sizeof *y);
     while (fgets(line, sizeof line, stdin)) {
         if (rows == cap) {
             cap *= 2;
@@ -94,7 +94,7 @@ int main(int argc, char **argv) {
             for (size_t k = 1; k < rows; k++)
                 check(sandlash_filter_step(filter_buf, model_buf, u[k - 1], &y[k * P], P, NULL), "step");
             double t = now() - t0;
-            double x[SANDLASH_MODEL_N];
+            sandlash_real x[SANDLASH_MODEL_N];
             check(sandlash_filter_x(filter_buf, x, SANDLASH_MODEL_N), "x");
             sink += x[0];
             if (t < best) best = t;

@@ -27,7 +27,7 @@ static void expect(const char *name, SandlashStatus got, SandlashStatus want, co
 }
 
 int main(void) {
-    double x0[N], p0[N * N], y[P], x[N];
+    sandlash_real x0[N], p0[N * N], y[P], x[N];
     for (int i = 0; i < N; i++) x0[i] = 0.0;
     for (int i = 0; i < N * N; i++) p0[i] = (i % (N + 1) == 0) ? 1.0 : 0.0;
     for (int j = 0; j < P; j++) y[j] = NAN;
@@ -76,7 +76,7 @@ int main(void) {
     expect("tracker", sandlash_tracker_init(filter_buf, sizeof filter_buf, model_buf, x0, N, p0, N * N, &cfg), SANDLASH_STATUS_OK, NULL);
     for (int j = 0; j < P; j++) y[j] = 0.01;
     for (int i = 0; i < 20; i++) sandlash_filter_step(filter_buf, model_buf, sin(0.1 * i), y, P, NULL);
-    double theta[3], cov[9];
+    sandlash_real theta[3], cov[9];
     expect("tracker_theta", sandlash_tracker_theta(filter_buf, theta, cov), SANDLASH_STATUS_OK, NULL);
     expect("tracker_m2_held", theta[2] == sandlash_model_m2 && cov[8] == 0.0 && cov[0] > 0.0 ? SANDLASH_STATUS_OK
                                                                                                       : SANDLASH_STATUS_INVALID,

@@ -6,7 +6,8 @@
  * (k, t, the states of a simulation) are skipped. An empty or NaN y cell is a missing
  * measurement. out.csv has the header k,xhat1_1,..,xhat2_<n2>,zone,updated and one row
  * per input row: row 0 is the prior, row k the estimate after the step with u(k-1) and
- * y(k), the same rows as `sandlash estimate` (doubles with %.17g).
+ * y(k), the same rows as `sandlash estimate` (numbers with %.17g; `sandlash_real` is a
+ * double, or a float in an f32 build: make REAL=f32).
  *
  * The model is the header MODEL given to make (`sandlash codegen SYSTEM --out axis.h`).
  * Everything the filter holds lives in two static buffers; nothing is allocated. */
@@ -53,14 +54,14 @@ static int split(char *line, char **fields) {
 
 /* A number of the record: "" and "nan" give NaN when `missing_ok`, else an error;
  * an infinite number (inf, 1e999) is an error. */
-static int number(const char *text, int missing_ok, double *out) {
+static int number(const char *text, int missing_ok, sandlash_real *out) {
     while (*text == ' ') text++;
     if (*text == '\0') {
         *out = NAN;
         return missing_ok;
     }
     char *end;
-    double x = strtod(text, &end);
+    sandlash_real x = (sandlash_real)strtod(text, &end);
     while (*end == ' ') end++;
     if (*end != '\0') return 0;
     if (isinf(x) || (isnan(x) && !missing_ok)) return 0;
@@ -69,7 +70,7 @@ static int number(const char *text, int missing_ok, double *out) {
 }
 
 static void print_row(long k, const void *filter) {
-    double x[N];
+    sandlash_real x[N];
     int zone, updated;
     SandlashStatus s = sandlash_filter_x(filter, x, N);
     if (s != SANDLASH_STATUS_OK) die("reading x", s);
@@ -127,7 +128,7 @@ int main(int argc, char **argv) {
     for (int i = 0; i < N2; i++) printf(",xhat2_%d", i + 1);
     printf(",zone,updated\n");
 
-    double u_prev = 0.0, y[P];
+    sandlash_real u_prev = 0, y[P];
     long row = 0;
     while (fgets(line, sizeof line, stdin)) {
         if (line[0] == '\n' || line[0] == '\r') continue;
@@ -136,7 +137,7 @@ int main(int argc, char **argv) {
             fprintf(stderr, "estimate: row %ld has %d fields, expected %d\n", row, got, columns);
             return 2;
         }
-        double u;
+        sandlash_real u;
         if (!number(fields[u_col], 0, &u)) {
             fprintf(stderr, "estimate: row %ld, column u: '%s' is not a finite number\n", row, fields[u_col]);
             return 2;

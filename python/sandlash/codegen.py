@@ -64,7 +64,7 @@ def _array(name: str, values: ArrayLike) -> list[str]:
     if flat.size == 0:
         return []
     body = ", ".join(_number(v) for v in flat)
-    return [f"static const double {name}[{flat.size}] = {{{body}}};"]
+    return [f"static const sandlash_real {name}[{flat.size}] = {{{body}}};"]
 
 
 def _comment(text: str) -> str:
@@ -94,7 +94,7 @@ def header_text(sc: Scenario, source: str, prefix: str = "sandlash_model",
     Returns
     -------
     str
-        The header text: the dimensions and ``dt`` as macros; ``static const double``
+        The header text: the dimensions and ``dt`` as macros; ``static const sandlash_real``
         arrays A11, B11, C1, Cy1 (when p1 > 0), A22, B22, C2, offset, Q, R, x0, P0,
         P0_ukf; the backlash m1, m2, d1, d2, v0; ``<prefix>_build(buf, len)`` (calls
         ``sandlash_model_init``) and ``<prefix>_filter_init(buf, len, model, method)``
@@ -131,6 +131,11 @@ def header_text(sc: Scenario, source: str, prefix: str = "sandlash_model",
         f"#define {up}_P1 {s.p1}",
         f"#define {up}_DT {_number(s.dt)}",
         "",
+        "/* the library's capacity, as sandlash.h describes it (a firmware build's defines) */",
+        f"#if {up}_N > SANDLASH_MAX_STATES || {up}_P > SANDLASH_MAX_OUTPUTS",
+        f'#error "{_comment(prefix)}: the model has more states or outputs than SANDLASH_MAX_STATES, SANDLASH_MAX_OUTPUTS"',
+        "#endif",
+        "",
     ]
     blocks: Sequence[tuple[str, ArrayLike]] = [
         ("A11", s.l1.A), ("B11", s.l1.B), ("C1", s.l1.C[0]), ("Cy1", s.l1.Cy),
@@ -144,16 +149,19 @@ def header_text(sc: Scenario, source: str, prefix: str = "sandlash_model",
             declared.add(name)
         lines += decl
     for name in ("m1", "m2", "d1", "d2", "v0"):
-        lines.append(f"static const double {prefix}_{name} = {_number(getattr(b, name))};")
+        lines.append(f"static const sandlash_real {prefix}_{name} = {_number(getattr(b, name))};")
 
     def ref(name: str) -> str:
         return f"{prefix}_{name}" if name in declared else "NULL"
 
     lines += [
         "",
-        f"/* Builds the model into buf (len bytes, at least sandlash_model_size(), aligned to SANDLASH_ALIGN). */",
+        f"/* Builds the model into buf (len bytes, at least sandlash_model_size(), aligned to SANDLASH_ALIGN),",
+        " * after checking that sandlash.h describes the library linked (SANDLASH_STATUS_BUILD_MISMATCH if not). */",
         f"static inline SandlashStatus {prefix}_build(void *buf, size_t len) {{",
         "    SandlashModelArrays a;",
+        "    SandlashStatus built_for = SANDLASH_CHECK_HEADER();",
+        "    if (built_for != SANDLASH_STATUS_OK) return built_for;",
         f"    a.n1 = {up}_N1; a.n2 = {up}_N2; a.p = {up}_P; a.p1 = {up}_P1;",
         f"    a.a11 = {ref('A11')}; a.b11 = {ref('B11')}; a.c1 = {ref('C1')};",
         f"    a.a22 = {ref('A22')}; a.b22 = {ref('B22')};",
@@ -166,7 +174,7 @@ def header_text(sc: Scenario, source: str, prefix: str = "sandlash_model",
         "/* Starts filter `method` (SANDLASH_METHOD_MKF, _SKF, _KF, _UKF) of the model in `model` at k = 0 from",
         " * the prior x0, P0 (P0_ukf for the ukf, as `sandlash estimate` starts), in buf (len bytes). */",
         f"static inline SandlashStatus {prefix}_filter_init(void *buf, size_t len, const void *model, int method) {{",
-        f"    const double *p0 = method == SANDLASH_METHOD_UKF ? {prefix}_P0_ukf : {prefix}_P0;",
+        f"    const sandlash_real *p0 = method == SANDLASH_METHOD_UKF ? {prefix}_P0_ukf : {prefix}_P0;",
         f"    return sandlash_filter_init(buf, len, model, method, {prefix}_x0, {up}_N, p0, {up}_N * {up}_N);",
         "}",
         "",

@@ -15,6 +15,10 @@ use sandlash_core::{self as core, Backlash, Error, Estimator, FilterState, Metho
 use serde::{Deserialize, Serialize};
 use std::sync::{Mutex, MutexGuard, TryLockError};
 
+// The binding is the f64 build: numpy's float64 arrays go to the core as they are.
+// The core's `f32` feature is for firmware builds of sandlash-ffi only.
+const _: () = assert!(std::mem::size_of::<core::Real>() == 8, "sandlash-py needs sandlash-core without its f32 feature");
+
 create_exception!(sandlash._core, DimensionError, PyValueError, "An array has the wrong shape or exceeds the core's capacity.");
 create_exception!(sandlash._core, NonFiniteError, PyValueError, "A value that must be finite is NaN or infinite.");
 create_exception!(sandlash._core, InvalidParameterError, PyValueError, "A parameter violates its constraint.");
