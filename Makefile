@@ -42,9 +42,10 @@ test-rust:
 	# a fresh cbindgen generation (SANDLASH_WRITE_HEADER=1 rewrites it)
 	cargo test -p sandlash-ffi --quiet
 	# the firmware capacity (4 states, 1 output), f64 and f32: a switched filter in
-	# at most 1 KB (asserted), the sizes printed with --nocapture
-	cargo test -p sandlash-core --no-default-features --features max-states-4,max-outputs-1 --lib --quiet footprint
-	cargo test -p sandlash-core --no-default-features --features max-states-4,max-outputs-1,f32 --lib --quiet footprint
+	# at most 1 KB (asserted; the sizes printed with --nocapture), and the f32 kf
+	# against a textbook f64 Kalman filter
+	cargo test -p sandlash-core --no-default-features --features max-states-4,max-outputs-1 --lib --quiet firmware
+	cargo test -p sandlash-core --no-default-features --features max-states-4,max-outputs-1,f32 --lib --quiet firmware
 
 # the package's types, checked against the extension's stub python/sandlash/_core.pyi
 typecheck: build
@@ -86,12 +87,14 @@ FIRMWARE_FEATURES ?= max-states-4,max-outputs-1,f32,panic-handler
 LLVM_SIZE         ?= llvm-size
 FIRMWARE_LIB      := target/$(FIRMWARE_TARGET)/firmware/libsandlash_ffi.a
 RUST_LLD          = $(shell rustc --print sysroot)/lib/rustlib/$(shell rustc -vV | sed -n 's/^host: //p')/bin/rust-lld
+OPEN_PAREN        := (
+API_FUNCTIONS     = $(shell grep -o 'sandlash_[a-z_]*$(OPEN_PAREN)' include/sandlash.h | tr -d '$(OPEN_PAREN)' | sort -u)
 firmware:
 	cargo build -p sandlash-ffi --profile firmware --no-default-features --features $(FIRMWARE_FEATURES) --target $(FIRMWARE_TARGET)
 	@echo "the archive ($(FIRMWARE_LIB)), all its objects:"
 	@$(LLVM_SIZE) $(FIRMWARE_LIB) | awk 'NR > 1 {t += $$1; d += $$2; b += $$3} END {printf "  text %d  data %d  bss %d\n", t, d, b}'
 	$(RUST_LLD) -flavor gnu --gc-sections --strip-debug -o target/$(FIRMWARE_TARGET)/firmware/api.elf --entry sandlash_filter_step \
-		$(foreach f,$(shell grep -o 'sandlash_[a-z_]*(' include/sandlash.h | tr -d '(' | sort -u),-u $(f)) $(FIRMWARE_LIB)
+		$(foreach f,$(API_FUNCTIONS),-u $(f)) $(FIRMWARE_LIB)
 	@echo "linked, every function of the API kept (what a firmware calling all of them carries):"
 	@$(LLVM_SIZE) target/$(FIRMWARE_TARGET)/firmware/api.elf
 

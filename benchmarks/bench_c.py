@@ -55,8 +55,8 @@ def main() -> None:
                                  capture_output=True, text=True).stdout
     c = {k: float(v) for k, v in (line.split() for line in out.splitlines())}
     print(f"{args.system}: n = {s.n}, p = {s.p}, {args.steps} steps, best of {args.repeats}")
-    print(f"state sizes: model {int(c['model_bytes'])} B, filter (any method, or the tracker) "
-          f"{int(c['filter_bytes'])} B\n")
+    print(f"state sizes: model {int(c['model_bytes'])} B, filter buffer for mkf/skf/kf {int(c['switched_bytes'])} B, "
+          f"for ukf {int(c['ukf_bytes'])} B, for any method or the tracker {int(c['filter_bytes'])} B\n")
     print("| method | C step (ns) | Python `estimate` (ns/step) | Python `StreamingFilter.step` (ns/step) "
           "| estimate / C | step / C |")
     print("|---|---:|---:|---:|---:|---:|")

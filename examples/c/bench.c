@@ -103,6 +103,7 @@ int main(int argc, char **argv) {
         if (!isfinite(sink)) return 3;
     }
     printf("model_bytes %zu\nfilter_bytes %zu\n", sandlash_model_size(), sandlash_filter_size());
+    printf("switched_bytes %zu\nukf_bytes %zu\n", sandlash_filter_size_for(SANDLASH_METHOD_MKF), sandlash_filter_size_for(SANDLASH_METHOD_UKF));
     free(u);
     free(y);
     return 0;

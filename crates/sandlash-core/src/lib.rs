@@ -165,7 +165,7 @@ const _: () = assert!(
 );
 
 #[cfg(test)]
-mod footprint {
+mod firmware_footprint {
     extern crate std;
     use super::*;
     use core::mem::size_of;
@@ -189,5 +189,96 @@ mod footprint {
         if MAX_STATES == 4 && MAX_OUTPUTS == 1 {
             assert!(size_of::<Filter>() <= 1024, "Filter is {} B", size_of::<Filter>());
         }
+    }
+}
+
+/// The f32 build against an independent f64 computation: the conventional KF (kf, the
+/// linear cascade with v = o) of the paper's simulation example run in f32 by the
+/// crate, and the textbook covariance-form Kalman filter in f64 here, on the same
+/// record.
+#[cfg(all(test, feature = "f32"))]
+mod firmware_f32 {
+    use super::*;
+
+    #[test]
+    fn the_f32_kf_follows_an_f64_kalman_filter_to_f32_precision() {
+        // paper-sim (notes §9): A11, B11, C1, A22, B22, C2; Q = 0.005 I, R = 2e-4
+        let (a11, b11, c1) = ([0.25f64, 0.0, 0.1, 0.75], [0.05f64, 0.0], [0.4f64, 0.5]);
+        let (a22, b22, c2) = ([0.5f64, 0.0, 0.3, 0.4], [0.9f64, 0.0], [0.3f64, 0.2]);
+        let (q, r) = (0.005f64, 2e-4f64);
+        let f = |v: &[f64]| -> [f32; 4] { core::array::from_fn(|i| if i < v.len() { v[i] as f32 } else { 0.0 }) };
+        let mut q32 = [0.0f32; 16];
+        for i in 0..4 {
+            q32[i * 5] = q as f32;
+        }
+        let spec = ModelSpec {
+            n1: 2, n2: 2, p: 1, p1: 0,
+            a11: &f(&a11), b11: &f(&b11)[..2], c1: &f(&c1)[..2],
+            backlash: Backlash { m1: 0.8, m2: 1.0, d1: 0.01, d2: 0.03, v0: 0.0 },
+            a22: &f(&a22), b22: &f(&b22)[..2], cy1: &[], c2: &f(&c2)[..2], offset: &[0.0], q: &q32, r: &[r as f32],
+        };
+        let m = Model::new(&spec).unwrap();
+        let mut p0 = [0.0f32; 16];
+        for i in 0..4 {
+            p0[i * 5] = 1.0;
+        }
+        let mut filt = Filter::new(&m, SwitchedMethod::Kf, &[0.5; 4], &p0).unwrap();
+        // the f64 reference: A = [[A11, 0], [B22 C1, A22]], B = [B11; 0], C = [0, C2]
+        let mut a = [[0.0f64; 4]; 4];
+        for i in 0..2 {
+            for j in 0..2 {
+                a[i][j] = a11[i * 2 + j];
+                a[2 + i][j] = b22[i] * c1[j];
+                a[2 + i][2 + j] = a22[i * 2 + j];
+            }
+        }
+        let (b, c) = ([b11[0], b11[1], 0.0, 0.0], [0.0, 0.0, c2[0], c2[1]]);
+        let mut x = [0.5f64; 4];
+        let mut p = [[0.0f64; 4]; 4];
+        for i in 0..4 {
+            p[i][i] = 1.0;
+        }
+        let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        for k in 0..400 {
+            let u = 5.0 * libm::sin(0.05 * k as f64);
+            // a record with a deterministic disturbance in place of noise
+            let y = 0.3 * libm::sin(0.05 * k as f64 - 0.6) + 0.01 * libm::sin(1.3 * k as f64);
+            // the textbook step: predict, then update with y(k+1)
+            let mut xp = [0.0; 4];
+            let mut pp = [[0.0; 4]; 4];
+            for i in 0..4 {
+                xp[i] = b[i] * u + (0..4).map(|j| a[i][j] * x[j]).sum::<f64>();
+            }
+            for i in 0..4 {
+                for j in 0..4 {
+                    pp[i][j] = (0..4).map(|l| (0..4).map(|t| a[i][l] * p[l][t] * a[j][t]).sum::<f64>()).sum::<f64>()
+                               + if i == j { q } else { 0.0 };
+                }
+            }
+            let pc: [f64; 4] = core::array::from_fn(|i| (0..4).map(|j| pp[i][j] * c[j]).sum());
+            let s = r + (0..4).map(|i| c[i] * pc[i]).sum::<f64>();
+            let e = y - (0..4).map(|i| c[i] * xp[i]).sum::<f64>();
+            for i in 0..4 {
+                x[i] = xp[i] + pc[i] / s * e;
+                for j in 0..4 {
+                    p[i][j] = pp[i][j] - pc[i] * pc[j] / s;
+                }
+            }
+            filt.step(&m, u as f32, &[y as f32]).unwrap();
+            for i in 0..4 {
+                worst = worst.max((filt.x()[i] as f64 - x[i]).abs());
+                largest = largest.max(x[i].abs());
+            }
+        }
+        // A stable filter forgets each step's rounding at the rate of its closed loop
+        // (spectral radius about 0.75 here), so the roundings of about 1 / (1 - 0.75) =
+        // 4 steps add up, each step's a few per state entry (n = 4), and the model's data
+        // carry one each: the f32 filter should stay within n / (1 - 0.75) = 16
+        // roundings of the f64 one, relative to the size of the state; allowed: four
+        // times that. A tolerance tuned for f64 that misfires in f32, or a lost digit of
+        // the algebra, is orders of magnitude above.
+        let bound = 4.0 * 16.0 * (f32::EPSILON as f64) * (1.0 + largest);
+        assert!(worst <= bound, "max |x_f32 - x_f64| = {worst:e}, bound {bound:e} (largest |x| {largest})");
+        assert!(worst > 0.0, "the f32 build computes in f32");
     }
 }
