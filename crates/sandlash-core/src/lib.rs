@@ -190,6 +190,27 @@ mod firmware_footprint {
             assert!(size_of::<Filter>() <= 1024, "Filter is {} B", size_of::<Filter>());
         }
     }
+
+    /// One state or output beyond this build's capacity is refused as too large, with
+    /// the capacity in the error.
+    #[test]
+    fn a_model_beyond_the_capacity_is_refused() {
+        let (n1, n2) = (MAX_STATES / 2 + 1, MAX_STATES - MAX_STATES / 2);
+        let eye = |n: usize| -> [Real; 400] { core::array::from_fn(|i| if i < n * n && i % (n + 1) == 0 { 1.0 } else { 0.0 }) };
+        let (a11, a22, q) = (eye(n1), eye(n2), eye(n1 + n2));
+        let ones = [1.0 as Real; 16];
+        let spec = ModelSpec { n1, n2, p: 1, p1: 0, a11: &a11[..n1 * n1], b11: &ones[..n1], c1: &ones[..n1],
+                               backlash: Backlash { m1: 1.0, m2: 1.0, d1: 0.0, d2: 0.0, v0: 0.0 }, a22: &a22[..n2 * n2],
+                               b22: &ones[..n2], cy1: &[], c2: &ones[..n2], offset: &[0.0], q: &q[..(n1 + n2) * (n1 + n2)],
+                               r: &[1.0] };
+        assert_eq!(Model::new(&spec).unwrap_err(), Error::TooLarge { field: "n1 + n2", max: MAX_STATES, got: MAX_STATES + 1 });
+        let p = MAX_OUTPUTS + 1;
+        let r = eye(p);
+        let c2 = [1.0 as Real; 64];
+        let spec = ModelSpec { n1: 1, n2: 1, p, p1: 0, a11: &[0.5], b11: &[1.0], c1: &[1.0], a22: &[0.5], b22: &[1.0], c2: &c2[..p],
+                               offset: &ones[..p], q: &q[..4], r: &r[..p * p], ..spec };
+        assert_eq!(Model::new(&spec).unwrap_err(), Error::TooLarge { field: "p", max: MAX_OUTPUTS, got: p });
+    }
 }
 
 /// The f32 build against an independent f64 computation: the conventional KF (kf, the
