@@ -6,7 +6,9 @@
 //! **Memory.** Nothing here allocates. A model and a filter live in caller-provided
 //! buffers: [`sandlash_model_size`] and [`sandlash_filter_size`] give the bytes they
 //! need (at most [`SANDLASH_MODEL_BYTES`] and [`SANDLASH_FILTER_BYTES`], so a static
-//! array of that size always serves), and the buffer must be aligned to
+//! array of that size always serves; [`sandlash_filter_size_for`] and
+//! [`sandlash_tracker_size`] the bytes of one kind alone, an mkf's at most
+//! [`SANDLASH_SWITCHED_FILTER_BYTES`]), and the buffer must be aligned to
 //! [`SANDLASH_ALIGN`] bytes. A buffer holds plain data: it may be copied with `memcpy`
 //! (a copy of a filter steps on independently) and freed by the caller at any time
 //! after its last use; there is nothing to release.
