@@ -57,7 +57,7 @@ int main(int argc, char **argv) {
         }
     }
     size_t cap = 1024, rows = 0;
-    double *u = malloc(cap * sizeof *u), *y = malloc(cap * P * sizeof *y);
+    sandlash_real *u = malloc(cap * sizeof *u), *y = malloc(cap * P * sizeof *y);
     while (fgets(line, sizeof line, stdin)) {
         if (rows == cap) {
             cap *= 2;
@@ -94,7 +94,7 @@ int main(int argc, char **argv) {
             for (size_t k = 1; k < rows; k++)
                 check(sandlash_filter_step(filter_buf, model_buf, u[k - 1], &y[k * P], P, NULL), "step");
             double t = now() - t0;
-            double x[SANDLASH_MODEL_N];
+            sandlash_real x[SANDLASH_MODEL_N];
             check(sandlash_filter_x(filter_buf, x, SANDLASH_MODEL_N), "x");
             sink += x[0];
             if (t < best) best = t;
@@ -103,6 +103,7 @@ int main(int argc, char **argv) {
         if (!isfinite(sink)) return 3;
     }
     printf("model_bytes %zu\nfilter_bytes %zu\n", sandlash_model_size(), sandlash_filter_size());
+    printf("switched_bytes %zu\nukf_bytes %zu\n", sandlash_filter_size_for(SANDLASH_METHOD_MKF), sandlash_filter_size_for(SANDLASH_METHOD_UKF));
     free(u);
     free(y);
     return 0;
