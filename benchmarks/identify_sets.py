@@ -7,8 +7,9 @@ seeds), one line per set, to compare two versions of the search on the same reco
     taskset -c 1 python benchmarks/identify_sets.py --out new.csv
     python benchmarks/identify_sets.py --compare old.csv new.csv
 
-(add ``--no-offset`` to the first two for y's zero known). The CPU time is this
-process's (identify runs on one thread).
+(add ``--no-offset`` to the first two for y's zero known; ``--input
+square-plus-sine`` identifies the paper's own input instead, 5000 samples, the same
+noise seeds). The CPU time is this process's (identify runs on one thread).
 """
 
 from __future__ import annotations
@@ -23,11 +24,11 @@ import warnings
 import numpy as np
 
 
-def run(sets: int, offsets: bool, out: str) -> int:
+def run(sets: int, offsets: bool, out: str, kind: str = "random-binary") -> int:
     import sandlash
     from sandlash import scenarios
     from sandlash.identify import IdentificationError, identify
-    from sandlash.inputs import random_binary
+    from sandlash.inputs import random_binary, square_plus_sine
 
     base = scenarios.paper_xaxis().system
     system = dataclasses.replace(base, Q=1e-5 * np.eye(4), R=1e-4 * np.eye(1))
@@ -35,7 +36,7 @@ def run(sets: int, offsets: bool, out: str) -> int:
     print(f"# {sandlash.__file__}", file=sys.stderr)
     for index in range(sets):
         # the study's records (examples/identification_study.py, one_set)
-        u = random_binary(5000, seed=1000 + index)
+        u = random_binary(5000, seed=1000 + index) if kind == "random-binary" else square_plus_sine(5000)
         y = sandlash.simulate(system, u, seed=2000 + index).y[:, 0]
         c0 = time.process_time()
         with warnings.catch_warnings():
@@ -80,12 +81,13 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--sets", type=int, default=20)
     parser.add_argument("--no-offset", action="store_true", help="y's zero known (identify's offsets=False)")
+    parser.add_argument("--input", choices=("random-binary", "square-plus-sine"), default="random-binary")
     parser.add_argument("--out", default="identify_sets.csv")
     parser.add_argument("--compare", nargs=2, metavar=("A.csv", "B.csv"))
     args = parser.parse_args()
     if args.compare:
         return compare(*args.compare)
-    return run(args.sets, not args.no_offset, args.out)
+    return run(args.sets, not args.no_offset, args.out, args.input)
 
 
 if __name__ == "__main__":

@@ -44,7 +44,15 @@ def main(argv: list[str] | None = None) -> int:
 
     brief: list[tuple[list[float], float]] = []  # (costs per iteration, final cost)
     candidates: list[tuple[float, float]] = []  # (simulation cost, -log L after the ranking's iterations)
+    # each fit's cost on the whole record (a brief fit's from records_cost), keyed by
+    # its parameters without d1 and d2: a candidate reaches the likelihood with its
+    # band centred (records.centred), which moves d1 and d2 alone
     cost_of: dict[bytes, float] = {}
+    b = ident.Structure(2, 2).backlash_slice.start
+    keep = [i for i in range(ident.Structure(2, 2).size) if i not in (b, b + 2)]
+
+    def key(theta) -> bytes:
+        return np.round(np.asarray(theta, dtype=float)[keep], 12).tobytes()
     # (fit_records imports scipy's least_squares when it runs: its callback is traced
     # by wrapping scipy.optimize.least_squares around the brief fits)
     fit_records = records.fit_records
@@ -78,7 +86,14 @@ def main(argv: list[str] | None = None) -> int:
             brief.append((trace, out[0].cost))
         else:
             out = fit_records(*a, **k)
-        cost_of[out[0].theta.tobytes()] = out[0].cost
+            cost_of[key(out[0].theta)] = out[0].cost  # (a refined fit: the whole record)
+        return out
+
+    records_cost = ident.records_cost
+
+    def traced_cost(st, recs, theta, *a, **k):
+        out = records_cost(st, recs, theta, *a, **k)
+        cost_of[key(theta)] = out[0]
         return out
 
     prediction_fit = ident.prediction_fit
@@ -86,22 +101,22 @@ def main(argv: list[str] | None = None) -> int:
     def traced_prediction(st, recs, theta, *a, **k):
         out = prediction_fit(st, recs, theta, *a, **k)
         if k.get("max_iterations") == ident.SHORT_ITERATIONS:
-            candidates.append((cost_of.get(np.asarray(theta).tobytes(), np.nan), out.nll))
+            candidates.append((cost_of.get(key(theta), np.nan), out.nll))
         return out
 
-    ident.fit_records, ident.prediction_fit = traced_fit, traced_prediction
+    ident.fit_records, ident.prediction_fit, ident.records_cost = traced_fit, traced_prediction, traced_cost
     ident.CANDIDATE_COST_RATIO = np.inf
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = ident.identify(u, y, (2, 2), dt=base.dt, rounds=args.rounds, stop_early=False)
     finally:
-        ident.fit_records, ident.prediction_fit = fit_records, prediction_fit
-    print("brief simulation fits: cost after 5, 10, 20 iterations, final")
+        ident.fit_records, ident.prediction_fit, ident.records_cost = fit_records, prediction_fit, records_cost
+    print("brief simulation fits (on the record's first BRIEF_SAMPLES samples): cost after 5, 10, 20 iterations, final")
     for trace, final in brief:
         marks = [f"{trace[i]:9.4g}" if i < len(trace) else "        -" for i in (4, 9, 19)]
         print("  " + " ".join(marks) + f"  {final:9.4g}")
-    print("likelihood candidates: simulation cost, -log L after the ranking's scoring iterations")
+    print("likelihood candidates: simulation cost (whole record), -log L after the ranking's scoring iterations")
     for c, nll in candidates:
         print(f"  {c:9.4g}  {nll:12.3f}")
     least = min(final for _, final in brief)
@@ -110,9 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"least final cost {least:.5g}; at iteration 10 the fits that end within 1.5 times it: "
           f"{min(good) / least:.2f} .. {max(good) / least:.2f} times it; the others "
           f"{min(bad) / least:.1f} .. {max(bad) / least:.1f} times it")
-    over = [nll for c, nll in candidates if c > 4.0 * least]
-    print(f"candidates above 4 times the least cost: {len(over)}, the best of them {min(over) - res.nll:.0f} above "
-          f"the result's -log L {res.nll:.3f}" if over else "no candidate above 4 times the least cost")
+    least_whole = min(cost_of.values())
+    over = [nll for c, nll in candidates if c > 4.0 * least_whole]
+    print(f"least cost on the whole record {least_whole:.5g}; candidates above 4 times it: {len(over)} of "
+          f"{len(candidates)}, the best of them {min(over) - res.nll:.0f} above the result's -log L {res.nll:.3f}"
+          if over else f"no candidate of {len(candidates)} above 4 times the least cost on the whole record")
     return 0
 
 

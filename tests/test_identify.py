@@ -231,6 +231,13 @@ def test_prediction_fit_takes_the_start_from_its_first_forward_mode_run():
     plain = Likelihood(ST, Record(u, y), np.zeros(4), default_P0(ST, Record(u, y)))(z)
     assert res.nll == pytest.approx(plain, rel=1e-12, abs=1e-8)
     assert res.evaluations == 1 and np.all(np.isfinite(res.cov[:ST.size, :ST.size]))
+    # floor: a start already below it is where the fit stops, as it is
+    low = prediction_fit(ST, Record(u, y), start, noise, floor=np.inf)
+    assert low.iterations == 0 and not low.converged and low.information is None
+    assert low.nll == pytest.approx(plain, rel=1e-12, abs=1e-8) and np.all(np.isnan(low.cov))
+    # and one above it does not stop there: it iterates and lowers -log L
+    high = prediction_fit(ST, Record(u, y), start, noise, floor=plain - 1.0, max_iterations=3)
+    assert high.iterations >= 1 and high.nll < plain
 
 
 def test_simulation_standard_errors_at_a_bound_and_a_singular_information():
@@ -1213,28 +1220,64 @@ def test_the_brief_fits_run_on_the_first_samples_and_every_cost_on_the_whole_rec
     the refined fits the whole records; the result still recovers the truth."""
     import sandlash.identify as ident
     from sandlash.identify import BRIEF_SAMPLES, _brief_records
+    from sandlash.identify.records import simulate_record
 
     shares = _brief_records([Record(np.zeros(3000), np.zeros(3000)), Record(np.zeros(1000), np.zeros(1000))])
     assert [r.steps for r in shares] == [int(np.ceil(3000 * BRIEF_SAMPLES / 4000)),
                                          int(np.ceil(1000 * BRIEF_SAMPLES / 4000))]
     short = [Record(np.zeros(2 * BRIEF_SAMPLES), np.zeros(2 * BRIEF_SAMPLES))]
     assert _brief_records(short) is short
+    # the shares count observed samples: a record whose first 1000 are missing
+    gap = np.zeros(5000)
+    gap[:1000] = np.nan
+    (cut,) = _brief_records([Record(np.zeros(5000), gap)])
+    assert cut.steps == 1000 + BRIEF_SAMPLES and int(np.isfinite(cut.y).sum()) == BRIEF_SAMPLES
+    # many short records, each share its whole record: the records themselves
+    many = [Record(np.zeros(100), np.zeros(100)) for _ in range(40)]
+    assert _brief_records(many) is many
     u = random_binary(4000, seed=21)
     y = sandlash.simulate(noisy(1e-5, 1e-4), u, seed=22).y[:, 0]
-    seen: list[tuple[int, int]] = []
-    real = ident.fit_records
+    seen: list[tuple[int, int, float]] = []
+    measured: list[tuple[int, float, float]] = []
+    real, real_cost = ident.fit_records, ident.records_cost
 
     def spy(st, recs, theta, starts, **kw):
-        seen.append((sum(r.steps for r in recs), kw.get("max_evaluations", 400)))
-        return real(st, recs, theta, starts, **kw)
+        res, fitted = real(st, recs, theta, starts, **kw)
+        seen.append((sum(r.steps for r in recs), kw.get("max_evaluations", 400), res.cost))
+        return res, fitted
+
+    def spy_cost(st, recs, theta, starts, **kw):
+        cost, fit = real_cost(st, recs, theta, starts, **kw)
+        # the same cost summed by hand: the simulation error over the whole record
+        (rec,), (s,) = recs, starts
+        e = simulate_record(st, theta, rec.u, s) - rec.y
+        measured.append((rec.steps, cost, float(e @ e)))
+        return cost, fit
+
+    ranked: list[float] = []
+    real_noise0 = ident._noise0
+
+    def spy_noise0(st, recs, sim, starts):
+        ranked.append(sim.cost)
+        return real_noise0(st, recs, sim, starts)
 
     monkeypatch.setattr(ident, "fit_records", spy)
+    monkeypatch.setattr(ident, "records_cost", spy_cost)
+    monkeypatch.setattr(ident, "_noise0", spy_noise0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = identify(u, y, (2, 2), dt=0.02)
     brief = [s for s in seen if s[1] == 40]
     assert len(brief) == res.starts and all(s[0] == BRIEF_SAMPLES for s in brief)
     assert all(s[0] == 4000 for s in seen if s[1] != 40) and any(s[1] != 40 for s in seen)
+    # each brief fit measured once more, on the whole record, and that cost is what
+    # the likelihood's candidates start from (their noise from cost / samples)
+    assert len(measured) == len(brief) and all(m[0] == 4000 for m in measured)
+    for _, cost, by_hand in measured:
+        assert cost == pytest.approx(by_hand, rel=1e-9)
+    whole = {round(m[1], 9) for m in measured} | {round(s[2], 9) for s in seen if s[1] != 40}
+    assert ranked and all(round(c, 9) in whole for c in ranked)
+    assert not any(round(c, 9) in {round(s[2], 9) for s in brief} for c in ranked)
     # (with the offset estimated the record sees d1 + m2 d2, not its split: the rest)
     keep = [i for i in range(ST.size) if i not in (4, 6)]
     assert np.all(np.abs(res.theta - TRUTH)[keep] < 4 * res.se[keep]), (res.theta - TRUTH) / res.se

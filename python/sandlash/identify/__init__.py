@@ -1378,29 +1378,36 @@ def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Opt
     return tuple(out)
 
 
-# The brief fits of a round run on the first BRIEF_SAMPLES samples of the records
-# (shared out over the records in proportion to their lengths) when the records hold
-# more than twice that: a brief fit only has to tell which starts head for a good fit
+# The brief fits of a round run on the first BRIEF_SAMPLES observed samples of the
+# records (shared out over the records in proportion to their observed samples) when
+# the records hold more than twice that: a brief fit only has to tell which starts head for a good fit
 # (its cost is then measured on the whole records, so that every cost compared is of
 # the same samples), and the refined fits and the likelihood run on the whole records.
 # On the bench's record (5000 samples) the brief fits took 1.15 of 1.92 s CPU on the
 # whole record, 0.22 s on 1500 samples; on 1000 or 1200 samples the identification
-# as a whole took longer (more starts passed on to the likelihood), 1.10-1.18 s
-# against 0.97 s (benchmarks/bench_identify.py --identify-only, taskset -c 1).
+# as a whole took longer (more starts passed on to the likelihood), 1.07-1.18 s
+# against 0.97-0.98 s (benchmarks/bench_identify.py --identify-only, taskset -c 1).
 BRIEF_SAMPLES = 1500
 
 
 def _brief_records(recs: Sequence[Record]) -> Sequence[Record]:
-    """The records' first BRIEF_SAMPLES samples in all (each record its share, at
-    least 100 samples or the whole record), or ``recs`` itself when they hold at most
-    twice that."""
-    total = sum(rec.steps for rec in recs)
+    """The records' first BRIEF_SAMPLES observed samples in all, each record its share
+    in proportion to its observed samples (at least 100 of them, or the whole record),
+    or ``recs`` itself when they hold at most twice that or every share is its whole
+    record."""
+    seen = [np.isfinite(rec.y) if rec.y.ndim == 1 else np.isfinite(rec.y).all(axis=1) for rec in recs]
+    total = sum(int(ok.sum()) for ok in seen)
     if total <= 2 * BRIEF_SAMPLES:
         return recs
     out = []
-    for rec in recs:
-        m = max(int(np.ceil(rec.steps * BRIEF_SAMPLES / total)), min(rec.steps, 100))
-        out.append(dataclasses.replace(rec, u=rec.u[:m], y=rec.y[:m]))
+    for rec, ok in zip(recs, seen):
+        count = np.cumsum(ok)
+        share = max(int(np.ceil(count[-1] * BRIEF_SAMPLES / total)), min(int(count[-1]), 100))
+        # the samples up to the share's last observed one
+        m = int(np.searchsorted(count, share)) + 1 if share < count[-1] else rec.steps
+        out.append(rec if m >= rec.steps else dataclasses.replace(rec, u=rec.u[:m], y=rec.y[:m]))
+    if all(b is r for b, r in zip(out, recs)):
+        return recs
     return out
 
 
@@ -1410,10 +1417,14 @@ def _one_round(st: Structure, recs: Sequence[Record], start_list: StartList,
                lik: dict[str, Any]
                ) -> tuple[SimulationResult, tuple[Start, ...], list[PredictionResult], list[list[int]], list[Held]]:
     """One round of the pipeline: every start briefly by simulation error (the
-    parameters with each record's start; abandoned after ABANDON_AFTER iterations
-    while above CANDIDATE_COST_RATIO times the least cost so far, ``lik["lowest"]``,
-    of this round or an earlier one), the best ``keep`` of those under that ceiling
-    to convergence; then (prediction criterion) SHORT_ITERATIONS of the likelihood
+    parameters with each record's start, on the records' first BRIEF_SAMPLES
+    observed samples where they hold more than twice that, :func:`_brief_records`;
+    abandoned after ABANDON_AFTER iterations while above CANDIDATE_COST_RATIO times
+    the least brief cost so far, ``lik["lowest_brief"]`` (``lik["lowest"]`` where the
+    brief fits see the whole records), of this round or an earlier one; each brief
+    fit's cost then measured on the whole records), the best ``keep`` of those under
+    CANDIDATE_COST_RATIO times the least whole-record cost ``lik["lowest"]`` to
+    convergence; then (prediction criterion) SHORT_ITERATIONS of the likelihood
     from every distinct fit under the ceiling, each filtering the records from that
     fit's own start (its x(0), v(-1) and offsets: :func:`_likelihood_records`), and the
     ``keep`` best by likelihood to convergence. The likelihoods so compared are each

@@ -735,10 +735,11 @@ def prediction_fit(
         ``information`` is None and ``cov`` NaN, which saves one sensitivity run for
         a brief fit whose covariance is not used.
     floor : float, default -inf
-        Stop at the start (``iterations`` 0, not converged) when its -log L is
-        already below ``floor``: for a caller that only asks whether the fit stays
-        above it (the profile checks of ``identify``), since the iterations only
-        lower -log L.
+        Stop at the start (``iterations`` 0, not converged, ``information`` None and
+        ``cov`` NaN whatever ``information`` asks) when its -log L is already below
+        ``floor``: for a caller that only asks whether the fit stays above it (the
+        profile checks of ``identify``), since the iterations only lower -log L. The
+        start's run, a forward-mode one, counts in ``evaluations``.
 
     Returns
     -------
