@@ -1380,9 +1380,10 @@ def _likelihood_records(recs: Sequence[Record], starts: Sequence[Start], x0: Opt
 
 # The brief fits of a round run on the first BRIEF_SAMPLES observed samples of the
 # records (shared out over the records in proportion to their observed samples) when
-# the records hold more than twice that: a brief fit only has to tell which starts head for a good fit
-# (its cost is then measured on the whole records, so that every cost compared is of
-# the same samples), and the refined fits and the likelihood run on the whole records.
+# the records hold more than twice that: a brief fit only has to tell which starts
+# head for a good fit (its cost is then measured on the whole records, so that every
+# cost compared is of the same samples), and the refined fits and the likelihood run
+# on the whole records.
 # On the bench's record (5000 samples) the brief fits took 1.15 of 1.92 s CPU on the
 # whole record, 0.22 s on 1500 samples; on 1000 or 1200 samples the identification
 # as a whole took longer (more starts passed on to the likelihood), 1.07-1.18 s

@@ -248,10 +248,9 @@ def fit_records(st: Structure, records: Sequence[Record], theta0: NDArray[np.flo
         res = least_squares(prob.residual, prob.p, jac=prob.jac if jacobian == "forward" else "2-point",
                             bounds=prob.bounds, method="trf", x_scale="jac", max_nfev=max_evaluations,
                             callback=watch if np.isfinite(abandon_above) else None)
-    e = prob.residual(res.x)
-    fit = 1.0 - float(np.linalg.norm(e) / np.linalg.norm(prob.spread))
+    cost, fit = prob.measure(res.x)
     theta, starts = prob.unpack(res.x)
-    return (SimulationResult(theta=theta.copy(), cost=float(e @ e), fit=fit, evaluations=int(res.nfev),
+    return (SimulationResult(theta=theta.copy(), cost=cost, fit=fit, evaluations=int(res.nfev),
                              converged=bool(res.status > 0)), tuple(starts))
 
 
@@ -282,8 +281,7 @@ def records_cost(st: Structure, records: Sequence[Record], theta: NDArray[np.flo
         1 - ||e|| / ||y - mean y||.
     """
     prob = _records_problem(st, records, theta, starts, offsets=offsets, fixed=True)
-    e = prob.residual(prob.p)
-    return float(e @ e), 1.0 - float(np.linalg.norm(e) / np.linalg.norm(prob.spread))
+    return prob.measure(prob.p)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -299,6 +297,11 @@ class _Problem:
     jac: Union[str, Callable[[NDArray[np.float64]], NDArray[np.float64]]]
     unpack: Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], list[Start]]]
     spread: NDArray[np.float64]
+
+    def measure(self, pp: NDArray[np.float64]) -> tuple[float, float]:
+        """The cost (sum of squared weighted residuals) and the fit 1 - ||e|| / ||spread|| at ``pp``."""
+        e = self.residual(pp)
+        return float(e @ e), 1.0 - float(np.linalg.norm(e) / np.linalg.norm(self.spread))
 
 
 def _records_problem(st: Structure, records: Sequence[Record], theta0: NDArray[np.float64],
